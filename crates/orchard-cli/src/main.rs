@@ -1,0 +1,48 @@
+//! The `orchard` binary: argument parsing, progress bars and wiring; no algorithms live here.
+
+mod cmd;
+
+use clap::{Parser, Subcommand};
+
+/// Orchard navigation stack: simulate blocks, record ROS 2 bags, map, localize and evaluate.
+#[derive(Parser)]
+#[command(name = "orchard", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Simulate a block drive and record it as a ROS 2 bag (MCAP).
+    Sim(cmd::sim::Args),
+    /// Summarise a bag like `ros2 bag info`.
+    Info(cmd::info::Args),
+    /// Describe or check a world (built-in name or TOML file).
+    World(cmd::world::Args),
+    /// Pose-graph tools.
+    #[command(subcommand)]
+    Graph(cmd::graph::Command),
+    /// Evaluation tools.
+    #[command(subcommand)]
+    Eval(cmd::eval::Command),
+    /// Export data from bags.
+    #[command(subcommand)]
+    Export(cmd::export::Command),
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Sim(a) => cmd::sim::run(a),
+        Command::Info(a) => cmd::info::run(a),
+        Command::World(a) => cmd::world::run(a),
+        Command::Graph(c) => cmd::graph::run(c),
+        Command::Eval(c) => cmd::eval::run(c),
+        Command::Export(c) => cmd::export::run(c),
+    };
+    if let Err(e) = result {
+        eprintln!("error: {e:#}");
+        std::process::exit(1);
+    }
+}

@@ -1,0 +1,1 @@
+//! SE(2) Lie-group operations (placeholder; filled by the graph work).
