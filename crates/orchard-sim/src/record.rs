@@ -1,0 +1,141 @@
+//! The topics a simulated drive records (docs/bag-format.md) and the messages on them: what
+//! `ros2 bag record` would capture on a real vehicle with the same drivers.
+
+use nalgebra::{Isometry3, UnitQuaternion};
+use orchard_core::{frames, Stamp};
+use orchard_io::ros::{
+    Header, JointState, LaserScan, Odometry, Point, Pose, PoseWithCovariance, Quaternion, TFMessage, Transform, TransformStamped, Twist,
+    TwistWithCovariance, Vector3,
+};
+use orchard_io::{BagWriter, IoError, TopicId};
+
+use crate::encoders::EncoderReading;
+use crate::lidar::{ScanLine, ANGLE_STEP, BEAMS, BEAM_DT, FOV, RANGE_MAX, RANGE_MIN, SCAN_RATE_HZ};
+use crate::vehicle::{body_pose, VehicleState};
+
+/// Static transforms.
+pub const TOPIC_TF_STATIC: &str = "/tf_static";
+/// Ground-truth pose (GPS-aided INS), 100 Hz.
+pub const TOPIC_GROUND_TRUTH: &str = "/ground_truth/odom";
+/// Drive-wheel and steering encoders, 50 Hz.
+pub const TOPIC_JOINT_STATES: &str = "/vehicle/joint_states";
+/// Lidar motor angle at each scan's sync pulse, 40 Hz.
+pub const TOPIC_LIDAR_MOTOR: &str = "/lidar/motor";
+/// Lidar scan lines, 40 Hz.
+pub const TOPIC_SCAN: &str = "/lidar/scan";
+/// Joint name of the rear (drive) wheel.
+pub const JOINT_REAR_WHEEL: &str = "rear_wheel_joint";
+/// Joint name of the steering.
+pub const JOINT_STEERING: &str = "steering_joint";
+/// Joint name of the lidar motor.
+pub const JOINT_LIDAR_MOTOR: &str = "lidar_motor_joint";
+
+/// Topic handles of a recording.
+#[derive(Debug, Clone, Copy)]
+pub struct Topics {
+    tf_static: TopicId,
+    truth: TopicId,
+    joints: TopicId,
+    motor: TopicId,
+    scan: TopicId,
+}
+
+fn quat(q: &UnitQuaternion<f64>) -> Quaternion {
+    Quaternion { x: q.i, y: q.j, z: q.k, w: q.w }
+}
+
+fn transform(iso: &Isometry3<f64>) -> Transform {
+    let t = iso.translation.vector;
+    Transform { translation: Vector3 { x: t.x, y: t.y, z: t.z }, rotation: quat(&iso.rotation) }
+}
+
+impl Topics {
+    /// Registers every topic on `bag`.
+    pub fn register(bag: &mut BagWriter) -> Result<Self, IoError> {
+        Ok(Topics {
+            tf_static: bag.add_topic::<TFMessage>(TOPIC_TF_STATIC)?,
+            truth: bag.add_topic::<Odometry>(TOPIC_GROUND_TRUTH)?,
+            joints: bag.add_topic::<JointState>(TOPIC_JOINT_STATES)?,
+            motor: bag.add_topic::<JointState>(TOPIC_LIDAR_MOTOR)?,
+            scan: bag.add_topic::<LaserScan>(TOPIC_SCAN)?,
+        })
+    }
+
+    /// `/tf_static`: base_link → lidar_mount.
+    pub fn write_static(&self, bag: &mut BagWriter, t: Stamp, lidar_mount: &Isometry3<f64>) -> Result<(), IoError> {
+        let msg = TFMessage {
+            transforms: vec![TransformStamped {
+                header: Header::new(t, frames::BASE_LINK),
+                child_frame_id: frames::LIDAR_MOUNT.into(),
+                transform: transform(lidar_mount),
+            }],
+        };
+        bag.write(self.tf_static, t, &msg)
+    }
+
+    /// `/ground_truth/odom`: the true pose in `map` with body-frame twist.
+    pub fn write_truth(&self, bag: &mut BagWriter, t: Stamp, s: &VehicleState) -> Result<(), IoError> {
+        let pose = body_pose(s);
+        let p = pose.translation.vector;
+        let mut pc = [0.0; 36];
+        let mut tc = [0.0; 36];
+        for i in 0..6 {
+            pc[i * 7] = if i < 3 { 1e-4 } else { 1e-6 };
+            tc[i * 7] = 1e-4;
+        }
+        let msg = Odometry {
+            header: Header::new(t, frames::MAP),
+            child_frame_id: frames::BASE_LINK.into(),
+            pose: PoseWithCovariance { pose: Pose { position: Point { x: p.x, y: p.y, z: p.z }, orientation: quat(&pose.rotation) }, covariance: pc },
+            twist: TwistWithCovariance {
+                twist: Twist {
+                    linear: Vector3 { x: s.ground_speed, y: s.lateral_speed, z: 0.0 },
+                    angular: Vector3 { x: 0.0, y: 0.0, z: s.yaw_rate },
+                },
+                covariance: tc,
+            },
+        };
+        bag.write(self.truth, t, &msg)
+    }
+
+    /// `/vehicle/joint_states`: rear wheel (angle, velocity) and steering (angle, rate).
+    pub fn write_encoders(&self, bag: &mut BagWriter, t: Stamp, e: &EncoderReading) -> Result<(), IoError> {
+        let msg = JointState {
+            header: Header::new(t, frames::BASE_LINK),
+            name: vec![JOINT_REAR_WHEEL.into(), JOINT_STEERING.into()],
+            position: vec![e.wheel_angle, e.steer],
+            velocity: vec![e.wheel_velocity, e.steer_rate],
+            effort: vec![],
+        };
+        bag.write(self.joints, t, &msg)
+    }
+
+    /// `/lidar/motor`: the motor encoder at a sync pulse.
+    pub fn write_motor(&self, bag: &mut BagWriter, log: Stamp, t: Stamp, angle: f64, rate: f64) -> Result<(), IoError> {
+        let msg = JointState {
+            header: Header::new(t, frames::LIDAR_MOUNT),
+            name: vec![JOINT_LIDAR_MOTOR.into()],
+            position: vec![angle],
+            velocity: vec![rate],
+            effort: vec![],
+        };
+        bag.write(self.motor, log, &msg)
+    }
+
+    /// `/lidar/scan`: one scan line stamped with its first beam's time.
+    pub fn write_scan(&self, bag: &mut BagWriter, log: Stamp, t: Stamp, line: ScanLine) -> Result<(), IoError> {
+        let msg = LaserScan {
+            header: Header::new(t, frames::LASER),
+            angle_min: (-0.5 * FOV) as f32,
+            angle_max: (-0.5 * FOV + (BEAMS - 1) as f64 * ANGLE_STEP) as f32,
+            angle_increment: ANGLE_STEP as f32,
+            time_increment: BEAM_DT as f32,
+            scan_time: (1.0 / SCAN_RATE_HZ) as f32,
+            range_min: RANGE_MIN as f32,
+            range_max: RANGE_MAX as f32,
+            ranges: line.ranges,
+            intensities: line.intensities,
+        };
+        bag.write(self.scan, log, &msg)
+    }
+}

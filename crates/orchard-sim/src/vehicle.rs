@@ -1,0 +1,256 @@
+//! Ackermann vehicle on terrain: the first paper's bicycle model θ̇ = α·v/L with the low-level
+//! PI speed and steering loops, actuator limits, terrain attitude and wheel slip.
+//!
+//! Slip makes the ground move differently from what the encoders see:
+//! - longitudinal: v_ground = v_wheel·(1 − s), s = s₀ + k_g·|tan pitch| + n(t), with n an
+//!   Ornstein–Uhlenbeck process;
+//! - side slip downhill: v_lat = k_c·v·tan(roll);
+//! - understeer: θ̇ = (α·v_ground/L)·(1 − k_y·|a_lat|), a_lat = v²·α/L;
+//! - on a slope the horizontal speed is v·cos(pitch), which flat-ground odometry ignores.
+//!
+//! Together these make encoder odometry drift more on steep, slippery ground than on flat
+//! ground, as in the paper's Figure 4.
+
+use orchard_core::{Vec2, Vec3};
+use orchard_world::{config::VehicleConfig, terrain::Terrain, NoiseParams};
+use rand::Rng;
+use rand_distr::StandardNormal;
+use rand_pcg::Pcg64Mcg;
+
+/// Correlation time of the random slip component (s).
+const SLIP_TAU_S: f64 = 3.0;
+/// Speed-loop PI gains (1/s, 1/s²).
+const SPEED_KP: f64 = 2.0;
+const SPEED_KI: f64 = 0.5;
+/// Steering-loop PI gains (1/s, 1/s²).
+const STEER_KP: f64 = 8.0;
+const STEER_KI: f64 = 1.0;
+
+/// Physical parameters of the vehicle as simulated.
+#[derive(Debug, Clone)]
+pub struct VehicleParams {
+    /// Axle distance L (m).
+    pub wheelbase: f64,
+    /// Steering limit α_max (rad).
+    pub max_steer: f64,
+    /// Steering rate limit (rad/s).
+    pub max_steer_rate: f64,
+    /// Speed limit (m/s).
+    pub max_speed: f64,
+    /// Acceleration limit (m/s²).
+    pub max_accel: f64,
+    /// True rear-wheel radius (m); the nominal one the odometry uses is in the world file.
+    pub wheel_radius_true: f64,
+    /// Track width used for the roll from wheel contacts (m).
+    pub track: f64,
+    /// Overall width (m).
+    pub width: f64,
+    /// Rear axle → front bumper (m).
+    pub front_overhang: f64,
+    /// Rear axle → rear bumper (m).
+    pub rear_overhang: f64,
+}
+
+impl VehicleParams {
+    /// From the world's vehicle section and noise profile.
+    pub fn new(v: &VehicleConfig, noise: &NoiseParams) -> Self {
+        VehicleParams {
+            wheelbase: v.wheelbase_m,
+            max_steer: v.max_steer_deg.to_radians(),
+            max_steer_rate: v.max_steer_rate_deg_s.to_radians(),
+            max_speed: v.max_speed_mps,
+            max_accel: v.max_accel_mps2,
+            wheel_radius_true: v.wheel_radius_m / (1.0 + noise.wheel_radius_scale_error),
+            track: (v.width_m - 0.2).max(0.5),
+            width: v.width_m,
+            front_overhang: v.front_overhang_m,
+            rear_overhang: v.length_m - v.front_overhang_m,
+        }
+    }
+}
+
+/// The vehicle's full state.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct VehicleState {
+    /// Rear-axle midpoint on the ground, world frame (m).
+    pub x: f64,
+    /// See `x`.
+    pub y: f64,
+    /// Ground height under the rear axle (m).
+    pub z: f64,
+    /// Heading (rad, ENU).
+    pub yaw: f64,
+    /// Pitch (rad, REP-103: positive nose down).
+    pub pitch: f64,
+    /// Roll (rad, positive left side up).
+    pub roll: f64,
+    /// Wheel surface speed v_wheel = ω·r (m/s).
+    pub wheel_speed: f64,
+    /// Ground speed along the heading (m/s).
+    pub ground_speed: f64,
+    /// Lateral (sideslip) speed, body frame (m/s).
+    pub lateral_speed: f64,
+    /// Yaw rate (rad/s).
+    pub yaw_rate: f64,
+    /// Road-wheel steering angle α (rad).
+    pub steer: f64,
+    /// Steering rate (rad/s).
+    pub steer_rate: f64,
+    /// Rear-wheel rotation, cumulative (rad).
+    pub wheel_angle: f64,
+    /// Horizontal distance travelled (m).
+    pub odometer: f64,
+}
+
+impl VehicleState {
+    /// Position of the rear axle in the plane.
+    pub fn xy(&self) -> Vec2 {
+        Vec2::new(self.x, self.y)
+    }
+}
+
+/// Vehicle dynamics with actuators and slip.
+#[derive(Debug, Clone)]
+pub struct Vehicle {
+    /// Parameters.
+    pub params: VehicleParams,
+    /// Current state.
+    pub state: VehicleState,
+    noise: NoiseParams,
+    slip_random: f64,
+    speed_integral: f64,
+    steer_integral: f64,
+}
+
+impl Vehicle {
+    /// A vehicle at rest at (x, y) with heading `yaw`, settled on the terrain.
+    pub fn new(params: VehicleParams, noise: NoiseParams, x: f64, y: f64, yaw: f64, terrain: &Terrain) -> Self {
+        let mut v = Vehicle {
+            params,
+            state: VehicleState { x, y, yaw, ..Default::default() },
+            noise,
+            slip_random: 0.0,
+            speed_integral: 0.0,
+            steer_integral: 0.0,
+        };
+        v.settle(terrain);
+        v
+    }
+
+    /// Height, pitch and roll from the four wheel contacts.
+    fn settle(&mut self, terrain: &Terrain) {
+        let s = &mut self.state;
+        let (c, sn) = (s.yaw.cos(), s.yaw.sin());
+        let fwd = Vec2::new(c, sn);
+        let left = Vec2::new(-sn, c);
+        let rear = s.xy();
+        let front = rear + fwd * self.params.wheelbase;
+        let half = 0.5 * self.params.track;
+        let h_rl = terrain.height(rear + left * half);
+        let h_rr = terrain.height(rear - left * half);
+        let h_fl = terrain.height(front + left * half);
+        let h_fr = terrain.height(front - left * half);
+        let h_rear = 0.5 * (h_rl + h_rr);
+        let h_front = 0.5 * (h_fl + h_fr);
+        s.z = h_rear;
+        s.pitch = -((h_front - h_rear) / self.params.wheelbase).atan();
+        s.roll = ((0.5 * (h_rl + h_fl) - 0.5 * (h_rr + h_fr)) / self.params.track).atan();
+    }
+
+    /// Advances by `dt` seconds under speed and steering commands, drawing slip noise from `rng`.
+    pub fn step(&mut self, dt: f64, speed_cmd: f64, steer_cmd: f64, terrain: &Terrain, rng: &mut Pcg64Mcg) {
+        let p = &self.params;
+        let speed_cmd = speed_cmd.clamp(0.0, p.max_speed);
+        let steer_cmd = steer_cmd.clamp(-p.max_steer, p.max_steer);
+
+        // PI speed loop on the wheel speed the drive encoder measures.
+        let e_v = speed_cmd - self.state.wheel_speed;
+        self.speed_integral = (self.speed_integral + e_v * dt).clamp(-1.0, 1.0);
+        let accel = (SPEED_KP * e_v + SPEED_KI * self.speed_integral).clamp(-p.max_accel, p.max_accel);
+        let mut wheel_speed = self.state.wheel_speed + accel * dt;
+        if speed_cmd <= 0.0 && wheel_speed < 0.01 {
+            wheel_speed = 0.0;
+            self.speed_integral = 0.0;
+        }
+        let wheel_speed = wheel_speed.max(0.0);
+
+        // PI steering loop with a rate limit.
+        let e_s = steer_cmd - self.state.steer;
+        self.steer_integral = (self.steer_integral + e_s * dt).clamp(-0.2, 0.2);
+        let rate = (STEER_KP * e_s + STEER_KI * self.steer_integral).clamp(-p.max_steer_rate, p.max_steer_rate);
+        let steer = (self.state.steer + rate * dt).clamp(-p.max_steer, p.max_steer);
+
+        // Slip.
+        let n = &self.noise;
+        let a = (-dt / SLIP_TAU_S).exp();
+        let z: f64 = rng.sample(StandardNormal);
+        self.slip_random = a * self.slip_random + (1.0 - a * a).sqrt() * n.slip_noise * z;
+        let grade_along = self.state.pitch.tan().abs();
+        let slip = (n.slip_long_base + n.slip_long_per_grade * grade_along + self.slip_random).clamp(-0.3, 0.45);
+        let ground_speed = wheel_speed * (1.0 - slip);
+        let lateral_speed = -n.slip_lat_per_grade * ground_speed * self.state.roll.tan();
+        let lat_accel = ground_speed * ground_speed * steer / p.wheelbase;
+        let yaw_rate = steer * ground_speed / p.wheelbase * (1.0 - n.slip_yaw_per_lat_accel * lat_accel.abs()).max(0.0);
+
+        let s = &mut self.state;
+        let horiz = ground_speed * s.pitch.cos();
+        let mid_yaw = s.yaw + 0.5 * yaw_rate * dt;
+        let (c, sn) = (mid_yaw.cos(), mid_yaw.sin());
+        s.x += (horiz * c - lateral_speed * sn) * dt;
+        s.y += (horiz * sn + lateral_speed * c) * dt;
+        s.yaw = orchard_core::wrap_angle(s.yaw + yaw_rate * dt);
+        s.wheel_angle += wheel_speed / p.wheel_radius_true * dt;
+        s.odometer += (horiz * horiz + lateral_speed * lateral_speed).sqrt() * dt;
+        s.wheel_speed = wheel_speed;
+        s.ground_speed = ground_speed;
+        s.lateral_speed = lateral_speed;
+        s.yaw_rate = yaw_rate;
+        s.steer_rate = (steer - s.steer) / dt;
+        s.steer = steer;
+        self.settle(terrain);
+    }
+
+    /// Corners of the footprint in the plane (rear-left, rear-right, front-right, front-left).
+    pub fn footprint(&self) -> [Vec2; 4] {
+        let s = &self.state;
+        let fwd = Vec2::new(s.yaw.cos(), s.yaw.sin());
+        let left = Vec2::new(-fwd.y, fwd.x);
+        let r = s.xy() - fwd * self.params.rear_overhang;
+        let f = s.xy() + fwd * self.params.front_overhang;
+        let h = 0.5 * self.params.width;
+        [r + left * h, r - left * h, f - left * h, f + left * h]
+    }
+}
+
+/// Body → world rotation for yaw, pitch, roll (R = R_z(yaw)·R_y(pitch)·R_x(roll)).
+pub fn body_rotation(yaw: f64, pitch: f64, roll: f64) -> nalgebra::Rotation3<f64> {
+    nalgebra::Rotation3::from_euler_angles(roll, pitch, yaw)
+}
+
+/// Pose of the body in the world as an isometry.
+pub fn body_pose(s: &VehicleState) -> nalgebra::Isometry3<f64> {
+    let r = body_rotation(s.yaw, s.pitch, s.roll);
+    nalgebra::Isometry3::from_parts(nalgebra::Translation3::from(Vec3::new(s.x, s.y, s.z)), nalgebra::UnitQuaternion::from_rotation_matrix(&r))
+}
+
+/// Minimum distance from a point to a convex quadrilateral footprint (0 when inside).
+pub fn footprint_distance(fp: &[Vec2; 4], p: Vec2) -> f64 {
+    let mut inside = true;
+    let mut best = f64::INFINITY;
+    for k in 0..4 {
+        let a = fp[k];
+        let b = fp[(k + 1) % 4];
+        let ab = b - a;
+        let t = ((p - a).dot(&ab) / ab.norm_squared()).clamp(0.0, 1.0);
+        best = best.min((a + ab * t - p).norm());
+        let cross = ab.x * (p.y - a.y) - ab.y * (p.x - a.x);
+        if cross < 0.0 {
+            inside = false;
+        }
+    }
+    if inside {
+        0.0
+    } else {
+        best
+    }
+}

@@ -1,0 +1,335 @@
+//! The world file schema: every key of `docs/world-format.md`, with its default.
+//!
+//! Unknown keys are rejected (`deny_unknown_fields`), so a typo never silently falls back to a
+//! default. Value checks that serde cannot express live in [`crate::validate`].
+
+use serde::{Deserialize, Serialize};
+
+/// A whole world file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct WorldConfig {
+    /// Human-readable name, reported in bags and maps.
+    pub name: String,
+    /// Seed of every random draw that builds the scene and drives the simulation.
+    pub seed: u64,
+    /// Block layout.
+    pub block: BlockConfig,
+    /// Ground shape.
+    pub terrain: TerrainConfig,
+    /// Retro-reflective landmarks and false reflectors.
+    pub landmarks: LandmarkConfig,
+    /// Tree geometry distributions.
+    pub trees: TreeConfig,
+    /// Vehicle geometry and limits.
+    pub vehicle: VehicleConfig,
+    /// Sensor and slip noise.
+    pub noise: NoiseConfig,
+}
+
+/// `[block]`: the rows, in the block frame (x along the rows, y across, origin at the first
+/// tree of the first row).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BlockConfig {
+    /// Number of tree rows.
+    pub rows: usize,
+    /// Length of a row from first to last tree (m).
+    pub row_length_m: f64,
+    /// Row spacing W, centre to centre (m).
+    pub row_spacing_m: f64,
+    /// Spacing of trees along a row (m).
+    pub tree_spacing_m: f64,
+    /// Headland length S: free space beyond the end-of-row posts (m).
+    pub headland_m: f64,
+    /// Free space beyond the outer rows (m).
+    pub side_margin_m: f64,
+    /// Distance from the last tree of a row to its end post (m).
+    pub post_offset_m: f64,
+    /// Row direction, ENU, degrees counter-clockwise from east.
+    pub heading_deg: f64,
+    /// Block-frame origin in the world (ENU) frame (m).
+    pub origin_m: [f64; 2],
+}
+
+/// A Gaussian bump on the terrain.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HillConfig {
+    /// Centre in the block frame (m).
+    pub center_m: [f64; 2],
+    /// Standard deviation of the Gaussian (m).
+    pub radius_m: f64,
+    /// Peak height; negative for a hollow (m).
+    pub height_m: f64,
+}
+
+/// `[terrain]`: a tilted plane plus hills plus smooth roughness.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TerrainConfig {
+    /// Slope along the rows (degrees; positive rises with block x).
+    pub slope_along_deg: f64,
+    /// Slope across the rows (degrees; positive rises with block y).
+    pub slope_across_deg: f64,
+    /// Gaussian hills and hollows.
+    pub hills: Vec<HillConfig>,
+    /// Amplitude (standard deviation) of the smooth ground roughness (m).
+    pub roughness_m: f64,
+    /// Dominant wavelength of the roughness (m).
+    pub roughness_wavelength_m: f64,
+}
+
+/// An extra reflector that is not an end-of-row post (a sign, a worker's vest): a false landmark.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReflectorConfig {
+    /// What it is (free text: `sign`, `vest`, ...).
+    #[serde(default = "default_reflector_kind")]
+    pub kind: String,
+    /// Position in the block frame (m).
+    pub position_m: [f64; 2],
+    /// Radius of the reflecting cylinder (m).
+    #[serde(default = "default_reflector_radius")]
+    pub radius_m: f64,
+    /// Height band of the reflecting surface above the ground, `[low, high]` (m).
+    #[serde(default = "default_reflector_band")]
+    pub height_m: [f64; 2],
+}
+
+fn default_reflector_kind() -> String {
+    "sign".into()
+}
+fn default_reflector_radius() -> f64 {
+    0.25
+}
+fn default_reflector_band() -> [f64; 2] {
+    [0.3, 1.2]
+}
+
+/// `[landmarks]`: the taped end-of-row posts.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LandmarkConfig {
+    /// Height of the tape band's centre above the ground (m).
+    pub tape_height_m: f64,
+    /// Vertical extent of the tape band (m).
+    pub tape_band_m: f64,
+    /// Post radius (m).
+    pub post_radius_m: f64,
+    /// Post height above the ground (m).
+    pub post_height_m: f64,
+    /// Add the four extra corner landmarks of the paper's "Dealing with Irregular Terrain".
+    pub corner_landmarks: bool,
+    /// Distance of each corner landmark from its closest end post, across the rows (m).
+    pub corner_offset_m: f64,
+    /// False reflectors.
+    pub extra_reflectors: Vec<ReflectorConfig>,
+}
+
+/// `[trees]`: distributions of tree geometry; each `[lo, hi]` is sampled uniformly per tree.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TreeConfig {
+    /// Trunk radius range (m).
+    pub trunk_radius_m: [f64; 2],
+    /// Canopy top height range (m).
+    pub canopy_height_m: [f64; 2],
+    /// Canopy radius range (m).
+    pub canopy_radius_m: [f64; 2],
+    /// Lowest-branch (canopy bottom) height range (m).
+    pub lowest_branch_m: [f64; 2],
+    /// Canopy density: extinction coefficient of a laser in foliage (1/m); higher is denser.
+    pub canopy_density_per_m: f64,
+    /// Fraction of tree sites left empty.
+    pub missing_fraction: f64,
+    /// Standard deviation of each trunk's position about its nominal site (m).
+    pub position_jitter_m: f64,
+}
+
+/// A sensor mount pose on the vehicle, relative to `base_link`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MountConfig {
+    /// Translation (m).
+    pub xyz_m: [f64; 3],
+    /// Roll, pitch, yaw (degrees).
+    #[serde(default)]
+    pub rpy_deg: [f64; 3],
+}
+
+/// `[vehicle]`: geometry and limits of the Ackermann vehicle.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct VehicleConfig {
+    /// Distance between front and rear axles L (m).
+    pub wheelbase_m: f64,
+    /// Maximum steering angle (degrees); sets the minimum turning radius R = L / α_max.
+    pub max_steer_deg: f64,
+    /// Steering rate limit (degrees per second).
+    pub max_steer_rate_deg_s: f64,
+    /// Maximum speed (m/s).
+    pub max_speed_mps: f64,
+    /// Acceleration limit (m/s²).
+    pub max_accel_mps2: f64,
+    /// Nominal drive-wheel radius (m).
+    pub wheel_radius_m: f64,
+    /// Overall width (m).
+    pub width_m: f64,
+    /// Overall length (m).
+    pub length_m: f64,
+    /// Distance from the rear axle to the front bumper (m).
+    pub front_overhang_m: f64,
+    /// Lidar motor base mount.
+    pub lidar_mount: MountConfig,
+}
+
+/// `[noise]`: a named profile plus optional per-parameter overrides (each a field of
+/// [`crate::NoiseParams`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NoiseConfig {
+    /// Base profile: `none`, `nominal` or `slippery`.
+    pub profile: String,
+    /// See [`crate::NoiseParams::wheel_radius_scale_error`].
+    pub wheel_radius_scale_error: Option<f64>,
+    /// See [`crate::NoiseParams::steer_offset_deg`].
+    pub steer_offset_deg: Option<f64>,
+    /// See [`crate::NoiseParams::wheel_ticks_per_rev`].
+    pub wheel_ticks_per_rev: Option<u32>,
+    /// See [`crate::NoiseParams::steer_resolution_deg`].
+    pub steer_resolution_deg: Option<f64>,
+    /// See [`crate::NoiseParams::steer_noise_deg`].
+    pub steer_noise_deg: Option<f64>,
+    /// See [`crate::NoiseParams::slip_long_base`].
+    pub slip_long_base: Option<f64>,
+    /// See [`crate::NoiseParams::slip_long_per_grade`].
+    pub slip_long_per_grade: Option<f64>,
+    /// See [`crate::NoiseParams::slip_lat_per_grade`].
+    pub slip_lat_per_grade: Option<f64>,
+    /// See [`crate::NoiseParams::slip_yaw_per_lat_accel`].
+    pub slip_yaw_per_lat_accel: Option<f64>,
+    /// See [`crate::NoiseParams::slip_noise`].
+    pub slip_noise: Option<f64>,
+    /// See [`crate::NoiseParams::lidar_range_std_m`].
+    pub lidar_range_std_m: Option<f64>,
+    /// See [`crate::NoiseParams::lidar_dropout`].
+    pub lidar_dropout: Option<f64>,
+    /// See [`crate::NoiseParams::lidar_spurious`].
+    pub lidar_spurious: Option<f64>,
+    /// See [`crate::NoiseParams::motor_speed_ripple`].
+    pub motor_speed_ripple: Option<f64>,
+    /// See [`crate::NoiseParams::driver_lateral_std_m`].
+    pub driver_lateral_std_m: Option<f64>,
+}
+
+impl Default for WorldConfig {
+    fn default() -> Self {
+        WorldConfig {
+            name: "custom".into(),
+            seed: 1,
+            block: BlockConfig::default(),
+            terrain: TerrainConfig::default(),
+            landmarks: LandmarkConfig::default(),
+            trees: TreeConfig::default(),
+            vehicle: VehicleConfig::default(),
+            noise: NoiseConfig::default(),
+        }
+    }
+}
+
+impl Default for BlockConfig {
+    fn default() -> Self {
+        BlockConfig {
+            rows: 8,
+            row_length_m: 110.0,
+            row_spacing_m: 5.0,
+            tree_spacing_m: 1.2,
+            headland_m: 8.0,
+            side_margin_m: 6.0,
+            post_offset_m: 1.0,
+            heading_deg: 0.0,
+            origin_m: [0.0, 0.0],
+        }
+    }
+}
+
+impl Default for TerrainConfig {
+    fn default() -> Self {
+        TerrainConfig {
+            slope_along_deg: 0.0,
+            slope_across_deg: 0.0,
+            hills: Vec::new(),
+            roughness_m: 0.02,
+            roughness_wavelength_m: 3.0,
+        }
+    }
+}
+
+impl Default for LandmarkConfig {
+    fn default() -> Self {
+        LandmarkConfig {
+            tape_height_m: 0.5,
+            tape_band_m: 0.3,
+            post_radius_m: 0.05,
+            post_height_m: 2.2,
+            corner_landmarks: false,
+            corner_offset_m: 4.5,
+            extra_reflectors: Vec::new(),
+        }
+    }
+}
+
+impl Default for TreeConfig {
+    fn default() -> Self {
+        TreeConfig {
+            trunk_radius_m: [0.04, 0.08],
+            canopy_height_m: [2.8, 3.6],
+            canopy_radius_m: [0.6, 0.9],
+            lowest_branch_m: [0.4, 0.8],
+            canopy_density_per_m: 2.5,
+            missing_fraction: 0.03,
+            position_jitter_m: 0.05,
+        }
+    }
+}
+
+impl Default for VehicleConfig {
+    fn default() -> Self {
+        VehicleConfig {
+            wheelbase_m: 1.9,
+            max_steer_deg: 30.0,
+            max_steer_rate_deg_s: 45.0,
+            max_speed_mps: 2.5,
+            max_accel_mps2: 0.8,
+            wheel_radius_m: 0.3,
+            width_m: 1.5,
+            length_m: 3.0,
+            front_overhang_m: 2.5,
+            lidar_mount: MountConfig { xyz_m: [2.3, 0.0, 0.5], rpy_deg: [0.0, 0.0, 0.0] },
+        }
+    }
+}
+
+impl Default for NoiseConfig {
+    fn default() -> Self {
+        NoiseConfig {
+            profile: "nominal".into(),
+            wheel_radius_scale_error: None,
+            steer_offset_deg: None,
+            wheel_ticks_per_rev: None,
+            steer_resolution_deg: None,
+            steer_noise_deg: None,
+            slip_long_base: None,
+            slip_long_per_grade: None,
+            slip_lat_per_grade: None,
+            slip_yaw_per_lat_accel: None,
+            slip_noise: None,
+            lidar_range_std_m: None,
+            lidar_dropout: None,
+            lidar_spurious: None,
+            motor_speed_ripple: None,
+            driver_lateral_std_m: None,
+        }
+    }
+}

@@ -1,0 +1,203 @@
+//! Terrain: a tilted plane plus Gaussian hills plus smooth roughness, sampled once onto a
+//! heightfield that both the vehicle (wheel contacts) and the lidar (ray marching) use.
+//!
+//! h(x, y) = tan(slope_along)·x_b + tan(slope_across)·y_b + Σ hᵢ·exp(−|p_b − cᵢ|² / 2σᵢ²)
+//!           + Σₖ aₖ·sin(kₖ·p_b + φₖ)
+//! with p_b the block-frame position. Between samples the height is bilinear, so ray hits and
+//! wheel contacts see the same ground. Outside the sampled area the analytic formula is used.
+
+use rand::Rng;
+use rand_pcg::Pcg64Mcg;
+
+use crate::config::TerrainConfig;
+use orchard_core::Vec2;
+
+/// Number of sinusoids that make up the roughness.
+const ROUGHNESS_WAVES: usize = 6;
+/// Heightfield sample spacing (m).
+pub const TERRAIN_CELL_M: f64 = 0.25;
+
+#[derive(Debug, Clone)]
+struct Wave {
+    k: Vec2,
+    phase: f64,
+    amp: f64,
+}
+
+/// The ground surface in the world frame.
+#[derive(Debug, Clone)]
+pub struct Terrain {
+    /// World → block: p_b = Rᵀ(p_w − o).
+    origin: Vec2,
+    cos_h: f64,
+    sin_h: f64,
+    grade_along: f64,
+    grade_across: f64,
+    hills: Vec<(Vec2, f64, f64)>,
+    waves: Vec<Wave>,
+    // Heightfield over [x0, x0 + nx·cell] × [y0, y0 + ny·cell] in world coordinates.
+    x0: f64,
+    y0: f64,
+    nx: usize,
+    ny: usize,
+    heights: Vec<f32>,
+    /// Bounds on h − plane over the sampled area: (min, max).
+    band: (f64, f64),
+}
+
+impl Terrain {
+    /// Builds the terrain from its config; `heading` (rad) and `origin` place the block frame in
+    /// the world; `bounds` (world min/max corners) is the area to sample onto the heightfield.
+    pub fn new(c: &TerrainConfig, origin: Vec2, heading: f64, bounds: (Vec2, Vec2), rng: &mut Pcg64Mcg) -> Self {
+        let amp = if c.roughness_m > 0.0 { c.roughness_m * (2.0 / ROUGHNESS_WAVES as f64).sqrt() } else { 0.0 };
+        let waves = (0..ROUGHNESS_WAVES)
+            .map(|_| {
+                let dir: f64 = rng.random_range(0.0..std::f64::consts::TAU);
+                let lambda = c.roughness_wavelength_m * rng.random_range(0.6..1.6);
+                let kk = std::f64::consts::TAU / lambda;
+                Wave { k: Vec2::new(kk * dir.cos(), kk * dir.sin()), phase: rng.random_range(0.0..std::f64::consts::TAU), amp }
+            })
+            .collect();
+        let mut t = Terrain {
+            origin,
+            cos_h: heading.cos(),
+            sin_h: heading.sin(),
+            grade_along: c.slope_along_deg.to_radians().tan(),
+            grade_across: c.slope_across_deg.to_radians().tan(),
+            hills: c.hills.iter().map(|h| (Vec2::new(h.center_m[0], h.center_m[1]), h.radius_m, h.height_m)).collect(),
+            waves,
+            x0: bounds.0.x,
+            y0: bounds.0.y,
+            nx: 0,
+            ny: 0,
+            heights: Vec::new(),
+            band: (0.0, 0.0),
+        };
+        let nx = ((bounds.1.x - bounds.0.x) / TERRAIN_CELL_M).ceil() as usize + 1;
+        let ny = ((bounds.1.y - bounds.0.y) / TERRAIN_CELL_M).ceil() as usize + 1;
+        let mut heights = Vec::with_capacity(nx * ny);
+        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        for j in 0..ny {
+            for i in 0..nx {
+                let p = Vec2::new(t.x0 + i as f64 * TERRAIN_CELL_M, t.y0 + j as f64 * TERRAIN_CELL_M);
+                let h = t.analytic(p);
+                let d = h - t.plane(p);
+                lo = lo.min(d);
+                hi = hi.max(d);
+                heights.push(h as f32);
+            }
+        }
+        // f32 storage and bilinear interpolation stay within this margin of the samples.
+        t.band = (lo - 0.01, hi + 0.01);
+        t.nx = nx;
+        t.ny = ny;
+        t.heights = heights;
+        t
+    }
+
+    /// World → block frame.
+    pub fn to_block(&self, p: Vec2) -> Vec2 {
+        let d = p - self.origin;
+        Vec2::new(self.cos_h * d.x + self.sin_h * d.y, -self.sin_h * d.x + self.cos_h * d.y)
+    }
+
+    /// The tilted plane alone, at a world position.
+    pub fn plane(&self, p: Vec2) -> f64 {
+        let b = self.to_block(p);
+        self.grade_along * b.x + self.grade_across * b.y
+    }
+
+    /// Gradient of the plane in world coordinates (∂h/∂x, ∂h/∂y).
+    pub fn plane_gradient(&self) -> Vec2 {
+        // h = ga·(c·dx + s·dy) + gc·(−s·dx + c·dy)
+        Vec2::new(
+            self.grade_along * self.cos_h - self.grade_across * self.sin_h,
+            self.grade_along * self.sin_h + self.grade_across * self.cos_h,
+        )
+    }
+
+    /// Bounds (min, max) of h − plane over the sampled area.
+    pub fn band(&self) -> (f64, f64) {
+        self.band
+    }
+
+    fn analytic(&self, p: Vec2) -> f64 {
+        let b = self.to_block(p);
+        let mut h = self.grade_along * b.x + self.grade_across * b.y;
+        for (c, s, a) in &self.hills {
+            h += a * (-(b - c).norm_squared() / (2.0 * s * s)).exp();
+        }
+        for w in &self.waves {
+            h += w.amp * (w.k.dot(&b) + w.phase).sin();
+        }
+        h
+    }
+
+    /// Ground height at a world position (m).
+    pub fn height(&self, p: Vec2) -> f64 {
+        let fx = (p.x - self.x0) / TERRAIN_CELL_M;
+        let fy = (p.y - self.y0) / TERRAIN_CELL_M;
+        if fx < 0.0 || fy < 0.0 || fx >= (self.nx - 1) as f64 || fy >= (self.ny - 1) as f64 {
+            return self.analytic(p);
+        }
+        let (i, j) = (fx as usize, fy as usize);
+        let (u, v) = (fx - i as f64, fy - j as f64);
+        let idx = j * self.nx + i;
+        let h00 = self.heights[idx] as f64;
+        let h10 = self.heights[idx + 1] as f64;
+        let h01 = self.heights[idx + self.nx] as f64;
+        let h11 = self.heights[idx + self.nx + 1] as f64;
+        h00 * (1.0 - u) * (1.0 - v) + h10 * u * (1.0 - v) + h01 * (1.0 - u) * v + h11 * u * v
+    }
+
+    /// Whether a world position lies in the sampled area (where [`Terrain::band`] holds).
+    pub fn in_sampled_area(&self, p: Vec2) -> bool {
+        p.x >= self.x0
+            && p.y >= self.y0
+            && p.x <= self.x0 + (self.nx - 1) as f64 * TERRAIN_CELL_M
+            && p.y <= self.y0 + (self.ny - 1) as f64 * TERRAIN_CELL_M
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    fn flat_tilted(along: f64, across: f64, heading: f64) -> Terrain {
+        let c = TerrainConfig { slope_along_deg: along, slope_across_deg: across, roughness_m: 0.0, ..Default::default() };
+        let mut rng = Pcg64Mcg::seed_from_u64(1);
+        Terrain::new(&c, Vec2::new(3.0, -2.0), heading, (Vec2::new(-50.0, -50.0), Vec2::new(50.0, 50.0)), &mut rng)
+    }
+
+    #[test]
+    fn plane_slope_along_the_rows_rises_with_block_x() {
+        let t = flat_tilted(10.0, 0.0, 0.5);
+        let p0 = Vec2::new(3.0, -2.0);
+        let p1 = p0 + Vec2::new(0.5f64.cos(), 0.5f64.sin()) * 10.0;
+        let dh = t.height(p1) - t.height(p0);
+        assert!((dh - 10.0 * 10f64.to_radians().tan()).abs() < 1e-4, "dh = {dh}");
+    }
+
+    #[test]
+    fn plane_gradient_matches_finite_difference() {
+        let t = flat_tilted(4.0, -7.0, 1.1);
+        let g = t.plane_gradient();
+        let p = Vec2::new(5.0, 7.0);
+        let e = 1e-3;
+        let gx = (t.plane(p + Vec2::new(e, 0.0)) - t.plane(p - Vec2::new(e, 0.0))) / (2.0 * e);
+        let gy = (t.plane(p + Vec2::new(0.0, e)) - t.plane(p - Vec2::new(0.0, e))) / (2.0 * e);
+        assert!((gx - g.x).abs() < 1e-9 && (gy - g.y).abs() < 1e-9);
+    }
+
+    #[test]
+    fn heightfield_matches_analytic_surface_between_samples() {
+        let c = TerrainConfig { roughness_m: 0.03, roughness_wavelength_m: 3.0, ..Default::default() };
+        let mut rng = Pcg64Mcg::seed_from_u64(7);
+        let t = Terrain::new(&c, Vec2::zeros(), 0.0, (Vec2::new(0.0, 0.0), Vec2::new(20.0, 20.0)), &mut rng);
+        for k in 0..200 {
+            let p = Vec2::new(0.37 + k as f64 * 0.093, 1.3 + k as f64 * 0.071);
+            assert!((t.height(p) - t.analytic(p)).abs() < 3e-3);
+        }
+    }
+}
