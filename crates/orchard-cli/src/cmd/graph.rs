@@ -1,0 +1,172 @@
+//! `orchard graph` subcommands: pose-graph optimisation of g2o files.
+//!
+//! Error convention: `chi2 = Σ eᵀΩe` (robustified as `Σ ρ(eᵀΩe)` when a kernel is set);
+//! GTSAM's `graph.error` is `0.5·chi2`.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::Context;
+use orchard_graph::g2o::{self, InitMode};
+use orchard_graph::{optimize, FactorKind, Method, Params, RobustKernel};
+
+/// `orchard graph` subcommands.
+#[derive(clap::Subcommand)]
+pub enum Command {
+    /// Optimise a g2o pose graph (Levenberg-Marquardt or Gauss-Newton on a sparse system).
+    Optimize(OptimizeArgs),
+}
+
+/// Optimiser choice.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+pub enum SolverArg {
+    /// Levenberg-Marquardt (GTSAM's default schedule).
+    Lm,
+    /// Gauss-Newton.
+    Gn,
+}
+
+/// Initial-guess choice.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+pub enum InitArg {
+    /// Chain of odometry edges i -> i+1 composed from the first pose.
+    Odometry,
+    /// Vertex values in the file (the default when the file has VERTEX lines).
+    File,
+}
+
+/// Arguments of `orchard graph optimize`.
+#[derive(clap::Args)]
+pub struct OptimizeArgs {
+    /// Input g2o file.
+    pub input: PathBuf,
+    /// Output g2o file with the optimised estimate (written atomically).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Optimiser.
+    #[arg(long, value_enum, default_value = "lm")]
+    pub solver: SolverArg,
+    /// Maximum number of iterations.
+    #[arg(long, default_value_t = 100)]
+    pub max_iters: usize,
+    /// Initial guess; default `file` when the file has VERTEX lines, else `odometry`.
+    #[arg(long, value_enum)]
+    pub init: Option<InitArg>,
+    /// Relative error-decrease tolerance (on GTSAM's error = chi2/2).
+    #[arg(long, default_value_t = 1e-5)]
+    pub rel_tol: f64,
+    /// Absolute error-decrease tolerance (on GTSAM's error = chi2/2).
+    #[arg(long, default_value_t = 1e-5)]
+    pub abs_tol: f64,
+    /// Robust kernel for loop closures (edges between non-consecutive ids), e.g. `huber:1.345`
+    /// or `cauchy:1`.
+    #[arg(long, value_parser = parse_kernel)]
+    pub robust: Option<RobustKernel>,
+    /// Print exactly one JSON object on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn parse_kernel(s: &str) -> Result<RobustKernel, String> {
+    RobustKernel::parse(s).ok_or_else(|| format!("expected huber:K or cauchy:K with K > 0, got '{s}'"))
+}
+
+/// Runs an `orchard graph` subcommand.
+pub fn run(c: Command) -> anyhow::Result<()> {
+    match c {
+        Command::Optimize(a) => run_optimize(a),
+    }
+}
+
+fn run_optimize(a: OptimizeArgs) -> anyhow::Result<()> {
+    let mode = match a.init {
+        Some(InitArg::Odometry) => InitMode::Odometry,
+        Some(InitArg::File) | None => InitMode::File,
+    };
+    let t_parse = Instant::now();
+    let mut file = g2o::read_g2o(&a.input, mode).with_context(|| format!("reading {}", a.input.display()))?;
+    let parse_seconds = t_parse.elapsed().as_secs_f64();
+    let init_used = if file.vertex_lines == 0 || mode == InitMode::Odometry { "odometry" } else { "file" };
+    for w in &file.warnings {
+        eprintln!("warning: {w}");
+    }
+    if let Some(k) = a.robust {
+        let g = &file.graph;
+        let loops: Vec<bool> = g
+            .factors()
+            .iter()
+            .map(|f| match f.kind.vars() {
+                (i, Some(j)) => {
+                    let pose_pair = !matches!(f.kind, FactorKind::PointSe2 { .. } | FactorKind::PointSe3 { .. } | FactorKind::RangeBearing2 { .. });
+                    pose_pair && g.id(i).abs_diff(g.id(j)) != 1
+                }
+                _ => false,
+            })
+            .collect();
+        let mut it = loops.into_iter();
+        file.graph.set_kernel(Some(k), |_| it.next().unwrap_or(false));
+    }
+    let anchored = file.graph.anchor_if_needed();
+    let params = Params {
+        method: match a.solver {
+            SolverArg::Lm => Method::LevenbergMarquardt,
+            SolverArg::Gn => Method::GaussNewton,
+        },
+        max_iterations: a.max_iters,
+        relative_tol: a.rel_tol,
+        absolute_tol: a.abs_tol,
+        ..Params::default()
+    };
+    let report = optimize(&mut file.graph, &params)?;
+    if let Some(out) = &a.out {
+        g2o::write_g2o(&file.graph, out).with_context(|| format!("writing {}", out.display()))?;
+    }
+    let poses = file.graph.num_poses();
+    let landmarks = file.graph.len() - poses;
+    if a.json {
+        let obj = serde_json::json!({
+            "input": a.input.display().to_string(),
+            "poses": poses,
+            "landmarks": landmarks,
+            "edges": file.edges,
+            "solver": match a.solver { SolverArg::Lm => "lm", SolverArg::Gn => "gn" },
+            "init": init_used,
+            "anchored_vertex": anchored,
+            "initial_chi2": report.initial_chi2,
+            "final_chi2": report.final_chi2,
+            "initial_error": 0.5 * report.initial_chi2,
+            "final_error": 0.5 * report.final_chi2,
+            "error_convention": "chi2 = sum e^T Omega e; error = 0.5 chi2 (GTSAM graph.error)",
+            "iterations": report.iterations,
+            "linear_solves": report.linear_solves,
+            "seconds": report.seconds,
+            "parse_seconds": parse_seconds,
+            "converged": report.converged(),
+            "stop_reason": report.stop_reason.as_str(),
+            "lambda": report.lambda,
+            "factor_nnz": report.factor_nnz,
+            "warnings": file.warnings,
+            "out": a.out.as_ref().map(|p| p.display().to_string()),
+        });
+        println!("{obj}");
+    } else {
+        println!("poses          {poses}");
+        if landmarks > 0 {
+            println!("landmarks      {landmarks}");
+        }
+        println!("edges          {}", file.edges);
+        println!("initial guess  {init_used}");
+        if let Some(id) = anchored {
+            println!("anchored       vertex {id} (held fixed)");
+        }
+        println!("initial chi2   {:.10e}  (GTSAM error {:.10e})", report.initial_chi2, 0.5 * report.initial_chi2);
+        println!("final chi2     {:.10e}  (GTSAM error {:.10e})", report.final_chi2, 0.5 * report.final_chi2);
+        println!("iterations     {}", report.iterations);
+        println!("stop reason    {}{}", report.stop_reason.as_str(), if report.converged() { " (converged)" } else { " (not converged)" });
+        println!("time           {:.4} s (solve), {:.4} s (parse)", report.seconds, parse_seconds);
+        if let Some(out) = &a.out {
+            println!("wrote          {}", out.display());
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,253 @@
+//! Reader for the g2o text format: `VERTEX_SE2`, `EDGE_SE2`, `VERTEX_SE3:QUAT`,
+//! `EDGE_SE3:QUAT`, `VERTEX_XY`, `EDGE_SE2_XY`, `VERTEX_TRACKXYZ`, `EDGE_SE3_TRACKXYZ` and `FIX`.
+//!
+//! Information matrices are given as row-major upper triangles. For `EDGE_SE3:QUAT` g2o orders
+//! the tangent as (translation, rotation) while GTSAM's `Pose3` (and this crate) use
+//! (rotation, translation); the matrix is permuted accordingly, exactly as GTSAM's `readG2o`
+//! does, so costs compare. Comments (`#`) and blank lines are skipped; unknown tags are skipped
+//! with a warning. Errors carry 1-based line numbers. Vertices missing from the file are
+//! initialised from the edges (see [`super::init`]). Format reference: R. Kümmerle et al.,
+//! "g2o: A General Framework for Graph Optimization" (ICRA 2011) and its file-format wiki.
+
+use super::init::{initialise, InitMode, Meas, VertexKind};
+use crate::error::{GraphError, Result};
+use crate::graph::{Factor, FactorKind, Graph, Variable};
+use nalgebra::{Matrix2, Matrix3, Matrix6, Quaternion, SMatrix, Translation3, UnitQuaternion, Vector2, Vector3};
+use orchard_core::{se2, Iso3};
+use std::collections::BTreeMap;
+
+/// A parsed g2o file: the graph with its initial estimate, and what the reader noticed.
+#[derive(Debug, Clone)]
+pub struct G2oFile {
+    /// The factor graph (fixed vertices from `FIX` lines are marked).
+    pub graph: Graph,
+    /// Number of `VERTEX_*` lines.
+    pub vertex_lines: usize,
+    /// Number of edges read.
+    pub edges: usize,
+    /// Vertices whose initial value came from the edges rather than the file.
+    pub initialised_from_edges: usize,
+    /// Human-readable warnings (skipped tags, re-initialised vertices, ...).
+    pub warnings: Vec<String>,
+}
+
+pub(super) struct Edge {
+    pub line: usize,
+    pub from: u64,
+    pub to: u64,
+    pub meas: Meas,
+}
+
+fn perr(line: usize, msg: impl Into<String>) -> GraphError {
+    GraphError::Parse { line, msg: msg.into() }
+}
+
+struct Tokens<'a> {
+    line: usize,
+    tag: &'a str,
+    rest: Vec<&'a str>,
+}
+
+impl Tokens<'_> {
+    fn expect(&self, n: usize) -> Result<()> {
+        if self.rest.len() != n {
+            return Err(perr(self.line, format!("{} expects {n} fields, found {}", self.tag, self.rest.len())));
+        }
+        Ok(())
+    }
+    fn id(&self, k: usize) -> Result<u64> {
+        let t = self.rest[k];
+        t.parse::<u64>().map_err(|_| perr(self.line, format!("{}: invalid vertex id '{t}'", self.tag)))
+    }
+    fn nums(&self, from: usize) -> Result<Vec<f64>> {
+        self.rest[from..]
+            .iter()
+            .map(|t| {
+                let v: f64 = t.parse().map_err(|_| perr(self.line, format!("{}: invalid number '{t}'", self.tag)))?;
+                if v.is_finite() {
+                    Ok(v)
+                } else {
+                    Err(GraphError::NonFinite { context: format!("line {}", self.line) })
+                }
+            })
+            .collect()
+    }
+}
+
+/// Symmetric matrix from a row-major upper triangle.
+fn upper<const D: usize>(v: &[f64]) -> SMatrix<f64, D, D> {
+    let mut m = SMatrix::<f64, D, D>::zeros();
+    let mut k = 0;
+    for r in 0..D {
+        for c in r..D {
+            m[(r, c)] = v[k];
+            m[(c, r)] = v[k];
+            k += 1;
+        }
+    }
+    m
+}
+
+/// Permutes a g2o (translation, rotation) 6×6 information matrix to (rotation, translation).
+pub(super) fn swap_blocks(m: &Matrix6<f64>) -> Matrix6<f64> {
+    let p = [3, 4, 5, 0, 1, 2];
+    Matrix6::from_fn(|r, c| m[(p[r], p[c])])
+}
+
+fn quat(line: usize, v: &[f64]) -> Result<UnitQuaternion<f64>> {
+    let q = Quaternion::new(v[3], v[0], v[1], v[2]);
+    if q.norm() < 1e-9 {
+        return Err(perr(line, "zero quaternion"));
+    }
+    Ok(UnitQuaternion::from_quaternion(q))
+}
+
+/// Parses g2o text. `mode` chooses between the file's vertex values and the odometry chain.
+pub fn parse_g2o(text: &str, mode: InitMode) -> Result<G2oFile> {
+    let mut vertices: BTreeMap<u64, (usize, VertexKind, Option<Variable>)> = BTreeMap::new();
+    let mut edges: Vec<Edge> = Vec::new();
+    let mut fixed: Vec<(usize, u64)> = Vec::new();
+    let mut warnings = Vec::new();
+    let mut unknown: BTreeMap<String, (usize, usize)> = BTreeMap::new();
+    let mut vertex_lines = 0;
+    for (k, raw) in text.lines().enumerate() {
+        let line = k + 1;
+        let body = raw.split('#').next().unwrap_or("").trim();
+        if body.is_empty() {
+            continue;
+        }
+        let mut it = body.split_whitespace();
+        let Some(tag) = it.next() else { continue };
+        let t = Tokens { line, tag, rest: it.collect() };
+        let mut vertex = |id: u64, kind: VertexKind, v: Variable| -> Result<()> {
+            vertex_lines += 1;
+            if let Some((l0, _, _)) = vertices.get(&id) {
+                return Err(perr(line, format!("duplicate vertex {id} (first defined on line {l0})")));
+            }
+            vertices.insert(id, (line, kind, Some(v)));
+            Ok(())
+        };
+        match tag {
+            "VERTEX_SE2" => {
+                t.expect(4)?;
+                let v = t.nums(1)?;
+                vertex(t.id(0)?, VertexKind::Pose2, Variable::Pose2(se2::from_xytheta(v[0], v[1], v[2])))?;
+            }
+            "VERTEX_SE3:QUAT" => {
+                t.expect(8)?;
+                let v = t.nums(1)?;
+                let p = Iso3::from_parts(Translation3::new(v[0], v[1], v[2]), quat(line, &v[3..7])?);
+                vertex(t.id(0)?, VertexKind::Pose3, Variable::Pose3(p))?;
+            }
+            "VERTEX_XY" => {
+                t.expect(3)?;
+                let v = t.nums(1)?;
+                vertex(t.id(0)?, VertexKind::Point2, Variable::Point2(Vector2::new(v[0], v[1])))?;
+            }
+            "VERTEX_TRACKXYZ" => {
+                t.expect(4)?;
+                let v = t.nums(1)?;
+                vertex(t.id(0)?, VertexKind::Point3, Variable::Point3(Vector3::new(v[0], v[1], v[2])))?;
+            }
+            "EDGE_SE2" => {
+                t.expect(11)?;
+                let v = t.nums(2)?;
+                let z = se2::from_xytheta(v[0], v[1], v[2]);
+                let info: Matrix3<f64> = upper(&v[3..9]);
+                edges.push(Edge { line, from: t.id(0)?, to: t.id(1)?, meas: Meas::Se2(z, info) });
+            }
+            "EDGE_SE3:QUAT" => {
+                t.expect(30)?;
+                let v = t.nums(2)?;
+                let z = Iso3::from_parts(Translation3::new(v[0], v[1], v[2]), quat(line, &v[3..7])?);
+                let info = swap_blocks(&upper::<6>(&v[7..28]));
+                edges.push(Edge { line, from: t.id(0)?, to: t.id(1)?, meas: Meas::Se3(z, info) });
+            }
+            "EDGE_SE2_XY" => {
+                t.expect(7)?;
+                let v = t.nums(2)?;
+                let info: Matrix2<f64> = upper(&v[2..5]);
+                edges.push(Edge { line, from: t.id(0)?, to: t.id(1)?, meas: Meas::Xy(Vector2::new(v[0], v[1]), info) });
+            }
+            "EDGE_SE3_TRACKXYZ" => {
+                t.expect(11)?;
+                let v = t.nums(2)?;
+                let info: Matrix3<f64> = upper(&v[3..9]);
+                edges.push(Edge { line, from: t.id(0)?, to: t.id(1)?, meas: Meas::Xyz(Vector3::new(v[0], v[1], v[2]), info) });
+            }
+            "FIX" => {
+                if t.rest.is_empty() {
+                    return Err(perr(line, "FIX expects at least one vertex id"));
+                }
+                for k in 0..t.rest.len() {
+                    fixed.push((line, t.id(k)?));
+                }
+            }
+            other => {
+                let e = unknown.entry(other.to_string()).or_insert((line, 0));
+                e.1 += 1;
+            }
+        }
+    }
+    for (tag, (line, count)) in unknown {
+        warnings.push(format!("line {line}: unknown tag {tag} skipped ({count} line(s))"));
+    }
+    // Vertex types implied by the edges, checked against declared ones.
+    for e in &edges {
+        let (ka, kb) = e.meas.kinds();
+        for (id, kind) in [(e.from, ka), (e.to, kb)] {
+            match vertices.get(&id) {
+                Some((_, k, _)) if *k != kind => {
+                    return Err(perr(e.line, format!("vertex {id} has type {k:?} but the edge needs {kind:?}")));
+                }
+                Some(_) => {}
+                None => {
+                    vertices.insert(id, (e.line, kind, None));
+                }
+            }
+        }
+        if e.from == e.to {
+            return Err(perr(e.line, format!("edge connects vertex {} to itself", e.from)));
+        }
+    }
+    let (values, n_init) = initialise(&vertices, &edges, mode)?;
+    if n_init > 0 && vertex_lines > 0 {
+        warnings.push(format!("{n_init} vertex value(s) initialised from the edges"));
+    }
+    let mut graph = Graph::new();
+    for (id, v) in values {
+        graph.add_variable(id, v)?;
+    }
+    let idx = |g: &Graph, id: u64, line: usize| {
+        g.index_of(id).ok_or_else(|| perr(line, format!("unknown vertex {id}")))
+    };
+    for e in &edges {
+        let a = idx(&graph, e.from, e.line)?;
+        let b = idx(&graph, e.to, e.line)?;
+        let kind = match &e.meas {
+            Meas::Se2(z, info) => FactorKind::BetweenSe2 { from: a, to: b, z: *z, info: *info },
+            Meas::Se3(z, info) => FactorKind::BetweenSe3 { from: a, to: b, z: *z, info: *info },
+            Meas::Xy(z, info) => FactorKind::PointSe2 { pose: a, point: b, z: *z, info: *info },
+            Meas::Xyz(z, info) => FactorKind::PointSe3 { pose: a, point: b, z: *z, info: *info },
+        };
+        graph.add_factor(Factor { kind, kernel: None }).map_err(|err| match err {
+            GraphError::NotPositiveDefinite { .. } => GraphError::NotPositiveDefinite { context: format!("line {}", e.line) },
+            GraphError::NonFinite { .. } => GraphError::NonFinite { context: format!("line {}", e.line) },
+            other => perr(e.line, other.to_string()),
+        })?;
+    }
+    for (line, id) in fixed {
+        if graph.index_of(id).is_none() {
+            return Err(perr(line, format!("FIX refers to unknown vertex {id}")));
+        }
+        graph.fix(id)?;
+    }
+    Ok(G2oFile { graph, vertex_lines, edges: edges.len(), initialised_from_edges: n_init, warnings })
+}
+
+/// Reads and parses a g2o file.
+pub fn read_g2o(path: &std::path::Path, mode: InitMode) -> Result<G2oFile> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|source| GraphError::Io { path: path.display().to_string(), source })?;
+    parse_g2o(&text, mode)
+}

@@ -1,0 +1,280 @@
+//! Assembly of the Gauss-Newton normal equations `H δ = b` (`H = Σ wJᵀΩJ`, `b = −Σ wJᵀΩe`)
+//! directly into a fixed upper-triangular CSC pattern.
+//!
+//! The block pattern is derived once from the factor graph (one block per free variable, one
+//! off-diagonal block per pair of variables sharing a factor); every factor gets precomputed
+//! offsets into the value array, so re-assembly is a single pass over the factors with no
+//! searching or allocation. Memory is linear in the number of variables and factors.
+
+use crate::error::{GraphError, Result};
+use crate::factors::{linearize, squared_error, Sink};
+use crate::graph::{Factor, Graph};
+use crate::robust::RobustKernel;
+use nalgebra::{SMatrix, SVector};
+
+const FIXED: usize = usize::MAX;
+
+/// Per-factor offsets of its blocks within columns (see [`System::pos`]).
+#[derive(Clone, Copy, Debug)]
+struct Slots {
+    a_diag: usize,
+    b_diag: usize,
+    off: usize,
+}
+
+/// Normal equations of a graph in a fixed sparse pattern.
+pub(crate) struct System {
+    /// Scalar dimension (sum of free-variable dimensions).
+    pub n: usize,
+    /// Scalar offset of each variable (`usize::MAX` when fixed).
+    pub offset: Vec<usize>,
+    /// Tangent dimension of each variable.
+    pub dims: Vec<usize>,
+    /// CSC column pointers of the upper triangle.
+    pub col_ptr: Vec<usize>,
+    /// CSC row indices of the upper triangle (sorted per column).
+    pub row_idx: Vec<usize>,
+    /// Position of each diagonal entry in `h`.
+    pub diag_pos: Vec<usize>,
+    slots: Vec<Slots>,
+    /// Upper-triangular values of `H`.
+    pub h: Vec<f64>,
+    /// Right-hand side `b`.
+    pub b: Vec<f64>,
+}
+
+impl System {
+    /// Builds the block pattern for `graph`; fails when no variable is free.
+    pub fn new(graph: &Graph) -> Result<Self> {
+        let nv = graph.len();
+        let dims: Vec<usize> = graph.values().iter().map(|v| v.dim()).collect();
+        let mut offset = vec![FIXED; nv];
+        let mut n = 0;
+        for i in 0..nv {
+            if !graph.fixed()[i] {
+                offset[i] = n;
+                n += dims[i];
+            }
+        }
+        if n == 0 {
+            return Err(GraphError::Empty("every variable is fixed".into()));
+        }
+        // Neighbours with smaller index, per free variable.
+        let mut nbrs: Vec<Vec<usize>> = vec![Vec::new(); nv];
+        for f in graph.factors() {
+            if let (a, Some(b)) = f.kind.vars() {
+                if offset[a] != FIXED && offset[b] != FIXED {
+                    let (lo, hi) = if a < b { (a, b) } else { (b, a) };
+                    nbrs[hi].push(lo);
+                }
+            }
+        }
+        let mut prefix: Vec<Vec<usize>> = Vec::with_capacity(nv);
+        for list in nbrs.iter_mut() {
+            list.sort_unstable();
+            list.dedup();
+        }
+        for (j, list) in nbrs.iter().enumerate() {
+            let mut acc = 0;
+            let mut p = Vec::with_capacity(list.len() + 1);
+            for &i in list {
+                p.push(acc);
+                acc += dims[i];
+            }
+            p.push(acc);
+            let _ = j;
+            prefix.push(p);
+        }
+        let mut col_ptr = Vec::with_capacity(n + 1);
+        let mut row_idx = Vec::new();
+        let mut diag_pos = Vec::with_capacity(n);
+        col_ptr.push(0);
+        for j in 0..nv {
+            if offset[j] == FIXED {
+                continue;
+            }
+            for c in 0..dims[j] {
+                for &i in &nbrs[j] {
+                    row_idx.extend(offset[i]..offset[i] + dims[i]);
+                }
+                row_idx.extend(offset[j]..=offset[j] + c);
+                diag_pos.push(row_idx.len() - 1);
+                col_ptr.push(row_idx.len());
+            }
+        }
+        let diag_base = |j: usize| prefix[j].last().copied().unwrap_or(0);
+        let mut slots = Vec::with_capacity(graph.factors().len());
+        for f in graph.factors() {
+            let (a, b) = f.kind.vars();
+            let a_diag = if offset[a] != FIXED { diag_base(a) } else { FIXED };
+            let (b_diag, off) = match b {
+                Some(b) if offset[b] != FIXED => {
+                    let off = if offset[a] != FIXED {
+                        let (lo, hi) = if a < b { (a, b) } else { (b, a) };
+                        match nbrs[hi].binary_search(&lo) {
+                            Ok(k) => prefix[hi][k],
+                            Err(_) => return Err(GraphError::Linear("internal pattern error".into())),
+                        }
+                    } else {
+                        FIXED
+                    };
+                    (diag_base(b), off)
+                }
+                _ => (FIXED, FIXED),
+            };
+            slots.push(Slots { a_diag, b_diag, off });
+        }
+        let nnz = row_idx.len();
+        Ok(Self { n, offset, dims, col_ptr, row_idx, diag_pos, slots, h: vec![0.0; nnz], b: vec![0.0; n] })
+    }
+
+    /// Re-assembles `H` and `b` at the graph's current estimate; returns the cost of the
+    /// linearised model at δ = 0, `½·Σ w·s` (equal to the nonlinear cost without kernels).
+    pub fn assemble(&mut self, graph: &Graph) -> Result<f64> {
+        self.h.iter_mut().for_each(|v| *v = 0.0);
+        self.b.iter_mut().for_each(|v| *v = 0.0);
+        let mut lin_cost = 0.0;
+        for (k, f) in graph.factors().iter().enumerate() {
+            let (a, b) = f.kind.vars();
+            let mut sink = Assembler {
+                col_ptr: &self.col_ptr,
+                h: &mut self.h,
+                rhs: &mut self.b,
+                oa: self.offset[a],
+                ob: b.map_or(FIXED, |b| self.offset[b]),
+                a_first: b.is_none_or(|b| a < b),
+                slots: self.slots[k],
+                kernel: f.kernel,
+                lin_cost: 0.0,
+            };
+            if !linearize(&f.kind, graph.values(), &mut sink) {
+                return Err(GraphError::BadVariable { context: format!("factor {k}"), msg: "variable types changed".into() });
+            }
+            lin_cost += sink.lin_cost;
+        }
+        if !lin_cost.is_finite() || self.h.iter().any(|v| !v.is_finite()) {
+            return Err(GraphError::NonFinite { context: "linearisation".into() });
+        }
+        Ok(lin_cost)
+    }
+
+    /// `xᵀHx` with the stored (undamped) upper triangle.
+    pub fn quadratic_form(&self, x: &[f64]) -> f64 {
+        let mut acc = 0.0;
+        for c in 0..self.n {
+            for p in self.col_ptr[c]..self.col_ptr[c + 1] {
+                let r = self.row_idx[p];
+                let v = self.h[p] * x[r] * x[c];
+                acc += if r == c { v } else { 2.0 * v };
+            }
+        }
+        acc
+    }
+}
+
+/// Nonlinear cost `½·Σ ρ(eᵀΩe)` (GTSAM's `graph.error`) of the graph at its current estimate.
+pub fn cost(graph: &Graph) -> f64 {
+    graph.factors().iter().map(|f| 0.5 * factor_chi2(f, graph)).sum()
+}
+
+/// Robustified squared error `ρ(eᵀΩe)` of one factor (`eᵀΩe` without a kernel); NaN on a type
+/// mismatch.
+pub fn factor_chi2(f: &Factor, graph: &Graph) -> f64 {
+    let s = squared_error(&f.kind, graph.values()).unwrap_or(f64::NAN);
+    match f.kernel {
+        Some(k) => k.rho(s),
+        None => s,
+    }
+}
+
+struct Assembler<'a> {
+    col_ptr: &'a [usize],
+    h: &'a mut [f64],
+    rhs: &'a mut [f64],
+    oa: usize,
+    ob: usize,
+    a_first: bool,
+    slots: Slots,
+    kernel: Option<RobustKernel>,
+    lin_cost: f64,
+}
+
+impl Assembler<'_> {
+    fn weight<const R: usize>(&mut self, e: &SVector<f64, R>, info: &SMatrix<f64, R, R>) -> f64 {
+        let s = (e.transpose() * info * e)[(0, 0)];
+        let w = self.kernel.map_or(1.0, |k| k.weight(s));
+        self.lin_cost += 0.5 * w * s;
+        w
+    }
+
+    fn add_diag<const D: usize>(&mut self, off: usize, base: usize, m: &SMatrix<f64, D, D>, g: &SVector<f64, D>) {
+        for c in 0..D {
+            let p = self.col_ptr[off + c] + base;
+            for r in 0..=c {
+                self.h[p + r] += m[(r, c)];
+            }
+            self.rhs[off + c] -= g[c];
+        }
+    }
+}
+
+impl Sink for Assembler<'_> {
+    fn unary<const R: usize, const D: usize>(
+        &mut self,
+        e: &SVector<f64, R>,
+        j: &SMatrix<f64, R, D>,
+        info: &SMatrix<f64, R, R>,
+    ) {
+        if self.oa == FIXED {
+            return;
+        }
+        let w = self.weight(e, info);
+        let jto = j.transpose() * (info * w);
+        let hm = jto * j;
+        let g = jto * e;
+        self.add_diag(self.oa, self.slots.a_diag, &hm, &g);
+    }
+
+    fn binary<const R: usize, const D1: usize, const D2: usize>(
+        &mut self,
+        e: &SVector<f64, R>,
+        j1: &SMatrix<f64, R, D1>,
+        j2: &SMatrix<f64, R, D2>,
+        info: &SMatrix<f64, R, R>,
+    ) {
+        if self.oa == FIXED && self.ob == FIXED {
+            return;
+        }
+        let w = self.weight(e, info);
+        let wi = info * w;
+        let j1o = j1.transpose() * wi;
+        let j2o = j2.transpose() * wi;
+        if self.oa != FIXED {
+            let (h11, g1) = (j1o * j1, j1o * e);
+            self.add_diag(self.oa, self.slots.a_diag, &h11, &g1);
+        }
+        if self.ob != FIXED {
+            let (h22, g2) = (j2o * j2, j2o * e);
+            self.add_diag(self.ob, self.slots.b_diag, &h22, &g2);
+        }
+        if self.oa != FIXED && self.ob != FIXED {
+            let h12 = j1o * j2;
+            let base = self.slots.off;
+            if self.a_first {
+                for c in 0..D2 {
+                    let p = self.col_ptr[self.ob + c] + base;
+                    for r in 0..D1 {
+                        self.h[p + r] += h12[(r, c)];
+                    }
+                }
+            } else {
+                for c in 0..D1 {
+                    let p = self.col_ptr[self.oa + c] + base;
+                    for r in 0..D2 {
+                        self.h[p + r] += h12[(c, r)];
+                    }
+                }
+            }
+        }
+    }
+}
