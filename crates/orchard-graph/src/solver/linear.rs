@@ -25,9 +25,11 @@ pub struct SparseCholesky {
 }
 
 impl SparseCholesky {
-    /// Orders (AMD) and symbolically factors the upper-triangular pattern `(col_ptr, row_idx)` of
-    /// an `n × n` symmetric matrix. Row indices must be sorted within each column.
-    pub fn new(n: usize, col_ptr: Vec<usize>, row_idx: Vec<usize>) -> Result<Self> {
+    /// Symbolically factors the upper-triangular pattern `(col_ptr, row_idx)` of an `n × n`
+    /// symmetric matrix, with a scalar AMD ordering when `reorder` is set (pass `false` when the
+    /// pattern is already laid out in a fill-reducing order). Row indices must be sorted within
+    /// each column.
+    pub fn new(n: usize, col_ptr: Vec<usize>, row_idx: Vec<usize>, reorder: bool) -> Result<Self> {
         if col_ptr.len() != n + 1 || col_ptr.last().copied() != Some(row_idx.len()) {
             return Err(GraphError::Linear("inconsistent sparsity pattern".into()));
         }
@@ -35,7 +37,7 @@ impl SparseCholesky {
         let symbolic = factorize_symbolic_cholesky(
             pattern.as_ref(),
             Side::Upper,
-            SymmetricOrdering::Amd,
+            if reorder { SymmetricOrdering::Amd } else { SymmetricOrdering::Identity },
             Default::default(),
         )
         .map_err(|e| GraphError::Linear(format!("symbolic factorisation failed: {e:?}")))?;
@@ -104,7 +106,7 @@ mod tests {
         let col_ptr = vec![0, 1, 3, 5];
         let row_idx = vec![0, 0, 1, 1, 2];
         let vals = vec![4.0, 1.0, 3.0, 1.0, 2.0];
-        let mut s = SparseCholesky::new(3, col_ptr, row_idx).unwrap();
+        let mut s = SparseCholesky::new(3, col_ptr, row_idx, true).unwrap();
         s.factor(&vals).unwrap();
         let mut b = vec![1.0, 2.0, 3.0];
         s.solve_in_place(&mut b).unwrap();
@@ -115,7 +117,7 @@ mod tests {
 
     #[test]
     fn rejects_indefinite() {
-        let mut s = SparseCholesky::new(2, vec![0, 1, 3], vec![0, 0, 1]).unwrap();
+        let mut s = SparseCholesky::new(2, vec![0, 1, 3], vec![0, 0, 1], false).unwrap();
         assert!(s.factor(&[1.0, 2.0, 1.0]).is_err());
     }
 }

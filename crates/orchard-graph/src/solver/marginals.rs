@@ -18,7 +18,7 @@ pub fn marginal_covariances(graph: &Graph, ids: &[u64]) -> Result<Vec<DMatrix<f6
     graph.check_connected()?;
     let mut sys = System::new(graph)?;
     sys.assemble(graph)?;
-    let mut chol = SparseCholesky::new(sys.n, sys.col_ptr.clone(), sys.row_idx.clone())?;
+    let mut chol = SparseCholesky::new(sys.n, sys.col_ptr.clone(), sys.row_idx.clone(), false)?;
     chol.factor(&sys.h)?;
     let mut out = Vec::with_capacity(ids.len());
     let mut col = vec![0.0; sys.n];

@@ -162,7 +162,7 @@ pub fn optimize(graph: &mut Graph, params: &Params) -> Result<Report> {
     }
     graph.check_connected()?;
     let mut sys = System::new(graph)?;
-    let mut chol = SparseCholesky::new(sys.n, sys.col_ptr.clone(), sys.row_idx.clone())?;
+    let mut chol = SparseCholesky::new(sys.n, sys.col_ptr.clone(), sys.row_idx.clone(), false)?;
     let initial = cost(graph);
     if !initial.is_finite() {
         return Err(GraphError::NonFinite { context: "initial error".into() });

@@ -28,6 +28,8 @@ pub(crate) struct System {
     pub n: usize,
     /// Scalar offset of each variable (`usize::MAX` when fixed).
     pub offset: Vec<usize>,
+    /// Position of each variable in the elimination order (`usize::MAX` when fixed).
+    pub rank: Vec<usize>,
     /// Tangent dimension of each variable.
     pub dims: Vec<usize>,
     /// CSC column pointers of the upper triangle.
@@ -44,57 +46,74 @@ pub(crate) struct System {
 }
 
 impl System {
-    /// Builds the block pattern for `graph`; fails when no variable is free.
+    /// Builds the block pattern for `graph`, laid out in a fill-reducing order (AMD on the
+    /// variable graph, so whole blocks stay contiguous); fails when no variable is free.
     pub fn new(graph: &Graph) -> Result<Self> {
         let nv = graph.len();
         let dims: Vec<usize> = graph.values().iter().map(|v| v.dim()).collect();
-        let mut offset = vec![FIXED; nv];
-        let mut n = 0;
+        // Free variables get consecutive block numbers; fixed ones none.
+        let mut block = vec![FIXED; nv];
+        let mut free: Vec<usize> = Vec::new();
         for i in 0..nv {
             if !graph.fixed()[i] {
-                offset[i] = n;
-                n += dims[i];
+                block[i] = free.len();
+                free.push(i);
             }
         }
-        if n == 0 {
+        if free.is_empty() {
             return Err(GraphError::Empty("every variable is fixed".into()));
         }
-        // Neighbours with smaller index, per free variable.
-        let mut nbrs: Vec<Vec<usize>> = vec![Vec::new(); nv];
+        let nb = free.len();
+        let mut pairs: Vec<(usize, usize)> = Vec::with_capacity(graph.factors().len());
         for f in graph.factors() {
             if let (a, Some(b)) = f.kind.vars() {
-                if offset[a] != FIXED && offset[b] != FIXED {
-                    let (lo, hi) = if a < b { (a, b) } else { (b, a) };
-                    nbrs[hi].push(lo);
+                if block[a] != FIXED && block[b] != FIXED {
+                    pairs.push((block[a], block[b]));
                 }
             }
         }
-        let mut prefix: Vec<Vec<usize>> = Vec::with_capacity(nv);
+        let rank_of_block = block_amd(nb, &pairs)?;
+        // rank[i]: position of variable i in the elimination order.
+        let mut rank = vec![FIXED; nv];
+        let mut var_at = vec![0; nb];
+        for (bk, &var) in free.iter().enumerate() {
+            rank[var] = rank_of_block[bk];
+            var_at[rank_of_block[bk]] = var;
+        }
+        let mut offset = vec![FIXED; nv];
+        let mut n = 0;
+        for &var in &var_at {
+            offset[var] = n;
+            n += dims[var];
+        }
+        // Neighbours earlier in the order, by rank, per rank.
+        let mut nbrs: Vec<Vec<usize>> = vec![Vec::new(); nb];
+        for &(a, b) in &pairs {
+            let (ra, rb) = (rank_of_block[a], rank_of_block[b]);
+            let (lo, hi) = if ra < rb { (ra, rb) } else { (rb, ra) };
+            nbrs[hi].push(lo);
+        }
+        let mut prefix: Vec<Vec<usize>> = Vec::with_capacity(nb);
         for list in nbrs.iter_mut() {
             list.sort_unstable();
             list.dedup();
-        }
-        for (j, list) in nbrs.iter().enumerate() {
             let mut acc = 0;
             let mut p = Vec::with_capacity(list.len() + 1);
-            for &i in list {
+            for &r in list.iter() {
                 p.push(acc);
-                acc += dims[i];
+                acc += dims[var_at[r]];
             }
             p.push(acc);
-            let _ = j;
             prefix.push(p);
         }
         let mut col_ptr = Vec::with_capacity(n + 1);
         let mut row_idx = Vec::new();
         let mut diag_pos = Vec::with_capacity(n);
         col_ptr.push(0);
-        for j in 0..nv {
-            if offset[j] == FIXED {
-                continue;
-            }
+        for (r, &j) in var_at.iter().enumerate() {
             for c in 0..dims[j] {
-                for &i in &nbrs[j] {
+                for &lo in &nbrs[r] {
+                    let i = var_at[lo];
                     row_idx.extend(offset[i]..offset[i] + dims[i]);
                 }
                 row_idx.extend(offset[j]..=offset[j] + c);
@@ -102,7 +121,7 @@ impl System {
                 col_ptr.push(row_idx.len());
             }
         }
-        let diag_base = |j: usize| prefix[j].last().copied().unwrap_or(0);
+        let diag_base = |v: usize| prefix[rank[v]].last().copied().unwrap_or(0);
         let mut slots = Vec::with_capacity(graph.factors().len());
         for f in graph.factors() {
             let (a, b) = f.kind.vars();
@@ -110,7 +129,7 @@ impl System {
             let (b_diag, off) = match b {
                 Some(b) if offset[b] != FIXED => {
                     let off = if offset[a] != FIXED {
-                        let (lo, hi) = if a < b { (a, b) } else { (b, a) };
+                        let (lo, hi) = if rank[a] < rank[b] { (rank[a], rank[b]) } else { (rank[b], rank[a]) };
                         match nbrs[hi].binary_search(&lo) {
                             Ok(k) => prefix[hi][k],
                             Err(_) => return Err(GraphError::Linear("internal pattern error".into())),
@@ -125,7 +144,7 @@ impl System {
             slots.push(Slots { a_diag, b_diag, off });
         }
         let nnz = row_idx.len();
-        Ok(Self { n, offset, dims, col_ptr, row_idx, diag_pos, slots, h: vec![0.0; nnz], b: vec![0.0; n] })
+        Ok(Self { n, offset, rank, dims, col_ptr, row_idx, diag_pos, slots, h: vec![0.0; nnz], b: vec![0.0; n] })
     }
 
     /// Re-assembles `H` and `b` at the graph's current estimate; returns the cost of the
@@ -142,7 +161,7 @@ impl System {
                 rhs: &mut self.b,
                 oa: self.offset[a],
                 ob: b.map_or(FIXED, |b| self.offset[b]),
-                a_first: b.is_none_or(|b| a < b),
+                a_first: b.is_none_or(|b| self.rank[a] < self.rank[b]),
                 slots: self.slots[k],
                 kernel: f.kernel,
                 lin_cost: 0.0,
@@ -170,6 +189,39 @@ impl System {
         }
         acc
     }
+}
+
+/// Approximate-minimum-degree order of the `nb` blocks connected by `pairs`; returns the rank
+/// (elimination position) of each block.
+fn block_amd(nb: usize, pairs: &[(usize, usize)]) -> Result<Vec<usize>> {
+    use faer::dyn_stack::{MemBuffer, MemStack};
+    use faer::sparse::linalg::amd;
+    use faer::sparse::SymbolicSparseColMat;
+    // Upper-triangular block pattern (with diagonal), sorted and deduplicated per column.
+    let mut cols: Vec<Vec<usize>> = vec![Vec::new(); nb];
+    for &(a, b) in pairs {
+        let (lo, hi) = if a < b { (a, b) } else { (b, a) };
+        cols[hi].push(lo);
+    }
+    let mut col_ptr = Vec::with_capacity(nb + 1);
+    let mut row_idx = Vec::with_capacity(pairs.len() + nb);
+    col_ptr.push(0);
+    for (j, c) in cols.iter_mut().enumerate() {
+        c.sort_unstable();
+        c.dedup();
+        row_idx.extend_from_slice(c);
+        row_idx.push(j);
+        col_ptr.push(row_idx.len());
+    }
+    let nnz = row_idx.len();
+    let pattern = SymbolicSparseColMat::new_checked(nb, nb, col_ptr, None, row_idx);
+    let mut fwd = vec![0usize; nb];
+    let mut inv = vec![0usize; nb];
+    let mut mem = MemBuffer::try_new(amd::order_scratch::<usize>(nb, nnz))
+        .map_err(|_| GraphError::Linear("out of memory for the ordering".into()))?;
+    amd::order(&mut fwd, &mut inv, pattern.as_ref(), amd::Control::default(), MemStack::new(&mut mem))
+        .map_err(|e| GraphError::Linear(format!("ordering failed: {e:?}")))?;
+    Ok(inv)
 }
 
 /// Nonlinear cost `½·Σ ρ(eᵀΩe)` (GTSAM's `graph.error`) of the graph at its current estimate.
