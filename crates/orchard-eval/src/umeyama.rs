@@ -11,6 +11,7 @@ use nalgebra::{Matrix3, Vector3};
 use crate::error::{EvalError, Result};
 use crate::stats::pairwise_sum;
 
+
 /// Result of an Umeyama fit: `y ≈ c R x + t`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Similarity {
@@ -34,23 +35,68 @@ fn mean(p: &[Vector3<f64>]) -> Vector3<f64> {
     m / n
 }
 
-/// Singular value decomposition of a 3x3 matrix with singular values sorted descending, like
-/// LAPACK's `gesdd` as numpy returns it: `(U, d, Vᵀ)`.
+/// Singular value decomposition of a 3x3 matrix, `(U, d, Vᵀ)` with `d` sorted descending.
+///
+/// One-sided (Hestenes) Jacobi: columns are rotated pairwise until mutually orthogonal, which
+/// keeps singular vectors accurate to a few ulps even for nearly collinear point sets, where a
+/// bidiagonalising SVD loses up to half the digits of the rotation.
 pub(crate) fn svd3(m: &Matrix3<f64>) -> Option<(Matrix3<f64>, Vector3<f64>, Matrix3<f64>)> {
-    let svd = m.svd(true, true);
-    let (u, vt) = (svd.u?, svd.v_t?);
-    let d = svd.singular_values;
-    let mut idx = [0usize, 1, 2];
-    idx.sort_by(|&a, &b| d[b].partial_cmp(&d[a]).unwrap_or(std::cmp::Ordering::Equal));
-    let mut us = Matrix3::zeros();
-    let mut vts = Matrix3::zeros();
-    let mut ds = Vector3::zeros();
-    for (k, &i) in idx.iter().enumerate() {
-        us.set_column(k, &u.column(i));
-        vts.set_row(k, &vt.row(i));
-        ds[k] = d[i];
+    if !m.iter().all(|v| v.is_finite()) {
+        return None;
     }
-    Some((us, ds, vts))
+    let mut a = *m;
+    let mut v = Matrix3::<f64>::identity();
+    for _sweep in 0..100 {
+        let mut rotated = false;
+        for (p, q) in [(0, 1), (0, 2), (1, 2)] {
+            let alpha = a.column(p).norm_squared();
+            let beta = a.column(q).norm_squared();
+            let gamma = a.column(p).dot(&a.column(q));
+            if gamma == 0.0 || gamma.abs() <= f64::EPSILON * (alpha * beta).sqrt() {
+                continue;
+            }
+            rotated = true;
+            let zeta = (beta - alpha) / (2.0 * gamma);
+            let t = zeta.signum() / (zeta.abs() + zeta.hypot(1.0));
+            let c = 1.0 / t.hypot(1.0);
+            let s = c * t;
+            for mat in [&mut a, &mut v] {
+                for i in 0..3 {
+                    let (xp, xq) = (mat[(i, p)], mat[(i, q)]);
+                    mat[(i, p)] = c * xp - s * xq;
+                    mat[(i, q)] = s * xp + c * xq;
+                }
+            }
+        }
+        if !rotated {
+            break;
+        }
+    }
+    let norms = [a.column(0).norm(), a.column(1).norm(), a.column(2).norm()];
+    let mut idx = [0usize, 1, 2];
+    idx.sort_by(|&x, &y| norms[y].total_cmp(&norms[x]));
+    let mut u = Matrix3::zeros();
+    let mut vs = Matrix3::zeros();
+    let mut d = Vector3::zeros();
+    for (k, &i) in idx.iter().enumerate() {
+        d[k] = norms[i];
+        vs.set_column(k, &v.column(i));
+        if norms[i] > 0.0 {
+            u.set_column(k, &(a.column(i) / norms[i]));
+        }
+    }
+    // Complete U where columns vanished (rank-deficient input).
+    if d[1] == 0.0 {
+        let u0 = u.column(0).into_owned();
+        let helper = if u0.x.abs() < 0.9 { Vector3::x() } else { Vector3::y() };
+        let u1 = u0.cross(&helper).normalize();
+        u.set_column(1, &u1);
+    }
+    if d[2] == 0.0 {
+        let u2 = u.column(0).cross(&u.column(1));
+        u.set_column(2, &u2);
+    }
+    Some((u, d, vs.transpose()))
 }
 
 /// Fits `y ≈ c R x + t` (x: estimate positions, y: reference positions).
@@ -83,12 +129,15 @@ pub fn umeyama(x: &[Vector3<f64>], y: &[Vector3<f64>], with_scale: bool) -> Resu
     if d.iter().filter(|&&s| s > f64::EPSILON).count() < 2 {
         return Err(EvalError::Degenerate { detail: String::new() });
     }
-    let mut s = Matrix3::identity();
-    if u.determinant() * vt.determinant() < 0.0 {
-        s[(2, 2)] = -1.0;
-    }
-    let r = u * s * vt;
-    let c = if with_scale { 1.0 / sigma_x * (d[0] * s[(0, 0)] + d[1] * s[(1, 1)] + d[2] * s[(2, 2)]) } else { 1.0 };
+    // R = U S Vᵀ with S = diag(1, 1, sign(det U · det V)). The third term equals
+    // (u₀ × u₁)(v₀ × v₁)ᵀ whatever the signs of the third singular vectors, which is also the
+    // accurate way to form it when the third singular value is tiny.
+    let flip = u.determinant() * vt.determinant() < 0.0;
+    let (u0, u1) = (u.column(0).into_owned(), u.column(1).into_owned());
+    let (v0, v1) = (vt.row(0).transpose(), vt.row(1).transpose());
+    let r = u0 * v0.transpose() + u1 * v1.transpose() + u0.cross(&u1) * v0.cross(&v1).transpose();
+    let d2 = if flip { -d[2] } else { d[2] };
+    let c = if with_scale { 1.0 / sigma_x * (d[0] + d[1] + d2) } else { 1.0 };
     let t = my - c * (r * mx);
     Ok(Similarity { r, t, c })
 }
