@@ -4,7 +4,7 @@
 //! readers and compare the values below.
 
 use std::collections::BTreeMap;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use orchard_core::Stamp;
 use orchard_io::ros::*;
@@ -24,7 +24,7 @@ fn quat() -> Quaternion {
     }
 }
 
-fn write(out: &PathBuf) -> Result<(), IoError> {
+fn write(out: &Path) -> Result<(), IoError> {
     let mut w = BagWriter::create(out)?;
     let scan = w.add_topic::<LaserScan>("/scan")?;
     let joints = w.add_topic::<JointState>("/joint_states")?;

@@ -79,6 +79,53 @@ pub mod fixed_array {
     }
 }
 
+/// Serde helpers for `string` fields (`#[serde(with = "ros_string")]`).
+///
+/// Serializing is the plain CDR string. Deserializing reads the same bytes as a sequence of
+/// octets, so a corrupt length prefix fails at the end of the input instead of allocating up to
+/// 4 GiB first; the trailing NUL is removed and the rest must be UTF-8.
+pub mod ros_string {
+    use serde::de::{Deserialize, Deserializer, Error};
+    use serde::ser::Serializer;
+
+    /// Serializes a CDR string.
+    pub fn serialize<S: Serializer>(v: &str, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(v)
+    }
+
+    /// Deserializes a CDR string.
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<String, D::Error> {
+        let mut bytes = Vec::<u8>::deserialize(d)?;
+        if bytes.last() == Some(&0) {
+            bytes.pop();
+        }
+        String::from_utf8(bytes).map_err(|e| D::Error::custom(format!("string is not UTF-8: {e}")))
+    }
+}
+
+/// Serde helpers for `string[]` fields (`#[serde(with = "ros_string_seq")]`), with the
+/// guarantees of [`ros_string`].
+pub mod ros_string_seq {
+    use serde::de::{Deserialize, Deserializer};
+    use serde::ser::{Serialize, Serializer};
+
+    #[derive(serde::Deserialize)]
+    struct Item(#[serde(with = "super::ros_string")] String);
+
+    /// Serializes a CDR sequence of strings.
+    pub fn serialize<S: Serializer>(v: &[String], s: S) -> Result<S::Ok, S::Error> {
+        v.serialize(s)
+    }
+
+    /// Deserializes a CDR sequence of strings.
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<String>, D::Error> {
+        Ok(Vec::<Item>::deserialize(d)?
+            .into_iter()
+            .map(|i| i.0)
+            .collect())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -165,6 +212,40 @@ mod tests {
         assert_eq!(&bytes[4 + 56..4 + 64], &5.0f64.to_le_bytes());
         assert_eq!(&bytes[bytes.len() - 8..], &7.0f64.to_le_bytes());
         assert_eq!(decode::<PoseWithCovariance>(&bytes).unwrap(), c);
+    }
+
+    #[test]
+    fn huge_string_length_fails_without_allocating() {
+        let mut bytes = encode(&StringMsg { data: "abc".into() }).unwrap();
+        bytes[4..8].copy_from_slice(&u32::MAX.to_le_bytes());
+        assert!(decode::<StringMsg>(&bytes).is_err());
+        let mut js = encode(&JointState {
+            name: vec!["a".into()],
+            ..Default::default()
+        })
+        .unwrap();
+        // Header "" ends at 13; the name count aligns to 16, the first name's length follows.
+        js[4 + 16..4 + 20].copy_from_slice(&1u32.to_le_bytes());
+        js[4 + 20..4 + 24].copy_from_slice(&0xFFFF_FFF0u32.to_le_bytes());
+        assert!(decode::<JointState>(&js).is_err());
+    }
+
+    #[test]
+    fn strings_without_terminator_and_bad_utf8() {
+        // Some writers send an empty string as length 0.
+        assert_eq!(
+            decode::<StringMsg>(&[0, 1, 0, 0, 0, 0, 0, 0]).unwrap().data,
+            ""
+        );
+        assert!(decode::<StringMsg>(&[0, 1, 0, 0, 2, 0, 0, 0, 0xFF, 0]).is_err());
+        let names = JointState {
+            name: vec!["l".into(), "".into(), "rr".into()],
+            ..Default::default()
+        };
+        assert_eq!(
+            decode::<JointState>(&encode(&names).unwrap()).unwrap(),
+            names
+        );
     }
 
     #[test]

@@ -8,7 +8,12 @@ use orchard_io::ros::*;
 use orchard_io::{BagReader, BagWriter, IoError, RosMessage};
 
 fn quat() -> Quaternion {
-    Quaternion { x: 0.1, y: -0.2, z: 0.3, w: 0.9 }
+    Quaternion {
+        x: 0.1,
+        y: -0.2,
+        z: 0.3,
+        w: 0.9,
+    }
 }
 
 fn cov(offset: f64) -> [f64; 36] {
@@ -24,13 +29,28 @@ fn odom(i: u64) -> Odometry {
         header: Header::new(Stamp(i), "odom"),
         child_frame_id: "base_link".into(),
         pose: PoseWithCovariance {
-            pose: Pose { position: Point { x: i as f64, y: 1.0, z: 2.0 }, orientation: quat() },
+            pose: Pose {
+                position: Point {
+                    x: i as f64,
+                    y: 1.0,
+                    z: 2.0,
+                },
+                orientation: quat(),
+            },
             covariance: cov(0.5),
         },
         twist: TwistWithCovariance {
             twist: Twist {
-                linear: Vector3 { x: 1.0, y: 2.0, z: 3.0 },
-                angular: Vector3 { x: 4.0, y: 5.0, z: 6.0 },
+                linear: Vector3 {
+                    x: 1.0,
+                    y: 2.0,
+                    z: 3.0,
+                },
+                angular: Vector3 {
+                    x: 4.0,
+                    y: 5.0,
+                    z: 6.0,
+                },
             },
             covariance: cov(100.0),
         },
@@ -56,7 +76,14 @@ fn transform_stamped(i: u64, child: &str) -> TransformStamped {
     TransformStamped {
         header: Header::new(Stamp(i), "map"),
         child_frame_id: child.into(),
-        transform: Transform { translation: Vector3 { x: 1.0, y: 2.0, z: 3.0 }, rotation: quat() },
+        transform: Transform {
+            translation: Vector3 {
+                x: 1.0,
+                y: 2.0,
+                z: 3.0,
+            },
+            rotation: quat(),
+        },
     }
 }
 
@@ -79,7 +106,9 @@ fn write_all(path: &Path) -> orchard_io::BagSummary {
     let t_pwc = w.add_topic::<PoseWithCovariance>("/pose_cov").unwrap();
     let t_twc = w.add_topic::<TwistWithCovariance>("/twist_cov").unwrap();
     let t_tr = w.add_topic::<Transform>("/transform").unwrap();
-    let t_ts = w.add_topic::<TransformStamped>("/transform_stamped").unwrap();
+    let t_ts = w
+        .add_topic::<TransformStamped>("/transform_stamped")
+        .unwrap();
     // A second topic of an already registered type.
     let t_odom2 = w.add_topic::<Odometry>("/odom_truth").unwrap();
 
@@ -103,28 +132,84 @@ fn write_all(path: &Path) -> orchard_io::BagSummary {
         w.write(
             t_tf,
             t,
-            &TFMessage { transforms: vec![transform_stamped(t.0, "odom"), transform_stamped(t.0, "b")] },
+            &TFMessage {
+                transforms: vec![transform_stamped(t.0, "odom"), transform_stamped(t.0, "b")],
+            },
         )
         .unwrap();
     }
     let t = Stamp(2_000_000_000);
-    w.write(t_ps, t, &PoseStamped { header: Header::new(t, "map"), pose: Pose::default() }).unwrap();
-    w.write(t_str, t, &StringMsg { data: "héllo".into() }).unwrap();
+    w.write(
+        t_ps,
+        t,
+        &PoseStamped {
+            header: Header::new(t, "map"),
+            pose: Pose::default(),
+        },
+    )
+    .unwrap();
+    w.write(
+        t_str,
+        t,
+        &StringMsg {
+            data: "héllo".into(),
+        },
+    )
+    .unwrap();
     w.write(t_time, t, &Time { sec: 3, nanosec: 4 }).unwrap();
     w.write(t_hdr, t, &Header::new(t, "")).unwrap();
-    w.write(t_pt, t, &Point { x: 1.0, y: 2.0, z: 3.0 }).unwrap();
+    w.write(
+        t_pt,
+        t,
+        &Point {
+            x: 1.0,
+            y: 2.0,
+            z: 3.0,
+        },
+    )
+    .unwrap();
     w.write(t_q, t, &quat()).unwrap();
-    w.write(t_pose, t, &Pose { position: Point { x: 9.0, y: 8.0, z: 7.0 }, orientation: quat() }).unwrap();
-    w.write(t_v, t, &Vector3 { x: -1.0, y: 0.0, z: 1.0 }).unwrap();
+    w.write(
+        t_pose,
+        t,
+        &Pose {
+            position: Point {
+                x: 9.0,
+                y: 8.0,
+                z: 7.0,
+            },
+            orientation: quat(),
+        },
+    )
+    .unwrap();
+    w.write(
+        t_v,
+        t,
+        &Vector3 {
+            x: -1.0,
+            y: 0.0,
+            z: 1.0,
+        },
+    )
+    .unwrap();
     w.write(t_tw, t, &Twist::default()).unwrap();
     w.write(t_pwc, t, &odom(1).pose).unwrap();
     w.write(t_twc, t, &odom(1).twist).unwrap();
-    w.write(t_tr, t, &transform_stamped(0, "x").transform).unwrap();
+    w.write(t_tr, t, &transform_stamped(0, "x").transform)
+        .unwrap();
     // Written out of order: the reader sorts by log time.
-    w.write(t_ts, Stamp(2_000_000_002), &transform_stamped(2, "late")).unwrap();
-    w.write(t_ts, Stamp(2_000_000_001), &transform_stamped(1, "early")).unwrap();
+    w.write(t_ts, Stamp(2_000_000_002), &transform_stamped(2, "late"))
+        .unwrap();
+    w.write(t_ts, Stamp(2_000_000_001), &transform_stamped(1, "early"))
+        .unwrap();
 
-    w.attach("world.toml", "application/toml", b"rows = 4\n", Stamp(1_000_000_000)).unwrap();
+    w.attach(
+        "world.toml",
+        "application/toml",
+        b"rows = 4\n",
+        Stamp(1_000_000_000),
+    )
+    .unwrap();
     let meta = BTreeMap::from([("seed".to_string(), "7".to_string())]);
     w.metadata("orchard", &meta).unwrap();
     w.finish().unwrap()
@@ -150,7 +235,14 @@ fn every_type_round_trips() {
         assert_eq!(s.header.stamp, Time::from(*t));
     }
     let odoms = r.messages::<Odometry>("/odom").unwrap();
-    assert_eq!(odoms.iter().map(|(t, m)| m == &odom(t.0)).filter(|&b| b).count(), 5);
+    assert_eq!(
+        odoms
+            .iter()
+            .map(|(t, m)| m == &odom(t.0))
+            .filter(|&b| b)
+            .count(),
+        5
+    );
     let truth = r.messages::<Odometry>("/odom_truth").unwrap();
     assert_eq!(truth[2].1, odom(truth[2].0 .0 + 1));
     let js = r.messages::<JointState>("/joint_states").unwrap();
@@ -165,21 +257,43 @@ fn every_type_round_trips() {
     assert_eq!(one::<StringMsg>(&r, "/text").data, "héllo");
     assert_eq!(one::<Time>(&r, "/time"), Time { sec: 3, nanosec: 4 });
     assert_eq!(one::<Header>(&r, "/header"), Header::new(t, ""));
-    assert_eq!(one::<Point>(&r, "/point"), Point { x: 1.0, y: 2.0, z: 3.0 });
+    assert_eq!(
+        one::<Point>(&r, "/point"),
+        Point {
+            x: 1.0,
+            y: 2.0,
+            z: 3.0
+        }
+    );
     assert_eq!(one::<Quaternion>(&r, "/quat"), quat());
     assert_eq!(one::<Pose>(&r, "/pose_plain").position.y, 8.0);
-    assert_eq!(one::<Vector3>(&r, "/vec"), Vector3 { x: -1.0, y: 0.0, z: 1.0 });
+    assert_eq!(
+        one::<Vector3>(&r, "/vec"),
+        Vector3 {
+            x: -1.0,
+            y: 0.0,
+            z: 1.0
+        }
+    );
     assert_eq!(one::<Twist>(&r, "/cmd_vel"), Twist::default());
     assert_eq!(one::<PoseWithCovariance>(&r, "/pose_cov"), odom(1).pose);
     assert_eq!(one::<TwistWithCovariance>(&r, "/twist_cov"), odom(1).twist);
-    assert_eq!(one::<Transform>(&r, "/transform"), transform_stamped(0, "x").transform);
+    assert_eq!(
+        one::<Transform>(&r, "/transform"),
+        transform_stamped(0, "x").transform
+    );
 
-    let ts = r.messages::<TransformStamped>("/transform_stamped").unwrap();
+    let ts = r
+        .messages::<TransformStamped>("/transform_stamped")
+        .unwrap();
     assert_eq!(ts[0].0, Stamp(2_000_000_001));
     assert_eq!(ts[0].1.child_frame_id, "early");
     assert_eq!(ts[1].1.child_frame_id, "late");
 
-    assert_eq!(r.attachment("world.toml").unwrap().as_deref(), Some(&b"rows = 4\n"[..]));
+    assert_eq!(
+        r.attachment("world.toml").unwrap().as_deref(),
+        Some(&b"rows = 4\n"[..])
+    );
     assert_eq!(r.attachment("missing").unwrap(), None);
     assert_eq!(r.metadata("orchard").unwrap().unwrap()["seed"], "7");
     assert_eq!(r.metadata("missing").unwrap(), None);
@@ -223,12 +337,20 @@ fn missing_topic_and_wrong_type_are_named() {
     match r.messages::<LaserScan>("/nope") {
         Err(e @ IoError::TopicNotFound { .. }) => {
             let s = e.to_string();
-            assert!(s.contains("/nope") && s.contains("e.mcap") && s.contains("/scan"), "{s}");
+            assert!(
+                s.contains("/nope") && s.contains("e.mcap") && s.contains("/scan"),
+                "{s}"
+            );
         }
         other => panic!("expected TopicNotFound, got {other:?}"),
     }
     match r.messages::<Odometry>("/scan") {
-        Err(IoError::TypeMismatch { topic, expected, actual, path }) => {
+        Err(IoError::TypeMismatch {
+            topic,
+            expected,
+            actual,
+            path,
+        }) => {
             assert_eq!(topic, "/scan");
             assert_eq!(expected, "nav_msgs/msg/Odometry");
             assert_eq!(actual, "sensor_msgs/msg/LaserScan");
@@ -245,18 +367,36 @@ fn writer_rejects_misuse() {
     let mut w = BagWriter::create(&path).unwrap();
     let a = w.add_topic::<StringMsg>("/a").unwrap();
     assert_eq!(w.add_topic::<StringMsg>("/a").unwrap(), a);
-    assert!(matches!(w.add_topic::<Point>("/a"), Err(IoError::TypeMismatch { .. })));
-    assert!(matches!(w.write(a, Stamp(1), &Point::default()), Err(IoError::TypeMismatch { .. })));
-    assert!(matches!(w.add_topic::<Point>(""), Err(IoError::Invalid { .. })));
+    assert!(matches!(
+        w.add_topic::<Point>("/a"),
+        Err(IoError::TypeMismatch { .. })
+    ));
+    assert!(matches!(
+        w.write(a, Stamp(1), &Point::default()),
+        Err(IoError::TypeMismatch { .. })
+    ));
+    assert!(matches!(
+        w.add_topic::<Point>(""),
+        Err(IoError::Invalid { .. })
+    ));
     w.metadata("m", &BTreeMap::new()).unwrap();
-    assert!(matches!(w.metadata("m", &BTreeMap::new()), Err(IoError::Invalid { .. })));
+    assert!(matches!(
+        w.metadata("m", &BTreeMap::new()),
+        Err(IoError::Invalid { .. })
+    ));
     w.attach("f", "text/plain", b"x", Stamp(0)).unwrap();
-    assert!(matches!(w.attach("f", "text/plain", b"y", Stamp(0)), Err(IoError::Invalid { .. })));
+    assert!(matches!(
+        w.attach("f", "text/plain", b"y", Stamp(0)),
+        Err(IoError::Invalid { .. })
+    ));
     // An id from another writer with more topics.
     let mut other = BagWriter::create(&dir.path().join("o.mcap")).unwrap();
     other.add_topic::<Point>("/p").unwrap();
     let foreign = other.add_topic::<Point>("/q").unwrap();
-    assert!(matches!(w.write(foreign, Stamp(1), &Point::default()), Err(IoError::UnknownTopicId { .. })));
+    assert!(matches!(
+        w.write(foreign, Stamp(1), &Point::default()),
+        Err(IoError::UnknownTopicId { .. })
+    ));
     let s = w.finish().unwrap();
     assert_eq!(s.messages, 0);
     assert_eq!((s.start, s.end), (Stamp(0), Stamp(0)));
@@ -273,12 +413,23 @@ fn drop_without_finish_leaves_no_file() {
         let mut w = BagWriter::create(&path).unwrap();
         let a = w.add_topic::<StringMsg>("/a").unwrap();
         for i in 0..100 {
-            w.write(a, Stamp(i), &StringMsg { data: "x".repeat(100) }).unwrap();
+            w.write(
+                a,
+                Stamp(i),
+                &StringMsg {
+                    data: "x".repeat(100),
+                },
+            )
+            .unwrap();
         }
         assert!(!path.exists());
     }
     assert!(!path.exists());
-    assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0, "temporary file left behind");
+    assert_eq!(
+        std::fs::read_dir(dir.path()).unwrap().count(),
+        0,
+        "temporary file left behind"
+    );
 }
 
 #[test]
@@ -317,7 +468,10 @@ fn bad_files_are_errors_naming_the_file() {
     }
 
     let no_dir = dir.path().join("no/such/dir/x.mcap");
-    assert!(matches!(BagWriter::create(&no_dir), Err(IoError::Io { .. })));
+    assert!(matches!(
+        BagWriter::create(&no_dir),
+        Err(IoError::Io { .. })
+    ));
 }
 
 /// Claims to be a `std_msgs/msg/Header` but carries only one `int32`.
@@ -344,8 +498,16 @@ fn corrupt_payload_is_a_decode_error() {
     match r.messages::<Header>("/h") {
         Err(e @ IoError::Decode { .. }) => {
             let s = e.to_string();
-            assert!(s.contains("c.mcap") && s.contains("/h") && s.contains("std_msgs/msg/Header"), "{s}");
-            let IoError::Decode { index, log_time, .. } = e else { unreachable!() };
+            assert!(
+                s.contains("c.mcap") && s.contains("/h") && s.contains("std_msgs/msg/Header"),
+                "{s}"
+            );
+            let IoError::Decode {
+                index, log_time, ..
+            } = e
+            else {
+                unreachable!()
+            };
             assert_eq!((index, log_time), (0, 5));
         }
         other => panic!("expected Decode, got {other:?}"),

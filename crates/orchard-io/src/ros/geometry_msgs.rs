@@ -175,6 +175,7 @@ pub struct TransformStamped {
     /// Stamp and parent frame.
     pub header: Header,
     /// Child frame.
+    #[serde(with = "crate::cdr::ros_string")]
     pub child_frame_id: String,
     /// Pose of the child frame in the parent frame.
     pub transform: Transform,

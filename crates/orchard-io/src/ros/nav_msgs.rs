@@ -16,6 +16,7 @@ pub struct Odometry {
     /// Stamp and the frame of the pose (usually `odom`).
     pub header: Header,
     /// Frame of the twist (usually `base_link`).
+    #[serde(with = "crate::cdr::ros_string")]
     pub child_frame_id: String,
     /// Pose estimate with covariance.
     pub pose: PoseWithCovariance,

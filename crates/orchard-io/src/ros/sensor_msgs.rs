@@ -37,6 +37,7 @@ pub struct JointState {
     /// Stamp and frame.
     pub header: Header,
     /// Joint names.
+    #[serde(with = "crate::cdr::ros_string_seq")]
     pub name: Vec<String>,
     /// Positions (rad or m).
     pub position: Vec<f64>,

@@ -19,6 +19,7 @@ pub struct Header {
     /// Time the data was taken.
     pub stamp: Time,
     /// Frame the data is expressed in.
+    #[serde(with = "crate::cdr::ros_string")]
     pub frame_id: String,
 }
 
@@ -36,6 +37,7 @@ impl Header {
 #[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
 pub struct StringMsg {
     /// The text.
+    #[serde(with = "crate::cdr::ros_string")]
     pub data: String,
 }
 
