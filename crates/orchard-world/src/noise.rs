@@ -74,14 +74,14 @@ impl NoiseParams {
     pub fn nominal() -> Self {
         NoiseParams {
             wheel_radius_scale_error: 0.004,
-            steer_offset_deg: 0.15,
+            steer_offset_deg: 0.03,
             wheel_ticks_per_rev: 1024,
             steer_resolution_deg: 0.1,
             steer_noise_deg: 0.05,
             slip_long_base: 0.01,
             slip_long_per_grade: 0.15,
             slip_lat_per_grade: 0.05,
-            slip_yaw_per_lat_accel: 0.02,
+            slip_yaw_per_lat_accel: 0.01,
             slip_noise: 0.004,
             lidar_range_std_m: 0.01,
             lidar_dropout: 0.01,
@@ -94,10 +94,10 @@ impl NoiseParams {
     /// Wet grass on steep headlands: slip several times the nominal one.
     pub fn slippery() -> Self {
         NoiseParams {
-            slip_long_base: 0.02,
-            slip_long_per_grade: 0.5,
-            slip_lat_per_grade: 0.25,
-            slip_yaw_per_lat_accel: 0.06,
+            slip_long_base: 0.015,
+            slip_long_per_grade: 0.3,
+            slip_lat_per_grade: 0.2,
+            slip_yaw_per_lat_accel: 0.03,
             slip_noise: 0.01,
             ..Self::nominal()
         }

@@ -1,0 +1,10 @@
+//! Perception on one lidar sweep at a time.
+//!
+//! - [`projection`]: scan lines of the rotating 2D scanner projected to 3D with the motor angle
+//!   linearly interpolated between encoder readings, from the vehicle pose at each beam's time
+//!   (the first paper's lidar and "Point Cloud Registration" sections).
+#![warn(missing_docs)]
+
+pub mod projection;
+
+pub use projection::{AngleTrack, LidarPoint, PoseTrack, ScanLineRef};
