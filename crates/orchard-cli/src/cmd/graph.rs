@@ -35,6 +35,15 @@ pub enum InitArg {
     File,
 }
 
+/// Policy for non-positive-definite information matrices.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+pub enum NonPdArg {
+    /// Reject the file, naming the line.
+    Error,
+    /// Reproduce GTSAM's implicit partial-Cholesky handling.
+    Gtsam,
+}
+
 /// Arguments of `orchard graph optimize`.
 #[derive(clap::Args)]
 pub struct OptimizeArgs {
@@ -62,6 +71,10 @@ pub struct OptimizeArgs {
     /// or `cauchy:1`.
     #[arg(long, value_parser = parse_kernel)]
     pub robust: Option<RobustKernel>,
+    /// Non-positive-definite information matrices: `error` (default) or `gtsam` (use the
+    /// partial-Cholesky square root GTSAM's readG2o ends up with, with a warning).
+    #[arg(long, value_enum, default_value = "error")]
+    pub non_pd_info: NonPdArg,
     /// Print exactly one JSON object on stdout.
     #[arg(long)]
     pub json: bool,
@@ -84,7 +97,14 @@ fn run_optimize(a: OptimizeArgs) -> anyhow::Result<()> {
         Some(InitArg::File) | None => InitMode::File,
     };
     let t_parse = Instant::now();
-    let mut file = g2o::read_g2o(&a.input, mode).with_context(|| format!("reading {}", a.input.display()))?;
+    let opts = g2o::ReadOptions {
+        init: mode,
+        non_pd: match a.non_pd_info {
+            NonPdArg::Error => g2o::NonPdPolicy::Error,
+            NonPdArg::Gtsam => g2o::NonPdPolicy::Gtsam,
+        },
+    };
+    let mut file = g2o::read_g2o_with(&a.input, opts).with_context(|| format!("reading {}", a.input.display()))?;
     let parse_seconds = t_parse.elapsed().as_secs_f64();
     let init_used = if file.vertex_lines == 0 || mode == InitMode::Odometry { "odometry" } else { "file" };
     for w in &file.warnings {

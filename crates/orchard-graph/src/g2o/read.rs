@@ -102,8 +102,74 @@ fn quat(line: usize, v: &[f64]) -> Result<UnitQuaternion<f64>> {
     Ok(UnitQuaternion::from_quaternion(q))
 }
 
-/// Parses g2o text. `mode` chooses between the file's vertex values and the odometry chain.
+/// What to do with an information matrix that is not positive definite.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum NonPdPolicy {
+    /// Reject the file with an error naming the line (default).
+    #[default]
+    Error,
+    /// Do what GTSAM's `readG2o` does implicitly: take the upper-triangular factor `R` left by a
+    /// Cholesky factorisation that stops at the first non-positive pivot (Eigen's `LLT`), and use
+    /// `RᵀR` as the information matrix. Needed to reproduce GTSAM's costs on files such as
+    /// cubicle.g2o; every affected edge is counted in a warning.
+    Gtsam,
+}
+
+/// Reader options.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ReadOptions {
+    /// Initial-estimate source.
+    pub init: InitMode,
+    /// Handling of non-positive-definite information matrices.
+    pub non_pd: NonPdPolicy,
+}
+
+/// `RᵀR` of Eigen's in-place LLT stopped at the first non-positive pivot (columns from the
+/// failing pivot on keep the input's lower-triangular values), as GTSAM ends up using.
+fn gtsam_partial_cholesky<const D: usize>(m: &SMatrix<f64, D, D>) -> SMatrix<f64, D, D> {
+    let mut l = m.lower_triangle();
+    for k in 0..D {
+        let mut x = l[(k, k)];
+        for j in 0..k {
+            x -= l[(k, j)] * l[(k, j)];
+        }
+        if x <= 0.0 {
+            break;
+        }
+        let x = x.sqrt();
+        l[(k, k)] = x;
+        for i in k + 1..D {
+            let mut v = l[(i, k)];
+            for j in 0..k {
+                v -= l[(i, j)] * l[(k, j)];
+            }
+            l[(i, k)] = v / x;
+        }
+    }
+    let r = l.transpose();
+    r.transpose() * r
+}
+
+/// Applies the non-PD policy to one information matrix.
+fn repair<const D: usize>(m: SMatrix<f64, D, D>, policy: NonPdPolicy, repaired: &mut Vec<usize>, line: usize) -> SMatrix<f64, D, D> {
+    if policy == NonPdPolicy::Gtsam && m.cholesky().is_none() {
+        repaired.push(line);
+        gtsam_partial_cholesky(&m)
+    } else {
+        m
+    }
+}
+
+/// Parses g2o text. `mode` chooses between the file's vertex values and the odometry chain;
+/// non-positive-definite information matrices are errors.
 pub fn parse_g2o(text: &str, mode: InitMode) -> Result<G2oFile> {
+    parse_g2o_with(text, ReadOptions { init: mode, non_pd: NonPdPolicy::Error })
+}
+
+/// Parses g2o text with explicit [`ReadOptions`].
+pub fn parse_g2o_with(text: &str, opts: ReadOptions) -> Result<G2oFile> {
+    let mode = opts.init;
+    let mut repaired: Vec<usize> = Vec::new();
     let mut vertices: BTreeMap<u64, (usize, VertexKind, Option<Variable>)> = BTreeMap::new();
     let mut edges: Vec<Edge> = Vec::new();
     let mut fixed: Vec<(usize, u64)> = Vec::new();
@@ -153,26 +219,26 @@ pub fn parse_g2o(text: &str, mode: InitMode) -> Result<G2oFile> {
                 t.expect(11)?;
                 let v = t.nums(2)?;
                 let z = se2::from_xytheta(v[0], v[1], v[2]);
-                let info: Matrix3<f64> = upper(&v[3..9]);
+                let info: Matrix3<f64> = repair(upper(&v[3..9]), opts.non_pd, &mut repaired, line);
                 edges.push(Edge { line, from: t.id(0)?, to: t.id(1)?, meas: Meas::Se2(z, info) });
             }
             "EDGE_SE3:QUAT" => {
                 t.expect(30)?;
                 let v = t.nums(2)?;
                 let z = Iso3::from_parts(Translation3::new(v[0], v[1], v[2]), quat(line, &v[3..7])?);
-                let info = swap_blocks(&upper::<6>(&v[7..28]));
+                let info = repair(swap_blocks(&upper::<6>(&v[7..28])), opts.non_pd, &mut repaired, line);
                 edges.push(Edge { line, from: t.id(0)?, to: t.id(1)?, meas: Meas::Se3(z, info) });
             }
             "EDGE_SE2_XY" => {
                 t.expect(7)?;
                 let v = t.nums(2)?;
-                let info: Matrix2<f64> = upper(&v[2..5]);
+                let info: Matrix2<f64> = repair(upper(&v[2..5]), opts.non_pd, &mut repaired, line);
                 edges.push(Edge { line, from: t.id(0)?, to: t.id(1)?, meas: Meas::Xy(Vector2::new(v[0], v[1]), info) });
             }
             "EDGE_SE3_TRACKXYZ" => {
                 t.expect(11)?;
                 let v = t.nums(2)?;
-                let info: Matrix3<f64> = upper(&v[3..9]);
+                let info: Matrix3<f64> = repair(upper(&v[3..9]), opts.non_pd, &mut repaired, line);
                 edges.push(Edge { line, from: t.id(0)?, to: t.id(1)?, meas: Meas::Xyz(Vector3::new(v[0], v[1], v[2]), info) });
             }
             "FIX" => {
@@ -188,6 +254,12 @@ pub fn parse_g2o(text: &str, mode: InitMode) -> Result<G2oFile> {
                 e.1 += 1;
             }
         }
+    }
+    if let Some(first) = repaired.first() {
+        warnings.push(format!(
+            "line {first}: {} information matrix/matrices not positive definite, replaced by GTSAM's partial-Cholesky RᵀR",
+            repaired.len()
+        ));
     }
     for (tag, (line, count)) in unknown {
         warnings.push(format!("line {line}: unknown tag {tag} skipped ({count} line(s))"));
@@ -245,9 +317,41 @@ pub fn parse_g2o(text: &str, mode: InitMode) -> Result<G2oFile> {
     Ok(G2oFile { graph, vertex_lines, edges: edges.len(), initialised_from_edges: n_init, warnings })
 }
 
-/// Reads and parses a g2o file.
+/// Reads and parses a g2o file (non-positive-definite information matrices are errors).
 pub fn read_g2o(path: &std::path::Path, mode: InitMode) -> Result<G2oFile> {
+    read_g2o_with(path, ReadOptions { init: mode, non_pd: NonPdPolicy::Error })
+}
+
+/// Reads and parses a g2o file with explicit [`ReadOptions`].
+pub fn read_g2o_with(path: &std::path::Path, opts: ReadOptions) -> Result<G2oFile> {
     let text = std::fs::read_to_string(path)
         .map_err(|source| GraphError::Io { path: path.display().to_string(), source })?;
-    parse_g2o(&text, mode)
+    parse_g2o_with(&text, opts)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn partial_cholesky_of_pd_matrix_is_identity_map() {
+        let m = Matrix3::new(4.0, 1.0, 0.5, 1.0, 3.0, 0.2, 0.5, 0.2, 2.0);
+        assert!((gtsam_partial_cholesky(&m) - m).norm() < 1e-12);
+    }
+
+    #[test]
+    fn partial_cholesky_keeps_remaining_columns() {
+        // Fails at pivot 1: R = [[2, 3], [0, 1]] (second diagonal left as the input's 1).
+        let m = Matrix2::new(4.0, 6.0, 6.0, 1.0);
+        let r = Matrix2::new(2.0, 3.0, 0.0, 1.0);
+        assert!((gtsam_partial_cholesky(&m) - r.transpose() * r).norm() < 1e-12);
+    }
+
+    #[test]
+    fn gtsam_policy_accepts_and_warns() {
+        let text = "VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\nEDGE_SE2 0 1 1 0 0 1 5 0 1 0 1\n";
+        assert!(parse_g2o(text, InitMode::File).is_err());
+        let f = parse_g2o_with(text, ReadOptions { init: InitMode::File, non_pd: NonPdPolicy::Gtsam }).unwrap();
+        assert!(f.warnings.iter().any(|w| w.starts_with("line 3:")), "{:?}", f.warnings);
+    }
 }
