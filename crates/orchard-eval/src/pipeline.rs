@@ -64,11 +64,20 @@ pub struct Evaluation {
 
 /// Loads a reference and an estimate in the given format.
 pub fn load_pair(format: Format, reference: &Path, estimate: &Path) -> Result<(Trajectory, Trajectory)> {
-    Ok(match format {
-        Format::Tum => (read_tum(reference)?, read_tum(estimate)?),
-        Format::Kitti => (read_kitti(reference)?, read_kitti(estimate)?),
-        Format::Euroc => (read_euroc(reference)?, read_tum(estimate)?),
-    })
+    let read_ref = match format {
+        Format::Tum => read_tum,
+        Format::Kitti => read_kitti,
+        Format::Euroc => read_euroc,
+    };
+    let read_est = if format == Format::Kitti { read_kitti } else { read_tum };
+    // The two files are independent: parse them concurrently.
+    let (r, e) = std::thread::scope(|s| {
+        let h = s.spawn(|| read_est(estimate));
+        let r = read_ref(reference);
+        (r, h.join())
+    });
+    let e = e.map_err(|_| EvalError::InvalidOption("estimate reader thread panicked".into()))?;
+    Ok((r?, e?))
 }
 
 /// Associates (when both have stamps) and aligns, in place.

@@ -99,6 +99,9 @@ impl Trajectory {
 
     /// Keeps only the poses (and stamps) at `ids`, in that order; ids may repeat.
     pub fn reduce_to_ids(&mut self, ids: &[usize]) {
+        if ids.len() == self.poses.len() && ids.iter().enumerate().all(|(k, &i)| k == i) {
+            return;
+        }
         self.poses = ids.iter().map(|&i| self.poses[i]).collect();
         if let Some(s) = &self.stamps {
             self.stamps = Some(ids.iter().map(|&i| s[i]).collect());

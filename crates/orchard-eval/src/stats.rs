@@ -83,11 +83,19 @@ pub fn compute(e: &[f64]) -> Option<Stats> {
     let (min, max, median) = if has_nan {
         (f64::NAN, f64::NAN, f64::NAN)
     } else {
+        let min = e.iter().copied().fold(f64::INFINITY, f64::min);
+        let max = e.iter().copied().fold(f64::NEG_INFINITY, f64::max);
         let mut s = e.to_vec();
-        s.sort_by(|a, b| a.total_cmp(b));
         let m = s.len() / 2;
-        let med = if s.len() % 2 == 1 { s[m] } else { (0.0 + s[m - 1] + s[m]) / 2.0 };
-        (s[0], s[s.len() - 1], med)
+        let (lower, mid, _) = s.select_nth_unstable_by(m, |a, b| a.total_cmp(b));
+        let mid = *mid;
+        let med = if e.len() % 2 == 1 {
+            mid
+        } else {
+            let below = lower.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            (0.0 + below + mid) / 2.0
+        };
+        (min, max, med)
     };
     Some(Stats { max, mean, median, min, rmse, sse, std, pairs: e.len() })
 }

@@ -15,13 +15,12 @@ pub fn read_euroc(path: &Path) -> Result<Trajectory> {
 
 /// Parses EuRoC CSV text; `path` is used in error messages only.
 pub fn parse_euroc(path: &Path, text: &str) -> Result<Trajectory> {
-    let rows = numeric_rows(path, text, ',', 8, false, "at least 8 fields `ns,x,y,z,qw,qx,qy,qz`")?;
-    let mut stamps = Vec::with_capacity(rows.len());
-    let mut poses = Vec::with_capacity(rows.len());
-    for (_, v) in rows {
+    let mut stamps = Vec::new();
+    let mut poses = Vec::new();
+    numeric_rows(path, text, ',', 8, false, "at least 8 fields `ns,x,y,z,qw,qx,qy,qz`", |v| {
         stamps.push(v[0] / 1e9);
         poses.push(Pose::from_quat_wxyz([v[1], v[2], v[3]], [v[4], v[5], v[6], v[7]]));
-    }
+    })?;
     Ok(Trajectory { stamps: Some(stamps), poses })
 }
 

@@ -15,15 +15,12 @@ pub fn read_kitti(path: &Path) -> Result<Trajectory> {
 
 /// Parses KITTI text; `path` is used in error messages only.
 pub fn parse_kitti(path: &Path, text: &str) -> Result<Trajectory> {
-    let rows = numeric_rows(path, text, ' ', 12, true, "12 fields of a row-major 3x4 matrix")?;
-    let poses = rows
-        .iter()
-        .map(|(_, v)| {
-            let mut m = [0.0; 12];
-            m.copy_from_slice(v);
-            Pose::from_3x4(&m)
-        })
-        .collect();
+    let mut poses = Vec::with_capacity(text.len() / 100);
+    numeric_rows(path, text, ' ', 12, true, "12 fields of a row-major 3x4 matrix", |v| {
+        let mut m = [0.0; 12];
+        m.copy_from_slice(v);
+        poses.push(Pose::from_3x4(&m));
+    })?;
     Ok(Trajectory { stamps: None, poses })
 }
 

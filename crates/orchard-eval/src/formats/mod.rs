@@ -44,40 +44,6 @@ fn line_of_byte(prefix: &[u8]) -> usize {
     prefix.iter().filter(|&&b| b == b'\n').count() + 1
 }
 
-/// One data row: its 1-based line number and its fields (not yet converted).
-pub(crate) struct Row<'a> {
-    pub line: usize,
-    pub fields: Vec<&'a str>,
-}
-
-/// Splits `text` into data rows like `csv.reader(delimiter=delim)` over the non-comment lines.
-///
-/// Line ends are `\n`, `\r\n` or `\r` (Python's universal newlines). A blank line is a row with
-/// no fields, which later fails the equal-length check, as in evo.
-pub(crate) fn split_rows(text: &str, delim: char) -> Vec<Row<'_>> {
-    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
-    let mut rows = Vec::new();
-    let mut line_no = 0;
-    let mut rest = text;
-    while !rest.is_empty() {
-        line_no += 1;
-        let (line, next) = match rest.find(['\n', '\r']) {
-            Some(i) => {
-                let skip = if rest[i..].starts_with("\r\n") { 2 } else { 1 };
-                (&rest[..i], &rest[i + skip..])
-            }
-            None => (rest, ""),
-        };
-        rest = next;
-        if line.starts_with('#') {
-            continue;
-        }
-        let fields = if line.is_empty() { Vec::new() } else { line.split(delim).collect() };
-        rows.push(Row { line: line_no, fields });
-    }
-    rows
-}
-
 /// Converts one field like Python's `float()` (as numpy's string-to-float cast does).
 pub(crate) fn parse_float(field: &str) -> Option<f64> {
     let s = field.trim();
@@ -99,7 +65,23 @@ pub(crate) fn parse_float(field: &str) -> Option<f64> {
     s.parse().ok()
 }
 
-/// Checks evo's shape rules and converts every row to `n`-or-more floats (`exact` demands `n`).
+/// Mantissas are accumulated only while below this bound (no u64 overflow, > 2⁵³).
+const FAST_LIMIT: u64 = 1 << 60;
+
+/// Powers of ten that are exact in f64.
+const POW10: [f64; 23] = [
+    1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15, 1e16, 1e17, 1e18, 1e19,
+    1e20, 1e21, 1e22,
+];
+
+/// Whether a field is plain ASCII digits, sign, point and exponent (no whitespace/underscores),
+/// in which case Rust's parser decides exactly like Python's.
+fn is_plain(s: &[u8]) -> bool {
+    !s.is_empty() && s.iter().all(|&c| c.is_ascii_digit() || matches!(c, b'.' | b'-' | b'+' | b'e' | b'E'))
+}
+
+/// Checks evo's shape rules and converts every row to `n`-or-more floats (`exact` demands `n`),
+/// handing each row to `on_row`; returns the number of rows.
 ///
 /// `what` describes the expected layout for the error message.
 pub(crate) fn numeric_rows(
@@ -109,38 +91,117 @@ pub(crate) fn numeric_rows(
     n: usize,
     exact: bool,
     what: &str,
-) -> Result<Vec<(usize, Vec<f64>)>> {
-    let rows = split_rows(text, delim);
-    let Some(first) = rows.first() else {
-        return Err(EvalError::Empty { path: path.to_path_buf() });
-    };
-    let width = first.fields.len();
-    let sep = if delim == ' ' { "single-space" } else { "comma" };
-    let bad_width = if exact { width != n } else { width < n };
-    if bad_width {
-        return Err(parse_err(path, first.line, format!("expected {what} ({sep} separated), found {width} fields")));
+    mut on_row: impl FnMut(&[f64]),
+) -> Result<usize> {
+    let normalised;
+    let mut text = text.strip_prefix('\u{feff}').unwrap_or(text);
+    if text.as_bytes().contains(&b'\r') {
+        normalised = text.replace("\r\n", "\n").replace('\r', "\n");
+        text = &normalised;
     }
-    let mut out = Vec::with_capacity(rows.len());
-    for row in &rows {
-        if row.fields.len() != width {
-            return Err(parse_err(
-                path,
-                row.line,
-                format!("expected {width} {sep} separated fields like the first row, found {}", row.fields.len()),
-            ));
+    let sep = if delim == ' ' { "single-space" } else { "comma" };
+    let d = delim as u8;
+    let mut width: Option<usize> = None;
+    let mut values = Vec::with_capacity(32);
+    let mut rows = 0;
+    let bytes = text.as_bytes();
+    let mut pos = 0;
+    let mut line_no = 0;
+    while pos < bytes.len() {
+        line_no += 1;
+        let end = text[pos..].find('\n').map_or(bytes.len(), |i| pos + i);
+        let line = &bytes[pos..end];
+        pos = end + 1;
+        if line.first() == Some(&b'#') {
+            continue;
         }
-        let mut vals = Vec::with_capacity(width);
-        for (k, f) in row.fields.iter().enumerate() {
-            match parse_float(f) {
-                Some(v) => vals.push(v),
-                None => {
-                    return Err(parse_err(path, row.line, format!("field {} ({f:?}) is not a number", k + 1)));
+        // Parse while splitting; shape errors take precedence over number errors, as in evo.
+        let mut count = 0;
+        let mut bad_field = None;
+        values.clear();
+        if !line.is_empty() {
+            let mut i = 0;
+            loop {
+                // One pass per field: find its end and accumulate Clinger's fast path.
+                let start = i;
+                let (mut m, mut frac, mut dot, mut any, mut fast) = (0u64, 0usize, false, false, true);
+                let mut neg = false;
+                while i < line.len() && line[i] != d {
+                    let c = line[i];
+                    if c.is_ascii_digit() {
+                        if m < FAST_LIMIT {
+                            m = m * 10 + u64::from(c - b'0');
+                        } else {
+                            fast = false;
+                        }
+                        any = true;
+                        frac += usize::from(dot);
+                    } else if c == b'.' && !dot {
+                        dot = true;
+                    } else if i == start && (c == b'-' || c == b'+') {
+                        neg = c == b'-';
+                    } else {
+                        fast = false;
+                    }
+                    i += 1;
+                }
+                let field = &line[start..i];
+                count += 1;
+                if bad_field.is_none() {
+                    let v = if fast && any && m <= 1 << 53 && frac < POW10.len() {
+                        let v = m as f64 / POW10[frac];
+                        Some(if neg { -v } else { v })
+                    } else {
+                        std::str::from_utf8(field)
+                            .ok()
+                            .and_then(|f| if is_plain(field) { f.parse().ok() } else { parse_float(f) })
+                    };
+                    match v {
+                        Some(v) => values.push(v),
+                        None => bad_field = Some((count, field)),
+                    }
+                }
+                if i >= line.len() {
+                    break;
+                }
+                i += 1; // skip the delimiter; a trailing one yields a final empty field
+                if i == line.len() {
+                    count += 1;
+                    if bad_field.is_none() {
+                        bad_field = Some((count, &line[i..]));
+                    }
+                    break;
                 }
             }
         }
-        out.push((row.line, vals));
+        match width {
+            None => {
+                let bad = if exact { count != n } else { count < n };
+                if bad {
+                    return Err(parse_err(path, line_no, format!("expected {what} ({sep} separated), found {count} fields")));
+                }
+                width = Some(count);
+            }
+            Some(w) if w != count => {
+                return Err(parse_err(
+                    path,
+                    line_no,
+                    format!("expected {w} {sep} separated fields like the first row, found {count}"),
+                ));
+            }
+            Some(_) => {}
+        }
+        if let Some((k, field)) = bad_field {
+            let field = String::from_utf8_lossy(field);
+            return Err(parse_err(path, line_no, format!("field {k} ({field:?}) is not a number")));
+        }
+        on_row(&values);
+        rows += 1;
     }
-    Ok(out)
+    match width {
+        Some(_) => Ok(rows),
+        None => Err(EvalError::Empty { path: path.to_path_buf() }),
+    }
 }
 
 pub(crate) fn parse_err(path: &Path, line: usize, message: String) -> EvalError {
@@ -151,26 +212,48 @@ pub(crate) fn parse_err(path: &Path, line: usize, message: String) -> EvalError 
 mod tests {
     use super::*;
 
+    fn table(text: &str) -> Result<Vec<Vec<f64>>> {
+        let mut rows = Vec::new();
+        numeric_rows(Path::new("f"), text, ' ', 2, true, "2 fields", |r| rows.push(r.to_vec()))?;
+        Ok(rows)
+    }
+
     #[test]
     fn comments_only_at_column_zero() {
-        let rows = split_rows("# c\n1 2\n #x\n", ' ');
-        assert_eq!(rows.len(), 2);
-        assert_eq!(rows[0].line, 2);
-        assert_eq!(rows[1].fields, vec!["", "#x"]);
+        assert_eq!(table("# c\n1 2\n#x\n3 4").unwrap(), vec![vec![1.0, 2.0], vec![3.0, 4.0]]);
+        assert!(matches!(table("1 2\n #x\n"), Err(EvalError::Parse { line: 2, .. })));
     }
 
     #[test]
     fn bom_and_line_endings() {
-        let rows = split_rows("\u{feff}1 2\r\n3 4\r5 6", ' ');
-        assert_eq!(rows.len(), 3);
-        assert_eq!(rows[2].fields, vec!["5", "6"]);
+        let t = table("\u{feff}1 2\r\n3 4\r5 6").unwrap();
+        assert_eq!(t.len(), 3);
+        assert_eq!(t[2], vec![5.0, 6.0]);
+        assert!(matches!(table("1 2\r\n3\r\n"), Err(EvalError::Parse { line: 2, .. })));
     }
 
     #[test]
-    fn blank_line_is_an_empty_row() {
-        let rows = split_rows("1 2\n\n3 4\n", ' ');
-        assert_eq!(rows.len(), 3);
-        assert!(rows[1].fields.is_empty());
+    fn blank_line_fails() {
+        assert!(matches!(table("1 2\n\n3 4\n"), Err(EvalError::Parse { line: 2, .. })));
+        assert!(matches!(table("# only\n"), Err(EvalError::Empty { .. })));
+    }
+
+    #[test]
+    fn fast_path_is_exact() {
+        for s in [
+            "0", "-0.0", "1.5", "123456.789012345", "9007199254740992", "9007199254740993", "0.1", "-17.000000001",
+            "5.", ".5", "1e5", "inf", "1700000000.123456789", "+2.5", "1_5", "00000000000000000000000001.5",
+        ] {
+            let rows = table(&format!("{s} {s}")).unwrap();
+            let want = parse_float(s).unwrap();
+            assert_eq!(rows[0][0].to_bits(), want.to_bits(), "{s}");
+            assert_eq!(rows[0][1].to_bits(), want.to_bits(), "{s}");
+        }
+        for s in ["-", ".", "1.2.3", "--1", "1-", "0x5"] {
+            assert!(table(&format!("{s} 1")).is_err(), "{s}");
+            assert!(table(&format!("1 {s}")).is_err(), "{s}");
+        }
+        assert!(matches!(table("1 2 "), Err(EvalError::Parse { line: 1, .. })));
     }
 
     #[test]

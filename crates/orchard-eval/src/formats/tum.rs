@@ -14,13 +14,12 @@ pub fn read_tum(path: &Path) -> Result<Trajectory> {
 
 /// Parses TUM text; `path` is used in error messages only.
 pub fn parse_tum(path: &Path, text: &str) -> Result<Trajectory> {
-    let rows = numeric_rows(path, text, ' ', 8, true, "8 fields `t tx ty tz qx qy qz qw`")?;
-    let mut stamps = Vec::with_capacity(rows.len());
-    let mut poses = Vec::with_capacity(rows.len());
-    for (_, v) in rows {
+    let mut stamps = Vec::with_capacity(text.len() / 64);
+    let mut poses = Vec::with_capacity(text.len() / 64);
+    numeric_rows(path, text, ' ', 8, true, "8 fields `t tx ty tz qx qy qz qw`", |v| {
         stamps.push(v[0]);
         poses.push(Pose::from_quat_wxyz([v[1], v[2], v[3]], [v[7], v[4], v[5], v[6]]));
-    }
+    })?;
     Ok(Trajectory { stamps: Some(stamps), poses })
 }
 
