@@ -393,11 +393,9 @@ impl Graph {
             }
         }
         let mut root_anchored = vec![false; n];
-        for i in 0..n {
-            if anchored[i] {
-                let r = find(&mut parent, i);
-                root_anchored[r] = true;
-            }
+        for (i, _) in anchored.iter().enumerate().filter(|(_, &a)| a) {
+            let r = find(&mut parent, i);
+            root_anchored[r] = true;
         }
         let mut bad_roots = std::collections::BTreeSet::new();
         let mut unanchored = 0;

@@ -34,6 +34,7 @@ pub enum VertexKind {
 
 /// A parsed edge measurement (information already in this crate's tangent order).
 #[derive(Debug, Clone)]
+#[allow(clippy::large_enum_variant)] // short-lived, one per edge while reading
 pub(super) enum Meas {
     Se2(Iso2, Matrix3<f64>),
     Se3(Iso3, Matrix6<f64>),

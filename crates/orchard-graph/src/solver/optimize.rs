@@ -213,7 +213,6 @@ pub fn optimize(graph: &mut Graph, params: &Params) -> Result<Report> {
                         solves += 1;
                         let mut success = false;
                         let mut stop_searching = false;
-                        let mut fidelity = 0.0;
                         if chol.factor(&damped).is_ok() {
                             delta.copy_from_slice(&sys.b);
                             chol.solve_in_place(&mut delta)?;
@@ -227,7 +226,7 @@ pub fn optimize(graph: &mut Graph, params: &Params) -> Result<Report> {
                                 }
                                 let change = old - new;
                                 if lin_change > f64::EPSILON * lin0 {
-                                    fidelity = change / lin_change;
+                                    let fidelity = change / lin_change;
                                     success = fidelity > params.min_model_fidelity;
                                 } else {
                                     success = true;
@@ -244,7 +243,6 @@ pub fn optimize(graph: &mut Graph, params: &Params) -> Result<Report> {
                         }
                         if success {
                             lambda = (lambda / params.lambda_factor).max(params.lambda_lower);
-                            let _ = fidelity;
                             iterations += 1;
                             break None;
                         } else if !stop_searching {

@@ -54,9 +54,9 @@ impl System {
         // Free variables get consecutive block numbers; fixed ones none.
         let mut block = vec![FIXED; nv];
         let mut free: Vec<usize> = Vec::new();
-        for i in 0..nv {
+        for (i, b) in block.iter_mut().enumerate() {
             if !graph.fixed()[i] {
-                block[i] = free.len();
+                *b = free.len();
                 free.push(i);
             }
         }
