@@ -7,7 +7,7 @@
 //! (cos aᵢ, sin aᵢ, 0), aᵢ = −90° + i·0.25°, and the laser frame is the mount frame rotated by
 //! φ about x. Returns carry an intensity that is high only on retro-reflective surfaces.
 
-use nalgebra::{Isometry3, Rotation3, Translation3, UnitQuaternion};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 use orchard_core::Vec3;
 use orchard_world::scene::{mix64, unit_from_hash, CastScratch, Scene};
 use orchard_world::{config::MountConfig, NoiseParams};
@@ -118,7 +118,9 @@ impl RotatingLidar {
             let t = t0 + i as f64 * BEAM_DT;
             let phi = self.motor.angle(t);
             let world_mount = body_at(t) * self.mount;
-            let d_mount = Rotation3::from_axis_angle(&Vec3::x_axis(), phi) * d_laser;
+            let (sp, cp) = phi.sin_cos();
+            // R_x(φ)·(cos a, sin a, 0) = (cos a, sin a·cos φ, sin a·sin φ).
+            let d_mount = Vec3::new(d_laser.x, d_laser.y * cp, d_laser.y * sp);
             let dir = world_mount.rotation * d_mount;
             let origin = world_mount.translation.vector;
             let key = mix64(scan_key ^ (i as u64).wrapping_mul(0x9E37_79B9));
@@ -136,7 +138,7 @@ impl RotatingLidar {
                     let mut intensity = if h.material.is_retro() {
                         RETRO_INTENSITY * (1.0 - 0.4 * h.range / RANGE_MAX)
                     } else {
-                        DIFFUSE_INTENSITY * h.material.reflectivity() * h.cos_incidence.max(0.05).powf(0.7) / (1.0 + 0.1 * h.range)
+                        DIFFUSE_INTENSITY * h.material.reflectivity() * h.cos_incidence.max(0.05) / (1.0 + 0.1 * h.range)
                     };
                     intensity *= 1.0 + 0.05 * gaussian(mix64(key ^ 4));
                     if u_spur < n.lidar_spurious {

@@ -5,8 +5,8 @@ use std::collections::{BTreeMap, VecDeque};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use nalgebra::{Isometry3, Translation3, UnitQuaternion};
-use orchard_core::{Stamp, Vec2, Vec3};
+use nalgebra::{Isometry3, Translation3};
+use orchard_core::{Stamp, Vec2};
 use orchard_io::BagWriter;
 use orchard_world::World;
 use rand::SeedableRng;
@@ -19,10 +19,12 @@ use crate::error::SimError;
 use crate::lidar::{RotatingLidar, MOTOR_RATE, SCAN_RATE_HZ};
 use crate::record::Topics;
 use crate::route::{mapping_route, Route};
-use crate::vehicle::{body_rotation, footprint_distance, Vehicle, VehicleParams, VehicleState};
+use crate::vehicle::{body_pose, footprint_distance, Vehicle, VehicleParams};
 
 /// Physics step (ns): 1 kHz.
 const PHYSICS_DT_NS: u64 = 1_000_000;
+/// Driver (human or controller) update period (ns): 100 Hz.
+const DRIVER_PERIOD_NS: u64 = 10_000_000;
 /// Ground-truth period (ns): 100 Hz.
 const TRUTH_PERIOD_NS: u64 = 10_000_000;
 /// Encoder period (ns): 50 Hz.
@@ -102,26 +104,24 @@ pub struct SimReport {
     pub bytes: u64,
 }
 
-/// Recent vehicle states, for the pose at any beam's instant.
+/// Recent vehicle poses, for the pose at any beam's instant.
 struct History {
-    states: VecDeque<(u64, VehicleState)>,
+    poses: VecDeque<(u64, Isometry3<f64>)>,
 }
 
 impl History {
+    /// Pose at `t_ns`: linear in position, normalised linear in the quaternion (the two
+    /// samples are 1 ms apart, where nlerp and slerp agree to far below a micro-radian).
     fn pose_at(&self, t_ns: f64) -> Isometry3<f64> {
-        let first = self.states.front().map_or(0, |s| s.0) as f64;
+        let first = self.poses.front().map_or(0, |s| s.0) as f64;
         let idx = ((t_ns - first) / PHYSICS_DT_NS as f64).max(0.0);
-        let i = (idx.floor() as usize).min(self.states.len().saturating_sub(2));
-        let (ta, a) = self.states[i];
-        let (tb, b) = self.states[(i + 1).min(self.states.len() - 1)];
-        let u = if tb > ta { ((t_ns - ta as f64) / (tb - ta) as f64).clamp(0.0, 1.0) } else { 0.0 };
-        let lerp = |x: f64, y: f64| x + (y - x) * u;
-        let yaw = a.yaw + orchard_core::wrap_angle(b.yaw - a.yaw) * u;
-        let r = body_rotation(yaw, lerp(a.pitch, b.pitch), lerp(a.roll, b.roll));
-        Isometry3::from_parts(
-            Translation3::from(Vec3::new(lerp(a.x, b.x), lerp(a.y, b.y), lerp(a.z, b.z))),
-            UnitQuaternion::from_rotation_matrix(&r),
-        )
+        let i = (idx.floor() as usize).min(self.poses.len().saturating_sub(2));
+        let (ta, a) = &self.poses[i];
+        let (tb, b) = &self.poses[(i + 1).min(self.poses.len() - 1)];
+        let u = if tb > ta { ((t_ns - *ta as f64) / (*tb - *ta) as f64).clamp(0.0, 1.0) } else { 0.0 };
+        let tr = a.translation.vector.lerp(&b.translation.vector, u);
+        let rot = a.rotation.nlerp(&b.rotation, u);
+        Isometry3::from_parts(Translation3::from(tr), rot)
     }
 }
 
@@ -200,8 +200,9 @@ pub fn simulate(world: &World, opts: &SimOptions, out: &Path, progress: &mut dyn
 
     let max_sim_s = STANDSTILL_S * 2.0 + 3.0 * route.length() / cruise.max(0.1) + 120.0;
     let standstill_ns = (STANDSTILL_S * 1e9) as u64;
-    let mut history = History { states: VecDeque::with_capacity(64) };
-    history.states.push_back((0, vehicle.state));
+    let mut history = History { poses: VecDeque::with_capacity(64) };
+    history.poses.push_back((0, body_pose(&vehicle.state)));
+    let mut cmd = crate::driver::Command { speed: 0.0, steer: 0.0 };
     let mut t_ns: u64 = 0;
     let mut next_scan: u64 = SCAN_PHASE_NS;
     let mut scan_index: u64 = 0;
@@ -242,19 +243,21 @@ pub fn simulate(world: &World, opts: &SimOptions, out: &Path, progress: &mut dyn
         }
 
         let dt = PHYSICS_DT_NS as f64 * 1e-9;
-        let cmd = if t_ns < standstill_ns || stopped_at.is_some() {
-            crate::driver::Command { speed: 0.0, steer: vehicle.state.steer }
-        } else {
-            driver.command(&vehicle.state, dt, &mut rng)
-        };
+        if t_ns % DRIVER_PERIOD_NS == 0 {
+            cmd = if t_ns < standstill_ns || stopped_at.is_some() {
+                crate::driver::Command { speed: 0.0, steer: vehicle.state.steer }
+            } else {
+                driver.command(&vehicle.state, DRIVER_PERIOD_NS as f64 * 1e-9, &mut rng)
+            };
+        }
         vehicle.step(dt, cmd.speed, cmd.steer, terrain, &mut rng);
         t_ns += PHYSICS_DT_NS;
         if stopped_at.is_none() && t_ns > standstill_ns && driver.finished(&vehicle.state) {
             stopped_at = Some(t_ns);
         }
-        history.states.push_back((t_ns, vehicle.state));
-        while history.states.len() > 2 && history.states[1].0 + scan_span_ns + 2 * PHYSICS_DT_NS < next_scan {
-            history.states.pop_front();
+        history.poses.push_back((t_ns, body_pose(&vehicle.state)));
+        while history.poses.len() > 2 && history.poses[1].0 + 2 * PHYSICS_DT_NS < next_scan {
+            history.poses.pop_front();
         }
         let frac = driver.progress() / route.length();
         if frac - last_progress > 0.01 {

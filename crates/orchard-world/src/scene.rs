@@ -12,8 +12,13 @@ use crate::terrain::Terrain;
 
 /// Grid cell size of the spatial index (m).
 pub const GRID_CELL_M: f64 = 2.0;
-/// Ray-march step when searching the ground intersection (m).
-const GROUND_STEP_M: f64 = 0.3;
+/// Largest ray-march step when searching the ground intersection (m).
+const GROUND_STEP_M: f64 = 2.0;
+/// Smallest ray-march step; a crossing is then located by bisection (m).
+const GROUND_MIN_STEP_M: f64 = 0.05;
+/// Rays whose stretch inside the ground's height band is longer than this look for objects
+/// before the ground (m).
+const SHALLOW_RAY_BAND_M: f64 = 4.0;
 /// Bisection refinements of a ground hit.
 const GROUND_BISECTIONS: usize = 8;
 
@@ -207,7 +212,11 @@ impl Scene {
     /// Casts a ray from `origin` along unit `dir` up to `max_range`; `key` seeds the porous
     /// canopy draws. Returns the nearest hit, if any.
     pub fn cast(&self, origin: Vec3, dir: Vec3, max_range: f64, key: u64, scratch: &mut CastScratch) -> Option<Hit> {
-        let mut best: Option<Hit> = self.cast_ground(origin, dir, max_range);
+        // Steep rays find the ground quickly: search it first to bound the object search.
+        // Shallow rays cross the ground band over a long stretch: find objects first instead.
+        let band = self.ground_interval(origin, dir, max_range);
+        let ground_first = band.is_some_and(|(a, b)| b - a <= SHALLOW_RAY_BAND_M);
+        let mut best: Option<Hit> = if ground_first { self.cast_ground(origin, dir, max_range) } else { None };
         let mut limit = best.map_or(max_range, |h| h.range);
         if scratch.stamp.len() != self.objects.len() {
             *scratch = self.scratch();
@@ -280,11 +289,17 @@ impl Scene {
                 break;
             }
         }
+        if !ground_first && band.is_some() {
+            if let Some(g) = self.cast_ground(origin, dir, limit) {
+                best = Some(g);
+            }
+        }
         best
     }
 
-    /// First intersection of the ray with the ground, by marching within the height band.
-    fn cast_ground(&self, o: Vec3, d: Vec3, max_range: f64) -> Option<Hit> {
+    /// Stretch [ta, tb] of the ray (within `max_range`) where it lies inside the terrain's
+    /// height band, so where a ground hit is possible; `None` when there is none.
+    fn ground_interval(&self, o: Vec3, d: Vec3, max_range: f64) -> Option<(f64, f64)> {
         let t = &self.terrain;
         let g = t.plane_gradient();
         // f(t) = z(t) − plane(p(t)) is linear in t; the ground lies where f ∈ band.
@@ -303,12 +318,19 @@ impl Scene {
             ta = ta.max(a);
             tb = tb.min(b);
         }
-        if ta > tb {
-            return None;
-        }
+        (ta <= tb).then_some((ta, tb))
+    }
+
+    /// First intersection of the ray with the ground, by marching within the height band.
+    fn cast_ground(&self, o: Vec3, d: Vec3, max_range: f64) -> Option<Hit> {
+        let t = &self.terrain;
+        let (ta, tb) = self.ground_interval(o, d, max_range)?;
         let gap = |tt: f64| o.z + tt * d.z - t.height(Vec2::new(o.x + tt * d.x, o.y + tt * d.y));
+        // Conservative sphere tracing: the gap shrinks at most at |d_z| + max slope per metre.
+        let rate = d.z.abs() + t.max_slope();
         let mut prev_t = ta;
-        if gap(prev_t) <= 0.0 {
+        let mut g = gap(ta);
+        if g <= 0.0 {
             // Starts below the surface (sensor inside a bump): no valid return.
             if ta <= 1e-9 {
                 return None;
@@ -317,8 +339,9 @@ impl Scene {
         }
         let mut tt = ta;
         while tt < tb {
-            tt = (tt + GROUND_STEP_M).min(tb);
-            if gap(tt) <= 0.0 {
+            tt = (tt + (g / rate).clamp(GROUND_MIN_STEP_M, GROUND_STEP_M)).min(tb);
+            g = gap(tt);
+            if g <= 0.0 {
                 let (mut a, mut b) = (prev_t, tt);
                 for _ in 0..GROUND_BISECTIONS {
                     let m = 0.5 * (a + b);

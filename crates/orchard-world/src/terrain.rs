@@ -43,6 +43,8 @@ pub struct Terrain {
     heights: Vec<f32>,
     /// Bounds on h − plane over the sampled area: (min, max).
     band: (f64, f64),
+    /// Upper bound of |∇h| over the sampled area.
+    max_slope: f64,
 }
 
 impl Terrain {
@@ -72,6 +74,7 @@ impl Terrain {
             ny: 0,
             heights: Vec::new(),
             band: (0.0, 0.0),
+            max_slope: 0.0,
         };
         let nx = ((bounds.1.x - bounds.0.x) / TERRAIN_CELL_M).ceil() as usize + 1;
         let ny = ((bounds.1.y - bounds.0.y) / TERRAIN_CELL_M).ceil() as usize + 1;
@@ -89,10 +92,30 @@ impl Terrain {
         }
         // f32 storage and bilinear interpolation stay within this margin of the samples.
         t.band = (lo - 0.01, hi + 0.01);
+        // Steepest cell edge of the bilinear surface bounds its gradient.
+        let mut max_slope = 0.0f64;
+        for j in 0..ny {
+            for i in 0..nx {
+                let h = heights[j * nx + i];
+                if i + 1 < nx {
+                    max_slope = max_slope.max(((heights[j * nx + i + 1] - h) as f64).abs() / TERRAIN_CELL_M);
+                }
+                if j + 1 < ny {
+                    max_slope = max_slope.max(((heights[(j + 1) * nx + i] - h) as f64).abs() / TERRAIN_CELL_M);
+                }
+            }
+        }
         t.nx = nx;
         t.ny = ny;
         t.heights = heights;
+        // Along a diagonal both edge slopes add up; keep a safety factor.
+        t.max_slope = 1.5 * std::f64::consts::SQRT_2 * max_slope + 1e-3;
         t
+    }
+
+    /// Upper bound of the ground's slope |∇h| over the sampled area.
+    pub fn max_slope(&self) -> f64 {
+        self.max_slope
     }
 
     /// World → block frame.
