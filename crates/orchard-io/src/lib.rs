@@ -13,6 +13,7 @@
 pub mod bag;
 pub mod cdr;
 mod error;
+pub mod map;
 pub mod ros;
 
 pub use bag::{BagReader, BagSummary, BagWriter, TopicId, TopicSummary};

@@ -3,8 +3,11 @@
 //! - [`projection`]: scan lines of the rotating 2D scanner projected to 3D with the motor angle
 //!   linearly interpolated between encoder readings, from the vehicle pose at each beam's time
 //!   (the first paper's lidar and "Point Cloud Registration" sections).
+//! - [`landmarks`]: retro-reflective landmark detection: bright runs, blobs, tracks and the
+//!   taped-post shape check (the first paper's "Landmark Detection").
 #![warn(missing_docs)]
 
+pub mod landmarks;
 pub mod projection;
 
 pub use projection::{AngleTrack, LidarPoint, PoseTrack, ScanLineRef};

@@ -1,0 +1,329 @@
+//! The block map file (`docs/map-format.md`): a versioned JSON document holding the mapped
+//! landmarks (position, 1-sigma ellipse), the rows they delimit, the block frame and the map's
+//! provenance.
+//!
+//! Writing is atomic (a temporary file beside the target, then a rename), so a reader never
+//! sees half a map. Reading checks the format tag and version first and names the file and the
+//! offending key in every error (`map::tests::errors_name_file_and_key`).
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+/// Value of the `format` key of every map file.
+pub const MAP_FORMAT: &str = "orchard-block-map";
+/// Version written by this software; readers accept exactly this version.
+pub const MAP_VERSION: u32 = 1;
+
+/// A mapped orchard block.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BlockMap {
+    /// Always [`MAP_FORMAT`].
+    pub format: String,
+    /// Always [`MAP_VERSION`] when written by this software.
+    pub version: u32,
+    /// The block frame the landmark positions are given in.
+    pub block_frame: BlockFrame,
+    /// Landmarks, ids unique.
+    pub landmarks: Vec<MapLandmark>,
+    /// Rows, each between two landmarks.
+    pub rows: Vec<MapRow>,
+    /// Where the map came from.
+    pub provenance: Provenance,
+    /// Non-fatal problems found while mapping (empty for a clean map).
+    #[serde(default)]
+    pub warnings: Vec<String>,
+}
+
+/// The block frame: origin at the start-corner landmark, x along the rows.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BlockFrame {
+    /// Origin of the block frame in the mapping (odometry) frame (m).
+    pub origin_odom_m: [f64; 2],
+    /// Heading of the block x axis in the mapping (odometry) frame (rad).
+    pub heading_odom_rad: f64,
+    /// Id of the landmark at the origin, if any.
+    pub origin_landmark: Option<usize>,
+}
+
+/// What a landmark marks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LandmarkRole {
+    /// The taped post at one end of a row.
+    RowEnd,
+    /// An extra corner landmark (the first paper's steep-block constraint).
+    Corner,
+    /// Not assigned to the block structure.
+    Unknown,
+}
+
+/// Which end of the rows a landmark stands at.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Side {
+    /// The headland with the start corner (block x ≈ 0).
+    Start,
+    /// The opposite headland.
+    End,
+}
+
+/// A 1-sigma error ellipse.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Ellipse {
+    /// Semi-major axis (m).
+    pub major_m: f64,
+    /// Semi-minor axis (m).
+    pub minor_m: f64,
+    /// Angle of the major axis from the block x axis (rad).
+    pub angle_rad: f64,
+}
+
+/// One mapped landmark.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MapLandmark {
+    /// Id, unique in the map.
+    pub id: usize,
+    /// Position in the block frame (m).
+    pub position_m: [f64; 2],
+    /// Position in the mapping (odometry) frame (m).
+    pub position_odom_m: [f64; 2],
+    /// Covariance in the block frame, `[xx, xy, yy]` (m²).
+    pub covariance_m2: [f64; 3],
+    /// 1-sigma ellipse of `covariance_m2`.
+    pub sigma: Ellipse,
+    /// Role in the block structure.
+    pub role: LandmarkRole,
+    /// Headland side, when assigned.
+    pub side: Option<Side>,
+    /// Row index (0 at the start corner), when assigned.
+    pub row: Option<usize>,
+    /// Number of merged sightings.
+    pub sightings: usize,
+    /// Number of separate passes it was seen in.
+    pub passes: usize,
+}
+
+/// One row of trees, between its two end landmarks.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MapRow {
+    /// Row index, 0 at the start corner.
+    pub index: usize,
+    /// Landmark id at the start side.
+    pub start_landmark: usize,
+    /// Landmark id at the end side.
+    pub end_landmark: usize,
+    /// Direction from start to end, block frame (rad).
+    pub direction_rad: f64,
+    /// Distance between the two landmarks (m).
+    pub length_m: f64,
+}
+
+/// Where a map came from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Provenance {
+    /// Source bag (as given on the command line).
+    pub bag: String,
+    /// Mapping method (`paper`, ...).
+    pub method: String,
+    /// Software name and version that wrote the map.
+    pub software: String,
+    /// Method parameters, free-form.
+    #[serde(default)]
+    pub parameters: serde_json::Map<String, serde_json::Value>,
+}
+
+/// Why a map could not be read or written.
+#[derive(Debug, thiserror::Error)]
+pub enum MapFileError {
+    /// File-system failure.
+    #[error("{}: {op}: {source}", path.display())]
+    Io {
+        /// File concerned.
+        path: PathBuf,
+        /// Operation.
+        op: &'static str,
+        /// Cause.
+        #[source]
+        source: std::io::Error,
+    },
+    /// Not JSON at all.
+    #[error("{}: not valid JSON: {source}", path.display())]
+    Json {
+        /// File concerned.
+        path: PathBuf,
+        /// Cause.
+        #[source]
+        source: serde_json::Error,
+    },
+    /// A key is missing or holds the wrong kind of value.
+    #[error("{}: key {key}: {message}", path.display())]
+    Key {
+        /// File concerned.
+        path: PathBuf,
+        /// Key path, e.g. `landmarks[3].position_m`.
+        key: String,
+        /// What is wrong.
+        message: String,
+    },
+}
+
+impl BlockMap {
+    /// An empty map of the current version.
+    pub fn new(block_frame: BlockFrame, provenance: Provenance) -> Self {
+        BlockMap { format: MAP_FORMAT.into(), version: MAP_VERSION, block_frame, landmarks: Vec::new(), rows: Vec::new(), provenance, warnings: Vec::new() }
+    }
+
+    /// Writes the map as pretty JSON, atomically (temporary file + rename).
+    pub fn write(&self, path: &Path) -> Result<(), MapFileError> {
+        let io = |op: &'static str| {
+            let path = path.to_path_buf();
+            move |source| MapFileError::Io { path, op, source }
+        };
+        let text = serde_json::to_string_pretty(self).map_err(|source| MapFileError::Json { path: path.to_path_buf(), source })?;
+        let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "map".into());
+        let tmp = path.with_file_name(format!(".{name}.tmp{}", std::process::id()));
+        std::fs::write(&tmp, text.as_bytes()).map_err(io("write temporary file"))?;
+        std::fs::rename(&tmp, path).map_err(|e| {
+            let _ = std::fs::remove_file(&tmp);
+            MapFileError::Io { path: path.to_path_buf(), op: "rename temporary file", source: e }
+        })
+    }
+
+    /// Reads and checks a map file.
+    pub fn read(path: &Path) -> Result<Self, MapFileError> {
+        let text = std::fs::read_to_string(path).map_err(|source| MapFileError::Io { path: path.to_path_buf(), op: "read", source })?;
+        Self::from_json(&text, path)
+    }
+
+    /// Parses map JSON; `path` labels errors.
+    pub fn from_json(text: &str, path: &Path) -> Result<Self, MapFileError> {
+        let key = |key: &str, message: String| MapFileError::Key { path: path.to_path_buf(), key: key.into(), message };
+        let value: serde_json::Value = serde_json::from_str(text).map_err(|source| MapFileError::Json { path: path.to_path_buf(), source })?;
+        let obj = value.as_object().ok_or_else(|| key("(top level)", "expected an object".into()))?;
+        match obj.get("format").and_then(|v| v.as_str()) {
+            Some(MAP_FORMAT) => {}
+            other => return Err(key("format", format!("expected {MAP_FORMAT:?}, found {other:?}"))),
+        }
+        match obj.get("version").and_then(|v| v.as_u64()) {
+            Some(v) if v == MAP_VERSION as u64 => {}
+            other => return Err(key("version", format!("this software reads version {MAP_VERSION}, found {other:?}"))),
+        }
+        // Deserialise element by element so errors can name the key path.
+        for list in ["landmarks", "rows"] {
+            let items = obj.get(list).ok_or_else(|| key(list, "missing".into()))?;
+            let items = items.as_array().ok_or_else(|| key(list, "expected an array".into()))?;
+            for (i, item) in items.iter().enumerate() {
+                let r = if list == "landmarks" {
+                    serde_json::from_value::<MapLandmark>(item.clone()).map(|_| ())
+                } else {
+                    serde_json::from_value::<MapRow>(item.clone()).map(|_| ())
+                };
+                r.map_err(|e| key(&format!("{list}[{i}]"), e.to_string()))?;
+            }
+        }
+        for field in ["block_frame", "provenance"] {
+            let v = obj.get(field).ok_or_else(|| key(field, "missing".into()))?;
+            let r = if field == "block_frame" {
+                serde_json::from_value::<BlockFrame>(v.clone()).map(|_| ())
+            } else {
+                serde_json::from_value::<Provenance>(v.clone()).map(|_| ())
+            };
+            r.map_err(|e| key(field, e.to_string()))?;
+        }
+        let map: BlockMap = serde_json::from_value(value).map_err(|e| key("(top level)", e.to_string()))?;
+        let mut ids = std::collections::BTreeSet::new();
+        for (i, l) in map.landmarks.iter().enumerate() {
+            if !ids.insert(l.id) {
+                return Err(key(&format!("landmarks[{i}].id"), format!("duplicate id {}", l.id)));
+            }
+            if !(l.position_m.iter().all(|v| v.is_finite())) {
+                return Err(key(&format!("landmarks[{i}].position_m"), "not finite".into()));
+            }
+        }
+        for (i, r) in map.rows.iter().enumerate() {
+            for (k, id) in [("start_landmark", r.start_landmark), ("end_landmark", r.end_landmark)] {
+                if !ids.contains(&id) {
+                    return Err(key(&format!("rows[{i}].{k}"), format!("no landmark with id {id}")));
+                }
+            }
+        }
+        Ok(map)
+    }
+
+    /// Landmark by id.
+    pub fn landmark(&self, id: usize) -> Option<&MapLandmark> {
+        self.landmarks.iter().find(|l| l.id == id)
+    }
+}
+
+/// The 1-sigma ellipse of a 2×2 covariance `[xx, xy, yy]`.
+pub fn ellipse_of(cov: [f64; 3]) -> Ellipse {
+    let [a, b, c] = cov;
+    let mean = 0.5 * (a + c);
+    let d = (0.25 * (a - c) * (a - c) + b * b).sqrt();
+    let (l1, l2) = ((mean + d).max(0.0), (mean - d).max(0.0));
+    Ellipse { major_m: l1.sqrt(), minor_m: l2.sqrt(), angle_rad: 0.5 * (2.0 * b).atan2(a - c) }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample() -> BlockMap {
+        let mut m = BlockMap::new(
+            BlockFrame { origin_odom_m: [1.0, 2.0], heading_odom_rad: 0.1, origin_landmark: Some(0) },
+            Provenance { bag: "run.mcap".into(), method: "paper".into(), software: "orchard 0.1.0".into(), parameters: Default::default() },
+        );
+        for (id, x) in [(0usize, 0.0), (1, 110.0)] {
+            m.landmarks.push(MapLandmark {
+                id,
+                position_m: [x, 0.0],
+                position_odom_m: [x, 0.0],
+                covariance_m2: [0.01, 0.0, 0.0025],
+                sigma: ellipse_of([0.01, 0.0, 0.0025]),
+                role: LandmarkRole::RowEnd,
+                side: Some(if id == 0 { Side::Start } else { Side::End }),
+                row: Some(0),
+                sightings: 10,
+                passes: 2,
+            });
+        }
+        m.rows.push(MapRow { index: 0, start_landmark: 0, end_landmark: 1, direction_rad: 0.0, length_m: 110.0 });
+        m
+    }
+
+    #[test]
+    fn round_trips_through_an_atomic_write() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("b.map.json");
+        let m = sample();
+        m.write(&p).unwrap();
+        assert_eq!(BlockMap::read(&p).unwrap(), m);
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1, "no temporary file left behind");
+    }
+
+    #[test]
+    fn errors_name_file_and_key() {
+        let p = Path::new("bad.map.json");
+        let mut v = serde_json::to_value(sample()).unwrap();
+        v["landmarks"][1]["position_m"] = serde_json::json!("here");
+        let e = BlockMap::from_json(&v.to_string(), p).unwrap_err().to_string();
+        assert!(e.contains("bad.map.json") && e.contains("landmarks[1]"), "{e}");
+        v = serde_json::to_value(sample()).unwrap();
+        v["version"] = serde_json::json!(99);
+        let e = BlockMap::from_json(&v.to_string(), p).unwrap_err().to_string();
+        assert!(e.contains("key version"), "{e}");
+        v = serde_json::to_value(sample()).unwrap();
+        v["rows"][0]["end_landmark"] = serde_json::json!(7);
+        let e = BlockMap::from_json(&v.to_string(), p).unwrap_err().to_string();
+        assert!(e.contains("rows[0].end_landmark"), "{e}");
+        assert!(BlockMap::from_json("{", p).unwrap_err().to_string().contains("not valid JSON"));
+    }
+
+    #[test]
+    fn ellipse_of_diagonal_covariance() {
+        let e = ellipse_of([0.04, 0.0, 0.01]);
+        assert!((e.major_m - 0.2).abs() < 1e-12 && (e.minor_m - 0.1).abs() < 1e-12 && e.angle_rad.abs() < 1e-12);
+    }
+}
