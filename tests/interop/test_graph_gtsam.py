@@ -172,3 +172,56 @@ def test_real_datasets_match_gtsam(orchard_bin, shared_data, tmp_path, name):
         pytest.skip(f"{path} missing")
     res, _ = compare(orchard_bin, tmp_path, path, False)
     assert res["init"] == ("odometry" if name == "CSAIL" else "file")
+
+
+def _add_outliers(path, pairs, seed=3):
+    """Appends wrong loop closures (several metres off) to a 2D g2o file."""
+    rng = np.random.default_rng(seed)
+    with open(path, "a") as f:
+        for i, j in pairs:
+            z = [rng.uniform(3, 6), rng.uniform(-6, -3), rng.uniform(-2, 2)]
+            f.write(f"EDGE_SE2 {i} {j} {_fmt(z)} {_fmt(_upper(np.diag([50.0, 50.0, 200.0])))}\n")
+
+
+@pytest.mark.parametrize("kernel", ["huber", "cauchy"])
+def test_robust_kernels_match_gtsam(orchard_bin, tmp_path, kernel):
+    path = tmp_path / f"outliers_{kernel}.g2o"
+    write_se2_graph(path, n=60, seed=4)
+    _add_outliers(path, [(3, 40), (10, 25), (50, 17)])
+    k = 1.345 if kernel == "huber" else 1.0
+    graph, initial = gtsam.readG2o(str(path), False)
+    robust = gtsam.NonlinearFactorGraph()
+    for idx in range(graph.size()):
+        f = graph.at(idx)
+        i, j = f.keys()
+        if abs(i - j) != 1:
+            est = gtsam.noiseModel.mEstimator.Huber.Create(k) if kernel == "huber" else gtsam.noiseModel.mEstimator.Cauchy.Create(k)
+            noise = gtsam.noiseModel.Robust.Create(est, f.noiseModel())
+            f = gtsam.BetweenFactorPose2(i, j, f.measured(), noise)
+        robust.add(f)
+    robust.add(gtsam.PriorFactorPose2(0, initial.atPose2(0), gtsam.noiseModel.Isotropic.Sigma(3, 1e-6)))
+    e0 = robust.error(initial)
+    opt = gtsam.LevenbergMarquardtOptimizer(robust, initial, gtsam.LevenbergMarquardtParams())
+    result = opt.optimize()
+    res = orchard_optimize(orchard_bin, path, tmp_path / f"outliers_{kernel}_out.g2o", "--robust", f"{kernel}:{k}")
+    # With kernels chi2 is the robustified sum, still 2 * GTSAM's error.
+    assert rel(res["initial_chi2"], 2 * e0) < 1e-9
+    assert rel(res["final_chi2"], 2 * robust.error(result)) < REL_TOL, (res["final_chi2"], 2 * robust.error(result))
+
+
+def test_marginals_match_gtsam(orchard_bin, tmp_path):
+    path = tmp_path / "marg.g2o"
+    write_se2_graph(path, n=30, seed=8)
+    graph, initial = gtsam.readG2o(str(path), False)
+    graph.add(gtsam.PriorFactorPose2(0, initial.atPose2(0), gtsam.noiseModel.Isotropic.Sigma(3, 1e-6)))
+    params = gtsam.LevenbergMarquardtParams()
+    params.setRelativeErrorTol(1e-12)
+    params.setAbsoluteErrorTol(1e-12)
+    result = gtsam.LevenbergMarquardtOptimizer(graph, initial, params).optimize()
+    marg = gtsam.Marginals(graph, result)
+    res = orchard_optimize(orchard_bin, path, tmp_path / "marg_out.g2o", "--rel-tol", "1e-12", "--abs-tol", "1e-12",
+                           "--marginals", "5,17,29")
+    got = {m["id"]: np.array(m["covariance"]) for m in res["marginals"]}
+    for key in (5, 17, 29):
+        want = marg.marginalCovariance(key)
+        assert np.abs(got[key] - want).max() <= 1e-6 * np.abs(want).max(), (key, got[key], want)

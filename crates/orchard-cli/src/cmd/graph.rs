@@ -8,7 +8,7 @@ use std::time::Instant;
 
 use anyhow::Context;
 use orchard_graph::g2o::{self, InitMode};
-use orchard_graph::{optimize, FactorKind, Method, Params, RobustKernel};
+use orchard_graph::{marginal_covariances, optimize, FactorKind, Method, Params, RobustKernel};
 
 /// `orchard graph` subcommands.
 #[derive(clap::Subcommand)]
@@ -75,6 +75,10 @@ pub struct OptimizeArgs {
     /// partial-Cholesky square root GTSAM's readG2o ends up with, with a warning).
     #[arg(long, value_enum, default_value = "error")]
     pub non_pd_info: NonPdArg,
+    /// Vertex ids whose marginal covariance (tangent space, GTSAM order) is reported after the
+    /// optimisation, comma separated.
+    #[arg(long, value_delimiter = ',')]
+    pub marginals: Vec<u64>,
     /// Print exactly one JSON object on stdout.
     #[arg(long)]
     pub json: bool,
@@ -141,6 +145,19 @@ fn run_optimize(a: OptimizeArgs) -> anyhow::Result<()> {
     if let Some(out) = &a.out {
         g2o::write_g2o(&file.graph, out).with_context(|| format!("writing {}", out.display()))?;
     }
+    let marginals = if a.marginals.is_empty() {
+        Vec::new()
+    } else {
+        let covs = marginal_covariances(&file.graph, &a.marginals).context("marginal covariances")?;
+        a.marginals
+            .iter()
+            .zip(covs)
+            .map(|(id, c)| {
+                let rows: Vec<Vec<f64>> = (0..c.nrows()).map(|r| (0..c.ncols()).map(|k| c[(r, k)]).collect()).collect();
+                (*id, rows)
+            })
+            .collect()
+    };
     let poses = file.graph.num_poses();
     let landmarks = file.graph.len() - poses;
     if a.json {
@@ -166,6 +183,7 @@ fn run_optimize(a: OptimizeArgs) -> anyhow::Result<()> {
             "lambda": report.lambda,
             "factor_nnz": report.factor_nnz,
             "warnings": file.warnings,
+            "marginals": marginals.iter().map(|(id, m)| serde_json::json!({"id": id, "covariance": m})).collect::<Vec<_>>(),
             "out": a.out.as_ref().map(|p| p.display().to_string()),
         });
         println!("{obj}");
@@ -184,6 +202,13 @@ fn run_optimize(a: OptimizeArgs) -> anyhow::Result<()> {
         println!("iterations     {}", report.iterations);
         println!("stop reason    {}{}", report.stop_reason.as_str(), if report.converged() { " (converged)" } else { " (not converged)" });
         println!("time           {:.4} s (solve), {:.4} s (parse)", report.seconds, parse_seconds);
+        for (id, m) in &marginals {
+            println!("marginal {id}:");
+            for row in m {
+                let cells: Vec<String> = row.iter().map(|v| format!("{v:12.4e}")).collect();
+                println!("  {}", cells.join(" "));
+            }
+        }
         if let Some(out) = &a.out {
             println!("wrote          {}", out.display());
         }
