@@ -155,3 +155,17 @@ fn atomic_write_replaces_file() {
     assert!(leftovers.is_empty());
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn se3_points_round_trip_with_offset_parameter() {
+    let text = "PARAMS_SE3OFFSET 0 0 0 0 0 0 0 1\nVERTEX_SE3:QUAT 0 0 0 0 0 0 0 1\nVERTEX_TRACKXYZ 1 1 2 3\n\
+                EDGE_SE3_TRACKXYZ 0 1 0 1 2 3 10 0 0 10 0 10\nFIX 0\n";
+    let f = parse_g2o(text, InitMode::File).unwrap();
+    let back = parse_g2o(&to_g2o_string(&f.graph), InitMode::File).unwrap();
+    assert_eq!(back.graph.factors(), f.graph.factors());
+    assert_eq!(back.graph.values(), f.graph.values());
+    let bad = "PARAMS_SE3OFFSET 0 0.1 0 0 0 0 0 1\nVERTEX_SE3:QUAT 0 0 0 0 0 0 0 1\nVERTEX_TRACKXYZ 1 1 2 3\n\
+               EDGE_SE3_TRACKXYZ 0 1 0 1 2 3 10 0 0 10 0 10\n";
+    let e = parse_g2o(bad, InitMode::File).expect_err("offset");
+    assert!(matches!(e, GraphError::Parse { line: 4, .. }), "{e}");
+}

@@ -1,5 +1,6 @@
 //! Reader for the g2o text format: `VERTEX_SE2`, `EDGE_SE2`, `VERTEX_SE3:QUAT`,
-//! `EDGE_SE3:QUAT`, `VERTEX_XY`, `EDGE_SE2_XY`, `VERTEX_TRACKXYZ`, `EDGE_SE3_TRACKXYZ` and `FIX`.
+//! `EDGE_SE3:QUAT`, `VERTEX_XY`, `EDGE_SE2_XY`, `VERTEX_TRACKXYZ`, `EDGE_SE3_TRACKXYZ` (with an
+//! identity `PARAMS_SE3OFFSET`) and `FIX`.
 //!
 //! Information matrices are given as row-major upper triangles. For `EDGE_SE3:QUAT` g2o orders
 //! the tangent as (translation, rotation) while GTSAM's `Pose3` (and this crate) use
@@ -176,6 +177,7 @@ pub fn parse_g2o_with(text: &str, opts: ReadOptions) -> Result<G2oFile> {
     let mut warnings = Vec::new();
     let mut unknown: BTreeMap<String, (usize, usize)> = BTreeMap::new();
     let mut vertex_lines = 0;
+    let mut offsets: BTreeMap<u64, bool> = BTreeMap::new();
     for (k, raw) in text.lines().enumerate() {
         let line = k + 1;
         let body = raw.split('#').next().unwrap_or("").trim();
@@ -236,10 +238,34 @@ pub fn parse_g2o_with(text: &str, opts: ReadOptions) -> Result<G2oFile> {
                 edges.push(Edge { line, from: t.id(0)?, to: t.id(1)?, meas: Meas::Xy(Vector2::new(v[0], v[1]), info) });
             }
             "EDGE_SE3_TRACKXYZ" => {
-                t.expect(11)?;
-                let v = t.nums(2)?;
+                // g2o writes `from to offset_param x y z info(6)`; the short form without the
+                // parameter id is accepted too. Only identity sensor offsets are supported.
+                let skip = match t.rest.len() {
+                    11 => 2,
+                    12 => {
+                        let pid = t.id(2)?;
+                        match offsets.get(&pid) {
+                            Some(false) => {
+                                return Err(perr(line, format!("sensor offset parameter {pid} is not the identity (unsupported)")))
+                            }
+                            Some(true) => {}
+                            None => return Err(perr(line, format!("unknown offset parameter {pid}"))),
+                        }
+                        3
+                    }
+                    n => return Err(perr(line, format!("EDGE_SE3_TRACKXYZ expects 11 or 12 fields, found {n}"))),
+                };
+                let v = t.nums(skip)?;
                 let info: Matrix3<f64> = repair(upper(&v[3..9]), opts.non_pd, &mut repaired, line);
                 edges.push(Edge { line, from: t.id(0)?, to: t.id(1)?, meas: Meas::Xyz(Vector3::new(v[0], v[1], v[2]), info) });
+            }
+            "PARAMS_SE3OFFSET" => {
+                t.expect(8)?;
+                let v = t.nums(1)?;
+                let identity = v[..3].iter().all(|x| x.abs() < 1e-12)
+                    && v[3..6].iter().all(|x| x.abs() < 1e-12)
+                    && (v[6].abs() - 1.0).abs() < 1e-12;
+                offsets.insert(t.id(0)?, identity);
             }
             "FIX" => {
                 if t.rest.is_empty() {

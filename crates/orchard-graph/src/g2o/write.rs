@@ -25,6 +25,9 @@ fn upper<const D: usize>(out: &mut String, m: &SMatrix<f64, D, D>) {
 /// Serialises `graph` (current estimate, factors and `FIX` lines) as g2o text.
 pub fn to_g2o_string(graph: &Graph) -> String {
     let mut out = String::new();
+    if graph.factors().iter().any(|f| matches!(f.kind, FactorKind::PointSe3 { .. })) {
+        out.push_str("PARAMS_SE3OFFSET 0 0 0 0 0 0 0 1\n");
+    }
     let mut order: Vec<usize> = (0..graph.len()).collect();
     order.sort_by_key(|&i| graph.id(i));
     for &i in &order {
@@ -65,7 +68,7 @@ pub fn to_g2o_string(graph: &Graph) -> String {
                 upper(&mut out, info);
             }
             FactorKind::PointSe3 { z, info, .. } => {
-                let _ = write!(out, "EDGE_SE3_TRACKXYZ {ia} {ib} {} {} {}", z.x, z.y, z.z);
+                let _ = write!(out, "EDGE_SE3_TRACKXYZ {ia} {ib} 0 {} {} {}", z.x, z.y, z.z);
                 upper(&mut out, info);
             }
             FactorKind::PriorSe2 { .. } | FactorKind::PriorSe3 { .. } | FactorKind::RangeBearing2 { .. } => {
