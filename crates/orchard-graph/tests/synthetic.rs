@@ -60,6 +60,16 @@ fn max_iterations_returns_last_estimate_and_reason() {
 }
 
 #[test]
+fn zero_iterations_only_evaluates() {
+    let (mut g, _) = noisy_loop_se2(30, 0.02, 0.002, 2);
+    let before = g.values().to_vec();
+    let r = optimize(&mut g, &Params { max_iterations: 0, ..Params::default() }).unwrap();
+    assert_eq!((r.iterations, r.stop_reason.as_str()), (0, "max_iterations"));
+    assert_eq!(r.initial_chi2, r.final_chi2);
+    assert_eq!(g.values(), &before[..]);
+}
+
+#[test]
 fn robust_kernel_fixes_planted_wrong_loop_closure() {
     let build = |kernel: Option<RobustKernel>| {
         let (mut g, truth) = noisy_loop_se2(80, 0.01, 0.001, 21);

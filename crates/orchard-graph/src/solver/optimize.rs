@@ -28,7 +28,7 @@ pub enum Method {
 pub struct Params {
     /// Method.
     pub method: Method,
-    /// Maximum number of (accepted) iterations.
+    /// Maximum number of (accepted) iterations; 0 evaluates the initial estimate only.
     pub max_iterations: usize,
     /// Stop when `(cost_old − cost_new)/cost_old ≤ relative_tol`.
     pub relative_tol: f64,
@@ -176,6 +176,8 @@ pub fn optimize(graph: &mut Graph, params: &Params) -> Result<Report> {
     let mut backup = graph.values().to_vec();
     let stop = if current <= params.error_tol {
         StopReason::ErrorThreshold
+    } else if params.max_iterations == 0 {
+        StopReason::MaxIterations
     } else {
         loop {
             let old = current;
