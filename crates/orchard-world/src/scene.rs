@@ -8,7 +8,7 @@
 
 use orchard_core::{Vec2, Vec3};
 
-use crate::terrain::Terrain;
+use crate::terrain::{Terrain, BLOCK_M};
 
 /// Grid cell size of the spatial index (m).
 pub const GRID_CELL_M: f64 = 2.0;
@@ -19,8 +19,8 @@ const GROUND_MIN_STEP_M: f64 = 0.05;
 /// Rays whose stretch inside the ground's height band is longer than this look for objects
 /// before the ground (m).
 const SHALLOW_RAY_BAND_M: f64 = 4.0;
-/// Bisection refinements of a ground hit.
-const GROUND_BISECTIONS: usize = 8;
+/// False-position refinements of a ground hit.
+const GROUND_REFINEMENTS: usize = 3;
 
 /// What a ray hit.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -326,45 +326,93 @@ impl Scene {
         let t = &self.terrain;
         let (ta, tb) = self.ground_interval(o, d, max_range)?;
         let gap = |tt: f64| o.z + tt * d.z - t.height(Vec2::new(o.x + tt * d.x, o.y + tt * d.y));
-        // Conservative sphere tracing: the gap shrinks at most at |d_z| + max slope per metre.
-        let rate = d.z.abs() + t.max_slope();
-        let mut prev_t = ta;
-        let mut g = gap(ta);
-        if g <= 0.0 {
+        if gap(ta) <= 0.0 {
             // Starts below the surface (sensor inside a bump): no valid return.
             if ta <= 1e-9 {
                 return None;
             }
             return self.finish_ground(o, d, ta);
         }
-        let mut tt = ta;
-        while tt < tb {
-            tt = (tt + (g / rate).clamp(GROUND_MIN_STEP_M, GROUND_STEP_M)).min(tb);
+        // Walk the coarse terrain blocks the ray crosses (Amanatides–Woo); skip a block when
+        // the ray stays above its highest ground, sphere-trace inside it otherwise.
+        let b0 = t.block_origin();
+        let start = o + d * ta;
+        let (mut i, mut j) = t.block_index(start.xy());
+        let step_i: i64 = if d.x > 0.0 { 1 } else { -1 };
+        let step_j: i64 = if d.y > 0.0 { 1 } else { -1 };
+        let next_boundary = |coord: f64, origin: f64, idx: i64, dir: f64| -> f64 {
+            if dir.abs() < 1e-12 {
+                return f64::INFINITY;
+            }
+            let edge = origin + (if dir > 0.0 { idx + 1 } else { idx }) as f64 * BLOCK_M;
+            (edge - coord) / dir
+        };
+        let mut t_max_x = ta + next_boundary(start.x, b0.x, i, d.x);
+        let mut t_max_y = ta + next_boundary(start.y, b0.y, j, d.y);
+        let t_delta_x = if d.x.abs() > 1e-12 { BLOCK_M / d.x.abs() } else { f64::INFINITY };
+        let t_delta_y = if d.y.abs() > 1e-12 { BLOCK_M / d.y.abs() } else { f64::INFINITY };
+        let mut t_in = ta;
+        while t_in < tb {
+            let t_out = t_max_x.min(t_max_y).min(tb);
+            let (hmax, slope) = match t.block(i, j) {
+                Some(bb) => (bb.max_height, bb.max_slope),
+                None => (f64::INFINITY, t.max_slope()),
+            };
+            let z_low = (o.z + t_in * d.z).min(o.z + t_out * d.z);
+            if z_low <= hmax {
+                if let Some(hit) = self.trace_segment(o, d, t_in, t_out, d.z.abs() + slope, &gap) {
+                    return self.finish_ground(o, d, hit);
+                }
+            }
+            t_in = t_out;
+            if t_max_x < t_max_y {
+                t_max_x += t_delta_x;
+                i += step_i;
+            } else {
+                t_max_y += t_delta_y;
+                j += step_j;
+            }
+        }
+        None
+    }
+
+    /// Sphere tracing of the gap over [t_in, t_out] with the rate bound `rate`, then bisection
+    /// of the first sign change.
+    fn trace_segment(&self, _o: Vec3, _d: Vec3, t_in: f64, t_out: f64, rate: f64, gap: &dyn Fn(f64) -> f64) -> Option<f64> {
+        let mut prev_t = t_in;
+        let mut g = gap(t_in);
+        let mut g_prev = g;
+        if g <= 0.0 {
+            return Some(t_in);
+        }
+        let mut tt = t_in;
+        while tt < t_out {
+            tt = (tt + (g / rate).clamp(GROUND_MIN_STEP_M, GROUND_STEP_M)).min(t_out);
             g = gap(tt);
             if g <= 0.0 {
-                let (mut a, mut b) = (prev_t, tt);
-                for _ in 0..GROUND_BISECTIONS {
-                    let m = 0.5 * (a + b);
-                    if gap(m) > 0.0 {
-                        a = m;
+                // Regula falsi on the bracket [prev_t, tt]: the surface is smooth at this scale.
+                let (mut a, mut ga, mut b, mut gb) = (prev_t, g_prev, tt, g);
+                for _ in 0..GROUND_REFINEMENTS {
+                    let m = a + (b - a) * ga / (ga - gb);
+                    let gm = gap(m);
+                    if gm > 0.0 {
+                        (a, ga) = (m, gm);
                     } else {
-                        b = m;
+                        (b, gb) = (m, gm);
                     }
                 }
-                return self.finish_ground(o, d, 0.5 * (a + b));
+                return Some(a + (b - a) * ga / (ga - gb));
             }
             prev_t = tt;
+            g_prev = g;
         }
         None
     }
 
     fn finish_ground(&self, o: Vec3, d: Vec3, tt: f64) -> Option<Hit> {
         let p = Vec2::new(o.x + tt * d.x, o.y + tt * d.y);
-        let e = 0.05;
-        let t = &self.terrain;
-        let hx = (t.height(p + Vec2::new(e, 0.0)) - t.height(p - Vec2::new(e, 0.0))) / (2.0 * e);
-        let hy = (t.height(p + Vec2::new(0.0, e)) - t.height(p - Vec2::new(0.0, e))) / (2.0 * e);
-        let n = Vec3::new(-hx, -hy, 1.0).normalize();
+        let g = self.terrain.gradient(p);
+        let n = Vec3::new(-g.x, -g.y, 1.0).normalize();
         Some(Hit { range: tt, material: Material::Ground, cos_incidence: n.dot(&d).abs(), object: None })
     }
 }

@@ -45,6 +45,24 @@ pub struct Terrain {
     band: (f64, f64),
     /// Upper bound of |∇h| over the sampled area.
     max_slope: f64,
+    /// Per block of `BLOCK_CELLS`² cells: (max height, slope bound), row-major.
+    blocks: Vec<(f32, f32)>,
+    nbx: usize,
+    nby: usize,
+}
+
+/// Heightfield cells per side of a coarse block.
+pub const BLOCK_CELLS: usize = 8;
+/// Side of a coarse block (m).
+pub const BLOCK_M: f64 = BLOCK_CELLS as f64 * TERRAIN_CELL_M;
+
+/// Summary of one coarse terrain block.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BlockBound {
+    /// Highest ground in the block (m).
+    pub max_height: f64,
+    /// Upper bound of |∇h| in the block.
+    pub max_slope: f64,
 }
 
 impl Terrain {
@@ -75,6 +93,9 @@ impl Terrain {
             heights: Vec::new(),
             band: (0.0, 0.0),
             max_slope: 0.0,
+            blocks: Vec::new(),
+            nbx: 0,
+            nby: 0,
         };
         let nx = ((bounds.1.x - bounds.0.x) / TERRAIN_CELL_M).ceil() as usize + 1;
         let ny = ((bounds.1.y - bounds.0.y) / TERRAIN_CELL_M).ceil() as usize + 1;
@@ -105,12 +126,58 @@ impl Terrain {
                 }
             }
         }
+        // Along a diagonal both edge slopes add up; keep a safety factor.
+        let slope_bound = |m: f64| 1.5 * std::f64::consts::SQRT_2 * m + 1e-3;
+        let nbx = (nx - 1).div_ceil(BLOCK_CELLS);
+        let nby = (ny - 1).div_ceil(BLOCK_CELLS);
+        let mut blocks = Vec::with_capacity(nbx * nby);
+        for bj in 0..nby {
+            for bi in 0..nbx {
+                let (i0, j0) = (bi * BLOCK_CELLS, bj * BLOCK_CELLS);
+                let (i1, j1) = ((i0 + BLOCK_CELLS).min(nx - 1), (j0 + BLOCK_CELLS).min(ny - 1));
+                let (mut hmax, mut smax) = (f32::NEG_INFINITY, 0.0f64);
+                for j in j0..=j1 {
+                    for i in i0..=i1 {
+                        let h = heights[j * nx + i];
+                        hmax = hmax.max(h);
+                        if i < i1 {
+                            smax = smax.max(((heights[j * nx + i + 1] - h) as f64).abs() / TERRAIN_CELL_M);
+                        }
+                        if j < j1 {
+                            smax = smax.max(((heights[(j + 1) * nx + i] - h) as f64).abs() / TERRAIN_CELL_M);
+                        }
+                    }
+                }
+                blocks.push((hmax + 0.005, slope_bound(smax) as f32));
+            }
+        }
         t.nx = nx;
         t.ny = ny;
         t.heights = heights;
-        // Along a diagonal both edge slopes add up; keep a safety factor.
-        t.max_slope = 1.5 * std::f64::consts::SQRT_2 * max_slope + 1e-3;
+        t.max_slope = slope_bound(max_slope);
+        t.blocks = blocks;
+        t.nbx = nbx;
+        t.nby = nby;
         t
+    }
+
+    /// Coarse block index (i, j) of a world position, which may lie outside the sampled area.
+    pub fn block_index(&self, p: Vec2) -> (i64, i64) {
+        (((p.x - self.x0) / BLOCK_M).floor() as i64, ((p.y - self.y0) / BLOCK_M).floor() as i64)
+    }
+
+    /// World position of the lower corner of block (0, 0).
+    pub fn block_origin(&self) -> Vec2 {
+        Vec2::new(self.x0, self.y0)
+    }
+
+    /// Bound of block (i, j); `None` outside the sampled area.
+    pub fn block(&self, i: i64, j: i64) -> Option<BlockBound> {
+        if i < 0 || j < 0 || i as usize >= self.nbx || j as usize >= self.nby {
+            return None;
+        }
+        let (h, s) = self.blocks[j as usize * self.nbx + i as usize];
+        Some(BlockBound { max_height: h as f64, max_slope: s as f64 })
     }
 
     /// Upper bound of the ground's slope |∇h| over the sampled area.
@@ -171,6 +238,28 @@ impl Terrain {
         let h01 = self.heights[idx + self.nx] as f64;
         let h11 = self.heights[idx + self.nx + 1] as f64;
         h00 * (1.0 - u) * (1.0 - v) + h10 * u * (1.0 - v) + h01 * (1.0 - u) * v + h11 * u * v
+    }
+
+    /// Gradient (∂h/∂x, ∂h/∂y) of the ground at a world position.
+    pub fn gradient(&self, p: Vec2) -> Vec2 {
+        let fx = (p.x - self.x0) / TERRAIN_CELL_M;
+        let fy = (p.y - self.y0) / TERRAIN_CELL_M;
+        if fx < 0.0 || fy < 0.0 || fx >= (self.nx - 1) as f64 || fy >= (self.ny - 1) as f64 {
+            let e = 0.05;
+            let hx = (self.analytic(p + Vec2::new(e, 0.0)) - self.analytic(p - Vec2::new(e, 0.0))) / (2.0 * e);
+            let hy = (self.analytic(p + Vec2::new(0.0, e)) - self.analytic(p - Vec2::new(0.0, e))) / (2.0 * e);
+            return Vec2::new(hx, hy);
+        }
+        let (i, j) = (fx as usize, fy as usize);
+        let (u, v) = (fx - i as f64, fy - j as f64);
+        let idx = j * self.nx + i;
+        let h00 = self.heights[idx] as f64;
+        let h10 = self.heights[idx + 1] as f64;
+        let h01 = self.heights[idx + self.nx] as f64;
+        let h11 = self.heights[idx + self.nx + 1] as f64;
+        let dx = ((h10 - h00) * (1.0 - v) + (h11 - h01) * v) / TERRAIN_CELL_M;
+        let dy = ((h01 - h00) * (1.0 - u) + (h11 - h10) * u) / TERRAIN_CELL_M;
+        Vec2::new(dx, dy)
     }
 
     /// Whether a world position lies in the sampled area (where [`Terrain::band`] holds).
