@@ -53,12 +53,17 @@ pub fn matching_time_indices(short: &[f64], long: &[f64], max_diff: f64, offset:
     }
     let n = s2.len();
     let (first, last) = (s2[0], s2[n - 1]);
+    // searchsorted(side="right") is a pure function of t; for non-decreasing short stamps it is
+    // found by walking forward from the previous answer instead of a fresh binary search.
+    let (mut prev_t, mut prev_k) = (f64::NEG_INFINITY, 0usize);
     for (i, &t) in short.iter().enumerate() {
         if t < first - max_diff || t > last + max_diff {
             continue;
         }
         // searchsorted right: first index with s2[k] > t.
-        let mut k = s2.partition_point(|&s| s <= t);
+        let mut k = if t >= prev_t { gallop(&s2, prev_k, t) } else { s2.partition_point(|&s| s <= t) };
+        prev_t = t;
+        prev_k = k;
         if k >= n {
             k = n - 1;
         }
@@ -75,6 +80,21 @@ pub fn matching_time_indices(short: &[f64], long: &[f64], max_diff: f64, offset:
         ids2.push(best);
     }
     (ids1, ids2)
+}
+
+/// First index `k ≥ from` with `s[k] > t`, given that every `s[j] ≤ t` for `j < from`
+/// (exponential search forward, then binary search).
+fn gallop(s: &[f64], from: usize, t: f64) -> usize {
+    let mut lo = from;
+    let mut step = 1;
+    let mut hi = from;
+    while hi < s.len() && s[hi] <= t {
+        lo = hi + 1;
+        hi = from + step;
+        step *= 2;
+    }
+    let hi = hi.min(s.len());
+    lo + s[lo..hi].partition_point(|&x| x <= t)
 }
 
 /// Associates `reference` and `estimate` by timestamp (`offset` is added to the estimate's).
@@ -130,6 +150,18 @@ mod tests {
         // exact hit on duplicates: searchsorted right lands after both, lb = 0 wins.
         let (_, b) = matching_time_indices(&[1.0], &[0.0, 1.0, 1.0, 2.0], 0.01, 0.0);
         assert_eq!(b, vec![2]);
+    }
+
+    #[test]
+    fn gallop_equals_binary_search() {
+        let s: Vec<f64> = (0..200).map(|i| (i / 3) as f64 * 0.5).collect();
+        let mut from = 0;
+        for k in 0..150 {
+            let t = k as f64 * 0.37 - 1.0;
+            let want = s.partition_point(|&x| x <= t);
+            assert_eq!(gallop(&s, from, t), want, "{t}");
+            from = want;
+        }
     }
 
     #[test]

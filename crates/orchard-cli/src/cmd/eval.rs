@@ -40,7 +40,8 @@ pub struct CommonArgs {
     /// Format of both files.
     #[arg(long, value_enum, default_value = "tum")]
     pub format: FormatArg,
-    /// Pose relation the error is based on.
+    /// Pose relation the error is based on: full, trans_part, rot_part, angle_deg, angle_rad,
+    /// point_distance (rpe also point_distance_error_ratio).
     #[arg(short = 'r', long, alias = "pose_relation", default_value = "trans_part", value_parser = parse_relation)]
     pub pose_relation: PoseRelation,
     /// Align the estimate onto the reference with Umeyama's method (SE(3), or Sim(3) with -s).

@@ -4,19 +4,27 @@
 
 use std::path::Path;
 
-use super::{numeric_rows, read_text};
+use super::{numeric_rows, numeric_rows_file, RowSpec};
 use crate::error::Result;
 use crate::pose::{Pose, Trajectory};
 
+const SPEC: RowSpec<'static> = RowSpec { delim: ' ', n: 12, exact: true, what: "12 fields of a row-major 3x4 matrix" };
+
 /// Reads a KITTI pose file.
 pub fn read_kitti(path: &Path) -> Result<Trajectory> {
-    parse_kitti(path, &read_text(path)?)
+    let mut poses = Vec::new();
+    numeric_rows_file(path, SPEC, |v| {
+        let mut m = [0.0; 12];
+        m.copy_from_slice(v);
+        poses.push(Pose::from_3x4(&m));
+    })?;
+    Ok(Trajectory { stamps: None, poses })
 }
 
 /// Parses KITTI text; `path` is used in error messages only.
 pub fn parse_kitti(path: &Path, text: &str) -> Result<Trajectory> {
-    let mut poses = Vec::with_capacity(text.len() / 100);
-    numeric_rows(path, text, ' ', 12, true, "12 fields of a row-major 3x4 matrix", |v| {
+    let mut poses = Vec::new();
+    numeric_rows(path, text, SPEC, |v| {
         let mut m = [0.0; 12];
         m.copy_from_slice(v);
         poses.push(Pose::from_3x4(&m));

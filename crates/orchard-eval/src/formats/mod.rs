@@ -30,20 +30,6 @@ pub enum Format {
     Euroc,
 }
 
-/// Reads a whole file as UTF-8 text.
-pub(crate) fn read_text(path: &Path) -> Result<String> {
-    let bytes = std::fs::read(path).map_err(|source| EvalError::Io { path: path.to_path_buf(), source })?;
-    String::from_utf8(bytes).map_err(|e| EvalError::Parse {
-        path: path.to_path_buf(),
-        line: line_of_byte(&e.as_bytes()[..e.utf8_error().valid_up_to()]),
-        message: "file is not valid UTF-8".into(),
-    })
-}
-
-fn line_of_byte(prefix: &[u8]) -> usize {
-    prefix.iter().filter(|&&b| b == b'\n').count() + 1
-}
-
 /// Converts one field like Python's `float()` (as numpy's string-to-float cast does).
 pub(crate) fn parse_float(field: &str) -> Option<f64> {
     let s = field.trim();
@@ -68,6 +54,23 @@ pub(crate) fn parse_float(field: &str) -> Option<f64> {
 /// Mantissas are accumulated only while below this bound (no u64 overflow, > 2⁵³).
 const FAST_LIMIT: u64 = 1 << 60;
 
+/// Whether all eight bytes of `w` are ASCII digits.
+fn is_eight_digits(w: u64) -> bool {
+    let a = w.wrapping_add(0x4646_4646_4646_4646);
+    let b = w.wrapping_sub(0x3030_3030_3030_3030);
+    (a | b) & 0x8080_8080_8080_8080 == 0
+}
+
+/// The value of eight ASCII digits packed little-endian in `w` (first digit most significant).
+fn eight_digits(w: u64) -> u64 {
+    const MASK: u64 = 0x0000_00FF_0000_00FF;
+    const MUL1: u64 = 100 + (1_000_000 << 32);
+    const MUL2: u64 = 1 + (10_000 << 32);
+    let v = w.wrapping_sub(0x3030_3030_3030_3030);
+    let v = v.wrapping_mul(10).wrapping_add(v >> 8);
+    ((v & MASK).wrapping_mul(MUL1).wrapping_add(((v >> 16) & MASK).wrapping_mul(MUL2))) >> 32
+}
+
 /// Powers of ten that are exact in f64.
 const POW10: [f64; 23] = [
     1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15, 1e16, 1e17, 1e18, 1e19,
@@ -80,128 +83,240 @@ fn is_plain(s: &[u8]) -> bool {
     !s.is_empty() && s.iter().all(|&c| c.is_ascii_digit() || matches!(c, b'.' | b'-' | b'+' | b'e' | b'E'))
 }
 
-/// Checks evo's shape rules and converts every row to `n`-or-more floats (`exact` demands `n`),
-/// handing each row to `on_row`; returns the number of rows.
-///
-/// `what` describes the expected layout for the error message.
-pub(crate) fn numeric_rows(
-    path: &Path,
-    text: &str,
-    delim: char,
+/// Layout a file must have: delimiter and (exact or minimum) field count, and its description
+/// for error messages.
+#[derive(Clone, Copy)]
+pub(crate) struct RowSpec<'a> {
+    pub delim: char,
+    pub n: usize,
+    pub exact: bool,
+    pub what: &'a str,
+}
+
+/// Incremental row parser: text is fed in pieces made of whole lines.
+struct RowParser<'a> {
+    path: &'a Path,
+    delim: u8,
     n: usize,
     exact: bool,
-    what: &str,
-    mut on_row: impl FnMut(&[f64]),
-) -> Result<usize> {
-    let normalised;
-    let mut text = text.strip_prefix('\u{feff}').unwrap_or(text);
-    if text.as_bytes().contains(&b'\r') {
-        normalised = text.replace("\r\n", "\n").replace('\r', "\n");
-        text = &normalised;
-    }
-    let sep = if delim == ' ' { "single-space" } else { "comma" };
-    let d = delim as u8;
-    let mut width: Option<usize> = None;
-    let mut values = Vec::with_capacity(32);
-    let mut rows = 0;
-    let bytes = text.as_bytes();
-    let mut pos = 0;
-    let mut line_no = 0;
-    while pos < bytes.len() {
-        line_no += 1;
-        let end = text[pos..].find('\n').map_or(bytes.len(), |i| pos + i);
-        let line = &bytes[pos..end];
-        pos = end + 1;
-        if line.first() == Some(&b'#') {
-            continue;
+    what: &'a str,
+    width: Option<usize>,
+    line_no: usize,
+    rows: usize,
+    values: Vec<f64>,
+}
+
+impl<'a> RowParser<'a> {
+    fn new(path: &'a Path, spec: RowSpec<'a>) -> Self {
+        RowParser {
+            path,
+            delim: spec.delim as u8,
+            n: spec.n,
+            exact: spec.exact,
+            what: spec.what,
+            width: None,
+            line_no: 0,
+            rows: 0,
+            values: Vec::with_capacity(32),
         }
-        // Parse while splitting; shape errors take precedence over number errors, as in evo.
-        let mut count = 0;
-        let mut bad_field = None;
-        values.clear();
-        if !line.is_empty() {
-            let mut i = 0;
-            loop {
-                // One pass per field: find its end and accumulate Clinger's fast path.
-                let start = i;
-                let (mut m, mut frac, mut dot, mut any, mut fast) = (0u64, 0usize, false, false, true);
-                let mut neg = false;
-                while i < line.len() && line[i] != d {
-                    let c = line[i];
-                    if c.is_ascii_digit() {
-                        if m < FAST_LIMIT {
-                            m = m * 10 + u64::from(c - b'0');
+    }
+
+    /// Parses whole lines (`\n`-terminated except possibly at the end of the file).
+    fn feed(&mut self, text: &str, on_row: &mut impl FnMut(&[f64])) -> Result<()> {
+        let normalised;
+        let text = if text.as_bytes().contains(&b'\r') {
+            normalised = text.replace("\r\n", "\n").replace('\r', "\n");
+            normalised.as_str()
+        } else {
+            text
+        };
+        let sep = if self.delim == b' ' { "single-space" } else { "comma" };
+        let d = self.delim;
+        let bytes = text.as_bytes();
+        let len = bytes.len();
+        let mut pos = 0;
+        while pos < len {
+            self.line_no += 1;
+            let line_no = self.line_no;
+            if bytes[pos] == b'#' {
+                pos = text[pos..].find('\n').map_or(len, |k| pos + k + 1);
+                continue;
+            }
+            // Parse while splitting; shape errors take precedence over number errors, as in evo.
+            let mut count = 0;
+            let mut bad_field: Option<(usize, usize, usize)> = None;
+            let values = &mut self.values;
+            values.clear();
+            let mut i = pos;
+            if bytes[i] == b'\n' {
+                i += 1;
+            } else {
+                loop {
+                    // One pass per field: find its end and accumulate Clinger's fast path.
+                    let start = i;
+                    let (mut m, mut frac, mut dot, mut any, mut fast) = (0u64, 0usize, false, false, true);
+                    let mut neg = false;
+                    while i < len {
+                        if i + 8 <= len {
+                            let mut chunk = [0u8; 8];
+                            chunk.copy_from_slice(&bytes[i..i + 8]);
+                            let w = u64::from_le_bytes(chunk);
+                            if is_eight_digits(w) {
+                                if m < FAST_LIMIT / 100_000_000 {
+                                    m = m * 100_000_000 + eight_digits(w);
+                                } else {
+                                    fast = false;
+                                }
+                                any = true;
+                                frac += 8 * usize::from(dot);
+                                i += 8;
+                                continue;
+                            }
+                        }
+                        let c = bytes[i];
+                        if c.is_ascii_digit() {
+                            if m < FAST_LIMIT {
+                                m = m * 10 + u64::from(c - b'0');
+                            } else {
+                                fast = false;
+                            }
+                            any = true;
+                            frac += usize::from(dot);
+                        } else if c == d || c == b'\n' {
+                            break;
+                        } else if c == b'.' && !dot {
+                            dot = true;
+                        } else if i == start && (c == b'-' || c == b'+') {
+                            neg = c == b'-';
                         } else {
                             fast = false;
                         }
-                        any = true;
-                        frac += usize::from(dot);
-                    } else if c == b'.' && !dot {
-                        dot = true;
-                    } else if i == start && (c == b'-' || c == b'+') {
-                        neg = c == b'-';
-                    } else {
-                        fast = false;
+                        i += 1;
                     }
-                    i += 1;
-                }
-                let field = &line[start..i];
-                count += 1;
-                if bad_field.is_none() {
-                    let v = if fast && any && m <= 1 << 53 && frac < POW10.len() {
-                        let v = m as f64 / POW10[frac];
-                        Some(if neg { -v } else { v })
-                    } else {
-                        std::str::from_utf8(field)
-                            .ok()
-                            .and_then(|f| if is_plain(field) { f.parse().ok() } else { parse_float(f) })
-                    };
-                    match v {
-                        Some(v) => values.push(v),
-                        None => bad_field = Some((count, field)),
-                    }
-                }
-                if i >= line.len() {
-                    break;
-                }
-                i += 1; // skip the delimiter; a trailing one yields a final empty field
-                if i == line.len() {
                     count += 1;
                     if bad_field.is_none() {
-                        bad_field = Some((count, &line[i..]));
+                        let v = if fast && any && m <= 1 << 53 && frac < POW10.len() {
+                            let v = m as f64 / POW10[frac];
+                            Some(if neg { -v } else { v })
+                        } else {
+                            let field = &bytes[start..i];
+                            std::str::from_utf8(field)
+                                .ok()
+                                .and_then(|f| if is_plain(field) { f.parse().ok() } else { parse_float(f) })
+                        };
+                        match v {
+                            Some(v) => values.push(v),
+                            None => bad_field = Some((count, start, i)),
+                        }
                     }
-                    break;
+                    if i >= len || bytes[i] == b'\n' {
+                        i += 1;
+                        break;
+                    }
+                    i += 1; // skip the delimiter; a trailing one yields a final empty field
+                    if i >= len || bytes[i] == b'\n' {
+                        count += 1;
+                        if bad_field.is_none() {
+                            bad_field = Some((count, i, i));
+                        }
+                        i += 1;
+                        break;
+                    }
                 }
             }
-        }
-        match width {
-            None => {
-                let bad = if exact { count != n } else { count < n };
-                if bad {
-                    return Err(parse_err(path, line_no, format!("expected {what} ({sep} separated), found {count} fields")));
+            pos = i;
+            match self.width {
+                None => {
+                    let bad = if self.exact { count != self.n } else { count < self.n };
+                    if bad {
+                        return Err(parse_err(self.path, line_no, format!("expected {} ({sep} separated), found {count} fields", self.what)));
+                    }
+                    self.width = Some(count);
                 }
-                width = Some(count);
+                Some(w) if w != count => {
+                    return Err(parse_err(
+                        self.path,
+                        line_no,
+                        format!("expected {w} {sep} separated fields like the first row, found {count}"),
+                    ));
+                }
+                Some(_) => {}
             }
-            Some(w) if w != count => {
-                return Err(parse_err(
-                    path,
-                    line_no,
-                    format!("expected {w} {sep} separated fields like the first row, found {count}"),
-                ));
+            if let Some((k, a, b)) = bad_field {
+                let field = String::from_utf8_lossy(&bytes[a..b]);
+                return Err(parse_err(self.path, line_no, format!("field {k} ({field:?}) is not a number")));
             }
-            Some(_) => {}
+            on_row(values);
+            self.rows += 1;
         }
-        if let Some((k, field)) = bad_field {
-            let field = String::from_utf8_lossy(field);
-            return Err(parse_err(path, line_no, format!("field {k} ({field:?}) is not a number")));
+        Ok(())
+    }
+
+    fn finish(self) -> Result<usize> {
+        match self.width {
+            Some(_) => Ok(self.rows),
+            None => Err(EvalError::Empty { path: self.path.to_path_buf() }),
         }
-        on_row(&values);
-        rows += 1;
     }
-    match width {
-        Some(_) => Ok(rows),
-        None => Err(EvalError::Empty { path: path.to_path_buf() }),
+}
+
+/// Checks evo's shape rules on in-memory text and converts every row to `spec.n`-or-more floats
+/// (`spec.exact` demands `n`), handing each row to `on_row`; returns the number of rows.
+pub(crate) fn numeric_rows(path: &Path, text: &str, spec: RowSpec<'_>, mut on_row: impl FnMut(&[f64])) -> Result<usize> {
+    let mut p = RowParser::new(path, spec);
+    p.feed(text.strip_prefix('\u{feff}').unwrap_or(text), &mut on_row)?;
+    p.finish()
+}
+
+/// Like [`numeric_rows`] but streams the file in blocks of whole lines, so large files are never
+/// held in memory at once.
+pub(crate) fn numeric_rows_file(path: &Path, spec: RowSpec<'_>, mut on_row: impl FnMut(&[f64])) -> Result<usize> {
+    use std::io::Read;
+    const BLOCK: usize = 1 << 20;
+    let io_err = |source| EvalError::Io { path: path.to_path_buf(), source };
+    let mut file = std::fs::File::open(path).map_err(io_err)?;
+    let mut p = RowParser::new(path, spec);
+    let mut buf = vec![0u8; BLOCK];
+    let (mut filled, mut eof, mut first) = (0usize, false, true);
+    loop {
+        while filled < buf.len() && !eof {
+            match file.read(&mut buf[filled..]) {
+                Ok(0) => eof = true,
+                Ok(k) => filled += k,
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+                Err(e) => return Err(io_err(e)),
+            }
+        }
+        let upto = if eof {
+            filled
+        } else {
+            match buf[..filled].iter().rposition(|&b| b == b'\n') {
+                Some(i) => i + 1,
+                None => {
+                    // A line longer than the buffer: grow and keep reading.
+                    let n = buf.len();
+                    buf.resize(2 * n, 0);
+                    continue;
+                }
+            }
+        };
+        let mut chunk = &buf[..upto];
+        if first {
+            chunk = chunk.strip_prefix(b"\xEF\xBB\xBF".as_slice()).unwrap_or(chunk);
+            first = false;
+        }
+        let text = std::str::from_utf8(chunk).map_err(|e| {
+            let lines = chunk[..e.valid_up_to()].iter().filter(|&&b| b == b'\n').count();
+            parse_err(path, p.line_no + lines + 1, "file is not valid UTF-8".into())
+        })?;
+        p.feed(text, &mut on_row)?;
+        buf.copy_within(upto..filled, 0);
+        filled -= upto;
+        if eof && filled == 0 {
+            break;
+        }
     }
+    p.finish()
 }
 
 pub(crate) fn parse_err(path: &Path, line: usize, message: String) -> EvalError {
@@ -214,7 +329,8 @@ mod tests {
 
     fn table(text: &str) -> Result<Vec<Vec<f64>>> {
         let mut rows = Vec::new();
-        numeric_rows(Path::new("f"), text, ' ', 2, true, "2 fields", |r| rows.push(r.to_vec()))?;
+        let spec = RowSpec { delim: ' ', n: 2, exact: true, what: "2 fields" };
+        numeric_rows(Path::new("f"), text, spec, |r| rows.push(r.to_vec()))?;
         Ok(rows)
     }
 
@@ -254,6 +370,63 @@ mod tests {
             assert!(table(&format!("1 {s}")).is_err(), "{s}");
         }
         assert!(matches!(table("1 2 "), Err(EvalError::Parse { line: 1, .. })));
+    }
+
+    #[test]
+    fn eight_digit_blocks() {
+        for s in ["00000000", "12345678", "99999999", "10000001"] {
+            let w = u64::from_le_bytes(s.as_bytes().try_into().unwrap());
+            assert!(is_eight_digits(w));
+            assert_eq!(eight_digits(w), s.parse::<u64>().unwrap());
+        }
+        for s in ["1234567.", "/2345678", ":2345678", "1234 678", "-1234567"] {
+            assert!(!is_eight_digits(u64::from_le_bytes(s.as_bytes().try_into().unwrap())), "{s}");
+        }
+        // Pseudo-random decimal strings round-trip bit-exactly against the standard parser.
+        let mut x: u64 = 0x9E37_79B9_7F4A_7C15;
+        let mut text = String::new();
+        let mut want = Vec::new();
+        for k in 0..4000 {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            let int = x % 10u64.pow((k % 12) as u32 + 1);
+            let frac = (x >> 20) % 10u64.pow((k % 17) as u32 + 1);
+            let field = format!("{}{int}.{frac:0width$}", if x & 1 == 1 { "-" } else { "" }, width = k % 17 + 1);
+            want.push(field.parse::<f64>().unwrap());
+            text += &format!("{field} 0\n");
+        }
+        let rows = table(&text).unwrap();
+        for (r, w) in rows.iter().zip(&want) {
+            assert_eq!(r[0].to_bits(), w.to_bits(), "{w}");
+        }
+    }
+
+    #[test]
+    fn streaming_equals_in_memory() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut text = String::from("\u{feff}# header\r\n");
+        for i in 0..60_000 {
+            text += &format!("{}.25 {}\r\n", i, i * 3);
+        }
+        let path = dir.path().join("big.txt");
+        std::fs::write(&path, &text).unwrap();
+        let spec = RowSpec { delim: ' ', n: 2, exact: true, what: "2 fields" };
+        let (mut a, mut b) = (Vec::new(), Vec::new());
+        let na = numeric_rows_file(&path, spec, |r| a.extend_from_slice(r)).unwrap();
+        let nb = numeric_rows(&path, &text, spec, |r| b.extend_from_slice(r)).unwrap();
+        assert_eq!((na, nb, a.len()), (60_000, 60_000, 120_000));
+        assert_eq!(a, b);
+        // Errors carry the right line number across blocks.
+        text += "1 2 3\r\n";
+        std::fs::write(&path, &text).unwrap();
+        assert!(matches!(numeric_rows_file(&path, spec, |_| {}), Err(EvalError::Parse { line: 60_002, .. })));
+        std::fs::write(&path, b"1 2\n3 4\n\xff 5\n").unwrap();
+        assert!(matches!(numeric_rows_file(&path, spec, |_| {}), Err(EvalError::Parse { line: 3, .. })));
+        std::fs::write(&path, "7 ".repeat(800_000)).unwrap();
+        assert!(matches!(numeric_rows_file(&path, spec, |_| {}), Err(EvalError::Parse { line: 1, .. })));
+        let missing = dir.path().join("missing.txt");
+        assert!(matches!(numeric_rows_file(&missing, spec, |_| {}), Err(EvalError::Io { .. })));
     }
 
     #[test]

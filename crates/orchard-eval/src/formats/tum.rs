@@ -3,20 +3,28 @@
 
 use std::path::Path;
 
-use super::{numeric_rows, read_text};
+use super::{numeric_rows, numeric_rows_file, RowSpec};
 use crate::error::Result;
 use crate::pose::{Pose, Trajectory};
 
+const SPEC: RowSpec<'static> = RowSpec { delim: ' ', n: 8, exact: true, what: "8 fields `t tx ty tz qx qy qz qw`" };
+
 /// Reads a TUM trajectory file.
 pub fn read_tum(path: &Path) -> Result<Trajectory> {
-    parse_tum(path, &read_text(path)?)
+    let mut stamps = Vec::new();
+    let mut poses = Vec::new();
+    numeric_rows_file(path, SPEC, |v| {
+        stamps.push(v[0]);
+        poses.push(Pose::from_quat_wxyz([v[1], v[2], v[3]], [v[7], v[4], v[5], v[6]]));
+    })?;
+    Ok(Trajectory { stamps: Some(stamps), poses })
 }
 
 /// Parses TUM text; `path` is used in error messages only.
 pub fn parse_tum(path: &Path, text: &str) -> Result<Trajectory> {
-    let mut stamps = Vec::with_capacity(text.len() / 64);
-    let mut poses = Vec::with_capacity(text.len() / 64);
-    numeric_rows(path, text, ' ', 8, true, "8 fields `t tx ty tz qx qy qz qw`", |v| {
+    let mut stamps = Vec::new();
+    let mut poses = Vec::new();
+    numeric_rows(path, text, SPEC, |v| {
         stamps.push(v[0]);
         poses.push(Pose::from_quat_wxyz([v[1], v[2], v[3]], [v[7], v[4], v[5], v[6]]));
     })?;
