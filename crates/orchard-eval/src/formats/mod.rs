@@ -71,6 +71,36 @@ fn eight_digits(w: u64) -> u64 {
     ((v & MASK).wrapping_mul(MUL1).wrapping_add(((v >> 16) & MASK).wrapping_mul(MUL2))) >> 32
 }
 
+/// Correctly rounded `m / 10^f` for any `m < 2⁶⁴` and `f ≤ 19`, by exact integer division
+/// (round half to even on the full quotient and remainder). Used for long mantissas such as
+/// nanosecond timestamps, where the one-division fast path would round twice.
+fn exact_quotient(m: u64, f: usize) -> f64 {
+    if m == 0 {
+        return 0.0;
+    }
+    let d = 10u64.pow(f as u32);
+    let bits_m = 64 - m.leading_zeros() as i32;
+    let bits_d = 64 - d.leading_zeros() as i32;
+    let s = (56 - bits_m + bits_d).max(0);
+    let num = u128::from(m) << s;
+    let (q, r) = (num / u128::from(d), num % u128::from(d));
+    let bits_q = 128 - q.leading_zeros() as i32;
+    let extra = bits_q - 53;
+    let mut mant = (q >> extra) as u64;
+    let rem = q & ((1u128 << extra) - 1);
+    let half = 1u128 << (extra - 1);
+    if rem > half || (rem == half && (r != 0 || mant & 1 == 1)) {
+        mant += 1;
+    }
+    let mut e = extra - s;
+    if mant == 1 << 53 {
+        mant >>= 1;
+        e += 1;
+    }
+    // mant < 2^53 and the exponent stays in the normal range for these inputs.
+    mant as f64 * f64::from_bits(((1023 + e) as u64) << 52)
+}
+
 /// Powers of ten that are exact in f64.
 const POW10: [f64; 23] = [
     1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15, 1e16, 1e17, 1e18, 1e19,
@@ -197,6 +227,9 @@ impl<'a> RowParser<'a> {
                     if bad_field.is_none() {
                         let v = if fast && any && m <= 1 << 53 && frac < POW10.len() {
                             let v = m as f64 / POW10[frac];
+                            Some(if neg { -v } else { v })
+                        } else if fast && any && frac <= 19 {
+                            let v = exact_quotient(m, frac);
                             Some(if neg { -v } else { v })
                         } else {
                             let field = &bytes[start..i];
@@ -399,6 +432,29 @@ mod tests {
         let rows = table(&text).unwrap();
         for (r, w) in rows.iter().zip(&want) {
             assert_eq!(r[0].to_bits(), w.to_bits(), "{w}");
+        }
+    }
+
+    #[test]
+    fn exact_quotient_is_correctly_rounded() {
+        let mut x: u64 = 0x2545_F491_4F6C_DD1D;
+        for k in 0..200_000u64 {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            let m = match k % 4 {
+                0 => x,
+                1 => x >> (k % 60),
+                2 => (x % 1000) * 10u64.pow((k % 17) as u32) + 5,
+                _ => 1_700_000_000_000_000_000 + (x % 1_000_000_000),
+            };
+            let f = (k % 20) as usize;
+            let text = if f == 0 { format!("{m}") } else {
+                let digits = format!("{m:0>width$}", width = f + 1);
+                format!("{}.{}", &digits[..digits.len() - f], &digits[digits.len() - f..])
+            };
+            let want: f64 = text.parse().unwrap();
+            assert_eq!(exact_quotient(m, f).to_bits(), want.to_bits(), "{text}");
         }
     }
 
