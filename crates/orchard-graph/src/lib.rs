@@ -17,6 +17,7 @@
 //! ```
 #![warn(missing_docs)]
 
+pub mod chordal;
 pub mod error;
 pub mod factors;
 pub mod g2o;
@@ -24,6 +25,7 @@ pub mod graph;
 pub mod robust;
 pub mod solver;
 
+pub use chordal::chordal_initialise;
 pub use error::{GraphError, Result};
 pub use graph::{Factor, FactorKind, Graph, Variable};
 pub use robust::RobustKernel;

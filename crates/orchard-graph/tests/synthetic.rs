@@ -149,3 +149,15 @@ fn marginal_of_single_edge_is_inverse_information() {
         }
     }
 }
+
+#[test]
+fn chordal_initialisation_recovers_noisy_loops() {
+    let (mut g, truth) = noisy_loop_se3(100, 0.02, 0.002, 3);
+    let before = max_err_se3(&g, &truth);
+    orchard_graph::chordal_initialise(&mut g).unwrap();
+    let after = max_err_se3(&g, &truth);
+    assert!(after < before && after < 0.5, "before {before} after {after}");
+    let (mut g, truth) = noisy_loop_se2(120, 0.02, 0.002, 7);
+    orchard_graph::chordal_initialise(&mut g).unwrap();
+    assert!(max_err_se2(&g, &truth) < 0.5);
+}

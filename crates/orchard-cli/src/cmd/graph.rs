@@ -33,6 +33,8 @@ pub enum InitArg {
     Odometry,
     /// Vertex values in the file (the default when the file has VERTEX lines).
     File,
+    /// Chordal relaxation: rotations, then translations, by linear least squares.
+    Chordal,
 }
 
 /// Policy for non-positive-definite information matrices.
@@ -98,7 +100,7 @@ pub fn run(c: Command) -> anyhow::Result<()> {
 fn run_optimize(a: OptimizeArgs) -> anyhow::Result<()> {
     let mode = match a.init {
         Some(InitArg::Odometry) => InitMode::Odometry,
-        Some(InitArg::File) | None => InitMode::File,
+        Some(InitArg::File | InitArg::Chordal) | None => InitMode::File,
     };
     let t_parse = Instant::now();
     let opts = g2o::ReadOptions {
@@ -110,7 +112,14 @@ fn run_optimize(a: OptimizeArgs) -> anyhow::Result<()> {
     };
     let mut file = g2o::read_g2o_with(&a.input, opts).with_context(|| format!("reading {}", a.input.display()))?;
     let parse_seconds = t_parse.elapsed().as_secs_f64();
-    let init_used = if file.vertex_lines == 0 || mode == InitMode::Odometry { "odometry" } else { "file" };
+    let chordal = matches!(a.init, Some(InitArg::Chordal));
+    let init_used = if chordal {
+        "chordal"
+    } else if file.vertex_lines == 0 || mode == InitMode::Odometry {
+        "odometry"
+    } else {
+        "file"
+    };
     for w in &file.warnings {
         eprintln!("warning: {w}");
     }
@@ -131,6 +140,11 @@ fn run_optimize(a: OptimizeArgs) -> anyhow::Result<()> {
         file.graph.set_kernel(Some(k), |_| it.next().unwrap_or(false));
     }
     let anchored = file.graph.anchor_if_needed();
+    let t_init = Instant::now();
+    if chordal {
+        orchard_graph::chordal_initialise(&mut file.graph).context("chordal initialisation")?;
+    }
+    let init_seconds = t_init.elapsed().as_secs_f64();
     let params = Params {
         method: match a.solver {
             SolverArg::Lm => Method::LevenbergMarquardt,
@@ -178,6 +192,7 @@ fn run_optimize(a: OptimizeArgs) -> anyhow::Result<()> {
             "linear_solves": report.linear_solves,
             "seconds": report.seconds,
             "parse_seconds": parse_seconds,
+            "init_seconds": init_seconds,
             "converged": report.converged(),
             "stop_reason": report.stop_reason.as_str(),
             "lambda": report.lambda,
