@@ -14,6 +14,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Main job: simulate flat and steep blocks, evaluate odometry and mapping, write a report.
+    Demo(cmd::demo::Args),
     /// Simulate a block drive and record it as a ROS 2 bag (MCAP).
     Sim(cmd::sim::Args),
     /// Summarise a bag like `ros2 bag info`.
@@ -26,6 +28,8 @@ enum Command {
     /// Evaluation tools.
     #[command(subcommand)]
     Eval(cmd::eval::Command),
+    /// Build a block map of landmarks and rows from a mapping drive's bag.
+    Map(cmd::map::Args),
     /// Export data from bags.
     #[command(subcommand)]
     Export(cmd::export::Command),
@@ -34,12 +38,14 @@ enum Command {
 fn main() {
     let cli = Cli::parse();
     let result = match cli.command {
+        Command::Demo(a) => cmd::demo::run(a),
         Command::Sim(a) => cmd::sim::run(a),
         Command::Info(a) => cmd::info::run(a),
         Command::World(a) => cmd::world::run(a),
         Command::Graph(c) => cmd::graph::run(c),
         Command::Eval(c) => cmd::eval::run(c),
         Command::Export(c) => cmd::export::run(c),
+        Command::Map(a) => cmd::map::run(a),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

@@ -15,6 +15,7 @@ pub mod cdr;
 mod error;
 pub mod map;
 pub mod ros;
+pub mod tum;
 
 pub use bag::{BagReader, BagSummary, BagWriter, TopicId, TopicSummary};
 pub use error::IoError;

@@ -1,8 +1,10 @@
 //! One module per subcommand.
 
+pub mod demo;
 pub mod eval;
 pub mod export;
 pub mod graph;
 pub mod info;
+pub mod map;
 pub mod sim;
 pub mod world;
