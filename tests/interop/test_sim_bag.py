@@ -154,6 +154,17 @@ def test_bright_returns_exist_only_near_posts(sim_bag):
     assert bright > 20
 
 
+def test_tf_static_is_latched(sim_bag):
+    """/tf_static carries rosbag2's transient-local QoS so `ros2 bag play` latches it."""
+    path, _ = sim_bag
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    channels = {c.topic: c for c in summary.channels.values()}
+    qos = channels["/tf_static"].metadata["offered_qos_profiles"]
+    assert "durability: 1" in qos and "reliability: 1" in qos
+    assert "offered_qos_profiles" not in channels["/lidar/scan"].metadata
+
+
 def test_info_matches_readers(sim_bag, orchard_bin):
     path, report = sim_bag
     info = json.loads(run_orchard(orchard_bin, "info", path, "--json").stdout)

@@ -53,7 +53,7 @@ impl Topics {
     /// Registers every topic on `bag`.
     pub fn register(bag: &mut BagWriter) -> Result<Self, IoError> {
         Ok(Topics {
-            tf_static: bag.add_topic::<TFMessage>(TOPIC_TF_STATIC)?,
+            tf_static: bag.add_latched_topic::<TFMessage>(TOPIC_TF_STATIC)?,
             truth: bag.add_topic::<Odometry>(TOPIC_GROUND_TRUTH)?,
             joints: bag.add_topic::<JointState>(TOPIC_JOINT_STATES)?,
             motor: bag.add_topic::<JointState>(TOPIC_LIDAR_MOTOR)?,

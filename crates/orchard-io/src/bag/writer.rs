@@ -13,6 +13,25 @@ use super::{LIBRARY, MESSAGE_ENCODING, PROFILE, SCHEMA_ENCODING};
 use crate::ros::RosMessage;
 use crate::IoError;
 
+/// rosbag2's QoS profile of a latched publisher (reliable, transient local, keep last 1), as
+/// stored in a channel's `offered_qos_profiles` metadata.
+const TRANSIENT_LOCAL_QOS: &str = "- history: 1
+  depth: 1
+  reliability: 1
+  durability: 1
+  deadline:
+    sec: 2147483647
+    nsec: 4294967295
+  lifespan:
+    sec: 2147483647
+    nsec: 4294967295
+  liveliness: 1
+  liveliness_lease_duration:
+    sec: 2147483647
+    nsec: 4294967295
+  avoid_ros_namespace_conventions: false
+";
+
 /// Handle of a topic added to a [`BagWriter`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub struct TopicId(usize);
@@ -120,6 +139,19 @@ impl BagWriter {
     /// Adding the same topic again with the same type returns the same id; with another type
     /// it is an [`IoError::TypeMismatch`].
     pub fn add_topic<M: RosMessage>(&mut self, topic: &str) -> Result<TopicId, IoError> {
+        self.add_topic_with_metadata::<M>(topic, BTreeMap::new())
+    }
+
+    /// Adds a latched topic (`/tf_static`, maps): its channel carries rosbag2's
+    /// `offered_qos_profiles` with transient-local durability, so `ros2 bag play` republishes it
+    /// the way late subscribers expect.
+    pub fn add_latched_topic<M: RosMessage>(&mut self, topic: &str) -> Result<TopicId, IoError> {
+        let mut meta = BTreeMap::new();
+        meta.insert("offered_qos_profiles".to_string(), TRANSIENT_LOCAL_QOS.to_string());
+        self.add_topic_with_metadata::<M>(topic, meta)
+    }
+
+    fn add_topic_with_metadata<M: RosMessage>(&mut self, topic: &str, metadata: BTreeMap<String, String>) -> Result<TopicId, IoError> {
         if topic.is_empty() {
             return Err(IoError::Invalid {
                 path: self.path.clone(),
@@ -153,7 +185,7 @@ impl BagWriter {
         let err = self.mcap_err(format!("channel {topic}"));
         let channel_id = self
             .inner()?
-            .add_channel(schema_id, topic, MESSAGE_ENCODING, &BTreeMap::new())
+            .add_channel(schema_id, topic, MESSAGE_ENCODING, &metadata)
             .map_err(err)?;
         self.topics.push(Topic {
             summary: TopicSummary::new(topic, M::TYPE_NAME),
