@@ -284,3 +284,58 @@ pub fn check_drivable(world: &World, route: &Route, name: &str) -> Result<(), Ro
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn builtin_mapping_routes_are_drivable_and_closed() {
+        for name in ["flat", "steep", "narrow"] {
+            let w = orchard_world::load(name, None).unwrap();
+            let r = mapping_route(&w, 2).unwrap_or_else(|e| panic!("{name}: {e}"));
+            let (a, ha, _) = r.at(0.0);
+            let (b, hb, _) = r.at(r.length());
+            assert!((a - b).norm() < 1e-9 && orchard_core::wrap_angle(ha - hb).abs() < 1e-9, "{name}: route must end where it starts");
+        }
+    }
+
+    #[test]
+    fn short_headland_is_refused_with_the_numbers() {
+        let (text, origin) = orchard_world::read_source("flat").unwrap();
+        let mut c = orchard_world::parse(&text, &origin).unwrap();
+        c.block.headland_m = 1.5;
+        c.landmarks.extra_reflectors.clear();
+        let w = orchard_world::World::build(c).unwrap();
+        let e = mapping_route(&w, 2).unwrap_err().to_string();
+        assert!(e.contains("headland S = 1.50 m") && e.contains("width 1.50 m"), "{e}");
+    }
+
+    #[test]
+    fn corner_turns_too_close_to_the_posts_are_refused() {
+        let (text, origin) = orchard_world::read_source("flat").unwrap();
+        let mut c = orchard_world::parse(&text, &origin).unwrap();
+        c.block.headland_m = 2.4;
+        c.landmarks.extra_reflectors.clear();
+        let w = orchard_world::World::build(c).unwrap();
+        let e = mapping_route(&w, 1).unwrap_err().to_string();
+        assert!(e.contains("turning radius R = 3.63 m"), "{e}");
+    }
+
+    #[test]
+    fn zero_laps_is_an_error() {
+        let w = orchard_world::load("flat", None).unwrap();
+        assert_eq!(mapping_route(&w, 0).unwrap_err(), RouteError::Laps(0));
+    }
+
+    #[test]
+    fn arc_points_have_the_arc_radius_and_tangent_heading() {
+        let seg = Segment::Arc { center: Vec2::new(1.0, 2.0), radius: 3.0, start: 0.0, sweep: -1.0 };
+        let (p, h, k) = seg.at(1.5);
+        assert!(((p - Vec2::new(1.0, 2.0)).norm() - 3.0).abs() < 1e-12);
+        assert!((k + 1.0 / 3.0).abs() < 1e-12);
+        // Clockwise: the heading is the radius direction turned by −90°.
+        let ang = -0.5f64;
+        assert!(orchard_core::wrap_angle(h - (ang - std::f64::consts::FRAC_PI_2)).abs() < 1e-12);
+    }
+}

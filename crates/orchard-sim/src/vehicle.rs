@@ -19,12 +19,12 @@ use rand_pcg::Pcg64Mcg;
 
 /// Correlation time of the random slip component (s).
 const SLIP_TAU_S: f64 = 3.0;
-/// Speed-loop PI gains (1/s, 1/s²).
+/// Speed-loop PI gains (1/s, 1/s²): on the integrating drive, a critically damped pair at −1/s.
 const SPEED_KP: f64 = 2.0;
-const SPEED_KI: f64 = 0.5;
-/// Steering-loop PI gains (1/s, 1/s²).
-const STEER_KP: f64 = 8.0;
-const STEER_KI: f64 = 1.0;
+const SPEED_KI: f64 = 1.0;
+/// Steering-loop PI gains (1/s, 1/s²): closed-loop poles at −2.8/s and −7.2/s.
+const STEER_KP: f64 = 10.0;
+const STEER_KI: f64 = 20.0;
 
 /// Physical parameters of the vehicle as simulated.
 #[derive(Debug, Clone)]
@@ -252,5 +252,75 @@ pub fn footprint_distance(fp: &[Vec2; 4], p: Vec2) -> f64 {
         0.0
     } else {
         best
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use orchard_world::config::TerrainConfig;
+    use rand::SeedableRng;
+
+    fn flat_terrain() -> Terrain {
+        let c = TerrainConfig { roughness_m: 0.0, ..Default::default() };
+        let mut rng = Pcg64Mcg::seed_from_u64(1);
+        Terrain::new(&c, Vec2::zeros(), 0.0, (Vec2::new(-60.0, -60.0), Vec2::new(60.0, 60.0)), &mut rng)
+    }
+
+    fn vehicle(noise: NoiseParams) -> (Vehicle, Terrain) {
+        let t = flat_terrain();
+        let p = VehicleParams::new(&VehicleConfig::default(), &noise);
+        (Vehicle::new(p, noise, 0.0, 0.0, 0.0, &t), t)
+    }
+
+    #[test]
+    fn constant_steering_drives_a_circle_of_radius_l_over_alpha() {
+        let (mut v, t) = vehicle(NoiseParams::none());
+        let mut rng = Pcg64Mcg::seed_from_u64(2);
+        let alpha = 0.3;
+        for _ in 0..20_000 {
+            v.step(1e-3, 1.0, alpha, &t, &mut rng);
+        }
+        // After settling, the yaw rate is α·v/L (the paper's θ̇ = α·v/L).
+        let s = v.state;
+        assert!((s.steer - alpha).abs() < 1e-6, "steer {}", s.steer);
+        assert!((s.yaw_rate - alpha * s.ground_speed / v.params.wheelbase).abs() < 1e-9);
+        assert!((s.wheel_speed - 1.0).abs() < 0.02, "PI speed loop reaches the set-point: {}", s.wheel_speed);
+    }
+
+    #[test]
+    fn steering_rate_and_acceleration_limits_hold() {
+        let (mut v, t) = vehicle(NoiseParams::none());
+        let mut rng = Pcg64Mcg::seed_from_u64(3);
+        let mut prev = v.state;
+        for _ in 0..2_000 {
+            v.step(1e-3, 5.0, 1.0, &t, &mut rng);
+            let s = v.state;
+            assert!((s.steer - prev.steer).abs() <= v.params.max_steer_rate * 1e-3 + 1e-12);
+            assert!(s.wheel_speed - prev.wheel_speed <= v.params.max_accel * 1e-3 + 1e-12);
+            assert!(s.steer <= v.params.max_steer + 1e-12 && s.wheel_speed <= v.params.max_speed + 1e-12);
+            prev = s;
+        }
+    }
+
+    #[test]
+    fn slip_makes_the_ground_slower_than_the_wheels() {
+        let mut noise = NoiseParams::none();
+        noise.slip_long_base = 0.05;
+        let (mut v, t) = vehicle(noise);
+        let mut rng = Pcg64Mcg::seed_from_u64(4);
+        for _ in 0..10_000 {
+            v.step(1e-3, 1.0, 0.0, &t, &mut rng);
+        }
+        let s = v.state;
+        let wheel_distance = s.wheel_angle * v.params.wheel_radius_true;
+        assert!((s.odometer / wheel_distance - 0.95).abs() < 1e-3, "ground/wheel = {}", s.odometer / wheel_distance);
+    }
+
+    #[test]
+    fn footprint_distance_is_zero_inside_and_euclidean_outside() {
+        let fp = [Vec2::new(-1.0, 1.0), Vec2::new(-1.0, -1.0), Vec2::new(1.0, -1.0), Vec2::new(1.0, 1.0)];
+        assert_eq!(footprint_distance(&fp, Vec2::new(0.2, 0.3)), 0.0);
+        assert!((footprint_distance(&fp, Vec2::new(3.0, 0.0)) - 2.0).abs() < 1e-12);
     }
 }
