@@ -68,6 +68,11 @@ def test_mcap_reader_counts_rates_and_fields(sim_bag):
     assert len(topics["/lidar/scan"]) == report["scans"]
     assert len(topics["/lidar/motor"]) == report["scans"]
     assert len(topics["/tf_static"]) == 1
+    assert len(topics["/tf"]) == report["scans"]
+    tf_dyn = topics["/tf"][10][2].transforms[0]
+    assert tf_dyn.header.frame_id == "lidar_mount" and tf_dyn.child_frame_id == "laser"
+    motor10 = topics["/lidar/motor"][10][2].position[0]
+    assert math.isclose(2 * math.atan2(tf_dyn.transform.rotation.x, tf_dyn.transform.rotation.w) % (2 * math.pi), motor10 % (2 * math.pi), abs_tol=1e-9)
 
     # Sensor instants: exact periods in header stamps.
     for topic, period in (("/ground_truth/odom", 10_000_000), ("/vehicle/joint_states", 20_000_000), ("/lidar/scan", 25_000_000)):

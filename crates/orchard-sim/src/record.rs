@@ -15,6 +15,8 @@ use crate::vehicle::{body_pose, VehicleState};
 
 /// Static transforms.
 pub const TOPIC_TF_STATIC: &str = "/tf_static";
+/// Dynamic transforms: lidar_mount → laser at each sync pulse, 40 Hz.
+pub const TOPIC_TF: &str = "/tf";
 /// Ground-truth pose (GPS-aided INS), 100 Hz.
 pub const TOPIC_GROUND_TRUTH: &str = "/ground_truth/odom";
 /// Drive-wheel and steering encoders, 50 Hz.
@@ -34,6 +36,7 @@ pub const JOINT_LIDAR_MOTOR: &str = "lidar_motor_joint";
 #[derive(Debug, Clone, Copy)]
 pub struct Topics {
     tf_static: TopicId,
+    tf: TopicId,
     truth: TopicId,
     joints: TopicId,
     motor: TopicId,
@@ -54,6 +57,7 @@ impl Topics {
     pub fn register(bag: &mut BagWriter) -> Result<Self, IoError> {
         Ok(Topics {
             tf_static: bag.add_latched_topic::<TFMessage>(TOPIC_TF_STATIC)?,
+            tf: bag.add_topic::<TFMessage>(TOPIC_TF)?,
             truth: bag.add_topic::<Odometry>(TOPIC_GROUND_TRUTH)?,
             joints: bag.add_topic::<JointState>(TOPIC_JOINT_STATES)?,
             motor: bag.add_topic::<JointState>(TOPIC_LIDAR_MOTOR)?,
@@ -120,6 +124,20 @@ impl Topics {
             effort: vec![],
         };
         bag.write(self.motor, log, &msg)
+    }
+
+    /// `/tf`: lidar_mount → laser, the motor encoder's angle about x at a sync pulse, so ROS
+    /// tools (RViz, Foxglove) can place each scan line.
+    pub fn write_laser_tf(&self, bag: &mut BagWriter, log: Stamp, t: Stamp, angle: f64) -> Result<(), IoError> {
+        let rot = UnitQuaternion::from_axis_angle(&nalgebra::Vector3::x_axis(), angle);
+        let msg = TFMessage {
+            transforms: vec![TransformStamped {
+                header: Header::new(t, frames::LIDAR_MOUNT),
+                child_frame_id: frames::LASER.into(),
+                transform: Transform { translation: Vector3 { x: 0.0, y: 0.0, z: 0.0 }, rotation: quat(&rot) },
+            }],
+        };
+        bag.write(self.tf, log, &msg)
     }
 
     /// `/lidar/scan`: one scan line stamped with its first beam's time.

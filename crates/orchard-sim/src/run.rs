@@ -228,7 +228,9 @@ pub fn simulate(world: &World, opts: &SimOptions, out: &Path, progress: &mut dyn
             let body_at = |t: f64| history.pose_at(t * 1e9);
             let line = lidar.scan(scan_index, t0, &body_at, &world.scene, &mut scratch);
             let sync = Stamp(START_NS + next_scan);
-            topics.write_motor(&mut bag, sync, sync, lidar.motor.encoder(t0), MOTOR_RATE)?;
+            let reading = lidar.motor.encoder(t0);
+            topics.write_motor(&mut bag, sync, sync, reading, MOTOR_RATE)?;
+            topics.write_laser_tf(&mut bag, sync, sync, reading)?;
             topics.write_scan(&mut bag, stamp, sync, line)?;
             scan_index += 1;
             next_scan += SCAN_PERIOD_NS;
