@@ -10,6 +10,7 @@ pub mod align;
 pub mod ape;
 pub mod error;
 pub mod formats;
+pub mod map;
 pub mod pairs;
 pub mod pipeline;
 pub mod plot;

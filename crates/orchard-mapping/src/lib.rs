@@ -2,9 +2,19 @@
 //!
 //! - [`odometry`]: the first paper's encoder odometry (v_x = v·cos θ, v_y = v·sin θ,
 //!   θ̇ = α·v/L) from drive-wheel and steering encoder streams.
+//! - [`registration`]: bright returns registered with odometry poses, landmark sightings as
+//!   range and bearing (x_l = x_v + d·cos(θ+β), y_l = y_v + d·sin(θ+β)).
+//! - [`paper`]: the paper's loop closure (c = γ·S'/S) and four-corner-landmark constraints.
+//! - [`landmark_map`]: merging sightings, consistency across laps, block structure and frame.
+//! - [`pipeline`]: bag → map, with the method chosen by [`pipeline::Method`].
 #![warn(missing_docs)]
 
+pub mod landmark_map;
 pub mod odometry;
+pub mod paper;
+pub mod pipeline;
+pub mod registration;
 pub mod streams;
 
 pub use odometry::{encoder_odometry, EncoderSample, OdometryParams, PlanarPose};
+pub use pipeline::{map_bag, MapError, MapOptions, MapOutput, Method};

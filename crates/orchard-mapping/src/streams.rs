@@ -81,3 +81,68 @@ pub fn odometry_params(bag: &BagReader) -> Result<OdometryParams, StreamError> {
 pub fn open(path: &Path) -> Result<BagReader, StreamError> {
     Ok(BagReader::open(path)?)
 }
+
+/// Topic and joint names the mapper reads; the defaults are the simulator's (and a typical
+/// driver stack's) names, so a real recording with other names only needs these changed.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct TopicNames {
+    /// `sensor_msgs/LaserScan` scan lines of the rotating scanner.
+    pub scan: String,
+    /// `sensor_msgs/JointState` motor angle at each sync pulse.
+    pub motor: String,
+    /// Joint name of the motor in `motor`.
+    pub motor_joint: String,
+    /// `sensor_msgs/JointState` drive-wheel and steering encoders.
+    pub joints: String,
+    /// Drive-wheel joint name.
+    pub wheel_joint: String,
+    /// Steering joint name.
+    pub steer_joint: String,
+    /// `tf2_msgs/TFMessage` holding base_link → lidar mount.
+    pub tf_static: String,
+}
+
+impl Default for TopicNames {
+    fn default() -> Self {
+        TopicNames {
+            scan: "/lidar/scan".into(),
+            motor: "/lidar/motor".into(),
+            motor_joint: "lidar_motor_joint".into(),
+            joints: "/vehicle/joint_states".into(),
+            wheel_joint: "rear_wheel_joint".into(),
+            steer_joint: "steering_joint".into(),
+            tf_static: "/tf_static".into(),
+        }
+    }
+}
+
+/// Motor-encoder readings `(stamp, cumulative angle)` from `topic`, joint `joint`, in time
+/// order; readings that are not finite are skipped.
+pub fn motor_readings(bag: &BagReader, topic: &str, joint: &str) -> Result<Vec<(orchard_core::Stamp, f64)>, StreamError> {
+    let msgs = bag.messages::<JointState>(topic)?;
+    let mut out = Vec::with_capacity(msgs.len());
+    for (index, (log_time, m)) in msgs.iter().enumerate() {
+        let k = m.name.iter().position(|n| n == joint).or(if m.name.is_empty() && !m.position.is_empty() { Some(0) } else { None });
+        let Some(a) = k.and_then(|k| m.position.get(k).copied()) else {
+            return Err(StreamError::MissingJoint { path: bag.path().display().to_string(), topic: topic.into(), index, joint: joint.into(), present: m.name.clone() });
+        };
+        if a.is_finite() {
+            out.push((m.header.stamp.to_stamp().unwrap_or(*log_time), a));
+        }
+    }
+    Ok(out)
+}
+
+/// base_link → lidar mount from the first transform on `topic` (`/tf_static`).
+pub fn lidar_mount(bag: &BagReader, topic: &str) -> Result<nalgebra::Isometry3<f64>, StreamError> {
+    let msgs = bag.messages::<orchard_io::ros::TFMessage>(topic)?;
+    let t = msgs.iter().flat_map(|(_, m)| m.transforms.iter()).next().ok_or_else(|| StreamError::Metadata {
+        path: bag.path().display().to_string(),
+        record: topic.into(),
+        key: "transforms".into(),
+        found: None,
+    })?;
+    let (tr, q) = (t.transform.translation, t.transform.rotation);
+    let rot = nalgebra::UnitQuaternion::try_new(nalgebra::Quaternion::new(q.w, q.x, q.y, q.z), 1e-9).unwrap_or_else(nalgebra::UnitQuaternion::identity);
+    Ok(nalgebra::Isometry3::from_parts(nalgebra::Translation3::new(tr.x, tr.y, tr.z), rot))
+}

@@ -47,8 +47,13 @@ pub const TAPE_HEIGHT_M: f64 = 0.5;
 pub const TAPE_HEIGHT_TOLERANCE_M: f64 = 0.45;
 /// Largest distance between a blob and a track for the blob to join it (m).
 pub const TRACK_GATE_M: f64 = 0.5;
-/// Longest time without a blob before a track is closed (s).
-pub const TRACK_MAX_GAP_S: f64 = 1.5;
+/// Longest time without a blob before a track is closed (s). The scan plane sweeps through a
+/// post's tape band once per half turn of the motor (180° at 100°/s: 1.8 s); 4 s tolerates one
+/// missed sweep.
+pub const TRACK_MAX_GAP_S: f64 = 4.0;
+/// Fewest points a blob needs to be used: a single beam carries no width and, at long range,
+/// may be a partial hit on the band's edge.
+pub const MIN_BLOB_POINTS: usize = 2;
 /// Fewest blobs a track needs to be judged.
 pub const MIN_TRACK_BLOBS: usize = 2;
 /// Largest fraction of a track's blobs that may fail the shape check.
@@ -114,10 +119,11 @@ pub struct Blob {
 }
 
 impl Blob {
-    /// A blob from the projected points of one run; `None` when there are none.
+    /// A blob from the projected points of one run; `None` when there are fewer than
+    /// [`MIN_BLOB_POINTS`].
     pub fn from_points(points: &[LidarPoint], post_radius: f64) -> Option<Blob> {
         let n = points.len();
-        if n == 0 {
+        if n < MIN_BLOB_POINTS {
             return None;
         }
         let inv = 1.0 / n as f64;

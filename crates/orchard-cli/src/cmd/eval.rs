@@ -15,6 +15,8 @@ pub enum Command {
     Ape(ApeArgs),
     /// Relative pose error of an estimate against a reference (evo_rpe semantics).
     Rpe(RpeArgs),
+    /// Landmark-map error of a block map against the truth in a simulated bag.
+    Map(crate::cmd::eval_map::Args),
 }
 
 /// Input file format.
@@ -133,6 +135,7 @@ fn common_options(a: &CommonArgs) -> CommonOptions {
 /// Runs an `orchard eval` subcommand.
 pub fn run(c: Command) -> anyhow::Result<()> {
     match c {
+        Command::Map(a) => crate::cmd::eval_map::run(a),
         Command::Ape(a) => {
             let c = &a.common;
             if c.pose_relation == PoseRelation::PointDistanceErrorRatio {

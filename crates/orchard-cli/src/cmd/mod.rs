@@ -2,6 +2,7 @@
 
 pub mod demo;
 pub mod eval;
+pub mod eval_map;
 pub mod export;
 pub mod graph;
 pub mod info;

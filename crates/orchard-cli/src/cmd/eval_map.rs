@@ -1,0 +1,113 @@
+//! `orchard eval map`: compare a block map with the true landmarks stored in a simulated bag.
+//!
+//! Both sides are compared in their block frame, defined identically: origin at the start-corner
+//! landmark (the row-end post of the start headland nearest the vehicle's start pose), x axis
+//! along the mean direction of the rows (start post → end post). The map file gives its
+//! landmarks in that frame; the truth is put into it here from `truth.json` and the first
+//! ground-truth pose. Truth is read only here, never by the mapper.
+
+use std::path::PathBuf;
+
+use anyhow::{bail, Context};
+use nalgebra::{Isometry2, Point2, Vector2};
+use orchard_eval::map::{evaluate, MapErrors, DEFAULT_GATE_M};
+use orchard_io::map::BlockMap;
+use orchard_io::ros::Odometry;
+use orchard_io::BagReader;
+
+/// Arguments of `orchard eval map`.
+#[derive(clap::Args)]
+pub struct Args {
+    /// Map file written by `orchard map`.
+    #[arg(long)]
+    map: PathBuf,
+    /// Bag with the `truth.json` attachment (a simulated drive).
+    #[arg(long)]
+    truth: PathBuf,
+    /// Association gate (m).
+    #[arg(long, default_value_t = DEFAULT_GATE_M)]
+    gate: f64,
+    /// Ground-truth odometry topic (for the start pose).
+    #[arg(long, default_value = "/ground_truth/odom")]
+    truth_topic: String,
+    /// Print one JSON object.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(serde::Deserialize)]
+struct Truth {
+    landmarks: Vec<TruthLandmark>,
+}
+
+#[derive(serde::Deserialize)]
+struct TruthLandmark {
+    id: usize,
+    kind: TruthKind,
+    world: [f64; 2],
+}
+
+#[derive(serde::Deserialize)]
+struct TruthKind {
+    #[serde(rename = "type")]
+    kind: String,
+    row: usize,
+    end: String,
+}
+
+/// The truth's block frame → world transform, as documented in the module header.
+fn truth_block_frame(t: &[TruthLandmark], start: Vector2<f64>) -> anyhow::Result<Isometry2<f64>> {
+    let pos = |l: &TruthLandmark| Vector2::new(l.world[0], l.world[1]);
+    let row_end = |row: usize, end: &str| t.iter().find(|l| l.kind.kind == "row_end" && l.kind.row == row && l.kind.end == end);
+    let mut dir = Vector2::zeros();
+    for l in t.iter().filter(|l| l.kind.kind == "row_end" && l.kind.end == "start") {
+        if let Some(e) = row_end(l.kind.row, "end") {
+            dir += (pos(e) - pos(l)).normalize();
+        }
+    }
+    if dir.norm() < 1e-9 {
+        bail!("truth has no complete row (start and end posts)");
+    }
+    let origin = t
+        .iter()
+        .filter(|l| l.kind.kind == "row_end" && l.kind.end == "start")
+        .min_by(|a, b| (pos(a) - start).norm().total_cmp(&(pos(b) - start).norm()))
+        .map(pos)
+        .context("truth has no start-side row-end post")?;
+    Ok(Isometry2::new(origin, dir.y.atan2(dir.x)))
+}
+
+fn print_errors(label: &str, e: &MapErrors) {
+    println!("{label:<12} matched {:>3}  missed {:>3}  spurious {:>3}  mean {:.3} m  median {:.3} m  max {:.3} m  rmse {:.3} m", e.matched, e.missed, e.spurious, e.mean_m, e.median_m, e.max_m, e.rmse_m);
+}
+
+/// Runs `orchard eval map`.
+pub fn run(a: Args) -> anyhow::Result<()> {
+    if !(a.gate.is_finite() && a.gate > 0.0) {
+        bail!("--gate expects a positive distance in metres, got {}", a.gate);
+    }
+    let map = BlockMap::read(&a.map)?;
+    let bag = BagReader::open(&a.truth)?;
+    let raw = bag.attachment("truth.json")?.with_context(|| format!("{}: no truth.json attachment (not a simulated bag?)", a.truth.display()))?;
+    let truth: Truth = serde_json::from_slice(&raw).with_context(|| format!("{}: truth.json attachment", a.truth.display()))?;
+    let first = bag.messages::<Odometry>(&a.truth_topic)?;
+    let start = first.first().map(|(_, m)| Vector2::new(m.pose.pose.position.x, m.pose.pose.position.y)).with_context(|| format!("{}: {} is empty", a.truth.display(), a.truth_topic))?;
+    let frame = truth_block_frame(&truth.landmarks, start)?.inverse();
+    let truth_pts: Vec<Vector2<f64>> = truth.landmarks.iter().map(|l| (frame * Point2::new(l.world[0], l.world[1])).coords).collect();
+    let map_pts: Vec<Vector2<f64>> = map.landmarks.iter().map(|l| Vector2::new(l.position_m[0], l.position_m[1])).collect();
+    let ev = evaluate(&map_pts, &truth_pts, a.gate);
+    if a.json {
+        let mut v = serde_json::to_value(&ev)?;
+        v["map"] = serde_json::json!(a.map);
+        v["method"] = serde_json::json!(map.provenance.method);
+        v["per_landmark"] = serde_json::json!(ev.block.pairs.iter().map(|&(i, j, d)| serde_json::json!({"map_id": map.landmarks[i].id, "truth_id": truth.landmarks[j].id, "error_m": d})).collect::<Vec<_>>());
+        println!("{v}");
+    } else {
+        println!("map          {} (method {})", a.map.display(), map.provenance.method);
+        println!("truth        {} ({} landmarks)", a.truth.display(), truth.landmarks.len());
+        print_errors("block frame", &ev.block);
+        print_errors("aligned", &ev.aligned);
+        println!("alignment    rotation {:.3}°, translation ({:.3}, {:.3}) m", ev.alignment[0].to_degrees(), ev.alignment[1], ev.alignment[2]);
+    }
+    Ok(())
+}

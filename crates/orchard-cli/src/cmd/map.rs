@@ -1,0 +1,110 @@
+//! `orchard map`: build a block map from a bag.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::Context;
+use orchard_mapping::streams::TopicNames;
+use orchard_mapping::{map_bag, MapOptions, Method};
+
+/// Mapping method.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+pub enum MethodArg {
+    /// The first paper: encoder odometry, linear loop closure, corner-landmark constraints.
+    Paper,
+}
+
+/// Arguments of `orchard map`.
+#[derive(clap::Args)]
+pub struct Args {
+    /// Input bag (.mcap).
+    bag: PathBuf,
+    /// Output map file (JSON).
+    #[arg(long)]
+    out: PathBuf,
+    /// Mapping method.
+    #[arg(long, value_enum, default_value = "paper")]
+    method: MethodArg,
+    /// The block has the four extra corner landmarks (steep blocks, as in the paper).
+    #[arg(long)]
+    corner_landmarks: bool,
+    /// Print one JSON object instead of text.
+    #[arg(long)]
+    json: bool,
+    /// Scan topic (sensor_msgs/LaserScan).
+    #[arg(long, default_value = "/lidar/scan")]
+    scan_topic: String,
+    /// Lidar motor topic (sensor_msgs/JointState).
+    #[arg(long, default_value = "/lidar/motor")]
+    motor_topic: String,
+    /// Lidar motor joint name.
+    #[arg(long, default_value = "lidar_motor_joint")]
+    motor_joint: String,
+    /// Vehicle encoder topic (sensor_msgs/JointState).
+    #[arg(long, default_value = "/vehicle/joint_states")]
+    joints_topic: String,
+    /// Drive-wheel joint name.
+    #[arg(long, default_value = "rear_wheel_joint")]
+    wheel_joint: String,
+    /// Steering joint name.
+    #[arg(long, default_value = "steering_joint")]
+    steer_joint: String,
+    /// Static transform topic holding base_link → lidar mount.
+    #[arg(long, default_value = "/tf_static")]
+    tf_static_topic: String,
+}
+
+/// Runs `orchard map`.
+pub fn run(a: Args) -> anyhow::Result<()> {
+    let topics = TopicNames {
+        scan: a.scan_topic,
+        motor: a.motor_topic,
+        motor_joint: a.motor_joint,
+        joints: a.joints_topic,
+        wheel_joint: a.wheel_joint,
+        steer_joint: a.steer_joint,
+        tf_static: a.tf_static_topic,
+    };
+    let method = match a.method {
+        MethodArg::Paper => Method::Paper,
+    };
+    let opts = MapOptions { method, topics, corner_landmarks: a.corner_landmarks };
+    let t0 = Instant::now();
+    let out = map_bag(&a.bag, &opts).with_context(|| format!("mapping {}", a.bag.display()))?;
+    let wall = t0.elapsed().as_secs_f64();
+    out.map.write(&a.out).with_context(|| format!("writing the map to {}", a.out.display()))?;
+    let duration = match (out.odometry.first(), out.odometry.last()) {
+        (Some(f), Some(l)) => (l.stamp.0.saturating_sub(f.stamp.0)) as f64 * 1e-9,
+        _ => 0.0,
+    };
+    let m = &out.map;
+    if a.json {
+        let v = serde_json::json!({
+            "map": a.out,
+            "method": method.name(),
+            "landmarks": m.landmarks.len(),
+            "rows": m.rows.len(),
+            "laps": out.laps,
+            "loop_gap_m": out.loop_gap_m,
+            "distance_m": out.odometry.last().map(|p| p.distance),
+            "bag_seconds": duration,
+            "wall_seconds": wall,
+            "real_time_factor": duration / wall.max(1e-9),
+            "warnings": m.warnings,
+        });
+        println!("{v}");
+    } else {
+        println!("map          {}", a.out.display());
+        println!("method       {}", method.name());
+        println!("landmarks    {} ({} rows)", m.landmarks.len(), m.rows.len());
+        println!("laps         {}", out.laps);
+        if let Some(g) = out.loop_gap_m {
+            println!("loop gap     {g:.2} m before correction");
+        }
+        println!("wall time    {wall:.2} s ({:.0}x real time)", duration / wall.max(1e-9));
+        for w in &m.warnings {
+            println!("warning      {w}");
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,230 @@
+//! From corrected sightings to the block map: merging repeated sightings of the same post,
+//! consistency across laps, the block structure (two headland sides, rows between them, the
+//! four extra corner landmarks) and the block frame (origin at the start-corner landmark, x
+//! along the rows, as the paper's maps).
+//!
+//! - Passes are merged greedily in time order: a pass joins the nearest landmark within
+//!   [`MERGE_GATE_M`] of its corrected mean, else founds a new one. The landmark position is the
+//!   mean of all its sightings and its 1-sigma ellipse their spread (the paper gives no
+//!   uncertainty; the spread of the merged sightings is the honest one it implies).
+//! - A landmark seen in fewer than two laps of a drive of two or more laps is dropped as
+//!   inconsistent (a person in a vest, a passing vehicle).
+//! - Structure: the rows are the long axis of the landmark cloud; the sides are split at the
+//!   largest gap along it; the start side is the one with the landmark nearest the start pose.
+//!
+//! Known failure cases: a block wider than its rows are long has its long axis across the rows
+//! and gets sides and rows swapped (`landmark_map::tests::wide_blocks_swap_rows_and_sides`).
+
+use orchard_core::Vec2;
+use orchard_io::map::{LandmarkRole, Side};
+
+use crate::registration::{Pass, Sighting};
+
+/// Largest distance between a pass and a landmark for the pass to be merged into it (m): just
+/// under half the ~4.5-5 m between neighbouring posts, so a pass joins the post it is nearest
+/// to; the loop-closed residual drift of the paper's method reaches metres on a 110 m block.
+pub const MERGE_GATE_M: f64 = 2.2;
+/// Smallest gap along the rows between the two headland sides (m).
+pub const MIN_SIDE_GAP_M: f64 = 10.0;
+/// Variance floor added to each landmark covariance (m²): (2 cm)² for range noise and the
+/// post-radius assumption, so a landmark seen once still has an ellipse.
+pub const COVARIANCE_FLOOR_M2: f64 = 0.0004;
+
+/// A merged landmark in the odometry frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Merged {
+    /// Mean position (m).
+    pub position: Vec2,
+    /// Covariance `[xx, xy, yy]` (m²).
+    pub covariance: [f64; 3],
+    /// Number of sightings.
+    pub sightings: usize,
+    /// Distinct laps seen in.
+    pub laps: Vec<usize>,
+    /// Number of passes merged.
+    pub passes: usize,
+    /// Role, once the structure is known.
+    pub role: LandmarkRole,
+    /// Side, once known.
+    pub side: Option<Side>,
+    /// Row, once known.
+    pub row: Option<usize>,
+}
+
+/// Merges passes whose sightings are placed by `place`.
+pub fn merge(passes: &[Pass], place: impl Fn(&Sighting) -> Vec2) -> Vec<Merged> {
+    let mut groups: Vec<(Vec2, Vec<Vec2>, Vec<usize>, usize)> = Vec::new();
+    for p in passes {
+        let pts: Vec<Vec2> = p.sightings.iter().map(&place).collect();
+        let mean = pts.iter().fold(Vec2::zeros(), |a, q| a + q) / pts.len().max(1) as f64;
+        let best = groups.iter().enumerate().map(|(i, g)| (i, (g.0 - mean).norm())).filter(|(_, d)| *d <= MERGE_GATE_M).min_by(|a, b| a.1.total_cmp(&b.1));
+        match best {
+            Some((i, _)) => {
+                let g = &mut groups[i];
+                g.1.extend(pts);
+                g.0 = g.1.iter().fold(Vec2::zeros(), |a, q| a + q) / g.1.len() as f64;
+                if !g.2.contains(&p.lap) {
+                    g.2.push(p.lap);
+                }
+                g.3 += 1;
+            }
+            None => groups.push((mean, pts, vec![p.lap], 1)),
+        }
+    }
+    groups
+        .into_iter()
+        .map(|(position, pts, laps, passes)| {
+            let n = pts.len() as f64;
+            let mut c = [0.0; 3];
+            for q in &pts {
+                let d = q - position;
+                c[0] += d.x * d.x / n;
+                c[1] += d.x * d.y / n;
+                c[2] += d.y * d.y / n;
+            }
+            c[0] += COVARIANCE_FLOOR_M2;
+            c[2] += COVARIANCE_FLOOR_M2;
+            Merged { position, covariance: c, sightings: pts.len(), laps, passes, role: LandmarkRole::Unknown, side: None, row: None }
+        })
+        .collect()
+}
+
+/// The block's structure over a landmark list.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Structure {
+    /// Indices of the start side, ordered away from the start corner.
+    pub start: Vec<usize>,
+    /// Indices of the end side, ordered the same way.
+    pub end: Vec<usize>,
+    /// Unit vector along the rows, start side to end side.
+    pub along: Vec2,
+    /// Rows: (start landmark, end landmark), index = row number.
+    pub rows: Vec<(usize, usize)>,
+    /// Index of the start-corner landmark.
+    pub origin: usize,
+}
+
+/// Finds sides, rows and the start corner; `corners` says the outermost landmark of each side
+/// is an extra corner landmark. `None` when the landmarks do not form two sides.
+pub fn structure(points: &[Vec2], start_pose: Vec2, corners: bool) -> Option<Structure> {
+    if points.len() < 2 {
+        return None;
+    }
+    let n = points.len() as f64;
+    let c = points.iter().fold(Vec2::zeros(), |a, p| a + p) / n;
+    let mut m = nalgebra::Matrix2::zeros();
+    for p in points {
+        let d = p - c;
+        m += d * d.transpose();
+    }
+    let eig = m.symmetric_eigen();
+    let k = if eig.eigenvalues[0] >= eig.eigenvalues[1] { 0 } else { 1 };
+    let mut along: Vec2 = eig.eigenvectors.column(k).into();
+    let mut order: Vec<usize> = (0..points.len()).collect();
+    order.sort_by(|&a, &b| along.dot(&points[a]).total_cmp(&along.dot(&points[b])));
+    let (cut, gap) = order.windows(2).enumerate().map(|(i, w)| (i + 1, along.dot(&(points[w[1]] - points[w[0]])))).max_by(|a, b| a.1.total_cmp(&b.1))?;
+    if gap < MIN_SIDE_GAP_M {
+        return None;
+    }
+    let (mut a, mut b) = (order[..cut].to_vec(), order[cut..].to_vec());
+    let nearest = |ids: &[usize]| ids.iter().map(|&i| (points[i] - start_pose).norm()).fold(f64::INFINITY, f64::min);
+    if nearest(&b) < nearest(&a) {
+        std::mem::swap(&mut a, &mut b);
+        along = -along;
+    }
+    let across = Vec2::new(-along.y, along.x);
+    let is_regular = |side: &[usize], i: usize| !(corners && side.len() >= 4 && (side.first() == Some(&i) || side.last() == Some(&i)));
+    for side in [&mut a, &mut b] {
+        side.sort_by(|&p, &q| across.dot(&points[p]).total_cmp(&across.dot(&points[q])));
+    }
+    let origin = *a.iter().filter(|&&i| is_regular(&a, i)).min_by(|&&p, &&q| (points[p] - start_pose).norm().total_cmp(&(points[q] - start_pose).norm()))?;
+    // Order both sides away from the start corner.
+    let pos = a.iter().position(|&i| i == origin)?;
+    if pos > a.len() / 2 || (a.len() > 1 && pos == a.len() - 1) {
+        a.reverse();
+        b.reverse();
+    }
+    let ra: Vec<usize> = a.iter().copied().filter(|&i| is_regular(&a, i)).collect();
+    let rb: Vec<usize> = b.iter().copied().filter(|&i| is_regular(&b, i)).collect();
+    let start_idx = ra.iter().position(|&i| i == origin)?;
+    let mut rows = Vec::new();
+    if ra.len() == rb.len() {
+        rows = ra[start_idx..].iter().zip(&rb[start_idx..]).map(|(&p, &q)| (p, q)).collect();
+    } else {
+        // Unequal counts: pair each start-side post with the end-side post nearest across.
+        let spacing = if ra.len() > 1 { (across.dot(&(points[ra[ra.len() - 1]] - points[ra[0]])) / (ra.len() - 1) as f64).abs() } else { f64::INFINITY };
+        for &p in &ra[start_idx..] {
+            let q = rb.iter().copied().min_by(|&x, &y| (across.dot(&(points[x] - points[p]))).abs().total_cmp(&(across.dot(&(points[y] - points[p]))).abs()));
+            if let Some(q) = q.filter(|&q| across.dot(&(points[q] - points[p])).abs() < 0.5 * spacing) {
+                rows.push((p, q));
+            }
+        }
+    }
+    Some(Structure { start: a, end: b, along, rows, origin })
+}
+
+/// Writes roles, sides and rows from `s` into `landmarks`.
+pub fn label(landmarks: &mut [Merged], s: &Structure, corners: bool) {
+    for (side_ids, side) in [(&s.start, Side::Start), (&s.end, Side::End)] {
+        for (k, &i) in side_ids.iter().enumerate() {
+            let l = &mut landmarks[i];
+            l.side = Some(side);
+            let outer = k == 0 || k + 1 == side_ids.len();
+            l.role = if corners && side_ids.len() >= 4 && outer { LandmarkRole::Corner } else { LandmarkRole::RowEnd };
+        }
+    }
+    for (r, &(p, q)) in s.rows.iter().enumerate() {
+        landmarks[p].row = Some(r);
+        landmarks[q].row = Some(r);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn block(rows: usize, len: f64, spacing: f64) -> Vec<Vec2> {
+        let mut v = Vec::new();
+        for r in 0..rows {
+            v.push(Vec2::new(0.0, r as f64 * spacing));
+            v.push(Vec2::new(len, r as f64 * spacing));
+        }
+        v
+    }
+
+    #[test]
+    fn finds_sides_rows_and_start_corner() {
+        let pts = block(8, 110.0, 5.0);
+        let s = structure(&pts, Vec2::new(-4.0, 0.5), false).unwrap();
+        assert_eq!(s.origin, 0);
+        assert_eq!(s.rows.len(), 8);
+        assert_eq!(s.rows[0], (0, 1));
+        assert_eq!(s.rows[7], (14, 15));
+        assert!((s.along - Vec2::new(1.0, 0.0)).norm() < 1e-9);
+        // Start at the other end of the start side: rows are numbered from there.
+        let s = structure(&pts, Vec2::new(-4.0, 35.0), false).unwrap();
+        assert_eq!(s.origin, 14);
+        assert_eq!(s.rows[0], (14, 15));
+    }
+
+    #[test]
+    fn corner_landmarks_are_outermost_and_not_rows() {
+        let mut pts = block(8, 100.0, 5.0);
+        pts.extend([Vec2::new(0.0, -4.5), Vec2::new(100.0, -4.5), Vec2::new(0.0, 39.5), Vec2::new(100.0, 39.5)]);
+        let s = structure(&pts, Vec2::new(-4.0, 0.5), true).unwrap();
+        assert_eq!(s.rows.len(), 8);
+        assert_eq!(s.origin, 0);
+        let mut merged: Vec<Merged> = pts.iter().map(|&p| Merged { position: p, covariance: [0.0; 3], sightings: 1, laps: vec![0], passes: 1, role: LandmarkRole::Unknown, side: None, row: None }).collect();
+        label(&mut merged, &s, true);
+        assert_eq!(merged[16].role, LandmarkRole::Corner);
+        assert_eq!(merged[0].role, LandmarkRole::RowEnd);
+        assert_eq!(merged[0].row, Some(0));
+    }
+
+    #[test]
+    fn wide_blocks_swap_rows_and_sides() {
+        // 20 rows 5 m apart (95 m wide) but only 30 m long: the long axis runs across the rows.
+        let pts = block(20, 30.0, 5.0);
+        assert!(structure(&pts, Vec2::new(-4.0, 0.5), false).is_none_or(|s| s.rows.len() != 20));
+    }
+}

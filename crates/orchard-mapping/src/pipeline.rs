@@ -1,0 +1,272 @@
+//! Block mapping from a bag, end to end: encoder odometry → registration and landmark
+//! detection → map correction by the chosen [`Method`] → block map file.
+//!
+//! Methods plug in at one place: [`Method`] names them and [`map_detections`] dispatches; a
+//! method receives the odometry and the detections (shared by all methods) and returns merged
+//! landmarks in the odometry frame. The graph-optimised method is to be added beside
+//! [`Method::Paper`].
+//!
+//! Known failure cases: a bag without the first landmark at the end of the drive has no loop
+//! to close; the map is then written from raw odometry with a warning
+//! (`tests::no_loop_gives_a_raw_odometry_map_with_a_warning` in `tests/paper_mapping.rs`).
+
+use std::path::Path;
+
+use orchard_core::Vec2;
+use orchard_io::map::{ellipse_of, BlockFrame, BlockMap, MapLandmark, MapRow, Provenance};
+use orchard_io::ros::LaserScan;
+use orchard_io::BagReader;
+use orchard_perception::{AngleTrack, ScanLineRef};
+
+use crate::landmark_map::{label, merge, structure, Merged};
+use crate::odometry::{encoder_odometry, OdometryError, PlanarPose};
+use crate::paper::{close_loop, place_sides, straighten_side, PaperError};
+use crate::registration::{detect, Detections};
+use crate::streams::{encoder_samples, lidar_mount, motor_readings, odometry_params, StreamError, TopicNames};
+
+/// Mapping method.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Method {
+    /// The first paper: odometry, linear loop-closure correction, and the corner-landmark
+    /// constraints when the block has them.
+    Paper,
+}
+
+impl Method {
+    /// Name used on the command line and in the map's provenance.
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Paper => "paper",
+        }
+    }
+}
+
+/// Mapping options.
+#[derive(Debug, Clone)]
+pub struct MapOptions {
+    /// Method.
+    pub method: Method,
+    /// Topic and joint names.
+    pub topics: TopicNames,
+    /// The block has the four extra corner landmarks (the paper's steep-block method).
+    pub corner_landmarks: bool,
+}
+
+impl Default for MapOptions {
+    fn default() -> Self {
+        MapOptions { method: Method::Paper, topics: TopicNames::default(), corner_landmarks: false }
+    }
+}
+
+/// Why a bag could not be mapped.
+#[derive(Debug, thiserror::Error)]
+pub enum MapError {
+    /// Reading the bag's streams failed.
+    #[error(transparent)]
+    Stream(#[from] StreamError),
+    /// Odometry could not be integrated.
+    #[error("{path}: encoder odometry: {source}")]
+    Odometry {
+        /// Bag path.
+        path: String,
+        /// Cause.
+        #[source]
+        source: OdometryError,
+    },
+    /// Too little data to map.
+    #[error("{path}: {what}")]
+    Insufficient {
+        /// Bag path.
+        path: String,
+        /// What is missing.
+        what: String,
+    },
+}
+
+/// A map and how it was made.
+#[derive(Debug, Clone)]
+pub struct MapOutput {
+    /// The map.
+    pub map: BlockMap,
+    /// Odometry poses used.
+    pub odometry: Vec<PlanarPose>,
+    /// Landmark positions from raw odometry, one per pass (the paper's Figure 4).
+    pub raw_passes: Vec<Vec2>,
+    /// Detection statistics.
+    pub scan_lines: usize,
+    /// Bright returns projected.
+    pub bright_points: usize,
+    /// Laps detected from the odometry heading.
+    pub laps: usize,
+    /// Gap between the first landmark's first and last odometry positions, if closed (m).
+    pub loop_gap_m: Option<f64>,
+}
+
+/// Maps the bag at `path`.
+pub fn map_bag(path: &Path, opts: &MapOptions) -> Result<MapOutput, MapError> {
+    let bag = BagReader::open(path).map_err(StreamError::from)?;
+    map_reader(&bag, opts)
+}
+
+/// Maps an open bag.
+pub fn map_reader(bag: &BagReader, opts: &MapOptions) -> Result<MapOutput, MapError> {
+    let label_path = bag.path().display().to_string();
+    let t = &opts.topics;
+    let samples = encoder_samples(bag, &t.joints, &t.wheel_joint, &t.steer_joint)?;
+    if samples.len() < 2 {
+        return Err(MapError::Insufficient { path: label_path, what: format!("{} encoder messages on {}: at least 2 are needed", samples.len(), t.joints) });
+    }
+    let params = odometry_params(bag)?;
+    let odometry = encoder_odometry(&samples, params, (0.0, 0.0, 0.0)).map_err(|source| MapError::Odometry { path: label_path.clone(), source })?;
+    let motor = AngleTrack::new(motor_readings(bag, &t.motor, &t.motor_joint)?);
+    let mount = lidar_mount(bag, &t.tf_static)?;
+    let scans = bag.messages::<LaserScan>(&t.scan).map_err(StreamError::from)?;
+    let mut warnings = Vec::new();
+    let mut prev = 0u64;
+    let mut backwards = 0usize;
+    let lines = scans.iter().filter_map(|(log, s)| {
+        let stamp = s.header.stamp.to_stamp().unwrap_or(*log);
+        if stamp.0 < prev {
+            backwards += 1;
+            return None;
+        }
+        prev = stamp.0;
+        Some(ScanLineRef {
+            stamp,
+            angle_min: s.angle_min as f64,
+            angle_increment: s.angle_increment as f64,
+            time_increment: s.time_increment as f64,
+            range_min: s.range_min as f64,
+            range_max: s.range_max as f64,
+            ranges: &s.ranges,
+            intensities: &s.intensities,
+        })
+    });
+    let det = detect(lines, &mount, &motor, &odometry);
+    if backwards > 0 {
+        warnings.push(format!("{backwards} scan lines on {} went back in time and were skipped", t.scan));
+    }
+    if !det.rejected_shape.is_empty() {
+        warnings.push(format!("{} bright objects rejected by shape (not a taped post): at {}", det.rejected_shape.len(), fmt_points(&det.rejected_shape)));
+    }
+    let total = odometry.last().map_or(0.0, |p| p.distance);
+    let turned = odometry.last().map_or(0.0, |p| p.theta) - odometry[0].theta;
+    let laps = ((turned.abs() / std::f64::consts::TAU).round() as usize).max(1);
+    let heading_gap = odometry[0].theta - odometry.last().map_or(0.0, |p| p.theta);
+    let (mut merged, loop_gap_m) = map_detections(&det, opts, total, laps, heading_gap, &mut warnings);
+    if laps >= 2 {
+        let before = merged.len();
+        merged.retain(|m| m.laps.len() >= 2);
+        if merged.len() < before {
+            warnings.push(format!("{} landmarks seen in only one lap were dropped as inconsistent", before - merged.len()));
+        }
+    }
+    if merged.is_empty() {
+        warnings.push("no landmarks: the map is empty".into());
+    }
+    let map = build_map(&mut merged, opts, &bag.path().display().to_string(), &mut warnings);
+    let raw_passes = det.passes.iter().map(|p| p.mean()).collect();
+    Ok(MapOutput { map, odometry, raw_passes, scan_lines: det.lines, bright_points: det.bright_points, laps, loop_gap_m })
+}
+
+fn fmt_points(p: &[Vec2]) -> String {
+    p.iter().take(5).map(|q| format!("({:.1}, {:.1})", q.x, q.y)).collect::<Vec<_>>().join(", ")
+}
+
+/// Applies the method's correction to the detections; returns landmarks (odometry frame) and
+/// the loop gap when a loop was closed.
+pub fn map_detections(det: &Detections, opts: &MapOptions, total: f64, laps: usize, heading_gap: f64, warnings: &mut Vec<String>) -> (Vec<Merged>, Option<f64>) {
+    match opts.method {
+        Method::Paper => match close_loop(&det.passes, total, laps, heading_gap) {
+            Ok(lc) => {
+                let mut m = merge(&det.passes, |s| lc.corrected(s));
+                if opts.corner_landmarks {
+                    apply_corner_constraints(&mut m, warnings);
+                }
+                (m, Some(lc.gap_m))
+            }
+            Err(e) => {
+                if e != PaperError::NoLandmarks {
+                    warnings.push(format!("{e}; map built from uncorrected odometry"));
+                }
+                (merge(&det.passes, |s| s.position(0.0, 0.0, 0.0)), None)
+            }
+        },
+    }
+}
+
+/// The paper's four-corner method on loop-closed landmarks: each side straightened between its
+/// extra landmarks, then the end side placed parallel to the start side.
+fn apply_corner_constraints(m: &mut [Merged], warnings: &mut Vec<String>) {
+    let pts: Vec<Vec2> = m.iter().map(|l| l.position).collect();
+    let Some(s) = structure(&pts, Vec2::zeros(), true) else {
+        warnings.push("corner landmarks: the landmarks do not form two headland sides; constraints not applied".into());
+        return;
+    };
+    if s.start.len() < 4 || s.end.len() < 4 {
+        warnings.push("corner landmarks: a side has fewer than 4 landmarks; constraints not applied".into());
+        return;
+    }
+    let start: Vec<Vec2> = straighten_side(&s.start.iter().map(|&i| pts[i]).collect::<Vec<_>>());
+    let end = place_sides(&start, &straighten_side(&s.end.iter().map(|&i| pts[i]).collect::<Vec<_>>()));
+    for (ids, new) in [(&s.start, start), (&s.end, end)] {
+        for (&i, p) in ids.iter().zip(new) {
+            m[i].position = p;
+        }
+    }
+}
+
+/// Builds the map file content: structure, block frame, rows, landmarks in the block frame.
+fn build_map(merged: &mut [Merged], opts: &MapOptions, bag: &str, warnings: &mut Vec<String>) -> BlockMap {
+    let pts: Vec<Vec2> = merged.iter().map(|l| l.position).collect();
+    let st = structure(&pts, Vec2::zeros(), opts.corner_landmarks);
+    let (origin, heading, origin_id) = match &st {
+        Some(s) => {
+            label(merged, s, opts.corner_landmarks);
+            let dir = s.rows.iter().fold(Vec2::zeros(), |a, &(p, q)| a + (pts[q] - pts[p]).normalize());
+            let dir = if dir.norm() > 1e-9 { dir } else { s.along };
+            (pts[s.origin], dir.y.atan2(dir.x), Some(s.origin))
+        }
+        None => {
+            if !merged.is_empty() {
+                warnings.push("landmarks do not form two headland sides: no rows; block frame = odometry frame".into());
+            }
+            (Vec2::zeros(), 0.0, None)
+        }
+    };
+    let to_block = nalgebra::Isometry2::new(origin, heading).inverse();
+    let rot = nalgebra::Rotation2::new(-heading);
+    let mut parameters = serde_json::Map::new();
+    parameters.insert("corner_landmarks".into(), opts.corner_landmarks.into());
+    parameters.insert("retro_intensity_min".into(), (orchard_perception::landmarks::RETRO_INTENSITY_MIN as f64).into());
+    parameters.insert("merge_gate_m".into(), crate::landmark_map::MERGE_GATE_M.into());
+    let provenance = Provenance { bag: bag.into(), method: opts.method.name().into(), software: format!("orchard {}", env!("CARGO_PKG_VERSION")), parameters };
+    let mut map = BlockMap::new(BlockFrame { origin_odom_m: [origin.x, origin.y], heading_odom_rad: heading, origin_landmark: origin_id }, provenance);
+    for (id, l) in merged.iter().enumerate() {
+        let p = to_block * nalgebra::Point2::from(l.position);
+        let c = nalgebra::Matrix2::new(l.covariance[0], l.covariance[1], l.covariance[1], l.covariance[2]);
+        let cb = rot.matrix() * c * rot.matrix().transpose();
+        let cov = [cb[(0, 0)], cb[(0, 1)], cb[(1, 1)]];
+        map.landmarks.push(MapLandmark {
+            id,
+            position_m: [p.x, p.y],
+            position_odom_m: [l.position.x, l.position.y],
+            covariance_m2: cov,
+            sigma: ellipse_of(cov),
+            role: l.role,
+            side: l.side,
+            row: l.row,
+            sightings: l.sightings,
+            passes: l.passes,
+        });
+    }
+    if let Some(s) = &st {
+        for (index, &(p, q)) in s.rows.iter().enumerate() {
+            let (a, b) = (map.landmarks[p].position_m, map.landmarks[q].position_m);
+            let d = Vec2::new(b[0] - a[0], b[1] - a[1]);
+            map.rows.push(MapRow { index, start_landmark: p, end_landmark: q, direction_rad: d.y.atan2(d.x), length_m: d.norm() });
+        }
+    }
+    map.warnings = std::mem::take(warnings);
+    map
+}

@@ -1,0 +1,199 @@
+//! Point-cloud registration and landmark sightings (first paper, "Point Cloud Registration and
+//! Landmark Detection").
+//!
+//! Every scan line is projected with the motor angle interpolated between the sync-pulse
+//! readings and the encoder-odometry pose at each beam's time, into the odometry frame whose
+//! origin is the vehicle's start pose. Only the retro-reflective runs of a line are projected:
+//! they are all landmark detection needs, and skipping the other ~99 % of beams keeps mapping
+//! far faster than real time ([`register_cloud`] projects whole lines when the full cloud is
+//! wanted). Each accepted blob becomes a [`Sighting`]: range d and bearing β from the vehicle,
+//! so that x_l = x_v + d·cos(θ+β), y_l = y_v + d·sin(θ+β) can be re-evaluated after the loop
+//! closure has corrected the vehicle pose.
+//!
+//! Known failure cases: odometry is planar, so on a tilted vehicle the bright points are placed
+//! in the vehicle's slope plane, not the level one; horizontal positions are then off by
+//! (1 − cos tilt)·d, a few mm at 5° and 5 m (`registration::tests::tilt_error_is_second_order`).
+
+use nalgebra::{Isometry3, Translation3, UnitQuaternion};
+use orchard_core::{Stamp, Vec2, Vec3};
+use orchard_perception::landmarks::{bright_runs, judge_track, sub_line, Blob, Rejection, Tracker, POST_RADIUS_M, RETRO_INTENSITY_MIN};
+use orchard_perception::projection::{project_line, LidarPoint};
+use orchard_perception::{AngleTrack, PoseTrack, ScanLineRef};
+
+use crate::odometry::PlanarPose;
+
+/// One sighting of a landmark: the vehicle pose at the blob's time and the range and bearing
+/// of the post axis from it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sighting {
+    /// Blob time.
+    pub stamp: Stamp,
+    /// Odometry pose of the vehicle at `stamp` (with distance driven S).
+    pub pose: PlanarPose,
+    /// Range d from the vehicle origin to the post axis (m).
+    pub range: f64,
+    /// Bearing β of the post axis in the vehicle frame (rad).
+    pub bearing: f64,
+}
+
+impl Sighting {
+    /// Landmark position from the pose corrected by (dx, dy, dθ): the paper's
+    /// x_l = x_v + d·cos(θ+β), y_l = y_v + d·sin(θ+β).
+    pub fn position(&self, dx: f64, dy: f64, dtheta: f64) -> Vec2 {
+        let a = self.pose.theta + dtheta + self.bearing;
+        Vec2::new(self.pose.x + dx + self.range * a.cos(), self.pose.y + dy + self.range * a.sin())
+    }
+}
+
+/// The sightings of one accepted track: one post seen during one pass.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Pass {
+    /// Sightings in time order.
+    pub sightings: Vec<Sighting>,
+    /// Lap index: completed turns of the odometry heading at the first sighting.
+    pub lap: usize,
+}
+
+impl Pass {
+    /// Mean uncorrected position.
+    pub fn mean(&self) -> Vec2 {
+        self.sightings.iter().fold(Vec2::zeros(), |a, s| a + s.position(0.0, 0.0, 0.0)) / self.sightings.len().max(1) as f64
+    }
+    /// First sighting (a pass is never empty).
+    pub fn first(&self) -> &Sighting {
+        &self.sightings[0]
+    }
+    /// Last sighting.
+    pub fn last(&self) -> &Sighting {
+        &self.sightings[self.sightings.len() - 1]
+    }
+}
+
+/// Everything detection produced.
+#[derive(Debug, Clone, Default)]
+pub struct Detections {
+    /// Accepted passes, ordered by first sighting.
+    pub passes: Vec<Pass>,
+    /// Tracks rejected by shape, with their mean position (odometry frame).
+    pub rejected_shape: Vec<Vec2>,
+    /// Tracks rejected as too short.
+    pub rejected_short: usize,
+    /// Bright returns projected.
+    pub bright_points: usize,
+    /// Scan lines read.
+    pub lines: usize,
+}
+
+/// Odometry poses as a 3D pose track (z = 0, yaw only: the paper's planar odometry).
+pub fn pose_track(poses: &[PlanarPose]) -> PoseTrack {
+    PoseTrack::new(poses.iter().map(|p| (p.stamp, planar_iso(p.x, p.y, p.theta))))
+}
+
+fn planar_iso(x: f64, y: f64, theta: f64) -> Isometry3<f64> {
+    Isometry3::from_parts(Translation3::new(x, y, 0.0), UnitQuaternion::from_axis_angle(&Vec3::z_axis(), theta))
+}
+
+/// Odometry pose at `t`, linearly interpolated; `None` outside the poses.
+pub fn pose_at(poses: &[PlanarPose], t: Stamp) -> Option<PlanarPose> {
+    let k = poses.partition_point(|p| p.stamp.0 <= t.0);
+    if k == 0 {
+        return None;
+    }
+    if k >= poses.len() {
+        return (poses[k - 1].stamp == t).then_some(poses[k - 1]);
+    }
+    let (a, b) = (&poses[k - 1], &poses[k]);
+    let span = (b.stamp.0 - a.stamp.0) as f64;
+    let u = if span > 0.0 { (t.0 - a.stamp.0) as f64 / span } else { 0.0 };
+    let lerp = |p: f64, q: f64| p + (q - p) * u;
+    Some(PlanarPose { stamp: t, x: lerp(a.x, b.x), y: lerp(a.y, b.y), theta: lerp(a.theta, b.theta), distance: lerp(a.distance, b.distance) })
+}
+
+/// Projects whole scan lines (every valid beam) into the odometry frame: the registered point
+/// cloud of the paper's Figure 5.
+pub fn register_cloud<'a>(lines: impl IntoIterator<Item = ScanLineRef<'a>>, mount: &Isometry3<f64>, motor: &AngleTrack, poses: &PoseTrack) -> Vec<LidarPoint> {
+    let mut out = Vec::new();
+    for l in lines {
+        project_line(&l, mount, motor, poses, &mut out);
+    }
+    out
+}
+
+/// Detects landmark sightings in `lines` (time order): bright runs projected with the odometry
+/// `poses`, grouped into tracks, judged for shape, turned into range-bearing sightings.
+pub fn detect<'a>(lines: impl IntoIterator<Item = ScanLineRef<'a>>, mount: &Isometry3<f64>, motor: &AngleTrack, poses: &[PlanarPose]) -> Detections {
+    let track = pose_track(poses);
+    let mut tracker = Tracker::new();
+    let mut pts: Vec<LidarPoint> = Vec::new();
+    let mut det = Detections::default();
+    for line in lines {
+        det.lines += 1;
+        for (a, b) in bright_runs(&line, RETRO_INTENSITY_MIN) {
+            pts.clear();
+            project_line(&sub_line(&line, a, b), mount, motor, &track, &mut pts);
+            det.bright_points += pts.len();
+            if let Some(blob) = Blob::from_points(&pts, POST_RADIUS_M) {
+                // The odometry frame has the ground under the vehicle at z = 0.
+                let ok = blob.looks_like_tape(0.0);
+                tracker.push(blob, ok);
+            }
+        }
+    }
+    let theta0 = poses.first().map_or(0.0, |p| p.theta);
+    for t in tracker.finish() {
+        match judge_track(&t) {
+            Err(Rejection::TooShort) => det.rejected_short += 1,
+            Err(Rejection::Shape) => det.rejected_shape.push(t.mean_axis()),
+            Ok(()) => {
+                let sightings: Vec<Sighting> = t.blobs.iter().filter_map(|b| sighting(b, poses)).collect();
+                if let Some(s0) = sightings.first() {
+                    let lap = ((s0.pose.theta - theta0).abs() / std::f64::consts::TAU).floor() as usize;
+                    det.passes.push(Pass { sightings, lap });
+                }
+            }
+        }
+    }
+    det
+}
+
+fn sighting(b: &Blob, poses: &[PlanarPose]) -> Option<Sighting> {
+    let pose = pose_at(poses, b.stamp)?;
+    let rel = b.axis - Vec2::new(pose.x, pose.y);
+    let range = rel.norm();
+    (range.is_finite() && range > 0.0).then(|| Sighting { stamp: b.stamp, pose, range, bearing: orchard_core::wrap_angle(rel.y.atan2(rel.x) - pose.theta) })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn pose(t: u64, x: f64, th: f64, s: f64) -> PlanarPose {
+        PlanarPose { stamp: Stamp(t), x, y: 0.0, theta: th, distance: s }
+    }
+
+    #[test]
+    fn poses_interpolate_and_stop_at_the_ends() {
+        let p = [pose(0, 0.0, 0.0, 0.0), pose(10, 1.0, 0.2, 1.0)];
+        let m = pose_at(&p, Stamp(5)).unwrap();
+        assert!((m.x - 0.5).abs() < 1e-12 && (m.theta - 0.1).abs() < 1e-12 && (m.distance - 0.5).abs() < 1e-12);
+        assert!(pose_at(&p, Stamp(11)).is_none());
+        assert_eq!(pose_at(&p, Stamp(10)).unwrap().x, 1.0);
+    }
+
+    #[test]
+    fn sighting_reproduces_the_paper_equations() {
+        let s = Sighting { stamp: Stamp(0), pose: PlanarPose { stamp: Stamp(0), x: 1.0, y: 2.0, theta: 0.5, distance: 0.0 }, range: 3.0, bearing: -0.2 };
+        let p = s.position(0.0, 0.0, 0.0);
+        assert!((p - Vec2::new(1.0 + 3.0 * 0.3f64.cos(), 2.0 + 3.0 * 0.3f64.sin())).norm() < 1e-12);
+        let q = s.position(0.1, -0.1, 0.2);
+        assert!((q - Vec2::new(1.1 + 3.0 * 0.5f64.cos(), 1.9 + 3.0 * 0.5f64.sin())).norm() < 1e-12);
+    }
+
+    #[test]
+    fn tilt_error_is_second_order() {
+        // A post 5 m to the side seen from a vehicle rolled 5°: the planar odometry frame puts
+        // it at 5·cos(5°) horizontally.
+        let err = 5.0 * (1.0 - 5f64.to_radians().cos());
+        assert!(err < 0.02, "{err}");
+    }
+}
