@@ -4,7 +4,7 @@
 
 use std::path::Path;
 
-use super::{numeric_rows, numeric_rows_file, RowSpec};
+use super::{capacity_hint, numeric_rows, numeric_rows_file, RowSpec};
 use crate::error::Result;
 use crate::pose::{Pose, Trajectory};
 
@@ -12,8 +12,8 @@ const SPEC: RowSpec<'static> = RowSpec { delim: ',', n: 8, exact: false, what: "
 
 /// Reads a EuRoC ground-truth CSV file.
 pub fn read_euroc(path: &Path) -> Result<Trajectory> {
-    let mut stamps = Vec::new();
-    let mut poses = Vec::new();
+    let mut stamps = Vec::with_capacity(capacity_hint(path, 50));
+    let mut poses = Vec::with_capacity(capacity_hint(path, 50));
     numeric_rows_file(path, SPEC, |v| {
         stamps.push(v[0] / 1e9);
         poses.push(Pose::from_quat_wxyz([v[1], v[2], v[3]], [v[4], v[5], v[6], v[7]]));

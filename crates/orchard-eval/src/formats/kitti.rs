@@ -4,7 +4,7 @@
 
 use std::path::Path;
 
-use super::{numeric_rows, numeric_rows_file, RowSpec};
+use super::{capacity_hint, numeric_rows, numeric_rows_file, RowSpec};
 use crate::error::Result;
 use crate::pose::{Pose, Trajectory};
 
@@ -12,7 +12,7 @@ const SPEC: RowSpec<'static> = RowSpec { delim: ' ', n: 12, exact: true, what: "
 
 /// Reads a KITTI pose file.
 pub fn read_kitti(path: &Path) -> Result<Trajectory> {
-    let mut poses = Vec::new();
+    let mut poses = Vec::with_capacity(capacity_hint(path, 100));
     numeric_rows_file(path, SPEC, |v| {
         let mut m = [0.0; 12];
         m.copy_from_slice(v);

@@ -30,6 +30,11 @@ pub enum Format {
     Euroc,
 }
 
+/// A row-count guess from the file size (`bytes_per_row` a short row), to size vectors once.
+pub(crate) fn capacity_hint(path: &Path, bytes_per_row: u64) -> usize {
+    std::fs::metadata(path).map_or(0, |m| (m.len() / bytes_per_row).min(1 << 26) as usize)
+}
+
 /// Converts one field like Python's `float()` (as numpy's string-to-float cast does).
 pub(crate) fn parse_float(field: &str) -> Option<f64> {
     let s = field.trim();
@@ -153,13 +158,19 @@ impl<'a> RowParser<'a> {
 
     /// Parses whole lines (`\n`-terminated except possibly at the end of the file).
     fn feed(&mut self, text: &str, on_row: &mut impl FnMut(&[f64])) -> Result<()> {
-        let normalised;
-        let text = if text.as_bytes().contains(&b'\r') {
-            normalised = text.replace("\r\n", "\n").replace('\r', "\n");
-            normalised.as_str()
-        } else {
-            text
-        };
+        // `\r` is rare: parse as `\n`-only text and, on meeting one, normalise the rest of the
+        // block from the start of that line and parse it again.
+        if let Some((start, line_no)) = self.feed_lf(text, on_row)? {
+            self.line_no = line_no;
+            let rest = text[start..].replace("\r\n", "\n").replace('\r', "\n");
+            self.feed_lf(&rest, on_row)?;
+        }
+        Ok(())
+    }
+
+    /// Parses `\n`-terminated lines; stops at the first `\r`, returning the offset of its line
+    /// and the line count before it.
+    fn feed_lf(&mut self, text: &str, on_row: &mut impl FnMut(&[f64])) -> Result<Option<(usize, usize)>> {
         let sep = if self.delim == b' ' { "single-space" } else { "comma" };
         let d = self.delim;
         let bytes = text.as_bytes();
@@ -169,7 +180,11 @@ impl<'a> RowParser<'a> {
             self.line_no += 1;
             let line_no = self.line_no;
             if bytes[pos] == b'#' {
-                pos = text[pos..].find('\n').map_or(len, |k| pos + k + 1);
+                let end = text[pos..].find('\n').map_or(len, |k| pos + k);
+                if bytes[pos..end].contains(&b'\r') {
+                    return Ok(Some((pos, line_no - 1)));
+                }
+                pos = end + 1;
                 continue;
             }
             // Parse while splitting; shape errors take precedence over number errors, as in evo.
@@ -214,6 +229,8 @@ impl<'a> RowParser<'a> {
                             frac += usize::from(dot);
                         } else if c == d || c == b'\n' {
                             break;
+                        } else if c == b'\r' {
+                            return Ok(Some((pos, line_no - 1)));
                         } else if c == b'.' && !dot {
                             dot = true;
                         } else if i == start && (c == b'-' || c == b'+') {
@@ -282,7 +299,7 @@ impl<'a> RowParser<'a> {
             on_row(values);
             self.rows += 1;
         }
-        Ok(())
+        Ok(None)
     }
 
     fn finish(self) -> Result<usize> {
@@ -379,6 +396,14 @@ mod tests {
         assert_eq!(t.len(), 3);
         assert_eq!(t[2], vec![5.0, 6.0]);
         assert!(matches!(table("1 2\r\n3\r\n"), Err(EvalError::Parse { line: 2, .. })));
+    }
+
+    #[test]
+    fn carriage_returns_anywhere() {
+        assert_eq!(table("1 2\n3 4\r\n5 6\r7 8").unwrap().len(), 4);
+        assert_eq!(table("# a\r1 2\n").unwrap(), vec![vec![1.0, 2.0]]);
+        assert!(matches!(table("1 2\n\r\n3 4"), Err(EvalError::Parse { line: 2, .. })));
+        assert!(matches!(table("1 2\r\n3 4 \r\n"), Err(EvalError::Parse { line: 2, .. })));
     }
 
     #[test]
