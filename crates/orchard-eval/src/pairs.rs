@@ -91,8 +91,9 @@ pub fn select_pairs(poses: &[Pose], o: &PairOptions) -> Result<Vec<(usize, usize
             if o.delta.fract() != 0.0 {
                 return Err(EvalError::InvalidOption(format!("delta must be integer for delta unit frames, got {}", o.delta)));
             }
-            if o.delta == 0.0 {
-                return Err(EvalError::InvalidOption("delta must be at least 1 frame".into()));
+            if o.delta == 0.0 && !o.all_pairs {
+                // evo's np.arange(0, n, 0) fails; with all pairs it pairs every pose with itself.
+                return Err(EvalError::InvalidOption("delta must be at least 1 frame for consecutive pairs".into()));
             }
             by_index(poses.len(), o.delta as usize, o.all_pairs)
         }
@@ -183,7 +184,14 @@ fn by_angle(poses: &[Pose], delta: f64, tol: f64, degrees: bool, all: bool) -> R
     let mut pairs = Vec::new();
     if all {
         let (lo, hi) = (delta - tol, delta + tol);
-        let quats: Vec<_> = poses.iter().map(|p| rotation::quat_from_matrix(&p.r)).collect();
+        let mut quats = Vec::with_capacity(poses.len());
+        for (i, p) in poses.iter().enumerate() {
+            // SciPy's from_matrix rejects non-positive determinants.
+            if !(p.r.determinant() > 0.0) {
+                return Err(EvalError::NotSo3 { what: format!("rotation of pose {i} (non-positive determinant)") });
+            }
+            quats.push(rotation::quat_from_matrix(&p.r));
+        }
         for i in 0..quats.len().saturating_sub(1) {
             for j in i + 1..quats.len() {
                 let a = rotation::rotvec_norm(&rotation::relative_quat(&quats[i], &quats[j]));
@@ -230,6 +238,10 @@ mod tests {
         assert!(select_pairs(&p, &o).is_err());
         let o = PairOptions { delta: 10.0, ..Default::default() };
         assert!(matches!(select_pairs(&p, &o), Err(EvalError::NoPairs { .. })));
+        let o = PairOptions { delta: 0.0, ..Default::default() };
+        assert!(select_pairs(&p, &o).is_err());
+        let o = PairOptions { delta: 0.0, all_pairs: true, ..Default::default() };
+        assert_eq!(select_pairs(&p, &o).unwrap().len(), 7);
     }
 
     #[test]
