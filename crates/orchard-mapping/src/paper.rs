@@ -5,11 +5,13 @@
 //! sighting as estimated by the odometry, S the driving distance between those two sightings
 //! and S' the distance from the first sighting to the current one, every sighting's vehicle pose
 //! is corrected by c = γ·S'/S on x, y and θ, and the landmark re-registered from it. Our
-//! reading of the gaps: γ_θ is the odometry heading gap between the end and the start of the
-//! drive (the protocol ends the drive at the start corner in the start orientation, so the true
-//! gap is a whole number of turns; a single landmark carries no orientation of its own), and
-//! γ_x, γ_y the landmark position gap once γ_θ is applied at the last sighting, so that the
-//! first and last sightings of the first landmark coincide exactly, as the paper requires.
+//! reading of the gaps: a single landmark carries no orientation, so γ_θ is the rotation
+//! between the odometry directions from the first landmark to a second one seen at the start
+//! and seen again at the end (falling back to the heading gap between the end and the start of
+//! the drive when no second landmark is seen twice: the protocol ends the drive at the start
+//! corner, roughly in the start orientation); γ_x, γ_y is the landmark position gap once γ_θ is
+//! applied at the last sighting, so that the first and last sightings of the first landmark
+//! coincide exactly, as the paper requires.
 //!
 //! **Corner landmarks.** On steep blocks four extra landmarks stand beside the outermost row
 //! ends, on the line of the row ends (perpendicular to the rows). One side at a time, the
@@ -36,6 +38,8 @@ use crate::registration::{Pass, Sighting};
 /// Gate for recognising the first landmark at the end of the drive (m): half the usual 5 m
 /// distance between row-end posts, beyond which the nearest post is as likely another one.
 pub const LOOP_GATE_M: f64 = 2.5;
+/// Smallest distance between the two landmarks that fix the rotation gap (m).
+pub const MIN_PAIR_DISTANCE_M: f64 = 3.0;
 /// Share of the last lap (by distance) searched for the first landmark's last sighting.
 pub const LOOP_SEARCH_FRACTION: f64 = 0.5;
 
@@ -111,7 +115,21 @@ pub fn close_loop(passes: &[Pass], total_distance: f64, laps: usize, heading_gap
         return Err(PaperError::NoLoop { first_x: p0.x, first_y: p0.y, gate: LOOP_GATE_M, fraction: 100.0 * LOOP_SEARCH_FRACTION });
     };
     let (a, b) = (first.first(), passes[last_pass].last());
-    let gamma_theta = wrap_angle(heading_gap);
+    let end_passes = |skip: usize| passes.iter().enumerate().filter(move |(i, p)| *i != skip && *i != last_pass && p.last().pose.distance >= s_from);
+    // A second landmark seen near the start and again at the end fixes the rotation gap.
+    let second = passes.iter().enumerate().skip(1).filter(|(_, p)| p.first().pose.distance < a.pose.distance + MIN_PAIR_DISTANCE_M.max(0.1 * lap_len)).find_map(|(i, p)| {
+        let v0 = p.mean() - p0;
+        if v0.norm() < MIN_PAIR_DISTANCE_M {
+            return None;
+        }
+        let end_l1 = passes[last_pass].mean();
+        let q = end_passes(i).map(|(_, q)| q).min_by(|x, y| (x.mean() - p.mean()).norm().total_cmp(&(y.mean() - p.mean()).norm()))?;
+        ((q.mean() - p.mean()).norm() <= LOOP_GATE_M).then(|| {
+            let v1 = q.mean() - end_l1;
+            wrap_angle(v0.y.atan2(v0.x) - v1.y.atan2(v1.x))
+        })
+    });
+    let gamma_theta = wrap_angle(second.unwrap_or(heading_gap));
     let gap = a.position(0.0, 0.0, 0.0) - b.position(0.0, 0.0, gamma_theta);
     Ok(LoopClosure { first_pass: 0, last_pass, gamma: [gap.x, gap.y, gamma_theta], s_first: a.pose.distance, s_total: b.pose.distance - a.pose.distance, gap_m })
 }

@@ -8,7 +8,9 @@
 //!
 //! Known failure cases: a bag without the first landmark at the end of the drive has no loop
 //! to close; the map is then written from raw odometry with a warning
-//! (`tests::no_loop_gives_a_raw_odometry_map_with_a_warning` in `tests/paper_mapping.rs`).
+//! (`paper::tests::no_loop_without_a_final_sighting`); a post seen in only one lap of a
+//! multi-lap drive is dropped as inconsistent, even when it is real
+//! (`noise_free_drive_maps_every_post_and_rejects_the_vest` in `tests/paper_mapping.rs`).
 
 use std::path::Path;
 
@@ -184,6 +186,18 @@ pub fn map_detections(det: &Detections, opts: &MapOptions, total: f64, laps: usi
                     apply_corner_constraints(&mut m, warnings);
                 }
                 (m, Some(lc.gap_m))
+            }
+            Err(e) if opts.corner_landmarks && e != PaperError::NoLandmarks => {
+                // Loop closure alone cannot bridge the drift (the paper's steep block): map from
+                // the first lap's odometry only, one side at a time between the corner landmarks.
+                warnings.push(format!("{e}; corner-landmark constraints applied to the first lap's odometry"));
+                let first_lap: Vec<_> = det.passes.iter().filter(|p| p.lap == 0).cloned().collect();
+                let mut m = merge(&first_lap, |s| s.position(0.0, 0.0, 0.0));
+                apply_corner_constraints(&mut m, warnings);
+                for l in &mut m {
+                    l.laps = (0..laps).collect();
+                }
+                (m, None)
             }
             Err(e) => {
                 if e != PaperError::NoLandmarks {

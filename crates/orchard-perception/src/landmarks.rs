@@ -42,9 +42,13 @@ pub const MAX_TAPE_SPAN_M: f64 = 0.45;
 /// Nominal tape height above the ground at the vehicle (m); the paper puts the tape at the
 /// scanner's height, about 50 cm.
 pub const TAPE_HEIGHT_M: f64 = 0.5;
-/// Allowed deviation of a blob's centre from the nominal tape height (m): the half band plus
-/// the height change of sloped ground over a few metres of range.
+/// Allowed deviation of a blob's centre from the nominal tape height at zero range (m): the
+/// half band plus margin.
 pub const TAPE_HEIGHT_TOLERANCE_M: f64 = 0.45;
+/// Largest vehicle tilt the height check allows for (deg). Planar odometry does not know the
+/// vehicle's pitch and roll, so a tilted vehicle sees the tape at a height off by
+/// range·tan(tilt); 12° covers an 8° cross slope plus headland humps.
+pub const MAX_UNMODELLED_TILT_DEG: f64 = 12.0;
 /// Largest distance between a blob and a track for the blob to join it (m).
 pub const TRACK_GATE_M: f64 = 0.5;
 /// Longest time without a blob before a track is closed (s). The scan plane sweeps through a
@@ -139,9 +143,12 @@ impl Blob {
     }
 
     /// Whether the blob alone has the shape of taped post: narrow, short band, at tape height
-    /// relative to `ground_z` (the ground under the vehicle, fixed frame).
+    /// relative to `ground_z` (the ground under the vehicle, fixed frame) within the tolerance
+    /// of an unmodelled tilt of up to [`MAX_UNMODELLED_TILT_DEG`] at the blob's range.
     pub fn looks_like_tape(&self, ground_z: f64) -> bool {
-        self.width_m <= MAX_POST_WIDTH_M && self.z_span_m <= MAX_TAPE_SPAN_M && (self.centroid.z - ground_z - TAPE_HEIGHT_M).abs() <= TAPE_HEIGHT_TOLERANCE_M
+        let range = (self.centroid.xy() - self.sensor.xy()).norm();
+        let tolerance = TAPE_HEIGHT_TOLERANCE_M + range * MAX_UNMODELLED_TILT_DEG.to_radians().tan();
+        self.width_m <= MAX_POST_WIDTH_M && self.z_span_m <= MAX_TAPE_SPAN_M && (self.centroid.z - ground_z - TAPE_HEIGHT_M).abs() <= tolerance
     }
 }
 
@@ -272,7 +279,8 @@ mod tests {
         assert!(blob(0, 5.0, 0.08, 0.05, 0.5).looks_like_tape(0.0));
         assert!(!blob(0, 5.0, 0.6, 0.05, 0.9).looks_like_tape(0.0), "a sign is wider than a post");
         assert!(!blob(0, 5.0, 0.08, 0.6, 0.5).looks_like_tape(0.0), "a vest's band is taller than tape");
-        assert!(!blob(0, 5.0, 0.08, 0.05, 1.3).looks_like_tape(0.0), "above the tape height");
+        assert!(!blob(0, 5.0, 0.08, 0.05, 2.5).looks_like_tape(0.0), "above the tape height");
+        assert!(blob(0, 5.0, 0.08, 0.05, -0.5).looks_like_tape(0.0), "a tilted vehicle sees the tape low");
     }
 
     #[test]

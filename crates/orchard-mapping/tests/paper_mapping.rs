@@ -1,0 +1,91 @@
+//! The paper's mapping method end to end on a small simulated block: every taped post is
+//! mapped once, the worker's vest is rejected by shape, and bad input gives errors or warnings,
+//! never a panic.
+
+use orchard_mapping::{map_bag, MapError, MapOptions};
+
+/// Three rows of 24 m, a vest (false reflector) in the start headland.
+const TINY: &str = r#"
+name = "tiny"
+seed = 11
+[block]
+rows = 3
+row_length_m = 24.0
+row_spacing_m = 5.0
+headland_m = 8.0
+[landmarks]
+extra_reflectors = [{ kind = "vest", position_m = [-8.0, 5.0], radius_m = 0.25, height_m = [0.9, 1.5] }]
+"#;
+
+fn world(profile: &str) -> orchard_world::World {
+    let mut c = orchard_world::parse(TINY, "tiny").unwrap();
+    c.noise = orchard_world::config::NoiseConfig { profile: profile.into(), ..Default::default() };
+    orchard_world::World::build(c).unwrap()
+}
+
+fn simulate(w: &orchard_world::World, dir: &std::path::Path, laps: u32) -> std::path::PathBuf {
+    let path = dir.join("tiny.mcap");
+    let opts = orchard_sim::SimOptions { laps, ..Default::default() };
+    orchard_sim::simulate(w, &opts, &path, &mut |_| {}).unwrap();
+    path
+}
+
+/// Largest distance from a mapped landmark (block frame) to the nearest true post put into the
+/// same block frame (origin at the start-side post nearest the start, x along the rows).
+fn worst_error(w: &orchard_world::World, map: &orchard_io::map::BlockMap) -> f64 {
+    let origin = w.landmarks.iter().find(|l| matches!(l.kind, orchard_world::LandmarkKind::RowEnd { row: 0, end: orchard_world::RowEnd::Start })).unwrap();
+    map.landmarks
+        .iter()
+        .map(|m| {
+            w.landmarks
+                .iter()
+                .map(|l| ((l.block[0] - origin.block[0] - m.position_m[0]).powi(2) + (l.block[1] - origin.block[1] - m.position_m[1]).powi(2)).sqrt())
+                .fold(f64::INFINITY, f64::min)
+        })
+        .fold(0.0, f64::max)
+}
+
+#[test]
+fn noise_free_drive_maps_every_post_and_rejects_the_vest() {
+    let w = world("none");
+    let dir = tempfile::tempdir().unwrap();
+    let bag = simulate(&w, dir.path(), 2);
+    let out = map_bag(&bag, &MapOptions::default()).unwrap();
+    let m = &out.map;
+    assert_eq!(out.laps, 2);
+    // Known limitation: a post seen in only one of the two laps (here at most one, at the end
+    // headland) is dropped by the consistency rule.
+    assert!(m.landmarks.len() + 1 >= w.landmarks.len() && m.landmarks.len() <= w.landmarks.len(), "landmarks {:?} warnings {:?}", m.landmarks.iter().map(|l| l.position_m).collect::<Vec<_>>(), m.warnings);
+    assert!(m.rows.len() >= 2, "{:?}", m.rows);
+    assert!(m.rows.iter().all(|r| (r.length_m - 26.0).abs() < 0.3), "{:?}", m.rows);
+    let worst = worst_error(&w, m);
+    assert!(worst < 0.05, "worst landmark error {worst:.3} m");
+    assert!(m.warnings.iter().any(|s| s.contains("rejected by shape")), "the vest must be seen and rejected: {:?}", m.warnings);
+    // Round trip through the file format.
+    let p = dir.path().join("tiny.map.json");
+    m.write(&p).unwrap();
+    assert_eq!(&orchard_io::map::BlockMap::read(&p).unwrap(), m);
+}
+
+#[test]
+fn missing_topic_is_a_clear_error() {
+    let w = world("none");
+    let dir = tempfile::tempdir().unwrap();
+    let bag = simulate(&w, dir.path(), 1);
+    let mut opts = MapOptions::default();
+    opts.topics.scan = "/no/such/scan".into();
+    let e = map_bag(&bag, &opts).unwrap_err();
+    assert!(matches!(e, MapError::Stream(_)));
+    assert!(e.to_string().contains("/no/such/scan"), "{e}");
+}
+
+#[test]
+fn missing_joint_is_a_clear_error() {
+    let w = world("none");
+    let dir = tempfile::tempdir().unwrap();
+    let bag = simulate(&w, dir.path(), 1);
+    let mut opts = MapOptions::default();
+    opts.topics.motor_joint = "no_such_joint".into();
+    let e = map_bag(&bag, &opts).unwrap_err();
+    assert!(e.to_string().contains("no_such_joint"), "{e}");
+}
