@@ -184,6 +184,20 @@ def data(tmp_path_factory):
     write_tum(d / "d_est.txt", te, pe, qe)
     out["D"] = ("tum", d / "d_ref.txt", d / "d_est.txt", {})
 
+    # E: EuRoC ground-truth CSV at 100 Hz (integer nanosecond stamps, extra columns) as the
+    # reference, a 20 Hz TUM estimate.
+    t, xyz, q = ground_truth(rng, 1500, 100.0)
+    te, pe, qe = estimate_of(rng, t, xyz, q, scale=1.1)
+    ns = (np.round((t - 1_700_000_000.0) * 1e9)).astype(np.int64) + 1_403_715_524_907_143_168
+    with open(d / "e_ref.csv", "w") as f:
+        f.write("#timestamp, p_RS_R_x [m], p_RS_R_y [m], p_RS_R_z [m], q_RS_w [], q_RS_x [], q_RS_y [], q_RS_z [],"
+                " v_RS_R_x [m s^-1]\n")
+        for k in range(len(t)):
+            x, y, z, w = q[k]
+            f.write(",".join([str(ns[k]), *(repr(float(v)) for v in (*xyz[k], w, x, y, z, 0.25))]) + "\n")
+    write_tum(d / "e_est.txt", ns[::5] / 1e9 + rng.uniform(-0.002, 0.002, ns[::5].size), pe[::5], qe[::5])
+    out["E"] = ("euroc", d / "e_ref.csv", d / "e_est.txt", {})
+
     # K: KITTI matrices (no stamps, equal lengths, 9 significant digits -> not orthonormal).
     t, xyz, q = ground_truth(rng, 700, 10.0)
     _, pe, qe = estimate_of(rng, t, xyz, q, scale=1.0, noise=0.05)
@@ -200,6 +214,9 @@ def data(tmp_path_factory):
 def load_evo(fmt, ref, est, extra):
     if fmt == "tum":
         r = file_interface.read_tum_trajectory_file(ref)
+        e = file_interface.read_tum_trajectory_file(est)
+    elif fmt == "euroc":
+        r = file_interface.read_euroc_csv_trajectory(ref)
         e = file_interface.read_tum_trajectory_file(est)
     else:
         r = file_interface.read_kitti_poses_file(ref)
@@ -272,7 +289,7 @@ def test_ape_matches_evo(orchard_bin, data, ds, relation, align):
                 evo_stats("ape", data[ds], relation, align))
 
 
-@pytest.mark.parametrize("ds", ["B", "C", "D"])
+@pytest.mark.parametrize("ds", ["B", "C", "D", "E"])
 @pytest.mark.parametrize("relation,align", [("trans_part", "as"), ("angle_deg", "a"), ("full", "none")])
 def test_ape_association_quirks(orchard_bin, data, ds, relation, align):
     assert_same(orchard_stats(orchard_bin, "ape", data[ds], relation, align),
@@ -306,7 +323,7 @@ def test_rpe_matches_evo(orchard_bin, data, relation, align, rpe_opts):
                 evo_stats("rpe", data["A"], relation, align, rpe_opts))
 
 
-@pytest.mark.parametrize("ds", ["B", "C", "K"])
+@pytest.mark.parametrize("ds", ["B", "C", "E", "K"])
 @pytest.mark.parametrize("rpe_opts", [(1, "f", False, False), (2.0, "m", False, False), (2.0, "m", True, False),
                                       (5.0, "d", False, False)], ids=rpe_id)
 @pytest.mark.parametrize("relation,align", [("trans_part", "as"), ("angle_deg", "origin"), ("rot_part", "a_n60")])

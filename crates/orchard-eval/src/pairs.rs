@@ -187,7 +187,8 @@ fn by_angle(poses: &[Pose], delta: f64, tol: f64, degrees: bool, all: bool) -> R
         let mut quats = Vec::with_capacity(poses.len());
         for (i, p) in poses.iter().enumerate() {
             // SciPy's from_matrix rejects non-positive determinants.
-            if !(p.r.determinant() > 0.0) {
+            let det = p.r.determinant();
+            if det <= 0.0 || det.is_nan() {
                 return Err(EvalError::NotSo3 { what: format!("rotation of pose {i} (non-positive determinant)") });
             }
             quats.push(rotation::quat_from_matrix(&p.r));
