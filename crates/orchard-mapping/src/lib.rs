@@ -9,6 +9,7 @@
 //! - [`pipeline`]: bag → map, with the method chosen by [`pipeline::Method`].
 #![warn(missing_docs)]
 
+pub mod graph_slam;
 pub mod landmark_map;
 pub mod odometry;
 pub mod paper;

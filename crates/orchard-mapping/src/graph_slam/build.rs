@@ -1,0 +1,130 @@
+//! Factor-graph construction on `orchard_graph`: keyframe poses with SE(2) between-factors from
+//! the odometry track ([`super::noise::OdometryNoise`] covariance), a weak prior on the first
+//! keyframe, 2D landmark points and robust range-bearing factors from the body origin
+//! (Grisetti et al. 2010, §III; GTSAM's `BearingRangeFactor2D` residual).
+
+use super::keyframes::TrackSample;
+use super::noise::{BodySighting, OdometryNoise};
+use super::{FIRST_POSE_PRIOR_SIGMA_THETA, FIRST_POSE_PRIOR_SIGMA_XY};
+use nalgebra::{Matrix3, Vector2, Vector3};
+use orchard_core::Iso2;
+use orchard_graph::{Factor, FactorKind, Graph, GraphError, RobustKernel, Variable};
+
+/// Variable ids of landmarks start here; keyframe `k` has id `k`.
+pub const LANDMARK_ID_BASE: u64 = 1 << 40;
+
+/// Variable id of keyframe `k`.
+pub fn keyframe_id(k: usize) -> u64 {
+    k as u64
+}
+
+/// Variable id of landmark `j`.
+pub fn landmark_id(j: usize) -> u64 {
+    LANDMARK_ID_BASE + j as u64
+}
+
+/// A sighting ready for the graph: its keyframe, body-origin measurement and given label.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Prepared {
+    /// Index in the caller's sighting list.
+    pub input: usize,
+    /// Observing keyframe.
+    pub keyframe: usize,
+    /// Body-origin measurement.
+    pub body: BodySighting,
+    /// Given association label.
+    pub label: Option<u64>,
+}
+
+/// Relative odometry measurement and its information from keyframe `a` to keyframe `b`.
+pub fn odometry_between(a: &TrackSample, b: &TrackSample, noise: &OdometryNoise) -> Result<(Iso2, Matrix3<f64>), GraphError> {
+    let z = a.iso().inv_mul(&b.iso());
+    let cov = noise.covariance(b.distance - a.distance, b.turned - a.turned);
+    let info = cov.try_inverse().ok_or_else(|| GraphError::NotPositiveDefinite { context: "odometry covariance".into() })?;
+    Ok((z, info))
+}
+
+/// Adds keyframe `k` with initial estimate `init`, and its odometry factor from keyframe
+/// `k − 1` (or the first-pose prior for `k = 0`).
+pub fn add_keyframe(graph: &mut Graph, keyframes: &[TrackSample], k: usize, init: Iso2, noise: &OdometryNoise) -> Result<(), GraphError> {
+    let var = graph.add_variable(keyframe_id(k), Variable::Pose2(init))?;
+    let kind = if k == 0 {
+        let sd = Vector3::new(FIRST_POSE_PRIOR_SIGMA_XY, FIRST_POSE_PRIOR_SIGMA_XY, FIRST_POSE_PRIOR_SIGMA_THETA);
+        let info = Matrix3::from_diagonal(&sd.map(|s| 1.0 / (s * s)));
+        FactorKind::PriorSe2 { var, z: init, info }
+    } else {
+        let (Some(a), Some(b)) = (keyframes.get(k - 1), keyframes.get(k)) else {
+            return Err(GraphError::BadVariable { context: format!("keyframe {k}"), msg: "no such keyframe".into() });
+        };
+        let from = graph
+            .index_of(keyframe_id(k - 1))
+            .ok_or_else(|| GraphError::BadVariable { context: format!("keyframe {}", k - 1), msg: "missing".into() })?;
+        let (z, info) = odometry_between(a, b, noise)?;
+        FactorKind::BetweenSe2 { from, to: var, z, info }
+    };
+    graph.add_factor(Factor { kind, kernel: None })?;
+    Ok(())
+}
+
+/// Adds landmark `j` at `position`.
+pub fn add_landmark(graph: &mut Graph, j: usize, position: Vector2<f64>) -> Result<(), GraphError> {
+    graph.add_variable(landmark_id(j), Variable::Point2(position))?;
+    Ok(())
+}
+
+/// Adds the range-bearing factor of `s` to landmark `j`.
+pub fn add_sighting(graph: &mut Graph, s: &Prepared, j: usize, kernel: Option<RobustKernel>) -> Result<(), GraphError> {
+    let missing = |what: String| GraphError::BadVariable { context: what, msg: "missing".into() };
+    let pose = graph.index_of(keyframe_id(s.keyframe)).ok_or_else(|| missing(format!("keyframe {}", s.keyframe)))?;
+    let point = graph.index_of(landmark_id(j)).ok_or_else(|| missing(format!("landmark {j}")))?;
+    let kind = FactorKind::RangeBearing2 { pose, point, bearing: s.body.bearing, range: s.body.range, info: s.body.info };
+    graph.add_factor(Factor { kind, kernel })?;
+    Ok(())
+}
+
+/// Current estimate of keyframe `k`.
+pub fn pose_of(graph: &Graph, k: usize) -> Option<Iso2> {
+    match graph.values().get(graph.index_of(keyframe_id(k))?)? {
+        Variable::Pose2(p) => Some(*p),
+        _ => None,
+    }
+}
+
+/// Current estimate of landmark `j`.
+pub fn point_of(graph: &Graph, j: usize) -> Option<Vector2<f64>> {
+    match graph.values().get(graph.index_of(landmark_id(j))?)? {
+        Variable::Point2(p) => Some(*p),
+        _ => None,
+    }
+}
+
+/// The world point and world covariance of a sighting seen from `pose`.
+pub fn to_world(pose: &Iso2, s: &BodySighting) -> (Vector2<f64>, nalgebra::Matrix2<f64>) {
+    let r = pose.rotation.to_rotation_matrix().into_inner();
+    (pose.translation.vector + r * s.point, r * s.point_cov * r.transpose())
+}
+
+/// Builds a graph from scratch: keyframes at `poses`, landmarks at `positions` (index = id) and
+/// the sightings `assoc` (`(sighting, landmark)` pairs).
+pub fn build_full(
+    keyframes: &[TrackSample],
+    poses: &[Iso2],
+    positions: &[Option<Vector2<f64>>],
+    assoc: &[(Prepared, usize)],
+    noise: &OdometryNoise,
+    kernel: Option<RobustKernel>,
+) -> Result<Graph, GraphError> {
+    let mut g = Graph::new();
+    for (k, p) in poses.iter().enumerate() {
+        add_keyframe(&mut g, keyframes, k, *p, noise)?;
+    }
+    for (j, p) in positions.iter().enumerate() {
+        if let Some(p) = p {
+            add_landmark(&mut g, j, *p)?;
+        }
+    }
+    for (s, j) in assoc {
+        add_sighting(&mut g, s, *j, kernel)?;
+    }
+    Ok(g)
+}
