@@ -49,9 +49,15 @@ fn slice_len(n: i64, len: usize) -> usize {
 }
 
 /// Aligns `estimate` onto `reference` in place (both already associated, equal lengths).
-pub fn align(reference: &Trajectory, estimate: &mut Trajectory, opts: &AlignOptions) -> Result<Applied> {
+pub fn align(
+    reference: &Trajectory,
+    estimate: &mut Trajectory,
+    opts: &AlignOptions,
+) -> Result<Applied> {
     if opts.align && opts.align_origin {
-        return Err(EvalError::InvalidOption("--align and --align-origin can't be used simultaneously".into()));
+        return Err(EvalError::InvalidOption(
+            "--align and --align-origin can't be used simultaneously".into(),
+        ));
     }
     let mut applied = Applied::None;
     if opts.align || opts.correct_scale {
@@ -60,13 +66,16 @@ pub fn align(reference: &Trajectory, estimate: &mut Trajectory, opts: &AlignOpti
             None | Some(-1) => umeyama(&x, &y, opts.correct_scale)?,
             Some(n) => {
                 if x.len() != y.len() {
-                    return Err(EvalError::LengthMismatch { reference: y.len(), estimate: x.len() });
+                    return Err(EvalError::LengthMismatch {
+                        reference: y.len(),
+                        estimate: x.len(),
+                    });
                 }
                 let k = slice_len(n, x.len());
                 umeyama(&x[..k], &y[..k], opts.correct_scale).map_err(|e| match e {
-                    EvalError::Degenerate { .. } => {
-                        EvalError::Degenerate { detail: format!(" with the first {k} poses (--n-to-align {n})") }
-                    }
+                    EvalError::Degenerate { .. } => EvalError::Degenerate {
+                        detail: format!(" with the first {k} poses (--n-to-align {n})"),
+                    },
                     e => e,
                 })?
             }
@@ -81,7 +90,9 @@ pub fn align(reference: &Trajectory, estimate: &mut Trajectory, opts: &AlignOpti
     }
     if opts.align_origin {
         let (Some(e0), Some(g0)) = (estimate.poses.first(), reference.poses.first()) else {
-            return Err(EvalError::InvalidOption("can't align an empty trajectory".into()));
+            return Err(EvalError::InvalidOption(
+                "can't align an empty trajectory".into(),
+            ));
         };
         let t = g0.compose(&e0.inverse());
         estimate.transform(&t);
@@ -95,19 +106,55 @@ mod tests {
     use super::*;
 
     fn traj(pts: &[[f64; 3]]) -> Trajectory {
-        Trajectory { stamps: None, poses: pts.iter().map(|p| Pose::from_quat_wxyz(*p, [1.0, 0.0, 0.0, 0.0])).collect() }
+        Trajectory {
+            stamps: None,
+            poses: pts
+                .iter()
+                .map(|p| Pose::from_quat_wxyz(*p, [1.0, 0.0, 0.0, 0.0]))
+                .collect(),
+        }
     }
 
     #[test]
     fn scale_only_and_origin() {
-        let r = traj(&[[0.0, 0.0, 0.0], [2.0, 0.0, 0.0], [2.0, 2.0, 0.0], [0.0, 2.0, 1.0]]);
-        let mut e = traj(&[[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 1.0, 0.5]]);
-        align(&r, &mut e, &AlignOptions { correct_scale: true, ..Default::default() }).unwrap();
+        let r = traj(&[
+            [0.0, 0.0, 0.0],
+            [2.0, 0.0, 0.0],
+            [2.0, 2.0, 0.0],
+            [0.0, 2.0, 1.0],
+        ]);
+        let mut e = traj(&[
+            [0.0, 0.0, 0.0],
+            [1.0, 0.0, 0.0],
+            [1.0, 1.0, 0.0],
+            [0.0, 1.0, 0.5],
+        ]);
+        align(
+            &r,
+            &mut e,
+            &AlignOptions {
+                correct_scale: true,
+                ..Default::default()
+            },
+        )
+        .unwrap();
         assert!((e.poses[1].t.x - 2.0).abs() < 1e-12);
         let mut e2 = traj(&[[1.0, 1.0, 1.0], [2.0, 1.0, 1.0]]);
-        align(&r, &mut e2, &AlignOptions { align_origin: true, ..Default::default() }).unwrap();
+        align(
+            &r,
+            &mut e2,
+            &AlignOptions {
+                align_origin: true,
+                ..Default::default()
+            },
+        )
+        .unwrap();
         assert!(e2.poses[0].t.norm() < 1e-15);
-        let both = AlignOptions { align: true, align_origin: true, ..Default::default() };
+        let both = AlignOptions {
+            align: true,
+            align_origin: true,
+            ..Default::default()
+        };
         assert!(align(&r, &mut e2, &both).is_err());
     }
 

@@ -57,7 +57,11 @@ impl FromStr for DeltaUnit {
             "m" => DeltaUnit::Meters,
             "d" => DeltaUnit::Degrees,
             "r" => DeltaUnit::Radians,
-            _ => return Err(EvalError::InvalidOption(format!("unknown delta unit {s:?} (expected f, m, d or r)"))),
+            _ => {
+                return Err(EvalError::InvalidOption(format!(
+                    "unknown delta unit {s:?} (expected f, m, d or r)"
+                )))
+            }
         })
     }
 }
@@ -77,23 +81,35 @@ pub struct PairOptions {
 
 impl Default for PairOptions {
     fn default() -> Self {
-        PairOptions { delta: 1.0, unit: DeltaUnit::Frames, rel_tol: 0.1, all_pairs: false }
+        PairOptions {
+            delta: 1.0,
+            unit: DeltaUnit::Frames,
+            rel_tol: 0.1,
+            all_pairs: false,
+        }
     }
 }
 
 /// Selects index pairs `(i, j)` on `poses`. No pairs is an error, as in evo.
 pub fn select_pairs(poses: &[Pose], o: &PairOptions) -> Result<Vec<(usize, usize)>> {
     if o.delta < 0.0 || o.delta.is_nan() {
-        return Err(EvalError::InvalidOption("delta must be a positive number".into()));
+        return Err(EvalError::InvalidOption(
+            "delta must be a positive number".into(),
+        ));
     }
     let pairs = match o.unit {
         DeltaUnit::Frames => {
             if o.delta.fract() != 0.0 {
-                return Err(EvalError::InvalidOption(format!("delta must be integer for delta unit frames, got {}", o.delta)));
+                return Err(EvalError::InvalidOption(format!(
+                    "delta must be integer for delta unit frames, got {}",
+                    o.delta
+                )));
             }
             if o.delta == 0.0 && !o.all_pairs {
                 // evo's np.arange(0, n, 0) fails; with all pairs it pairs every pose with itself.
-                return Err(EvalError::InvalidOption("delta must be at least 1 frame for consecutive pairs".into()));
+                return Err(EvalError::InvalidOption(
+                    "delta must be at least 1 frame for consecutive pairs".into(),
+                ));
             }
             by_index(poses.len(), o.delta as usize, o.all_pairs)
         }
@@ -104,7 +120,10 @@ pub fn select_pairs(poses: &[Pose], o: &PairOptions) -> Result<Vec<(usize, usize
         }
     };
     if pairs.is_empty() {
-        return Err(EvalError::NoPairs { delta: o.delta, unit: o.unit.name() });
+        return Err(EvalError::NoPairs {
+            delta: o.delta,
+            unit: o.unit.name(),
+        });
     }
     Ok(pairs)
 }
@@ -175,12 +194,25 @@ fn first_with_at_least(d: &[f64], from: usize, di: f64, delta: f64, target: f64)
     from + d[from..].partition_point(|&dj| (dj - di) - delta < target)
 }
 
-fn by_angle(poses: &[Pose], delta: f64, tol: f64, degrees: bool, all: bool) -> Result<Vec<(usize, usize)>> {
+fn by_angle(
+    poses: &[Pose],
+    delta: f64,
+    tol: f64,
+    degrees: bool,
+    all: bool,
+) -> Result<Vec<(usize, usize)>> {
     let upper = if degrees { 180.0 } else { std::f64::consts::PI };
     if !(0.0..=upper).contains(&delta) {
-        return Err(EvalError::InvalidOption(format!("delta angle must be within [0, {upper}] ({})", if degrees { "deg" } else { "rad" })));
+        return Err(EvalError::InvalidOption(format!(
+            "delta angle must be within [0, {upper}] ({})",
+            if degrees { "deg" } else { "rad" }
+        )));
     }
-    let (delta, tol) = if degrees { (deg2rad(delta), deg2rad(tol)) } else { (delta, tol) };
+    let (delta, tol) = if degrees {
+        (deg2rad(delta), deg2rad(tol))
+    } else {
+        (delta, tol)
+    };
     let mut pairs = Vec::new();
     if all {
         let (lo, hi) = (delta - tol, delta + tol);
@@ -189,7 +221,9 @@ fn by_angle(poses: &[Pose], delta: f64, tol: f64, degrees: bool, all: bool) -> R
             // SciPy's from_matrix rejects non-positive determinants.
             let det = p.r.determinant();
             if det <= 0.0 || det.is_nan() {
-                return Err(EvalError::NotSo3 { what: format!("rotation of pose {i} (non-positive determinant)") });
+                return Err(EvalError::NotSo3 {
+                    what: format!("rotation of pose {i} (non-positive determinant)"),
+                });
             }
             quats.push(rotation::quat_from_matrix(&p.r));
         }
@@ -206,8 +240,9 @@ fn by_angle(poses: &[Pose], delta: f64, tol: f64, degrees: bool, all: bool) -> R
         let mut start = 0;
         for i in 0..poses.len().saturating_sub(1) {
             let rel = poses[i].r.transpose() * poses[i + 1].r;
-            let a = rotation::angle(&rel)
-                .ok_or_else(|| EvalError::NotSo3 { what: format!("relative rotation of poses {i} and {}", i + 1) })?;
+            let a = rotation::angle(&rel).ok_or_else(|| EvalError::NotSo3 {
+                what: format!("relative rotation of poses {i} and {}", i + 1),
+            })?;
             acc += a;
             if acc >= delta {
                 pairs.push((start, i + 1));
@@ -225,56 +260,118 @@ mod tests {
     use nalgebra::{Rotation3, Vector3};
 
     fn line(xs: &[f64]) -> Vec<Pose> {
-        xs.iter().map(|&x| Pose::from_quat_wxyz([x, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0])).collect()
+        xs.iter()
+            .map(|&x| Pose::from_quat_wxyz([x, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0]))
+            .collect()
     }
 
     #[test]
     fn frames() {
         let p = line(&[0.0; 7]);
-        let o = PairOptions { delta: 3.0, ..Default::default() };
+        let o = PairOptions {
+            delta: 3.0,
+            ..Default::default()
+        };
         assert_eq!(select_pairs(&p, &o).unwrap(), vec![(0, 3), (3, 6)]);
-        let o = PairOptions { delta: 5.0, all_pairs: true, ..Default::default() };
+        let o = PairOptions {
+            delta: 5.0,
+            all_pairs: true,
+            ..Default::default()
+        };
         assert_eq!(select_pairs(&p, &o).unwrap(), vec![(0, 5), (1, 6)]);
-        let o = PairOptions { delta: 1.5, ..Default::default() };
+        let o = PairOptions {
+            delta: 1.5,
+            ..Default::default()
+        };
         assert!(select_pairs(&p, &o).is_err());
-        let o = PairOptions { delta: 10.0, ..Default::default() };
-        assert!(matches!(select_pairs(&p, &o), Err(EvalError::NoPairs { .. })));
-        let o = PairOptions { delta: 0.0, ..Default::default() };
+        let o = PairOptions {
+            delta: 10.0,
+            ..Default::default()
+        };
+        assert!(matches!(
+            select_pairs(&p, &o),
+            Err(EvalError::NoPairs { .. })
+        ));
+        let o = PairOptions {
+            delta: 0.0,
+            ..Default::default()
+        };
         assert!(select_pairs(&p, &o).is_err());
-        let o = PairOptions { delta: 0.0, all_pairs: true, ..Default::default() };
+        let o = PairOptions {
+            delta: 0.0,
+            all_pairs: true,
+            ..Default::default()
+        };
         assert_eq!(select_pairs(&p, &o).unwrap().len(), 7);
     }
 
     #[test]
     fn metres_consecutive_and_all() {
         let p = line(&[0.0, 0.4, 0.8, 1.2, 1.6, 2.0, 2.4]);
-        let o = PairOptions { delta: 1.0, unit: DeltaUnit::Meters, ..Default::default() };
+        let o = PairOptions {
+            delta: 1.0,
+            unit: DeltaUnit::Meters,
+            ..Default::default()
+        };
         assert_eq!(select_pairs(&p, &o).unwrap(), vec![(0, 3), (3, 6)]);
-        let o = PairOptions { all_pairs: true, ..o };
+        let o = PairOptions {
+            all_pairs: true,
+            ..o
+        };
         // 0.8 and 1.2 are equally far from 1.0: the first (lower) wins, and both miss tol 0.1.
         assert!(select_pairs(&p, &o).is_err());
         let o = PairOptions { delta: 0.8, ..o };
-        assert_eq!(select_pairs(&p, &o).unwrap(), vec![(0, 2), (1, 3), (2, 4), (3, 5), (4, 6)]);
+        assert_eq!(
+            select_pairs(&p, &o).unwrap(),
+            vec![(0, 2), (1, 3), (2, 4), (3, 5), (4, 6)]
+        );
     }
 
     #[test]
     fn metres_all_pairs_ties_and_plateaus() {
         // Standing still: several j share the same distance, the first must win.
         let p = line(&[0.0, 1.0, 1.0, 1.0, 2.0]);
-        let o = PairOptions { delta: 1.0, unit: DeltaUnit::Meters, all_pairs: true, rel_tol: 0.1 };
-        assert_eq!(select_pairs(&p, &o).unwrap(), vec![(0, 1), (1, 4), (2, 4), (3, 4)]);
+        let o = PairOptions {
+            delta: 1.0,
+            unit: DeltaUnit::Meters,
+            all_pairs: true,
+            rel_tol: 0.1,
+        };
+        assert_eq!(
+            select_pairs(&p, &o).unwrap(),
+            vec![(0, 1), (1, 4), (2, 4), (3, 4)]
+        );
     }
 
     #[test]
     fn angles() {
         let p: Vec<Pose> = (0..7)
-            .map(|i| Pose { r: *Rotation3::from_axis_angle(&Vector3::z_axis(), 0.1 * i as f64).matrix(), t: Vector3::zeros() })
+            .map(|i| Pose {
+                r: *Rotation3::from_axis_angle(&Vector3::z_axis(), 0.1 * i as f64).matrix(),
+                t: Vector3::zeros(),
+            })
             .collect();
-        let o = PairOptions { delta: 0.25, unit: DeltaUnit::Radians, ..Default::default() };
+        let o = PairOptions {
+            delta: 0.25,
+            unit: DeltaUnit::Radians,
+            ..Default::default()
+        };
         assert_eq!(select_pairs(&p, &o).unwrap(), vec![(0, 3), (3, 6)]);
-        let o = PairOptions { delta: 0.3, unit: DeltaUnit::Radians, all_pairs: true, rel_tol: 0.01 };
-        assert_eq!(select_pairs(&p, &o).unwrap(), vec![(0, 3), (1, 4), (2, 5), (3, 6)]);
-        let o = PairOptions { delta: 200.0, unit: DeltaUnit::Degrees, ..Default::default() };
+        let o = PairOptions {
+            delta: 0.3,
+            unit: DeltaUnit::Radians,
+            all_pairs: true,
+            rel_tol: 0.01,
+        };
+        assert_eq!(
+            select_pairs(&p, &o).unwrap(),
+            vec![(0, 3), (1, 4), (2, 5), (3, 6)]
+        );
+        let o = PairOptions {
+            delta: 200.0,
+            unit: DeltaUnit::Degrees,
+            ..Default::default()
+        };
         assert!(select_pairs(&p, &o).is_err());
     }
 }

@@ -32,7 +32,12 @@ pub struct CommonOptions {
 
 impl Default for CommonOptions {
     fn default() -> Self {
-        CommonOptions { relation: PoseRelation::TransPart, align: AlignOptions::default(), t_max_diff: 0.01, t_offset: 0.0 }
+        CommonOptions {
+            relation: PoseRelation::TransPart,
+            align: AlignOptions::default(),
+            t_max_diff: 0.01,
+            t_offset: 0.0,
+        }
     }
 }
 
@@ -63,13 +68,21 @@ pub struct Evaluation {
 }
 
 /// Loads a reference and an estimate in the given format.
-pub fn load_pair(format: Format, reference: &Path, estimate: &Path) -> Result<(Trajectory, Trajectory)> {
+pub fn load_pair(
+    format: Format,
+    reference: &Path,
+    estimate: &Path,
+) -> Result<(Trajectory, Trajectory)> {
     let read_ref = match format {
         Format::Tum => read_tum,
         Format::Kitti => read_kitti,
         Format::Euroc => read_euroc,
     };
-    let read_est = if format == Format::Kitti { read_kitti } else { read_tum };
+    let read_est = if format == Format::Kitti {
+        read_kitti
+    } else {
+        read_tum
+    };
     // The two files are independent: parse them concurrently.
     let (r, e) = std::thread::scope(|s| {
         let h = s.spawn(|| read_est(estimate));
@@ -81,31 +94,71 @@ pub fn load_pair(format: Format, reference: &Path, estimate: &Path) -> Result<(T
 }
 
 /// Associates (when both have stamps) and aligns, in place.
-pub fn prepare(reference: &mut Trajectory, estimate: &mut Trajectory, o: &CommonOptions) -> Result<Applied> {
+pub fn prepare(
+    reference: &mut Trajectory,
+    estimate: &mut Trajectory,
+    o: &CommonOptions,
+) -> Result<Applied> {
     if reference.stamps.is_some() && estimate.stamps.is_some() {
         synchronize(reference, estimate, o.t_max_diff, o.t_offset)?;
     } else if reference.len() != estimate.len() {
-        return Err(EvalError::LengthMismatch { reference: reference.len(), estimate: estimate.len() });
+        return Err(EvalError::LengthMismatch {
+            reference: reference.len(),
+            estimate: estimate.len(),
+        });
     }
     align(reference, estimate, &o.align)
 }
 
 /// APE of in-memory trajectories (consumed; returned associated and aligned).
-pub fn ape(mut reference: Trajectory, mut estimate: Trajectory, o: &CommonOptions) -> Result<Evaluation> {
+pub fn ape(
+    mut reference: Trajectory,
+    mut estimate: Trajectory,
+    o: &CommonOptions,
+) -> Result<Evaluation> {
     let applied = prepare(&mut reference, &mut estimate, o)?;
     let errors = ape::ape_errors(&reference, &estimate, o.relation)?;
-    let stats = compute(&errors).ok_or(EvalError::Empty { path: "estimate".into() })?;
+    let stats = compute(&errors).ok_or(EvalError::Empty {
+        path: "estimate".into(),
+    })?;
     let pairs = (0..errors.len()).map(|i| (i, i)).collect();
-    Ok(Evaluation { stats, errors, pairs, reference, estimate, applied })
+    Ok(Evaluation {
+        stats,
+        errors,
+        pairs,
+        reference,
+        estimate,
+        applied,
+    })
 }
 
 /// RPE of in-memory trajectories (consumed; returned associated and aligned).
-pub fn rpe(mut reference: Trajectory, mut estimate: Trajectory, o: &CommonOptions, r: &RpeOptions) -> Result<Evaluation> {
+pub fn rpe(
+    mut reference: Trajectory,
+    mut estimate: Trajectory,
+    o: &CommonOptions,
+    r: &RpeOptions,
+) -> Result<Evaluation> {
     let applied = prepare(&mut reference, &mut estimate, o)?;
-    let out = rpe::rpe_errors(&reference, &estimate, o.relation, &r.pairing, r.pairs_from_reference)?;
-    let stats = compute(&out.errors)
-        .ok_or(EvalError::NoPairs { delta: r.pairing.delta, unit: r.pairing.unit.name() })?;
-    Ok(Evaluation { stats, errors: out.errors, pairs: out.pairs, reference, estimate, applied })
+    let out = rpe::rpe_errors(
+        &reference,
+        &estimate,
+        o.relation,
+        &r.pairing,
+        r.pairs_from_reference,
+    )?;
+    let stats = compute(&out.errors).ok_or(EvalError::NoPairs {
+        delta: r.pairing.delta,
+        unit: r.pairing.unit.name(),
+    })?;
+    Ok(Evaluation {
+        stats,
+        errors: out.errors,
+        pairs: out.pairs,
+        reference,
+        estimate,
+        applied,
+    })
 }
 
 #[cfg(test)]
@@ -125,7 +178,13 @@ mod tests {
         }
         let r = parse_tum(Path::new("r"), &text).unwrap();
         let e = parse_tum(Path::new("e"), &text2).unwrap();
-        let o = CommonOptions { align: AlignOptions { align: true, ..Default::default() }, ..Default::default() };
+        let o = CommonOptions {
+            align: AlignOptions {
+                align: true,
+                ..Default::default()
+            },
+            ..Default::default()
+        };
         let ev = ape(r.clone(), e.clone(), &o).unwrap();
         assert_eq!(ev.stats.pairs, 50);
         assert!(ev.stats.max < 1e-9);

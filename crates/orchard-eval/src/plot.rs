@@ -17,8 +17,17 @@ const SIZE: (u32, u32) = (1000, 750);
 
 /// Maps `v ∈ [0, 1]` to a blue–green–yellow–red colour ramp.
 pub fn ramp(v: f64) -> RGBColor {
-    let v = if v.is_finite() { v.clamp(0.0, 1.0) } else { 0.0 };
-    let stops = [(0.0, (49, 54, 149)), (0.33, (26, 152, 80)), (0.66, (254, 224, 50)), (1.0, (215, 48, 39))];
+    let v = if v.is_finite() {
+        v.clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    let stops = [
+        (0.0, (49, 54, 149)),
+        (0.33, (26, 152, 80)),
+        (0.66, (254, 224, 50)),
+        (1.0, (215, 48, 39)),
+    ];
     for w in stops.windows(2) {
         let ((a, ca), (b, cb)) = (w[0], w[1]);
         if v <= b {
@@ -47,13 +56,19 @@ fn bounds(values: impl Iterator<Item = f64>) -> (f64, f64) {
 }
 
 fn plot_err<E: std::fmt::Display>(path: &Path) -> impl Fn(E) -> EvalError + '_ {
-    move |e| EvalError::Plot { path: path.to_path_buf(), message: e.to_string() }
+    move |e| EvalError::Plot {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    }
 }
 
 /// x-axis values of the errors: seconds from the estimate's first stamp, or indices.
 fn x_values(ev: &Evaluation) -> (Vec<f64>, &'static str) {
     match &ev.estimate.stamps {
-        Some(s) if !s.is_empty() => (ev.pairs.iter().map(|&(_, j)| s[j] - s[0]).collect(), "t (s)"),
+        Some(s) if !s.is_empty() => (
+            ev.pairs.iter().map(|&(_, j)| s[j] - s[0]).collect(),
+            "t (s)",
+        ),
         _ => (ev.pairs.iter().map(|&(_, j)| j as f64).collect(), "index"),
     }
 }
@@ -74,13 +89,27 @@ fn draw_trajectory(path: &Path, ev: &Evaluation, title: &str, text: bool) -> Res
     let mut b = ChartBuilder::on(&root);
     b.margin(15);
     if text {
-        b.caption(title, ("sans-serif", 22)).x_label_area_size(40).y_label_area_size(60);
+        b.caption(title, ("sans-serif", 22))
+            .x_label_area_size(40)
+            .y_label_area_size(60);
     }
-    let mut chart = b.build_cartesian_2d(cx - half_w..cx + half_w, cy - half_h..cy + half_h).map_err(&e)?;
+    let mut chart = b
+        .build_cartesian_2d(cx - half_w..cx + half_w, cy - half_h..cy + half_h)
+        .map_err(&e)?;
     if text {
-        chart.configure_mesh().x_desc("x (m)").y_desc("y (m)").draw().map_err(&e)?;
+        chart
+            .configure_mesh()
+            .x_desc("x (m)")
+            .y_desc("y (m)")
+            .draw()
+            .map_err(&e)?;
     }
-    chart.draw_series(LineSeries::new(ref_xy.iter().copied(), RGBColor(120, 120, 120).stroke_width(2))).map_err(&e)?;
+    chart
+        .draw_series(LineSeries::new(
+            ref_xy.iter().copied(),
+            RGBColor(120, 120, 120).stroke_width(2),
+        ))
+        .map_err(&e)?;
     let (lo, hi) = (ev.stats.min, ev.stats.max);
     let span = if hi > lo { hi - lo } else { 1.0 };
     let mut colour_at = vec![None; est_xy.len()];
@@ -88,19 +117,32 @@ fn draw_trajectory(path: &Path, ev: &Evaluation, title: &str, text: bool) -> Res
         colour_at[j] = Some(ramp((ev.errors[k] - lo) / span));
     }
     chart
-        .draw_series(est_xy.windows(2).zip(colour_at.iter().skip(1)).map(|(w, c)| {
-            let col = c.unwrap_or(RGBColor(0, 0, 0));
-            PathElement::new(vec![w[0], w[1]], col.stroke_width(3))
-        }))
+        .draw_series(
+            est_xy
+                .windows(2)
+                .zip(colour_at.iter().skip(1))
+                .map(|(w, c)| {
+                    let col = c.unwrap_or(RGBColor(0, 0, 0));
+                    PathElement::new(vec![w[0], w[1]], col.stroke_width(3))
+                }),
+        )
         .map_err(&e)?;
     if text {
-        root.draw(&Text::new(format!("error {lo:.4} .. {hi:.4}"), (20, SIZE.1 as i32 - 25), ("sans-serif", 16)))
-            .map_err(&e)?;
+        root.draw(&Text::new(
+            format!("error {lo:.4} .. {hi:.4}"),
+            (20, SIZE.1 as i32 - 25),
+            ("sans-serif", 16),
+        ))
+        .map_err(&e)?;
     }
     for i in 0..100 {
         let c = ramp(i as f64 / 99.0);
         let x = SIZE.0 as i32 - 240 + 2 * i;
-        root.draw(&Rectangle::new([(x, SIZE.1 as i32 - 30), (x + 2, SIZE.1 as i32 - 15)], c.filled())).map_err(&e)?;
+        root.draw(&Rectangle::new(
+            [(x, SIZE.1 as i32 - 30), (x + 2, SIZE.1 as i32 - 15)],
+            c.filled(),
+        ))
+        .map_err(&e)?;
     }
     root.present().map_err(&e)?;
     Ok(())
@@ -116,35 +158,60 @@ fn draw_errors(path: &Path, ev: &Evaluation, title: &str, text: bool) -> Result<
     let mut b = ChartBuilder::on(&root);
     b.margin(15);
     if text {
-        b.caption(title, ("sans-serif", 22)).x_label_area_size(40).y_label_area_size(70);
+        b.caption(title, ("sans-serif", 22))
+            .x_label_area_size(40)
+            .y_label_area_size(70);
     }
-    let mut chart = b.build_cartesian_2d(x0..x1, 0.0..y1.max(1e-12)).map_err(&e)?;
+    let mut chart = b
+        .build_cartesian_2d(x0..x1, 0.0..y1.max(1e-12))
+        .map_err(&e)?;
     if text {
-        chart.configure_mesh().x_desc(xlabel).y_desc("error").draw().map_err(&e)?;
+        chart
+            .configure_mesh()
+            .x_desc(xlabel)
+            .y_desc("error")
+            .draw()
+            .map_err(&e)?;
     }
     chart
-        .draw_series(LineSeries::new(xs.iter().copied().zip(ev.errors.iter().copied()), RGBColor(31, 119, 180)))
+        .draw_series(LineSeries::new(
+            xs.iter().copied().zip(ev.errors.iter().copied()),
+            RGBColor(31, 119, 180),
+        ))
         .map_err(&e)?;
     for (name, v, col) in [
         ("rmse", ev.stats.rmse, RGBColor(214, 39, 40)),
         ("mean", ev.stats.mean, RGBColor(44, 160, 44)),
         ("median", ev.stats.median, RGBColor(255, 127, 14)),
     ] {
-        let s = chart.draw_series(LineSeries::new([(x0, v), (x1, v)], col.stroke_width(2))).map_err(&e)?;
+        let s = chart
+            .draw_series(LineSeries::new([(x0, v), (x1, v)], col.stroke_width(2)))
+            .map_err(&e)?;
         if text {
-            s.label(format!("{name} {v:.4}"))
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2)));
+            s.label(format!("{name} {v:.4}")).legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2))
+            });
         }
     }
     if text {
-        chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw().map_err(&e)?;
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(&e)?;
     }
     root.present().map_err(&e)?;
     Ok(())
 }
 
 /// Writes `<kind>_trajectory.png` and `<kind>_error.png` into `dir`; returns their paths.
-pub fn write_plots(dir: &Path, kind: &str, ev: &Evaluation, relation: PoseRelation) -> Result<Vec<PathBuf>> {
+pub fn write_plots(
+    dir: &Path,
+    kind: &str,
+    ev: &Evaluation,
+    relation: PoseRelation,
+) -> Result<Vec<PathBuf>> {
     let unit = relation.unit();
     let title = if unit.is_empty() {
         format!("{} {}", kind.to_uppercase(), relation)
@@ -174,7 +241,10 @@ mod tests {
             poses: (0..n)
                 .map(|i| {
                     let a = i as f64 * 0.05;
-                    Pose::from_quat_wxyz([r * a.cos(), r * a.sin(), 0.01 * i as f64], [1.0, 0.0, 0.0, 0.0])
+                    Pose::from_quat_wxyz(
+                        [r * a.cos(), r * a.sin(), 0.01 * i as f64],
+                        [1.0, 0.0, 0.0, 0.0],
+                    )
                 })
                 .collect(),
         }
@@ -183,9 +253,20 @@ mod tests {
     #[test]
     fn writes_pngs() {
         let dir = tempfile::tempdir().unwrap();
-        let ev = ape(circle(100, 5.0), circle(100, 5.2), &CommonOptions::default()).unwrap();
+        let ev = ape(
+            circle(100, 5.0),
+            circle(100, 5.2),
+            &CommonOptions::default(),
+        )
+        .unwrap();
         let files = write_plots(dir.path(), "ape", &ev, PoseRelation::TransPart).unwrap();
-        let rp = rpe(circle(100, 5.0), circle(100, 5.2), &CommonOptions::default(), &RpeOptions::default()).unwrap();
+        let rp = rpe(
+            circle(100, 5.0),
+            circle(100, 5.2),
+            &CommonOptions::default(),
+            &RpeOptions::default(),
+        )
+        .unwrap();
         let more = write_plots(dir.path(), "rpe", &rp, PoseRelation::TransPart).unwrap();
         for f in files.iter().chain(&more) {
             let bytes = std::fs::read(f).unwrap();

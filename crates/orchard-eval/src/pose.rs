@@ -22,7 +22,10 @@ const QUAT_EPS: f64 = f64::EPSILON * 4.0;
 impl Pose {
     /// The identity transformation.
     pub fn identity() -> Self {
-        Pose { r: Matrix3::identity(), t: Vector3::zeros() }
+        Pose {
+            r: Matrix3::identity(),
+            t: Vector3::zeros(),
+        }
     }
 
     /// Builds a pose from a translation and a quaternion in `w, x, y, z` order.
@@ -49,7 +52,10 @@ impl Pose {
                 1.0 - o(1, 1) - o(2, 2),
             )
         };
-        Pose { r, t: Vector3::new(t[0], t[1], t[2]) }
+        Pose {
+            r,
+            t: Vector3::new(t[0], t[1], t[2]),
+        }
     }
 
     /// Builds a pose from the 12 row-major entries of a 3x4 matrix (KITTI layout), as is.
@@ -63,12 +69,18 @@ impl Pose {
     /// The inverse `[Rᵀ, -Rᵀ t]`.
     pub fn inverse(&self) -> Self {
         let rt = self.r.transpose();
-        Pose { r: rt, t: -(rt * self.t) }
+        Pose {
+            r: rt,
+            t: -(rt * self.t),
+        }
     }
 
     /// The composition `self · other` (apply `other` first).
     pub fn compose(&self, other: &Pose) -> Self {
-        Pose { r: self.r * other.r, t: self.r * other.t + self.t }
+        Pose {
+            r: self.r * other.r,
+            t: self.r * other.t + self.t,
+        }
     }
 
     /// The relative transformation `self⁻¹ · other`.

@@ -59,9 +59,9 @@ impl PoseRelation {
     /// Scalar error of an error pose `E`; `what` names the pose for an SO(3) failure.
     pub fn of_error_pose(self, e: &Pose, what: impl FnOnce() -> String) -> Result<f64> {
         Ok(match self {
-            PoseRelation::TransPart | PoseRelation::PointDistance | PoseRelation::PointDistanceErrorRatio => {
-                norm3(&e.t)
-            }
+            PoseRelation::TransPart
+            | PoseRelation::PointDistance
+            | PoseRelation::PointDistanceErrorRatio => norm3(&e.t),
             PoseRelation::RotPart => frob_minus_identity(&e.r, 0.0).sqrt(),
             PoseRelation::Full => frob_minus_identity(&e.r, e.t.norm_squared()).sqrt(),
             PoseRelation::AngleRad | PoseRelation::AngleDeg => {
@@ -107,7 +107,11 @@ impl FromStr for PoseRelation {
             "angle_rad" => PoseRelation::AngleRad,
             "point_distance" => PoseRelation::PointDistance,
             "point_distance_error_ratio" => PoseRelation::PointDistanceErrorRatio,
-            _ => return Err(EvalError::InvalidOption(format!("unknown pose relation {s:?}"))),
+            _ => {
+                return Err(EvalError::InvalidOption(format!(
+                    "unknown pose relation {s:?}"
+                )))
+            }
         })
     }
 }
@@ -119,10 +123,18 @@ mod tests {
     #[test]
     fn identity_error_is_zero() {
         let e = Pose::identity();
-        for r in [PoseRelation::Full, PoseRelation::RotPart, PoseRelation::AngleDeg, PoseRelation::TransPart] {
+        for r in [
+            PoseRelation::Full,
+            PoseRelation::RotPart,
+            PoseRelation::AngleDeg,
+            PoseRelation::TransPart,
+        ] {
             assert_eq!(r.of_error_pose(&e, String::new).unwrap(), 0.0);
         }
-        assert_eq!("angle_rad".parse::<PoseRelation>().unwrap(), PoseRelation::AngleRad);
+        assert_eq!(
+            "angle_rad".parse::<PoseRelation>().unwrap(),
+            PoseRelation::AngleRad
+        );
         assert!("bogus".parse::<PoseRelation>().is_err());
     }
 
@@ -131,6 +143,9 @@ mod tests {
         let mut e = Pose::identity();
         e.t.x = 3.0;
         e.r[(0, 0)] = 5.0;
-        assert_eq!(PoseRelation::Full.of_error_pose(&e, String::new).unwrap(), 5.0);
+        assert_eq!(
+            PoseRelation::Full.of_error_pose(&e, String::new).unwrap(),
+            5.0
+        );
     }
 }

@@ -30,7 +30,8 @@ pub fn is_so3(r: &Matrix3<f64>) -> bool {
 /// SciPy's `Rotation.from_matrix` for one matrix with a positive determinant.
 pub fn quat_from_matrix(r: &Matrix3<f64>) -> Quat {
     let g = r * r.transpose();
-    let orthogonal = (0..3).all(|i| (0..3).all(|j| close(g[(i, j)], if i == j { 1.0 } else { 0.0 }, 1e-12, 1e-5)));
+    let orthogonal = (0..3)
+        .all(|i| (0..3).all(|j| close(g[(i, j)], if i == j { 1.0 } else { 0.0 }, 1e-12, 1e-5)));
     let m = if orthogonal {
         *r
     } else {
@@ -88,7 +89,11 @@ pub fn rotvec_norm(q: &Quat) -> f64 {
 /// `q⁻¹ · p` for unit quaternions, normalised afterwards as SciPy's `inv() * other` does.
 pub fn relative_quat(q: &Quat, p: &Quat) -> Quat {
     let a = [-q[0], -q[1], -q[2], q[3]];
-    let cross = [a[1] * p[2] - a[2] * p[1], a[2] * p[0] - a[0] * p[2], a[0] * p[1] - a[1] * p[0]];
+    let cross = [
+        a[1] * p[2] - a[2] * p[1],
+        a[2] * p[0] - a[0] * p[2],
+        a[0] * p[1] - a[1] * p[0],
+    ];
     normalize([
         a[3] * p[0] + p[3] * a[0] + cross[0],
         a[3] * p[1] + p[3] * a[1] + cross[1],

@@ -30,9 +30,16 @@ pub fn rpe_errors(
     pairs_from_reference: bool,
 ) -> Result<RpeErrors> {
     if reference.len() != estimate.len() {
-        return Err(EvalError::LengthMismatch { reference: reference.len(), estimate: estimate.len() });
+        return Err(EvalError::LengthMismatch {
+            reference: reference.len(),
+            estimate: estimate.len(),
+        });
     }
-    let base = if pairs_from_reference { reference } else { estimate };
+    let base = if pairs_from_reference {
+        reference
+    } else {
+        estimate
+    };
     let pairs = select_pairs(&base.poses, pairing)?;
     let (q, p) = (&reference.poses, &estimate.poses);
     match relation {
@@ -75,16 +82,34 @@ mod tests {
     fn constant_offset_has_no_relative_error() {
         let r = Trajectory {
             stamps: None,
-            poses: (0..5).map(|i| Pose::from_quat_wxyz([i as f64, 0.0, 0.0], [1.0, 0.0, 0.0, 0.1 * i as f64])).collect(),
+            poses: (0..5)
+                .map(|i| {
+                    Pose::from_quat_wxyz([i as f64, 0.0, 0.0], [1.0, 0.0, 0.0, 0.1 * i as f64])
+                })
+                .collect(),
         };
         let mut e = r.clone();
         e.transform(&Pose::from_quat_wxyz([1.0, 2.0, 3.0], [0.5, 0.5, 0.5, 0.5]));
-        let out = rpe_errors(&r, &e, PoseRelation::TransPart, &PairOptions::default(), false).unwrap();
+        let out = rpe_errors(
+            &r,
+            &e,
+            PoseRelation::TransPart,
+            &PairOptions::default(),
+            false,
+        )
+        .unwrap();
         assert_eq!(out.pairs.len(), 4);
         assert!(out.errors.iter().all(|v| v.abs() < 1e-12));
         let mut s = r.clone();
         s.scale(2.0);
-        let d = rpe_errors(&r, &s, PoseRelation::PointDistanceErrorRatio, &PairOptions::default(), false).unwrap();
+        let d = rpe_errors(
+            &r,
+            &s,
+            PoseRelation::PointDistanceErrorRatio,
+            &PairOptions::default(),
+            false,
+        )
+        .unwrap();
         assert!(d.errors.iter().all(|v| (v - 100.0).abs() < 1e-9));
     }
 }

@@ -97,7 +97,16 @@ pub fn compute(e: &[f64]) -> Option<Stats> {
         };
         (min, max, med)
     };
-    Some(Stats { max, mean, median, min, rmse, sse, std, pairs: e.len() })
+    Some(Stats {
+        max,
+        mean,
+        median,
+        min,
+        rmse,
+        sse,
+        std,
+        pairs: e.len(),
+    })
 }
 
 #[cfg(test)]

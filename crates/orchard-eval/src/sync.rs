@@ -21,7 +21,12 @@ pub struct Matches {
 }
 
 /// Matches stamps of `short` to stamps of `long + offset`; returns (short ids, long ids).
-pub fn matching_time_indices(short: &[f64], long: &[f64], max_diff: f64, offset: f64) -> (Vec<usize>, Vec<usize>) {
+pub fn matching_time_indices(
+    short: &[f64],
+    long: &[f64],
+    max_diff: f64,
+    offset: f64,
+) -> (Vec<usize>, Vec<usize>) {
     let s2: Vec<f64> = long.iter().map(|&t| t + offset).collect();
     let mut ids1 = Vec::new();
     let mut ids2 = Vec::new();
@@ -61,7 +66,11 @@ pub fn matching_time_indices(short: &[f64], long: &[f64], max_diff: f64, offset:
             continue;
         }
         // searchsorted right: first index with s2[k] > t.
-        let mut k = if t >= prev_t { gallop(&s2, prev_k, t) } else { s2.partition_point(|&s| s <= t) };
+        let mut k = if t >= prev_t {
+            gallop(&s2, prev_k, t)
+        } else {
+            s2.partition_point(|&s| s <= t)
+        };
         prev_t = t;
         prev_k = k;
         if k >= n {
@@ -100,17 +109,30 @@ fn gallop(s: &[f64], from: usize, t: f64) -> usize {
 /// Associates `reference` and `estimate` by timestamp (`offset` is added to the estimate's).
 ///
 /// Both must have stamps. Zero matches is an error, as in evo.
-pub fn associate(reference: &Trajectory, estimate: &Trajectory, max_diff: f64, offset: f64) -> Result<Matches> {
+pub fn associate(
+    reference: &Trajectory,
+    estimate: &Trajectory,
+    max_diff: f64,
+    offset: f64,
+) -> Result<Matches> {
     let (Some(sr), Some(se)) = (&reference.stamps, &estimate.stamps) else {
-        return Err(EvalError::InvalidOption("timestamp association needs stamps on both trajectories".into()));
+        return Err(EvalError::InvalidOption(
+            "timestamp association needs stamps on both trajectories".into(),
+        ));
     };
     let second_longer = se.len() > sr.len();
     let m = if second_longer {
         let (short, long) = matching_time_indices(sr, se, max_diff, offset);
-        Matches { reference: short, estimate: long }
+        Matches {
+            reference: short,
+            estimate: long,
+        }
     } else {
         let (short, long) = matching_time_indices(se, sr, max_diff, -offset);
-        Matches { reference: long, estimate: short }
+        Matches {
+            reference: long,
+            estimate: short,
+        }
     };
     if m.reference.is_empty() {
         return Err(EvalError::NoMatches { max_diff, offset });
@@ -119,7 +141,12 @@ pub fn associate(reference: &Trajectory, estimate: &Trajectory, max_diff: f64, o
 }
 
 /// Associates and reduces both trajectories to their matched poses, in place.
-pub fn synchronize(reference: &mut Trajectory, estimate: &mut Trajectory, max_diff: f64, offset: f64) -> Result<Matches> {
+pub fn synchronize(
+    reference: &mut Trajectory,
+    estimate: &mut Trajectory,
+    max_diff: f64,
+    offset: f64,
+) -> Result<Matches> {
     let m = associate(reference, estimate, max_diff, offset)?;
     reference.reduce_to_ids(&m.reference);
     estimate.reduce_to_ids(&m.estimate);
@@ -132,7 +159,8 @@ mod tests {
 
     #[test]
     fn nearest_within_tolerance() {
-        let (a, b) = matching_time_indices(&[0.0, 1.004, 2.5, 3.0], &[0.0, 1.0, 2.0, 3.0], 0.01, 0.0);
+        let (a, b) =
+            matching_time_indices(&[0.0, 1.004, 2.5, 3.0], &[0.0, 1.0, 2.0, 3.0], 0.01, 0.0);
         assert_eq!(a, vec![0, 1, 3]);
         assert_eq!(b, vec![0, 1, 3]);
     }
@@ -172,11 +200,20 @@ mod tests {
 
     #[test]
     fn shorter_drives_and_offset_sign() {
-        let r = Trajectory { stamps: Some(vec![0.0, 1.0, 2.0]), poses: vec![crate::Pose::identity(); 3] };
-        let e = Trajectory { stamps: Some(vec![0.5, 1.5]), poses: vec![crate::Pose::identity(); 2] };
+        let r = Trajectory {
+            stamps: Some(vec![0.0, 1.0, 2.0]),
+            poses: vec![crate::Pose::identity(); 3],
+        };
+        let e = Trajectory {
+            stamps: Some(vec![0.5, 1.5]),
+            poses: vec![crate::Pose::identity(); 2],
+        };
         let m = associate(&r, &e, 0.01, 0.5).unwrap();
         assert_eq!(m.reference, vec![1, 2]);
         assert_eq!(m.estimate, vec![0, 1]);
-        assert!(matches!(associate(&r, &e, 0.01, 0.0), Err(EvalError::NoMatches { .. })));
+        assert!(matches!(
+            associate(&r, &e, 0.01, 0.0),
+            Err(EvalError::NoMatches { .. })
+        ));
     }
 }

@@ -11,7 +11,6 @@ use nalgebra::{Matrix3, Vector3};
 use crate::error::{EvalError, Result};
 use crate::stats::pairwise_sum;
 
-
 /// Result of an Umeyama fit: `y ≈ c R x + t`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Similarity {
@@ -88,7 +87,11 @@ pub(crate) fn svd3(m: &Matrix3<f64>) -> Option<(Matrix3<f64>, Vector3<f64>, Matr
     // Complete U where columns vanished (rank-deficient input).
     if d[1] == 0.0 {
         let u0 = u.column(0).into_owned();
-        let helper = if u0.x.abs() < 0.9 { Vector3::x() } else { Vector3::y() };
+        let helper = if u0.x.abs() < 0.9 {
+            Vector3::x()
+        } else {
+            Vector3::y()
+        };
         let u1 = u0.cross(&helper).normalize();
         u.set_column(1, &u1);
     }
@@ -105,10 +108,15 @@ pub(crate) fn svd3(m: &Matrix3<f64>) -> Option<(Matrix3<f64>, Vector3<f64>, Matr
 /// singular values above machine epsilon (evo's degeneracy test).
 pub fn umeyama(x: &[Vector3<f64>], y: &[Vector3<f64>], with_scale: bool) -> Result<Similarity> {
     if x.len() != y.len() {
-        return Err(EvalError::LengthMismatch { reference: y.len(), estimate: x.len() });
+        return Err(EvalError::LengthMismatch {
+            reference: y.len(),
+            estimate: x.len(),
+        });
     }
     if x.is_empty() {
-        return Err(EvalError::Degenerate { detail: " (no points)".into() });
+        return Err(EvalError::Degenerate {
+            detail: " (no points)".into(),
+        });
     }
     let n = x.len() as f64;
     let mx = mean(x);
@@ -125,9 +133,13 @@ pub fn umeyama(x: &[Vector3<f64>], y: &[Vector3<f64>], with_scale: bool) -> Resu
         outer += (yi - my) * (xi - mx).transpose();
     }
     let cov = outer * (1.0 / n);
-    let (u, d, vt) = svd3(&cov).ok_or(EvalError::Degenerate { detail: " (SVD failed)".into() })?;
+    let (u, d, vt) = svd3(&cov).ok_or(EvalError::Degenerate {
+        detail: " (SVD failed)".into(),
+    })?;
     if d.iter().filter(|&&s| s > f64::EPSILON).count() < 2 {
-        return Err(EvalError::Degenerate { detail: String::new() });
+        return Err(EvalError::Degenerate {
+            detail: String::new(),
+        });
     }
     // R = U S Vᵀ with S = diag(1, 1, sign(det U · det V)). The third term equals
     // (u₀ × u₁)(v₀ × v₁)ᵀ whatever the signs of the third singular vectors, which is also the
@@ -137,7 +149,11 @@ pub fn umeyama(x: &[Vector3<f64>], y: &[Vector3<f64>], with_scale: bool) -> Resu
     let (v0, v1) = (vt.row(0).transpose(), vt.row(1).transpose());
     let r = u0 * v0.transpose() + u1 * v1.transpose() + u0.cross(&u1) * v0.cross(&v1).transpose();
     let d2 = if flip { -d[2] } else { d[2] };
-    let c = if with_scale { 1.0 / sigma_x * (d[0] + d[1] + d2) } else { 1.0 };
+    let c = if with_scale {
+        1.0 / sigma_x * (d[0] + d[1] + d2)
+    } else {
+        1.0
+    };
     let t = my - c * (r * mx);
     Ok(Similarity { r, t, c })
 }
@@ -151,7 +167,9 @@ mod tests {
     fn recovers_a_similarity() {
         let r = *Rotation3::from_euler_angles(0.3, -0.2, 1.1).matrix();
         let t = Vector3::new(1.0, -2.0, 0.5);
-        let x: Vec<_> = (0..20).map(|i| Vector3::new(i as f64, (i * i) as f64 * 0.1, (i as f64).sin())).collect();
+        let x: Vec<_> = (0..20)
+            .map(|i| Vector3::new(i as f64, (i * i) as f64 * 0.1, (i as f64).sin()))
+            .collect();
         let y: Vec<_> = x.iter().map(|p| 2.5 * (r * p) + t).collect();
         let s = umeyama(&x, &y, true).unwrap();
         assert!((s.r - r).norm() < 1e-12);
@@ -164,9 +182,15 @@ mod tests {
     #[test]
     fn degenerate_inputs_error() {
         let x = vec![Vector3::new(1.0, 2.0, 3.0); 5];
-        assert!(matches!(umeyama(&x, &x, false), Err(EvalError::Degenerate { .. })));
+        assert!(matches!(
+            umeyama(&x, &x, false),
+            Err(EvalError::Degenerate { .. })
+        ));
         let line: Vec<_> = (0..5).map(|i| Vector3::new(i as f64, 0.0, 0.0)).collect();
-        assert!(matches!(umeyama(&line, &line, true), Err(EvalError::Degenerate { .. })));
+        assert!(matches!(
+            umeyama(&line, &line, true),
+            Err(EvalError::Degenerate { .. })
+        ));
         assert!(umeyama(&line, &line[..3], true).is_err());
     }
 }

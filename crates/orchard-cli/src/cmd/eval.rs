@@ -5,7 +5,8 @@ use std::path::PathBuf;
 use anyhow::{bail, Context};
 use orchard_eval::align::Applied;
 use orchard_eval::{
-    pipeline, AlignOptions, CommonOptions, DeltaUnit, Evaluation, Format, PairOptions, PoseRelation, RpeOptions,
+    pipeline, AlignOptions, CommonOptions, DeltaUnit, Evaluation, Format, PairOptions,
+    PoseRelation, RpeOptions,
 };
 
 /// `orchard eval` subcommands.
@@ -62,7 +63,12 @@ pub struct CommonArgs {
     #[arg(long, alias = "t_max_diff", default_value_t = 0.01)]
     pub t_max_diff: f64,
     /// Time offset added to the estimate's timestamps, seconds.
-    #[arg(long, alias = "t_offset", default_value_t = 0.0, allow_negative_numbers = true)]
+    #[arg(
+        long,
+        alias = "t_offset",
+        default_value_t = 0.0,
+        allow_negative_numbers = true
+    )]
     pub t_offset: f64,
     /// Print exactly one JSON object with the statistics and the pair count.
     #[arg(long)]
@@ -102,11 +108,13 @@ pub struct RpeArgs {
 }
 
 fn parse_relation(s: &str) -> Result<PoseRelation, String> {
-    s.parse().map_err(|e: orchard_eval::EvalError| e.to_string())
+    s.parse()
+        .map_err(|e: orchard_eval::EvalError| e.to_string())
 }
 
 fn parse_unit(s: &str) -> Result<DeltaUnit, String> {
-    s.parse().map_err(|e: orchard_eval::EvalError| e.to_string())
+    s.parse()
+        .map_err(|e: orchard_eval::EvalError| e.to_string())
 }
 
 fn format_of(f: FormatArg) -> anyhow::Result<Format> {
@@ -114,7 +122,9 @@ fn format_of(f: FormatArg) -> anyhow::Result<Format> {
         FormatArg::Tum => Format::Tum,
         FormatArg::Kitti => Format::Kitti,
         FormatArg::Euroc => Format::Euroc,
-        FormatArg::Bag => bail!("--format bag is not yet supported; export the topics to TUM files first"),
+        FormatArg::Bag => {
+            bail!("--format bag is not yet supported; export the topics to TUM files first")
+        }
     })
 }
 
@@ -150,7 +160,12 @@ pub fn run(c: Command) -> anyhow::Result<()> {
             let c = &a.common;
             let (r, e) = pipeline::load_pair(format_of(c.format)?, &c.reference, &c.estimate)?;
             let ro = RpeOptions {
-                pairing: PairOptions { delta: a.delta, unit: a.delta_unit, rel_tol: a.delta_tol, all_pairs: a.all_pairs },
+                pairing: PairOptions {
+                    delta: a.delta,
+                    unit: a.delta_unit,
+                    rel_tol: a.delta_tol,
+                    all_pairs: a.all_pairs,
+                },
                 pairs_from_reference: a.pairs_from_reference,
             };
             let ev = pipeline::rpe(r, e, &common_options(c), &ro)?;
@@ -177,12 +192,17 @@ fn describe(r: PoseRelation) -> String {
         PoseRelation::PointDistanceErrorRatio => "point distance error ratio",
     };
     let unit = r.unit();
-    if unit.is_empty() { format!("{name} (unit-less)") } else { format!("{name} ({unit})") }
+    if unit.is_empty() {
+        format!("{name} (unit-less)")
+    } else {
+        format!("{name} ({unit})")
+    }
 }
 
 fn report(c: &CommonArgs, ev: &Evaluation, title: &str, kind: &str) -> anyhow::Result<()> {
     if let Some(dir) = &c.plot {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating plot directory {}", dir.display()))?;
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("creating plot directory {}", dir.display()))?;
         let files = orchard_eval::plot::write_plots(dir, kind, ev, c.pose_relation)?;
         for f in files {
             eprintln!("wrote {}", f.display());
@@ -193,7 +213,9 @@ fn report(c: &CommonArgs, ev: &Evaluation, title: &str, kind: &str) -> anyhow::R
         return Ok(());
     }
     let align = match ev.applied {
-        Applied::Umeyama(s) if c.align && c.correct_scale => format!("(with Sim(3) Umeyama alignment, scale {})", s.c),
+        Applied::Umeyama(s) if c.align && c.correct_scale => {
+            format!("(with Sim(3) Umeyama alignment, scale {})", s.c)
+        }
         Applied::Umeyama(_) if c.align => "(with SE(3) Umeyama alignment)".to_string(),
         Applied::Umeyama(s) => format!("(scale corrected, scale {})", s.c),
         Applied::Origin(_) => "(with origin alignment)".to_string(),

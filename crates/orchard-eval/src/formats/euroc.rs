@@ -8,7 +8,12 @@ use super::{capacity_hint, numeric_rows, numeric_rows_file, RowSpec};
 use crate::error::Result;
 use crate::pose::{Pose, Trajectory};
 
-const SPEC: RowSpec<'static> = RowSpec { delim: ',', n: 8, exact: false, what: "at least 8 fields `ns,x,y,z,qw,qx,qy,qz`" };
+const SPEC: RowSpec<'static> = RowSpec {
+    delim: ',',
+    n: 8,
+    exact: false,
+    what: "at least 8 fields `ns,x,y,z,qw,qx,qy,qz`",
+};
 
 /// Reads a EuRoC ground-truth CSV file.
 pub fn read_euroc(path: &Path) -> Result<Trajectory> {
@@ -16,9 +21,15 @@ pub fn read_euroc(path: &Path) -> Result<Trajectory> {
     let mut poses = Vec::with_capacity(capacity_hint(path, 50));
     numeric_rows_file(path, SPEC, |v| {
         stamps.push(v[0] / 1e9);
-        poses.push(Pose::from_quat_wxyz([v[1], v[2], v[3]], [v[4], v[5], v[6], v[7]]));
+        poses.push(Pose::from_quat_wxyz(
+            [v[1], v[2], v[3]],
+            [v[4], v[5], v[6], v[7]],
+        ));
     })?;
-    Ok(Trajectory { stamps: Some(stamps), poses })
+    Ok(Trajectory {
+        stamps: Some(stamps),
+        poses,
+    })
 }
 
 /// Parses EuRoC CSV text; `path` is used in error messages only.
@@ -27,9 +38,15 @@ pub fn parse_euroc(path: &Path, text: &str) -> Result<Trajectory> {
     let mut poses = Vec::new();
     numeric_rows(path, text, SPEC, |v| {
         stamps.push(v[0] / 1e9);
-        poses.push(Pose::from_quat_wxyz([v[1], v[2], v[3]], [v[4], v[5], v[6], v[7]]));
+        poses.push(Pose::from_quat_wxyz(
+            [v[1], v[2], v[3]],
+            [v[4], v[5], v[6], v[7]],
+        ));
     })?;
-    Ok(Trajectory { stamps: Some(stamps), poses })
+    Ok(Trajectory {
+        stamps: Some(stamps),
+        poses,
+    })
 }
 
 #[cfg(test)]

@@ -8,7 +8,12 @@ use super::{capacity_hint, numeric_rows, numeric_rows_file, RowSpec};
 use crate::error::Result;
 use crate::pose::{Pose, Trajectory};
 
-const SPEC: RowSpec<'static> = RowSpec { delim: ' ', n: 12, exact: true, what: "12 fields of a row-major 3x4 matrix" };
+const SPEC: RowSpec<'static> = RowSpec {
+    delim: ' ',
+    n: 12,
+    exact: true,
+    what: "12 fields of a row-major 3x4 matrix",
+};
 
 /// Reads a KITTI pose file.
 pub fn read_kitti(path: &Path) -> Result<Trajectory> {
@@ -18,7 +23,10 @@ pub fn read_kitti(path: &Path) -> Result<Trajectory> {
         m.copy_from_slice(v);
         poses.push(Pose::from_3x4(&m));
     })?;
-    Ok(Trajectory { stamps: None, poses })
+    Ok(Trajectory {
+        stamps: None,
+        poses,
+    })
 }
 
 /// Parses KITTI text; `path` is used in error messages only.
@@ -29,7 +37,10 @@ pub fn parse_kitti(path: &Path, text: &str) -> Result<Trajectory> {
         m.copy_from_slice(v);
         poses.push(Pose::from_3x4(&m));
     })?;
-    Ok(Trajectory { stamps: None, poses })
+    Ok(Trajectory {
+        stamps: None,
+        poses,
+    })
 }
 
 #[cfg(test)]

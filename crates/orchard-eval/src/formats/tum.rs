@@ -7,7 +7,12 @@ use super::{capacity_hint, numeric_rows, numeric_rows_file, RowSpec};
 use crate::error::Result;
 use crate::pose::{Pose, Trajectory};
 
-const SPEC: RowSpec<'static> = RowSpec { delim: ' ', n: 8, exact: true, what: "8 fields `t tx ty tz qx qy qz qw`" };
+const SPEC: RowSpec<'static> = RowSpec {
+    delim: ' ',
+    n: 8,
+    exact: true,
+    what: "8 fields `t tx ty tz qx qy qz qw`",
+};
 
 /// Reads a TUM trajectory file.
 pub fn read_tum(path: &Path) -> Result<Trajectory> {
@@ -15,9 +20,15 @@ pub fn read_tum(path: &Path) -> Result<Trajectory> {
     let mut poses = Vec::with_capacity(capacity_hint(path, 50));
     numeric_rows_file(path, SPEC, |v| {
         stamps.push(v[0]);
-        poses.push(Pose::from_quat_wxyz([v[1], v[2], v[3]], [v[7], v[4], v[5], v[6]]));
+        poses.push(Pose::from_quat_wxyz(
+            [v[1], v[2], v[3]],
+            [v[7], v[4], v[5], v[6]],
+        ));
     })?;
-    Ok(Trajectory { stamps: Some(stamps), poses })
+    Ok(Trajectory {
+        stamps: Some(stamps),
+        poses,
+    })
 }
 
 /// Parses TUM text; `path` is used in error messages only.
@@ -26,9 +37,15 @@ pub fn parse_tum(path: &Path, text: &str) -> Result<Trajectory> {
     let mut poses = Vec::new();
     numeric_rows(path, text, SPEC, |v| {
         stamps.push(v[0]);
-        poses.push(Pose::from_quat_wxyz([v[1], v[2], v[3]], [v[7], v[4], v[5], v[6]]));
+        poses.push(Pose::from_quat_wxyz(
+            [v[1], v[2], v[3]],
+            [v[7], v[4], v[5], v[6]],
+        ));
     })?;
-    Ok(Trajectory { stamps: Some(stamps), poses })
+    Ok(Trajectory {
+        stamps: Some(stamps),
+        poses,
+    })
 }
 
 #[cfg(test)]
@@ -65,6 +82,9 @@ mod tests {
                 other => panic!("{text:?}: {other:?}"),
             }
         }
-        assert!(matches!(parse_tum(p(), "# only\n"), Err(EvalError::Empty { .. })));
+        assert!(matches!(
+            parse_tum(p(), "# only\n"),
+            Err(EvalError::Empty { .. })
+        ));
     }
 }
