@@ -14,6 +14,7 @@ use crate::error::WorldError;
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct NoiseParams {
     /// Relative error of the nominal wheel radius the odometry uses: r_nominal = r_true·(1+e).
+    /// Negative values model a radius calibrated on the ground, which absorbs mean slip.
     pub wheel_radius_scale_error: f64,
     /// Constant offset of the steering encoder (degrees).
     pub steer_offset_deg: f64,
@@ -70,10 +71,12 @@ impl NoiseParams {
         }
     }
 
-    /// A well-kept vehicle on firm, grassy ground.
+    /// A well-kept vehicle on firm, grassy ground, whose wheel radius was calibrated by driving
+    /// a measured distance on that ground: the calibrated radius absorbs the mean level-ground
+    /// slip, leaving (1 + e)/(1 − s₀) − 1 = +0.15 % distance error.
     pub fn nominal() -> Self {
         NoiseParams {
-            wheel_radius_scale_error: 0.004,
+            wheel_radius_scale_error: -0.0085,
             steer_offset_deg: 0.03,
             wheel_ticks_per_rev: 1024,
             steer_resolution_deg: 0.1,
@@ -91,9 +94,12 @@ impl NoiseParams {
         }
     }
 
-    /// Wet grass on steep headlands: slip several times the nominal one.
+    /// Wet grass on steep headlands: slip several times the nominal one. The radius is
+    /// calibrated on level ground as in [`NoiseParams::nominal`] (+0.3 % there); on slopes the
+    /// extra slip is not calibrated away.
     pub fn slippery() -> Self {
         NoiseParams {
+            wheel_radius_scale_error: -0.012,
             slip_long_base: 0.015,
             slip_long_per_grade: 0.3,
             slip_lat_per_grade: 0.2,
