@@ -1,6 +1,6 @@
-//! PNG plots of an evaluation, in the spirit of evo's `--plot`: the trajectories in the x-y
-//! plane with the estimate coloured by error, and the error over time (or index) with its mean,
-//! median and RMSE.
+//! PNG plots of an evaluation, in the spirit of evo's `--plot`: the trajectories in the plane
+//! of their two widest axes (x-y for a ground robot) with the estimate coloured by error, and
+//! the error over time (or index) with its mean, median and RMSE.
 //!
 //! Text needs system fonts; when none can be loaded the plots are drawn without labels rather
 //! than failing.
@@ -62,6 +62,20 @@ fn plot_err<E: std::fmt::Display>(path: &Path) -> impl Fn(E) -> EvalError + '_ {
     }
 }
 
+/// The two axes with the largest extent of the reference (x-y for ground robots, x-z for
+/// KITTI's camera frame).
+fn plane(ev: &Evaluation) -> (usize, usize) {
+    let mut spread = [0.0f64; 3];
+    for (k, s) in spread.iter_mut().enumerate() {
+        let (lo, hi) = bounds(ev.reference.poses.iter().map(|p| p.t[k]));
+        *s = hi - lo;
+    }
+    let mut axes = [0usize, 1, 2];
+    axes.sort_by(|&i, &j| spread[j].total_cmp(&spread[i]));
+    let (a, b) = (axes[0].min(axes[1]), axes[0].max(axes[1]));
+    (a, b)
+}
+
 /// x-axis values of the errors: seconds from the estimate's first stamp, or indices.
 fn x_values(ev: &Evaluation) -> (Vec<f64>, &'static str) {
     match &ev.estimate.stamps {
@@ -77,8 +91,11 @@ fn draw_trajectory(path: &Path, ev: &Evaluation, title: &str, text: bool) -> Res
     let e = plot_err(path);
     let root = BitMapBackend::new(path, SIZE).into_drawing_area();
     root.fill(&WHITE).map_err(&e)?;
-    let ref_xy: Vec<(f64, f64)> = ev.reference.poses.iter().map(|p| (p.t.x, p.t.y)).collect();
-    let est_xy: Vec<(f64, f64)> = ev.estimate.poses.iter().map(|p| (p.t.x, p.t.y)).collect();
+    let (a, b_axis) = plane(ev);
+    let project = |p: &crate::pose::Pose| (p.t[a], p.t[b_axis]);
+    let ref_xy: Vec<(f64, f64)> = ev.reference.poses.iter().map(project).collect();
+    let est_xy: Vec<(f64, f64)> = ev.estimate.poses.iter().map(project).collect();
+    let names = ["x (m)", "y (m)", "z (m)"];
     let (x0, x1) = bounds(ref_xy.iter().chain(&est_xy).map(|p| p.0));
     let (y0, y1) = bounds(ref_xy.iter().chain(&est_xy).map(|p| p.1));
     // Equal scale on both axes.
@@ -99,8 +116,8 @@ fn draw_trajectory(path: &Path, ev: &Evaluation, title: &str, text: bool) -> Res
     if text {
         chart
             .configure_mesh()
-            .x_desc("x (m)")
-            .y_desc("y (m)")
+            .x_desc(names[a])
+            .y_desc(names[b_axis])
             .draw()
             .map_err(&e)?;
     }
@@ -116,13 +133,21 @@ fn draw_trajectory(path: &Path, ev: &Evaluation, title: &str, text: bool) -> Res
     for (k, &(_, j)) in ev.pairs.iter().enumerate() {
         colour_at[j] = Some(ramp((ev.errors[k] - lo) / span));
     }
+    // Segments between pair ends take the colour of the pair that ends after them.
+    let mut carry = None;
+    for c in colour_at.iter_mut().rev() {
+        match c {
+            Some(_) => carry = *c,
+            None => *c = carry,
+        }
+    }
     chart
         .draw_series(
             est_xy
                 .windows(2)
                 .zip(colour_at.iter().skip(1))
                 .map(|(w, c)| {
-                    let col = c.unwrap_or(RGBColor(0, 0, 0));
+                    let col = c.unwrap_or(RGBColor(160, 160, 160));
                     PathElement::new(vec![w[0], w[1]], col.stroke_width(3))
                 }),
         )
