@@ -152,7 +152,7 @@ pub fn run(c: Command) -> anyhow::Result<()> {
                 bail!("pose relation point_distance_error_ratio is only available for rpe");
             }
             let (r, e) = pipeline::load_pair(format_of(c.format)?, &c.reference, &c.estimate)?;
-            let ev = pipeline::ape(r, e, &common_options(c))?;
+            let ev = pipeline::ape(r, e, &common_options(c)).with_context(|| against(c))?;
             let title = format!("APE w.r.t. {}", describe(c.pose_relation));
             report(c, &ev, &title, "ape")
         }
@@ -168,7 +168,7 @@ pub fn run(c: Command) -> anyhow::Result<()> {
                 },
                 pairs_from_reference: a.pairs_from_reference,
             };
-            let ev = pipeline::rpe(r, e, &common_options(c), &ro)?;
+            let ev = pipeline::rpe(r, e, &common_options(c), &ro).with_context(|| against(c))?;
             let title = format!(
                 "RPE w.r.t. {}\nfor delta = {} ({}) using {} pairs",
                 describe(c.pose_relation),
@@ -179,6 +179,10 @@ pub fn run(c: Command) -> anyhow::Result<()> {
             report(c, &ev, &title, "rpe")
         }
     }
+}
+
+fn against(c: &CommonArgs) -> String {
+    format!("evaluating {} against {}", c.estimate.display(), c.reference.display())
 }
 
 fn describe(r: PoseRelation) -> String {
