@@ -126,6 +126,16 @@ mod tests {
     }
 
     #[test]
+    fn json_keys_in_order() {
+        let s = compute(&[1.0, 3.0]).unwrap();
+        let json = serde_json::to_string(&s).unwrap();
+        assert_eq!(
+            json,
+            r#"{"max":3.0,"mean":2.0,"median":2.0,"min":1.0,"rmse":2.23606797749979,"sse":10.0,"std":1.0,"pairs":2}"#
+        );
+    }
+
+    #[test]
     fn pairwise_matches_plain_sum_on_integers() {
         let v: Vec<f64> = (0..1000).map(|i| i as f64).collect();
         assert_eq!(pairwise_sum(&v), 499500.0);
