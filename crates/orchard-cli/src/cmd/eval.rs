@@ -182,7 +182,11 @@ pub fn run(c: Command) -> anyhow::Result<()> {
 }
 
 fn against(c: &CommonArgs) -> String {
-    format!("evaluating {} against {}", c.estimate.display(), c.reference.display())
+    format!(
+        "evaluating {} against {}",
+        c.estimate.display(),
+        c.reference.display()
+    )
 }
 
 fn describe(r: PoseRelation) -> String {
