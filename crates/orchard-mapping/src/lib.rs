@@ -16,6 +16,7 @@ pub mod paper;
 pub mod pipeline;
 pub mod registration;
 pub mod streams;
+pub mod victoria_park;
 
 pub use odometry::{encoder_odometry, EncoderSample, OdometryParams, PlanarPose};
 pub use pipeline::{map_bag, MapError, MapOptions, MapOutput, Method};
