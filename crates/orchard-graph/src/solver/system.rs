@@ -219,9 +219,18 @@ fn block_amd(nb: usize, pairs: &[(usize, usize)]) -> Result<Vec<usize>> {
     let mut inv = vec![0usize; nb];
     let mut mem = MemBuffer::try_new(amd::order_scratch::<usize>(nb, nnz))
         .map_err(|_| GraphError::Linear("out of memory for the ordering".into()))?;
-    amd::order(&mut fwd, &mut inv, pattern.as_ref(), amd::Control::default(), MemStack::new(&mut mem))
-        .map_err(|e| GraphError::Linear(format!("ordering failed: {e:?}")))?;
-    Ok(inv)
+    // faer 0.22.6's AMD can panic (index out of bounds in its supervariable detection) on some
+    // landmark-graph patterns; fall back to the natural order rather than abort.
+    let ordered = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        amd::order(&mut fwd, &mut inv, pattern.as_ref(), amd::Control::default(), MemStack::new(&mut mem))
+    }));
+    match ordered {
+        Ok(r) => {
+            r.map_err(|e| GraphError::Linear(format!("ordering failed: {e:?}")))?;
+            Ok(inv)
+        }
+        Err(_) => Ok((0..nb).collect()),
+    }
 }
 
 /// Nonlinear cost `½·Σ ρ(eᵀΩe)` (GTSAM's `graph.error`) of the graph at its current estimate.
