@@ -50,8 +50,10 @@ fn position_at(track: &[PlanarPose], t: f64) -> Option<(f64, f64)> {
 
 /// Rigid 2D alignment of `est` onto `gps` (least squares) and the residual statistics.
 fn align_and_score(track: &[PlanarPose], gps: &[Gps]) -> Option<Errors> {
-    let pairs: Vec<((f64, f64), (f64, f64))> =
-        gps.iter().filter_map(|g| position_at(track, g.time).map(|p| (p, (g.x, g.y)))).collect();
+    let pairs: Vec<((f64, f64), (f64, f64))> = gps
+        .iter()
+        .filter_map(|g| position_at(track, g.time).map(|p| (p, (g.x, g.y))))
+        .collect();
     let n = pairs.len();
     if n < 3 {
         return None;
@@ -79,7 +81,12 @@ fn align_and_score(track: &[PlanarPose], gps: &[Gps]) -> Option<Errors> {
         sum += d;
         max = max.max(d);
     }
-    Some(Errors { rmse: (se / nf).sqrt(), mean: sum / nf, max, n })
+    Some(Errors {
+        rmse: (se / nf).sqrt(),
+        mean: sum / nf,
+        max,
+        n,
+    })
 }
 
 fn config() -> SlamConfig {
@@ -91,7 +98,10 @@ fn config() -> SlamConfig {
             heading_var_per_rad: HEADING_VAR_PER_RAD,
             ..OdometryNoise::default()
         },
-        sighting_noise: SightingNoise { range_sigma: RANGE_SIGMA_M, bearing_sigma: BEARING_SIGMA_RAD },
+        sighting_noise: SightingNoise {
+            range_sigma: RANGE_SIGMA_M,
+            bearing_sigma: BEARING_SIGMA_RAD,
+        },
         ..SlamConfig::default()
     }
 }
@@ -99,7 +109,11 @@ fn config() -> SlamConfig {
 fn main() -> std::process::ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let json = args.iter().any(|a| a == "--json");
-    let Some(dir) = args.iter().find(|a| !a.starts_with("--")).map(PathBuf::from) else {
+    let Some(dir) = args
+        .iter()
+        .find(|a| !a.starts_with("--"))
+        .map(PathBuf::from)
+    else {
         eprintln!("usage: victoria_park DATA_DIR [--json]");
         return std::process::ExitCode::from(2);
     };
@@ -121,8 +135,10 @@ fn run(dir: &std::path::Path, json: bool) -> Result<(), Box<dyn std::error::Erro
     let out = graph_slam::run(&odometry, &sightings, &config())?;
     let slam_track = out.corrected_track(&odometry);
     let gps = vp::plausible_gps(&rec.gps);
-    let dr = align_and_score(&odometry, &gps).ok_or("too few GPS fixes inside the odometry span")?;
-    let slam = align_and_score(&slam_track, &gps).ok_or("too few GPS fixes inside the odometry span")?;
+    let dr =
+        align_and_score(&odometry, &gps).ok_or("too few GPS fixes inside the odometry span")?;
+    let slam =
+        align_and_score(&slam_track, &gps).ok_or("too few GPS fixes inside the odometry span")?;
     let r = &out.report;
     if json {
         let e = |x: &Errors| serde_json::json!({"rmse_m": x.rmse, "mean_m": x.mean, "max_m": x.max, "gps_fixes": x.n});
@@ -140,9 +156,15 @@ fn run(dir: &std::path::Path, json: bool) -> Result<(), Box<dyn std::error::Erro
     } else {
         println!("Victoria Park: {} encoder readings ({skipped} skipped), {} tree detections, {}/{} GPS fixes kept",
             rec.encoders.len(), rec.trees.len(), gps.len(), rec.gps.len());
-        println!("{:<16} {:>9} {:>9} {:>9} {:>7}", "method", "RMSE m", "mean m", "max m", "fixes");
+        println!(
+            "{:<16} {:>9} {:>9} {:>9} {:>7}",
+            "method", "RMSE m", "mean m", "max m", "fixes"
+        );
         for (name, x) in [("dead reckoning", &dr), ("graph SLAM", &slam)] {
-            println!("{name:<16} {:>9.2} {:>9.2} {:>9.2} {:>7}", x.rmse, x.mean, x.max, x.n);
+            println!(
+                "{name:<16} {:>9.2} {:>9.2} {:>9.2} {:>7}",
+                x.rmse, x.mean, x.max, x.n
+            );
         }
         println!(
             "graph SLAM: {} keyframes, {} landmarks ({} dropped, {} merged), {} sightings used, {} rejected, {} outside the odometry span; {} optimisations, {} iterations, chi2 {:.0}; {:.2} s (dead reckoning {:.3} s)",

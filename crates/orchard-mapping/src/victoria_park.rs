@@ -4,7 +4,8 @@
 //! park with trees, with speed and steering encoders, a SICK laser whose tree detections
 //! (range, bearing, diameter) are given per scan, and a GPS with dropouts and jumps.
 //!
-//! **Vehicle model** (the dataset's documentation, after Guivant & Nebot): an Ackermann
+//! **Vehicle model** (Guivant & Nebot's model of this car; the data folder's `info.txt` gives
+//! only the geometry L, H, a, b): an Ackermann
 //! bicycle model about the centre of the rear axle with wheelbase `L`. The speed encoder is on
 //! the rear left wheel, at `H` to the left of the axle centre, so on a turn of curvature
 //! `tan α / L` it runs slower than the axle centre by the factor `1 − H·tan α / L`:
@@ -13,8 +14,9 @@
 //!
 //! integrated here with the readings held over each sample period and the midpoint heading.
 //! The laser sits `a` ahead of the front axle and `b` to the left of the centre line, i.e. at
-//! `(L + a, b)` in the body frame; the dataset's laser-position model (its equations for the
-//! laser's ẋ, ẏ with the `a·sin φ + b·cos φ` terms) is this same rigid offset.
+//! `(L + a, b)` in the body frame (our reading of `a`, whose drawing is not in the data folder;
+//! the benchmark notes compare the other reading). Guivant & Nebot's laser-position form of the
+//! model (ẋ, ẏ of the laser with `a·sin φ + b·cos φ` terms) is this same rigid offset.
 //!
 //! **Detections.** The bearing runs 0..π across the laser's fan with π/2 straight ahead, so the
 //! bearing from the laser's forward axis is `β − π/2`; the range is to the trunk's surface, so
@@ -120,19 +122,33 @@ pub struct Recording {
 /// Reads a CSV with a header line into rows of `n` numbers.
 fn read_rows(path: &Path, n: usize) -> Result<Vec<(usize, Vec<f64>)>, VictoriaParkError> {
     let name = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|source| VictoriaParkError::Io { path: name.clone(), source })?;
+    let text = std::fs::read_to_string(path).map_err(|source| VictoriaParkError::Io {
+        path: name.clone(),
+        source,
+    })?;
     let mut rows = Vec::new();
     for (i, line) in text.lines().enumerate().skip(1) {
         if line.trim().is_empty() {
             continue;
         }
-        let parse_err = |msg: String| VictoriaParkError::Parse { path: name.clone(), line: i + 1, msg };
+        let parse_err = |msg: String| VictoriaParkError::Parse {
+            path: name.clone(),
+            line: i + 1,
+            msg,
+        };
         let vals: Vec<f64> = line
             .split(',')
-            .map(|f| f.trim().parse::<f64>().map_err(|e| parse_err(format!("{f:?}: {e}"))))
+            .map(|f| {
+                f.trim()
+                    .parse::<f64>()
+                    .map_err(|e| parse_err(format!("{f:?}: {e}")))
+            })
             .collect::<Result<_, _>>()?;
         if vals.len() != n {
-            return Err(parse_err(format!("expected {n} fields, found {}", vals.len())));
+            return Err(parse_err(format!(
+                "expected {n} fields, found {}",
+                vals.len()
+            )));
         }
         rows.push((i + 1, vals));
     }
@@ -143,7 +159,11 @@ fn read_rows(path: &Path, n: usize) -> Result<Vec<(usize, Vec<f64>)>, VictoriaPa
 pub fn read_recording(dir: &Path) -> Result<Recording, VictoriaParkError> {
     let encoders = read_rows(&dir.join("odometry_speed_steering.csv"), 3)?
         .into_iter()
-        .map(|(_, v)| Encoder { time: v[0], speed: v[1], steering: v[2] })
+        .map(|(_, v)| Encoder {
+            time: v[0],
+            speed: v[1],
+            steering: v[2],
+        })
         .collect();
     let tree_path = dir.join("tree_detections.csv");
     let trees = read_rows(&tree_path, 5)?
@@ -156,11 +176,28 @@ pub fn read_recording(dir: &Path) -> Result<Recording, VictoriaParkError> {
                     msg: format!("scan index {} is not a non-negative integer", v[0]),
                 });
             }
-            Ok(Tree { scan: v[0] as usize, time: v[1], range: v[2], bearing: v[3], diameter: v[4] })
+            Ok(Tree {
+                scan: v[0] as usize,
+                time: v[1],
+                range: v[2],
+                bearing: v[3],
+                diameter: v[4],
+            })
         })
         .collect::<Result<_, _>>()?;
-    let gps = read_rows(&dir.join("gps.csv"), 3)?.into_iter().map(|(_, v)| Gps { time: v[0], x: v[1], y: v[2] }).collect();
-    Ok(Recording { encoders, trees, gps })
+    let gps = read_rows(&dir.join("gps.csv"), 3)?
+        .into_iter()
+        .map(|(_, v)| Gps {
+            time: v[0],
+            x: v[1],
+            y: v[2],
+        })
+        .collect();
+    Ok(Recording {
+        encoders,
+        trees,
+        gps,
+    })
 }
 
 /// Dead reckoning with the dataset's vehicle model (see the module documentation), starting at
@@ -173,7 +210,10 @@ pub fn dead_reckoning(encoders: &[Encoder]) -> (Vec<PlanarPose>, usize) {
     let (mut x, mut y, mut th, mut dist) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
     let mut prev: Option<Encoder> = None;
     for e in encoders {
-        let ok = e.time.is_finite() && e.speed.is_finite() && e.steering.is_finite() && e.steering.abs() <= MAX_STEERING_RAD;
+        let ok = e.time.is_finite()
+            && e.speed.is_finite()
+            && e.steering.is_finite()
+            && e.steering.abs() <= MAX_STEERING_RAD;
         if !ok || prev.is_some_and(|p| e.time <= p.time) || e.time < 0.0 {
             skipped += 1;
             continue;
@@ -189,7 +229,13 @@ pub fn dead_reckoning(encoders: &[Encoder]) -> (Vec<PlanarPose>, usize) {
             th += dth;
             dist += (vc * dt).abs();
         }
-        out.push(PlanarPose { stamp: Stamp::from_secs(e.time), x, y, theta: th, distance: dist });
+        out.push(PlanarPose {
+            stamp: Stamp::from_secs(e.time),
+            x,
+            y,
+            theta: th,
+            distance: dist,
+        });
         prev = Some(*e);
     }
     (out, skipped)
@@ -238,25 +284,60 @@ mod tests {
 
     #[test]
     fn straight_and_turning_dead_reckoning() {
-        let enc: Vec<Encoder> = (0..11).map(|i| Encoder { time: i as f64 * 0.1, speed: 2.0, steering: 0.0 }).collect();
+        let enc: Vec<Encoder> = (0..11)
+            .map(|i| Encoder {
+                time: i as f64 * 0.1,
+                speed: 2.0,
+                steering: 0.0,
+            })
+            .collect();
         let (p, skipped) = dead_reckoning(&enc);
         assert_eq!(skipped, 0);
         let last = p.last().expect("poses");
         assert!((last.x - 2.0).abs() < 1e-9 && last.y.abs() < 1e-12);
         // A left turn: the left (inner) wheel is slower than the axle centre.
-        let enc: Vec<Encoder> = (0..2).map(|i| Encoder { time: i as f64, speed: 1.0, steering: 0.2 }).collect();
+        let enc: Vec<Encoder> = (0..2)
+            .map(|i| Encoder {
+                time: i as f64,
+                speed: 1.0,
+                steering: 0.2,
+            })
+            .collect();
         let (p, _) = dead_reckoning(&enc);
         assert!(p[1].distance > 1.0);
     }
 
     #[test]
     fn gps_jumps_are_ignored_and_parse_errors_name_the_line() {
-        let g = [Gps { time: 0.0, x: 0.0, y: 0.0 }, Gps { time: 1.0, x: 50.0, y: 0.0 }, Gps { time: 2.0, x: 6.0, y: 0.0 }];
+        let g = [
+            Gps {
+                time: 0.0,
+                x: 0.0,
+                y: 0.0,
+            },
+            Gps {
+                time: 1.0,
+                x: 50.0,
+                y: 0.0,
+            },
+            Gps {
+                time: 2.0,
+                x: 6.0,
+                y: 0.0,
+            },
+        ];
         let kept = plausible_gps(&g);
         assert_eq!(kept.len(), 2);
         let dir = tempfile::tempdir().expect("tempdir");
-        std::fs::write(dir.path().join("odometry_speed_steering.csv"), "t,v,s\n0,1,0\n0.1,x,0\n").expect("write");
+        std::fs::write(
+            dir.path().join("odometry_speed_steering.csv"),
+            "t,v,s\n0,1,0\n0.1,x,0\n",
+        )
+        .expect("write");
         let err = read_recording(dir.path()).expect_err("bad line");
-        assert!(err.to_string().contains("odometry_speed_steering.csv:3"), "{err}");
+        assert!(
+            err.to_string().contains("odometry_speed_steering.csv:3"),
+            "{err}"
+        );
     }
 }

@@ -55,7 +55,9 @@ pub struct LandmarkState {
 impl LandmarkState {
     /// Covariance from the accumulated information (a large isotropic one if singular).
     pub fn covariance(&self) -> Matrix2<f64> {
-        self.info.try_inverse().unwrap_or_else(|| Matrix2::identity() * 1e6)
+        self.info
+            .try_inverse()
+            .unwrap_or_else(|| Matrix2::identity() * 1e6)
     }
 
     /// Fuses a world-frame measurement with covariance `cov` into the estimate (information
@@ -84,11 +86,17 @@ impl DriftModel {
     /// Appends a keyframe reached after a segment of the given variances and length.
     pub fn push(&mut self, seg_pos_var: f64, seg_theta_var: f64, seg_distance: f64) {
         let last = |v: &Vec<f64>| v.last().copied().unwrap_or(0.0);
-        let (p, t, d) = (last(&self.pos_var), last(&self.theta_var), last(&self.distance));
+        let (p, t, d) = (
+            last(&self.pos_var),
+            last(&self.theta_var),
+            last(&self.distance),
+        );
         let first = self.pos_var.is_empty();
         self.pos_var.push(if first { 0.0 } else { p + seg_pos_var });
-        self.theta_var.push(if first { 0.0 } else { t + seg_theta_var });
-        self.distance.push(if first { 0.0 } else { d + seg_distance.abs() });
+        self.theta_var
+            .push(if first { 0.0 } else { t + seg_theta_var });
+        self.distance
+            .push(if first { 0.0 } else { d + seg_distance.abs() });
     }
 
     /// Distance driven between keyframes `a` and `b` (m).
@@ -104,7 +112,10 @@ impl DriftModel {
         let dt = (get(&self.theta_var, b) - get(&self.theta_var, a)).max(0.0);
         let dd = (get(&self.distance, b) - get(&self.distance, a)).max(0.0);
         let dp = (get(&self.pos_var, b) - get(&self.pos_var, a)).max(0.0) + dt * dd * dd / 3.0;
-        (dp.min(MAX_DRIFT_SIGMA_M.powi(2)), dt.min(MAX_DRIFT_SIGMA_THETA.powi(2)))
+        (
+            dp.min(MAX_DRIFT_SIGMA_M.powi(2)),
+            dt.min(MAX_DRIFT_SIGMA_THETA.powi(2)),
+        )
     }
 }
 
@@ -137,7 +148,11 @@ pub fn mahalanobis2(z: &WorldSighting, l: &LandmarkState, drift: Option<&DriftMo
     let nu = z.point - l.position;
     let mut s = z.cov + l.covariance();
     if let Some(d) = drift {
-        let from = if d.distance(l.last_keyframe, z.keyframe) > REVISIT_GAP_M { l.last_keyframe } else { l.first_keyframe };
+        let from = if d.distance(l.last_keyframe, z.keyframe) > REVISIT_GAP_M {
+            l.last_keyframe
+        } else {
+            l.first_keyframe
+        };
         let (vp, vt) = d.relative(from.min(l.last_keyframe), z.keyframe);
         let r = z.point - z.origin;
         let n = Vector2::new(-r.y, r.x);
@@ -161,7 +176,9 @@ pub fn nearest(
 ) -> Decision {
     let mut best: Option<(usize, f64)> = None;
     for (i, l) in landmarks.iter().enumerate() {
-        if (z.point - l.position).norm_squared() > CANDIDATE_RADIUS_M * CANDIDATE_RADIUS_M || exclude.contains(&i) {
+        if (z.point - l.position).norm_squared() > CANDIDATE_RADIUS_M * CANDIDATE_RADIUS_M
+            || exclude.contains(&i)
+        {
             continue;
         }
         let d2 = mahalanobis2(z, l, drift);
@@ -181,7 +198,14 @@ mod tests {
     use super::*;
 
     fn lm(x: f64, y: f64) -> LandmarkState {
-        LandmarkState { position: Vector2::new(x, y), info: Matrix2::identity() * 1e4, count: 1, first_keyframe: 0, last_keyframe: 0, label: None }
+        LandmarkState {
+            position: Vector2::new(x, y),
+            info: Matrix2::identity() * 1e4,
+            count: 1,
+            first_keyframe: 0,
+            last_keyframe: 0,
+            label: None,
+        }
     }
 
     #[test]
@@ -193,11 +217,26 @@ mod tests {
             origin: Vector2::new(0.0, -5.0),
             keyframe: 0,
         };
-        assert!(matches!(nearest(&z(0.1), &lms, &[], None, 9.21, 18.42), Decision::Match(0, _)));
-        assert!(matches!(nearest(&z(4.8), &lms, &[], None, 9.21, 18.42), Decision::Match(1, _)));
-        assert_eq!(nearest(&z(0.1), &lms, &[0], None, 9.21, 18.42), Decision::New);
-        assert_eq!(nearest(&z(0.35), &lms, &[], None, 9.21, 18.42), Decision::Ambiguous);
-        assert_eq!(nearest(&z(2.5), &lms, &[], None, 9.21, 18.42), Decision::New);
+        assert!(matches!(
+            nearest(&z(0.1), &lms, &[], None, 9.21, 18.42),
+            Decision::Match(0, _)
+        ));
+        assert!(matches!(
+            nearest(&z(4.8), &lms, &[], None, 9.21, 18.42),
+            Decision::Match(1, _)
+        ));
+        assert_eq!(
+            nearest(&z(0.1), &lms, &[0], None, 9.21, 18.42),
+            Decision::New
+        );
+        assert_eq!(
+            nearest(&z(0.35), &lms, &[], None, 9.21, 18.42),
+            Decision::Ambiguous
+        );
+        assert_eq!(
+            nearest(&z(2.5), &lms, &[], None, 9.21, 18.42),
+            Decision::New
+        );
     }
 
     #[test]

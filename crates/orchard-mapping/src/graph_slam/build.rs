@@ -37,30 +37,59 @@ pub struct Prepared {
 }
 
 /// Relative odometry measurement and its information from keyframe `a` to keyframe `b`.
-pub fn odometry_between(a: &TrackSample, b: &TrackSample, noise: &OdometryNoise) -> Result<(Iso2, Matrix3<f64>), GraphError> {
+pub fn odometry_between(
+    a: &TrackSample,
+    b: &TrackSample,
+    noise: &OdometryNoise,
+) -> Result<(Iso2, Matrix3<f64>), GraphError> {
     let z = a.iso().inv_mul(&b.iso());
     let cov = noise.covariance(b.distance - a.distance, b.turned - a.turned);
-    let info = cov.try_inverse().ok_or_else(|| GraphError::NotPositiveDefinite { context: "odometry covariance".into() })?;
+    let info = cov
+        .try_inverse()
+        .ok_or_else(|| GraphError::NotPositiveDefinite {
+            context: "odometry covariance".into(),
+        })?;
     Ok((z, info))
 }
 
 /// Adds keyframe `k` with initial estimate `init`, and its odometry factor from keyframe
 /// `k − 1` (or the first-pose prior for `k = 0`).
-pub fn add_keyframe(graph: &mut Graph, keyframes: &[TrackSample], k: usize, init: Iso2, noise: &OdometryNoise) -> Result<(), GraphError> {
+pub fn add_keyframe(
+    graph: &mut Graph,
+    keyframes: &[TrackSample],
+    k: usize,
+    init: Iso2,
+    noise: &OdometryNoise,
+) -> Result<(), GraphError> {
     let var = graph.add_variable(keyframe_id(k), Variable::Pose2(init))?;
     let kind = if k == 0 {
-        let sd = Vector3::new(FIRST_POSE_PRIOR_SIGMA_XY, FIRST_POSE_PRIOR_SIGMA_XY, FIRST_POSE_PRIOR_SIGMA_THETA);
+        let sd = Vector3::new(
+            FIRST_POSE_PRIOR_SIGMA_XY,
+            FIRST_POSE_PRIOR_SIGMA_XY,
+            FIRST_POSE_PRIOR_SIGMA_THETA,
+        );
         let info = Matrix3::from_diagonal(&sd.map(|s| 1.0 / (s * s)));
         FactorKind::PriorSe2 { var, z: init, info }
     } else {
         let (Some(a), Some(b)) = (keyframes.get(k - 1), keyframes.get(k)) else {
-            return Err(GraphError::BadVariable { context: format!("keyframe {k}"), msg: "no such keyframe".into() });
+            return Err(GraphError::BadVariable {
+                context: format!("keyframe {k}"),
+                msg: "no such keyframe".into(),
+            });
         };
         let from = graph
             .index_of(keyframe_id(k - 1))
-            .ok_or_else(|| GraphError::BadVariable { context: format!("keyframe {}", k - 1), msg: "missing".into() })?;
+            .ok_or_else(|| GraphError::BadVariable {
+                context: format!("keyframe {}", k - 1),
+                msg: "missing".into(),
+            })?;
         let (z, info) = odometry_between(a, b, noise)?;
-        FactorKind::BetweenSe2 { from, to: var, z, info }
+        FactorKind::BetweenSe2 {
+            from,
+            to: var,
+            z,
+            info,
+        }
     };
     graph.add_factor(Factor { kind, kernel: None })?;
     Ok(())
@@ -73,11 +102,29 @@ pub fn add_landmark(graph: &mut Graph, j: usize, position: Vector2<f64>) -> Resu
 }
 
 /// Adds the range-bearing factor of `s` to landmark `j`.
-pub fn add_sighting(graph: &mut Graph, s: &Prepared, j: usize, kernel: Option<RobustKernel>) -> Result<(), GraphError> {
-    let missing = |what: String| GraphError::BadVariable { context: what, msg: "missing".into() };
-    let pose = graph.index_of(keyframe_id(s.keyframe)).ok_or_else(|| missing(format!("keyframe {}", s.keyframe)))?;
-    let point = graph.index_of(landmark_id(j)).ok_or_else(|| missing(format!("landmark {j}")))?;
-    let kind = FactorKind::RangeBearing2 { pose, point, bearing: s.body.bearing, range: s.body.range, info: s.body.info };
+pub fn add_sighting(
+    graph: &mut Graph,
+    s: &Prepared,
+    j: usize,
+    kernel: Option<RobustKernel>,
+) -> Result<(), GraphError> {
+    let missing = |what: String| GraphError::BadVariable {
+        context: what,
+        msg: "missing".into(),
+    };
+    let pose = graph
+        .index_of(keyframe_id(s.keyframe))
+        .ok_or_else(|| missing(format!("keyframe {}", s.keyframe)))?;
+    let point = graph
+        .index_of(landmark_id(j))
+        .ok_or_else(|| missing(format!("landmark {j}")))?;
+    let kind = FactorKind::RangeBearing2 {
+        pose,
+        point,
+        bearing: s.body.bearing,
+        range: s.body.range,
+        info: s.body.info,
+    };
     graph.add_factor(Factor { kind, kernel })?;
     Ok(())
 }
@@ -101,7 +148,10 @@ pub fn point_of(graph: &Graph, j: usize) -> Option<Vector2<f64>> {
 /// The world point and world covariance of a sighting seen from `pose`.
 pub fn to_world(pose: &Iso2, s: &BodySighting) -> (Vector2<f64>, nalgebra::Matrix2<f64>) {
     let r = pose.rotation.to_rotation_matrix().into_inner();
-    (pose.translation.vector + r * s.point, r * s.point_cov * r.transpose())
+    (
+        pose.translation.vector + r * s.point,
+        r * s.point_cov * r.transpose(),
+    )
 }
 
 /// Builds a graph from scratch: keyframes at `poses`, landmarks at `positions` (index = id) and

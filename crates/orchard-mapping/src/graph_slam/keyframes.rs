@@ -50,7 +50,11 @@ impl Track {
         let mut samples = Vec::with_capacity(poses.len());
         let mut turned = 0.0;
         for (i, p) in poses.iter().enumerate() {
-            if !(p.x.is_finite() && p.y.is_finite() && p.theta.is_finite() && p.distance.is_finite()) {
+            if !(p.x.is_finite()
+                && p.y.is_finite()
+                && p.theta.is_finite()
+                && p.distance.is_finite())
+            {
                 return Err(SlamError::OdometryNotFinite { index: i });
             }
             if let Some(prev) = samples.last() {
@@ -60,7 +64,14 @@ impl Track {
                 }
                 turned += (p.theta - prev.theta).abs();
             }
-            samples.push(TrackSample { stamp: p.stamp, x: p.x, y: p.y, theta: p.theta, distance: p.distance, turned });
+            samples.push(TrackSample {
+                stamp: p.stamp,
+                x: p.x,
+                y: p.y,
+                theta: p.theta,
+                distance: p.distance,
+                turned,
+            });
         }
         Ok(Self { samples })
     }
@@ -90,7 +101,11 @@ impl Track {
         }
         let a = self.samples[i - 1];
         let span = (b.stamp.0 - a.stamp.0) as f64;
-        let u = if span > 0.0 { (t.0 - a.stamp.0) as f64 / span } else { 1.0 };
+        let u = if span > 0.0 {
+            (t.0 - a.stamp.0) as f64 / span
+        } else {
+            1.0
+        };
         let lerp = |p: f64, q: f64| p + u * (q - p);
         Some(TrackSample {
             stamp: t,
@@ -105,7 +120,12 @@ impl Track {
 
 /// Keyframes in time order: every stamp of `sighting_stamps` (sorted, unique, inside the track)
 /// plus motion-triggered samples of the track.
-pub(crate) fn select(track: &Track, sighting_stamps: &[Stamp], step_distance: f64, step_angle: f64) -> Vec<TrackSample> {
+pub(crate) fn select(
+    track: &Track,
+    sighting_stamps: &[Stamp],
+    step_distance: f64,
+    step_angle: f64,
+) -> Vec<TrackSample> {
     let mut out: Vec<TrackSample> = Vec::new();
     let push = |s: TrackSample, out: &mut Vec<TrackSample>| {
         if out.last().is_none_or(|l| l.stamp < s.stamp) {
@@ -125,7 +145,9 @@ pub(crate) fn select(track: &Track, sighting_stamps: &[Stamp], step_distance: f6
         }
         let due = match out.last() {
             None => true,
-            Some(l) => s.distance - l.distance >= step_distance || s.turned - l.turned >= step_angle,
+            Some(l) => {
+                s.distance - l.distance >= step_distance || s.turned - l.turned >= step_angle
+            }
         };
         if due {
             push(*s, &mut out);
@@ -156,7 +178,15 @@ mod tests {
         let sightings = [Stamp(150_000_000), Stamp(5_000_000_000)];
         let k = select(&track, &sightings, 1.0, 0.1);
         assert!(k.iter().any(|s| s.stamp == Stamp(150_000_000)));
-        assert!((k.iter().find(|s| s.stamp == Stamp(150_000_000)).map(|s| s.x).unwrap_or(0.0) - 0.15).abs() < 1e-12);
+        assert!(
+            (k.iter()
+                .find(|s| s.stamp == Stamp(150_000_000))
+                .map(|s| s.x)
+                .unwrap_or(0.0)
+                - 0.15)
+                .abs()
+                < 1e-12
+        );
         assert!(k.windows(2).all(|w| w[0].stamp < w[1].stamp));
         assert!(k.len() >= 11 && k.len() <= 13, "{}", k.len());
     }
@@ -166,9 +196,15 @@ mod tests {
         assert!(matches!(Track::new(&[]), Err(SlamError::EmptyOdometry)));
         let mut l = line(3, 1.0);
         l[2].stamp = Stamp(0);
-        assert!(matches!(Track::new(&l), Err(SlamError::OdometryTimeBackwards { index: 2 })));
+        assert!(matches!(
+            Track::new(&l),
+            Err(SlamError::OdometryTimeBackwards { index: 2 })
+        ));
         let mut l = line(3, 1.0);
         l[1].x = f64::NAN;
-        assert!(matches!(Track::new(&l), Err(SlamError::OdometryNotFinite { index: 1 })));
+        assert!(matches!(
+            Track::new(&l),
+            Err(SlamError::OdometryNotFinite { index: 1 })
+        ));
     }
 }

@@ -232,7 +232,10 @@ impl SlamOutput {
     /// The odometry track corrected by the optimised keyframes: each pose is moved with the
     /// correction of the last keyframe at or before it (`x_k · odom_k⁻¹ · odom(t)`); poses before
     /// the first keyframe use the first keyframe's correction.
-    pub fn corrected_track(&self, odometry: &[crate::odometry::PlanarPose]) -> Vec<crate::odometry::PlanarPose> {
+    pub fn corrected_track(
+        &self,
+        odometry: &[crate::odometry::PlanarPose],
+    ) -> Vec<crate::odometry::PlanarPose> {
         let mut out = Vec::with_capacity(odometry.len());
         for p in odometry {
             let k = self.keyframes.partition_point(|k| k.stamp <= p.stamp);
@@ -242,7 +245,8 @@ impl SlamOutput {
             };
             let odom = orchard_core::se2::from_xytheta(p.x, p.y, p.theta);
             let corrected = kf.pose * kf.odometry.inverse() * odom;
-            let dtheta = orchard_core::wrap_angle(corrected.rotation.angle() - odom.rotation.angle());
+            let dtheta =
+                orchard_core::wrap_angle(corrected.rotation.angle() - odom.rotation.angle());
             out.push(crate::odometry::PlanarPose {
                 stamp: p.stamp,
                 x: corrected.translation.vector.x,

@@ -69,7 +69,12 @@ impl Default for OdometryNoise {
 impl OdometryNoise {
     /// Whether every rate is finite and non-negative and the floors are positive.
     pub fn is_valid(&self) -> bool {
-        let rates = [self.along_var_per_m, self.lateral_var_per_m, self.heading_var_per_m, self.heading_var_per_rad];
+        let rates = [
+            self.along_var_per_m,
+            self.lateral_var_per_m,
+            self.heading_var_per_m,
+            self.heading_var_per_rad,
+        ];
         rates.iter().all(|v| v.is_finite() && *v >= 0.0)
             && self.floor_var_xy.is_finite()
             && self.floor_var_xy > 0.0
@@ -113,14 +118,20 @@ pub const BEARING_SIGMA_RAD: f64 = 0.01;
 
 impl Default for SightingNoise {
     fn default() -> Self {
-        Self { range_sigma: RANGE_SIGMA_M, bearing_sigma: BEARING_SIGMA_RAD }
+        Self {
+            range_sigma: RANGE_SIGMA_M,
+            bearing_sigma: BEARING_SIGMA_RAD,
+        }
     }
 }
 
 impl SightingNoise {
     /// Whether both σ are finite and positive.
     pub fn is_valid(&self) -> bool {
-        self.range_sigma.is_finite() && self.range_sigma > 0.0 && self.bearing_sigma.is_finite() && self.bearing_sigma > 0.0
+        self.range_sigma.is_finite()
+            && self.range_sigma > 0.0
+            && self.bearing_sigma.is_finite()
+            && self.bearing_sigma > 0.0
     }
 }
 
@@ -156,13 +167,24 @@ pub fn to_body(
     }
     // ∂q/∂(b, r) and ∂(b', r')/∂q.
     let dq = Matrix2::new(-range * s, c, range * c, s);
-    let r_meas = Matrix2::new(noise.bearing_sigma.powi(2), 0.0, 0.0, noise.range_sigma.powi(2));
+    let r_meas = Matrix2::new(
+        noise.bearing_sigma.powi(2),
+        0.0,
+        0.0,
+        noise.range_sigma.powi(2),
+    );
     let point_cov = dq * r_meas * dq.transpose();
     let dp = Matrix2::new(-q.y / (r * r), q.x / (r * r), q.x / r, q.y / r);
     let cov = dp * point_cov * dp.transpose();
     let cov = 0.5 * (cov + cov.transpose());
     let info = cov.try_inverse()?;
-    Some(BodySighting { point: q, bearing: q.y.atan2(q.x), range: r, point_cov, info: 0.5 * (info + info.transpose()) })
+    Some(BodySighting {
+        point: q,
+        bearing: q.y.atan2(q.x),
+        range: r,
+        point_cov,
+        info: 0.5 * (info + info.transpose()),
+    })
 }
 
 #[cfg(test)]

@@ -2,11 +2,16 @@
 //! re-optimisation, final optimisation, re-association with duplicate merging, pruning, final
 //! optimisation and landmark marginals (see the module documentation of [`super`]).
 
-use super::association::{nearest, Decision, DriftModel, LandmarkState, WorldSighting, CANDIDATE_RADIUS_M, REVISIT_GAP_M};
+use super::association::{
+    nearest, Decision, DriftModel, LandmarkState, WorldSighting, CANDIDATE_RADIUS_M, REVISIT_GAP_M,
+};
 use super::build::{self, landmark_id, Prepared};
 use super::keyframes::{self, Track, TrackSample};
 use super::noise::to_body;
-use super::{KeyframeEstimate, Landmark, Sighting, SlamConfig, SlamError, SlamOutput, SlamReport, MIN_BODY_RANGE_M};
+use super::{
+    KeyframeEstimate, Landmark, Sighting, SlamConfig, SlamError, SlamOutput, SlamReport,
+    MIN_BODY_RANGE_M,
+};
 use crate::odometry::PlanarPose;
 use nalgebra::{Matrix2, Vector2};
 use orchard_core::{Iso2, Stamp};
@@ -24,7 +29,11 @@ pub const FINAL_MAX_ITERATIONS: usize = 100;
 /// Sightings outside the odometry time span are skipped and non-finite ones rejected (both
 /// counted in the report); errors for an empty or invalid track, a bad configuration, no
 /// landmark surviving, or an optimiser failure.
-pub fn run(odometry: &[PlanarPose], sightings: &[Sighting], config: &SlamConfig) -> Result<SlamOutput, SlamError> {
+pub fn run(
+    odometry: &[PlanarPose],
+    sightings: &[Sighting],
+    config: &SlamConfig,
+) -> Result<SlamOutput, SlamError> {
     let t0 = Instant::now();
     check_config(config)?;
     let track = Track::new(odometry)?;
@@ -33,7 +42,9 @@ pub fn run(odometry: &[PlanarPose], sightings: &[Sighting], config: &SlamConfig)
     // Validate sightings, then keyframes at their stamps.
     let mut valid: Vec<(usize, Stamp)> = Vec::new();
     for (i, s) in sightings.iter().enumerate() {
-        let finite = [s.range, s.bearing, s.sensor_x, s.sensor_y].iter().all(|v| v.is_finite());
+        let finite = [s.range, s.bearing, s.sensor_x, s.sensor_y]
+            .iter()
+            .all(|v| v.is_finite());
         if !finite || s.range <= 0.0 {
             report.sightings_non_finite += 1;
         } else if !track.covers(s.stamp) {
@@ -45,15 +56,34 @@ pub fn run(odometry: &[PlanarPose], sightings: &[Sighting], config: &SlamConfig)
     let mut stamps: Vec<Stamp> = valid.iter().map(|v| v.1).collect();
     stamps.sort_unstable();
     stamps.dedup();
-    let kfs = keyframes::select(&track, &stamps, config.keyframe_distance, config.keyframe_angle);
+    let kfs = keyframes::select(
+        &track,
+        &stamps,
+        config.keyframe_distance,
+        config.keyframe_angle,
+    );
     let mut prepared: Vec<Prepared> = Vec::with_capacity(valid.len());
     for (i, stamp) in valid {
         let s = &sightings[i];
         let k = kfs.partition_point(|kf| kf.stamp < stamp);
         let on_keyframe = kfs.get(k).is_some_and(|kf| kf.stamp == stamp);
         let offset = Vector2::new(s.sensor_x, s.sensor_y);
-        match (on_keyframe, to_body(s.range, s.bearing, offset, &config.sighting_noise, MIN_BODY_RANGE_M)) {
-            (true, Some(body)) => prepared.push(Prepared { input: i, keyframe: k, body, label: s.landmark }),
+        match (
+            on_keyframe,
+            to_body(
+                s.range,
+                s.bearing,
+                offset,
+                &config.sighting_noise,
+                MIN_BODY_RANGE_M,
+            ),
+        ) {
+            (true, Some(body)) => prepared.push(Prepared {
+                input: i,
+                keyframe: k,
+                body,
+                label: s.landmark,
+            }),
             _ => report.sightings_rejected += 1,
         }
     }
@@ -66,7 +96,12 @@ pub fn run(odometry: &[PlanarPose], sightings: &[Sighting], config: &SlamConfig)
     state.optimize(FINAL_MAX_ITERATIONS, &mut report)?;
 
     // Re-association against the optimised map, duplicate merging and pruning.
-    let Incremental { poses, mut landmarks, seen_at, .. } = state;
+    let Incremental {
+        poses,
+        mut landmarks,
+        seen_at,
+        ..
+    } = state;
     report.landmarks_merged = merge_duplicates(&mut landmarks, &seen_at, config.association_gate);
     let assoc = reassociate(&poses, &landmarks, &prepared, config);
     let mut counts = vec![0usize; landmarks.len()];
@@ -83,8 +118,12 @@ pub fn run(odometry: &[PlanarPose], sightings: &[Sighting], config: &SlamConfig)
             report.landmarks_dropped += 1;
         }
     }
-    let assoc: Vec<(Prepared, usize)> = assoc.into_iter().filter_map(|(s, j)| renumber[j].map(|n| (s, n))).collect();
-    report.sightings_rejected = sightings.len() - report.sightings_non_finite - report.sightings_outside_span - assoc.len();
+    let assoc: Vec<(Prepared, usize)> = assoc
+        .into_iter()
+        .filter_map(|(s, j)| renumber[j].map(|n| (s, n)))
+        .collect();
+    report.sightings_rejected =
+        sightings.len() - report.sightings_non_finite - report.sightings_outside_span - assoc.len();
     if kept.is_empty() {
         return Err(SlamError::NoLandmarks {
             sightings: sightings.len(),
@@ -94,8 +133,16 @@ pub fn run(odometry: &[PlanarPose], sightings: &[Sighting], config: &SlamConfig)
             dropped: report.landmarks_dropped,
         });
     }
-    let positions: Vec<Option<Vector2<f64>>> = kept.iter().map(|&j| Some(landmarks[j].position)).collect();
-    let mut graph = build::build_full(&kfs, &poses, &positions, &assoc, &config.odometry_noise, config.kernel)?;
+    let positions: Vec<Option<Vector2<f64>>> =
+        kept.iter().map(|&j| Some(landmarks[j].position)).collect();
+    let mut graph = build::build_full(
+        &kfs,
+        &poses,
+        &positions,
+        &assoc,
+        &config.odometry_noise,
+        config.kernel,
+    )?;
     let r = optimize(&mut graph, &params(FINAL_MAX_ITERATIONS))?;
     report.optimizations += 1;
     report.iterations += r.iterations;
@@ -109,7 +156,10 @@ pub fn run(odometry: &[PlanarPose], sightings: &[Sighting], config: &SlamConfig)
         used[*n] += 1;
     }
     for (n, &j) in kept.iter().enumerate() {
-        let c = covs.get(n).map(|m| Matrix2::new(m[(0, 0)], m[(0, 1)], m[(1, 0)], m[(1, 1)])).unwrap_or_else(Matrix2::zeros);
+        let c = covs
+            .get(n)
+            .map(|m| Matrix2::new(m[(0, 0)], m[(0, 1)], m[(1, 0)], m[(1, 1)]))
+            .unwrap_or_else(Matrix2::zeros);
         out_landmarks.push(Landmark {
             id: n,
             position: build::point_of(&graph, n).unwrap_or(landmarks[j].position),
@@ -121,7 +171,11 @@ pub fn run(odometry: &[PlanarPose], sightings: &[Sighting], config: &SlamConfig)
     let keyframes_out = kfs
         .iter()
         .enumerate()
-        .map(|(k, s)| KeyframeEstimate { stamp: s.stamp, pose: build::pose_of(&graph, k).unwrap_or(poses[k]), odometry: s.iso() })
+        .map(|(k, s)| KeyframeEstimate {
+            stamp: s.stamp,
+            pose: build::pose_of(&graph, k).unwrap_or(poses[k]),
+            odometry: s.iso(),
+        })
         .collect();
     let mut associations = vec![None; sightings.len()];
     for (s, n) in &assoc {
@@ -131,7 +185,12 @@ pub fn run(odometry: &[PlanarPose], sightings: &[Sighting], config: &SlamConfig)
     report.landmarks = kept.len();
     report.sightings_used = assoc.len();
     report.seconds = t0.elapsed().as_secs_f64();
-    Ok(SlamOutput { keyframes: keyframes_out, landmarks: out_landmarks, associations, report })
+    Ok(SlamOutput {
+        keyframes: keyframes_out,
+        landmarks: out_landmarks,
+        associations,
+        report,
+    })
 }
 
 fn check_config(c: &SlamConfig) -> Result<(), SlamError> {
@@ -146,7 +205,9 @@ fn check_config(c: &SlamConfig) -> Result<(), SlamError> {
         return bad("keyframe spacing must be positive");
     }
     if !(c.association_gate > 0.0 && c.new_landmark_gate >= c.association_gate) {
-        return bad("gates must be positive and the new-landmark gate at least the association gate");
+        return bad(
+            "gates must be positive and the new-landmark gate at least the association gate",
+        );
     }
     if c.reoptimize_every == 0 {
         return bad("reoptimize_every must be at least 1");
@@ -155,7 +216,10 @@ fn check_config(c: &SlamConfig) -> Result<(), SlamError> {
 }
 
 fn params(max_iterations: usize) -> Params {
-    Params { max_iterations, ..Params::default() }
+    Params {
+        max_iterations,
+        ..Params::default()
+    }
 }
 
 /// State of the incremental pass.
@@ -187,17 +251,34 @@ impl<'a> Incremental<'a> {
     }
 
     /// Adds keyframe `k` and associates its sightings; re-optimises when due.
-    fn step(&mut self, k: usize, prepared: &[Prepared], report: &mut SlamReport) -> Result<(), SlamError> {
+    fn step(
+        &mut self,
+        k: usize,
+        prepared: &[Prepared],
+        report: &mut SlamReport,
+    ) -> Result<(), SlamError> {
         let kf = self.kfs[k];
-        let init = match (k.checked_sub(1).and_then(|p| self.poses.get(p)), k.checked_sub(1).map(|p| self.kfs[p])) {
+        let init = match (
+            k.checked_sub(1).and_then(|p| self.poses.get(p)),
+            k.checked_sub(1).map(|p| self.kfs[p]),
+        ) {
             (Some(prev), Some(prev_kf)) => prev * prev_kf.iso().inv_mul(&kf.iso()),
             _ => kf.iso(),
         };
-        build::add_keyframe(&mut self.graph, self.kfs, k, init, &self.config.odometry_noise)?;
+        build::add_keyframe(
+            &mut self.graph,
+            self.kfs,
+            k,
+            init,
+            &self.config.odometry_noise,
+        )?;
         self.poses.push(init);
         match k.checked_sub(1).map(|p| self.kfs[p]) {
             Some(prev) => {
-                let (vp, vt) = self.config.odometry_noise.drift_rates(kf.distance - prev.distance, kf.turned - prev.turned);
+                let (vp, vt) = self
+                    .config
+                    .odometry_noise
+                    .drift_rates(kf.distance - prev.distance, kf.turned - prev.turned);
                 self.drift.push(vp, vt, kf.distance - prev.distance);
             }
             None => self.drift.push(0.0, 0.0, 0.0),
@@ -206,10 +287,22 @@ impl<'a> Incremental<'a> {
         while let Some(s) = prepared.get(self.cursor).filter(|s| s.keyframe == k) {
             self.cursor += 1;
             let (point, cov) = build::to_world(&init, &s.body);
-            let z = WorldSighting { point, cov, origin: init.translation.vector, keyframe: k };
+            let z = WorldSighting {
+                point,
+                cov,
+                origin: init.translation.vector,
+                keyframe: k,
+            };
             let existing = match s.label {
                 Some(l) => self.labels.get(&l).copied(),
-                None => match nearest(&z, &self.landmarks, &used, Some(&self.drift), self.config.association_gate, self.config.new_landmark_gate) {
+                None => match nearest(
+                    &z,
+                    &self.landmarks,
+                    &used,
+                    Some(&self.drift),
+                    self.config.association_gate,
+                    self.config.new_landmark_gate,
+                ) {
                     Decision::Match(j, _) => Some(j),
                     Decision::New => None,
                     Decision::Ambiguous => continue,
@@ -224,7 +317,14 @@ impl<'a> Incremental<'a> {
                     let j = self.landmarks.len();
                     build::add_landmark(&mut self.graph, j, point)?;
                     let info = cov.try_inverse().unwrap_or_else(Matrix2::zeros);
-                    self.landmarks.push(LandmarkState { position: point, info, count: 0, first_keyframe: k, last_keyframe: k, label: s.label });
+                    self.landmarks.push(LandmarkState {
+                        position: point,
+                        info,
+                        count: 0,
+                        first_keyframe: k,
+                        last_keyframe: k,
+                        label: s.label,
+                    });
                     self.seen_at.push(Vec::new());
                     if let Some(l) = s.label {
                         self.labels.insert(l, j);
@@ -251,7 +351,11 @@ impl<'a> Incremental<'a> {
     }
 
     /// Optimises the graph so far and refreshes the pose and landmark estimates.
-    fn optimize(&mut self, max_iterations: usize, report: &mut SlamReport) -> Result<(), SlamError> {
+    fn optimize(
+        &mut self,
+        max_iterations: usize,
+        report: &mut SlamReport,
+    ) -> Result<(), SlamError> {
         let r = optimize(&mut self.graph, &params(max_iterations))?;
         report.optimizations += 1;
         report.iterations += r.iterations;
@@ -279,18 +383,36 @@ fn reassociate(
 ) -> Vec<(Prepared, usize)> {
     let world = |s: &Prepared| {
         let (point, cov) = build::to_world(&poses[s.keyframe], &s.body);
-        WorldSighting { point, cov, origin: poses[s.keyframe].translation.vector, keyframe: s.keyframe }
+        WorldSighting {
+            point,
+            cov,
+            origin: poses[s.keyframe].translation.vector,
+            keyframe: s.keyframe,
+        }
     };
     let mut out = Vec::with_capacity(prepared.len());
     let mut start = 0;
     while start < prepared.len() {
         let k = prepared[start].keyframe;
-        let end = start + prepared[start..].iter().take_while(|s| s.keyframe == k).count();
+        let end = start
+            + prepared[start..]
+                .iter()
+                .take_while(|s| s.keyframe == k)
+                .count();
         let mut used: Vec<usize> = Vec::new();
         for s in &prepared[start..end] {
             let j = match s.label {
-                Some(l) => landmarks.iter().position(|m| m.label == Some(l) && m.count > 0),
-                None => match nearest(&world(s), landmarks, &used, None, config.association_gate, config.new_landmark_gate) {
+                Some(l) => landmarks
+                    .iter()
+                    .position(|m| m.label == Some(l) && m.count > 0),
+                None => match nearest(
+                    &world(s),
+                    landmarks,
+                    &used,
+                    None,
+                    config.association_gate,
+                    config.new_landmark_gate,
+                ) {
                     Decision::Match(j, _) => Some(j),
                     _ => None,
                 },
@@ -342,9 +464,16 @@ fn merge_duplicates(landmarks: &mut [LandmarkState], seen_at: &[Vec<usize>], gat
                 continue;
             }
             let s = landmarks[a].covariance() + landmarks[b].covariance();
-            let d2 = s.try_inverse().map(|si| (nu.transpose() * si * nu)[(0, 0)]).unwrap_or(f64::INFINITY);
+            let d2 = s
+                .try_inverse()
+                .map(|si| (nu.transpose() * si * nu)[(0, 0)])
+                .unwrap_or(f64::INFINITY);
             if d2 <= gate || nu.norm() < MIN_LANDMARK_SEPARATION_M {
-                let (keep, drop) = if landmarks[a].count >= landmarks[b].count { (a, b) } else { (b, a) };
+                let (keep, drop) = if landmarks[a].count >= landmarks[b].count {
+                    (a, b)
+                } else {
+                    (b, a)
+                };
                 let (p, c) = (landmarks[drop].position, landmarks[drop].covariance());
                 landmarks[keep].fuse(&p, &c);
                 landmarks[keep].count += landmarks[drop].count;

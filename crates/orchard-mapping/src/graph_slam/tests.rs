@@ -27,7 +27,16 @@ struct World {
 fn lap() -> Vec<(f64, f64)> {
     let arc = std::f64::consts::FRAC_PI_2 * CORNER_RADIUS;
     let w = SPEED / CORNER_RADIUS;
-    vec![(24.0, 0.0), (arc, w), (9.0, 0.0), (arc, w), (24.0, 0.0), (arc, w), (9.0, 0.0), (arc, w)]
+    vec![
+        (24.0, 0.0),
+        (arc, w),
+        (9.0, 0.0),
+        (arc, w),
+        (24.0, 0.0),
+        (arc, w),
+        (9.0, 0.0),
+        (arc, w),
+    ]
 }
 
 fn simulate(seed: u64, laps: usize, heading_bias_per_m: f64) -> World {
@@ -42,7 +51,13 @@ fn simulate(seed: u64, laps: usize, heading_bias_per_m: f64) -> World {
     }
     let (mut x, mut y, mut th) = (0.0f64, 0.0f64, 0.0f64);
     let (mut ox, mut oy, mut oth, mut od) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
-    let mut odometry = vec![PlanarPose { stamp: Stamp(0), x: 0.0, y: 0.0, theta: 0.0, distance: 0.0 }];
+    let mut odometry = vec![PlanarPose {
+        stamp: Stamp(0),
+        x: 0.0,
+        y: 0.0,
+        theta: 0.0,
+        distance: 0.0,
+    }];
     let (mut sightings, mut truth_ids) = (Vec::new(), Vec::new());
     let mut step = 0usize;
     for _ in 0..laps {
@@ -57,7 +72,8 @@ fn simulate(seed: u64, laps: usize, heading_bias_per_m: f64) -> World {
                 th += 0.5 * dth;
                 let ds_m = ds + (ALONG_VAR_PER_M * ds).sqrt() * n(&mut rng);
                 let dth_m = dth
-                    + (HEADING_VAR_PER_M * ds + HEADING_VAR_PER_RAD * dth.abs()).sqrt() * n(&mut rng)
+                    + (HEADING_VAR_PER_M * ds + HEADING_VAR_PER_RAD * dth.abs()).sqrt()
+                        * n(&mut rng)
                     + heading_bias_per_m * ds;
                 oth += 0.5 * dth_m;
                 ox += ds_m * oth.cos();
@@ -66,7 +82,13 @@ fn simulate(seed: u64, laps: usize, heading_bias_per_m: f64) -> World {
                 od += ds_m.abs();
                 step += 1;
                 let stamp = Stamp(step as u64 * (DT_S * 1e9) as u64);
-                odometry.push(PlanarPose { stamp, x: ox, y: oy, theta: oth, distance: od });
+                odometry.push(PlanarPose {
+                    stamp,
+                    x: ox,
+                    y: oy,
+                    theta: oth,
+                    distance: od,
+                });
                 if step % SCAN_EVERY_STEPS != 0 {
                     continue;
                 }
@@ -90,7 +112,12 @@ fn simulate(seed: u64, laps: usize, heading_bias_per_m: f64) -> World {
             }
         }
     }
-    World { landmarks, odometry, sightings, truth_ids }
+    World {
+        landmarks,
+        odometry,
+        sightings,
+        truth_ids,
+    }
 }
 
 const RANGE_SIGMA: f64 = noise::RANGE_SIGMA_M;
@@ -125,7 +152,10 @@ fn dead_reckoning_rmse(w: &World) -> f64 {
         sum[t].1 += 1;
     }
     let seen: Vec<_> = sum.iter().enumerate().filter(|(_, s)| s.1 > 0).collect();
-    let se: f64 = seen.iter().map(|(t, s)| (s.0 / s.1 as f64 - w.landmarks[*t]).norm_squared()).sum();
+    let se: f64 = seen
+        .iter()
+        .map(|(t, s)| (s.0 / s.1 as f64 - w.landmarks[*t]).norm_squared())
+        .sum();
     (se / seen.len() as f64).sqrt()
 }
 
@@ -135,8 +165,15 @@ fn slam_beats_dead_reckoning_on_a_noisy_loop() {
     let out = run(&w.odometry, &w.sightings, &SlamConfig::default()).expect("slam");
     let slam = slam_rmse(&w, &out);
     let dr = dead_reckoning_rmse(&w);
-    eprintln!("report {:?}\nslam rmse {slam:.3} m, dead reckoning {dr:.3} m", out.report);
-    assert_eq!(out.landmarks.len(), w.landmarks.len(), "one landmark per post");
+    eprintln!(
+        "report {:?}\nslam rmse {slam:.3} m, dead reckoning {dr:.3} m",
+        out.report
+    );
+    assert_eq!(
+        out.landmarks.len(),
+        w.landmarks.len(),
+        "one landmark per post"
+    );
     assert!(slam < 0.25 * dr, "slam {slam} vs dead reckoning {dr}");
     assert!(slam < 3.0 * RANGE_SIGMA, "slam rmse {slam}");
     for l in &out.landmarks {
@@ -153,18 +190,42 @@ fn planted_wrong_association_is_down_weighted() {
         s.landmark = Some(*t as u64);
     }
     // Five sightings of landmark 0 given as landmark 8 (about 11 m away).
-    let wrong: Vec<usize> = w.truth_ids.iter().enumerate().filter(|(_, &t)| t == 0).map(|(i, _)| i).step_by(7).take(5).collect();
+    let wrong: Vec<usize> = w
+        .truth_ids
+        .iter()
+        .enumerate()
+        .filter(|(_, &t)| t == 0)
+        .map(|(i, _)| i)
+        .step_by(7)
+        .take(5)
+        .collect();
     assert_eq!(wrong.len(), 5);
     for &i in &wrong {
         w.sightings[i].landmark = Some(8);
     }
     let err8 = |out: &SlamOutput| {
-        let l = out.landmarks.iter().find(|l| l.label == Some(8)).expect("landmark 8");
+        let l = out
+            .landmarks
+            .iter()
+            .find(|l| l.label == Some(8))
+            .expect("landmark 8");
         (l.position - w.landmarks[8]).norm()
     };
     let robust = run(&w.odometry, &w.sightings, &SlamConfig::default()).expect("robust");
-    let plain = run(&w.odometry, &w.sightings, &SlamConfig { kernel: None, ..SlamConfig::default() }).expect("plain");
-    eprintln!("landmark 8 error: robust {:.3} m, plain {:.3} m", err8(&robust), err8(&plain));
+    let plain = run(
+        &w.odometry,
+        &w.sightings,
+        &SlamConfig {
+            kernel: None,
+            ..SlamConfig::default()
+        },
+    )
+    .expect("plain");
+    eprintln!(
+        "landmark 8 error: robust {:.3} m, plain {:.3} m",
+        err8(&robust),
+        err8(&plain)
+    );
     assert!(err8(&robust) < 3.0 * RANGE_SIGMA);
     assert!(err8(&plain) > 2.0 * err8(&robust));
 }
@@ -172,7 +233,10 @@ fn planted_wrong_association_is_down_weighted() {
 #[test]
 fn bad_inputs_are_counted_or_typed_errors() {
     let mut w = simulate(3, 1, 0.0);
-    assert!(matches!(run(&[], &w.sightings, &SlamConfig::default()), Err(SlamError::EmptyOdometry)));
+    assert!(matches!(
+        run(&[], &w.sightings, &SlamConfig::default()),
+        Err(SlamError::EmptyOdometry)
+    ));
     w.sightings[0].range = f64::NAN;
     w.sightings[1].stamp = Stamp(u64::MAX / 2);
     let out = run(&w.odometry, &w.sightings, &SlamConfig::default()).expect("slam");
@@ -183,9 +247,17 @@ fn bad_inputs_are_counted_or_typed_errors() {
         s.range = f64::NAN;
     }
     let err = run(&w.odometry, &w.sightings, &SlamConfig::default());
-    assert!(matches!(err, Err(SlamError::NoLandmarks { non_finite, .. }) if non_finite == w.sightings.len()));
-    let bad = SlamConfig { reoptimize_every: 0, ..SlamConfig::default() };
-    assert!(matches!(run(&w.odometry, &w.sightings, &bad), Err(SlamError::BadConfig(_))));
+    assert!(
+        matches!(err, Err(SlamError::NoLandmarks { non_finite, .. }) if non_finite == w.sightings.len())
+    );
+    let bad = SlamConfig {
+        reoptimize_every: 0,
+        ..SlamConfig::default()
+    };
+    assert!(matches!(
+        run(&w.odometry, &w.sightings, &bad),
+        Err(SlamError::BadConfig(_))
+    ));
 }
 
 /// Known failure: with a strong steering bias the drift when a landmark is revisited exceeds
@@ -196,6 +268,10 @@ fn failure_large_drift_breaks_nearest_neighbour_association() {
     let w = simulate(7, 3, 0.03);
     let out = run(&w.odometry, &w.sightings, &SlamConfig::default()).expect("slam");
     let slam = slam_rmse(&w, &out);
-    eprintln!("large drift: {} landmarks (truth {}), rmse {slam:.3} m", out.landmarks.len(), w.landmarks.len());
+    eprintln!(
+        "large drift: {} landmarks (truth {}), rmse {slam:.3} m",
+        out.landmarks.len(),
+        w.landmarks.len()
+    );
     assert!(out.landmarks.len() != w.landmarks.len() || slam > 3.0 * RANGE_SIGMA);
 }
