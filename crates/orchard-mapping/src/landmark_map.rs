@@ -7,8 +7,12 @@
 //!   [`MERGE_GATE_M`] of its corrected mean, else founds a new one. The landmark position is the
 //!   mean of all its sightings and its 1-sigma ellipse their spread (the paper gives no
 //!   uncertainty; the spread of the merged sightings is the honest one it implies).
-//! - A landmark seen in fewer than two laps of a drive of two or more laps is dropped as
-//!   inconsistent (a person in a vest, a passing vehicle).
+//! - A landmark seen in fewer than two separate visits of a drive of two or more laps is dropped
+//!   as inconsistent (a person in a vest, a passing vehicle). Visits are counted from the
+//!   distances driven at its passes ([`Merged::visits`]): passes more than
+//!   [`VISIT_GAP_FRACTION`] of a lap apart are separate visits. Counting laps by fixed lap
+//!   boundaries instead drops real posts: the start-corner post is seen just before and just
+//!   after each return to the start corner, so both of its sightings can fall in the same lap.
 //! - Structure: the rows are the long axis of the landmark cloud; the sides are split at the
 //!   largest gap along it; the start side is the one with the landmark nearest the start pose.
 //!
@@ -18,6 +22,7 @@
 use orchard_core::Vec2;
 use orchard_io::map::{LandmarkRole, Side};
 
+use crate::paper::pass_distance;
 use crate::registration::{Pass, Sighting};
 
 /// Largest distance between a pass and a landmark for the pass to be merged into it (m): just
@@ -26,6 +31,11 @@ use crate::registration::{Pass, Sighting};
 pub const MERGE_GATE_M: f64 = 2.2;
 /// Smallest gap along the rows between the two headland sides (m).
 pub const MIN_SIDE_GAP_M: f64 = 10.0;
+/// Smallest distance between two passes of a landmark, as a share of one lap's distance, for
+/// them to count as separate visits: a post is passed once per lap, and passes of one visit (the
+/// scan plane losing and finding the tape again while the vehicle turns) lie within a few tens
+/// of metres of each other.
+pub const VISIT_GAP_FRACTION: f64 = 0.5;
 /// Variance floor added to each landmark covariance (m²): (2 cm)² for range noise and the
 /// post-radius assumption, so a landmark seen once still has an ellipse.
 pub const COVARIANCE_FLOOR_M2: f64 = 0.0004;
@@ -39,8 +49,8 @@ pub struct Merged {
     pub covariance: [f64; 3],
     /// Number of sightings.
     pub sightings: usize,
-    /// Distinct laps seen in.
-    pub laps: Vec<usize>,
+    /// Distance driven at each merged pass (m), in merge order.
+    pub pass_distances: Vec<f64>,
     /// Number of passes merged.
     pub passes: usize,
     /// Role, once the structure is known.
@@ -51,9 +61,22 @@ pub struct Merged {
     pub row: Option<usize>,
 }
 
+impl Merged {
+    /// Number of separate visits: clusters of [`Merged::pass_distances`] separated by more than
+    /// `min_gap` metres of driving.
+    pub fn visits(&self, min_gap: f64) -> usize {
+        let mut d = self.pass_distances.clone();
+        d.sort_by(f64::total_cmp);
+        if d.is_empty() {
+            return 0;
+        }
+        1 + d.windows(2).filter(|w| w[1] - w[0] > min_gap).count()
+    }
+}
+
 /// Merges passes whose sightings are placed by `place`.
 pub fn merge(passes: &[Pass], place: impl Fn(&Sighting) -> Vec2) -> Vec<Merged> {
-    let mut groups: Vec<(Vec2, Vec<Vec2>, Vec<usize>, usize)> = Vec::new();
+    let mut groups: Vec<(Vec2, Vec<Vec2>, Vec<f64>, usize)> = Vec::new();
     for p in passes {
         let pts: Vec<Vec2> = p.sightings.iter().map(&place).collect();
         let mean = pts.iter().fold(Vec2::zeros(), |a, q| a + q) / pts.len().max(1) as f64;
@@ -63,17 +86,15 @@ pub fn merge(passes: &[Pass], place: impl Fn(&Sighting) -> Vec2) -> Vec<Merged> 
                 let g = &mut groups[i];
                 g.1.extend(pts);
                 g.0 = g.1.iter().fold(Vec2::zeros(), |a, q| a + q) / g.1.len() as f64;
-                if !g.2.contains(&p.lap) {
-                    g.2.push(p.lap);
-                }
+                g.2.push(pass_distance(p));
                 g.3 += 1;
             }
-            None => groups.push((mean, pts, vec![p.lap], 1)),
+            None => groups.push((mean, pts, vec![pass_distance(p)], 1)),
         }
     }
     groups
         .into_iter()
-        .map(|(position, pts, laps, passes)| {
+        .map(|(position, pts, pass_distances, passes)| {
             let n = pts.len() as f64;
             let mut c = [0.0; 3];
             for q in &pts {
@@ -84,7 +105,7 @@ pub fn merge(passes: &[Pass], place: impl Fn(&Sighting) -> Vec2) -> Vec<Merged> 
             }
             c[0] += COVARIANCE_FLOOR_M2;
             c[2] += COVARIANCE_FLOOR_M2;
-            Merged { position, covariance: c, sightings: pts.len(), laps, passes, role: LandmarkRole::Unknown, side: None, row: None }
+            Merged { position, covariance: c, sightings: pts.len(), pass_distances, passes, role: LandmarkRole::Unknown, side: None, row: None }
         })
         .collect()
 }
@@ -214,11 +235,21 @@ mod tests {
         let s = structure(&pts, Vec2::new(-4.0, 0.5), true).unwrap();
         assert_eq!(s.rows.len(), 8);
         assert_eq!(s.origin, 0);
-        let mut merged: Vec<Merged> = pts.iter().map(|&p| Merged { position: p, covariance: [0.0; 3], sightings: 1, laps: vec![0], passes: 1, role: LandmarkRole::Unknown, side: None, row: None }).collect();
+        let mut merged: Vec<Merged> = pts.iter().map(|&p| Merged { position: p, covariance: [0.0; 3], sightings: 1, pass_distances: vec![0.0], passes: 1, role: LandmarkRole::Unknown, side: None, row: None }).collect();
         label(&mut merged, &s, true);
         assert_eq!(merged[16].role, LandmarkRole::Corner);
         assert_eq!(merged[0].role, LandmarkRole::RowEnd);
         assert_eq!(merged[0].row, Some(0));
+    }
+
+    #[test]
+    fn visits_are_counted_from_driving_distance_not_lap_boundaries() {
+        // The start-corner post seen at 297 m and 609 m of a 313 m lap: two visits, although a
+        // lap boundary placed at the neighbouring post (297 m) puts both in the same lap.
+        let m = Merged { position: Vec2::zeros(), covariance: [0.0; 3], sightings: 2, pass_distances: vec![608.8, 297.6, 299.0], passes: 3, role: LandmarkRole::Unknown, side: None, row: None };
+        assert_eq!(m.visits(0.5 * 313.0), 2);
+        let once = Merged { pass_distances: vec![150.0, 171.0], ..m };
+        assert_eq!(once.visits(0.5 * 313.0), 1);
     }
 
     #[test]

@@ -1,17 +1,29 @@
 //! The first paper's map correction ("Loop Closure" and "Dealing with Irregular Terrain").
 //!
 //! **Loop closure.** The drive starts and ends at the same block corner, so the first landmark
-//! seen is seen again at the end. With γ_x, γ_y, γ_θ the gap between its first and its last
-//! sighting as estimated by the odometry, S the driving distance between those two sightings
-//! and S' the distance from the first sighting to the current one, every sighting's vehicle pose
-//! is corrected by c = γ·S'/S on x, y and θ, and the landmark re-registered from it. Our
-//! reading of the gaps: a single landmark carries no orientation, so γ_θ is the rotation
-//! between the odometry directions from the first landmark to a second one seen at the start
-//! and seen again at the end (falling back to the heading gap between the end and the start of
-//! the drive when no second landmark is seen twice: the protocol ends the drive at the start
-//! corner, roughly in the start orientation); γ_x, γ_y is the landmark position gap once γ_θ is
-//! applied at the last sighting, so that the first and last sightings of the first landmark
-//! coincide exactly, as the paper requires.
+//! seen (the *anchor*) is seen again each time the vehicle comes back to that corner: once per
+//! lap. With γ_x, γ_y, γ_θ the gap between the anchor's first sighting and a later one as
+//! estimated by the odometry, S the driving distance between the two and S' the distance from
+//! the first to the current sighting, the paper corrects by c = γ·S'/S on x, y and θ. Our
+//! reading, with the reasons:
+//! - **The correction is applied to the path** ("post-optimize the encoder odometry by smoothing
+//!   the vehicle's path"): c_θ corrects the vehicle heading and the positions are re-integrated
+//!   from the encoder distances with the corrected heading; c_x, c_y then close what is left of
+//!   the anchor's gap. Correcting only the final ray by c_θ leaves the position error that the
+//!   heading error has already integrated into the path (metres after one lap of a 110 m
+//!   block, `tests::path_correction_removes_a_steady_heading_bias`).
+//! - **One loop per lap**, each closed in turn on the anchor's first sighting ([`close_loops`]):
+//!   the drive returns to the start corner after every lap, and the gap over one lap stays well
+//!   under half the post spacing, while over two laps it does not and the nearest post is then
+//!   another one. Before a later loop is closed the previous loop's heading-correction rate is
+//!   extrapolated (the heading drift is dominated by steady causes: steering-encoder offset,
+//!   understeer), so the anchor is looked for where it is expected; the final correction over
+//!   each loop is still one linear ramp in distance.
+//! - **γ_θ from the landmarks seen at both ends of the loop**: one landmark has no orientation;
+//!   the landmarks seen at the start of the drive and again at the end of the loop form a
+//!   constellation whose rotation about the anchor is the heading gap (least squares over all
+//!   pairs found, so the longest baselines dominate). Without any pair it falls back to the
+//!   odometry heading gap between the two anchor sightings (whole turns removed).
 //!
 //! **Corner landmarks.** On steep blocks four extra landmarks stand beside the outermost row
 //! ends, on the line of the row ends (perpendicular to the rows). One side at a time, the
@@ -22,26 +34,32 @@
 //! placed on the map parallel to each other ([`place_sides`]).
 //!
 //! Known failure cases, as in the paper:
-//! - the first landmark's last sighting is found by nearest odometry position; when drift at
-//!   the end exceeds half the landmark spacing another post is taken and the whole map is
+//! - the anchor's later sighting is found by nearest odometry position; when the drift over
+//!   one lap exceeds half the landmark spacing another post is taken and the whole map is
 //!   bent (`paper::tests::loop_closure_takes_the_wrong_post_when_drift_exceeds_half_spacing`);
 //! - the correction is linear in distance, so drift concentrated in one place (slip on a steep
-//!   headland) is spread over the whole drive and landmarks between are misplaced
-//!   (`paper::tests::concentrated_drift_is_only_partly_corrected`);
-//! - without a sighting of the first landmark at the end there is no loop closure at all
-//!   ([`PaperError::NoLoop`]).
+//!   headland, understeer in the corners) is spread over the whole loop and landmarks between
+//!   are misplaced (`paper::tests::concentrated_drift_is_only_partly_corrected`);
+//! - without a sighting of the anchor at the end of the first lap there is no loop closure at
+//!   all ([`PaperError::NoLoop`]).
 
 use orchard_core::{wrap_angle, Vec2};
 
-use crate::registration::{Pass, Sighting};
+use crate::odometry::PlanarPose;
+use crate::registration::{pose_at, Pass, Sighting};
 
-/// Gate for recognising the first landmark at the end of the drive (m): half the usual 5 m
-/// distance between row-end posts, beyond which the nearest post is as likely another one.
+/// Gate for recognising the anchor at the end of a lap (m): half the usual 5 m distance
+/// between row-end posts, beyond which the nearest post is as likely another one.
 pub const LOOP_GATE_M: f64 = 2.5;
-/// Smallest distance between the two landmarks that fix the rotation gap (m).
+/// Smallest distance from the anchor of a landmark used for the rotation gap (m): below it the
+/// ~2 cm landmark noise makes the pair's direction uncertain by more than half a degree.
 pub const MIN_PAIR_DISTANCE_M: f64 = 3.0;
-/// Share of the last lap (by distance) searched for the first landmark's last sighting.
-pub const LOOP_SEARCH_FRACTION: f64 = 0.5;
+/// Half-width of the window, as a share of one lap's distance, around the expected end of a lap
+/// in which the anchor's later sighting is looked for.
+pub const LOOP_SEARCH_FRACTION: f64 = 0.25;
+/// Share of one lap's distance, from the anchor's sightings, within which passes belong to the
+/// constellation that fixes the rotation gap: the start headland, driven in ~12 % of a lap.
+pub const CONSTELLATION_FRACTION: f64 = 0.15;
 
 /// Why the paper's correction could not be applied.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -49,8 +67,8 @@ pub enum PaperError {
     /// No landmark was detected at all.
     #[error("no landmark detected: nothing to close the loop on")]
     NoLandmarks,
-    /// The first landmark was not seen again near the end of the drive.
-    #[error("loop closure: the first landmark (seen at {first_x:.2}, {first_y:.2} m) was not seen within {gate:.1} m during the last {fraction:.0} % of the final lap; the drive must end at its start corner")]
+    /// The first landmark was not seen again at the end of the first lap.
+    #[error("loop closure: the first landmark (seen at {first_x:.2}, {first_y:.2} m) was not seen within {gate:.1} m around the end of the first lap (±{fraction:.0} % of a lap); the drive must come back to its start corner")]
     NoLoop {
         /// Its first position (odometry frame).
         first_x: f64,
@@ -58,80 +76,215 @@ pub enum PaperError {
         first_y: f64,
         /// Gate used.
         gate: f64,
-        /// Searched share of the final lap, percent.
+        /// Searched share of a lap on either side of its expected end, percent.
         fraction: f64,
     },
 }
 
-/// The loop-closure gaps and distances.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct LoopClosure {
-    /// Index of the pass holding the first landmark's first sighting.
-    pub first_pass: usize,
-    /// Index of the pass holding its last sighting.
-    pub last_pass: usize,
-    /// γ_x, γ_y (m) and γ_θ (rad).
-    pub gamma: [f64; 3],
-    /// Odometry distance at the first sighting (m).
-    pub s_first: f64,
-    /// S: distance between the first and last sightings (m).
-    pub s_total: f64,
-    /// Distance between the two odometry positions of the first landmark before correction (m).
-    pub gap_m: f64,
+/// A function of the distance driven, linear between knots `(S, value)` (S increasing), zero
+/// before the first knot and constant after the last: the shape of c = γ·S'/S chained over
+/// loops.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Ramp {
+    /// Knots `(S, value)`, S increasing.
+    pub knots: Vec<(f64, f64)>,
 }
 
-impl LoopClosure {
-    /// Correction (c_x, c_y, c_θ) = γ·S'/S at a sighting, S' clamped to [0, S].
-    pub fn correction(&self, s: &Sighting) -> (f64, f64, f64) {
-        let f = if self.s_total > 0.0 { ((s.pose.distance - self.s_first) / self.s_total).clamp(0.0, 1.0) } else { 0.0 };
-        (self.gamma[0] * f, self.gamma[1] * f, self.gamma[2] * f)
-    }
-    /// Corrected landmark position of a sighting.
-    pub fn corrected(&self, s: &Sighting) -> Vec2 {
-        let (dx, dy, dt) = self.correction(s);
-        s.position(dx, dy, dt)
-    }
-}
-
-/// Finds the loop: the first pass, and among passes starting in the last
-/// [`LOOP_SEARCH_FRACTION`] of the final lap the one nearest to it in odometry.
-///
-/// `heading_gap` is the odometry heading at the start of the drive minus the heading at its
-/// end, whole turns removed.
-pub fn close_loop(passes: &[Pass], total_distance: f64, laps: usize, heading_gap: f64) -> Result<LoopClosure, PaperError> {
-    let first = passes.first().ok_or(PaperError::NoLandmarks)?;
-    let p0 = first.mean();
-    let lap_len = total_distance / laps.max(1) as f64;
-    let s_from = total_distance - LOOP_SEARCH_FRACTION * lap_len;
-    let best = passes
-        .iter()
-        .enumerate()
-        .skip(1)
-        .filter(|(_, p)| p.last().pose.distance >= s_from)
-        .map(|(i, p)| (i, (p.mean() - p0).norm()))
-        .filter(|(_, d)| *d <= LOOP_GATE_M)
-        .min_by(|a, b| a.1.total_cmp(&b.1));
-    let Some((last_pass, gap_m)) = best else {
-        return Err(PaperError::NoLoop { first_x: p0.x, first_y: p0.y, gate: LOOP_GATE_M, fraction: 100.0 * LOOP_SEARCH_FRACTION });
-    };
-    let (a, b) = (first.first(), passes[last_pass].last());
-    let end_passes = |skip: usize| passes.iter().enumerate().filter(move |(i, p)| *i != skip && *i != last_pass && p.last().pose.distance >= s_from);
-    // A second landmark seen near the start and again at the end fixes the rotation gap.
-    let second = passes.iter().enumerate().skip(1).filter(|(_, p)| p.first().pose.distance < a.pose.distance + MIN_PAIR_DISTANCE_M.max(0.1 * lap_len)).find_map(|(i, p)| {
-        let v0 = p.mean() - p0;
-        if v0.norm() < MIN_PAIR_DISTANCE_M {
-            return None;
+impl Ramp {
+    /// Value at distance `s`.
+    pub fn at(&self, s: f64) -> f64 {
+        let Some(&(s0, _)) = self.knots.first() else { return 0.0 };
+        if s <= s0 {
+            return 0.0;
         }
-        let end_l1 = passes[last_pass].mean();
-        let q = end_passes(i).map(|(_, q)| q).min_by(|x, y| (x.mean() - p.mean()).norm().total_cmp(&(y.mean() - p.mean()).norm()))?;
-        ((q.mean() - p.mean()).norm() <= LOOP_GATE_M).then(|| {
-            let v1 = q.mean() - end_l1;
-            wrap_angle(v0.y.atan2(v0.x) - v1.y.atan2(v1.x))
-        })
-    });
-    let gamma_theta = wrap_angle(second.unwrap_or(heading_gap));
-    let gap = a.position(0.0, 0.0, 0.0) - b.position(0.0, 0.0, gamma_theta);
-    Ok(LoopClosure { first_pass: 0, last_pass, gamma: [gap.x, gap.y, gamma_theta], s_first: a.pose.distance, s_total: b.pose.distance - a.pose.distance, gap_m })
+        let k = self.knots.partition_point(|&(x, _)| x <= s);
+        if k >= self.knots.len() {
+            return self.knots[self.knots.len() - 1].1;
+        }
+        let ((a, va), (b, vb)) = (self.knots[k - 1], self.knots[k]);
+        if b > a {
+            va + (vb - va) * (s - a) / (b - a)
+        } else {
+            vb
+        }
+    }
+    /// Value at the last knot (0 without knots).
+    pub fn last(&self) -> f64 {
+        self.knots.last().map_or(0.0, |k| k.1)
+    }
+    /// A copy with one more knot at `s` (ignored unless beyond the last knot).
+    pub fn with(&self, s: f64, value: f64) -> Ramp {
+        let mut r = self.clone();
+        if r.knots.last().is_none_or(|k| s > k.0) {
+            r.knots.push((s, value));
+        }
+        r
+    }
+}
+
+/// Odometry poses with the heading corrected by `heading(S)` and the positions re-integrated
+/// from the encoder distances with that heading, then shifted by `(shift_x(S), shift_y(S))`.
+pub fn corrected_path(poses: &[PlanarPose], heading: &Ramp, shift_x: &Ramp, shift_y: &Ramp) -> Vec<PlanarPose> {
+    let mut out = Vec::with_capacity(poses.len());
+    let Some(first) = poses.first() else { return out };
+    let (mut x, mut y) = (first.x, first.y);
+    let mut th_prev = first.theta + heading.at(first.distance);
+    out.push(PlanarPose { x: x + shift_x.at(first.distance), y: y + shift_y.at(first.distance), theta: th_prev, ..*first });
+    for w in poses.windows(2) {
+        let (a, b) = (&w[0], &w[1]);
+        // The odometry moved by ds along its midpoint heading: recover the signed ds exactly.
+        let mid = 0.5 * (a.theta + b.theta);
+        let ds = (b.x - a.x) * mid.cos() + (b.y - a.y) * mid.sin();
+        let th = b.theta + heading.at(b.distance);
+        let mid_c = 0.5 * (th_prev + th);
+        x += ds * mid_c.cos();
+        y += ds * mid_c.sin();
+        th_prev = th;
+        out.push(PlanarPose { x: x + shift_x.at(b.distance), y: y + shift_y.at(b.distance), theta: th, ..*b });
+    }
+    out
+}
+
+/// One closed loop: the anchor seen again at the end of a lap.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Closure {
+    /// Index of the pass holding the anchor's later sighting.
+    pub closing_pass: usize,
+    /// Mean distance driven at that pass (m): the loop ends here.
+    pub s_end: f64,
+    /// γ_x, γ_y (m) and γ_θ (rad) of this loop (the increments it adds to the correction).
+    pub gamma: [f64; 3],
+    /// Anchor gap found when looking for it, before this loop's correction (m).
+    pub gap_m: f64,
+    /// Landmark pairs that fixed γ_θ (0: the odometry heading gap was used).
+    pub pairs: usize,
+}
+
+/// The paper's loop-closure correction over every lap that could be closed.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LoopCorrection {
+    /// Index of the anchor pass (the first landmark's first sighting).
+    pub anchor: usize,
+    /// Mean distance driven at the anchor's first pass (m): the correction starts here.
+    pub s_start: f64,
+    /// The loops closed, in order.
+    pub closures: Vec<Closure>,
+    /// Corrected odometry poses.
+    pub poses: Vec<PlanarPose>,
+    /// Heading correction c_θ(S) (rad).
+    pub heading: Ramp,
+    /// Position corrections c_x(S), c_y(S) (m).
+    pub shift: [Ramp; 2],
+}
+
+impl LoopCorrection {
+    /// Corrected landmark position of a sighting: the paper's range-bearing equations from the
+    /// corrected pose at its time.
+    pub fn corrected(&self, s: &Sighting) -> Vec2 {
+        sighting_on(&self.poses, s)
+    }
+    /// Lap boundaries (distances where loops were closed), for [`assign_laps`].
+    pub fn boundaries(&self) -> Vec<f64> {
+        self.closures.iter().map(|c| c.s_end).collect()
+    }
+}
+
+fn sighting_on(poses: &[PlanarPose], s: &Sighting) -> Vec2 {
+    match pose_at(poses, s.stamp) {
+        Some(p) => Sighting { pose: p, ..*s }.position(0.0, 0.0, 0.0),
+        None => s.position(0.0, 0.0, 0.0),
+    }
+}
+
+fn pass_mean(poses: &[PlanarPose], p: &Pass) -> Vec2 {
+    p.sightings.iter().fold(Vec2::zeros(), |a, s| a + sighting_on(poses, s)) / p.sightings.len().max(1) as f64
+}
+
+/// Mean distance driven over a pass's sightings (m).
+pub fn pass_distance(p: &Pass) -> f64 {
+    p.sightings.iter().map(|s| s.pose.distance).sum::<f64>() / p.sightings.len().max(1) as f64
+}
+
+/// Sets each pass's lap: the number of loop ends at or before its mean distance.
+pub fn assign_laps(passes: &mut [Pass], boundaries: &[f64]) {
+    for p in passes {
+        let s = pass_distance(p);
+        p.lap = boundaries.iter().filter(|&&b| s >= b - 1e-9).count();
+    }
+}
+
+/// Closes one loop per lap on the first pass's landmark (module header): for lap k = 1..=laps
+/// the anchor is looked for around S = S_anchor + k·lap length, γ_θ is taken from the
+/// constellation of landmarks seen at both ends, the heading is corrected linearly over the
+/// loop and the path re-integrated, then γ_x, γ_y close the anchor's remaining gap linearly.
+/// Loops after the first that cannot be closed are left out (the correction stays constant
+/// after the last loop closed).
+pub fn close_loops(passes: &[Pass], odometry: &[PlanarPose], laps: usize) -> Result<LoopCorrection, PaperError> {
+    let first = passes.first().ok_or(PaperError::NoLandmarks)?;
+    let total = odometry.last().map_or(0.0, |p| p.distance);
+    let lap_len = total / laps.max(1) as f64;
+    let sbar: Vec<f64> = passes.iter().map(pass_distance).collect();
+    let s_start = sbar[0];
+    let (mut heading, mut sx, mut sy) = (Ramp::default().with(s_start, 0.0), Ramp::default().with(s_start, 0.0), Ramp::default().with(s_start, 0.0));
+    let mut closures = Vec::new();
+    let mut poses = odometry.to_vec();
+    let (mut prev_end, mut rate) = (s_start, 0.0);
+    for k in 1..=laps.max(1) {
+        // Provisional path: the previous loop's heading-correction rate carried on.
+        let provisional = heading.with(total.max(prev_end + 1.0), heading.last() + rate * (total - prev_end).max(0.0));
+        let trial = corrected_path(odometry, &provisional, &sx, &sy);
+        let means: Vec<Vec2> = passes.iter().map(|p| pass_mean(&trial, p)).collect();
+        let expected = s_start + k as f64 * lap_len;
+        let best = (1..passes.len())
+            .filter(|&i| (sbar[i] - expected).abs() <= LOOP_SEARCH_FRACTION * lap_len && sbar[i] > prev_end)
+            .map(|i| (i, (means[i] - means[0]).norm()))
+            .filter(|&(_, d)| d <= LOOP_GATE_M)
+            .min_by(|a, b| a.1.total_cmp(&b.1));
+        let Some((j, gap_m)) = best else {
+            if k == 1 {
+                let p0 = first.mean();
+                return Err(PaperError::NoLoop { first_x: p0.x, first_y: p0.y, gate: LOOP_GATE_M, fraction: 100.0 * LOOP_SEARCH_FRACTION });
+            }
+            break;
+        };
+        let s_end = sbar[j];
+        // γ_θ: rotation about the anchor taking the constellation seen at the loop's end onto
+        // the one seen at the start of the drive.
+        let window = CONSTELLATION_FRACTION * lap_len;
+        let (mut num, mut den, mut pairs) = (0.0, 0.0, 0usize);
+        for i in (1..passes.len()).filter(|&i| sbar[i] < s_start + window) {
+            let v0 = means[i] - means[0];
+            if v0.norm() < MIN_PAIR_DISTANCE_M {
+                continue;
+            }
+            let q = (0..passes.len()).filter(|&q| q != j && (sbar[q] - s_end).abs() < window).map(|q| (q, ((means[q] - means[j]) - v0).norm())).min_by(|a, b| a.1.total_cmp(&b.1));
+            if let Some((q, _)) = q.filter(|&(_, d)| d <= LOOP_GATE_M) {
+                let v1 = means[q] - means[j];
+                num += v1.x * v0.y - v1.y * v0.x;
+                den += v1.dot(&v0);
+                pairs += 1;
+            }
+        }
+        let loop_len = (s_end - prev_end).max(1e-9);
+        let gamma_theta = if pairs > 0 {
+            rate * loop_len + num.atan2(den)
+        } else {
+            let th = |s: &Sighting| pose_at(odometry, s.stamp).map_or(s.pose.theta, |p| p.theta);
+            let raw = th(first.first()) - th(passes[j].last());
+            let turns = (raw / std::f64::consts::TAU).round();
+            raw - turns * std::f64::consts::TAU - (heading.last())
+        };
+        heading = heading.with(s_end, heading.last() + gamma_theta);
+        poses = corrected_path(odometry, &heading, &sx, &sy);
+        let gap = pass_mean(&poses, &passes[0]) - pass_mean(&poses, &passes[j]);
+        sx = sx.with(s_end, sx.last() + gap.x);
+        sy = sy.with(s_end, sy.last() + gap.y);
+        poses = corrected_path(odometry, &heading, &sx, &sy);
+        closures.push(Closure { closing_pass: j, s_end, gamma: [gap.x, gap.y, gamma_theta], gap_m, pairs });
+        rate = gamma_theta / loop_len;
+        prev_end = s_end;
+    }
+    Ok(LoopCorrection { anchor: 0, s_start, closures, poses, heading, shift: [sx, sy] })
 }
 
 /// Straightens one side's landmarks (ordered along the side, extra landmarks first and last):
@@ -181,54 +334,168 @@ pub fn place_sides(start: &[Vec2], end: &[Vec2]) -> Vec<Vec2> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::odometry::PlanarPose;
     use orchard_core::Stamp;
 
-    fn sighting(x: f64, y: f64, theta: f64, s: f64) -> Sighting {
-        // A landmark straight ahead, 2 m away.
-        Sighting { stamp: Stamp((s * 1e9) as u64), pose: PlanarPose { stamp: Stamp((s * 1e9) as u64), x, y, theta, distance: s }, range: 2.0, bearing: 0.0 }
+    const STEP_M: f64 = 0.5;
+    const SEE_M: f64 = 8.0;
+    const ARC_M: f64 = 3.0;
+
+    /// True and odometry poses of `laps` laps (plus 10 m) around a 40 m × 30 m loop with
+    /// rounded corners, driven clockwise from (0, 0) heading +y; the odometry heading is off by
+    /// `heading_error(S)`.
+    fn drive(laps: usize, heading_error: impl Fn(f64) -> f64) -> (Vec<PlanarPose>, Vec<PlanarPose>) {
+        let n = (ARC_M * std::f64::consts::FRAC_PI_2 / STEP_M).ceil() as usize;
+        let turn = std::f64::consts::FRAC_PI_2 / n as f64;
+        let mut seg: Vec<f64> = Vec::new();
+        for _ in 0..laps {
+            for leg in [40.0, 30.0, 40.0, 30.0] {
+                seg.extend(std::iter::repeat_n(0.0, (leg / STEP_M) as usize));
+                seg.extend(std::iter::repeat_n(-turn, n));
+            }
+        }
+        seg.extend(std::iter::repeat_n(0.0, (10.0 / STEP_M) as usize));
+        let (mut t, mut o) = (vec![PlanarPose { stamp: Stamp(0), x: 0.0, y: 0.0, theta: std::f64::consts::FRAC_PI_2, distance: 0.0 }], Vec::new());
+        o.push(t[0]);
+        for (i, dth) in seg.iter().enumerate() {
+            let (a, b) = (t[i], o[i]);
+            let s = a.distance + STEP_M;
+            let th = a.theta + dth;
+            let mid = 0.5 * (a.theta + th);
+            let stamp = Stamp((i as u64 + 1) * 100_000_000);
+            t.push(PlanarPose { stamp, x: a.x + STEP_M * mid.cos(), y: a.y + STEP_M * mid.sin(), theta: th, distance: s });
+            let tho = th + heading_error(s);
+            let mido = 0.5 * (b.theta + tho);
+            o.push(PlanarPose { stamp, x: b.x + STEP_M * mido.cos(), y: b.y + STEP_M * mido.sin(), theta: tho, distance: s });
+        }
+        (t, o)
     }
 
-    fn pass(x: f64, y: f64, theta: f64, s: f64) -> Pass {
-        Pass { sightings: vec![sighting(x, y, theta, s), sighting(x, y, theta, s + 0.1)], lap: 0 }
+    /// Posts 4 m right of the start leg and 4 m left of the far leg (x = 36 m), 5 m apart.
+    fn posts() -> Vec<Vec2> {
+        (1..8).flat_map(|k| [Vec2::new(4.0, 5.0 * k as f64), Vec2::new(32.0, 5.0 * k as f64)]).collect()
+    }
+
+    /// Passes: every stretch of driving within [`SEE_M`] of a post, a sighting each metre, with
+    /// exact range and bearing from the true pose and the odometry pose recorded.
+    fn passes(truth: &[PlanarPose], odo: &[PlanarPose], posts: &[Vec2]) -> Vec<Pass> {
+        let mut out = Vec::new();
+        for p in posts {
+            let mut cur: Vec<Sighting> = Vec::new();
+            for (i, (t, o)) in truth.iter().zip(odo).enumerate() {
+                let rel = p - Vec2::new(t.x, t.y);
+                if rel.norm() <= SEE_M {
+                    if i % 2 == 0 {
+                        cur.push(Sighting { stamp: o.stamp, pose: *o, range: rel.norm(), bearing: wrap_angle(rel.y.atan2(rel.x) - t.theta) });
+                    }
+                } else if !cur.is_empty() {
+                    out.push(Pass { sightings: std::mem::take(&mut cur), lap: 0 });
+                }
+            }
+            if !cur.is_empty() {
+                out.push(Pass { sightings: cur, lap: 0 });
+            }
+        }
+        out.sort_by_key(|p| p.first().stamp.0);
+        out
+    }
+
+    /// Largest distance from a corrected pass mean to its true post.
+    fn worst(ps: &[Pass], posts: &[Vec2], place: impl Fn(&Sighting) -> Vec2) -> f64 {
+        ps.iter()
+            .map(|p| {
+                let m = p.sightings.iter().fold(Vec2::zeros(), |a, s| a + place(s)) / p.sightings.len() as f64;
+                posts.iter().map(|q| (q - m).norm()).fold(f64::INFINITY, f64::min)
+            })
+            .fold(0.0, f64::max)
     }
 
     #[test]
-    fn loop_closure_aligns_first_and_last_sighting_and_is_linear_in_distance() {
-        let passes = vec![pass(0.0, 0.0, 0.0, 0.0), pass(50.0, 0.0, 0.0, 50.0), pass(0.6, -0.4, 0.02, 100.0)];
-        let lc = close_loop(&passes, 100.2, 1, 0.02).unwrap();
-        assert_eq!(lc.last_pass, 2);
-        let a = lc.corrected(passes[0].first());
-        let b = lc.corrected(passes[2].last());
-        assert!((a - b).norm() < 1e-9, "first and last sightings must coincide");
-        let (cx, _, ct) = lc.correction(passes[1].first());
-        assert!((cx - lc.gamma[0] * 0.5).abs() < 1e-3 && (ct - lc.gamma[2] * 0.5).abs() < 1e-3);
+    fn ramps_are_zero_before_linear_between_and_constant_after() {
+        let r = Ramp::default().with(10.0, 0.0).with(20.0, 2.0).with(15.0, 9.0);
+        assert_eq!(r.knots.len(), 2, "knots must be appended in increasing S");
+        assert_eq!((r.at(5.0), r.at(15.0), r.at(30.0)), (0.0, 1.0, 2.0));
+    }
+
+    #[test]
+    fn path_correction_removes_a_steady_heading_bias() {
+        // A steering offset: heading error growing by 2.5° per 159 m lap, 1.6 m anchor gap per lap.
+        let rate = 2.5f64.to_radians() / 159.0;
+        let (truth, odo) = drive(2, |s| -rate * s);
+        let posts = posts();
+        let ps = passes(&truth, &odo, &posts);
+        let raw = worst(&ps, &posts, |s| s.position(0.0, 0.0, 0.0));
+        let lc = close_loops(&ps, &odo, 2).unwrap();
+        assert_eq!(lc.closures.len(), 2);
+        assert!(lc.closures.iter().all(|c| c.pairs >= 2), "{:?}", lc.closures);
+        let fixed = worst(&ps, &posts, |s| lc.corrected(s));
+        // What remains is the drift accrued before the anchor's mean sighting (S ≈ 5 m here),
+        // where the correction starts: 0.08° over the 40 m legs.
+        assert!(raw > 1.5 && fixed < 0.08, "raw {raw:.2} m, corrected {fixed:.3} m");
+        // The ray-only reading (c_θ rotates the final ray, the path keeps its drift) does not.
+        let th = Ramp::default().with(lc.s_start, 0.0).with(lc.closures[0].s_end, lc.heading.at(lc.closures[0].s_end));
+        let ray_only = |s: &Sighting| {
+            let a = lc.s_start;
+            let f = ((s.pose.distance - a) / (lc.closures[0].s_end - a)).clamp(0.0, 1.0);
+            s.position(0.0, 0.0, th.at(a + f * (lc.closures[0].s_end - a)))
+        };
+        let first_lap: Vec<Pass> = ps.iter().filter(|p| pass_distance(p) < lc.closures[0].s_end - 1.0).cloned().collect();
+        assert!(worst(&first_lap, &posts, ray_only) > 0.5);
+    }
+
+    #[test]
+    fn loop_closure_aligns_the_anchor_and_laps_follow_the_closures() {
+        let (truth, odo) = drive(2, |s| 0.01 * (s / 40.0).sin());
+        let posts = posts();
+        let mut ps = passes(&truth, &odo, &posts);
+        let lc = close_loops(&ps, &odo, 2).unwrap();
+        let mean = |p: &Pass| p.sightings.iter().fold(Vec2::zeros(), |acc, s| acc + lc.corrected(s)) / p.sightings.len() as f64;
+        // Each closing pass coincides with the anchor to within what the kink of the ramp at the
+        // loop's end does to the part of the pass driven after its mean (a few millimetres).
+        assert_eq!(lc.closures.len(), 2);
+        for c in &lc.closures {
+            let d = (mean(&ps[0]) - mean(&ps[c.closing_pass])).norm();
+            assert!(d < 0.02, "{d}");
+        }
+        assign_laps(&mut ps, &lc.boundaries());
+        assert_eq!(ps.iter().map(|p| p.lap).max(), Some(2));
     }
 
     #[test]
     fn loop_closure_takes_the_wrong_post_when_drift_exceeds_half_spacing() {
-        // Posts at y = 0 and y = 5; by the end odometry has drifted 3 m: the neighbour post is
-        // now the nearest to the first landmark.
-        let passes = vec![pass(0.0, 0.0, 0.0, 0.0), pass(0.0, 3.0 - 5.0 + 0.5, 0.0, 99.0), pass(0.0, 3.0, 0.0, 100.0)];
-        let lc = close_loop(&passes, 100.2, 1, 0.02).unwrap();
-        assert_eq!(lc.last_pass, 1, "the paper's nearest-landmark closure picks the wrong post");
+        // 9° of heading drift per lap: the anchor has moved ~5 m, onto its neighbour.
+        let rate = 9f64.to_radians() / 159.0;
+        let (truth, odo) = drive(1, |s| -rate * s);
+        let posts = posts();
+        let ps = passes(&truth, &odo, &posts);
+        match close_loops(&ps, &odo, 1) {
+            Err(e) => assert!(matches!(e, PaperError::NoLoop { .. })),
+            Ok(lc) => {
+                assert!(worst(&ps, &posts, |s| lc.corrected(s)) > 1.0, "the paper's nearest-landmark closure picks the wrong post");
+            }
+        }
     }
 
     #[test]
     fn no_loop_without_a_final_sighting() {
-        let passes = vec![pass(0.0, 0.0, 0.0, 0.0), pass(40.0, 0.0, 0.0, 40.0)];
-        assert!(matches!(close_loop(&passes, 100.0, 1, 0.0), Err(PaperError::NoLoop { .. })));
-        assert_eq!(close_loop(&[], 100.0, 1, 0.0), Err(PaperError::NoLandmarks));
+        let (truth, odo) = drive(1, |_| 0.0);
+        let posts = posts();
+        // Drop every pass after the far side: the anchor is never seen again.
+        let ps: Vec<Pass> = passes(&truth, &odo, &posts).into_iter().filter(|p| pass_distance(p) < 100.0).collect();
+        assert!(matches!(close_loops(&ps, &odo, 1), Err(PaperError::NoLoop { .. })));
+        assert_eq!(close_loops(&[], &odo, 1), Err(PaperError::NoLandmarks));
     }
 
     #[test]
     fn concentrated_drift_is_only_partly_corrected() {
-        // All 1 m of drift happens at S = 90 m; the linear correction at S = 50 m applies half
-        // of it where none was needed.
-        let passes = vec![pass(0.0, 0.0, 0.0, 0.0), pass(50.0, 0.0, 0.0, 50.0), pass(0.0, 1.0, 0.0, 100.0)];
-        let lc = close_loop(&passes, 100.2, 1, 0.02).unwrap();
-        let mid = lc.corrected(passes[1].first());
-        assert!((mid - Vec2::new(52.0, 0.0)).norm() > 0.4);
+        // 1.5° of heading lost at once in the third corner (understeer), none elsewhere: the
+        // linear correction spreads it over the whole lap and bends the far side.
+        let (truth, odo) = drive(1, |s| if s > 125.0 { -1.5f64.to_radians() } else { 0.0 });
+        let posts = posts();
+        let ps = passes(&truth, &odo, &posts);
+        let lc = close_loops(&ps, &odo, 1).unwrap();
+        let far: Vec<Pass> = ps.iter().filter(|p| (50.0..120.0).contains(&pass_distance(p))).cloned().collect();
+        assert!(!far.is_empty());
+        assert!(worst(&far, &posts, |s| lc.corrected(s)) > 0.2);
     }
 
     #[test]

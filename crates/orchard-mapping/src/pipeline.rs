@@ -8,9 +8,9 @@
 //!
 //! Known failure cases: a bag without the first landmark at the end of the drive has no loop
 //! to close; the map is then written from raw odometry with a warning
-//! (`paper::tests::no_loop_without_a_final_sighting`); a post seen in only one lap of a
-//! multi-lap drive is dropped as inconsistent, even when it is real
-//! (`noise_free_drive_maps_every_post_and_rejects_the_vest` in `tests/paper_mapping.rs`).
+//! (`paper::tests::no_loop_without_a_final_sighting`); a post seen in only one visit of a
+//! multi-lap drive (occluded on every other lap) is dropped as inconsistent, even when it is
+//! real (`landmark_map::tests::visits_are_counted_from_driving_distance_not_lap_boundaries`).
 
 use std::path::Path;
 
@@ -20,9 +20,9 @@ use orchard_io::ros::LaserScan;
 use orchard_io::BagReader;
 use orchard_perception::{AngleTrack, ScanLineRef};
 
-use crate::landmark_map::{label, merge, structure, Merged};
+use crate::landmark_map::{label, merge, structure, Merged, VISIT_GAP_FRACTION};
 use crate::odometry::{encoder_odometry, OdometryError, PlanarPose};
-use crate::paper::{close_loop, place_sides, straighten_side, PaperError};
+use crate::paper::{assign_laps, close_loops, pass_distance, place_sides, straighten_side, PaperError};
 use crate::registration::{detect, Detections};
 use crate::streams::{encoder_samples, lidar_mount, motor_readings, odometry_params, StreamError, TopicNames};
 
@@ -151,16 +151,15 @@ pub fn map_reader(bag: &BagReader, opts: &MapOptions) -> Result<MapOutput, MapEr
     if !det.rejected_shape.is_empty() {
         warnings.push(format!("{} bright objects rejected by shape (not a taped post): at {}", det.rejected_shape.len(), fmt_points(&det.rejected_shape)));
     }
-    let total = odometry.last().map_or(0.0, |p| p.distance);
     let turned = odometry.last().map_or(0.0, |p| p.theta) - odometry[0].theta;
     let laps = ((turned.abs() / std::f64::consts::TAU).round() as usize).max(1);
-    let heading_gap = odometry[0].theta - odometry.last().map_or(0.0, |p| p.theta);
-    let (mut merged, loop_gap_m) = map_detections(&det, opts, total, laps, heading_gap, &mut warnings);
+    let (mut merged, loop_gap_m) = map_detections(&det, &odometry, opts, laps, &mut warnings);
     if laps >= 2 {
         let before = merged.len();
-        merged.retain(|m| m.laps.len() >= 2);
+        let min_gap = VISIT_GAP_FRACTION * odometry.last().map_or(0.0, |p| p.distance) / laps as f64;
+        merged.retain(|m| m.visits(min_gap) >= 2);
         if merged.len() < before {
-            warnings.push(format!("{} landmarks seen in only one lap were dropped as inconsistent", before - merged.len()));
+            warnings.push(format!("{} landmarks seen in only one visit were dropped as inconsistent", before - merged.len()));
         }
     }
     if merged.is_empty() {
@@ -176,34 +175,46 @@ fn fmt_points(p: &[Vec2]) -> String {
 }
 
 /// Applies the method's correction to the detections; returns landmarks (odometry frame) and
-/// the loop gap when a loop was closed.
-pub fn map_detections(det: &Detections, opts: &MapOptions, total: f64, laps: usize, heading_gap: f64, warnings: &mut Vec<String>) -> (Vec<Merged>, Option<f64>) {
+/// the first loop's gap when a loop was closed.
+pub fn map_detections(det: &Detections, odometry: &[PlanarPose], opts: &MapOptions, laps: usize, warnings: &mut Vec<String>) -> (Vec<Merged>, Option<f64>) {
+    let mut passes = det.passes.clone();
     match opts.method {
-        Method::Paper => match close_loop(&det.passes, total, laps, heading_gap) {
+        Method::Paper => match close_loops(&passes, odometry, laps) {
             Ok(lc) => {
-                let mut m = merge(&det.passes, |s| lc.corrected(s));
+                if lc.closures.len() < laps {
+                    warnings.push(format!("loop closure: {} of {laps} laps closed on the first landmark; the correction is held constant after the last", lc.closures.len()));
+                }
+                let mut m = merge(&passes, |s| lc.corrected(s));
                 if opts.corner_landmarks {
                     apply_corner_constraints(&mut m, warnings);
                 }
-                (m, Some(lc.gap_m))
-            }
-            Err(e) if opts.corner_landmarks && e != PaperError::NoLandmarks => {
-                // Loop closure alone cannot bridge the drift (the paper's steep block): map from
-                // the first lap's odometry only, one side at a time between the corner landmarks.
-                warnings.push(format!("{e}; corner-landmark constraints applied to the first lap's odometry"));
-                let first_lap: Vec<_> = det.passes.iter().filter(|p| p.lap == 0).cloned().collect();
-                let mut m = merge(&first_lap, |s| s.position(0.0, 0.0, 0.0));
-                apply_corner_constraints(&mut m, warnings);
-                for l in &mut m {
-                    l.laps = (0..laps).collect();
-                }
-                (m, None)
+                (m, lc.closures.first().map(|c| c.gap_m))
             }
             Err(e) => {
-                if e != PaperError::NoLandmarks {
-                    warnings.push(format!("{e}; map built from uncorrected odometry"));
+                // No loop: laps counted in distance from the first landmark.
+                let lap_len = odometry.last().map_or(0.0, |p| p.distance) / laps.max(1) as f64;
+                let s0 = passes.first().map_or(0.0, pass_distance);
+                let bounds: Vec<f64> = (1..laps).map(|k| s0 + k as f64 * lap_len).collect();
+                assign_laps(&mut passes, &bounds);
+                if opts.corner_landmarks && e != PaperError::NoLandmarks {
+                    // Loop closure alone cannot bridge the drift (the paper's steep block): map
+                    // from the first lap's odometry only, one side at a time between the corner
+                    // landmarks.
+                    warnings.push(format!("{e}; corner-landmark constraints applied to the first lap's odometry"));
+                    let first_lap: Vec<_> = passes.iter().filter(|p| p.lap == 0).cloned().collect();
+                    let mut m = merge(&first_lap, |s| s.position(0.0, 0.0, 0.0));
+                    apply_corner_constraints(&mut m, warnings);
+                    // Only one lap was used: consistency across laps cannot be checked.
+                    for l in &mut m {
+                        l.pass_distances = (0..laps).map(|k| k as f64 * lap_len).collect();
+                    }
+                    (m, None)
+                } else {
+                    if e != PaperError::NoLandmarks {
+                        warnings.push(format!("{e}; map built from uncorrected odometry"));
+                    }
+                    (merge(&passes, |s| s.position(0.0, 0.0, 0.0)), None)
                 }
-                (merge(&det.passes, |s| s.position(0.0, 0.0, 0.0)), None)
             }
         },
     }

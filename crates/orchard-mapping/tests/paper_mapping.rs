@@ -53,8 +53,9 @@ fn noise_free_drive_maps_every_post_and_rejects_the_vest() {
     let out = map_bag(&bag, &MapOptions::default()).unwrap();
     let m = &out.map;
     assert_eq!(out.laps, 2);
-    // Known limitation: a post seen in only one of the two laps (here at most one, at the end
-    // headland) is dropped by the consistency rule.
+    // Known limitation: a post seen in only one of the two laps (here the middle post of the
+    // end headland, whose tape one lap's line of sight misses) is dropped by the consistency
+    // rule.
     assert!(m.landmarks.len() + 1 >= w.landmarks.len() && m.landmarks.len() <= w.landmarks.len(), "landmarks {:?} warnings {:?}", m.landmarks.iter().map(|l| l.position_m).collect::<Vec<_>>(), m.warnings);
     assert!(m.rows.len() >= 2, "{:?}", m.rows);
     assert!(m.rows.iter().all(|r| (r.length_m - 26.0).abs() < 0.3), "{:?}", m.rows);
@@ -68,6 +69,18 @@ fn noise_free_drive_maps_every_post_and_rejects_the_vest() {
     assert_eq!(back.landmarks.len(), m.landmarks.len());
     assert!(back.landmarks.iter().zip(&m.landmarks).all(|(a, b)| (a.position_m[0] - b.position_m[0]).abs() < 1e-9 && (a.position_m[1] - b.position_m[1]).abs() < 1e-9));
     assert_eq!(back.rows, m.rows);
+}
+
+#[test]
+fn nominal_noise_maps_every_post_once() {
+    let w = world("nominal");
+    let dir = tempfile::tempdir().unwrap();
+    let bag = simulate(&w, dir.path(), 2);
+    let m = map_bag(&bag, &MapOptions::default()).unwrap().map;
+    assert_eq!(m.landmarks.len(), w.landmarks.len(), "warnings {:?}", m.warnings);
+    assert_eq!(m.rows.len(), 3, "{:?}", m.rows);
+    let worst = worst_error(&w, &m);
+    assert!(worst < 0.3, "worst landmark error {worst:.3} m");
 }
 
 #[test]
