@@ -33,6 +33,10 @@ pub struct Args {
     /// Print one JSON object.
     #[arg(long)]
     json: bool,
+    /// Write the paper's Figure 4 (odometry drift, raw landmark per pass: the bag is mapped
+    /// again for its raw odometry) and Figure 8 (map over truth) as PNG into this folder.
+    #[arg(long)]
+    plots: Option<PathBuf>,
 }
 
 #[derive(serde::Deserialize)]
@@ -96,10 +100,28 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let truth_pts: Vec<Vector2<f64>> = truth.landmarks.iter().map(|l| (frame * Point2::new(l.world[0], l.world[1])).coords).collect();
     let map_pts: Vec<Vector2<f64>> = map.landmarks.iter().map(|l| Vector2::new(l.position_m[0], l.position_m[1])).collect();
     let ev = evaluate(&map_pts, &truth_pts, a.gate);
+    let mut figures = Vec::new();
+    if let Some(dir) = &a.plots {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        let corners = map.provenance.parameters.get("corner_landmarks").and_then(|v| v.as_bool()).unwrap_or(false);
+        let opts = orchard_mapping::MapOptions { corner_landmarks: corners, ..Default::default() };
+        let out = orchard_mapping::map_bag(&a.truth, &opts).with_context(|| format!("mapping {} again for Figure 4", a.truth.display()))?;
+        let odo: Vec<(f64, f64)> = out.odometry.iter().map(|p| (p.x, p.y)).collect();
+        let passes: Vec<(f64, f64)> = out.raw_passes.iter().map(|p| (p.x, p.y)).collect();
+        let f4 = dir.join("figure4_odometry_drift.png");
+        crate::cmd::map_plots::figure4(&f4, &odo, &passes)?;
+        let pt = |v: &Vector2<f64>| (v.x, v.y);
+        let rows: Vec<((f64, f64), (f64, f64))> = map.rows.iter().filter_map(|r| Some((pt(map_pts.get(r.start_landmark)?), pt(map_pts.get(r.end_landmark)?)))).collect();
+        let f8 = dir.join("figure8_map_over_truth.png");
+        let title = format!("Map over truth, block frame: mean {:.2} m, max {:.2} m ({} of {} matched)", ev.block.mean_m, ev.block.max_m, ev.block.matched, truth_pts.len());
+        crate::cmd::map_plots::figure8(&f8, &title, &map_pts.iter().map(pt).collect::<Vec<_>>(), &truth_pts.iter().map(pt).collect::<Vec<_>>(), &rows)?;
+        figures = vec![f4, f8];
+    }
     if a.json {
         let mut v = serde_json::to_value(&ev)?;
         v["map"] = serde_json::json!(a.map);
         v["method"] = serde_json::json!(map.provenance.method);
+        v["figures"] = serde_json::json!(figures);
         v["per_landmark"] = serde_json::json!(ev.block.pairs.iter().map(|&(i, j, d)| serde_json::json!({"map_id": map.landmarks[i].id, "truth_id": truth.landmarks[j].id, "error_m": d})).collect::<Vec<_>>());
         println!("{v}");
     } else {
@@ -107,6 +129,9 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         println!("truth        {} ({} landmarks)", a.truth.display(), truth.landmarks.len());
         print_errors("block frame", &ev.block);
         print_errors("aligned", &ev.aligned);
+        for f in &figures {
+            println!("figure       {}", f.display());
+        }
         println!("alignment    rotation {:.3}°, translation ({:.3}, {:.3}) m", ev.alignment[0].to_degrees(), ev.alignment[1], ev.alignment[2]);
     }
     Ok(())

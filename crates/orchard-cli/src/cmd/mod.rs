@@ -7,5 +7,6 @@ pub mod export;
 pub mod graph;
 pub mod info;
 pub mod map;
+pub mod map_plots;
 pub mod sim;
 pub mod world;
