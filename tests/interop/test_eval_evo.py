@@ -377,7 +377,7 @@ def test_errors_where_evo_errors(orchard_bin, data, tmp_path):
     p = run_orchard(orchard_bin, "eval", "ape", ref, est, "-a", "--align-origin", check=False)
     assert p.returncode != 0
     p = run_orchard(orchard_bin, "eval", "ape", ref, est, "--format", "bag", check=False)
-    assert p.returncode != 0 and "not yet supported" in p.stderr
+    assert p.returncode != 0 and "needs --bag" in p.stderr
 
 
 def test_plots(orchard_bin, data, tmp_path):
@@ -397,3 +397,86 @@ def test_shared_evo_data(orchard_bin, shared_data):
     failures = []
     n = CHECKER.check(shared_data / "evo", orchard_bin, log=lambda s: s.startswith("FAIL") and failures.append(s))
     assert n == 0, "\n".join(failures)
+
+
+# --------------------------------------------------------------------------------------------
+# ROS 2 bags (MCAP): evo's `bag2` reader (rosbags) against `--format bag` (orchard-io)
+
+SEP = "=" * 80 + "\n"
+TIME = "MSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n"
+HEADER = "MSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id\n"
+POINT = "MSG: geometry_msgs/Point\nfloat64 x\nfloat64 y\nfloat64 z\n"
+VEC3 = "MSG: geometry_msgs/Vector3\nfloat64 x\nfloat64 y\nfloat64 z\n"
+QUAT = "MSG: geometry_msgs/Quaternion\nfloat64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n"
+POSE = "MSG: geometry_msgs/Pose\nPoint position\nQuaternion orientation\n"
+MSGDEFS = {
+    "geometry_msgs/msg/PoseStamped": "std_msgs/Header header\ngeometry_msgs/Pose pose\n"
+    + SEP + HEADER + SEP + TIME + SEP + POSE + SEP + POINT + SEP + QUAT,
+    "geometry_msgs/msg/TransformStamped": "std_msgs/Header header\nstring child_frame_id\n"
+    "geometry_msgs/Transform transform\n" + SEP + HEADER + SEP + TIME + SEP
+    + "MSG: geometry_msgs/Transform\nVector3 translation\nQuaternion rotation\n" + SEP + VEC3 + SEP + QUAT,
+    "nav_msgs/msg/Odometry": "std_msgs/Header header\nstring child_frame_id\n"
+    "geometry_msgs/PoseWithCovariance pose\ngeometry_msgs/TwistWithCovariance twist\n"
+    + SEP + HEADER + SEP + TIME + SEP
+    + "MSG: geometry_msgs/PoseWithCovariance\nPose pose\nfloat64[36] covariance\n" + SEP + POSE + SEP + POINT
+    + SEP + QUAT + SEP + "MSG: geometry_msgs/TwistWithCovariance\nTwist twist\nfloat64[36] covariance\n"
+    + SEP + "MSG: geometry_msgs/Twist\nVector3 linear\nVector3 angular\n" + SEP + VEC3,
+}
+
+
+@pytest.fixture(scope="module")
+def bag(tmp_path_factory):
+    from mcap_ros2.writer import Writer
+
+    rng = np.random.default_rng(77)
+    t, xyz, q = ground_truth(rng, 1000, 50.0)
+    te, pe, qe = estimate_of(rng, t, xyz, q, scale=0.9)
+    path = tmp_path_factory.mktemp("bag") / "eval.mcap"
+
+    def header(stamp):
+        ns = int(round((stamp - 1_700_000_000.0) * 1e9)) + 1_700_000_000 * 1_000_000_000
+        return {"stamp": {"sec": ns // 1_000_000_000, "nanosec": ns % 1_000_000_000}, "frame_id": "map"}, ns
+
+    def quat(v):
+        return {"x": float(v[0]), "y": float(v[1]), "z": float(v[2]), "w": float(v[3])}
+
+    def point(v):
+        return {"x": float(v[0]), "y": float(v[1]), "z": float(v[2])}
+
+    with open(path, "wb") as f:
+        w = Writer(f)
+        schemas = {name: w.register_msgdef(name, text) for name, text in MSGDEFS.items()}
+        msgs = []
+        for k in range(len(t)):
+            h, ns = header(t[k])
+            msgs.append((ns, "/gt", "geometry_msgs/msg/PoseStamped",
+                         {"header": h, "pose": {"position": point(xyz[k]), "orientation": quat(q[k])}}))
+        for k in range(0, len(t), 2):
+            h, ns = header(te[k] + rng.uniform(-0.004, 0.004))
+            msgs.append((ns, "/est", "geometry_msgs/msg/TransformStamped",
+                         {"header": h, "child_frame_id": "base",
+                          "transform": {"translation": point(pe[k]), "rotation": quat(qe[k])}}))
+        for k in range(1, len(t), 3):
+            h, ns = header(te[k])
+            pose = {"position": point(pe[k] * 1.05), "orientation": quat(qe[k])}
+            msgs.append((ns, "/odom", "nav_msgs/msg/Odometry",
+                         {"header": h, "child_frame_id": "base", "pose": {"pose": pose, "covariance": [0.0] * 36},
+                          "twist": {"twist": {"linear": point([0, 0, 0]), "angular": point([0, 0, 0])},
+                                    "covariance": [0.0] * 36}}))
+        for ns, topic, typ, msg in sorted(msgs, key=lambda m: m[0]):
+            w.write_message(topic, schemas[typ], msg, log_time=ns, publish_time=ns)
+        w.finish()
+    return path
+
+
+@pytest.mark.parametrize("kind,ref,est,opts", [
+    ("ape", "/gt", "/est", "-as"),
+    ("ape", "/odom", "/est", "-a -r angle_deg"),
+    ("rpe", "/gt", "/odom", "-as --delta 1 --delta_unit m"),
+    ("rpe", "/gt", "/est", "-r full --delta 5"),
+])
+def test_bag_topics_match_evo(orchard_bin, bag, tmp_path, kind, ref, est, opts):
+    theirs = CHECKER.run_evo(f"evo_{kind} bag2 {bag} {ref} {est} {opts}", tmp_path)
+    ours = CHECKER.run_orchard(orchard_bin, ["eval", kind, ref, est, "--format", "bag", "--bag", str(bag),
+                                             *opts.split(), "--json"], tmp_path)
+    assert_same(ours, theirs)

@@ -78,6 +78,14 @@ pub enum EvalError {
         /// Its unit, spelt as evo does.
         unit: &'static str,
     },
+    /// A bag could not be read or a topic is unusable.
+    #[error("{path}: {message}")]
+    Bag {
+        /// The bag file.
+        path: PathBuf,
+        /// What went wrong (topic, type, decoding).
+        message: String,
+    },
     /// Writing a plot failed.
     #[error("plot {path}: {message}")]
     Plot {

@@ -29,20 +29,24 @@ pub enum FormatArg {
     Kitti,
     /// EuRoC ground-truth CSV as reference, TUM estimate.
     Euroc,
-    /// ROS 2 bag (not yet supported).
+    /// ROS 2 bag (MCAP) given with --bag; REFERENCE and ESTIMATE are topics (PoseStamped,
+    /// TransformStamped or Odometry).
     Bag,
 }
 
 /// Options shared by `ape` and `rpe`.
 #[derive(clap::Args)]
 pub struct CommonArgs {
-    /// Reference trajectory file.
+    /// Reference trajectory file (with --format bag: the reference topic).
     pub reference: PathBuf,
-    /// Estimated trajectory file.
+    /// Estimated trajectory file (with --format bag: the estimate topic).
     pub estimate: PathBuf,
     /// Format of both files.
     #[arg(long, value_enum, default_value = "tum")]
     pub format: FormatArg,
+    /// The bag holding both topics, for --format bag.
+    #[arg(long, value_name = "BAG")]
+    pub bag: Option<PathBuf>,
     /// Pose relation the error is based on: full, trans_part, rot_part, angle_deg, angle_rad,
     /// point_distance (rpe also point_distance_error_ratio).
     #[arg(short = 'r', long, alias = "pose_relation", default_value = "trans_part", value_parser = parse_relation)]
@@ -117,15 +121,24 @@ fn parse_unit(s: &str) -> Result<DeltaUnit, String> {
         .map_err(|e: orchard_eval::EvalError| e.to_string())
 }
 
-fn format_of(f: FormatArg) -> anyhow::Result<Format> {
-    Ok(match f {
+/// Loads reference and estimate as the format says.
+fn load(c: &CommonArgs) -> anyhow::Result<(orchard_eval::Trajectory, orchard_eval::Trajectory)> {
+    let format = match c.format {
         FormatArg::Tum => Format::Tum,
         FormatArg::Kitti => Format::Kitti,
         FormatArg::Euroc => Format::Euroc,
         FormatArg::Bag => {
-            bail!("--format bag is not yet supported; export the topics to TUM files first")
+            let Some(bag) = &c.bag else {
+                bail!("--format bag needs --bag FILE; REFERENCE and ESTIMATE are then topic names");
+            };
+            let (r, e) = (c.reference.to_string_lossy(), c.estimate.to_string_lossy());
+            return Ok(orchard_eval::formats::read_bag_topics(bag, &r, &e)?);
         }
-    })
+    };
+    if c.bag.is_some() {
+        bail!("--bag is only used with --format bag");
+    }
+    Ok(pipeline::load_pair(format, &c.reference, &c.estimate)?)
 }
 
 fn common_options(a: &CommonArgs) -> CommonOptions {
@@ -151,14 +164,14 @@ pub fn run(c: Command) -> anyhow::Result<()> {
             if c.pose_relation == PoseRelation::PointDistanceErrorRatio {
                 bail!("pose relation point_distance_error_ratio is only available for rpe");
             }
-            let (r, e) = pipeline::load_pair(format_of(c.format)?, &c.reference, &c.estimate)?;
+            let (r, e) = load(c)?;
             let ev = pipeline::ape(r, e, &common_options(c)).with_context(|| against(c))?;
             let title = format!("APE w.r.t. {}", describe(c.pose_relation));
             report(c, &ev, &title, "ape")
         }
         Command::Rpe(a) => {
             let c = &a.common;
-            let (r, e) = pipeline::load_pair(format_of(c.format)?, &c.reference, &c.estimate)?;
+            let (r, e) = load(c)?;
             let ro = RpeOptions {
                 pairing: PairOptions {
                     delta: a.delta,

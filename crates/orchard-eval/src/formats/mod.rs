@@ -7,12 +7,14 @@
 //! module reproduces those rules; anything evo rejects is a [`EvalError::Parse`] naming the file
 //! and the 1-based line.
 
+mod bag;
 mod euroc;
 mod kitti;
 mod number;
 mod rows;
 mod tum;
 
+pub use bag::{read_bag_topic, read_bag_topics};
 pub use euroc::{parse_euroc, read_euroc};
 pub use kitti::{parse_kitti, read_kitti};
 pub use tum::{parse_tum, read_tum};
