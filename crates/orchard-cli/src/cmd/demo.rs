@@ -1,7 +1,8 @@
 //! `orchard demo`: the main job on the built-in worlds. Simulates the paper's two-lap mapping
-//! drive of `flat` and `steep`, integrates encoder odometry from each bag, evaluates it against
-//! the ground truth (APE, evo's definition) and writes a report folder: bags, TUM trajectories,
-//! plots and `summary.json`.
+//! drive of `flat` and `steep`, integrates encoder odometry from each bag and evaluates it
+//! against the ground truth (APE, evo's definition), maps each bag with every mapping method and
+//! evaluates the maps against the true landmarks (beside the paper's 19 cm / 26 cm), and writes
+//! a report folder: bags, maps, TUM trajectories, figures and `summary.json`.
 
 use std::path::{Path, PathBuf};
 
@@ -50,6 +51,58 @@ struct WorldResult {
     odometry_final_error_m: f64,
     odometry_final_heading_error_deg: f64,
     plots: Vec<PathBuf>,
+    maps: Vec<MapResult>,
+}
+
+/// One map's evaluation.
+#[derive(Serialize)]
+struct MapResult {
+    method: String,
+    map: PathBuf,
+    landmarks: usize,
+    matched: usize,
+    missed: usize,
+    spurious: usize,
+    mean_m: f64,
+    max_m: f64,
+    aligned_mean_m: f64,
+    aligned_max_m: f64,
+    paper_reported_mean_m: f64,
+    figures: Vec<PathBuf>,
+    warnings: Vec<String>,
+}
+
+/// Mean landmark error the first paper reports (its Figure 8): flat and steep blocks (m).
+const PAPER_FLAT_MEAN_M: f64 = 0.19;
+const PAPER_STEEP_MEAN_M: f64 = 0.26;
+
+/// Mapping methods the demo runs.
+const METHODS: [orchard_mapping::Method; 1] = [orchard_mapping::Method::Paper];
+
+fn map_and_evaluate(bag_path: &Path, dir: &Path, world: &orchard_world::World, method: orchard_mapping::Method) -> anyhow::Result<MapResult> {
+    let corner_landmarks = world.config.landmarks.corner_landmarks;
+    let opts = orchard_mapping::MapOptions { method, corner_landmarks, ..Default::default() };
+    let out = orchard_mapping::map_bag(bag_path, &opts).with_context(|| format!("mapping {} with the {} method", bag_path.display(), method.name()))?;
+    let map_path = dir.join(format!("{}.map.json", method.name()));
+    out.map.write(&map_path)?;
+    let fig_dir = dir.join(method.name());
+    let o = crate::cmd::eval_map::evaluate_against_bag(&out.map, bag_path, orchard_eval::map::DEFAULT_GATE_M, orchard_sim::record::TOPIC_GROUND_TRUTH, Some(&fig_dir))?;
+    let paper = if corner_landmarks { PAPER_STEEP_MEAN_M } else { PAPER_FLAT_MEAN_M };
+    Ok(MapResult {
+        method: method.name().to_string(),
+        map: map_path,
+        landmarks: out.map.landmarks.len(),
+        matched: o.ev.block.matched,
+        missed: o.ev.block.missed,
+        spurious: o.ev.block.spurious,
+        mean_m: o.ev.block.mean_m,
+        max_m: o.ev.block.max_m,
+        aligned_mean_m: o.ev.aligned.mean_m,
+        aligned_max_m: o.ev.aligned.max_m,
+        paper_reported_mean_m: paper,
+        figures: o.figures,
+        warnings: out.map.warnings.clone(),
+    })
 }
 
 fn yaw_of(q: &orchard_io::ros::Quaternion) -> f64 {
@@ -97,6 +150,10 @@ fn run_world(name: &str, a: &Args) -> anyhow::Result<WorldResult> {
     let end = odo.last().context("no encoder samples")?;
     let final_err = ((end.x - last_t.position.x).powi(2) + (end.y - last_t.position.y).powi(2)).sqrt();
     let heading_err = orchard_core::wrap_angle(end.theta - yaw_of(&last_t.orientation)).to_degrees();
+    let mut maps = Vec::new();
+    for m in METHODS {
+        maps.push(map_and_evaluate(&bag_path, &dir, &world, m)?);
+    }
     Ok(WorldResult {
         world: label,
         seed: world.config.seed,
@@ -109,6 +166,7 @@ fn run_world(name: &str, a: &Args) -> anyhow::Result<WorldResult> {
         odometry_final_error_m: final_err,
         odometry_final_heading_error_deg: heading_err,
         plots,
+        maps,
     })
 }
 
@@ -125,9 +183,21 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         println!("{summary}");
         return Ok(());
     }
-    println!("{:<8} {:>6} {:>10} {:>16} {:>15} {:>17}", "world", "seed", "driven m", "odom APE rmse m", "odom APE max m", "final heading °");
+    println!("encoder odometry against ground truth");
+    println!("{:<8} {:>6} {:>10} {:>16} {:>15} {:>17}", "world", "seed", "driven m", "APE rmse m", "APE max m", "final heading °");
     for r in &results {
         println!("{:<8} {:>6} {:>10.1} {:>16.2} {:>15.2} {:>17.2}", r.world, r.seed, r.distance_m, r.odometry_ape_rmse_m, r.odometry_ape_max_m, r.odometry_final_heading_error_deg);
+    }
+    println!();
+    println!("block maps against the true landmarks (block frame; paper: 19 cm flat, 26 cm steep)");
+    println!("{:<8} {:<7} {:>9} {:>7} {:>6} {:>8} {:>9} {:>8} {:>14} {:>10}", "world", "method", "mapped", "matched", "missed", "spurious", "mean m", "max m", "aligned mean m", "paper m");
+    for r in &results {
+        for m in &r.maps {
+            println!(
+                "{:<8} {:<7} {:>9} {:>7} {:>6} {:>8} {:>9.3} {:>8.3} {:>14.3} {:>10.2}",
+                r.world, m.method, m.landmarks, m.matched, m.missed, m.spurious, m.mean_m, m.max_m, m.aligned_mean_m, m.paper_reported_mean_m
+            );
+        }
     }
     println!("report: {}", a.out.display());
     Ok(())

@@ -6,7 +6,7 @@
 //! landmarks in that frame; the truth is put into it here from `truth.json` and the first
 //! ground-truth pose. Truth is read only here, never by the mapper.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
 use nalgebra::{Isometry2, Point2, Vector2};
@@ -85,27 +85,37 @@ fn print_errors(label: &str, e: &MapErrors) {
     println!("{label:<12} matched {:>3}  missed {:>3}  spurious {:>3}  mean {:.3} m  median {:.3} m  max {:.3} m  rmse {:.3} m", e.matched, e.missed, e.spurious, e.mean_m, e.median_m, e.max_m, e.rmse_m);
 }
 
-/// Runs `orchard eval map`.
-pub fn run(a: Args) -> anyhow::Result<()> {
-    if !(a.gate.is_finite() && a.gate > 0.0) {
-        bail!("--gate expects a positive distance in metres, got {}", a.gate);
+/// A map compared with a simulated bag's truth.
+pub struct Outcome {
+    /// Block-frame and aligned errors.
+    pub ev: orchard_eval::map::MapEvaluation,
+    /// Figures written.
+    pub figures: Vec<PathBuf>,
+    /// True landmark ids, in the order `ev` indexes them.
+    pub truth_ids: Vec<usize>,
+}
+
+/// Compares `map` with the truth stored in the bag at `truth_bag`; writes the paper's Figures 4
+/// and 8 into `plots` when given.
+pub fn evaluate_against_bag(map: &BlockMap, truth_bag: &Path, gate: f64, truth_topic: &str, plots: Option<&Path>) -> anyhow::Result<Outcome> {
+    if !(gate.is_finite() && gate > 0.0) {
+        bail!("--gate expects a positive distance in metres, got {gate}");
     }
-    let map = BlockMap::read(&a.map)?;
-    let bag = BagReader::open(&a.truth)?;
-    let raw = bag.attachment("truth.json")?.with_context(|| format!("{}: no truth.json attachment (not a simulated bag?)", a.truth.display()))?;
-    let truth: Truth = serde_json::from_slice(&raw).with_context(|| format!("{}: truth.json attachment", a.truth.display()))?;
-    let first = bag.messages::<Odometry>(&a.truth_topic)?;
-    let start = first.first().map(|(_, m)| Vector2::new(m.pose.pose.position.x, m.pose.pose.position.y)).with_context(|| format!("{}: {} is empty", a.truth.display(), a.truth_topic))?;
+    let bag = BagReader::open(truth_bag)?;
+    let raw = bag.attachment("truth.json")?.with_context(|| format!("{}: no truth.json attachment (not a simulated bag?)", truth_bag.display()))?;
+    let truth: Truth = serde_json::from_slice(&raw).with_context(|| format!("{}: truth.json attachment", truth_bag.display()))?;
+    let first = bag.messages::<Odometry>(truth_topic)?;
+    let start = first.first().map(|(_, m)| Vector2::new(m.pose.pose.position.x, m.pose.pose.position.y)).with_context(|| format!("{}: {} is empty", truth_bag.display(), truth_topic))?;
     let frame = truth_block_frame(&truth.landmarks, start)?.inverse();
     let truth_pts: Vec<Vector2<f64>> = truth.landmarks.iter().map(|l| (frame * Point2::new(l.world[0], l.world[1])).coords).collect();
     let map_pts: Vec<Vector2<f64>> = map.landmarks.iter().map(|l| Vector2::new(l.position_m[0], l.position_m[1])).collect();
-    let ev = evaluate(&map_pts, &truth_pts, a.gate);
+    let ev = evaluate(&map_pts, &truth_pts, gate);
     let mut figures = Vec::new();
-    if let Some(dir) = &a.plots {
+    if let Some(dir) = plots {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
         let corners = map.provenance.parameters.get("corner_landmarks").and_then(|v| v.as_bool()).unwrap_or(false);
         let opts = orchard_mapping::MapOptions { corner_landmarks: corners, ..Default::default() };
-        let out = orchard_mapping::map_bag(&a.truth, &opts).with_context(|| format!("mapping {} again for Figure 4", a.truth.display()))?;
+        let out = orchard_mapping::map_bag(truth_bag, &opts).with_context(|| format!("mapping {} again for Figure 4", truth_bag.display()))?;
         let odo: Vec<(f64, f64)> = out.odometry.iter().map(|p| (p.x, p.y)).collect();
         let passes: Vec<(f64, f64)> = out.raw_passes.iter().map(|p| (p.x, p.y)).collect();
         let f4 = dir.join("figure4_odometry_drift.png");
@@ -117,16 +127,23 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         crate::cmd::map_plots::figure8(&f8, &title, &map_pts.iter().map(pt).collect::<Vec<_>>(), &truth_pts.iter().map(pt).collect::<Vec<_>>(), &rows)?;
         figures = vec![f4, f8];
     }
+    Ok(Outcome { ev, figures, truth_ids: truth.landmarks.iter().map(|l| l.id).collect() })
+}
+
+/// Runs `orchard eval map`.
+pub fn run(a: Args) -> anyhow::Result<()> {
+    let map = BlockMap::read(&a.map)?;
+    let Outcome { ev, figures, truth_ids } = evaluate_against_bag(&map, &a.truth, a.gate, &a.truth_topic, a.plots.as_deref())?;
     if a.json {
         let mut v = serde_json::to_value(&ev)?;
         v["map"] = serde_json::json!(a.map);
         v["method"] = serde_json::json!(map.provenance.method);
         v["figures"] = serde_json::json!(figures);
-        v["per_landmark"] = serde_json::json!(ev.block.pairs.iter().map(|&(i, j, d)| serde_json::json!({"map_id": map.landmarks[i].id, "truth_id": truth.landmarks[j].id, "error_m": d})).collect::<Vec<_>>());
+        v["per_landmark"] = serde_json::json!(ev.block.pairs.iter().map(|&(i, j, d)| serde_json::json!({"map_id": map.landmarks[i].id, "truth_id": truth_ids[j], "error_m": d})).collect::<Vec<_>>());
         println!("{v}");
     } else {
         println!("map          {} (method {})", a.map.display(), map.provenance.method);
-        println!("truth        {} ({} landmarks)", a.truth.display(), truth.landmarks.len());
+        println!("truth        {} ({} landmarks)", a.truth.display(), truth_ids.len());
         print_errors("block frame", &ev.block);
         print_errors("aligned", &ev.aligned);
         for f in &figures {
