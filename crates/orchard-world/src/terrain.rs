@@ -223,43 +223,42 @@ impl Terrain {
         h
     }
 
-    /// Ground height at a world position (m).
-    pub fn height(&self, p: Vec2) -> f64 {
+    /// The heightfield cell under `p`: the four corner heights (h00, h10, h01, h11) and the
+    /// position (u, v) ∈ [0, 1)² inside it; `None` outside the sampled area.
+    fn cell(&self, p: Vec2) -> Option<([f64; 4], f64, f64)> {
         let fx = (p.x - self.x0) / TERRAIN_CELL_M;
         let fy = (p.y - self.y0) / TERRAIN_CELL_M;
         if fx < 0.0 || fy < 0.0 || fx >= (self.nx - 1) as f64 || fy >= (self.ny - 1) as f64 {
-            return self.analytic(p);
+            return None;
         }
         let (i, j) = (fx as usize, fy as usize);
-        let (u, v) = (fx - i as f64, fy - j as f64);
         let idx = j * self.nx + i;
-        let h00 = self.heights[idx] as f64;
-        let h10 = self.heights[idx + 1] as f64;
-        let h01 = self.heights[idx + self.nx] as f64;
-        let h11 = self.heights[idx + self.nx + 1] as f64;
-        h00 * (1.0 - u) * (1.0 - v) + h10 * u * (1.0 - v) + h01 * (1.0 - u) * v + h11 * u * v
+        let h = [self.heights[idx], self.heights[idx + 1], self.heights[idx + self.nx], self.heights[idx + self.nx + 1]].map(f64::from);
+        Some((h, fx - i as f64, fy - j as f64))
+    }
+
+    /// Ground height at a world position (m).
+    pub fn height(&self, p: Vec2) -> f64 {
+        match self.cell(p) {
+            Some(([h00, h10, h01, h11], u, v)) => h00 * (1.0 - u) * (1.0 - v) + h10 * u * (1.0 - v) + h01 * (1.0 - u) * v + h11 * u * v,
+            None => self.analytic(p),
+        }
     }
 
     /// Gradient (∂h/∂x, ∂h/∂y) of the ground at a world position.
     pub fn gradient(&self, p: Vec2) -> Vec2 {
-        let fx = (p.x - self.x0) / TERRAIN_CELL_M;
-        let fy = (p.y - self.y0) / TERRAIN_CELL_M;
-        if fx < 0.0 || fy < 0.0 || fx >= (self.nx - 1) as f64 || fy >= (self.ny - 1) as f64 {
-            let e = 0.05;
-            let hx = (self.analytic(p + Vec2::new(e, 0.0)) - self.analytic(p - Vec2::new(e, 0.0))) / (2.0 * e);
-            let hy = (self.analytic(p + Vec2::new(0.0, e)) - self.analytic(p - Vec2::new(0.0, e))) / (2.0 * e);
-            return Vec2::new(hx, hy);
+        match self.cell(p) {
+            Some(([h00, h10, h01, h11], u, v)) => Vec2::new(
+                ((h10 - h00) * (1.0 - v) + (h11 - h01) * v) / TERRAIN_CELL_M,
+                ((h01 - h00) * (1.0 - u) + (h11 - h10) * u) / TERRAIN_CELL_M,
+            ),
+            None => {
+                let e = 0.05;
+                let hx = (self.analytic(p + Vec2::new(e, 0.0)) - self.analytic(p - Vec2::new(e, 0.0))) / (2.0 * e);
+                let hy = (self.analytic(p + Vec2::new(0.0, e)) - self.analytic(p - Vec2::new(0.0, e))) / (2.0 * e);
+                Vec2::new(hx, hy)
+            }
         }
-        let (i, j) = (fx as usize, fy as usize);
-        let (u, v) = (fx - i as f64, fy - j as f64);
-        let idx = j * self.nx + i;
-        let h00 = self.heights[idx] as f64;
-        let h10 = self.heights[idx + 1] as f64;
-        let h01 = self.heights[idx + self.nx] as f64;
-        let h11 = self.heights[idx + self.nx + 1] as f64;
-        let dx = ((h10 - h00) * (1.0 - v) + (h11 - h01) * v) / TERRAIN_CELL_M;
-        let dy = ((h01 - h00) * (1.0 - u) + (h11 - h10) * u) / TERRAIN_CELL_M;
-        Vec2::new(dx, dy)
     }
 
     /// Whether a world position lies in the sampled area (where [`Terrain::band`] holds).
@@ -300,6 +299,22 @@ mod tests {
         let gx = (t.plane(p + Vec2::new(e, 0.0)) - t.plane(p - Vec2::new(e, 0.0))) / (2.0 * e);
         let gy = (t.plane(p + Vec2::new(0.0, e)) - t.plane(p - Vec2::new(0.0, e))) / (2.0 * e);
         assert!((gx - g.x).abs() < 1e-9 && (gy - g.y).abs() < 1e-9);
+    }
+
+    #[test]
+    fn gradient_matches_finite_difference_of_height() {
+        let c = TerrainConfig { slope_along_deg: 3.0, roughness_m: 0.03, ..Default::default() };
+        let mut rng = Pcg64Mcg::seed_from_u64(9);
+        let t = Terrain::new(&c, Vec2::zeros(), 0.3, (Vec2::new(0.0, 0.0), Vec2::new(20.0, 20.0)), &mut rng);
+        let e = 1e-5;
+        for k in 0..50 {
+            // Points off the 0.25 m grid lines, where the bilinear gradient is continuous.
+            let p = Vec2::new(0.6131 + k as f64 * 0.3719, 0.1377 + k as f64 * 0.2917);
+            let g = t.gradient(p);
+            let gx = (t.height(p + Vec2::new(e, 0.0)) - t.height(p - Vec2::new(e, 0.0))) / (2.0 * e);
+            let gy = (t.height(p + Vec2::new(0.0, e)) - t.height(p - Vec2::new(0.0, e))) / (2.0 * e);
+            assert!((g.x - gx).abs() < 1e-6 && (g.y - gy).abs() < 1e-6, "at {p:?}: {g:?} vs ({gx}, {gy})");
+        }
     }
 
     #[test]
