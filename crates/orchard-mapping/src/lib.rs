@@ -6,9 +6,11 @@
 //!   range and bearing (x_l = x_v + d·cos(θ+β), y_l = y_v + d·sin(θ+β)).
 //! - [`paper`]: the paper's loop closure (c = γ·S'/S) and four-corner-landmark constraints.
 //! - [`landmark_map`]: merging sightings, consistency across laps, block structure and frame.
+//! - [`graph_method`]: the graph-optimised method (landmark graph SLAM over the detections).
 //! - [`pipeline`]: bag → map, with the method chosen by [`pipeline::Method`].
 #![warn(missing_docs)]
 
+pub mod graph_method;
 pub mod graph_slam;
 pub mod landmark_map;
 pub mod odometry;

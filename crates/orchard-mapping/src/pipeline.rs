@@ -3,8 +3,10 @@
 //!
 //! Methods plug in at one place: [`Method`] names them and [`map_detections`] dispatches; a
 //! method receives the odometry and the detections (shared by all methods) and returns merged
-//! landmarks in the odometry frame. The graph-optimised method is to be added beside
-//! [`Method::Paper`].
+//! landmarks in the odometry frame: [`Method::Paper`] (the first paper's linear loop closure) or
+//! [`Method::Graph`] (landmark graph SLAM, Grisetti et al. 2010, see [`crate::graph_method`]).
+//! Both go through the same consistency rule and [`build_map`], so map files, rows and block
+//! frame are built the same way.
 //!
 //! Known failure cases: a bag without the first landmark at the end of the drive has no loop
 //! to close; the map is then written from raw odometry with a warning
@@ -20,6 +22,8 @@ use orchard_io::ros::LaserScan;
 use orchard_io::BagReader;
 use orchard_perception::{AngleTrack, ScanLineRef};
 
+use crate::graph_method::map_graph;
+use crate::graph_slam::SlamError;
 use crate::landmark_map::{label, merge, structure, Merged, VISIT_GAP_FRACTION};
 use crate::odometry::{encoder_odometry, OdometryError, PlanarPose};
 use crate::paper::{assign_laps, close_loops, pass_distance, place_sides, straighten_side, PaperError};
@@ -32,6 +36,10 @@ pub enum Method {
     /// The first paper: odometry, linear loop-closure correction, and the corner-landmark
     /// constraints when the block has them.
     Paper,
+    /// Landmark graph SLAM (Grisetti et al. 2010): keyframes with encoder-noise odometry
+    /// factors, robust range-bearing factors, association across laps by Mahalanobis gating,
+    /// marginal covariances ([`crate::graph_method`]).
+    Graph,
 }
 
 impl Method {
@@ -39,6 +47,7 @@ impl Method {
     pub fn name(self) -> &'static str {
         match self {
             Method::Paper => "paper",
+            Method::Graph => "graph",
         }
     }
 }
@@ -179,6 +188,19 @@ fn fmt_points(p: &[Vec2]) -> String {
 pub fn map_detections(det: &Detections, odometry: &[PlanarPose], opts: &MapOptions, laps: usize, warnings: &mut Vec<String>) -> (Vec<Merged>, Option<f64>) {
     let mut passes = det.passes.clone();
     match opts.method {
+        Method::Graph => match map_graph(det, odometry) {
+            Ok(g) => {
+                if g.unregistered_visits > 0 {
+                    warnings.push(format!("graph: {} headland visits could not be registered to the landmarks of earlier laps (no loop closure there); their posts may be mapped twice and dropped as seen once", g.unregistered_visits));
+                }
+                (g.landmarks, None)
+            }
+            Err(SlamError::NoLandmarks { .. }) => (Vec::new(), None),
+            Err(e) => {
+                warnings.push(format!("graph SLAM failed ({e}); map built from uncorrected odometry"));
+                (merge(&passes, |s| s.position(0.0, 0.0, 0.0)), None)
+            }
+        },
         Method::Paper => match close_loops(&passes, odometry, laps) {
             Ok(lc) => {
                 if lc.closures.len() < laps {
@@ -264,7 +286,18 @@ fn build_map(merged: &mut [Merged], opts: &MapOptions, bag: &str, warnings: &mut
     let mut parameters = serde_json::Map::new();
     parameters.insert("corner_landmarks".into(), opts.corner_landmarks.into());
     parameters.insert("retro_intensity_min".into(), (orchard_perception::landmarks::RETRO_INTENSITY_MIN as f64).into());
-    parameters.insert("merge_gate_m".into(), crate::landmark_map::MERGE_GATE_M.into());
+    match opts.method {
+        Method::Paper => {
+            parameters.insert("merge_gate_m".into(), crate::landmark_map::MERGE_GATE_M.into());
+        }
+        Method::Graph => {
+            let c = crate::graph_method::config();
+            parameters.insert("association_gate_chi2".into(), c.association_gate.into());
+            parameters.insert("new_landmark_gate_chi2".into(), c.new_landmark_gate.into());
+            parameters.insert("reoptimize_every".into(), c.reoptimize_every.into());
+            parameters.insert("min_sightings".into(), c.min_sightings.into());
+        }
+    }
     let provenance = Provenance { bag: bag.into(), method: opts.method.name().into(), software: format!("orchard {}", env!("CARGO_PKG_VERSION")), parameters };
     let mut map = BlockMap::new(BlockFrame { origin_odom_m: [origin.x, origin.y], heading_odom_rad: heading, origin_landmark: origin_id }, provenance);
     for (id, l) in merged.iter().enumerate() {

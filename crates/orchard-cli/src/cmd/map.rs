@@ -12,6 +12,9 @@ use orchard_mapping::{map_bag, MapOptions, Method};
 pub enum MethodArg {
     /// The first paper: encoder odometry, linear loop closure, corner-landmark constraints.
     Paper,
+    /// Landmark graph SLAM (Grisetti et al. 2010): pose graph with odometry and range-bearing
+    /// factors, association across laps by Mahalanobis gating, marginal covariances.
+    Graph,
 }
 
 /// Arguments of `orchard map`.
@@ -22,8 +25,9 @@ pub struct Args {
     /// Output map file (JSON).
     #[arg(long)]
     out: PathBuf,
-    /// Mapping method.
-    #[arg(long, value_enum, default_value = "paper")]
+    /// Mapping method: `graph` (default; lower error than `paper` on every benchmarked bag, see
+    /// docs/BENCHMARKS.md) or `paper`.
+    #[arg(long, value_enum, default_value = "graph")]
     method: MethodArg,
     /// The block has the four extra corner landmarks (steep blocks, as in the paper).
     #[arg(long)]
@@ -67,6 +71,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     };
     let method = match a.method {
         MethodArg::Paper => Method::Paper,
+        MethodArg::Graph => Method::Graph,
     };
     let opts = MapOptions { method, topics, corner_landmarks: a.corner_landmarks };
     let t0 = Instant::now();

@@ -1,0 +1,336 @@
+//! The graph-optimised block-mapping method (`--method graph`): landmark graph SLAM (Grisetti,
+//! Kümmerle, Stachniss & Burgard, "A tutorial on graph-based SLAM", IEEE ITS Magazine 2010) on
+//! the encoder odometry and the detected post sightings, with the back end of
+//! [`crate::graph_slam`].
+//!
+//! Every sighting of every accepted pass becomes a range-bearing factor (range and bearing are
+//! from the vehicle origin, so the sensor offset is zero) on a pose graph of keyframes linked by
+//! odometry factors from the encoder noise model; the optimised graph gives each landmark its
+//! marginal covariance (the map's 1-sigma ellipse).
+//!
+//! **Association.** Within a pass it is known: a pass is one track of the detector, one post,
+//! so all its sightings carry the same landmark label. Across passes it is not, and it is done
+//! per *visit* (the passes of one headland, split at gaps of [`VISIT_GAP_M`] in distance
+//! driven), in driving order:
+//!
+//! 1. the visit's pass means are placed with the latest optimised estimate (the odometry
+//!    corrected by the last keyframe's correction, raw odometry before any loop closure);
+//! 2. if earlier laps left landmarks there (last passed more than [`REVISIT_DISTANCE_M`]
+//!    before), the visit is registered to them rigidly by exhaustive two-point RANSAC: the
+//!    hypothesis matching most distinct landmarks within [`PASS_GATE_M`] wins, ties to the
+//!    smallest displacement;
+//! 3. each pass joins the landmark within [`PASS_GATE_M`] of its registered mean, or founds a
+//!    new one;
+//! 4. after a visit that closed a loop the graph built so far is optimised, so the next visit
+//!    is predicted with that correction (the first re-observed posts pull the estimate in).
+//!
+//! The back end's own nearest-neighbour Mahalanobis gating was tried first and is not used: its
+//! drift bound for a revisit after a whole lap is at its 3 m cap, so its gate (~9 m) spans
+//! neighbouring posts 5 m apart, and on `flat` the first revisited post — the start-corner
+//! post, not seen on the first lap — took its neighbour, shifting the whole second lap by one
+//! post. Registering a whole visit at once uses the spacing pattern of the headland instead of
+//! one post. The final graph is optimised with every sighting labelled.
+//!
+//! Known failure cases: on a headland of evenly spaced posts, drift of about half the spacing
+//! with an end post seen on one lap only leaves two registrations matching equally many posts;
+//! the smaller displacement is taken, which is wrong when the drift exceeds half the spacing
+//! (`graph_method::tests::half_spacing_drift_is_ambiguous`). The encoder distance scale and any
+//! heading error repeated identically on every lap (understeer in the same corners) are not
+//! observable from loop closures, so the far headland keeps that error (about 0.1-0.25 m on
+//! `flat`). A post seen in one visit only is dropped by the pipeline's consistency rule, as for
+//! the paper method.
+
+use nalgebra::Vector2;
+use orchard_core::Vec2;
+use orchard_io::map::LandmarkRole;
+
+use crate::graph_slam::{self, SlamConfig, SlamError, SlamOutput};
+use crate::landmark_map::Merged;
+use crate::odometry::PlanarPose;
+use crate::paper::pass_distance;
+use crate::registration::{Detections, Pass, Sighting};
+
+/// Largest distance (m) between a pass's predicted mean and a landmark for the pass to join
+/// it, once its visit has been registered: the driver's lateral wander (~0.1 m) and the
+/// relative odometry drift along one headland (a few centimetres) with a wide margin, and far
+/// below the ~4.5-5 m between neighbouring posts.
+pub const PASS_GATE_M: f64 = 0.6;
+/// Passes more than this distance of driving apart belong to different visits (m): along a
+/// headland the posts are passed every few metres, between two headlands lie the rows.
+pub const VISIT_GAP_M: f64 = 30.0;
+/// A landmark last passed more than this distance of driving before a visit is one the visit
+/// may revisit (a loop closure) (m).
+pub const REVISIT_DISTANCE_M: f64 = 60.0;
+/// Smallest number of a visit's passes that a registration hypothesis must bring within
+/// [`PASS_GATE_M`] of revisited landmarks to be accepted.
+pub const MIN_REGISTRATION_INLIERS: usize = 3;
+/// Largest rotation of a visit registration (rad): 10°, several laps of heading drift.
+pub const MAX_REGISTRATION_ROTATION_RAD: f64 = 0.1745;
+/// Largest translation of a visit registration (m): several laps of position drift.
+pub const MAX_REGISTRATION_SHIFT_M: f64 = 8.0;
+/// Largest difference between the lengths of the two segments that define a registration
+/// hypothesis (m).
+pub const PAIR_LENGTH_TOLERANCE_M: f64 = 0.4;
+/// Smallest number of sightings for a landmark to be kept by the back end: a pass is at least a
+/// few scan lines, so this only removes fragments.
+pub const MIN_SIGHTINGS: usize = 2;
+
+/// Result of the graph method.
+#[derive(Debug, Clone)]
+pub struct GraphMap {
+    /// Landmarks in the odometry frame, with the marginal covariance as ellipse.
+    pub landmarks: Vec<Merged>,
+    /// Visits (headland passes) registered to earlier laps' landmarks (loop closures).
+    pub registered_visits: usize,
+    /// Visits that had earlier landmarks to revisit but no registration hypothesis was
+    /// accepted.
+    pub unregistered_visits: usize,
+    /// Back-end report of the final optimisation.
+    pub report: graph_slam::SlamReport,
+}
+
+/// The back-end configuration used by the graph method.
+pub fn config() -> SlamConfig {
+    SlamConfig { min_sightings: MIN_SIGHTINGS, ..SlamConfig::default() }
+}
+
+fn to_slam(passes: &[Pass], labels: &[u64]) -> Vec<graph_slam::Sighting> {
+    passes
+        .iter()
+        .zip(labels)
+        .flat_map(|(p, &l)| p.sightings.iter().map(move |s| graph_slam::Sighting { stamp: s.stamp, range: s.range, bearing: s.bearing, sensor_x: 0.0, sensor_y: 0.0, landmark: Some(l) }))
+        .collect()
+}
+
+/// A landmark during association.
+struct Candidate {
+    position: Vec2,
+    last_distance: f64,
+}
+
+/// A rigid 2D transform `p ↦ R(θ)·p + t`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Rigid {
+    theta: f64,
+    t: Vec2,
+}
+
+impl Rigid {
+    fn apply(&self, p: Vec2) -> Vec2 {
+        let (s, c) = self.theta.sin_cos();
+        Vec2::new(c * p.x - s * p.y, s * p.x + c * p.y) + self.t
+    }
+}
+
+/// Passes' mean positions placed with the latest estimate (raw odometry before the first).
+fn predicted_mean(p: &Pass, estimate: Option<&SlamOutput>) -> Vec2 {
+    let poses: Vec<PlanarPose> = p.sightings.iter().map(|s| s.pose).collect();
+    let corrected = estimate.map_or_else(|| poses.clone(), |e| e.corrected_track(&poses));
+    let sum = p.sightings.iter().zip(&corrected).fold(Vec2::zeros(), |a, (s, q)| a + Sighting { pose: *q, ..*s }.position(0.0, 0.0, 0.0));
+    sum / p.sightings.len().max(1) as f64
+}
+
+/// Inliers of `h`: the number of distinct targets that a visit point lands within
+/// [`PASS_GATE_M`] of after the transform (two passes of one post count once).
+fn inliers(h: &Rigid, points: &[Vec2], targets: &[Vec2]) -> usize {
+    let mut hit = vec![false; targets.len()];
+    for p in points {
+        let q = h.apply(*p);
+        if let Some((j, _)) = targets.iter().enumerate().map(|(j, t)| (j, (t - q).norm())).filter(|(_, d)| *d <= PASS_GATE_M).min_by(|a, b| a.1.total_cmp(&b.1)) {
+            hit[j] = true;
+        }
+    }
+    hit.iter().filter(|h| **h).count()
+}
+
+/// Mean displacement of the visit points under `h` (m).
+fn displacement(h: &Rigid, points: &[Vec2]) -> f64 {
+    points.iter().map(|p| (h.apply(*p) - p).norm()).sum::<f64>() / points.len().max(1) as f64
+}
+
+/// Registers a visit's points to the revisitable landmarks: every pair of visit points and
+/// every pair of targets of about the same length define a rigid hypothesis (two-point
+/// RANSAC, exhaustive at these sizes); the one matching most distinct targets wins, ties to the
+/// smallest displacement (drift grows with distance, so the smaller correction is the likelier
+/// one on a row of evenly spaced posts). Accepted only with at least
+/// [`MIN_REGISTRATION_INLIERS`] targets matched.
+fn register(points: &[Vec2], targets: &[Vec2]) -> Option<Rigid> {
+    let mut best: Option<(usize, f64, Rigid)> = None;
+    for (i, a) in points.iter().enumerate() {
+        for b in &points[i + 1..] {
+            let u = b - a;
+            if u.norm() < PASS_GATE_M {
+                continue;
+            }
+            for (k, p) in targets.iter().enumerate() {
+                for (l, q) in targets.iter().enumerate() {
+                    let v = q - p;
+                    if k == l || (v.norm() - u.norm()).abs() > PAIR_LENGTH_TOLERANCE_M {
+                        continue;
+                    }
+                    let theta = orchard_core::wrap_angle(v.y.atan2(v.x) - u.y.atan2(u.x));
+                    if theta.abs() > MAX_REGISTRATION_ROTATION_RAD {
+                        continue;
+                    }
+                    let r = Rigid { theta, t: Vec2::zeros() };
+                    let h = Rigid { theta, t: (p + q) / 2.0 - r.apply((a + b) / 2.0) };
+                    let shift = displacement(&h, points);
+                    if shift > MAX_REGISTRATION_SHIFT_M {
+                        continue;
+                    }
+                    let n = inliers(&h, points, targets);
+                    if best.is_none_or(|(bn, bs, _)| n > bn || (n == bn && shift < bs)) {
+                        best = Some((n, shift, h));
+                    }
+                }
+            }
+        }
+    }
+    best.filter(|b| b.0 >= MIN_REGISTRATION_INLIERS).map(|b| b.2)
+}
+
+/// Maps the detections with graph SLAM over `odometry`.
+pub fn map_graph(det: &Detections, odometry: &[PlanarPose]) -> Result<GraphMap, SlamError> {
+    let cfg = config();
+    let n = det.passes.len();
+    let mut labels: Vec<u64> = vec![0; n];
+    let mut cands: Vec<Candidate> = Vec::new();
+    let mut estimate: Option<SlamOutput> = None;
+    let (mut registered_visits, mut unregistered_visits) = (0, 0);
+    // Visits: passes in order of distance driven, split at gaps.
+    let mut order: Vec<usize> = (0..n).collect();
+    order.sort_by(|&a, &b| pass_distance(&det.passes[a]).total_cmp(&pass_distance(&det.passes[b])));
+    let mut visits: Vec<Vec<usize>> = Vec::new();
+    let mut prev = f64::NEG_INFINITY;
+    for &i in &order {
+        let d = pass_distance(&det.passes[i]);
+        match visits.last_mut() {
+            Some(v) if d - prev <= VISIT_GAP_M => v.push(i),
+            _ => visits.push(vec![i]),
+        }
+        prev = d;
+    }
+    let mut done: Vec<usize> = Vec::with_capacity(n);
+    for visit in &visits {
+        let start = visit.first().map_or(0.0, |&i| pass_distance(&det.passes[i]));
+        let points: Vec<Vec2> = visit.iter().map(|&i| predicted_mean(&det.passes[i], estimate.as_ref())).collect();
+        // Landmarks of earlier laps that this visit could be seeing again.
+        let old: Vec<usize> = (0..cands.len()).filter(|&j| start - cands[j].last_distance > REVISIT_DISTANCE_M && points.iter().any(|p| (cands[j].position - p).norm() <= MAX_REGISTRATION_SHIFT_M)).collect();
+        let targets: Vec<Vec2> = old.iter().map(|&j| cands[j].position).collect();
+        let h = if targets.len() >= MIN_REGISTRATION_INLIERS && points.len() >= MIN_REGISTRATION_INLIERS { register(&points, &targets) } else { None };
+        match (h, targets.is_empty()) {
+            (Some(_), _) => registered_visits += 1,
+            (None, false) => unregistered_visits += 1,
+            _ => {}
+        }
+        let h = h.unwrap_or(Rigid { theta: 0.0, t: Vec2::zeros() });
+        let mut revisited = false;
+        for (&i, p) in visit.iter().zip(&points) {
+            let q = h.apply(*p);
+            let d = pass_distance(&det.passes[i]);
+            let nearest = cands.iter().enumerate().map(|(j, c)| (j, (c.position - q).norm())).filter(|(_, e)| *e <= PASS_GATE_M).min_by(|a, b| a.1.total_cmp(&b.1));
+            match nearest {
+                Some((j, _)) => {
+                    revisited |= d - cands[j].last_distance > REVISIT_DISTANCE_M;
+                    cands[j].last_distance = cands[j].last_distance.max(d);
+                    labels[i] = j as u64;
+                }
+                None => {
+                    labels[i] = cands.len() as u64;
+                    cands.push(Candidate { position: q, last_distance: d });
+                }
+            }
+            done.push(i);
+        }
+        if revisited {
+            // Optimise what has been seen so far, so the next visits are predicted with the
+            // correction these loop closures bring.
+            let end = visit.iter().map(|&i| det.passes[i].last().stamp).max().unwrap_or_default();
+            let k = odometry.partition_point(|q| q.stamp <= end);
+            let track = &odometry[..(k + 1).min(odometry.len())];
+            let passes: Vec<Pass> = done.iter().map(|&i| det.passes[i].clone()).collect();
+            let lab: Vec<u64> = done.iter().map(|&i| labels[i]).collect();
+            if let Ok(e) = graph_slam::run(track, &to_slam(&passes, &lab), &cfg) {
+                for l in &e.landmarks {
+                    if let Some(c) = l.label.and_then(|j| cands.get_mut(j as usize)) {
+                        c.position = Vec2::new(l.position.x, l.position.y);
+                    }
+                }
+                estimate = Some(e);
+            }
+        }
+    }
+    let out = graph_slam::run(odometry, &to_slam(&det.passes, &labels), &cfg)?;
+    Ok(GraphMap { landmarks: to_merged(&out, det, &labels), registered_visits, unregistered_visits, report: out.report })
+}
+
+fn to_merged(out: &SlamOutput, det: &Detections, labels: &[u64]) -> Vec<Merged> {
+    out.landmarks
+        .iter()
+        .map(|l| {
+            let pass_distances: Vec<f64> = det.passes.iter().zip(labels).filter(|(_, &lab)| Some(lab) == l.label).map(|(p, _)| pass_distance(p)).collect();
+            let c = l.covariance;
+            let p: Vector2<f64> = l.position;
+            Merged {
+                position: Vec2::new(p.x, p.y),
+                covariance: [c[(0, 0)], 0.5 * (c[(0, 1)] + c[(1, 0)]), c[(1, 1)]],
+                sightings: l.sightings,
+                passes: pass_distances.len(),
+                pass_distances,
+                role: LandmarkRole::Unknown,
+                side: None,
+                row: None,
+            }
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A headland: posts every 5 m along x.
+    fn side(n: usize, x0: f64) -> Vec<Vec2> {
+        (0..n).map(|i| Vec2::new(x0 + 5.0 * i as f64, -4.0)).collect()
+    }
+
+    fn moved(pts: &[Vec2], h: &Rigid) -> Vec<Vec2> {
+        pts.iter().map(|p| h.apply(*p)).collect()
+    }
+
+    #[test]
+    fn a_drifted_headland_is_registered_to_its_first_visit() {
+        // Second visit: the same posts plus the end post the first visit missed, seen with
+        // 1.5 m and 2.5° of drift.
+        let first = side(7, 3.0);
+        let truth_second = side(8, -2.0);
+        let drift = Rigid { theta: 0.044, t: Vec2::new(-1.5, -0.6) };
+        let seen = moved(&truth_second, &drift);
+        let h = register(&seen, &first).expect("registered");
+        for (p, t) in seen.iter().zip(&truth_second).skip(1) {
+            assert!((h.apply(*p) - t).norm() < 0.05, "{:?} vs {t:?}", h.apply(*p));
+        }
+    }
+
+    #[test]
+    fn half_spacing_drift_is_ambiguous() {
+        // Known failure: with the end post seen on one visit only, shifting by the drift or by
+        // the drift minus one spacing matches equally many posts; past half the spacing the
+        // smaller (wrong) displacement wins: here the second visit is placed 2.7 m ahead, and it
+        // is pulled 2.3 m further instead of 2.7 m back.
+        let first = side(7, 3.0);
+        let truth_second = side(8, -2.0);
+        let drift = Rigid { theta: 0.0, t: Vec2::new(2.7, 0.0) };
+        let seen = moved(&truth_second, &drift);
+        let h = register(&seen, &first).expect("registered");
+        let shift = h.apply(seen[1]) - seen[1];
+        assert!((shift.x - (5.0 - 2.7)).abs() < 0.05, "{shift:?}");
+    }
+
+    #[test]
+    fn too_few_common_posts_are_not_registered() {
+        let first = side(2, 3.0);
+        assert!(register(&side(2, 3.3), &first).is_none());
+        assert!(register(&side(5, 60.0), &side(5, 3.0)).is_none(), "beyond the largest shift");
+    }
+}

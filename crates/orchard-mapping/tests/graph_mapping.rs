@@ -1,0 +1,72 @@
+//! The graph method (`Method::Graph`, landmark graph SLAM) end to end on a small simulated
+//! block with nominal noise, against the paper method on the same bags.
+
+use orchard_mapping::{map_bag, MapOptions, Method};
+
+/// Three rows of 40 m, posts 5 m apart.
+const SMALL: &str = r#"
+name = "small"
+seed = 1
+[block]
+rows = 3
+row_length_m = 40.0
+row_spacing_m = 5.0
+headland_m = 8.0
+"#;
+
+/// Largest block-frame error of a graph-mapped post on these bags (m): measured 0.04-0.09 m
+/// over world seeds 1-3 (paper method 0.05-0.13 m on the same bags).
+const GRAPH_WORST_M: f64 = 0.15;
+
+fn world(seed: u64) -> orchard_world::World {
+    let mut c = orchard_world::parse(SMALL, "small").unwrap();
+    c.seed = seed;
+    c.noise = orchard_world::config::NoiseConfig { profile: "nominal".into(), ..Default::default() };
+    orchard_world::World::build(c).unwrap()
+}
+
+fn simulate(w: &orchard_world::World, dir: &std::path::Path) -> std::path::PathBuf {
+    let path = dir.join("small.mcap");
+    let opts = orchard_sim::SimOptions { laps: 2, ..Default::default() };
+    orchard_sim::simulate(w, &opts, &path, &mut |_| {}).unwrap();
+    path
+}
+
+/// Block-frame errors of the mapped landmarks to their nearest true post (same block frame:
+/// origin at the start-side post of row 0, x along the rows).
+fn errors(w: &orchard_world::World, map: &orchard_io::map::BlockMap) -> Vec<f64> {
+    let origin = w.landmarks.iter().find(|l| matches!(l.kind, orchard_world::LandmarkKind::RowEnd { row: 0, end: orchard_world::RowEnd::Start })).unwrap();
+    map.landmarks
+        .iter()
+        .map(|m| {
+            w.landmarks
+                .iter()
+                .map(|l| ((l.block[0] - origin.block[0] - m.position_m[0]).powi(2) + (l.block[1] - origin.block[1] - m.position_m[1]).powi(2)).sqrt())
+                .fold(f64::INFINITY, f64::min)
+        })
+        .collect()
+}
+
+fn mean(v: &[f64]) -> f64 {
+    v.iter().sum::<f64>() / v.len().max(1) as f64
+}
+
+#[test]
+fn graph_error_is_below_the_paper_method_s() {
+    for seed in 1..=3 {
+        let w = world(seed);
+        let dir = tempfile::tempdir().unwrap();
+        let bag = simulate(&w, dir.path());
+        let graph = map_bag(&bag, &MapOptions { method: Method::Graph, ..MapOptions::default() }).unwrap().map;
+        let paper = map_bag(&bag, &MapOptions { method: Method::Paper, ..MapOptions::default() }).unwrap().map;
+        let (g, p) = (errors(&w, &graph), errors(&w, &paper));
+        eprintln!("seed {seed}: graph {} landmarks mean {:.3} max {:.3}; paper {} mean {:.3} max {:.3}", g.len(), mean(&g), g.iter().fold(0.0f64, |a, b| a.max(*b)), p.len(), mean(&p), p.iter().fold(0.0f64, |a, b| a.max(*b)));
+        assert_eq!(graph.provenance.method, "graph");
+        assert_eq!(graph.landmarks.len(), w.landmarks.len(), "seed {seed}: warnings {:?}", graph.warnings);
+        assert_eq!(graph.rows.len(), 3, "seed {seed}: {:?}", graph.rows);
+        let worst = g.iter().fold(0.0f64, |a, b| a.max(*b));
+        assert!(worst < GRAPH_WORST_M, "seed {seed}: worst graph error {worst:.3} m");
+        assert!(graph.landmarks.iter().all(|l| l.sigma.major_m > 0.0 && l.sigma.major_m < 1.0), "seed {seed}: ellipses {:?}", graph.landmarks.iter().map(|l| l.sigma).collect::<Vec<_>>());
+        assert!(mean(&g) < mean(&p), "seed {seed}: graph mean {:.3} m, paper mean {:.3} m", mean(&g), mean(&p));
+    }
+}
