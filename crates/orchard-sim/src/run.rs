@@ -212,14 +212,14 @@ pub fn simulate(world: &World, opts: &SimOptions, out: &Path, progress: &mut dyn
     let scan_span_ns = (crate::lidar::BEAMS as f64 * crate::lidar::BEAM_DT * 1e9).ceil() as u64;
     loop {
         let stamp = Stamp(START_NS + t_ns);
-        if t_ns % TRUTH_PERIOD_NS == 0 {
+        if t_ns.is_multiple_of(TRUTH_PERIOD_NS) {
             topics.write_truth(&mut bag, stamp, &vehicle.state)?;
         }
-        if t_ns % ENCODER_PERIOD_NS == 0 {
+        if t_ns.is_multiple_of(ENCODER_PERIOD_NS) {
             let e = encoders.read(t_ns as f64 * 1e-9, vehicle.state.wheel_angle, vehicle.state.steer, &mut rng);
             topics.write_encoders(&mut bag, stamp, &e)?;
         }
-        if t_ns % CLEARANCE_PERIOD_NS == 0 {
+        if t_ns.is_multiple_of(CLEARANCE_PERIOD_NS) {
             min_clearance = min_clearance.min(obstacles.clearance(&vehicle.footprint()));
         }
         // A scan line whose last beam is in the past: cast it from the recorded poses.
@@ -245,7 +245,7 @@ pub fn simulate(world: &World, opts: &SimOptions, out: &Path, progress: &mut dyn
         }
 
         let dt = PHYSICS_DT_NS as f64 * 1e-9;
-        if t_ns % DRIVER_PERIOD_NS == 0 {
+        if t_ns.is_multiple_of(DRIVER_PERIOD_NS) {
             cmd = if t_ns < standstill_ns || stopped_at.is_some() {
                 crate::driver::Command { speed: 0.0, steer: vehicle.state.steer }
             } else {

@@ -146,7 +146,7 @@ fn run_world(name: &str, a: &Args) -> anyhow::Result<WorldResult> {
     let to_traj = |rows: &[(f64, f64, f64, f64)]| Trajectory { stamps: Some(rows.iter().map(|r| r.0).collect()), poses: rows.iter().map(|r| planar_pose(r.1, r.2, r.3)).collect() };
     let ev = orchard_eval::pipeline::ape(to_traj(&truth_rows), to_traj(&odo_rows), &CommonOptions::default())?;
     let plots = orchard_eval::plot::write_plots(&dir, "odometry_ape", &ev, PoseRelation::TransPart)?;
-    let last_t = truth.last().context("bag has no ground truth")?.1.pose.pose.clone();
+    let last_t = truth.last().context("bag has no ground truth")?.1.pose.pose;
     let end = odo.last().context("no encoder samples")?;
     let final_err = ((end.x - last_t.position.x).powi(2) + (end.y - last_t.position.y).powi(2)).sqrt();
     let heading_err = orchard_core::wrap_angle(end.theta - yaw_of(&last_t.orientation)).to_degrees();

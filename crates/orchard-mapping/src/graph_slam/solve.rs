@@ -344,7 +344,7 @@ impl<'a> Incremental<'a> {
             used.push(j);
             build::add_sighting(&mut self.graph, s, j, self.config.kernel)?;
         }
-        if (k + 1) % self.config.reoptimize_every == 0 {
+        if (k + 1).is_multiple_of(self.config.reoptimize_every) {
             self.optimize(PERIODIC_MAX_ITERATIONS, report)?;
         }
         Ok(())
