@@ -1,5 +1,5 @@
 //! Dispatch from [`FactorKind`] to the typed SE(2)/SE(3) measurement models: squared Mahalanobis
-//! error `s = eᵀΩe` and linearisation `(e, Jᵢ, Jⱼ)` handed to a [`Sink`] with compile-time block
+//! error `s = eᵀΩe` and linearisation `(e, Jᵢ, Jⱼ)` handed to a `Sink` with compile-time block
 //! sizes (so normal-equation assembly works on fixed-size nalgebra blocks).
 
 pub mod se2;
