@@ -19,10 +19,12 @@
 //!    before), the visit is registered to them rigidly by exhaustive two-point RANSAC: the
 //!    hypothesis matching most distinct landmarks within [`PASS_GATE_M`] wins, ties to the
 //!    smallest displacement;
-//! 3. each pass joins the landmark within [`PASS_GATE_M`] of its registered mean, or founds a
-//!    new one;
-//! 4. after a visit that closed a loop the graph built so far is optimised, so the next visit
-//!    is predicted with that correction (the first re-observed posts pull the estimate in).
+//! 3. the passes the registration brings within [`PASS_GATE_M`] of a revisited landmark join
+//!    it, and the graph built so far is optimised (the first re-observed posts pull the
+//!    estimate in);
+//! 4. the visit's other passes, placed again with that estimate, join the nearest landmark
+//!    within [`PASS_GATE_M`] or found a new one; later visits are predicted with the estimate
+//!    too.
 //!
 //! The back end's own nearest-neighbour Mahalanobis gating was tried first and is not used: its
 //! drift bound for a revisit after a whole lap is at its 3 m cap, so its gate (~9 m) spans
@@ -37,7 +39,9 @@
 //! (`graph_method::tests::half_spacing_drift_is_ambiguous`). The encoder distance scale and any
 //! heading error repeated identically on every lap (understeer in the same corners) are not
 //! observable from loop closures, so the far headland keeps that error (about 0.1-0.25 m on
-//! `flat`). A post seen in one visit only is dropped by the pipeline's consistency rule, as for
+//! `flat`). On `steep` (slippery) a lap drifts ~11 m and ~17°, two post spacings: the visit
+//! registrations then match wrong posts and the map is no better than the paper method's
+//! (docs/BENCHMARKS.md). A post seen in one visit only is dropped by the pipeline's consistency rule, as for
 //! the paper method.
 
 use nalgebra::Vector2;
@@ -64,10 +68,12 @@ pub const REVISIT_DISTANCE_M: f64 = 60.0;
 /// Smallest number of a visit's passes that a registration hypothesis must bring within
 /// [`PASS_GATE_M`] of revisited landmarks to be accepted.
 pub const MIN_REGISTRATION_INLIERS: usize = 3;
-/// Largest rotation of a visit registration (rad): 10°, several laps of heading drift.
-pub const MAX_REGISTRATION_ROTATION_RAD: f64 = 0.1745;
-/// Largest translation of a visit registration (m): several laps of position drift.
-pub const MAX_REGISTRATION_SHIFT_M: f64 = 8.0;
+/// Largest rotation of a visit registration (rad): 30°, the heading drift of a lap on a
+/// slippery steep block (~17° measured on `steep`).
+pub const MAX_REGISTRATION_ROTATION_RAD: f64 = std::f64::consts::FRAC_PI_6;
+/// Largest mean displacement of a visit registration (m): the position drift of a lap on a
+/// slippery steep block (~11 m measured on `steep`); on `flat` it is 1.3-2.5 m.
+pub const MAX_REGISTRATION_SHIFT_M: f64 = 15.0;
 /// Largest difference between the lengths of the two segments that define a registration
 /// hypothesis (m).
 pub const PAIR_LENGTH_TOLERANCE_M: f64 = 0.4;
@@ -189,6 +195,11 @@ fn register(points: &[Vec2], targets: &[Vec2]) -> Option<Rigid> {
     best.filter(|b| b.0 >= MIN_REGISTRATION_INLIERS).map(|b| b.2)
 }
 
+/// The landmark among `among` nearest to `q` within [`PASS_GATE_M`].
+fn nearest_within(cands: &[Candidate], among: &[usize], q: Vec2) -> Option<usize> {
+    among.iter().map(|&j| (j, (cands[j].position - q).norm())).filter(|(_, e)| *e <= PASS_GATE_M).min_by(|a, b| a.1.total_cmp(&b.1)).map(|(j, _)| j)
+}
+
 /// Maps the detections with graph SLAM over `odometry`.
 pub fn map_graph(det: &Detections, odometry: &[PlanarPose]) -> Result<GraphMap, SlamError> {
     let cfg = config();
@@ -223,28 +234,30 @@ pub fn map_graph(det: &Detections, odometry: &[PlanarPose]) -> Result<GraphMap, 
             (None, false) => unregistered_visits += 1,
             _ => {}
         }
-        let h = h.unwrap_or(Rigid { theta: 0.0, t: Vec2::zeros() });
+        // First round: with a registration, the passes it brings onto a revisited landmark;
+        // the others wait for the optimisation those loop closures allow.
+        let mut pending: Vec<usize> = Vec::new();
         let mut revisited = false;
-        for (&i, p) in visit.iter().zip(&points) {
-            let q = h.apply(*p);
-            let d = pass_distance(&det.passes[i]);
-            let nearest = cands.iter().enumerate().map(|(j, c)| (j, (c.position - q).norm())).filter(|(_, e)| *e <= PASS_GATE_M).min_by(|a, b| a.1.total_cmp(&b.1));
-            match nearest {
-                Some((j, _)) => {
-                    revisited |= d - cands[j].last_distance > REVISIT_DISTANCE_M;
-                    cands[j].last_distance = cands[j].last_distance.max(d);
-                    labels[i] = j as u64;
-                }
-                None => {
-                    labels[i] = cands.len() as u64;
-                    cands.push(Candidate { position: q, last_distance: d });
+        match h {
+            Some(h) => {
+                for (&i, p) in visit.iter().zip(&points) {
+                    let q = h.apply(*p);
+                    match nearest_within(&cands, &old, q) {
+                        Some(j) => {
+                            cands[j].last_distance = cands[j].last_distance.max(pass_distance(&det.passes[i]));
+                            labels[i] = j as u64;
+                            done.push(i);
+                            revisited = true;
+                        }
+                        None => pending.push(i),
+                    }
                 }
             }
-            done.push(i);
+            None => pending.extend(visit.iter().copied()),
         }
         if revisited {
-            // Optimise what has been seen so far, so the next visits are predicted with the
-            // correction these loop closures bring.
+            // Optimise what has been associated so far, so the remaining passes and the next
+            // visits are predicted with the correction these loop closures bring.
             let end = visit.iter().map(|&i| det.passes[i].last().stamp).max().unwrap_or_default();
             let k = odometry.partition_point(|q| q.stamp <= end);
             let track = &odometry[..(k + 1).min(odometry.len())];
@@ -258,6 +271,24 @@ pub fn map_graph(det: &Detections, odometry: &[PlanarPose]) -> Result<GraphMap, 
                 }
                 estimate = Some(e);
             }
+        }
+        // Second round: the remaining passes, placed with the latest estimate, join the nearest
+        // landmark within the gate or found a new one.
+        for i in pending {
+            let q = predicted_mean(&det.passes[i], estimate.as_ref());
+            let d = pass_distance(&det.passes[i]);
+            let all: Vec<usize> = (0..cands.len()).collect();
+            match nearest_within(&cands, &all, q) {
+                Some(j) => {
+                    cands[j].last_distance = cands[j].last_distance.max(d);
+                    labels[i] = j as u64;
+                }
+                None => {
+                    labels[i] = cands.len() as u64;
+                    cands.push(Candidate { position: q, last_distance: d });
+                }
+            }
+            done.push(i);
         }
     }
     let out = graph_slam::run(odometry, &to_slam(&det.passes, &labels), &cfg)?;
