@@ -33,13 +33,23 @@
 //! post. Registering a whole visit at once uses the spacing pattern of the headland instead of
 //! one post. The final graph is optimised with every sighting labelled.
 //!
+//! **Distance scale.** A wrong encoder distance scale (wheel radius, mean slip) closes every
+//! loop perfectly and stretches the rows, so loop closures cannot see it; the lidar can, since
+//! the ranges to a post seen from along a headland measure the distance driven past it. The
+//! scale is estimated as one calibration parameter by maximum likelihood: the χ² of the
+//! optimised labelled graph at a few scales ([`SCALE_PROBES`]), the vertex of a parabola through
+//! them. On `flat` it shortens the rows by 0.2-0.3 % (to within ~0.1 m of the truth over 112 m)
+//! and halves the aligned error. Landmark odometry-frame positions are in the scale-corrected
+//! odometry frame (the odometry scaled about the start pose).
+//!
 //! Known failure cases: on a headland of evenly spaced posts, drift of about half the spacing
 //! with an end post seen on one lap only leaves two registrations matching equally many posts;
 //! the smaller displacement is taken, which is wrong when the drift exceeds half the spacing
-//! (`graph_method::tests::half_spacing_drift_is_ambiguous`). The encoder distance scale and any
-//! heading error repeated identically on every lap (understeer in the same corners) are not
-//! observable from loop closures, so the far headland keeps that error (about 0.1-0.25 m on
-//! `flat`). On `steep` (slippery) a lap drifts ~11 m and ~17°, two post spacings: the visit
+//! (`graph_method::tests::half_spacing_drift_is_ambiguous`). A heading error repeated
+//! identically on every lap (understeer in the same corners) is not observable from loop
+//! closures and is not modelled, so the far headland keeps it: 0.08-0.17 m mean on `flat`
+//! against a 5 cm target. A scale that varies along the drive (slip on grades) is estimated as
+//! its mean only. On `steep` (slippery) a lap drifts ~11 m and ~17°, two post spacings: the visit
 //! registrations then match wrong posts and the map is no better than the paper method's
 //! (docs/BENCHMARKS.md). A post seen in one visit only is dropped by the pipeline's consistency rule, as for
 //! the paper method.
@@ -77,6 +87,12 @@ pub const MAX_REGISTRATION_SHIFT_M: f64 = 15.0;
 /// Largest difference between the lengths of the two segments that define a registration
 /// hypothesis (m).
 pub const PAIR_LENGTH_TOLERANCE_M: f64 = 0.4;
+/// Relative encoder distance-scale offsets at which the final graph's χ² is evaluated to
+/// estimate the scale: ±0.6 %, a few times the calibration error of a wheel radius measured by
+/// driving a known distance (≈0.15 %) plus the slip variation between ground and grades.
+pub const SCALE_PROBES: [f64; 5] = [-0.006, -0.003, 0.0, 0.003, 0.006];
+/// Largest relative distance-scale correction (2 %).
+pub const MAX_SCALE_CORRECTION: f64 = 0.02;
 /// Smallest number of sightings for a landmark to be kept by the back end: a pass is at least a
 /// few scan lines, so this only removes fragments.
 pub const MIN_SIGHTINGS: usize = 2;
@@ -91,6 +107,8 @@ pub struct GraphMap {
     /// Visits that had earlier landmarks to revisit but no registration hypothesis was
     /// accepted.
     pub unregistered_visits: usize,
+    /// Encoder distance scale estimated from the sightings (1 = as integrated).
+    pub distance_scale: f64,
     /// Back-end report of the final optimisation.
     pub report: graph_slam::SlamReport,
 }
@@ -195,6 +213,43 @@ fn register(points: &[Vec2], targets: &[Vec2]) -> Option<Rigid> {
     best.filter(|b| b.0 >= MIN_REGISTRATION_INLIERS).map(|b| b.2)
 }
 
+/// The odometry with its distances scaled by `s` about the first pose (positions are the
+/// integral of distance along the heading, so scaling the distance scales the positions).
+fn scaled(odometry: &[PlanarPose], s: f64) -> Vec<PlanarPose> {
+    let Some(o) = odometry.first().copied() else {
+        return Vec::new();
+    };
+    odometry.iter().map(|p| PlanarPose { x: o.x + s * (p.x - o.x), y: o.y + s * (p.y - o.y), distance: s * p.distance, ..*p }).collect()
+}
+
+/// Maximum-likelihood encoder distance scale: the χ² of the optimised, fully labelled graph at
+/// the scales of [`SCALE_PROBES`], a least-squares parabola through them, and its vertex,
+/// limited to ±[`MAX_SCALE_CORRECTION`]. 1 when the χ² is not convex in the scale or a run
+/// fails.
+fn distance_scale(odometry: &[PlanarPose], sightings: &[graph_slam::Sighting], cfg: &SlamConfig) -> f64 {
+    let mut pts: Vec<(f64, f64)> = Vec::new();
+    for d in SCALE_PROBES {
+        if let Ok(o) = graph_slam::run(&scaled(odometry, 1.0 + d), sightings, cfg) {
+            pts.push((d, o.report.final_chi2));
+        }
+    }
+    if pts.len() < 3 {
+        return 1.0;
+    }
+    // Normal equations of chi2 ≈ a + b·d + c·d².
+    let mut m = nalgebra::Matrix3::<f64>::zeros();
+    let mut r = nalgebra::Vector3::<f64>::zeros();
+    for &(d, c) in &pts {
+        let v = nalgebra::Vector3::new(1.0, d, d * d);
+        m += v * v.transpose();
+        r += v * c;
+    }
+    match m.try_inverse().map(|mi| mi * r) {
+        Some(k) if k[2] > 0.0 && (-k[1] / (2.0 * k[2])).is_finite() => 1.0 + (-k[1] / (2.0 * k[2])).clamp(-MAX_SCALE_CORRECTION, MAX_SCALE_CORRECTION),
+        _ => 1.0,
+    }
+}
+
 /// The landmark among `among` nearest to `q` within [`PASS_GATE_M`].
 fn nearest_within(cands: &[Candidate], among: &[usize], q: Vec2) -> Option<usize> {
     among.iter().map(|&j| (j, (cands[j].position - q).norm())).filter(|(_, e)| *e <= PASS_GATE_M).min_by(|a, b| a.1.total_cmp(&b.1)).map(|(j, _)| j)
@@ -291,8 +346,10 @@ pub fn map_graph(det: &Detections, odometry: &[PlanarPose]) -> Result<GraphMap, 
             done.push(i);
         }
     }
-    let out = graph_slam::run(odometry, &to_slam(&det.passes, &labels), &cfg)?;
-    Ok(GraphMap { landmarks: to_merged(&out, det, &labels), registered_visits, unregistered_visits, report: out.report })
+    let sightings = to_slam(&det.passes, &labels);
+    let scale = distance_scale(odometry, &sightings, &cfg);
+    let out = graph_slam::run(&scaled(odometry, scale), &sightings, &cfg)?;
+    Ok(GraphMap { landmarks: to_merged(&out, det, &labels), registered_visits, unregistered_visits, distance_scale: scale, report: out.report })
 }
 
 fn to_merged(out: &SlamOutput, det: &Detections, labels: &[u64]) -> Vec<Merged> {
