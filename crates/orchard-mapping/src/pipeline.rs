@@ -5,7 +5,7 @@
 //! method receives the odometry and the detections (shared by all methods) and returns merged
 //! landmarks in the odometry frame: [`Method::Paper`] (the first paper's linear loop closure) or
 //! [`Method::Graph`] (landmark graph SLAM, Grisetti et al. 2010, see [`crate::graph_method`]).
-//! Both go through the same consistency rule and [`build_map`], so map files, rows and block
+//! Both go through the same consistency rule and `build_map`, so map files, rows and block
 //! frame are built the same way.
 //!
 //! Known failure cases: a bag without the first landmark at the end of the drive has no loop
