@@ -25,8 +25,8 @@ pub struct Args {
     /// Output map file (JSON).
     #[arg(long)]
     out: PathBuf,
-    /// Mapping method: `graph` (default; lower error than `paper` on every benchmarked bag, see
-    /// docs/BENCHMARKS.md) or `paper`.
+    /// Mapping method: `graph` (default; lower mean landmark error than `paper` on the flat
+    /// benchmark bags, see docs/BENCHMARKS.md) or `paper`.
     #[arg(long, value_enum, default_value = "graph")]
     method: MethodArg,
     /// The block has the four extra corner landmarks (steep blocks, as in the paper).
