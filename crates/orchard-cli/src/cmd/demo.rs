@@ -77,7 +77,7 @@ const PAPER_FLAT_MEAN_M: f64 = 0.19;
 const PAPER_STEEP_MEAN_M: f64 = 0.26;
 
 /// Mapping methods the demo runs.
-const METHODS: [orchard_mapping::Method; 1] = [orchard_mapping::Method::Paper];
+const METHODS: [orchard_mapping::Method; 2] = [orchard_mapping::Method::Graph, orchard_mapping::Method::Paper];
 
 fn map_and_evaluate(bag_path: &Path, dir: &Path, world: &orchard_world::World, method: orchard_mapping::Method) -> anyhow::Result<MapResult> {
     let corner_landmarks = world.config.landmarks.corner_landmarks;
