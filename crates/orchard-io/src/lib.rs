@@ -11,6 +11,7 @@
 #![warn(missing_docs)]
 
 pub mod bag;
+pub mod geojson;
 pub mod cdr;
 mod error;
 pub mod map;

@@ -12,6 +12,27 @@ use orchard_io::BagReader;
 pub enum Command {
     /// Write a pose topic (nav_msgs/Odometry or geometry_msgs/PoseStamped) as a trajectory file.
     Traj(TrajArgs),
+    /// Write a block map as GeoJSON (WGS84), given where its block frame sits on the Earth.
+    Geojson(GeojsonArgs),
+}
+
+/// Arguments of `orchard export geojson`.
+#[derive(clap::Args)]
+pub struct GeojsonArgs {
+    /// Map file written by `orchard map`.
+    map: PathBuf,
+    /// Latitude of the block-frame origin (the start-corner post), degrees WGS84.
+    #[arg(long, allow_negative_numbers = true)]
+    lat: f64,
+    /// Longitude of the block-frame origin, degrees WGS84.
+    #[arg(long, allow_negative_numbers = true)]
+    lon: f64,
+    /// Direction of the rows (block x axis), degrees counter-clockwise from east.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    heading_deg: f64,
+    /// Output file (.geojson).
+    #[arg(long)]
+    out: PathBuf,
 }
 
 /// Arguments of `orchard export traj`.
@@ -34,7 +55,19 @@ pub struct TrajArgs {
 pub fn run(c: Command) -> anyhow::Result<()> {
     match c {
         Command::Traj(a) => traj(a),
+        Command::Geojson(a) => geojson(a),
     }
+}
+
+fn geojson(a: GeojsonArgs) -> anyhow::Result<()> {
+    let map = orchard_io::map::BlockMap::read(&a.map)?;
+    let origin = orchard_io::geojson::GeodeticOrigin { lat_deg: a.lat, lon_deg: a.lon, heading_deg: a.heading_deg };
+    let doc = orchard_io::geojson::to_geojson(&map, &origin)?;
+    let tmp = a.out.with_extension("geojson.partial");
+    std::fs::write(&tmp, serde_json::to_string_pretty(&doc)?).with_context(|| format!("writing {}", tmp.display()))?;
+    std::fs::rename(&tmp, &a.out).with_context(|| format!("renaming into {}", a.out.display()))?;
+    eprintln!("wrote {} landmarks and {} rows to {}", map.landmarks.len(), map.rows.len(), a.out.display());
+    Ok(())
 }
 
 fn traj(a: TrajArgs) -> anyhow::Result<()> {
