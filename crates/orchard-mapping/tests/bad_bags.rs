@@ -8,6 +8,8 @@ use orchard_io::ros::{JointState, LaserScan, Odometry, TFMessage};
 use orchard_io::{BagReader, BagWriter};
 use orchard_mapping::{map_bag, MapOptions, Method};
 
+mod common;
+
 const SMALL: &str = r#"
 name = "small"
 seed = 4
@@ -18,9 +20,7 @@ row_length_m = 20.0
 
 fn simulate(dir: &Path) -> PathBuf {
     let w = orchard_world::World::build(orchard_world::parse(SMALL, "small").unwrap()).unwrap();
-    let path = dir.join("good.mcap");
-    orchard_sim::simulate(&w, &orchard_sim::SimOptions { laps: 2, ..Default::default() }, &path, &mut |_| {}).unwrap();
-    path
+    common::simulate(&w, dir, "good.mcap", 2)
 }
 
 /// Copies `src` to `dst`, passing scans and encoder messages through the given edits.

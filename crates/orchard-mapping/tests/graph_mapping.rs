@@ -1,6 +1,9 @@
 //! The graph method (`Method::Graph`, landmark graph SLAM) end to end on a small simulated
 //! block with nominal noise, against the paper method on the same bags.
 
+mod common;
+
+use common::landmark_errors as errors;
 use orchard_mapping::{map_bag, MapOptions, Method};
 
 /// Three rows of 40 m, posts 5 m apart.
@@ -25,28 +28,6 @@ fn world(seed: u64) -> orchard_world::World {
     orchard_world::World::build(c).unwrap()
 }
 
-fn simulate(w: &orchard_world::World, dir: &std::path::Path) -> std::path::PathBuf {
-    let path = dir.join("small.mcap");
-    let opts = orchard_sim::SimOptions { laps: 2, ..Default::default() };
-    orchard_sim::simulate(w, &opts, &path, &mut |_| {}).unwrap();
-    path
-}
-
-/// Block-frame errors of the mapped landmarks to their nearest true post (same block frame:
-/// origin at the start-side post of row 0, x along the rows).
-fn errors(w: &orchard_world::World, map: &orchard_io::map::BlockMap) -> Vec<f64> {
-    let origin = w.landmarks.iter().find(|l| matches!(l.kind, orchard_world::LandmarkKind::RowEnd { row: 0, end: orchard_world::RowEnd::Start })).unwrap();
-    map.landmarks
-        .iter()
-        .map(|m| {
-            w.landmarks
-                .iter()
-                .map(|l| ((l.block[0] - origin.block[0] - m.position_m[0]).powi(2) + (l.block[1] - origin.block[1] - m.position_m[1]).powi(2)).sqrt())
-                .fold(f64::INFINITY, f64::min)
-        })
-        .collect()
-}
-
 fn mean(v: &[f64]) -> f64 {
     v.iter().sum::<f64>() / v.len().max(1) as f64
 }
@@ -56,7 +37,7 @@ fn graph_error_is_below_the_paper_method_s() {
     for seed in 1..=3 {
         let w = world(seed);
         let dir = tempfile::tempdir().unwrap();
-        let bag = simulate(&w, dir.path());
+        let bag = common::simulate(&w, dir.path(), "small.mcap", 2);
         let graph = map_bag(&bag, &MapOptions { method: Method::Graph, ..MapOptions::default() }).unwrap().map;
         let paper = map_bag(&bag, &MapOptions { method: Method::Paper, ..MapOptions::default() }).unwrap().map;
         let (g, p) = (errors(&w, &graph), errors(&w, &paper));

@@ -2,6 +2,8 @@
 //! mapped once, the worker's vest is rejected by shape, and bad input gives errors or warnings,
 //! never a panic.
 
+mod common;
+
 use orchard_mapping::{map_bag, MapError, MapOptions};
 
 /// Three rows of 24 m, a vest (false reflector) in the start headland.
@@ -24,25 +26,12 @@ fn world(profile: &str) -> orchard_world::World {
 }
 
 fn simulate(w: &orchard_world::World, dir: &std::path::Path, laps: u32) -> std::path::PathBuf {
-    let path = dir.join("tiny.mcap");
-    let opts = orchard_sim::SimOptions { laps, ..Default::default() };
-    orchard_sim::simulate(w, &opts, &path, &mut |_| {}).unwrap();
-    path
+    common::simulate(w, dir, "tiny.mcap", laps)
 }
 
-/// Largest distance from a mapped landmark (block frame) to the nearest true post put into the
-/// same block frame (origin at the start-side post nearest the start, x along the rows).
+/// Largest distance from a mapped landmark to the nearest true post (block frame).
 fn worst_error(w: &orchard_world::World, map: &orchard_io::map::BlockMap) -> f64 {
-    let origin = w.landmarks.iter().find(|l| matches!(l.kind, orchard_world::LandmarkKind::RowEnd { row: 0, end: orchard_world::RowEnd::Start })).unwrap();
-    map.landmarks
-        .iter()
-        .map(|m| {
-            w.landmarks
-                .iter()
-                .map(|l| ((l.block[0] - origin.block[0] - m.position_m[0]).powi(2) + (l.block[1] - origin.block[1] - m.position_m[1]).powi(2)).sqrt())
-                .fold(f64::INFINITY, f64::min)
-        })
-        .fold(0.0, f64::max)
+    common::landmark_errors(w, map).into_iter().fold(0.0, f64::max)
 }
 
 #[test]
