@@ -15,16 +15,19 @@ const SPEC: RowSpec<'static> = RowSpec {
     what: "at least 8 fields `ns,x,y,z,qw,qx,qy,qz`",
 };
 
+/// Stamp (s) and pose of one row.
+fn row(v: &[f64]) -> (f64, Pose) {
+    (v[0] / 1e9, Pose::from_quat_wxyz([v[1], v[2], v[3]], [v[4], v[5], v[6], v[7]]))
+}
+
 /// Reads a EuRoC ground-truth CSV file.
 pub fn read_euroc(path: &Path) -> Result<Trajectory> {
     let mut stamps = Vec::with_capacity(capacity_hint(path, 50));
     let mut poses = Vec::with_capacity(capacity_hint(path, 50));
     numeric_rows_file(path, SPEC, |v| {
-        stamps.push(v[0] / 1e9);
-        poses.push(Pose::from_quat_wxyz(
-            [v[1], v[2], v[3]],
-            [v[4], v[5], v[6], v[7]],
-        ));
+        let (t, p) = row(v);
+        stamps.push(t);
+        poses.push(p);
     })?;
     Ok(Trajectory {
         stamps: Some(stamps),
@@ -37,11 +40,9 @@ pub fn parse_euroc(path: &Path, text: &str) -> Result<Trajectory> {
     let mut stamps = Vec::new();
     let mut poses = Vec::new();
     numeric_rows(path, text, SPEC, |v| {
-        stamps.push(v[0] / 1e9);
-        poses.push(Pose::from_quat_wxyz(
-            [v[1], v[2], v[3]],
-            [v[4], v[5], v[6], v[7]],
-        ));
+        let (t, p) = row(v);
+        stamps.push(t);
+        poses.push(p);
     })?;
     Ok(Trajectory {
         stamps: Some(stamps),

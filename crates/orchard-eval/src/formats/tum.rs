@@ -14,16 +14,19 @@ const SPEC: RowSpec<'static> = RowSpec {
     what: "8 fields `t tx ty tz qx qy qz qw`",
 };
 
+/// Stamp (s) and pose of one row.
+fn row(v: &[f64]) -> (f64, Pose) {
+    (v[0], Pose::from_quat_wxyz([v[1], v[2], v[3]], [v[7], v[4], v[5], v[6]]))
+}
+
 /// Reads a TUM trajectory file.
 pub fn read_tum(path: &Path) -> Result<Trajectory> {
     let mut stamps = Vec::with_capacity(capacity_hint(path, 50));
     let mut poses = Vec::with_capacity(capacity_hint(path, 50));
     numeric_rows_file(path, SPEC, |v| {
-        stamps.push(v[0]);
-        poses.push(Pose::from_quat_wxyz(
-            [v[1], v[2], v[3]],
-            [v[7], v[4], v[5], v[6]],
-        ));
+        let (t, p) = row(v);
+        stamps.push(t);
+        poses.push(p);
     })?;
     Ok(Trajectory {
         stamps: Some(stamps),
@@ -36,11 +39,9 @@ pub fn parse_tum(path: &Path, text: &str) -> Result<Trajectory> {
     let mut stamps = Vec::new();
     let mut poses = Vec::new();
     numeric_rows(path, text, SPEC, |v| {
-        stamps.push(v[0]);
-        poses.push(Pose::from_quat_wxyz(
-            [v[1], v[2], v[3]],
-            [v[7], v[4], v[5], v[6]],
-        ));
+        let (t, p) = row(v);
+        stamps.push(t);
+        poses.push(p);
     })?;
     Ok(Trajectory {
         stamps: Some(stamps),
