@@ -1,0 +1,19 @@
+//! Planning and control for driving an orchard block: headland turns ([`turns`]), coverage
+//! routes over a mapped block ([`coverage`]) and pure-pursuit steering ([`pure_pursuit`]), as
+//! described in the first paper's "Autonomous Navigation" and "Path Generation and Turning"
+//! sections (Figure 3, Table 1).
+//!
+//! Paths are chains of straight, arc and clothoid pieces ([`path`]); every planned turn is
+//! checked for the curvature and sharpness limits of the vehicle and for footprint containment
+//! in the headland ([`check`]).
+#![warn(missing_docs)]
+
+pub mod check;
+pub mod path;
+pub mod turns;
+pub mod vehicle;
+
+pub use check::{check_path, Corridor, Headland, PathCheck, Violation};
+pub use path::{Path, PathPoint, Piece};
+pub use turns::{effective_radius, plan_turn, select_turn, Turn, TurnConfig, TurnError, TurnKind, TurnRequest};
+pub use vehicle::{SteeringModel, VehicleParams};
