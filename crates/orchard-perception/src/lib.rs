@@ -5,9 +5,12 @@
 //!   (the first paper's lidar and "Point Cloud Registration" sections).
 //! - [`landmarks`]: retro-reflective landmark detection: bright runs, blobs, tracks and the
 //!   taped-post shape check (the first paper's "Landmark Detection").
+//! - [`rows`]: the two tree rows beside the vehicle as parallel lines, by RANSAC (the first
+//!   paper's "Tree Row Detection and Following").
 #![warn(missing_docs)]
 
 pub mod landmarks;
 pub mod projection;
+pub mod rows;
 
 pub use projection::{AngleTrack, LidarPoint, PoseTrack, ScanLineRef};
