@@ -9,10 +9,12 @@
 #![warn(missing_docs)]
 
 pub mod check;
+pub mod coverage;
 pub mod path;
 pub mod turns;
 pub mod vehicle;
 
+pub use coverage::{lanes_from_map, order_lanes, plan_coverage, CoverageConfig, CoverageError, CoverageRoute, HeadlandSide, Lane, RouteSegment};
 pub use check::{check_path, Corridor, Headland, PathCheck, Violation};
 pub use path::{Path, PathPoint, Piece};
 pub use turns::{effective_radius, plan_turn, select_turn, Turn, TurnConfig, TurnError, TurnKind, TurnRequest};

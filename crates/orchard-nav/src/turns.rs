@@ -101,16 +101,21 @@ pub struct TurnRequest {
     pub row_spacing_m: f64,
     /// The headland the turn happens in.
     pub headland: Headland,
+    /// The lanes left and entered, where the footprint may be behind the row-end line.
+    pub corridors: [Corridor; 2],
 }
 
 impl TurnRequest {
     /// Exit and entry both at the row-end line of a headland of depth `headland_m` (S); the
-    /// row-end line is put through whichever of the two points is further out.
+    /// row-end line is put through whichever of the two points is further out, and the lane
+    /// corridors are centred on the exit and entry lines.
     pub fn at_row_ends(exit: Iso2, entry: Iso2, row_spacing_m: f64, headland_m: f64) -> Self {
         let outward = exit.rotation * Vec2::x();
         let (pe, pn) = (exit.translation.vector, entry.translation.vector);
         let edge_point = if pe.dot(&outward) >= pn.dot(&outward) { pe } else { pn };
-        TurnRequest { exit, entry, row_spacing_m, headland: Headland { edge_point, outward, depth_m: headland_m } }
+        let corridor = |p: &Iso2| Corridor { point: p.translation.vector, direction: p.rotation * Vec2::x(), half_width_m: 0.5 * row_spacing_m };
+        let corridors = [corridor(&exit), corridor(&entry)];
+        TurnRequest { exit, entry, row_spacing_m, headland: Headland { edge_point, outward, depth_m: headland_m }, corridors }
     }
 
     /// The canonical case: exit at the origin heading +x (the row-end line is x = 0), target
@@ -118,11 +123,6 @@ impl TurnRequest {
     pub fn between_rows(row_spacing_m: f64, headland_m: f64, rows_apart: usize, left: bool) -> Self {
         let y = rows_apart as f64 * row_spacing_m * if left { 1.0 } else { -1.0 };
         Self::at_row_ends(Iso2::identity(), Iso2::new(Vec2::new(0.0, y), PI), row_spacing_m, headland_m)
-    }
-
-    fn corridors(&self) -> [Corridor; 2] {
-        let c = |p: &Iso2| Corridor { point: p.translation.vector, direction: p.rotation * Vec2::x(), half_width_m: 0.5 * self.row_spacing_m };
-        [c(&self.exit), c(&self.entry)]
     }
 }
 
@@ -441,7 +441,7 @@ pub fn plan_turn(req: &TurnRequest, vehicle: &VehicleParams, cfg: &TurnConfig) -
         if !left {
             path = path.mirrored();
         }
-        let check = check_path(&path.sample(cfg.sample_step_m), vehicle, &req.headland, &req.corridors(), cfg.clearance_m);
+        let check = check_path(&path.sample(cfg.sample_step_m), vehicle, &req.headland, &req.corridors, cfg.clearance_m);
         (path, check, solved)
     });
     let best = built.min_by(|a, b| (!a.1.ok(), a.1.max_depth_m).partial_cmp(&(!b.1.ok(), b.1.max_depth_m)).unwrap_or(std::cmp::Ordering::Equal));

@@ -14,7 +14,7 @@ fn vehicle(model: SteeringModel, width: f64) -> VehicleParams {
 /// Every property a planned turn must have, checked from its samples alone.
 fn assert_drivable(t: &Turn, req: &TurnRequest, v: &VehicleParams, cfg: &TurnConfig) {
     let samples = t.samples(cfg.sample_step_m);
-    let again = check_path(&samples, v, &req.headland, &req.corridors(), cfg.clearance_m);
+    let again = check_path(&samples, v, &req.headland, &req.corridors, cfg.clearance_m);
     assert!(again.ok(), "{:?}", again.violations.first());
     assert!(again.max_curvature <= v.max_curvature() * (1.0 + 1e-9));
     assert!(again.max_sharpness <= v.max_sharpness() * (1.0 + 1e-6));
