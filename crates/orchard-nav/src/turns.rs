@@ -13,7 +13,9 @@
 //!   lateral offset of a 90° clothoid turn (R plus about half a clothoid length).
 //! - Bulb: turn away from the target row, loop round, turn back (Dubins RLR / LRL with clothoid
 //!   transitions, the curvature running 0 → −κ → +κ → −κ → 0). It reaches d < 2·R_eff, at
-//!   the price of headland depth.
+//!   the price of headland depth. Two variants are solved, the symmetric one (run-out equal to
+//!   the run-in) and the paper's *asymmetric* one (no run-out, the two away lobes differ, about
+//!   0.9 m shallower with the default vehicle); the shallower one that passes the check is kept.
 //!
 //! Reading of Table 1. The table's tests compare W with R, but a forward-only U-turn between
 //! rows d apart needs d ≥ 2·R_eff, not d > R: with R < W < 2·R_eff the adjacent row is reachable
