@@ -8,6 +8,15 @@
 //! odometry factors from the encoder noise model; the optimised graph gives each landmark its
 //! marginal covariance (the map's 1-sigma ellipse).
 //!
+//! **Lidar-aided odometry.** Between two headlands only the encoders carry the pose, so the
+//! rows' length would inherit the encoder distance scale and the far headland the alley's
+//! heading error. The trunks along the alleys ([`crate::trunks`]) are seen for tens of metres
+//! each: a first graph with every trunk track and every post pass as a landmark of its own (no
+//! association across passes) corrects the odometry from the lidar before loop closures are
+//! looked for ([`lidar_aided_odometry`]). Association runs on the aided track; the final graph
+//! is built on the encoder odometry with every post and trunk sighting, so no measurement is
+//! used twice. On `flat` the trunks cut the mean error from 0.08-0.17 m to 0.02-0.055 m.
+//!
 //! **Association.** Within a pass it is known: a pass is one track of the detector, one post,
 //! so all its sightings carry the same landmark label. Across passes it is not, and it is done
 //! per *visit* (the passes of one headland, split at gaps of [`VISIT_GAP_M`] in distance
@@ -45,13 +54,14 @@
 //! Known failure cases: on a headland of evenly spaced posts, drift of about half the spacing
 //! with an end post seen on one lap only leaves two registrations matching equally many posts;
 //! the smaller displacement is taken, which is wrong when the drift exceeds half the spacing
-//! (`graph_method::tests::half_spacing_drift_is_ambiguous`). A heading error repeated
-//! identically on every lap (understeer in the same corners) is not observable from loop
-//! closures and is not modelled, so the far headland keeps it: 0.08-0.17 m mean on `flat`
-//! against a 5 cm target. A scale that varies along the drive (slip on grades) is estimated as
-//! its mean only. On `steep` (slippery) a lap drifts ~11 m and ~17°, two post spacings: the visit
-//! registrations then match wrong posts and the map is no better than the paper method's
-//! (docs/BENCHMARKS.md). A post seen in one visit only is dropped by the pipeline's consistency rule, as for
+//! (`graph_method::tests::half_spacing_drift_is_ambiguous`). The angle between the alleys and
+//! the headlands is carried through each corner turn by the encoders and the few landmarks seen
+//! on both sides of it; on `flat` the mapped headlands come out sheared against the rows by
+//! 1.5-3.5 mrad (up to 0.12 m across a 35 m headland), the largest part of the remaining error.
+//! A scale that varies along the drive (slip on grades) is estimated as its mean only. On
+//! `steep` (slippery, rough) the trunk band is lost at range when the vehicle pitches on the
+//! bumps (a third as many trunk tracks as on `flat`), the rows come out 0.5-2 m long, and the
+//! error stays near 1 m (docs/BENCHMARKS.md). A post seen in one visit only is dropped by the pipeline's consistency rule, as for
 //! the paper method.
 
 use nalgebra::Vector2;
@@ -87,6 +97,13 @@ pub const MAX_REGISTRATION_SHIFT_M: f64 = 15.0;
 /// Largest difference between the lengths of the two segments that define a registration
 /// hypothesis (m).
 pub const PAIR_LENGTH_TOLERANCE_M: f64 = 0.4;
+/// Range σ of a post or trunk sighting (m): the scanner's 1 cm range noise, the axis offset
+/// of a nominal radius and the pose interpolation within a scan line.
+pub const SIGHTING_RANGE_SIGMA_M: f64 = 0.02;
+/// Bearing σ of a sighting (rad): about one 0.25° beam step.
+pub const SIGHTING_BEARING_SIGMA_RAD: f64 = 0.004;
+/// Labels of trunk landmarks start here (posts are labelled from 0).
+pub const TRUNK_LABEL_BASE: u64 = 1 << 40;
 /// Relative encoder distance-scale offsets at which the final graph's χ² is evaluated to
 /// estimate the scale: ±0.6 %, a few times the calibration error of a wheel radius measured by
 /// driving a known distance (≈0.15 %) plus the slip variation between ground and grades.
@@ -115,7 +132,7 @@ pub struct GraphMap {
 
 /// The back-end configuration used by the graph method.
 pub fn config() -> SlamConfig {
-    SlamConfig { min_sightings: MIN_SIGHTINGS, ..SlamConfig::default() }
+    SlamConfig { min_sightings: MIN_SIGHTINGS, sighting_noise: graph_slam::SightingNoise { range_sigma: SIGHTING_RANGE_SIGMA_M, bearing_sigma: SIGHTING_BEARING_SIGMA_RAD }, marginal_labels: Some(0..TRUNK_LABEL_BASE), ..SlamConfig::default() }
 }
 
 fn to_slam(passes: &[Pass], labels: &[u64]) -> Vec<graph_slam::Sighting> {
@@ -229,7 +246,9 @@ fn scaled(odometry: &[PlanarPose], s: f64) -> Vec<PlanarPose> {
 fn distance_scale(odometry: &[PlanarPose], sightings: &[graph_slam::Sighting], cfg: &SlamConfig) -> f64 {
     let mut pts: Vec<(f64, f64)> = Vec::new();
     for d in SCALE_PROBES {
-        if let Ok(o) = graph_slam::run(&scaled(odometry, 1.0 + d), sightings, cfg) {
+        // Only the χ² is needed here: no marginals.
+        let probe = SlamConfig { marginal_labels: Some(0..0), ..cfg.clone() };
+        if let Ok(o) = graph_slam::run(&scaled(odometry, 1.0 + d), sightings, &probe) {
             pts.push((d, o.report.final_chi2));
         }
     }
@@ -255,9 +274,48 @@ fn nearest_within(cands: &[Candidate], among: &[usize], q: Vec2) -> Option<usize
     among.iter().map(|&j| (j, (cands[j].position - q).norm())).filter(|(_, e)| *e <= PASS_GATE_M).min_by(|a, b| a.1.total_cmp(&b.1)).map(|(j, _)| j)
 }
 
-/// Maps the detections with graph SLAM over `odometry`.
+/// Lidar-aided odometry: the encoder track corrected by a graph of the local landmarks only —
+/// every trunk track and every post pass as a landmark of its own, no association across
+/// passes. Within a pass the lidar measures the motion, so the along-alley distance and heading
+/// drift shrink before loop closures are looked for. `None` when there is nothing to aid with.
+pub fn lidar_aided_odometry(det: &Detections, odometry: &[PlanarPose], cfg: &SlamConfig) -> Option<Vec<PlanarPose>> {
+    let labels: Vec<u64> = (0..det.passes.len() as u64).collect();
+    let trunk_labels: Vec<u64> = (0..det.trunks.len() as u64).map(|k| TRUNK_LABEL_BASE + k).collect();
+    let mut sightings = to_slam(&det.passes, &labels);
+    sightings.extend(to_slam(&det.trunks, &trunk_labels));
+    let local = SlamConfig { marginal_labels: Some(0..0), ..cfg.clone() };
+    graph_slam::run(odometry, &sightings, &local).ok().map(|o| o.corrected_track(odometry))
+}
+
+/// The detections with every sighting's vehicle pose taken from `track` at its time.
+fn reposed(det: &Detections, track: &[PlanarPose]) -> Detections {
+    let repose = |p: &Pass| Pass { sightings: p.sightings.iter().map(|s| Sighting { pose: crate::registration::pose_at(track, s.stamp).unwrap_or(s.pose), ..*s }).collect(), lap: p.lap };
+    Detections { passes: det.passes.iter().map(repose).collect(), trunks: det.trunks.iter().map(repose).collect(), ..det.clone() }
+}
+
+/// Maps the detections with graph SLAM over `odometry`: lidar-aided odometry
+/// ([`lidar_aided_odometry`]), association across laps on it, then the final graph on the
+/// encoder odometry with every sighting labelled.
 pub fn map_graph(det: &Detections, odometry: &[PlanarPose]) -> Result<GraphMap, SlamError> {
     let cfg = config();
+    let aided = lidar_aided_odometry(det, odometry, &cfg);
+    let aided_det = aided.as_ref().map(|a| reposed(det, a));
+    let (det_a, odo_a) = match (&aided_det, &aided) {
+        (Some(d), Some(a)) => (d, a.as_slice()),
+        _ => (det, odometry),
+    };
+    let (labels, registered_visits, unregistered_visits) = associate(det_a, odo_a, &cfg);
+    let mut sightings = to_slam(&det.passes, &labels);
+    let trunk_labels: Vec<u64> = (0..det.trunks.len() as u64).map(|k| TRUNK_LABEL_BASE + k).collect();
+    sightings.extend(to_slam(&det.trunks, &trunk_labels));
+    let scale = distance_scale(odometry, &sightings, &cfg);
+    let out = graph_slam::run(&scaled(odometry, scale), &sightings, &cfg)?;
+    Ok(GraphMap { landmarks: to_merged(&out, det, &labels), registered_visits, unregistered_visits, distance_scale: scale, report: out.report })
+}
+
+/// Cross-lap association of the passes by visit registration (module documentation):
+/// labels per pass, and the numbers of registered and unregistered visits.
+fn associate(det: &Detections, odometry: &[PlanarPose], cfg: &SlamConfig) -> (Vec<u64>, usize, usize) {
     let n = det.passes.len();
     let mut labels: Vec<u64> = vec![0; n];
     let mut cands: Vec<Candidate> = Vec::new();
@@ -318,7 +376,7 @@ pub fn map_graph(det: &Detections, odometry: &[PlanarPose]) -> Result<GraphMap, 
             let track = &odometry[..(k + 1).min(odometry.len())];
             let passes: Vec<Pass> = done.iter().map(|&i| det.passes[i].clone()).collect();
             let lab: Vec<u64> = done.iter().map(|&i| labels[i]).collect();
-            if let Ok(e) = graph_slam::run(track, &to_slam(&passes, &lab), &cfg) {
+            if let Ok(e) = graph_slam::run(track, &to_slam(&passes, &lab), cfg) {
                 for l in &e.landmarks {
                     if let Some(c) = l.label.and_then(|j| cands.get_mut(j as usize)) {
                         c.position = Vec2::new(l.position.x, l.position.y);
@@ -346,15 +404,13 @@ pub fn map_graph(det: &Detections, odometry: &[PlanarPose]) -> Result<GraphMap, 
             done.push(i);
         }
     }
-    let sightings = to_slam(&det.passes, &labels);
-    let scale = distance_scale(odometry, &sightings, &cfg);
-    let out = graph_slam::run(&scaled(odometry, scale), &sightings, &cfg)?;
-    Ok(GraphMap { landmarks: to_merged(&out, det, &labels), registered_visits, unregistered_visits, distance_scale: scale, report: out.report })
+    (labels, registered_visits, unregistered_visits)
 }
 
 fn to_merged(out: &SlamOutput, det: &Detections, labels: &[u64]) -> Vec<Merged> {
     out.landmarks
         .iter()
+        .filter(|l| l.label.is_some_and(|lab| lab < TRUNK_LABEL_BASE))
         .map(|l| {
             let pass_distances: Vec<f64> = det.passes.iter().zip(labels).filter(|(_, &lab)| Some(lab) == l.label).map(|(p, _)| pass_distance(p)).collect();
             let c = l.covariance;

@@ -5,6 +5,7 @@
 //! - [`registration`]: bright returns registered with odometry poses, landmark sightings as
 //!   range and bearing (x_l = x_v + d·cos(θ+β), y_l = y_v + d·sin(θ+β)).
 //! - [`paper`]: the paper's loop closure (c = γ·S'/S) and four-corner-landmark constraints.
+//! - [`trunks`]: tree trunks as extra point landmarks for the graph method.
 //! - [`landmark_map`]: merging sightings, consistency across laps, block structure and frame.
 //! - [`graph_method`]: the graph-optimised method (landmark graph SLAM over the detections).
 //! - [`pipeline`]: bag → map, with the method chosen by [`pipeline::Method`].
@@ -18,6 +19,7 @@ pub mod paper;
 pub mod pipeline;
 pub mod registration;
 pub mod streams;
+pub mod trunks;
 pub mod victoria_park;
 
 pub use odometry::{encoder_odometry, EncoderSample, OdometryParams, PlanarPose};

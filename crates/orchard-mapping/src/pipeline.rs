@@ -30,6 +30,10 @@ use crate::paper::{assign_laps, close_loops, pass_distance, place_sides, straigh
 use crate::registration::{detect, Detections};
 use crate::streams::{encoder_samples, lidar_mount, motor_readings, odometry_params, StreamError, TopicNames};
 
+/// Scan lines further apart than this are a gap in the recording (ns): 0.5 s, twenty lines of
+/// the 40 Hz scanner.
+pub const SCAN_GAP_NS: u64 = 500_000_000;
+
 /// Mapping method.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Method {
@@ -107,6 +111,8 @@ pub struct MapOutput {
     pub scan_lines: usize,
     /// Bright returns projected.
     pub bright_points: usize,
+    /// Trunk tracks found ([`crate::trunks`]; used by the graph method).
+    pub trunk_tracks: usize,
     /// Laps detected from the odometry heading.
     pub laps: usize,
     /// Gap between the first landmark's first and last odometry positions, if closed (m).
@@ -135,13 +141,20 @@ pub fn map_reader(bag: &BagReader, opts: &MapOptions) -> Result<MapOutput, MapEr
     let mut warnings = Vec::new();
     let mut prev = 0u64;
     let mut backwards = 0usize;
+    let mut gaps: Vec<(u64, u64)> = Vec::new();
+    let mut first_scan: Option<u64> = None;
     let lines = scans.iter().filter_map(|(log, s)| {
         let stamp = s.header.stamp.to_stamp().unwrap_or(*log);
         if stamp.0 < prev {
             backwards += 1;
             return None;
         }
+        first_scan.get_or_insert(stamp.0);
+        if prev > 0 && stamp.0 - prev > SCAN_GAP_NS {
+            gaps.push((prev, stamp.0));
+        }
         prev = stamp.0;
+
         Some(ScanLineRef {
             stamp,
             angle_min: s.angle_min as f64,
@@ -157,6 +170,17 @@ pub fn map_reader(bag: &BagReader, opts: &MapOptions) -> Result<MapOutput, MapEr
     if backwards > 0 {
         warnings.push(format!("{backwards} scan lines on {} went back in time and were skipped", t.scan));
     }
+    if let Some(&(a, b)) = gaps.iter().max_by_key(|(a, b)| b - a) {
+        let t0 = first_scan.unwrap_or(a);
+        warnings.push(format!(
+            "{} gaps in the scans on {} (longest {:.1} s, from {:.1} s into the bag): landmarks passed then are not seen",
+            gaps.len(),
+            t.scan,
+            (b - a) as f64 * 1e-9,
+            a.saturating_sub(t0) as f64 * 1e-9
+        ));
+    }
+
     if !det.rejected_shape.is_empty() {
         warnings.push(format!("{} bright objects rejected by shape (not a taped post): at {}", det.rejected_shape.len(), fmt_points(&det.rejected_shape)));
     }
@@ -176,7 +200,7 @@ pub fn map_reader(bag: &BagReader, opts: &MapOptions) -> Result<MapOutput, MapEr
     }
     let map = build_map(&mut merged, opts, &bag.path().display().to_string(), &mut warnings);
     let raw_passes = det.passes.iter().map(|p| p.mean()).collect();
-    Ok(MapOutput { map, odometry, raw_passes, scan_lines: det.lines, bright_points: det.bright_points, laps, loop_gap_m })
+    Ok(MapOutput { map, odometry, raw_passes, scan_lines: det.lines, bright_points: det.bright_points, trunk_tracks: det.trunks.len(), laps, loop_gap_m })
 }
 
 fn fmt_points(p: &[Vec2]) -> String {

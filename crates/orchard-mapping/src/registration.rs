@@ -21,6 +21,7 @@ use orchard_perception::projection::{project_line, LidarPoint};
 use orchard_perception::{AngleTrack, PoseTrack, ScanLineRef};
 
 use crate::odometry::PlanarPose;
+use crate::trunks::TrunkDetector;
 
 /// One sighting of a landmark: the vehicle pose at the blob's time and the range and bearing
 /// of the post axis from it.
@@ -82,6 +83,8 @@ pub struct Detections {
     pub bright_points: usize,
     /// Scan lines read.
     pub lines: usize,
+    /// Trunk tracks ([`crate::trunks`]): extra landmarks for the graph method.
+    pub trunks: Vec<Pass>,
 }
 
 /// Odometry poses as a 3D pose track (z = 0, yaw only: the paper's planar odometry).
@@ -126,8 +129,10 @@ pub fn detect<'a>(lines: impl IntoIterator<Item = ScanLineRef<'a>>, mount: &Isom
     let mut tracker = Tracker::new();
     let mut pts: Vec<LidarPoint> = Vec::new();
     let mut det = Detections::default();
+    let mut trunks = TrunkDetector::new();
     for line in lines {
         det.lines += 1;
+        trunks.push_line(&line, mount, motor, &track, poses);
         for (a, b) in bright_runs(&line, RETRO_INTENSITY_MIN) {
             pts.clear();
             project_line(&sub_line(&line, a, b), mount, motor, &track, &mut pts);
@@ -139,6 +144,7 @@ pub fn detect<'a>(lines: impl IntoIterator<Item = ScanLineRef<'a>>, mount: &Isom
             }
         }
     }
+    det.trunks = trunks.finish();
     let theta0 = poses.first().map_or(0.0, |p| p.theta);
     for t in tracker.finish() {
         match judge_track(&t) {

@@ -113,10 +113,10 @@ fn a_gap_in_the_scans_and_nan_ranges_give_a_map_with_warnings() {
         s.ranges.iter_mut().step_by(7).for_each(|r| *r = f32::NAN);
         !(1200..1600).contains(&i)
     }, |_, _| {});
-    // Posts passed during the gap are seen in one lap only: the map is built and says what it
-    // dropped.
+    // The map is built and says that scans are missing; NaN beams are no-returns (the
+    // scanner gives them for open sky too) and are skipped.
     for r in map_both(&bad) {
         let warnings = r.expect("a gap and NaN beams still give a map");
-        assert!(warnings.iter().any(|w| w.contains("dropped")), "{warnings:?}");
+        assert!(warnings.iter().any(|w| w.contains("gaps in the scans") && w.contains("10.0 s")), "{warnings:?}");
     }
 }

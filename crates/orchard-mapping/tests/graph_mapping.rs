@@ -38,7 +38,10 @@ fn graph_error_is_below_the_paper_method_s() {
         let w = world(seed);
         let dir = tempfile::tempdir().unwrap();
         let bag = common::simulate(&w, dir.path(), "small.mcap", 2);
-        let graph = map_bag(&bag, &MapOptions { method: Method::Graph, ..MapOptions::default() }).unwrap().map;
+        let out = map_bag(&bag, &MapOptions { method: Method::Graph, ..MapOptions::default() }).unwrap();
+        // Trunks of the outer rows are tracked along both alleys on both laps.
+        assert!(out.trunk_tracks >= 2 * 2 * 20, "seed {seed}: {} trunk tracks", out.trunk_tracks);
+        let graph = out.map;
         let paper = map_bag(&bag, &MapOptions { method: Method::Paper, ..MapOptions::default() }).unwrap().map;
         let (g, p) = (errors(&w, &graph), errors(&w, &paper));
         eprintln!("seed {seed}: graph {} landmarks mean {:.3} max {:.3}; paper {} mean {:.3} max {:.3}", g.len(), mean(&g), g.iter().fold(0.0f64, |a, b| a.max(*b)), p.len(), mean(&p), p.iter().fold(0.0f64, |a, b| a.max(*b)));

@@ -90,6 +90,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             "landmarks": m.landmarks.len(),
             "rows": m.rows.len(),
             "laps": out.laps,
+            "trunk_tracks": out.trunk_tracks,
             "loop_gap_m": out.loop_gap_m,
             "distance_m": out.odometry.last().map(|p| p.distance),
             "bag_seconds": duration,
@@ -103,6 +104,9 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         println!("method       {}", method.name());
         println!("landmarks    {} ({} rows)", m.landmarks.len(), m.rows.len());
         println!("laps         {}", out.laps);
+        if method == Method::Graph {
+            println!("trunks       {} tracks (lidar-aided odometry)", out.trunk_tracks);
+        }
         if let Some(g) = out.loop_gap_m {
             println!("loop gap     {g:.2} m before correction");
         }

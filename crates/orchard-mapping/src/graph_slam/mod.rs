@@ -99,6 +99,9 @@ pub struct SlamConfig {
     pub min_sightings: usize,
     /// Kernel on the range-bearing factors.
     pub kernel: Option<RobustKernel>,
+    /// Labels of the landmarks that get a marginal covariance (`None`: every landmark); the
+    /// others get a zero matrix. Marginals cost two sparse solves per landmark.
+    pub marginal_labels: Option<std::ops::Range<u64>>,
 }
 
 impl Default for SlamConfig {
@@ -113,6 +116,7 @@ impl Default for SlamConfig {
             reoptimize_every: REOPTIMIZE_EVERY,
             min_sightings: MIN_SIGHTINGS,
             kernel: Some(RobustKernel::Cauchy(ROBUST_KERNEL_WIDTH)),
+            marginal_labels: None,
         }
     }
 }

@@ -90,6 +90,8 @@ pub fn run(
     prepared.sort_by_key(|p| p.keyframe);
 
     let mut state = Incremental::new(&kfs, config);
+    // Periodic re-optimisation only serves the association of unlabelled sightings.
+    state.periodic = prepared.iter().any(|p| p.label.is_none());
     for k in 0..kfs.len() {
         state.step(k, &prepared, &mut report)?;
     }
@@ -148,8 +150,20 @@ pub fn run(
     report.iterations += r.iterations;
     report.final_chi2 = r.final_chi2;
 
-    let ids: Vec<u64> = (0..kept.len()).map(landmark_id).collect();
-    let covs = marginal_covariances(&graph, &ids)?;
+    // Marginals of the landmarks the configuration asks for (zero for the others).
+    let wanted: Vec<usize> = (0..kept.len())
+        .filter(|&n| match (&config.marginal_labels, landmarks[kept[n]].label) {
+            (None, _) => true,
+            (Some(r), Some(l)) => r.contains(&l),
+            (Some(_), None) => false,
+        })
+        .collect();
+    let ids: Vec<u64> = wanted.iter().map(|&n| landmark_id(n)).collect();
+    let wanted_covs = marginal_covariances(&graph, &ids)?;
+    let mut covs = vec![nalgebra::DMatrix::<f64>::zeros(2, 2); kept.len()];
+    for (n, c) in wanted.into_iter().zip(wanted_covs) {
+        covs[n] = c;
+    }
     let mut out_landmarks = Vec::with_capacity(kept.len());
     let mut used = vec![0usize; kept.len()];
     for (_, n) in &assoc {
@@ -233,6 +247,7 @@ struct Incremental<'a> {
     seen_at: Vec<Vec<usize>>,
     drift: DriftModel,
     cursor: usize,
+    periodic: bool,
 }
 
 impl<'a> Incremental<'a> {
@@ -247,6 +262,7 @@ impl<'a> Incremental<'a> {
             seen_at: Vec::new(),
             drift: DriftModel::default(),
             cursor: 0,
+            periodic: true,
         }
     }
 
@@ -344,7 +360,7 @@ impl<'a> Incremental<'a> {
             used.push(j);
             build::add_sighting(&mut self.graph, s, j, self.config.kernel)?;
         }
-        if (k + 1).is_multiple_of(self.config.reoptimize_every) {
+        if self.periodic && (k + 1).is_multiple_of(self.config.reoptimize_every) {
             self.optimize(PERIODIC_MAX_ITERATIONS, report)?;
         }
         Ok(())
