@@ -10,6 +10,7 @@
 
 pub mod check;
 pub mod coverage;
+pub mod localization;
 pub mod path;
 pub mod pure_pursuit;
 pub mod turns;
