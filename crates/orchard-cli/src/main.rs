@@ -30,6 +30,8 @@ enum Command {
     Eval(cmd::eval::Command),
     /// Build a block map of landmarks and rows from a mapping drive's bag.
     Map(cmd::map::Args),
+    /// Plan a coverage route over a block map: lane order and headland turns.
+    Plan(cmd::plan::Args),
     /// Export data from bags.
     #[command(subcommand)]
     Export(cmd::export::Command),
@@ -46,6 +48,7 @@ fn main() {
         Command::Eval(c) => cmd::eval::run(c),
         Command::Export(c) => cmd::export::run(c),
         Command::Map(a) => cmd::map::run(a),
+        Command::Plan(a) => cmd::plan::run(a),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

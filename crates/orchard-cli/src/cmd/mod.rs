@@ -8,5 +8,6 @@ pub mod graph;
 pub mod info;
 pub mod map;
 pub mod map_plots;
+pub mod plan;
 pub mod sim;
 pub mod world;
