@@ -22,4 +22,14 @@ pub enum SimError {
         /// Route length (m).
         route_m: f64,
     },
+    /// An option of the run is out of range.
+    #[error("invalid option `{name}`: expected {expected}, got {got}")]
+    InvalidOption {
+        /// The option.
+        name: &'static str,
+        /// What would be accepted.
+        expected: &'static str,
+        /// What was given.
+        got: String,
+    },
 }
