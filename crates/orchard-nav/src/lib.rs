@@ -8,6 +8,7 @@
 //! in the headland ([`check`]).
 #![warn(missing_docs)]
 
+pub mod autopilot;
 pub mod check;
 pub mod coverage;
 pub mod localization;
@@ -16,6 +17,7 @@ pub mod pure_pursuit;
 pub mod turns;
 pub mod vehicle;
 
+pub use autopilot::{Autopilot, AutopilotConfig, AutopilotError, PilotCommand, PilotEvent, PoseReport};
 pub use coverage::{lanes_from_map, order_lanes, plan_coverage, CoverageConfig, CoverageError, CoverageRoute, HeadlandSide, Lane, RouteSegment};
 pub use check::{check_path, Corridor, Headland, PathCheck, Violation};
 pub use pure_pursuit::{CanopySide, PathTracker, PurePursuit, RowLine, SteerCommand, PAPER_LOOKAHEAD_M};

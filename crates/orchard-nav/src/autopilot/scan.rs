@@ -1,0 +1,159 @@
+//! Per-scan-line perception (first paper, "Point Cloud Registration and Landmark Detection" and
+//! "Tree Row Detection and Following"): each line is projected with the motor angle
+//! interpolated between sync-pulse readings and the dead-reckoned pose at each beam's instant,
+//! into the vehicle's odometry frame (planar, z = 0 on the ground under the vehicle). From the
+//! projected points come
+//! - post sightings: bright runs → blobs (`orchard_perception::landmarks`) that pass the
+//!   taped-post shape check, as post-axis positions;
+//! - row points: returns in the trunk/canopy height band, for the rolling row window;
+//! - obstacle candidates: returns in the obstacle height band near the vehicle that a
+//!   neighbouring beam confirms.
+//!
+//! Known failure cases: a single blob is judged alone, without the band check over a track of
+//! lines that mapping does, so a narrow reflector at tape height is taken for a post and left
+//! to the localizer's association gate (`landmarks::tests::narrow_false_reflector_passes_the_shape_check`).
+
+use orchard_core::{Stamp, Vec2};
+use orchard_io::ros::LaserScan;
+use orchard_perception::landmarks::{bright_runs, sub_line, Blob, POST_RADIUS_M, RETRO_INTENSITY_MIN};
+use orchard_perception::projection::{project_line, LidarPoint};
+use orchard_perception::{AngleTrack, PoseTrack, ScanLineRef};
+
+use super::inputs::{MotorTrack, OdomPose, OdomTrack};
+
+/// Longest span of one scan line accepted (s).
+const MAX_LINE_SPAN_S: f64 = 0.1;
+/// Points farther than this from the vehicle are not kept for rows or obstacles (m).
+const KEEP_RANGE_M: f64 = 16.0;
+
+/// Range step to a neighbouring beam still on the same surface: absolute part (m).
+const NEIGHBOUR_RANGE_TOLERANCE_M: f64 = 0.1;
+/// Range step to a neighbouring beam still on the same surface: part per metre of range.
+const NEIGHBOUR_RANGE_FRACTION: f64 = 0.02;
+
+/// What one scan line gave.
+#[derive(Debug, Clone, Default)]
+pub struct LineResult {
+    /// Time of the line's last beam (ns).
+    pub end_ns: u64,
+    /// Post-axis positions of the tape-like blobs (odometry frame).
+    pub posts: Vec<Vec2>,
+    /// Points in the row band (odometry frame).
+    pub row_points: Vec<Vec2>,
+    /// Points in the obstacle band within reach (odometry frame).
+    pub obstacle_points: Vec<Vec2>,
+}
+
+/// Checks a scan message; the error says what is wrong.
+pub fn check_scan(msg: &LaserScan) -> Result<Stamp, String> {
+    let stamp = msg.header.stamp.to_stamp().ok_or_else(|| format!("scan stamp out of range: {:?}", msg.header.stamp))?;
+    let fields = [("angle_min", msg.angle_min), ("angle_increment", msg.angle_increment), ("time_increment", msg.time_increment), ("range_min", msg.range_min), ("range_max", msg.range_max)];
+    for (k, v) in fields {
+        if !v.is_finite() {
+            return Err(format!("scan {k} is not finite: {v}"));
+        }
+    }
+    if msg.ranges.is_empty() {
+        return Err("scan has no ranges".into());
+    }
+    if !msg.intensities.is_empty() && msg.intensities.len() != msg.ranges.len() {
+        return Err(format!("scan has {} intensities for {} ranges", msg.intensities.len(), msg.ranges.len()));
+    }
+    let span = msg.time_increment as f64 * (msg.ranges.len() - 1) as f64;
+    if !(0.0..=MAX_LINE_SPAN_S).contains(&span) {
+        return Err(format!("scan spans {span:.4} s (time_increment {} s × {} beams), outside [0, {MAX_LINE_SPAN_S}] s", msg.time_increment, msg.ranges.len()));
+    }
+    if !(msg.range_min >= 0.0 && msg.range_max > msg.range_min) {
+        return Err(format!("scan range limits [{}, {}] m are not 0 ≤ min < max", msg.range_min, msg.range_max));
+    }
+    Ok(stamp)
+}
+
+/// Borrowed view of a checked scan.
+pub fn line_ref(msg: &LaserScan, stamp: Stamp) -> ScanLineRef<'_> {
+    ScanLineRef {
+        stamp,
+        angle_min: msg.angle_min as f64,
+        angle_increment: msg.angle_increment as f64,
+        time_increment: msg.time_increment as f64,
+        range_min: msg.range_min as f64,
+        range_max: msg.range_max as f64,
+        ranges: &msg.ranges,
+        intensities: &msg.intensities,
+    }
+}
+
+/// Reusable buffers of the line processor.
+#[derive(Debug, Default)]
+pub struct LineProcessor {
+    points: Vec<LidarPoint>,
+    bright: Vec<LidarPoint>,
+}
+
+/// Bands the processor sorts points into.
+#[derive(Debug, Clone, Copy)]
+pub struct Bands {
+    /// Row band [lo, hi] above base_link (m).
+    pub row: [f64; 2],
+    /// Obstacle band [lo, hi] above base_link (m).
+    pub obstacle: [f64; 2],
+}
+
+impl LineProcessor {
+    /// Projects `line` and sorts its points; `None` when the tracks do not cover the line (no
+    /// motor reading or encoder pose near it).
+    pub fn process(&mut self, line: &ScanLineRef<'_>, mount: &nalgebra::Isometry3<f64>, motor: &MotorTrack, odom: &OdomTrack, bands: Bands) -> Option<LineResult> {
+        let t0 = line.stamp.0;
+        let span_ns = (line.time_increment * (line.ranges.len().saturating_sub(1)) as f64 * 1e9).ceil() as u64 + 1;
+        let t1 = t0 + span_ns;
+        let (m0, m1) = (motor.at(t0)?, motor.at(t1)?);
+        let (p0, p1) = (odom.at(t0)?, odom.at(t1)?);
+        let motor_track = AngleTrack::new([(Stamp(t0), m0), (Stamp(t1), m1)]);
+        let pose_track = PoseTrack::new([(Stamp(t0), p0.iso3()), (Stamp(t1), p1.iso3())]);
+        self.points.clear();
+        project_line(line, mount, &motor_track, &pose_track, &mut self.points);
+        let mut out = LineResult { end_ns: t1, ..LineResult::default() };
+        let centre = p1.p;
+        let pts = &self.points;
+        for (k, lp) in pts.iter().enumerate() {
+            let q = lp.p.xy();
+            if (q - centre).norm_squared() > KEEP_RANGE_M * KEEP_RANGE_M {
+                continue;
+            }
+            let z = lp.p.z;
+            if z >= bands.row[0] && z <= bands.row[1] {
+                out.row_points.push(q);
+            }
+            if z >= bands.obstacle[0] && z <= bands.obstacle[1] && has_neighbour(pts, k) {
+                out.obstacle_points.push(q);
+            }
+        }
+        for (a, b) in bright_runs(line, RETRO_INTENSITY_MIN) {
+            self.bright.clear();
+            project_line(&sub_line(line, a, b), mount, &motor_track, &pose_track, &mut self.bright);
+            if let Some(blob) = Blob::from_points(&self.bright, POST_RADIUS_M) {
+                // The odometry frame has the ground under the vehicle at z = 0.
+                if blob.looks_like_tape(0.0) {
+                    out.posts.push(blob.axis);
+                }
+            }
+        }
+        Some(out)
+    }
+}
+
+/// Whether the return `k` has a neighbouring beam of its line at a consistent range: an
+/// isolated return (a spurious one short of its target: dust, an insect, a mixed pixel) has
+/// none, while any real object wider than a few centimetres within reach is hit by adjacent
+/// beams (0.25° apart: 3 cm at 7 m).
+fn has_neighbour(pts: &[LidarPoint], k: usize) -> bool {
+    let p = &pts[k];
+    let tol = NEIGHBOUR_RANGE_TOLERANCE_M + NEIGHBOUR_RANGE_FRACTION * p.range;
+    [k.wrapping_sub(1), k + 1].into_iter().filter_map(|j| pts.get(j)).any(|q| q.beam.abs_diff(p.beam) == 1 && (q.range - p.range).abs() <= tol)
+}
+
+/// Range and bearing of `q` (odometry frame) from the vehicle at `pose`.
+pub fn range_bearing(pose: &OdomPose, q: Vec2) -> (f64, f64) {
+    let l = pose.local(q);
+    (l.norm(), l.y.atan2(l.x))
+}
