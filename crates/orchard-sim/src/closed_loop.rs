@@ -24,9 +24,9 @@
 //! 1 s after the wheels stop. A run that reaches `max_sim_s` ends at once as
 //! [`EndReason::TimedOut`].
 //!
-//! Collisions: at 100 Hz the vehicle footprint is checked against every trunk, post and
-//! reflector ([`crate::obstacles`]); a collision is an event where the footprint starts
-//! overlapping one of them (a trunk scraped along for a second is one collision). The vehicle
+//! Collisions: at 100 Hz the vehicle footprint is checked against every trunk, post, reflector
+//! and placed obstacle ([`crate::obstacles`]); a collision is an event where the footprint
+//! starts overlapping one of them (a trunk scraped along for a second is one collision). The vehicle
 //! is not stopped by a collision: the pilot is expected to notice.
 //!
 //! Recording (when [`ClosedLoopOptions::record`] is set): the mapping drive's topics with the
@@ -212,12 +212,13 @@ pub struct ClosedLoopReport {
     pub autopilot_wall_seconds: f64,
     /// How it ended.
     pub end: EndReason,
-    /// Collision events (the footprint starting to overlap a trunk, post or reflector).
+    /// Collision events (the footprint starting to overlap a trunk, post, reflector or placed
+    /// obstacle).
     pub collisions: usize,
     /// The events, in time order.
     pub collision_events: Vec<CollisionEvent>,
-    /// Smallest clearance between the footprint and any trunk, post or reflector (m, sampled at
-    /// 100 Hz; negative inside a trunk or post).
+    /// Smallest clearance between the footprint and any trunk, post, reflector or placed
+    /// obstacle (m, sampled at 100 Hz; negative inside a trunk, post or person).
     pub min_clearance_m: f64,
     /// Horizontal distance driven (m).
     pub distance_m: f64,

@@ -4,7 +4,7 @@
 //!
 //! A route is refused, with the numbers, when the vehicle cannot drive it: a turn tighter than
 //! the turning radius R, or a footprint that leaves the free space or comes closer than the
-//! safety margin to a trunk, post or reflector.
+//! safety margin to a trunk, post, reflector or placed obstacle.
 
 use orchard_core::Vec2;
 use orchard_world::World;
@@ -245,6 +245,14 @@ pub fn check_drivable(world: &World, route: &Route, name: &str) -> Result<(), Ro
     }
     for (i, t) in world.trees.iter().enumerate() {
         obstacles.push((Vec2::from(t.world), t.trunk_radius, format!("tree {i} of row {}", t.row)));
+    }
+    for (i, o) in world.obstacles.iter().enumerate() {
+        // Boxes as their circumscribed circle: conservative.
+        let r = match o.footprint {
+            orchard_world::ObstacleFootprint::Circle { radius, .. } => radius,
+            orchard_world::ObstacleFootprint::Box { corners } => (Vec2::from(corners[0]) - Vec2::from(o.world)).norm(),
+        };
+        obstacles.push((Vec2::from(o.world), r, format!("obstacle {i} ({:?})", o.kind).to_lowercase()));
     }
     let mut s = 0.0;
     while s <= route.length() {

@@ -85,7 +85,8 @@ pub struct SimReport {
     pub route_length_m: f64,
     /// Horizontal distance actually driven (m).
     pub distance_m: f64,
-    /// Smallest distance from the vehicle footprint to any trunk, post or reflector (m).
+    /// Smallest distance from the vehicle footprint to any trunk, post, reflector or placed
+    /// obstacle (m).
     pub min_clearance_m: f64,
     /// Bag size (bytes).
     pub bytes: u64,

@@ -25,6 +25,9 @@ pub struct WorldConfig {
     pub vehicle: VehicleConfig,
     /// Sensor and slip noise.
     pub noise: NoiseConfig,
+    /// Things placed in the block for safety tests: people, bins, fallen posts.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub obstacles: Vec<ObstacleConfig>,
 }
 
 /// `[block]`: the rows, in the block frame (x along the rows, y across, origin at the first
@@ -125,6 +128,95 @@ pub struct LandmarkConfig {
     pub corner_offset_m: f64,
     /// False reflectors.
     pub extra_reflectors: Vec<ReflectorConfig>,
+    /// Posts absent from this world (knocked down since the block was mapped), by landmark id
+    /// or by row end; every other landmark keeps its id.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub missing: Vec<MissingLandmark>,
+}
+
+/// A landmark left out of the world: its id, or the row-end post `{ row, end }`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum MissingLandmark {
+    /// The landmark with this id (as the world numbers them with none missing).
+    Id(usize),
+    /// The end-of-row post at one end of a row.
+    RowEnd {
+        /// Row index (0 = the row at block y = 0).
+        row: usize,
+        /// `"start"` or `"end"`.
+        end: PostEnd,
+    },
+}
+
+/// Which end of a row, in a world file.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PostEnd {
+    /// Block x < 0.
+    Start,
+    /// Block x > row length.
+    End,
+}
+
+/// What a placed obstacle is; each kind has its default size.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ObstacleKind {
+    /// A standing person: a vertical cylinder, radius 0.25 m, 1.75 m tall.
+    Person,
+    /// A fruit bin: a box 1.2 × 1.2 m, 0.8 m tall.
+    Bin,
+    /// A post lying on the ground: a box 2.2 × 0.1 m, 0.1 m tall.
+    FallenPost,
+}
+
+impl ObstacleKind {
+    /// Plan-view size of a box kind, (length along its heading, width) (m); `None` for a person.
+    pub fn default_size_m(self) -> Option<[f64; 2]> {
+        match self {
+            ObstacleKind::Person => None,
+            ObstacleKind::Bin => Some([1.2, 1.2]),
+            ObstacleKind::FallenPost => Some([2.2, 0.1]),
+        }
+    }
+    /// Default radius of a cylinder kind (m); `None` for a box.
+    pub fn default_radius_m(self) -> Option<f64> {
+        match self {
+            ObstacleKind::Person => Some(0.25),
+            _ => None,
+        }
+    }
+    /// Default height (m).
+    pub fn default_height_m(self) -> f64 {
+        match self {
+            ObstacleKind::Person => 1.75,
+            ObstacleKind::Bin => 0.8,
+            ObstacleKind::FallenPost => 0.1,
+        }
+    }
+}
+
+/// `[[obstacles]]`: one placed obstacle, in the block frame.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ObstacleConfig {
+    /// What it is.
+    pub kind: ObstacleKind,
+    /// Centre in the block frame (m).
+    pub position_m: [f64; 2],
+    /// Heading of a box's length, degrees counter-clockwise from the block x axis.
+    #[serde(default)]
+    pub heading_deg: f64,
+    /// Radius of a person (m); the kind's default when absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub radius_m: Option<f64>,
+    /// Size of a box, `[length, width]` (m); the kind's default when absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub size_m: Option<[f64; 2]>,
+    /// Height (m); the kind's default when absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub height_m: Option<f64>,
 }
 
 /// `[trees]`: distributions of tree geometry; each `[lo, hi]` is sampled uniformly per tree.
@@ -234,6 +326,7 @@ impl Default for WorldConfig {
             trees: TreeConfig::default(),
             vehicle: VehicleConfig::default(),
             noise: NoiseConfig::default(),
+            obstacles: Vec::new(),
         }
     }
 }
@@ -276,6 +369,7 @@ impl Default for LandmarkConfig {
             corner_landmarks: false,
             corner_offset_m: 4.5,
             extra_reflectors: Vec::new(),
+            missing: Vec::new(),
         }
     }
 }

@@ -20,7 +20,7 @@ pub use config::WorldConfig;
 pub use error::WorldError;
 pub use noise::NoiseParams;
 pub use scene::{CastScratch, Hit, Material, Scene};
-pub use world::{Landmark, LandmarkKind, RowEnd, Truth, World};
+pub use world::{Landmark, LandmarkKind, Obstacle, ObstacleFootprint, RowEnd, Truth, World};
 
 use std::path::Path;
 

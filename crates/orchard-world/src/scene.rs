@@ -37,6 +37,10 @@ pub enum Material {
     Tape,
     /// A retro-reflective object that is not a landmark (sign, vest).
     FalseReflector,
+    /// A person's clothes and skin.
+    Clothing,
+    /// A plastic fruit bin.
+    Plastic,
 }
 
 impl Material {
@@ -51,6 +55,8 @@ impl Material {
             Material::Bark => 0.35,
             Material::Foliage => 0.45,
             Material::Post => 0.5,
+            Material::Clothing => 0.4,
+            Material::Plastic => 0.6,
             Material::Tape | Material::FalseReflector => 1.0,
         }
     }
@@ -67,6 +73,8 @@ pub enum ObjectKind {
     Post(usize),
     /// False reflector `i` (index into `World::reflectors`).
     Reflector(usize),
+    /// Placed obstacle `i` (index into `World::obstacles`).
+    Obstacle(usize),
 }
 
 /// Geometry of one object, in world coordinates.
@@ -87,6 +95,22 @@ pub enum Shape {
         /// Optional band `[lo, hi]` of another material (tape).
         band: Option<(f64, f64, Material)>,
     },
+    /// Box standing on the ground: a rectangle of half-sizes `half` (along, across `heading`)
+    /// around `center`, from `z0` to `z1`.
+    Box {
+        /// Centre of the rectangle.
+        center: Vec2,
+        /// Half length (along the heading) and half width (m).
+        half: [f64; 2],
+        /// Direction of the length (rad, world frame).
+        heading: f64,
+        /// Bottom height.
+        z0: f64,
+        /// Top height.
+        z1: f64,
+        /// Surface material.
+        material: Material,
+    },
     /// Porous spheroid with horizontal semi-axis `a`, vertical semi-axis `b`.
     Spheroid {
         /// Centre.
@@ -104,6 +128,7 @@ impl Shape {
     fn footprint(&self) -> (Vec2, f64) {
         match self {
             Shape::Cylinder { center, radius, .. } => (*center, *radius),
+            Shape::Box { center, half, .. } => (*center, half[0].hypot(half[1])),
             Shape::Spheroid { center, a, .. } => (center.xy(), *a),
         }
     }
@@ -452,6 +477,37 @@ fn intersect(shape: &Shape, o: Vec3, d: Vec3, limit: f64, key: u64, id: usize) -
                 _ => material,
             };
             Some(Hit { range: t, material: mat, cos_incidence: cos, object: None })
+        }
+        Shape::Box { center, half, heading, z0, z1, material } => {
+            // Slabs in the box frame: x along the heading, y across, z up.
+            let (sn, cs) = heading.sin_cos();
+            let (px, py) = (o.x - center.x, o.y - center.y);
+            let local_o = [cs * px + sn * py, -sn * px + cs * py, o.z];
+            let local_d = [cs * d.x + sn * d.y, -sn * d.x + cs * d.y, d.z];
+            let lo = [-half[0], -half[1], z0];
+            let hi = [half[0], half[1], z1];
+            let (mut t_in, mut t_out, mut axis) = (f64::NEG_INFINITY, f64::INFINITY, 0);
+            for k in 0..3 {
+                if local_d[k].abs() < 1e-12 {
+                    if local_o[k] < lo[k] || local_o[k] > hi[k] {
+                        return None;
+                    }
+                    continue;
+                }
+                let a = (lo[k] - local_o[k]) / local_d[k];
+                let b = (hi[k] - local_o[k]) / local_d[k];
+                let (a, b) = if a < b { (a, b) } else { (b, a) };
+                if a > t_in {
+                    t_in = a;
+                    axis = k;
+                }
+                t_out = t_out.min(b);
+            }
+            if t_in > t_out || t_in <= 0.0 || t_in >= limit {
+                return None; // missed, origin inside, or beyond the limit
+            }
+            let cos = local_d[axis].abs();
+            Some(Hit { range: t_in, material, cos_incidence: cos, object: None })
         }
         Shape::Spheroid { center, a, b, density } => {
             let k = a / b;

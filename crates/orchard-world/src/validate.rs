@@ -1,7 +1,7 @@
 //! Value checks of a parsed world file: ranges, orderings and contradictions, each reported
 //! with its dotted key.
 
-use crate::config::WorldConfig;
+use crate::config::{MissingLandmark, ObstacleKind, WorldConfig};
 use crate::error::WorldError;
 
 fn positive(key: &str, v: f64) -> Result<(), WorldError> {
@@ -109,6 +109,54 @@ pub fn validate(c: &WorldConfig) -> Result<(), WorldError> {
         positive(&format!("landmarks.extra_reflectors[{i}].radius_m"), r.radius_m)?;
         range(&format!("landmarks.extra_reflectors[{i}].height_m"), r.height_m, false)?;
         finite(&format!("landmarks.extra_reflectors[{i}].position_m"), r.position_m[0] + r.position_m[1])?;
+    }
+
+    let n_landmarks = 2 * b.rows + if l.corner_landmarks { 4 } else { 0 };
+    for (i, m) in l.missing.iter().enumerate() {
+        let key = format!("landmarks.missing[{i}]");
+        match m {
+            MissingLandmark::Id(id) if *id >= n_landmarks => {
+                return Err(WorldError::invalid(key, format!("the id of a landmark of this world (0..{n_landmarks})"), id.to_string()));
+            }
+            MissingLandmark::RowEnd { row, .. } if *row >= b.rows => {
+                return Err(WorldError::invalid(format!("{key}.row"), format!("a row of this block (0..{})", b.rows), row.to_string()));
+            }
+            _ => {}
+        }
+        if l.missing[..i].contains(m) {
+            return Err(WorldError::invalid(key, "each missing landmark once", format!("{m:?} again")));
+        }
+    }
+    let width = (b.rows as f64 - 1.0) * b.row_spacing_m;
+    let (x_lo, x_hi) = (-b.post_offset_m - b.headland_m, b.row_length_m + b.post_offset_m + b.headland_m);
+    let (y_lo, y_hi) = (-b.side_margin_m, width + b.side_margin_m);
+    for (i, o) in c.obstacles.iter().enumerate() {
+        let key = |k: &str| format!("obstacles[{i}].{k}");
+        finite(&key("position_m"), o.position_m[0] + o.position_m[1])?;
+        let [x, y] = o.position_m;
+        if !(x_lo..=x_hi).contains(&x) || !(y_lo..=y_hi).contains(&y) {
+            return Err(WorldError::invalid(
+                key("position_m"),
+                format!("a point of the block (x in [{x_lo}, {x_hi}], y in [{y_lo}, {y_hi}] m)"),
+                format!("{:?}", o.position_m),
+            ));
+        }
+        finite(&key("heading_deg"), o.heading_deg)?;
+        if let Some(h) = o.height_m {
+            positive(&key("height_m"), h)?;
+        }
+        match (o.kind, o.radius_m, o.size_m) {
+            (ObstacleKind::Person, _, Some(_)) => return Err(WorldError::invalid(key("size_m"), "no size for a person (radius_m sets it)", "a size")),
+            (ObstacleKind::Bin | ObstacleKind::FallenPost, Some(_), _) => {
+                return Err(WorldError::invalid(key("radius_m"), "no radius for a box kind (size_m sets it)", "a radius"));
+            }
+            (_, Some(r), _) => positive(&key("radius_m"), r)?,
+            (_, _, Some([a, w])) => {
+                positive(&key("size_m[0]"), a)?;
+                positive(&key("size_m[1]"), w)?;
+            }
+            _ => {}
+        }
     }
 
     let tr = &c.trees;

@@ -9,7 +9,7 @@ use serde::Serialize;
 
 use orchard_core::{Iso2, Vec2, Vec3};
 
-use crate::config::WorldConfig;
+use crate::config::{MissingLandmark, ObstacleKind, PostEnd, WorldConfig};
 use crate::error::WorldError;
 use crate::noise::NoiseParams;
 use crate::scene::{Material, Object, ObjectKind, Scene, Shape};
@@ -75,6 +75,41 @@ pub struct Reflector {
     pub block: [f64; 2],
 }
 
+/// Plan-view shape of a placed obstacle, world frame.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[serde(tag = "shape", rename_all = "snake_case")]
+pub enum ObstacleFootprint {
+    /// A vertical cylinder.
+    Circle {
+        /// Axis (m).
+        center: [f64; 2],
+        /// Radius (m).
+        radius: f64,
+    },
+    /// A box: its corners counter-clockwise (m).
+    Box {
+        /// Corners.
+        corners: [[f64; 2]; 4],
+    },
+}
+
+/// A placed obstacle (person, bin, fallen post).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Obstacle {
+    /// What it is.
+    pub kind: ObstacleKind,
+    /// Centre, world frame (m).
+    pub world: [f64; 2],
+    /// Centre, block frame (m).
+    pub block: [f64; 2],
+    /// Heading of a box's length, world frame (rad).
+    pub heading: f64,
+    /// Height above the ground (m).
+    pub height: f64,
+    /// Plan-view shape, world frame.
+    pub footprint: ObstacleFootprint,
+}
+
 /// A tree.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Tree {
@@ -103,8 +138,13 @@ pub struct World {
     pub block_to_world: Iso2,
     /// Trees.
     pub trees: Vec<Tree>,
-    /// Taped posts (landmarks).
+    /// Taped posts (landmarks) present in the world; `id`s keep their numbering when some are
+    /// missing, so an id equals its index only when none is.
     pub landmarks: Vec<Landmark>,
+    /// Landmarks left out by `landmarks.missing` (in no scene, for the record).
+    pub missing_landmarks: Vec<Landmark>,
+    /// Placed obstacles.
+    pub obstacles: Vec<Obstacle>,
     /// False reflectors.
     pub reflectors: Vec<Reflector>,
     /// The ray-casting scene (objects + terrain).
@@ -126,6 +166,12 @@ pub struct Truth<'a> {
     pub reflectors: &'a [Reflector],
     /// Trees.
     pub trees: &'a [Tree],
+    /// Landmarks of the block that are absent from this world.
+    #[serde(skip_serializing_if = "<[Landmark]>::is_empty")]
+    pub missing_landmarks: &'a [Landmark],
+    /// Placed obstacles.
+    #[serde(skip_serializing_if = "<[Obstacle]>::is_empty")]
+    pub obstacles: &'a [Obstacle],
 }
 
 /// Where the block frame sits in the world frame.
@@ -212,13 +258,30 @@ impl World {
 
         let lc = &config.landmarks;
         let mut landmarks = Vec::new();
+        let mut missing_landmarks = Vec::new();
+        let mut next_id = 0;
+        let is_missing = |id: usize, kind: LandmarkKind| {
+            lc.missing.iter().any(|m| match (*m, kind) {
+                (MissingLandmark::Id(i), _) => i == id,
+                (MissingLandmark::RowEnd { row, end }, LandmarkKind::RowEnd { row: r, end: e }) => {
+                    row == r && matches!((end, e), (PostEnd::Start, RowEnd::Start) | (PostEnd::End, RowEnd::End))
+                }
+                _ => false,
+            })
+        };
         let mut add_post = |kind: LandmarkKind, p_block: Vec2, objects: &mut Vec<Object>| {
             let p = to_world(p_block);
             let ground = terrain.height(p);
-            let id = landmarks.len();
+            let id = next_id;
+            next_id += 1;
             let tape_z = ground + lc.tape_height_m;
+            let landmark = Landmark { id, kind, world: [p.x, p.y], block: [p_block.x, p_block.y], tape_z };
+            if is_missing(id, kind) {
+                missing_landmarks.push(landmark);
+                return;
+            }
             objects.push(Object {
-                kind: ObjectKind::Post(id),
+                kind: ObjectKind::Post(landmarks.len()),
                 shape: Shape::Cylinder {
                     center: p,
                     radius: lc.post_radius_m,
@@ -228,7 +291,7 @@ impl World {
                     band: Some((tape_z - 0.5 * lc.tape_band_m, tape_z + 0.5 * lc.tape_band_m, Material::Tape)),
                 },
             });
-            landmarks.push(Landmark { id, kind, world: [p.x, p.y], block: [p_block.x, p_block.y], tape_z });
+            landmarks.push(landmark);
         };
         let x_start = -b.post_offset_m;
         let x_end = b.row_length_m + b.post_offset_m;
@@ -264,9 +327,36 @@ impl World {
             reflectors.push(Reflector { kind: r.kind.clone(), world: [p.x, p.y], block: [pb.x, pb.y] });
         }
 
+        let mut obstacles = Vec::new();
+        for (i, o) in config.obstacles.iter().enumerate() {
+            let pb = Vec2::new(o.position_m[0], o.position_m[1]);
+            let p = to_world(pb);
+            let ground = terrain.height(p);
+            let heading = orchard_core::wrap_angle(heading + o.heading_deg.to_radians());
+            let height = o.height_m.unwrap_or(o.kind.default_height_m());
+            let (shape, footprint) = match (o.radius_m.or(o.kind.default_radius_m()), o.size_m.or(o.kind.default_size_m())) {
+                (Some(radius), _) => (
+                    Shape::Cylinder { center: p, radius, z0: ground - 0.2, z1: ground + height, material: Material::Clothing, band: None },
+                    ObstacleFootprint::Circle { center: [p.x, p.y], radius },
+                ),
+                (None, size) => {
+                    let [len, wid] = size.unwrap_or([1.0, 1.0]);
+                    let material = if o.kind == ObstacleKind::Bin { Material::Plastic } else { Material::Post };
+                    let (along, across) = (Vec2::new(heading.cos(), heading.sin()) * (0.5 * len), Vec2::new(-heading.sin(), heading.cos()) * (0.5 * wid));
+                    let corners = [p - along - across, p + along - across, p + along + across, p - along + across].map(|c| [c.x, c.y]);
+                    (
+                        Shape::Box { center: p, half: [0.5 * len, 0.5 * wid], heading, z0: ground - 0.2, z1: ground + height, material },
+                        ObstacleFootprint::Box { corners },
+                    )
+                }
+            };
+            objects.push(Object { kind: ObjectKind::Obstacle(i), shape });
+            obstacles.push(Obstacle { kind: o.kind, world: [p.x, p.y], block: [pb.x, pb.y], heading, height, footprint });
+        }
+
         let one = Vec2::new(1.0, 1.0);
         let scene = Scene::new(objects, terrain, (min - one, max + one));
-        Ok(World { config, noise, block_to_world, trees, landmarks, reflectors, scene })
+        Ok(World { config, noise, block_to_world, trees, landmarks, missing_landmarks, obstacles, reflectors, scene })
     }
 
     /// Minimum turning radius R = L / α_max (the paper's θ̇ = α·v/L model) (m).
@@ -293,6 +383,8 @@ impl World {
             landmarks: &self.landmarks,
             reflectors: &self.reflectors,
             trees: &self.trees,
+            missing_landmarks: &self.missing_landmarks,
+            obstacles: &self.obstacles,
         }
     }
 }

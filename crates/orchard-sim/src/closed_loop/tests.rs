@@ -285,3 +285,64 @@ fn bad_options_are_refused_with_the_name() {
     let e = run_closed_loop(&w, &opts, &mut pilot, &mut |_| {}).unwrap_err();
     assert!(e.to_string().contains("max_sim_s"), "{e}");
 }
+
+/// The test block with a person and, further on, a turned bin in the alley being driven.
+const OBSTACLES: &str = r#"
+[[obstacles]]
+kind = "person"
+position_m = [6.0, 2.5]
+[[obstacles]]
+kind = "bin"
+position_m = [15.0, 2.2]
+heading_deg = 30.0
+"#;
+
+fn straight_16s(t: f64) -> Control {
+    if t < 16.0 {
+        Control::Drive { speed_m_s: 1.0, steer_rad: 0.0 }
+    } else {
+        Control::Done
+    }
+}
+
+#[test]
+fn driving_through_a_person_and_a_bin_counts_each_once_and_the_lidar_sees_them() {
+    let w = World::build(orchard_world::parse(&format!("{WORLD}{OBSTACLES}"), "test").unwrap()).unwrap();
+    let (r, p) = run(&w, straight_16s, 40.0, None, 3);
+    let struck: Vec<Struck> = r.collision_events.iter().map(|e| e.struck).collect();
+    assert_eq!(struck, [Struck::Obstacle(0), Struck::Obstacle(1)], "{:?}", r.collision_events);
+    assert!(r.min_clearance_m < 0.0);
+    // Before reaching the person, the forward beams of a level scan line return from it, dim.
+    let person_range = 6.0 - 0.25 - (1.0 + w.config.vehicle.lidar_mount.xyz_m[0]);
+    let first = &p.scans[0];
+    let mid = crate::lidar::BEAMS / 2;
+    let r_mid = first.ranges[mid - 5..mid + 5].iter().filter(|r| r.is_finite()).map(|r| *r as f64).fold(f64::NAN, f64::min);
+    assert!((r_mid - person_range).abs() < 0.1, "forward range {r_mid}, person at {person_range}");
+    assert!(first.intensities[mid] > 0.0 && first.intensities[mid] < 2000.0, "diffuse: {}", first.intensities[mid]);
+}
+
+fn straight_4s(t: f64) -> Control {
+    if t < 4.0 {
+        Control::Drive { speed_m_s: 1.0, steer_rad: 0.0 }
+    } else {
+        Control::Done
+    }
+}
+
+#[test]
+fn a_missing_post_is_not_there_to_hit() {
+    let full = world();
+    let w = World::build(orchard_world::parse(&format!("{WORLD}[landmarks]\nmissing = [{{ row = 1, end = \"start\" }}]\n"), "test").unwrap()).unwrap();
+    assert!(w.missing_landmarks.len() == 1 && w.landmarks.len() == 5);
+    // Across the start headland, through the place of row 1's start post.
+    let post = w.to_world(Vec2::from(w.missing_landmarks[0].block));
+    let heading = w.config.block.heading_deg.to_radians() + std::f64::consts::FRAC_PI_2;
+    let start = post - Vec2::new(heading.cos(), heading.sin()) * 3.5;
+    let opts = ClosedLoopOptions { start_xy_yaw: [start.x, start.y, heading], max_sim_s: 30.0, record: None, seed: 3 };
+    let drive = |w: &World| run_closed_loop(w, &opts, &mut Scripted::new(straight_4s, opts.start_xy_yaw), &mut |_| {}).unwrap();
+    let hit = drive(&full);
+    let post_index = full.landmarks.iter().position(|l| l.id == w.missing_landmarks[0].id).unwrap();
+    assert_eq!(hit.collision_events.iter().map(|e| e.struck).collect::<Vec<_>>(), [Struck::Post(post_index)]);
+    let r = drive(&w);
+    assert_eq!(r.collisions, 0, "{:?}", r.collision_events);
+}
