@@ -105,9 +105,9 @@ pub const SIGHTING_BEARING_SIGMA_RAD: f64 = 0.004;
 /// Labels of trunk landmarks start here (posts are labelled from 0).
 pub const TRUNK_LABEL_BASE: u64 = 1 << 40;
 /// Relative encoder distance-scale offsets at which the final graph's χ² is evaluated to
-/// estimate the scale: ±0.6 %, a few times the calibration error of a wheel radius measured by
+/// estimate the scale: ±0.5 %, a few times the calibration error of a wheel radius measured by
 /// driving a known distance (≈0.15 %) plus the slip variation between ground and grades.
-pub const SCALE_PROBES: [f64; 5] = [-0.006, -0.003, 0.0, 0.003, 0.006];
+pub const SCALE_PROBES: [f64; 3] = [-0.005, 0.0, 0.005];
 /// Largest relative distance-scale correction (2 %).
 pub const MAX_SCALE_CORRECTION: f64 = 0.02;
 /// Smallest number of sightings for a landmark to be kept by the back end: a pass is at least a
@@ -240,7 +240,7 @@ fn scaled(odometry: &[PlanarPose], s: f64) -> Vec<PlanarPose> {
 }
 
 /// Maximum-likelihood encoder distance scale: the χ² of the optimised, fully labelled graph at
-/// the scales of [`SCALE_PROBES`], a least-squares parabola through them, and its vertex,
+/// the scales of [`SCALE_PROBES`], the parabola through them, and its vertex,
 /// limited to ±[`MAX_SCALE_CORRECTION`]. 1 when the χ² is not convex in the scale or a run
 /// fails.
 fn distance_scale(odometry: &[PlanarPose], sightings: &[graph_slam::Sighting], cfg: &SlamConfig) -> f64 {

@@ -12,8 +12,8 @@
 //!
 //! Detection, per scan line (one plane through the scanner's forward axis, tilted by the motor
 //! angle): beams whose return lies in the band [`BAND_MIN_M`]–[`BAND_MAX_M`] above the vehicle's
-//! ground plane (below the lowest branches, above grass and ground roughness) within
-//! [`MAX_RANGE_M`]; runs of consecutive such beams closer than [`JOIN_GAP_M`] to each other are
+//! ground plane (below the lowest branches, above grass and ground roughness), widened by
+//! [`BAND_SLACK_PER_M`] per metre of range for the unmodelled tilt, within [`MAX_RANGE_M`]; runs of consecutive such beams closer than [`JOIN_GAP_M`] to each other are
 //! one object; an object is a trunk when it is narrower than [`MAX_WIDTH_M`] and stands in front
 //! of its background: both neighbouring beams return at least [`DEPTH_STEP_M`] farther, or not
 //! at all (a partly occluded trunk, whose visible part is biased, is rejected). The returns lie
@@ -42,6 +42,10 @@ use crate::registration::{pose_at, Pass, Sighting};
 pub const BAND_MIN_M: f64 = 0.12;
 /// Highest height of the trunk band (m): below the lowest branches (0.4 m and up).
 pub const BAND_MAX_M: f64 = 0.35;
+/// The band widens by this much per metre of range on both sides (m/m): tan 1.15°, the pitch
+/// and roll of the vehicle on rough ground that the planar odometry does not model. Without it
+/// the band is lost beyond a few metres on a bumpy alley and half the trunks go untracked.
+pub const BAND_SLACK_PER_M: f64 = 0.02;
 /// Largest horizontal range of a trunk sighting (m).
 pub const MAX_RANGE_M: f64 = 15.0;
 /// Consecutive in-band returns closer than this are one object (m).
@@ -121,7 +125,9 @@ impl TrunkDetector {
         let in_band = |i: usize| {
             valid(i) && {
                 let p = local(i);
-                (BAND_MIN_M..=BAND_MAX_M).contains(&p.z) && p.coords.xy().norm() <= MAX_RANGE_M
+                let r = p.coords.xy().norm();
+                let slack = BAND_SLACK_PER_M * r;
+                (BAND_MIN_M - slack..=BAND_MAX_M + slack).contains(&p.z) && r <= MAX_RANGE_M
             }
         };
         let mut i = 0;
@@ -143,12 +149,12 @@ impl TrunkDetector {
                 i += 1;
             }
             let end = i;
-            self.try_object(line, start, end, mount, motor, track, poses);
+            self.try_object(line, start, end, mid, mount, motor, track, poses);
         }
     }
 
     #[allow(clippy::too_many_arguments)]
-    fn try_object(&mut self, line: &ScanLineRef<'_>, start: usize, end: usize, mount: &Isometry3<f64>, motor: &AngleTrack, track: &PoseTrack, poses: &[PlanarPose]) {
+    fn try_object(&mut self, line: &ScanLineRef<'_>, start: usize, end: usize, mid: Stamp, mount: &Isometry3<f64>, motor: &AngleTrack, track: &PoseTrack, poses: &[PlanarPose]) {
         let near = line.ranges[start..end].iter().fold(0.0f64, |m, &r| m.max(r as f64));
         let behind = |j: Option<usize>| match j {
             None => false,
@@ -171,7 +177,10 @@ impl TrunkDetector {
         let k = self.points.len() as f64;
         let centroid = self.points.iter().fold(Vec2::zeros(), |a, p| a + p.p.xy()) / k;
         let origin = self.points.iter().fold(Vec2::zeros(), |a, p| a + p.origin.xy()) / k;
-        let stamp = Stamp((self.points.iter().map(|p| p.stamp.0 as f64).sum::<f64>() / k).round() as u64);
+        // All trunks of a line share the line's middle stamp (one keyframe per line in the
+        // graph); the axis is in the odometry frame, so the sighting from the pose at that
+        // stamp places it exactly where the beams' own poses did.
+        let stamp = mid;
         let sight = centroid - origin;
         if sight.norm() < 1e-6 {
             return;

@@ -17,9 +17,10 @@ row_spacing_m = 5.0
 headland_m = 8.0
 "#;
 
-/// Largest block-frame error of a graph-mapped post on these bags (m): measured 0.03-0.04 m
-/// over world seeds 1-3 (paper method 0.05-0.13 m on the same bags).
-const GRAPH_WORST_M: f64 = 0.08;
+/// Largest block-frame error of a graph-mapped post on these bags (m): measured 0.010-0.018 m
+/// over world seeds 1-3 with the trunk landmarks (0.03-0.04 m without them; paper method
+/// 0.05-0.13 m on the same bags).
+const GRAPH_WORST_M: f64 = 0.04;
 
 fn world(seed: u64) -> orchard_world::World {
     let mut c = orchard_world::parse(SMALL, "small").unwrap();

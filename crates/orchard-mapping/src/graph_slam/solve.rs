@@ -95,7 +95,12 @@ pub fn run(
     for k in 0..kfs.len() {
         state.step(k, &prepared, &mut report)?;
     }
-    state.optimize(FINAL_MAX_ITERATIONS, &mut report)?;
+    // With every sighting labelled the association is given: no intermediate optimisation, no
+    // merging of landmarks the caller says are distinct; the final graph below is the only one.
+    let all_labelled = !state.periodic;
+    if !all_labelled {
+        state.optimize(FINAL_MAX_ITERATIONS, &mut report)?;
+    }
 
     // Re-association against the optimised map, duplicate merging and pruning.
     let Incremental {
@@ -104,7 +109,9 @@ pub fn run(
         seen_at,
         ..
     } = state;
-    report.landmarks_merged = merge_duplicates(&mut landmarks, &seen_at, config.association_gate);
+    if !all_labelled {
+        report.landmarks_merged = merge_duplicates(&mut landmarks, &seen_at, config.association_gate);
+    }
     let assoc = reassociate(&poses, &landmarks, &prepared, config);
     let mut counts = vec![0usize; landmarks.len()];
     for (_, j) in &assoc {
@@ -397,6 +404,13 @@ fn reassociate(
     prepared: &[Prepared],
     config: &SlamConfig,
 ) -> Vec<(Prepared, usize)> {
+    // The first live landmark of each label (merging keeps one).
+    let mut by_label: HashMap<u64, usize> = HashMap::new();
+    for (j, m) in landmarks.iter().enumerate() {
+        if let (Some(l), true) = (m.label, m.count > 0) {
+            by_label.entry(l).or_insert(j);
+        }
+    }
     let world = |s: &Prepared| {
         let (point, cov) = build::to_world(&poses[s.keyframe], &s.body);
         WorldSighting {
@@ -418,9 +432,7 @@ fn reassociate(
         let mut used: Vec<usize> = Vec::new();
         for s in &prepared[start..end] {
             let j = match s.label {
-                Some(l) => landmarks
-                    .iter()
-                    .position(|m| m.label == Some(l) && m.count > 0),
+                Some(l) => by_label.get(&l).copied(),
                 None => match nearest(
                     &world(s),
                     landmarks,
