@@ -194,3 +194,46 @@ fn drives_every_lane_of_a_small_block() {
     assert!(lat <= 0.05, "lateral median {lat}");
     assert!(lon <= 0.30, "longitudinal median {lon}");
 }
+
+/// Runs the default autopilot on `w` with the map of `mapped` (the block as it was mapped).
+fn run(w: &World, mapped: &World) -> (orchard_sim::ClosedLoopReport, Autopilot) {
+    let cfg = AutopilotConfig::new(w.config.block.headland_m);
+    let opts = ClosedLoopOptions { max_sim_s: 400.0, ..ClosedLoopOptions::new(w, start(mapped, &cfg)) };
+    let [x, y, yaw] = start(mapped, &cfg);
+    let ap = Autopilot::new(&truth_map(mapped), cfg, PoseEstimate::new(x, y, yaw, 0.1, 0.01)).unwrap();
+    let mut ad = Adapter(ap);
+    let report = run_closed_loop(w, &opts, &mut ad, &mut |_| {}).unwrap();
+    (report, ad.0)
+}
+
+#[test]
+fn stops_for_a_person_in_the_second_lane() {
+    // The route drives lanes 1, 3, 0, 2 (lane 3 toward −x): a person stands in the middle of
+    // lane 3.
+    let text = format!("{WORLD}\n[[obstacles]]\nkind = \"person\"\nposition_m = [15.0, 17.6]\n");
+    let (w, mapped) = (world(&text), world(WORLD));
+    let (report, ap) = run(&w, &mapped);
+    println!("end {:?}, min clearance {:.2} m, stopped at x = {:.2}", report.end, report.min_clearance_m, report.truth.last().unwrap().x);
+    let EndReason::Stopped { reason } = &report.end else { panic!("{:?}", report.end) };
+    assert!(reason.starts_with("obstacle in the driving corridor"), "{reason}");
+    assert_eq!(report.collisions, 0);
+    let last = report.truth.last().unwrap();
+    let gap = (last.x - 15.0) - 0.25 - ap.config().vehicle.front_overhang_m;
+    assert!(gap > 0.5 && (last.y - 17.5).abs() < 0.5, "stopped {gap:.2} m short of the person, at y {:.2}", last.y);
+    assert!(ap.events().iter().any(|e| matches!(e, PilotEvent::RowEntered { lane: 3, .. })));
+    assert!(!ap.events().iter().any(|e| matches!(e, PilotEvent::RowCompleted { lane: 3, .. })));
+}
+
+#[test]
+fn a_fallen_post_is_reported_and_the_block_still_driven() {
+    // The end-side post of tree row 2 (between lanes 1 and 2) is gone since the block was mapped.
+    let text = WORLD.replace("[noise]", "[landmarks]\nmissing = [{ row = 2, end = \"end\" }]\n[noise]");
+    let (w, mapped) = (world(&text), world(WORLD));
+    let (report, ap) = run(&w, &mapped);
+    let gone = mapped.landmarks.iter().find(|l| matches!(l.kind, LandmarkKind::RowEnd { row: 2, end: RowEnd::End })).unwrap().id;
+    let missing: Vec<usize> = ap.events().iter().filter_map(|e| if let PilotEvent::PostMissing { landmark, .. } = e { Some(*landmark) } else { None }).collect();
+    println!("end {:?}, missing posts reported {missing:?}", report.end);
+    assert_eq!(report.end, EndReason::Done);
+    assert_eq!(report.collisions, 0);
+    assert!(missing.contains(&gone), "post {gone} reported missing: {missing:?}");
+}

@@ -32,6 +32,10 @@ use crate::path::PathPoint;
 
 /// Extension of each tree-row line beyond its end posts for the explanation test (m).
 const ROW_LINE_EXTENSION_M: f64 = 1.0;
+/// Every this many route samples are used for the corridor.
+const SAMPLE_STRIDE: usize = 2;
+/// Half the spacing of the corridor samples, plus a margin for curvature (m).
+const SAMPLE_SPACING_M: f64 = 0.5 * SAMPLE_STRIDE as f64 * super::plan::STEP_M + 0.01;
 /// Half angle of the view in which a post is expected (rad): 80°.
 const POST_VIEW_HALF_ANGLE_RAD: f64 = 80.0 * std::f64::consts::PI / 180.0;
 
@@ -107,7 +111,7 @@ impl ObstacleMonitor {
     /// bumper. Returns the blockage over the last lines, if any.
     pub fn push_line(&mut self, points: impl Iterator<Item = Vec2>, samples: &[PathPoint], s_bumper: f64, half_width_m: f64, geo: &MapGeometry, cfg: &SafetyConfig) -> Option<Blocked> {
         let s_max = s_bumper + cfg.obstacle_distance_m;
-        let ahead: Vec<&PathPoint> = samples.iter().filter(|q| q.s >= s_bumper - 0.5 * super::plan::STEP_M).take_while(|q| q.s <= s_max).step_by(2).collect();
+        let ahead: Vec<&PathPoint> = samples.iter().filter(|q| q.s >= s_bumper - 0.5 * super::plan::STEP_M).take_while(|q| q.s <= s_max).step_by(SAMPLE_STRIDE).collect();
         let (mut count, mut nearest, mut off) = (0usize, f64::INFINITY, 0.0);
         if let Some(first) = ahead.first() {
             let reach = cfg.obstacle_distance_m + half_width_m + 1.0;
@@ -115,8 +119,12 @@ impl ObstacleMonitor {
                 if (p - first.position).norm() > reach {
                     continue;
                 }
-                let Some((q, d)) = ahead.iter().map(|q| (q, (p - q.position).norm())).min_by(|a, b| a.1.total_cmp(&b.1)) else { continue };
-                if d > half_width_m || geo.explains(p, cfg) {
+                let Some((q, _)) = ahead.iter().map(|q| (q, (p - q.position).norm_squared())).min_by(|a, b| a.1.total_cmp(&b.1)) else { continue };
+                // Beyond either end of the corridor the nearest sample is an end sample, and the
+                // point lies more than half a sample spacing along it.
+                let (t, r) = (q.tangent(), p - q.position);
+                let d = (t.x * r.y - t.y * r.x).abs();
+                if t.dot(&r).abs() > SAMPLE_SPACING_M || d > half_width_m || geo.explains(p, cfg) {
                     continue;
                 }
                 count += 1;
