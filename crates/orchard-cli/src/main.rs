@@ -30,6 +30,8 @@ enum Command {
     Eval(cmd::eval::Command),
     /// Build a block map of landmarks and rows from a mapping drive's bag.
     Map(cmd::map::Args),
+    /// Drive a simulated block in closed loop with the autonomy stack over a block map.
+    Run(cmd::run::Args),
     /// Plan a coverage route over a block map: lane order and headland turns.
     Plan(cmd::plan::Args),
     /// Export data from bags.
@@ -49,6 +51,7 @@ fn main() {
         Command::Export(c) => cmd::export::run(c),
         Command::Map(a) => cmd::map::run(a),
         Command::Plan(a) => cmd::plan::run(a),
+        Command::Run(a) => cmd::run::run(a),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

@@ -143,6 +143,11 @@ pub struct LocalizerConfig {
     pub degraded_after_rejections: usize,
     /// Consecutive rejected updates before the health is `Lost`. Default 25.
     pub lost_after_rejections: usize,
+    /// A landmark update whose every sighting is farther than this (d²) from every map landmark
+    /// is clutter — a sign, a vest, a reflector the map does not hold — and neither counts as
+    /// a rejection nor resets the count. Default 100 (10 σ). A filter that has really drifted
+    /// that far is caught by its covariance growth (`lost_sigma_m`).
+    pub clutter_d2: f64,
 }
 
 impl Default for LocalizerConfig {
@@ -168,6 +173,7 @@ impl Default for LocalizerConfig {
             lost_heading_sigma_rad: 10f64.to_radians(),
             degraded_after_rejections: 5,
             lost_after_rejections: 25,
+            clutter_d2: 100.0,
         }
     }
 }
@@ -181,6 +187,7 @@ impl LocalizerConfig {
             ("range_sigma_m", self.range_sigma_m),
             ("bearing_sigma_rad", self.bearing_sigma_rad),
             ("landmark_gate_chi2", self.landmark_gate_chi2),
+            ("clutter_d2", self.clutter_d2),
             ("single_separation_chi2", self.single_separation_chi2),
             ("row_lateral_sigma_m", self.row_lateral_sigma_m),
             ("row_heading_sigma_rad", self.row_heading_sigma_rad),
@@ -837,7 +844,14 @@ impl EkfLocalizer {
         }
         out.rejected.sort_by_key(|(i, _)| *i);
         let first = out.rejected.first().map(|(_, r)| r.clone());
-        self.record(out.applied(), first.as_ref());
+        let clutter = !out.applied()
+            && !out.rejected.is_empty()
+            && out.rejected.iter().all(|(_, r)| matches!(r, Rejection::NoLandmarkInGate { nearest } if nearest.is_none_or(|(_, d2)| d2 > self.cfg.clutter_d2)));
+        if clutter {
+            self.refresh_health();
+        } else {
+            self.record(out.applied(), first.as_ref());
+        }
         Ok(out)
     }
 
@@ -1238,6 +1252,19 @@ mod tests {
         let (posts, map) = block(9);
         let loc = EkfLocalizer::new(&map, config(), PoseEstimate::new(x, y, theta, sigma, 0.01)).unwrap();
         (posts, loc)
+    }
+
+    #[test]
+    fn clutter_far_from_every_post_does_not_make_the_filter_lost() {
+        // A sign 8 m beside the headland seen on 40 scan lines in a row, no post in view: each
+        // update is rejected, none counts towards Lost.
+        let (_, mut loc) = at(50.0, 7.5, 0.0, 0.05);
+        let sign = Sighting { range_m: 8.0, bearing_rad: 1.2 };
+        for _ in 0..40 {
+            let u = loc.update_landmarks(&[sign]).unwrap();
+            assert!(!u.applied());
+        }
+        assert_eq!(loc.health(), Health::Ok);
     }
 
     #[test]

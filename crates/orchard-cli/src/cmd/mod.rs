@@ -9,5 +9,6 @@ pub mod info;
 pub mod map;
 pub mod map_plots;
 pub mod plan;
+pub mod run;
 pub mod sim;
 pub mod world;

@@ -1,0 +1,419 @@
+//! `orchard run`: the autonomy stack (`orchard_nav::autopilot`) driving the simulated vehicle
+//! in closed loop over a block map (the first paper's "Autonomous Navigation" and Figures 9-10):
+//! sensors in, steering and speed out, at the simulator's sensor rates; the report compares the
+//! run with the simulator's truth.
+//!
+//! The map and the world are tied together by the best rigid fit of the mapped posts to the
+//! true ones (as `orchard eval map --json` reports it). That fit is used for two things only:
+//! placing the vehicle at the start (an operator parks it at the start corner; the filter starts
+//! with 0.1 m and 0.6° of uncertainty) and scoring the run. The stack itself sees only the map
+//! and its sensors.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context};
+use indicatif::{ProgressBar, ProgressStyle};
+use nalgebra::{Isometry2, Point2, Vector2};
+use orchard_io::map::BlockMap;
+use orchard_io::ros::{JointState, LaserScan, TFMessage};
+use orchard_nav::autopilot::{Autopilot, AutopilotConfig, PilotCommand, PilotEvent};
+use orchard_nav::localization::PoseEstimate;
+use orchard_nav::{lanes_from_map, Lane};
+use orchard_sim::{run_closed_loop, ClosedLoopOptions, ClosedLoopReport, Control, EndReason, EstimatedPose};
+use orchard_world::world::{LandmarkKind, RowEnd};
+use orchard_world::World;
+use serde::Serialize;
+
+/// Task to run.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+pub enum Task {
+    /// Drive every lane of the block once, with headland turns between them.
+    Coverage,
+}
+
+/// Arguments of `orchard run`.
+#[derive(clap::Args)]
+pub struct Args {
+    /// Built-in world name (flat, steep, narrow) or a world TOML file.
+    #[arg(long)]
+    pub world: String,
+    /// Block map of that world (from `orchard map`).
+    #[arg(long)]
+    pub map: PathBuf,
+    /// What to do.
+    #[arg(long, value_enum, default_value = "coverage")]
+    pub task: Task,
+    /// Seed of the run's noise; overrides the world file's.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Record the run (sensors, truth, estimates, commands) as a bag.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Perception-only variant: no landmark updates from the map (row ends from the posts seen,
+    /// lanes from the map's geometry).
+    #[arg(long)]
+    pub no_map: bool,
+    /// Give up after this much simulated time (s).
+    #[arg(long, default_value_t = 3600.0)]
+    pub max_sim_s: f64,
+    /// Write the localization-error histograms (the paper's Figure 10) as PNG into DIR.
+    #[arg(long)]
+    pub plots: Option<PathBuf>,
+    /// Print one JSON object instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// The nav autopilot seen through the simulator's trait.
+struct Adapter(Autopilot);
+
+impl orchard_sim::Autopilot for Adapter {
+    fn on_static_tf(&mut self, msg: &TFMessage) {
+        self.0.on_static_tf(msg)
+    }
+    fn on_joint_states(&mut self, msg: &JointState) {
+        self.0.on_joint_states(msg)
+    }
+    fn on_motor(&mut self, msg: &JointState) {
+        self.0.on_motor(msg)
+    }
+    fn on_scan(&mut self, msg: &LaserScan) {
+        self.0.on_scan(msg)
+    }
+    fn control(&mut self, stamp: orchard_core::Stamp) -> Control {
+        match self.0.control(stamp) {
+            PilotCommand::Drive { speed_m_s, steer_rad } => Control::Drive { speed_m_s, steer_rad },
+            PilotCommand::Stop { reason } => Control::Stop { reason },
+            PilotCommand::Done => Control::Done,
+        }
+    }
+    fn estimate(&self) -> Option<EstimatedPose> {
+        self.0.estimate().map(|e| {
+            let c = e.covariance;
+            EstimatedPose { stamp: e.stamp, x: e.x, y: e.y, yaw: e.yaw, covariance: [c[0][0], c[0][1], c[0][2], c[1][0], c[1][1], c[1][2], c[2][0], c[2][1], c[2][2]] }
+        })
+    }
+}
+
+/// Percentiles of a sample.
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct Spread {
+    /// Samples.
+    pub n: usize,
+    /// Median (m).
+    pub median_m: f64,
+    /// 95th percentile (m).
+    pub p95_m: f64,
+    /// 99th percentile (m).
+    pub p99_m: f64,
+    /// Largest (m).
+    pub max_m: f64,
+}
+
+fn spread(mut v: Vec<f64>) -> Spread {
+    if v.is_empty() {
+        return Spread::default();
+    }
+    v.sort_by(|a, b| a.total_cmp(b));
+    let q = |p: f64| v[((p * (v.len() - 1) as f64).round() as usize).min(v.len() - 1)];
+    Spread { n: v.len(), median_m: q(0.5), p95_m: q(0.95), p99_m: q(0.99), max_m: v[v.len() - 1] }
+}
+
+/// The run's figures.
+#[derive(Debug, Clone, Serialize)]
+pub struct RunReport {
+    /// World name.
+    pub world: String,
+    /// Seed.
+    pub seed: u64,
+    /// Whether the map's posts were used for localization.
+    pub use_map: bool,
+    /// How the run ended: "done", "stopped" or "timed out".
+    pub end: String,
+    /// Why the autopilot stopped (empty when done).
+    pub stop_reason: String,
+    /// Lanes of the block (between adjacent tree rows).
+    pub rows_total: usize,
+    /// Lanes the truth drove along at least 90 % of their length.
+    pub rows_covered: usize,
+    /// Row entries the autopilot started.
+    pub entries_attempted: usize,
+    /// Entries the autopilot reported as entered, in lanes the truth then covered.
+    pub entries_succeeded: usize,
+    /// Footprint contacts with trunks, posts, reflectors or obstacles.
+    pub collisions: usize,
+    /// Smallest footprint clearance to any of them (m).
+    pub min_clearance_m: f64,
+    /// Lateral localization error inside the rows: median (m).
+    pub lateral_median_m: f64,
+    /// Lateral: 99th percentile (m).
+    pub lateral_p99_m: f64,
+    /// Longitudinal localization error inside the rows: median (m).
+    pub longitudinal_median_m: f64,
+    /// Longitudinal: 99th percentile (m).
+    pub longitudinal_p99_m: f64,
+    /// Lateral error spread inside the rows.
+    pub lateral: Spread,
+    /// Longitudinal error spread inside the rows.
+    pub longitudinal: Spread,
+    /// Position error over the whole run (headlands included).
+    pub position_all: Spread,
+    /// Distance of the true rear axle from the planned route (path-tracking error).
+    pub tracking: Spread,
+    /// Distance driven (m).
+    pub distance_m: f64,
+    /// Simulated time (s).
+    pub sim_seconds: f64,
+    /// Wall time of the whole run (s).
+    pub wall_seconds: f64,
+    /// Wall time spent inside the autopilot (s).
+    pub autopilot_seconds: f64,
+    /// Mean autopilot time per scan line (perception + localization + control), µs.
+    pub cycle_mean_us: f64,
+    /// Largest single perception step (µs).
+    pub perception_max_us: f64,
+    /// Posts the autopilot reported missing.
+    pub posts_missing: usize,
+    /// The bag written, if any.
+    pub bag: Option<PathBuf>,
+    /// Figures written.
+    pub figures: Vec<PathBuf>,
+    /// The autopilot's events (rows entered and completed, posts missing, stops), in order.
+    pub events: Vec<String>,
+}
+
+/// World frame from the truth block frame of the map: origin at the start-side post of row 0,
+/// x along the mean row direction (how `orchard map` sets its frame).
+fn truth_block_frame(w: &World) -> anyhow::Result<Isometry2<f64>> {
+    let all: Vec<&orchard_world::world::Landmark> = w.landmarks.iter().chain(&w.missing_landmarks).collect();
+    let end = |row: usize, e: RowEnd| all.iter().find(|l| matches!(l.kind, LandmarkKind::RowEnd { row: r, end } if r == row && end == e)).map(|l| Vector2::from(l.world));
+    let mut dir = Vector2::zeros();
+    for row in 0..w.config.block.rows {
+        if let (Some(a), Some(b)) = (end(row, RowEnd::Start), end(row, RowEnd::End)) {
+            dir += (b - a).normalize();
+        }
+    }
+    let origin = end(0, RowEnd::Start).context("the world has no start post on row 0")?;
+    if dir.norm() < 1e-9 {
+        bail!("the world has no complete row");
+    }
+    Ok(Isometry2::new(origin, dir.y.atan2(dir.x)))
+}
+
+/// World-from-map transform: the truth block frame composed with the best rigid fit of the map's
+/// posts onto the true ones; `None` when fewer than three posts match within 2.5 m.
+fn world_from_map(w: &World, map: &BlockMap) -> anyhow::Result<(Isometry2<f64>, usize)> {
+    let frame = truth_block_frame(w)?;
+    let inv = frame.inverse();
+    let truth: Vec<Vector2<f64>> = w.landmarks.iter().chain(&w.missing_landmarks).map(|l| (inv * Point2::from(Vector2::from(l.world))).coords).collect();
+    let mapped: Vec<Vector2<f64>> = map.landmarks.iter().map(|l| Vector2::from(l.position_m)).collect();
+    let ev = orchard_eval::map::evaluate(&mapped, &truth, 2.5);
+    let [theta, tx, ty] = ev.alignment;
+    Ok((frame * Isometry2::new(Vector2::new(tx, ty), theta), ev.aligned.matched))
+}
+
+/// Where lane `lane` is in map coordinates: along (0 at the start line) and across (0 on the
+/// centre line).
+fn lane_coords(l: &Lane, p: Vector2<f64>) -> (f64, f64) {
+    let u = l.direction();
+    let d = p - l.start;
+    (u.dot(&d), u.x * d.y - u.y * d.x)
+}
+
+/// The lane whose corridor (between its tree rows, between its row-end lines) holds `p`.
+fn lane_at(lanes: &[Lane], p: Vector2<f64>) -> Option<(usize, f64, f64)> {
+    lanes.iter().enumerate().find_map(|(i, l)| {
+        let (along, across) = lane_coords(l, p);
+        let length = (l.end - l.start).norm();
+        (along >= 0.0 && along <= length && across.abs() <= 0.5 * l.width_m).then_some((i, along, across))
+    })
+}
+
+/// Runs the command.
+pub fn run(a: Args) -> anyhow::Result<()> {
+    let w = orchard_world::load(&a.world, a.seed).with_context(|| format!("loading world {:?}", a.world))?;
+    let map = BlockMap::read(&a.map)?;
+    let Task::Coverage = a.task;
+    let lanes = lanes_from_map(&map).with_context(|| format!("{}: the map does not describe lanes", a.map.display()))?;
+    let (world_from_map, matched) = world_from_map(&w, &map)?;
+    if matched < 3 {
+        bail!("{}: only {matched} of its posts lie within 2.5 m of a post of world {:?}: the map is not of this world", a.map.display(), w.config.name);
+    }
+    let map_from_world = world_from_map.inverse();
+
+    let mut cfg = AutopilotConfig::new(w.config.block.headland_m);
+    let v = &w.config.vehicle;
+    cfg.vehicle.wheelbase_m = v.wheelbase_m;
+    cfg.vehicle.max_steer_rad = v.max_steer_deg.to_radians();
+    cfg.vehicle.max_steer_rate_rad_s = v.max_steer_rate_deg_s.to_radians();
+    cfg.vehicle.width_m = v.width_m;
+    cfg.encoders.wheel_radius_m = v.wheel_radius_m;
+    cfg.use_map = !a.no_map;
+
+    // Start: rear axle 5 m before the first lane's row-end line, on its centre line.
+    let route = orchard_nav::plan_coverage(&lanes, &cfg.vehicle, &cfg.coverage).with_context(|| format!("{}: no coverage route", a.map.display()))?;
+    let first = &lanes[route.order[0]];
+    let start_map = first.start - first.direction() * 5.0;
+    let heading_map = first.direction().y.atan2(first.direction().x);
+    let start_world = world_from_map * Point2::from(start_map);
+    let yaw_world = heading_map + world_from_map.rotation.angle();
+    let pilot = Autopilot::new(&map, cfg, PoseEstimate::new(start_map.x, start_map.y, heading_map, 0.1, 0.01)).with_context(|| format!("{}: the autopilot refused the map", a.map.display()))?;
+    let mut adapter = Adapter(pilot);
+    let opts = ClosedLoopOptions { max_sim_s: a.max_sim_s, record: a.out.clone(), ..ClosedLoopOptions::new(&w, [start_world.x, start_world.y, yaw_world]) };
+
+    let bar = if a.json { ProgressBar::hidden() } else { ProgressBar::new_spinner() };
+    bar.set_style(ProgressStyle::with_template("{spinner} driving the block {elapsed}").unwrap_or_else(|_| ProgressStyle::default_spinner()));
+    let report = run_closed_loop(&w, &opts, &mut adapter, &mut |_| bar.tick()).with_context(|| format!("closed-loop run on world {:?}", a.world))?;
+    bar.finish_and_clear();
+
+    let out = score(&w, &lanes, &adapter.0, &report, &map_from_world, &a)?;
+    if a.json {
+        println!("{}", serde_json::to_string(&out)?);
+    } else {
+        print_report(&out);
+    }
+    Ok(())
+}
+
+fn score(w: &World, lanes: &[Lane], pilot: &Autopilot, r: &ClosedLoopReport, map_from_world: &Isometry2<f64>, a: &Args) -> anyhow::Result<RunReport> {
+    let to_map = |x: f64, y: f64| (map_from_world * Point2::new(x, y)).coords;
+    // Coverage: along-lane extent the truth drove inside each lane.
+    let mut extent = vec![(f64::INFINITY, f64::NEG_INFINITY); lanes.len()];
+    for t in &r.truth {
+        if let Some((i, along, _)) = lane_at(lanes, to_map(t.x, t.y)) {
+            extent[i] = (extent[i].0.min(along), extent[i].1.max(along));
+        }
+    }
+    let covered: Vec<bool> = lanes.iter().zip(&extent).map(|(l, e)| e.1 - e.0 >= 0.9 * (l.end - l.start).norm()).collect();
+    let events = pilot.events();
+    let entries_attempted = events.iter().filter(|e| matches!(e, PilotEvent::RowEntryAttempted { .. })).count();
+    let entries_succeeded = events.iter().filter(|e| matches!(e, PilotEvent::RowEntered { lane, .. } if covered.get(*lane).copied().unwrap_or(false))).count();
+    let posts_missing = events.iter().filter(|e| matches!(e, PilotEvent::PostMissing { .. })).count();
+
+    // Localization error at each estimate, against the truth at the same instant.
+    let (mut lateral, mut longitudinal, mut all) = (Vec::new(), Vec::new(), Vec::new());
+    for e in &r.estimates {
+        let k = r.truth.partition_point(|t| t.stamp.0 <= e.stamp.0);
+        let Some(t) = r.truth.get(k.saturating_sub(1)) else { continue };
+        if e.stamp.0.abs_diff(t.stamp.0) > 10_000_000 {
+            continue;
+        }
+        let dt = (e.stamp.0 as f64 - t.stamp.0 as f64) * 1e-9;
+        let truth = to_map(t.x + t.speed * dt * t.yaw.cos(), t.y + t.speed * dt * t.yaw.sin());
+        let est = Vector2::new(e.x, e.y);
+        all.push((est - truth).norm());
+        if let Some((i, _, _)) = lane_at(lanes, truth) {
+            let u = lanes[i].direction();
+            let d = est - truth;
+            longitudinal.push(u.dot(&d).abs());
+            lateral.push((u.x * d.y - u.y * d.x).abs());
+        }
+    }
+    // Path tracking: distance of the truth from the planned route (windowed nearest sample).
+    let route: Vec<Vector2<f64>> = pilot.route().sample(0.1).iter().map(|p| p.position).collect();
+    let mut tracking = Vec::new();
+    let mut cursor = 0usize;
+    for t in r.truth.iter().step_by(10) {
+        if t.speed.abs() < 0.05 || route.is_empty() {
+            continue;
+        }
+        let p = to_map(t.x, t.y);
+        let lo = cursor.saturating_sub(200);
+        let hi = (cursor + 400).min(route.len());
+        if let Some((j, d)) = (lo..hi).map(|j| (j, (route[j] - p).norm())).min_by(|x, y| x.1.total_cmp(&y.1)) {
+            cursor = j;
+            tracking.push(d);
+        }
+    }
+    let mut figures = Vec::new();
+    if let Some(dir) = &a.plots {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        let f = dir.join("figure10_localization_errors.png");
+        figure10(&f, &lateral, &longitudinal)?;
+        figures.push(f);
+    }
+    let timing = pilot.timing();
+    let cycles = timing.perception.count.max(1) as f64;
+    let (end, stop_reason) = match &r.end {
+        EndReason::Done => ("done", String::new()),
+        EndReason::Stopped { reason } => ("stopped", reason.clone()),
+        EndReason::TimedOut => ("timed out", format!("no end after {:.0} s", r.sim_seconds)),
+    };
+    let (lat, lon) = (spread(lateral), spread(longitudinal));
+    Ok(RunReport {
+        world: w.config.name.clone(),
+        seed: w.config.seed,
+        use_map: !a.no_map,
+        end: end.into(),
+        stop_reason,
+        rows_total: lanes.len(),
+        rows_covered: covered.iter().filter(|c| **c).count(),
+        entries_attempted,
+        entries_succeeded,
+        collisions: r.collisions,
+        min_clearance_m: r.min_clearance_m,
+        lateral_median_m: lat.median_m,
+        lateral_p99_m: lat.p99_m,
+        longitudinal_median_m: lon.median_m,
+        longitudinal_p99_m: lon.p99_m,
+        lateral: lat,
+        longitudinal: lon,
+        position_all: spread(all),
+        tracking: spread(tracking),
+        distance_m: r.distance_m,
+        sim_seconds: r.sim_seconds,
+        wall_seconds: r.wall_seconds,
+        autopilot_seconds: r.autopilot_wall_seconds,
+        cycle_mean_us: (timing.perception.total_ns + timing.localization.total_ns + timing.control.total_ns) as f64 / cycles * 1e-3,
+        perception_max_us: timing.perception.max_ns as f64 * 1e-3,
+        posts_missing,
+        bag: r.bag.clone(),
+        figures,
+        events: events.iter().map(|e| format!("{e:?}")).collect(),
+    })
+}
+
+fn print_report(o: &RunReport) {
+    println!("world           {} (seed {}){}", o.world, o.seed, if o.use_map { "" } else { ", perception only (no map posts)" });
+    println!("end             {}{}", o.end, if o.stop_reason.is_empty() { String::new() } else { format!(": {}", o.stop_reason) });
+    println!("rows            {} of {} covered; entries {} attempted, {} succeeded", o.rows_covered, o.rows_total, o.entries_attempted, o.entries_succeeded);
+    println!("collisions      {} (min clearance {:.2} m)", o.collisions, o.min_clearance_m);
+    println!("lateral error   median {:.3} m, p99 {:.3} m, max {:.3} m (in rows; paper: 0.15 m median)", o.lateral.median_m, o.lateral.p99_m, o.lateral.max_m);
+    println!("longit. error   median {:.3} m, p99 {:.3} m, max {:.3} m (in rows; paper: 0.30 m median)", o.longitudinal.median_m, o.longitudinal.p99_m, o.longitudinal.max_m);
+    println!("path tracking   median {:.3} m, p99 {:.3} m", o.tracking.median_m, o.tracking.p99_m);
+    println!("time            {:.0} s simulated in {:.1} s ({:.0}x real time); autopilot {:.1} µs per scan line", o.sim_seconds, o.wall_seconds, o.sim_seconds / o.wall_seconds.max(1e-9), o.cycle_mean_us);
+    if let Some(b) = &o.bag {
+        println!("bag             {}", b.display());
+    }
+    for f in &o.figures {
+        println!("figure          {}", f.display());
+    }
+}
+
+/// The paper's Figure 10: histograms of the lateral and longitudinal localization errors.
+fn figure10(path: &Path, lateral: &[f64], longitudinal: &[f64]) -> anyhow::Result<()> {
+    use plotters::prelude::*;
+    let root = BitMapBackend::new(path, (1000, 420)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let halves = root.split_evenly((1, 2));
+    for (area, (name, data)) in halves.iter().zip([("lateral", lateral), ("longitudinal", longitudinal)]) {
+        let top = data.iter().cloned().fold(0.05f64, f64::max).min(1.0);
+        let bins = 30usize;
+        let width = top / bins as f64;
+        let mut counts = vec![0usize; bins];
+        for &e in data {
+            counts[((e / width) as usize).min(bins - 1)] += 1;
+        }
+        let peak = counts.iter().copied().max().unwrap_or(1).max(1);
+        let mut chart = ChartBuilder::on(area)
+            .caption(format!("{name} error in rows ({} samples)", data.len()), ("sans-serif", 18))
+            .margin(10)
+            .x_label_area_size(35)
+            .y_label_area_size(50)
+            .build_cartesian_2d(0.0..top, 0usize..peak + peak / 10 + 1)?;
+        chart.configure_mesh().x_desc("error (m)").y_desc("samples").draw()?;
+        chart.draw_series(counts.iter().enumerate().map(|(i, &c)| Rectangle::new([(i as f64 * width, 0), ((i + 1) as f64 * width, c)], BLUE.mix(0.6).filled())))?;
+    }
+    root.present().with_context(|| format!("writing {}", path.display()))?;
+    Ok(())
+}
