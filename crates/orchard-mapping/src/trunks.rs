@@ -18,7 +18,7 @@
 //! of its background: both neighbouring beams return at least [`DEPTH_STEP_M`] farther, or not
 //! at all (a partly occluded trunk, whose visible part is biased, is rejected). The returns lie
 //! on the trunk's near surface, so the axis is taken [`TRUNK_RADIUS_M`] beyond the centroid
-//! along the line of sight.
+//! along the line of sight. [`detect_line`] is this step alone; the autopilot uses it too.
 //!
 //! Tracking: a sighting joins the nearest trunk track seen within [`TRACK_TIMEOUT_S`] whose
 //! mean lies within [`TRACK_GATE_M`] (about a quarter of the tree spacing), else starts a
@@ -90,6 +90,7 @@ pub struct TrunkDetector {
     open: Vec<TrunkTrack>,
     closed: Vec<TrunkTrack>,
     points: Vec<LidarPoint>,
+    hits: Vec<TrunkHit>,
     /// Trunk objects detected in single scan lines.
     pub detections: usize,
 }
@@ -103,98 +104,29 @@ impl TrunkDetector {
     /// Detects the trunks in one scan line and adds them to the tracks. `poses` (the dense
     /// track) and `track` (the same as a [`PoseTrack`]) place the beams.
     pub fn push_line(&mut self, line: &ScanLineRef<'_>, mount: &Isometry3<f64>, motor: &AngleTrack, track: &PoseTrack, poses: &[PlanarPose]) {
-        let n = line.ranges.len();
-        if n < 3 {
-            return;
-        }
-        // Coarse placement in the vehicle frame with the motor angle of the line's middle: the
-        // motor turns 0.25° during a line, a few millimetres at the band's ranges.
-        let mid = Stamp(line.stamp.0 + (0.5 * n as f64 * line.time_increment * 1e9).round() as u64);
-        let Some(phi) = motor.at(mid) else { return };
-        let laser = Isometry3::from_parts(Translation3::identity(), UnitQuaternion::from_rotation_matrix(&Rotation3::from_axis_angle(&Vec3::x_axis(), phi)));
-        let sensor = mount * laser;
-        let valid = |i: usize| {
-            let r = line.ranges[i] as f64;
-            r.is_finite() && r >= line.range_min && r <= line.range_max
-        };
-        let local = |i: usize| {
-            let r = line.ranges[i] as f64;
-            let a = line.angle_min + i as f64 * line.angle_increment;
-            sensor * Point3::new(r * a.cos(), r * a.sin(), 0.0)
-        };
-        let in_band = |i: usize| {
-            valid(i) && {
-                let p = local(i);
-                let r = p.coords.xy().norm();
-                let slack = BAND_SLACK_PER_M * r;
-                (BAND_MIN_M - slack..=BAND_MAX_M + slack).contains(&p.z) && r <= MAX_RANGE_M
-            }
-        };
-        let mut i = 0;
-        while i < n {
-            if !in_band(i) {
-                i += 1;
-                continue;
-            }
-            // The run of in-band beams that continue the object.
-            let start = i;
-            let mut prev = local(i);
-            i += 1;
-            while i < n && in_band(i) {
-                let p = local(i);
-                if (p - prev).norm() > JOIN_GAP_M {
-                    break;
-                }
-                prev = p;
-                i += 1;
-            }
-            let end = i;
-            self.try_object(line, start, end, mid, mount, motor, track, poses);
-        }
-    }
-
-    #[allow(clippy::too_many_arguments)]
-    fn try_object(&mut self, line: &ScanLineRef<'_>, start: usize, end: usize, mid: Stamp, mount: &Isometry3<f64>, motor: &AngleTrack, track: &PoseTrack, poses: &[PlanarPose]) {
-        let near = line.ranges[start..end].iter().fold(0.0f64, |m, &r| m.max(r as f64));
-        let behind = |j: Option<usize>| match j {
-            None => false,
-            Some(j) => {
-                let r = line.ranges[j] as f64;
-                let no_return = !r.is_finite() || r < line.range_min || r > line.range_max;
-                no_return || r >= near + DEPTH_STEP_M
-            }
-        };
-        if !behind(start.checked_sub(1)) || !behind((end < line.ranges.len()).then_some(end)) {
-            return;
-        }
-        self.points.clear();
-        project_line(&sub_line(line, start, end), mount, motor, track, &mut self.points);
-        let Some(first) = self.points.first() else { return };
-        let last = self.points[self.points.len() - 1];
-        if (last.p.xy() - first.p.xy()).norm() > MAX_WIDTH_M {
-            return;
-        }
-        let k = self.points.len() as f64;
-        let centroid = self.points.iter().fold(Vec2::zeros(), |a, p| a + p.p.xy()) / k;
-        let origin = self.points.iter().fold(Vec2::zeros(), |a, p| a + p.origin.xy()) / k;
+        let mut hits = std::mem::take(&mut self.hits);
+        hits.clear();
         // All trunks of a line share the line's middle stamp (one keyframe per line in the
         // graph); the axis is in the odometry frame, so the sighting from the pose at that
         // stamp places it exactly where the beams' own poses did.
-        let stamp = mid;
-        let sight = centroid - origin;
-        if sight.norm() < 1e-6 {
-            return;
+        if let Some(stamp) = detect_line(line, mount, motor, track, &mut self.points, &mut hits) {
+            self.add_hits(stamp, &hits, poses);
         }
-        let axis = centroid + sight.normalize() * TRUNK_RADIUS_M;
-        let Some(pose) = pose_at(poses, stamp) else { return };
-        let rel = axis - Vec2::new(pose.x, pose.y);
-        let range = rel.norm();
-        if !(range.is_finite() && range > 0.0) {
-            return;
+        self.hits = hits;
+    }
+
+    fn add_hits(&mut self, stamp: Stamp, hits: &[TrunkHit], poses: &[PlanarPose]) {
+        for hit in hits {
+            let Some(pose) = pose_at(poses, stamp) else { return };
+            let rel = hit.axis - Vec2::new(pose.x, pose.y);
+            let range = rel.norm();
+            if !(range.is_finite() && range > 0.0) {
+                continue;
+            }
+            let s = Sighting { stamp, pose, range, bearing: orchard_core::wrap_angle(rel.y.atan2(rel.x) - pose.theta) };
+            self.detections += 1;
+            self.add(s, hit.axis);
         }
-        let s = Sighting { stamp, pose, range, bearing: orchard_core::wrap_angle(rel.y.atan2(rel.x) - pose.theta) };
-        self.detections += 1;
-        self.add(s, axis);
     }
 
     fn add(&mut self, s: Sighting, at: Vec2) {
@@ -238,6 +170,103 @@ impl TrunkDetector {
         out.sort_by_key(|p| p.first().stamp);
         out
     }
+}
+
+/// One trunk found in a single scan line, in the frame of the pose track that placed the beams.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrunkHit {
+    /// Trunk axis: the near-surface centroid moved [`TRUNK_RADIUS_M`] on along the line of sight.
+    pub axis: Vec2,
+    /// Mean sensor origin of the trunk's beams: the line of sight is `axis − origin`.
+    pub origin: Vec2,
+}
+
+/// The trunks of one scan line (module docs, "Detection"), appended to `out` in beam order;
+/// `points` is a reusable buffer. Returns the line's middle stamp, or `None` (and nothing
+/// appended) when the line has fewer than 3 beams or the motor track does not cover it.
+pub fn detect_line(line: &ScanLineRef<'_>, mount: &Isometry3<f64>, motor: &AngleTrack, track: &PoseTrack, points: &mut Vec<LidarPoint>, out: &mut Vec<TrunkHit>) -> Option<Stamp> {
+    let n = line.ranges.len();
+    if n < 3 {
+        return None;
+    }
+    // Coarse placement in the vehicle frame with the motor angle of the line's middle: the
+    // motor turns 0.25° during a line, a few millimetres at the band's ranges.
+    let mid = Stamp(line.stamp.0 + (0.5 * n as f64 * line.time_increment * 1e9).round() as u64);
+    let phi = motor.at(mid)?;
+    let laser = Isometry3::from_parts(Translation3::identity(), UnitQuaternion::from_rotation_matrix(&Rotation3::from_axis_angle(&Vec3::x_axis(), phi)));
+    let sensor = mount * laser;
+    let valid = |i: usize| {
+        let r = line.ranges[i] as f64;
+        r.is_finite() && r >= line.range_min && r <= line.range_max
+    };
+    let local = |i: usize| {
+        let r = line.ranges[i] as f64;
+        let a = line.angle_min + i as f64 * line.angle_increment;
+        sensor * Point3::new(r * a.cos(), r * a.sin(), 0.0)
+    };
+    let in_band = |i: usize| {
+        valid(i) && {
+            let p = local(i);
+            let r = p.coords.xy().norm();
+            let slack = BAND_SLACK_PER_M * r;
+            (BAND_MIN_M - slack..=BAND_MAX_M + slack).contains(&p.z) && r <= MAX_RANGE_M
+        }
+    };
+    let mut i = 0;
+    while i < n {
+        if !in_band(i) {
+            i += 1;
+            continue;
+        }
+        // The run of in-band beams that continue the object.
+        let start = i;
+        let mut prev = local(i);
+        i += 1;
+        while i < n && in_band(i) {
+            let p = local(i);
+            if (p - prev).norm() > JOIN_GAP_M {
+                break;
+            }
+            prev = p;
+            i += 1;
+        }
+        if let Some(hit) = try_object(line, start, i, mount, motor, track, points) {
+            out.push(hit);
+        }
+    }
+    Some(mid)
+}
+
+/// The trunk made of beams `start..end` of `line`, if it stands in front of its background and
+/// is narrow enough.
+fn try_object(line: &ScanLineRef<'_>, start: usize, end: usize, mount: &Isometry3<f64>, motor: &AngleTrack, track: &PoseTrack, points: &mut Vec<LidarPoint>) -> Option<TrunkHit> {
+    let near = line.ranges[start..end].iter().fold(0.0f64, |m, &r| m.max(r as f64));
+    let behind = |j: Option<usize>| match j {
+        None => false,
+        Some(j) => {
+            let r = line.ranges[j] as f64;
+            let no_return = !r.is_finite() || r < line.range_min || r > line.range_max;
+            no_return || r >= near + DEPTH_STEP_M
+        }
+    };
+    if !behind(start.checked_sub(1)) || !behind((end < line.ranges.len()).then_some(end)) {
+        return None;
+    }
+    points.clear();
+    project_line(&sub_line(line, start, end), mount, motor, track, points);
+    let first = points.first()?;
+    let last = points[points.len() - 1];
+    if (last.p.xy() - first.p.xy()).norm() > MAX_WIDTH_M {
+        return None;
+    }
+    let k = points.len() as f64;
+    let centroid = points.iter().fold(Vec2::zeros(), |a, p| a + p.p.xy()) / k;
+    let origin = points.iter().fold(Vec2::zeros(), |a, p| a + p.origin.xy()) / k;
+    let sight = centroid - origin;
+    if sight.norm() < 1e-6 {
+        return None;
+    }
+    Some(TrunkHit { axis: centroid + sight.normalize() * TRUNK_RADIUS_M, origin })
 }
 
 #[cfg(test)]
