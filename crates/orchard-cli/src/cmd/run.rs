@@ -24,6 +24,11 @@ use orchard_world::world::{LandmarkKind, RowEnd};
 use orchard_world::World;
 use serde::Serialize;
 
+/// Largest mean distance of the matched posts from the true ones after the fit for the fit to
+/// place the vehicle (m). A map of part of the block passes: the autopilot itself must then
+/// find where the map stops matching the block.
+const MAX_FIT_MEAN_M: f64 = 0.5;
+
 /// Task to run.
 #[derive(Clone, Copy, Debug, clap::ValueEnum)]
 pub enum Task {
@@ -201,15 +206,15 @@ fn truth_block_frame(w: &World) -> anyhow::Result<Isometry2<f64>> {
 }
 
 /// World-from-map transform: the truth block frame composed with the best rigid fit of the map's
-/// posts onto the true ones; `None` when fewer than three posts match within 2.5 m.
-fn world_from_map(w: &World, map: &BlockMap) -> anyhow::Result<(Isometry2<f64>, usize)> {
+/// posts onto the true ones, the number of posts matched within 2.5 m and their mean error.
+fn world_from_map(w: &World, map: &BlockMap) -> anyhow::Result<(Isometry2<f64>, usize, f64)> {
     let frame = truth_block_frame(w)?;
     let inv = frame.inverse();
     let truth: Vec<Vector2<f64>> = w.landmarks.iter().chain(&w.missing_landmarks).map(|l| (inv * Point2::from(Vector2::from(l.world))).coords).collect();
     let mapped: Vec<Vector2<f64>> = map.landmarks.iter().map(|l| Vector2::from(l.position_m)).collect();
     let ev = orchard_eval::map::evaluate(&mapped, &truth, 2.5);
     let [theta, tx, ty] = ev.alignment;
-    Ok((frame * Isometry2::new(Vector2::new(tx, ty), theta), ev.aligned.matched))
+    Ok((frame * Isometry2::new(Vector2::new(tx, ty), theta), ev.aligned.matched, ev.aligned.mean_m))
 }
 
 /// Where lane `lane` is in map coordinates: along (0 at the start line) and across (0 on the
@@ -235,9 +240,15 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let map = BlockMap::read(&a.map)?;
     let Task::Coverage = a.task;
     let lanes = lanes_from_map(&map).with_context(|| format!("{}: the map does not describe lanes", a.map.display()))?;
-    let (world_from_map, matched) = world_from_map(&w, &map)?;
-    if matched < 3 {
-        bail!("{}: only {matched} of its posts lie within 2.5 m of a post of world {:?}: the map is not of this world", a.map.display(), w.config.name);
+    let (world_from_map, matched, fit_mean_m) = world_from_map(&w, &map)?;
+    if matched < 3 || fit_mean_m > MAX_FIT_MEAN_M {
+        bail!(
+            "{}: {matched} of its {} posts lie within 2.5 m of a post of world {:?} after the best rigid fit, {:.2} m off on average (at least 3 within {MAX_FIT_MEAN_M} m are needed to place the vehicle): the map is not of this world",
+            a.map.display(),
+            map.landmarks.len(),
+            w.config.name,
+            fit_mean_m
+        );
     }
     let map_from_world = world_from_map.inverse();
 
