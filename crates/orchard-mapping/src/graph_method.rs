@@ -15,7 +15,8 @@
 //! association across passes) corrects the odometry from the lidar before loop closures are
 //! looked for ([`lidar_aided_odometry`]). Association runs on the aided track; the final graph
 //! is built on the encoder odometry with every post and trunk sighting, so no measurement is
-//! used twice. On `flat` the trunks cut the mean error from 0.08-0.17 m to 0.02-0.055 m.
+//! used twice. On `flat` the trunks cut the mean error from 0.08-0.17 m to 0.014-0.021 m
+//! (docs/BENCHMARKS.md).
 //!
 //! **Association.** Within a pass it is known: a pass is one track of the detector, one post,
 //! so all its sightings carry the same landmark label. Across passes it is not, and it is done
@@ -54,14 +55,14 @@
 //! Known failure cases: on a headland of evenly spaced posts, drift of about half the spacing
 //! with an end post seen on one lap only leaves two registrations matching equally many posts;
 //! the smaller displacement is taken, which is wrong when the drift exceeds half the spacing
-//! (`graph_method::tests::half_spacing_drift_is_ambiguous`). The angle between the alleys and
-//! the headlands is carried through each corner turn by the encoders and the few landmarks seen
-//! on both sides of it; on `flat` the mapped headlands come out sheared against the rows by
-//! 1.5-3.5 mrad (up to 0.12 m across a 35 m headland), the largest part of the remaining error.
+//! (`graph_method::tests::half_spacing_drift_is_ambiguous`). The angle between an alley and a
+//! headland is held only by the landmarks seen on both sides of each corner turn (the outer
+//! rows' trunks, the interior rows' first and last trees seen from the headland, the corner
+//! post); with too few of them the mapped headlands shear against the rows.
 //! A scale that varies along the drive (slip on grades) is estimated as its mean only. On
-//! `steep` (slippery, rough) the trunk band is lost at range when the vehicle pitches on the
-//! bumps (a third as many trunk tracks as on `flat`), the rows come out 0.5-2 m long, and the
-//! error stays near 1 m (docs/BENCHMARKS.md). A post seen in one visit only is dropped by the pipeline's consistency rule, as for
+//! `steep` (slippery, rough, 8° across the rows) too few trunk sightings survive to hold the
+//! alleys' shape, sightings are placed in the vehicle's slope plane, the rows come out 0.5-2 m
+//! long and the error stays near 0.6 m (docs/BENCHMARKS.md). A post seen in one visit only is dropped by the pipeline's consistency rule, as for
 //! the paper method.
 
 use nalgebra::Vector2;
