@@ -28,6 +28,8 @@ use serde::Serialize;
 /// place the vehicle (m). A map of part of the block passes: the autopilot itself must then
 /// find where the map stops matching the block.
 const MAX_FIT_MEAN_M: f64 = 0.5;
+/// Or: this fraction of the map's posts matched, however poorly (a poor map of this block).
+const MOST_MATCHED_FRACTION: f64 = 0.75;
 
 /// Task to run.
 #[derive(Clone, Copy, Debug, clap::ValueEnum)]
@@ -241,9 +243,10 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let Task::Coverage = a.task;
     let lanes = lanes_from_map(&map).with_context(|| format!("{}: the map does not describe lanes", a.map.display()))?;
     let (world_from_map, matched, fit_mean_m) = world_from_map(&w, &map)?;
-    if matched < 3 || fit_mean_m > MAX_FIT_MEAN_M {
+    let most = matched as f64 >= MOST_MATCHED_FRACTION * map.landmarks.len() as f64;
+    if matched < 3 || (fit_mean_m > MAX_FIT_MEAN_M && !most) {
         bail!(
-            "{}: {matched} of its {} posts lie within 2.5 m of a post of world {:?} after the best rigid fit, {:.2} m off on average (at least 3 within {MAX_FIT_MEAN_M} m are needed to place the vehicle): the map is not of this world",
+            "{}: {matched} of its {} posts lie within 2.5 m of a post of world {:?} after the best rigid fit, {:.2} m off on average (the vehicle is placed from at least 3 posts that fit within {MAX_FIT_MEAN_M} m on average, or from most of the map's posts): the map is not of this world",
             a.map.display(),
             map.landmarks.len(),
             w.config.name,
