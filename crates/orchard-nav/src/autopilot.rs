@@ -5,11 +5,15 @@
 //!
 //! Pipeline, per input:
 //! 1. `/vehicle/joint_states` (drive-wheel angle, steering angle): Δs = Δφ·r and the mean α of
-//!    the period → [`EkfLocalizer::predict`] (`inputs`); the same increments dead-reckon a
-//!    short odometry track that scan lines are projected in;
+//!    the period, corrected by the trunk odometry (`trunk_odometry`: the encoder scale and
+//!    along error estimated from the trunks beside the lane) →
+//!    [`EkfLocalizer::predict_with_distance_var`] with the along-track noise of that estimate
+//!    (`inputs`); the raw increments dead-reckon a short odometry track that scan lines are
+//!    projected in;
 //! 2. `/lidar/scan`, each line: projected with the motor angle interpolated between
 //!    `/lidar/motor` readings and the pose at each beam's instant (`scan`); tape-like bright
 //!    blobs → range-bearing sightings → [`EkfLocalizer::update_landmarks`], one group per line;
+//!    trunks in the low band (the mapping's per-line detector) → the trunk odometry;
 //! 3. the row band points of the last second (`row_window`) → `detect_rows` every few lines
 //!    → [`EkfLocalizer::update_row`] inside the lanes;
 //! 4. the coverage route with its speed profile (`plan`), followed by pure pursuit on the
@@ -39,6 +43,7 @@ mod report;
 mod row_window;
 mod safety;
 mod scan;
+mod trunk_odometry;
 
 use std::time::Instant;
 
@@ -49,6 +54,7 @@ use orchard_io::ros::{JointState, LaserScan, TFMessage};
 
 pub use config::{AutopilotConfig, EncoderConfig, PerceptionConfig, SafetyConfig};
 pub use plan::{Leg, LegKind};
+pub use trunk_odometry::{ScaleEstimate, TrunkOdometryConfig};
 pub use report::{CycleTiming, PilotCommand, PilotEvent, PoseReport, RouteProgress, StageTiming};
 
 use crate::coverage::{lanes_from_map, CoverageRoute, Lane};
@@ -58,6 +64,7 @@ use plan::Plan;
 use row_window::RowWindow;
 use safety::{Blocked, MapGeometry, ObstacleMonitor, PostMonitor};
 use scan::{Bands, LineProcessor};
+use trunk_odometry::TrunkOdometry;
 
 /// Largest plausible wheel speed from one encoder increment (m/s); beyond it the reading is a
 /// glitch and the odometry re-bases on it.
@@ -112,6 +119,7 @@ pub struct Autopilot {
     odom: OdomTrack,
     motor: MotorTrack,
     lines: LineProcessor,
+    trunks: TrunkOdometry,
     window: RowWindow,
     obstacles: ObstacleMonitor,
     posts: PostMonitor,
@@ -146,6 +154,7 @@ impl Autopilot {
             odom: OdomTrack::default(),
             motor: MotorTrack::default(),
             lines: LineProcessor::default(),
+            trunks: TrunkOdometry::new(config.trunk_odometry.forget_m),
             window: RowWindow::default(),
             obstacles: ObstacleMonitor::default(),
             posts: PostMonitor::default(),
@@ -189,6 +198,17 @@ impl Autopilot {
     /// Per-stage timing so far.
     pub fn timing(&self) -> &CycleTiming {
         &self.timing
+    }
+
+    /// The encoder scale estimated from the trunks of the current lane, if any.
+    pub fn scale_estimate(&self) -> Option<ScaleEstimate> {
+        self.trunks.estimate()
+    }
+
+    /// The encoder's along error since the current lane frame was set, estimated from the
+    /// trunks, and its 1-σ (m).
+    pub fn along_error(&self) -> (f64, f64) {
+        self.trunks.along_error()
     }
 
     /// The localizer's health.
@@ -261,13 +281,16 @@ impl Autopilot {
             self.odom.undo_last();
             return self.bad(why);
         }
-        if let Err(err) = self.loc.predict(inc.distance_m, inc.steer_rad) {
+        let heading = self.loc.estimate().theta + 0.5 * inc.steer_rad * inc.distance_m / l;
+        let c = self.trunks.drive(inc.distance_m, heading, inc.steer_rad, &self.cfg.trunk_odometry, self.cfg.localization.distance_var_per_m);
+        let ds = c.distance_m;
+        if let Err(err) = self.loc.predict_with_distance_var(ds, inc.steer_rad, c.distance_var_per_m) {
             return self.bad(format!("joint_states at {} ns: {err}", t.0));
         }
-        self.speed_mps = inc.distance_m / inc.dt_s.max(1e-6);
+        self.speed_mps = ds / inc.dt_s.max(1e-6);
         let est = self.loc.estimate();
         if self.cfg.use_map {
-            for (id, d) in self.posts.drive(est.position(), est.theta, inc.distance_m, &self.geo, &self.cfg.safety) {
+            for (id, d) in self.posts.drive(est.position(), est.theta, ds, &self.geo, &self.cfg.safety) {
                 self.events.push(PilotEvent::PostMissing { stamp: t, landmark: id, expected_over_m: d });
                 self.check_row_end_posts(id);
             }
@@ -364,6 +387,8 @@ impl Autopilot {
         let detection = if self.line_count.is_multiple_of(self.cfg.perception.row_every_lines as u64) { self.window.detect(&now, &self.cfg.perception.rows, self.cfg.perception.row_max_points).ok() } else { None };
         let perception = t0.elapsed();
         let t1 = Instant::now();
+        let heading = self.loc.estimate().theta;
+        self.trunks.push_line(res.trunks.iter().map(|h| (now.local(h.axis), now.local(h.origin))), heading);
         if self.cfg.use_map {
             let sightings: Vec<Sighting> = res.posts.iter().map(|q| scan::range_bearing(&now, *q)).map(|(r, b)| Sighting { range_m: r, bearing_rad: b }).filter(|s| s.range_m > 0.0).collect();
             if !sightings.is_empty() {

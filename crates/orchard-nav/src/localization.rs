@@ -50,7 +50,8 @@
 //!   invisible to row detections, which look the same in every lane; only the posts can fix it
 //!   (`tests::a_whole_lane_error_is_invisible_to_rows`);
 //! - between the row ends only the rows are seen, so the longitudinal error grows with the
-//!   encoder scale error until the far posts come into view
+//!   encoder scale error until the far posts come into view (the autopilot corrects the
+//!   distance it predicts with from the trunks beside the lane)
 //!   (`tests::drives_a_lane_and_a_headland_turn_within_the_paper_errors`, bounded there);
 //! - no global localization: a start far from the given pose, or a kidnapped vehicle, is not
 //!   recovered; the gates reject everything and the health goes `Lost`
@@ -684,7 +685,18 @@ impl EkfLocalizer {
     /// Predicts over one encoder increment: `distance_m` driven by the drive wheel (negative when
     /// reversing) at steering angle `steer_rad` (module docs).
     pub fn predict(&mut self, distance_m: f64, steer_rad: f64) -> Result<(), LocalizationError> {
+        self.predict_with_distance_var(distance_m, steer_rad, self.cfg.distance_var_per_m)
+    }
+
+    /// [`Self::predict`] with q_s = `distance_var_per_m` for this increment in place of
+    /// [`LocalizerConfig::distance_var_per_m`] (e.g. while the encoder scale is estimated online
+    /// and the distance known better than the default assumes).
+    pub fn predict_with_distance_var(&mut self, distance_m: f64, steer_rad: f64, distance_var_per_m: f64) -> Result<(), LocalizationError> {
         let ds = finite(|| "distance_m".into(), distance_m)?;
+        let qs = finite(|| "distance_var_per_m".into(), distance_var_per_m)?;
+        if qs < 0.0 {
+            return Err(LocalizationError::OutOfRange { input: "distance_var_per_m".into(), message: format!("{qs} < 0") });
+        }
         let steer = finite(|| "steer_rad".into(), steer_rad)?;
         if steer.abs() >= std::f64::consts::FRAC_PI_2 {
             return Err(LocalizationError::OutOfRange { input: "steer_rad".into(), message: format!("|{steer}| ≥ π/2") });
@@ -696,7 +708,7 @@ impl EkfLocalizer {
         let f = Matrix3::new(1.0, 0.0, -ds * si, 0.0, 1.0, ds * co, 0.0, 0.0, 1.0);
         let g = nalgebra::Matrix3x2::new(co, -0.5 * ds * si, si, 0.5 * ds * co, 0.0, 1.0);
         let a = ds.abs();
-        let qu = Matrix2::new(c.distance_var_per_m * a, 0.0, 0.0, c.heading_var_per_m * a + c.heading_var_per_rad * dth.abs());
+        let qu = Matrix2::new(qs * a, 0.0, 0.0, c.heading_var_per_m * a + c.heading_var_per_rad * dth.abs());
         let n = Vector3::new(-si, co, 0.0);
         self.p = f * self.p * f.transpose() + g * qu * g.transpose() + n * n.transpose() * (c.lateral_var_per_m * a);
         self.p = 0.5 * (self.p + self.p.transpose());

@@ -9,6 +9,8 @@ use crate::coverage::CoverageConfig;
 use crate::localization::LocalizerConfig;
 use crate::vehicle::{SteeringModel, VehicleParams};
 
+use super::trunk_odometry::TrunkOdometryConfig;
+
 /// Topic joint names and the encoder's constants.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EncoderConfig {
@@ -154,6 +156,9 @@ pub struct AutopilotConfig {
     pub coverage: CoverageConfig,
     /// The EKF.
     pub localization: LocalizerConfig,
+    /// The along-lane motion estimated from the trunks beside the lane, and its use in the
+    /// EKF's predict.
+    pub trunk_odometry: TrunkOdometryConfig,
     /// Perception.
     pub perception: PerceptionConfig,
     /// Correct the pose from map posts (true), or only from the rows and unassociated post
@@ -179,6 +184,7 @@ impl AutopilotConfig {
             lookahead_m: crate::pure_pursuit::PAPER_LOOKAHEAD_M,
             coverage: CoverageConfig::new(headland_m),
             localization: LocalizerConfig { wheelbase_m: vehicle.wheelbase_m, ..LocalizerConfig::default() },
+            trunk_odometry: TrunkOdometryConfig::default(),
             perception: PerceptionConfig::default(),
             use_map: true,
             safety: SafetyConfig::default(),
@@ -248,6 +254,7 @@ impl AutopilotConfig {
             return Err(format!("autopilot config localization.wheelbase_m {} differs from vehicle.wheelbase_m {}", self.localization.wheelbase_m, self.vehicle.wheelbase_m));
         }
         self.perception.rows.validate().map_err(|e| e.to_string())?;
+        self.trunk_odometry.validate()?;
         Ok(())
     }
 }

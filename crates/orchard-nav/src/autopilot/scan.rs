@@ -7,7 +7,10 @@
 //!   taped-post shape check, as post-axis positions;
 //! - row points: returns in the trunk/canopy height band, for the rolling row window;
 //! - obstacle candidates: returns in the obstacle height band near the vehicle that a
-//!   neighbouring beam confirms.
+//!   neighbouring beam confirms;
+//! - trunks: narrow objects in the low trunk band standing in front of their background
+//!   (`orchard_mapping::trunks::detect_line`, the mapping's detector), as axis positions, for
+//!   the trunk odometry (`trunk_odometry`).
 //!
 //! Known failure cases: a single blob is judged alone, without the band check over a track of
 //! lines that mapping does, so a narrow reflector at tape height is taken for a post and left
@@ -15,6 +18,7 @@
 
 use orchard_core::{Stamp, Vec2};
 use orchard_io::ros::LaserScan;
+use orchard_mapping::trunks::{detect_line, TrunkHit};
 use orchard_perception::landmarks::{bright_runs, sub_line, Blob, POST_RADIUS_M, RETRO_INTENSITY_MIN};
 use orchard_perception::projection::{project_line, LidarPoint};
 use orchard_perception::{AngleTrack, PoseTrack, ScanLineRef};
@@ -42,6 +46,8 @@ pub struct LineResult {
     pub row_points: Vec<Vec2>,
     /// Points in the obstacle band within reach (odometry frame).
     pub obstacle_points: Vec<Vec2>,
+    /// Trunks: axes and sensor origins (odometry frame).
+    pub trunks: Vec<TrunkHit>,
 }
 
 /// Checks a scan message; the error says what is wrong.
@@ -88,6 +94,7 @@ pub fn line_ref(msg: &LaserScan, stamp: Stamp) -> ScanLineRef<'_> {
 pub struct LineProcessor {
     points: Vec<LidarPoint>,
     bright: Vec<LidarPoint>,
+    trunk: Vec<LidarPoint>,
 }
 
 /// Bands the processor sorts points into.
@@ -138,6 +145,7 @@ impl LineProcessor {
                 }
             }
         }
+        detect_line(line, mount, &motor_track, &pose_track, &mut self.trunk, &mut out.trunks);
         Some(out)
     }
 }

@@ -1,0 +1,167 @@
+use super::*;
+use rand::{Rng, SeedableRng};
+use rand_distr::StandardNormal;
+use rand_pcg::Pcg64Mcg;
+
+/// A straight drive along heading 0.6 rad past two rows of trunks (1.2 m apart, ±2.5 m
+/// across) at 1.5 m/s, the encoder reporting `1/scale` of the true distance (times 1 + a
+/// random slip of σ `slip_sigma` correlated over 3 s), the trunk axes placed `radius_error_m`
+/// too far along the line of sight, 1 cm of noise on each coordinate and 1 mrad on the heading.
+struct Drive {
+    scale: f64,
+    radius_error_m: f64,
+    slip_sigma: f64,
+    /// Steering angle reported with every increment (rad).
+    steer: f64,
+}
+
+/// Sensor position in the vehicle frame (m).
+const SENSOR: Vec2 = Vec2::new(1.2, 0.0);
+/// Encoder period (s) and speed (m/s).
+const DT_S: f64 = 0.02;
+const SPEED: f64 = 1.5;
+/// Time between band slices, alternating sides (s).
+const SLICE_S: f64 = 0.9;
+const HEADING: f64 = 0.6;
+/// q_s of the localizer without trunks (m²/m).
+const DEFAULT_Q: f64 = 2e-3;
+
+/// What a drive gave: the estimator, the true and the corrected distance.
+struct Outcome {
+    odo: TrunkOdometry,
+    true_m: f64,
+    corrected_m: f64,
+    encoder_m: f64,
+}
+
+impl Drive {
+    fn new(scale: f64, radius_error_m: f64) -> Self {
+        Drive { scale, radius_error_m, slip_sigma: 0.0, steer: 0.0 }
+    }
+
+    /// Drives `metres` (true).
+    fn run(&self, metres: f64, seed: u64) -> Outcome {
+        let mut rng = Pcg64Mcg::seed_from_u64(seed);
+        let cfg = TrunkOdometryConfig::default();
+        let mut odo = TrunkOdometry::new(cfg.forget_m);
+        let (s, c) = HEADING.sin_cos();
+        let u = Vec2::new(c, s);
+        let n = Vec2::new(-s, c);
+        let trunks: Vec<Vec2> = (-20..((metres / 1.2) as i32 + 20)).flat_map(|k| [-2.5, 2.5].map(|y| u * (k as f64 * 1.2) + n * y)).collect();
+        let steps = (metres / (SPEED * DT_S)) as usize;
+        let per_slice = (SLICE_S / DT_S) as usize;
+        let a = (-DT_S / 3.0f64).exp();
+        let mut slip = 0.0;
+        let mut out = Outcome { odo: TrunkOdometry::default(), true_m: 0.0, corrected_m: 0.0, encoder_m: 0.0 };
+        for k in 1..=steps {
+            let ds = SPEED * DT_S;
+            slip = a * slip + (1.0 - a * a).sqrt() * self.slip_sigma * rng.sample::<f64, _>(StandardNormal);
+            let enc = ds / self.scale * (1.0 + slip);
+            let heading_noise: f64 = 1e-3 * rng.sample::<f64, _>(StandardNormal);
+            let corr = odo.drive(enc, HEADING + heading_noise, self.steer, &cfg, DEFAULT_Q);
+            out.true_m += ds;
+            out.encoder_m += enc;
+            out.corrected_m += corr.distance_m;
+            if k % per_slice != 0 {
+                continue;
+            }
+            let side = if (k / per_slice) % 2 == 0 { 1.0 } else { -1.0 };
+            let p = u * out.true_m;
+            let hits: Vec<(Vec2, Vec2)> = trunks
+                .iter()
+                .map(|t| {
+                    let d = t - p;
+                    Vec2::new(u.dot(&d), n.dot(&d))
+                })
+                .filter(|l| l.y * side > 0.0 && (l - SENSOR).norm() <= 15.0)
+                .map(|l| {
+                    let los = (l - SENSOR).normalize();
+                    let noise = Vec2::new(rng.sample(StandardNormal), rng.sample(StandardNormal)) * 0.01;
+                    (l + los * self.radius_error_m + noise, SENSOR)
+                })
+                .collect();
+            odo.push_line(hits, HEADING + 1e-3 * rng.sample::<f64, _>(StandardNormal));
+        }
+        out.odo = odo;
+        out
+    }
+}
+
+#[test]
+fn a_known_scale_error_is_recovered_from_trunk_sightings() {
+    // The encoder reports 0.4 % too much; the trunk radius is 1.5 cm larger than the nominal.
+    let truth = 1.0 / 1.004;
+    let out = Drive::new(truth, -0.015).run(80.0, 1);
+    let e = out.odo.estimate().expect("an estimate after 80 m");
+    println!("{e:?}");
+    assert!((e.scale - truth).abs() < 3e-4, "scale {} vs {truth}", e.scale);
+    assert!(e.sigma < 5e-4 && e.sigma > 2e-5, "sigma {}", e.sigma);
+    assert!((e.radius_error_m + 0.015).abs() < 0.005, "radius error {}", e.radius_error_m);
+    assert!((e.scale - truth).abs() < 3.0 * e.sigma.max(1e-4));
+    // The distance handed on is near the true one: 32 cm of encoder error cut to a few
+    // centimetres (the rest is the drift of the trunk chain).
+    println!("encoder {:.3} m, corrected {:.3} m, true {:.3} m", out.encoder_m, out.corrected_m, out.true_m);
+    assert!((out.encoder_m - out.true_m - 0.32).abs() < 0.01);
+    assert!((out.corrected_m - out.true_m).abs() < 0.05);
+}
+
+#[test]
+fn the_scale_is_recovered_for_every_seed_and_a_slower_encoder() {
+    for (seed, truth) in [(2, 1.0 / 1.0024), (3, 1.0 / 1.0044), (4, 1.002), (5, 1.0)] {
+        let e = Drive::new(truth, 0.01).run(60.0, seed).odo.estimate().expect("an estimate");
+        assert!((e.scale - truth).abs() < 4e-4, "seed {seed}: scale {} vs {truth} (σ {})", e.scale, e.sigma);
+    }
+}
+
+#[test]
+fn random_slip_is_followed_along_the_lane() {
+    // An OU slip of 0.4 % over 3 s: a random walk of about 10 cm over 100 m that no scale can
+    // follow; the trunk chain does.
+    for seed in 10..14 {
+        let out = Drive { slip_sigma: 0.004, ..Drive::new(1.0 / 1.003, -0.01) }.run(100.0, seed);
+        let (raw, corrected) = (out.encoder_m / 1.003 - out.true_m, out.corrected_m - out.true_m);
+        println!("seed {seed}: slip alone {raw:.3} m, after correction {corrected:.3} m, ê σ {:.3}", out.odo.along_error().1);
+        assert!(corrected.abs() < 0.06 && corrected.abs() < 0.5 * raw.abs(), "seed {seed}: {corrected} (slip alone {raw})");
+    }
+}
+
+#[test]
+fn leaving_the_radius_error_out_would_bias_the_scale() {
+    // The model without c, fitted to the same sightings, is off by about 2c/30 m; with c it is not.
+    let truth = 1.0 / 1.003;
+    let odo = Drive::new(truth, -0.02).run(80.0, 6).odo;
+    let mut a = odo.closed;
+    odo.tracks.iter().for_each(|t| a.add(&t.sums.centred(t.n)));
+    let b_without_c = a.dx / a.dd;
+    let with_c = odo.estimate().unwrap().scale;
+    println!("without c: {}, with c: {with_c}, truth {truth}", 1.0 - b_without_c);
+    assert!(((1.0 - b_without_c) - truth).abs() > 5e-4);
+    assert!((with_c - truth).abs() < 3e-4);
+}
+
+#[test]
+fn no_estimate_from_too_few_sightings() {
+    let mut odo = Drive::new(1.0 / 1.004, 0.0).run(1.0, 7).odo;
+    assert!(odo.estimate().is_none());
+    let c = odo.drive(0.03, HEADING, 0.0, &TrunkOdometryConfig::default(), DEFAULT_Q);
+    assert_eq!(c, Correction { distance_m: 0.03, distance_var_per_m: DEFAULT_Q });
+}
+
+#[test]
+fn a_turn_resets_and_steering_stops_the_sightings() {
+    let cfg = TrunkOdometryConfig::default();
+    let mut odo = Drive::new(1.0 / 1.004, 0.0).run(60.0, 8).odo;
+    assert!(odo.estimate().is_some());
+    let c = odo.drive(0.03, HEADING + 0.3, 0.2, &cfg, DEFAULT_Q);
+    assert!(odo.estimate().is_none(), "a new lane frame after a 17° heading change");
+    assert_eq!(c, Correction { distance_m: 0.03, distance_var_per_m: DEFAULT_Q });
+    let steering = Drive { steer: 0.1, ..Drive::new(1.0 / 1.004, 0.0) }.run(60.0, 8).odo;
+    assert!(steering.estimate().is_none() && steering.tracks.is_empty());
+}
+
+#[test]
+fn disabled_hands_on_the_encoder_distance() {
+    let mut odo = Drive::new(1.0 / 1.004, 0.0).run(60.0, 9).odo;
+    let cfg = TrunkOdometryConfig { enabled: false, ..TrunkOdometryConfig::default() };
+    assert_eq!(odo.drive(0.03, HEADING, 0.0, &cfg, DEFAULT_Q), Correction { distance_m: 0.03, distance_var_per_m: DEFAULT_Q });
+}
