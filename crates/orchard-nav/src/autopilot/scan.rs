@@ -7,7 +7,12 @@
 //!   taped-post shape check, as post-axis positions;
 //! - row points: returns in the trunk/canopy height band, for the rolling row window;
 //! - obstacle candidates: returns in the obstacle height band near the vehicle that a
-//!   neighbouring beam confirms;
+//!   neighbouring beam confirms; the band is measured from the local ground where it is known
+//!   to rise above the vehicle's plane — the lowest return of a descending beam over the last
+//!   [`GROUND_MEMORY_S`] in the [`GROUND_CELL_M`] cell and its eight neighbours, a
+//!   height-filtered grid in the spirit of the second paper's occupancy map — so a hump or a
+//!   rise of grade ahead is not an obstacle (the vehicle's own ground plane does not follow
+//!   it); elsewhere from the vehicle's plane;
 //! - trunks: narrow objects in the low trunk band standing in front of their background
 //!   (`orchard_mapping::trunks::detect_line`, the mapping's detector), as axis positions, for
 //!   the trunk odometry (`trunk_odometry`).
@@ -29,6 +34,55 @@ use super::inputs::{MotorTrack, OdomPose, OdomTrack};
 const MAX_LINE_SPAN_S: f64 = 0.1;
 /// Points farther than this from the vehicle are not kept for rows or obstacles (m).
 const KEEP_RANGE_M: f64 = 16.0;
+
+/// Cell size of the local ground grid (m).
+pub const GROUND_CELL_M: f64 = 0.5;
+/// A cell's lowest return is forgotten after this long (s): the ground under a cell is seen
+/// again within one motor half-turn (1.8 s).
+pub const GROUND_MEMORY_S: f64 = 3.0;
+/// Only returns of beams descending at least this steeply (rad, 2°) are ground evidence: a
+/// level beam's return is an object's side, never the ground under it.
+pub const GROUND_BEAM_DESCENT_RAD: f64 = 2.0 * std::f64::consts::PI / 180.0;
+
+/// Lowest ground-evidence return per grid cell over the last [`GROUND_MEMORY_S`] (odometry
+/// frame).
+#[derive(Debug, Default)]
+struct GroundGrid {
+    cells: std::collections::HashMap<(i64, i64), (f64, u64)>,
+}
+
+impl GroundGrid {
+    fn key(q: Vec2) -> (i64, i64) {
+        ((q.x / GROUND_CELL_M).floor() as i64, (q.y / GROUND_CELL_M).floor() as i64)
+    }
+    fn add(&mut self, q: Vec2, z: f64, t: u64) {
+        let memory = (GROUND_MEMORY_S * 1e9) as u64;
+        let c = self.cells.entry(Self::key(q)).or_insert((z, t));
+        if t.saturating_sub(c.1) > memory || z <= c.0 {
+            *c = (z, t);
+        }
+    }
+    /// Lowest remembered return in the cell of `q` and its neighbours; `None` when none.
+    fn ground(&self, q: Vec2, t: u64) -> Option<f64> {
+        let memory = (GROUND_MEMORY_S * 1e9) as u64;
+        let (i, j) = Self::key(q);
+        let mut lo: Option<f64> = None;
+        for di in -1..=1 {
+            for dj in -1..=1 {
+                if let Some(&(z, s)) = self.cells.get(&(i + di, j + dj)) {
+                    if t.saturating_sub(s) <= memory {
+                        lo = Some(lo.map_or(z, |l: f64| l.min(z)));
+                    }
+                }
+            }
+        }
+        lo
+    }
+    fn forget_before(&mut self, t: u64) {
+        let memory = (GROUND_MEMORY_S * 1e9) as u64;
+        self.cells.retain(|_, c| t.saturating_sub(c.1) <= memory);
+    }
+}
 
 /// Range step to a neighbouring beam still on the same surface: absolute part (m).
 const NEIGHBOUR_RANGE_TOLERANCE_M: f64 = 0.1;
@@ -95,6 +149,8 @@ pub struct LineProcessor {
     points: Vec<LidarPoint>,
     bright: Vec<LidarPoint>,
     trunk: Vec<LidarPoint>,
+    ground: GroundGrid,
+    lines: u64,
 }
 
 /// Bands the processor sorts points into.
@@ -122,6 +178,18 @@ impl LineProcessor {
         let mut out = LineResult { end_ns: t1, ..LineResult::default() };
         let centre = p1.p;
         let pts = &self.points;
+        let descent = GROUND_BEAM_DESCENT_RAD.tan();
+        for lp in pts.iter() {
+            let q = lp.p.xy();
+            let d = lp.p - lp.origin;
+            if (q - centre).norm_squared() <= KEEP_RANGE_M * KEEP_RANGE_M && d.z < -descent * d.xy().norm() {
+                self.ground.add(q, lp.p.z, lp.stamp.0);
+            }
+        }
+        self.lines += 1;
+        if self.lines.is_multiple_of(200) {
+            self.ground.forget_before(t1);
+        }
         for (k, lp) in pts.iter().enumerate() {
             let q = lp.p.xy();
             if (q - centre).norm_squared() > KEEP_RANGE_M * KEEP_RANGE_M {
@@ -131,7 +199,11 @@ impl LineProcessor {
             if z >= bands.row[0] && z <= bands.row[1] {
                 out.row_points.push(q);
             }
-            if z >= bands.obstacle[0] && z <= bands.obstacle[1] && has_neighbour(pts, k) {
+            // Height above the local ground where the ground is known to rise above the
+            // vehicle's plane (a hump ahead), else above the vehicle's plane: the grid only
+            // ever removes candidates, it never adds one.
+            let h = z - self.ground.ground(q, lp.stamp.0).unwrap_or(0.0).clamp(0.0, z.max(0.0));
+            if h >= bands.obstacle[0] && z <= bands.obstacle[1] && has_neighbour(pts, k) {
                 out.obstacle_points.push(q);
             }
         }
@@ -164,4 +236,27 @@ fn has_neighbour(pts: &[LidarPoint], k: usize) -> bool {
 pub fn range_bearing(pose: &OdomPose, q: Vec2) -> (f64, f64) {
     let l = pose.local(q);
     (l.norm(), l.y.atan2(l.x))
+}
+
+#[cfg(test)]
+mod ground_tests {
+    use super::*;
+
+    #[test]
+    fn the_ground_grid_keeps_the_lowest_recent_return_around_a_cell() {
+        let mut g = GroundGrid::default();
+        let s = 1_000_000_000u64;
+        g.add(Vec2::new(5.1, 0.2), 0.30, s);
+        g.add(Vec2::new(5.2, 0.3), 0.28, s);
+        g.add(Vec2::new(5.6, 0.2), 0.25, s); // the neighbouring cell
+        assert_eq!(g.ground(Vec2::new(5.3, 0.1), s), Some(0.25));
+        assert_eq!(g.ground(Vec2::new(9.0, 0.1), s), None, "nothing known two cells away");
+        // Forgotten after the memory; a newer, higher return replaces a stale low one.
+        let later = s + (GROUND_MEMORY_S * 1e9) as u64 + 1;
+        assert_eq!(g.ground(Vec2::new(5.3, 0.1), later), None);
+        g.add(Vec2::new(5.1, 0.2), 0.40, later);
+        assert_eq!(g.ground(Vec2::new(5.1, 0.2), later), Some(0.40));
+        g.forget_before(later);
+        assert_eq!(g.cells.len(), 1);
+    }
 }
