@@ -59,6 +59,7 @@ pub use report::{CycleTiming, PilotCommand, PilotEvent, PoseReport, RouteProgres
 
 use crate::coverage::{lanes_from_map, CoverageRoute, Lane};
 use crate::localization::{chi2_99, EkfLocalizer, Health, PoseEstimate, Sighting};
+use crate::path::PathPoint;
 use inputs::{joint_position, MotorTrack, OdomTrack};
 use plan::Plan;
 use row_window::RowWindow;
@@ -183,6 +184,12 @@ impl Autopilot {
     /// The coverage route (without the approach and the run-out).
     pub fn route(&self) -> &CoverageRoute {
         &self.plan.route
+    }
+
+    /// The whole driven route sampled (approach, coverage route, run-out), arc length
+    /// continuous: what the controller tracks.
+    pub fn route_samples(&self) -> &[PathPoint] {
+        &self.plan.samples
     }
 
     /// The legs of the driven route: approach, rows and turns, run-out.

@@ -323,8 +323,9 @@ fn score(w: &World, lanes: &[Lane], pilot: &Autopilot, r: &ClosedLoopReport, map
             lateral.push((u.x * d.y - u.y * d.x).abs());
         }
     }
-    // Path tracking: distance of the truth from the planned route (windowed nearest sample).
-    let route: Vec<Vector2<f64>> = pilot.route().sample(0.1).iter().map(|p| p.position).collect();
+    // Path tracking: distance of the truth from the driven route (approach, coverage, run-out;
+    // windowed nearest sample).
+    let route: Vec<Vector2<f64>> = pilot.route_samples().iter().map(|p| p.position).collect();
     let mut tracking = Vec::new();
     let mut cursor = 0usize;
     for t in r.truth.iter().step_by(10) {
