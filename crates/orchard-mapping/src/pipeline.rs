@@ -20,7 +20,7 @@ use orchard_core::Vec2;
 use orchard_io::map::{ellipse_of, BlockFrame, BlockMap, MapLandmark, MapRow, Provenance};
 use orchard_io::ros::LaserScan;
 use orchard_io::BagReader;
-use orchard_perception::{AngleTrack, ScanLineRef};
+use orchard_perception::AngleTrack;
 
 use crate::graph_method::map_graph;
 use crate::graph_slam::SlamError;
@@ -155,18 +155,10 @@ pub fn map_reader(bag: &BagReader, opts: &MapOptions) -> Result<MapOutput, MapEr
         }
         prev = stamp.0;
 
-        Some(ScanLineRef {
-            stamp,
-            angle_min: s.angle_min as f64,
-            angle_increment: s.angle_increment as f64,
-            time_increment: s.time_increment as f64,
-            range_min: s.range_min as f64,
-            range_max: s.range_max as f64,
-            ranges: &s.ranges,
-            intensities: &s.intensities,
-        })
+        Some(crate::streams::scan_line(s, stamp))
     });
-    let det = detect(lines, &mount, &motor, &odometry);
+    // Trunks feed the graph method only.
+    let det = detect(lines, &mount, &motor, &odometry, opts.method == Method::Graph);
     if backwards > 0 {
         warnings.push(format!("{backwards} scan lines on {} went back in time and were skipped", t.scan));
     }

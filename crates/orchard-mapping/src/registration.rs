@@ -123,16 +123,19 @@ pub fn register_cloud<'a>(lines: impl IntoIterator<Item = ScanLineRef<'a>>, moun
 }
 
 /// Detects landmark sightings in `lines` (time order): bright runs projected with the odometry
-/// `poses`, grouped into tracks, judged for shape, turned into range-bearing sightings.
-pub fn detect<'a>(lines: impl IntoIterator<Item = ScanLineRef<'a>>, mount: &Isometry3<f64>, motor: &AngleTrack, poses: &[PlanarPose]) -> Detections {
+/// `poses`, grouped into tracks, judged for shape, turned into range-bearing sightings; with
+/// `trunks`, also the trunk tracks of [`crate::trunks`] (only the graph method uses them).
+pub fn detect<'a>(lines: impl IntoIterator<Item = ScanLineRef<'a>>, mount: &Isometry3<f64>, motor: &AngleTrack, poses: &[PlanarPose], trunks: bool) -> Detections {
     let track = pose_track(poses);
     let mut tracker = Tracker::new();
     let mut pts: Vec<LidarPoint> = Vec::new();
     let mut det = Detections::default();
-    let mut trunks = TrunkDetector::new();
+    let mut trunk_detector = trunks.then(TrunkDetector::new);
     for line in lines {
         det.lines += 1;
-        trunks.push_line(&line, mount, motor, &track, poses);
+        if let Some(t) = trunk_detector.as_mut() {
+            t.push_line(&line, mount, motor, &track, poses);
+        }
         for (a, b) in bright_runs(&line, RETRO_INTENSITY_MIN) {
             pts.clear();
             project_line(&sub_line(&line, a, b), mount, motor, &track, &mut pts);
@@ -144,7 +147,7 @@ pub fn detect<'a>(lines: impl IntoIterator<Item = ScanLineRef<'a>>, mount: &Isom
             }
         }
     }
-    det.trunks = trunks.finish();
+    det.trunks = trunk_detector.map(TrunkDetector::finish).unwrap_or_default();
     let theta0 = poses.first().map_or(0.0, |p| p.theta);
     for t in tracker.finish() {
         match judge_track(&t) {

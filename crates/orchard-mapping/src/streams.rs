@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use orchard_io::ros::JointState;
+use orchard_io::ros::{JointState, LaserScan};
 use orchard_io::{BagReader, IoError};
 
 use crate::odometry::{EncoderSample, OdometryParams};
@@ -145,4 +145,19 @@ pub fn lidar_mount(bag: &BagReader, topic: &str) -> Result<nalgebra::Isometry3<f
     let (tr, q) = (t.transform.translation, t.transform.rotation);
     let rot = nalgebra::UnitQuaternion::try_new(nalgebra::Quaternion::new(q.w, q.x, q.y, q.z), 1e-9).unwrap_or_else(nalgebra::UnitQuaternion::identity);
     Ok(nalgebra::Isometry3::from_parts(nalgebra::Translation3::new(tr.x, tr.y, tr.z), rot))
+}
+
+/// Borrowed view of one `LaserScan` scan line at `stamp` (the header's, or the log time when
+/// the header's does not convert), for projection (`orchard_perception::projection`).
+pub fn scan_line(msg: &LaserScan, stamp: orchard_core::Stamp) -> orchard_perception::ScanLineRef<'_> {
+    orchard_perception::ScanLineRef {
+        stamp,
+        angle_min: msg.angle_min as f64,
+        angle_increment: msg.angle_increment as f64,
+        time_increment: msg.time_increment as f64,
+        range_min: msg.range_min as f64,
+        range_max: msg.range_max as f64,
+        ranges: &msg.ranges,
+        intensities: &msg.intensities,
+    }
 }

@@ -204,31 +204,33 @@ pub fn detect_line(line: &ScanLineRef<'_>, mount: &Isometry3<f64>, motor: &Angle
         let a = line.angle_min + i as f64 * line.angle_increment;
         sensor * Point3::new(r * a.cos(), r * a.sin(), 0.0)
     };
-    let in_band = |i: usize| {
-        valid(i) && {
-            let p = local(i);
-            let r = p.coords.xy().norm();
-            let slack = BAND_SLACK_PER_M * r;
-            (BAND_MIN_M - slack..=BAND_MAX_M + slack).contains(&p.z) && r <= MAX_RANGE_M
+    // The beam's point in the vehicle frame when it lies in the band (each beam placed once).
+    let band_point = |i: usize| {
+        if !valid(i) {
+            return None;
         }
+        let p = local(i);
+        let r = p.coords.xy().norm();
+        let slack = BAND_SLACK_PER_M * r;
+        ((BAND_MIN_M - slack..=BAND_MAX_M + slack).contains(&p.z) && r <= MAX_RANGE_M).then_some(p)
     };
     let mut i = 0;
     while i < n {
-        if !in_band(i) {
+        let Some(mut prev) = band_point(i) else {
             i += 1;
             continue;
-        }
+        };
         // The run of in-band beams that continue the object.
         let start = i;
-        let mut prev = local(i);
         i += 1;
-        while i < n && in_band(i) {
-            let p = local(i);
-            if (p - prev).norm() > JOIN_GAP_M {
-                break;
+        while i < n {
+            match band_point(i) {
+                Some(p) if (p - prev).norm() <= JOIN_GAP_M => {
+                    prev = p;
+                    i += 1;
+                }
+                _ => break,
             }
-            prev = p;
-            i += 1;
         }
         if let Some(hit) = try_object(line, start, i, mount, motor, track, points) {
             out.push(hit);

@@ -129,19 +129,8 @@ pub fn check_scan(msg: &LaserScan) -> Result<Stamp, String> {
     Ok(stamp)
 }
 
-/// Borrowed view of a checked scan.
-pub fn line_ref(msg: &LaserScan, stamp: Stamp) -> ScanLineRef<'_> {
-    ScanLineRef {
-        stamp,
-        angle_min: msg.angle_min as f64,
-        angle_increment: msg.angle_increment as f64,
-        time_increment: msg.time_increment as f64,
-        range_min: msg.range_min as f64,
-        range_max: msg.range_max as f64,
-        ranges: &msg.ranges,
-        intensities: &msg.intensities,
-    }
-}
+/// Borrowed view of a checked scan (the mapping pipeline's own view of a `LaserScan`).
+pub use orchard_mapping::streams::scan_line as line_ref;
 
 /// Reusable buffers of the line processor.
 #[derive(Debug, Default)]
