@@ -27,8 +27,9 @@
 //!    corrected by the last keyframe's correction, raw odometry before any loop closure);
 //! 2. if earlier laps left landmarks there (last passed more than [`REVISIT_DISTANCE_M`]
 //!    before), the visit is registered to them rigidly by exhaustive two-point RANSAC: the
-//!    hypothesis matching most distinct landmarks within [`PASS_GATE_M`] wins, ties to the
-//!    smallest displacement;
+//!    hypothesis with the most distinct landmarks matched within [`PASS_GATE_M`], less the
+//!    visit points it puts where the earlier laps looked and saw no post (negative evidence,
+//!    [`CONTRADICTION_RADIUS_M`]), wins, ties to the smallest displacement;
 //! 3. the passes the registration brings within [`PASS_GATE_M`] of a revisited landmark join
 //!    it, and the graph built so far is optimised (the first re-observed posts pull the
 //!    estimate in);
@@ -52,9 +53,18 @@
 //! and halves the aligned error. Landmark odometry-frame positions are in the scale-corrected
 //! odometry frame (the odometry scaled about the start pose).
 //!
+//! **Negative evidence.** On a headland of evenly spaced posts a registration shifted by one or
+//! two spacings matches as many posts as the right one: the posts at one end of the visit that
+//! the earlier lap did not see are traded for posts at the other end. The earlier lap did look
+//! there, though: a shifted registration puts those end posts where the earlier lap's vehicle
+//! had them in view ([`VIEW_RANGE_M`], [`VIEW_HALF_ANGLE_RAD`]) and found nothing. Each such
+//! point counts against the hypothesis. On `steep` (a lap's drift 10-17 m) the displacement
+//! tie-break alone took a two-spacing shift on the first loop closure.
+//!
 //! Known failure cases: on a headland of evenly spaced posts, drift of about half the spacing
-//! with an end post seen on one lap only leaves two registrations matching equally many posts;
-//! the smaller displacement is taken, which is wrong when the drift exceeds half the spacing
+//! with an end post seen on one lap only, and no view of the place it would be shifted to,
+//! leaves two registrations matching equally many posts; the smaller displacement is taken,
+//! which is wrong when the drift exceeds half the spacing
 //! (`graph_method::tests::half_spacing_drift_is_ambiguous`). The angle between an alley and a
 //! headland is held only by the landmarks seen on both sides of each corner turn (the outer
 //! rows' trunks, the interior rows' first and last trees seen from the headland, the corner
@@ -93,8 +103,19 @@ pub const MIN_REGISTRATION_INLIERS: usize = 3;
 /// slippery steep block (~17° measured on `steep`).
 pub const MAX_REGISTRATION_ROTATION_RAD: f64 = std::f64::consts::FRAC_PI_6;
 /// Largest mean displacement of a visit registration (m): the position drift of a lap on a
-/// slippery steep block (~11 m measured on `steep`); on `flat` it is 1.3-2.5 m.
-pub const MAX_REGISTRATION_SHIFT_M: f64 = 15.0;
+/// slippery steep block (17 m along the start headland on `steep` seed 1 after one lap of the
+/// lidar-aided odometry); on `flat` it is 1.3-2.5 m.
+pub const MAX_REGISTRATION_SHIFT_M: f64 = 25.0;
+/// A place within this range (m) and [`VIEW_HALF_ANGLE_RAD`] of the heading of a vehicle pose
+/// from which earlier posts were sighted counts as *seen* by that visit: a post there would have
+/// been detected (posts are sighted out to ~25 m and ±65°; these bounds are well inside).
+pub const VIEW_RANGE_M: f64 = 15.0;
+/// Half-angle of the view used with [`VIEW_RANGE_M`] (rad): 45°.
+pub const VIEW_HALF_ANGLE_RAD: f64 = std::f64::consts::FRAC_PI_4;
+/// A registered visit point landing in a seen place farther than this from every earlier
+/// landmark contradicts the registration (m): well above the gate, so drift within a visit does
+/// not count, and below the 4.5-5 m post spacing.
+pub const CONTRADICTION_RADIUS_M: f64 = 1.5;
 /// Largest difference between the lengths of the two segments that define a registration
 /// hypothesis (m).
 pub const PAIR_LENGTH_TOLERANCE_M: f64 = 0.4;
@@ -185,6 +206,30 @@ fn inliers(h: &Rigid, points: &[Vec2], targets: &[Vec2]) -> usize {
     hit.iter().filter(|h| **h).count()
 }
 
+/// A vehicle pose of an earlier visit, as the place it had in view.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Viewpoint {
+    at: Vec2,
+    heading: f64,
+}
+
+impl Viewpoint {
+    fn sees(&self, p: Vec2) -> bool {
+        let d = p - self.at;
+        d.norm() <= VIEW_RANGE_M && orchard_core::wrap_angle(d.y.atan2(d.x) - self.heading).abs() <= VIEW_HALF_ANGLE_RAD
+    }
+}
+
+/// Visit points that `h` puts in a place an earlier visit had in view (`views`) but farther than
+/// [`CONTRADICTION_RADIUS_M`] from every target: posts the earlier visit would have seen.
+fn contradictions(h: &Rigid, points: &[Vec2], targets: &[Vec2], views: &[Viewpoint]) -> usize {
+    points
+        .iter()
+        .map(|p| h.apply(*p))
+        .filter(|q| targets.iter().all(|t| (t - q).norm() > CONTRADICTION_RADIUS_M) && views.iter().any(|v| v.sees(*q)))
+        .count()
+}
+
 /// Mean displacement of the visit points under `h` (m).
 fn displacement(h: &Rigid, points: &[Vec2]) -> f64 {
     points.iter().map(|p| (h.apply(*p) - p).norm()).sum::<f64>() / points.len().max(1) as f64
@@ -192,12 +237,14 @@ fn displacement(h: &Rigid, points: &[Vec2]) -> f64 {
 
 /// Registers a visit's points to the revisitable landmarks: every pair of visit points and
 /// every pair of targets of about the same length define a rigid hypothesis (two-point
-/// RANSAC, exhaustive at these sizes); the one matching most distinct targets wins, ties to the
+/// RANSAC, exhaustive at these sizes); the one with the highest score — distinct targets
+/// matched less the [`contradictions`] with the earlier visits' `views` — wins, ties to the
 /// smallest displacement (drift grows with distance, so the smaller correction is the likelier
 /// one on a row of evenly spaced posts). Accepted only with at least
 /// [`MIN_REGISTRATION_INLIERS`] targets matched.
-fn register(points: &[Vec2], targets: &[Vec2]) -> Option<Rigid> {
-    let mut best: Option<(usize, f64, Rigid)> = None;
+fn register(points: &[Vec2], targets: &[Vec2], views: &[Viewpoint]) -> Option<Rigid> {
+    // (score, inliers, displacement, hypothesis)
+    let mut best: Option<(i64, usize, f64, Rigid)> = None;
     for (i, a) in points.iter().enumerate() {
         for b in &points[i + 1..] {
             let u = b - a;
@@ -221,14 +268,18 @@ fn register(points: &[Vec2], targets: &[Vec2]) -> Option<Rigid> {
                         continue;
                     }
                     let n = inliers(&h, points, targets);
-                    if best.is_none_or(|(bn, bs, _)| n > bn || (n == bn && shift < bs)) {
-                        best = Some((n, shift, h));
+                    if n < MIN_REGISTRATION_INLIERS {
+                        continue;
+                    }
+                    let score = n as i64 - contradictions(&h, points, targets, views) as i64;
+                    if best.is_none_or(|(bsc, _, bs, _)| score > bsc || (score == bsc && shift < bs)) {
+                        best = Some((score, n, shift, h));
                     }
                 }
             }
         }
     }
-    best.filter(|b| b.0 >= MIN_REGISTRATION_INLIERS).map(|b| b.2)
+    best.map(|b| b.3)
 }
 
 /// The odometry with its distances scaled by `s` about the first pose (positions are the
@@ -268,6 +319,19 @@ fn distance_scale(odometry: &[PlanarPose], sightings: &[graph_slam::Sighting], c
         Some(k) if k[2] > 0.0 && (-k[1] / (2.0 * k[2])).is_finite() => 1.0 + (-k[1] / (2.0 * k[2])).clamp(-MAX_SCALE_CORRECTION, MAX_SCALE_CORRECTION),
         _ => 1.0,
     }
+}
+
+/// Spacing of the viewpoints kept from earlier visits (m driven).
+const VIEWPOINT_SPACING_M: f64 = 1.0;
+
+/// The vehicle poses (placed with the latest estimate) of the sightings of the associated
+/// passes `done` whose landmark is among `old`, about one per [`VIEWPOINT_SPACING_M`] driven.
+fn viewpoints(det: &Detections, done: &[usize], labels: &[u64], old: &[usize], estimate: Option<&SlamOutput>) -> Vec<Viewpoint> {
+    let mut poses: Vec<PlanarPose> = done.iter().filter(|&&i| old.contains(&(labels[i] as usize))).flat_map(|&i| det.passes[i].sightings.iter().map(|s| s.pose)).collect();
+    poses.sort_by(|a, b| a.distance.total_cmp(&b.distance));
+    poses.dedup_by(|b, a| (b.distance - a.distance).abs() < VIEWPOINT_SPACING_M);
+    let placed = estimate.map_or_else(|| poses.clone(), |e| e.corrected_track(&poses));
+    placed.iter().map(|q| Viewpoint { at: Vec2::new(q.x, q.y), heading: q.theta }).collect()
 }
 
 /// The landmark among `among` nearest to `q` within [`PASS_GATE_M`].
@@ -342,7 +406,12 @@ fn associate(det: &Detections, odometry: &[PlanarPose], cfg: &SlamConfig) -> (Ve
         // Landmarks of earlier laps that this visit could be seeing again.
         let old: Vec<usize> = (0..cands.len()).filter(|&j| start - cands[j].last_distance > REVISIT_DISTANCE_M && points.iter().any(|p| (cands[j].position - p).norm() <= MAX_REGISTRATION_SHIFT_M)).collect();
         let targets: Vec<Vec2> = old.iter().map(|&j| cands[j].position).collect();
-        let h = if targets.len() >= MIN_REGISTRATION_INLIERS && points.len() >= MIN_REGISTRATION_INLIERS { register(&points, &targets) } else { None };
+        let h = if targets.len() >= MIN_REGISTRATION_INLIERS && points.len() >= MIN_REGISTRATION_INLIERS {
+            let views = viewpoints(det, &done, &labels, &old, estimate.as_ref());
+            register(&points, &targets, &views)
+        } else {
+            None
+        };
         match (h, targets.is_empty()) {
             (Some(_), _) => registered_visits += 1,
             (None, false) => unregistered_visits += 1,
@@ -451,7 +520,7 @@ mod tests {
         let truth_second = side(8, -2.0);
         let drift = Rigid { theta: 0.044, t: Vec2::new(-1.5, -0.6) };
         let seen = moved(&truth_second, &drift);
-        let h = register(&seen, &first).expect("registered");
+        let h = register(&seen, &first, &[]).expect("registered");
         for (p, t) in seen.iter().zip(&truth_second).skip(1) {
             assert!((h.apply(*p) - t).norm() < 0.05, "{:?} vs {t:?}", h.apply(*p));
         }
@@ -467,15 +536,33 @@ mod tests {
         let truth_second = side(8, -2.0);
         let drift = Rigid { theta: 0.0, t: Vec2::new(2.7, 0.0) };
         let seen = moved(&truth_second, &drift);
-        let h = register(&seen, &first).expect("registered");
+        let h = register(&seen, &first, &[]).expect("registered");
         let shift = h.apply(seen[1]) - seen[1];
         assert!((shift.x - (5.0 - 2.7)).abs() < 0.05, "{shift:?}");
     }
 
     #[test]
+    fn negative_evidence_breaks_the_half_spacing_tie() {
+        // As above with 7 m of drift: shifting back 7 m (right) or 2 m (wrong) both match the
+        // 7 posts of the first visit. The first visit drove along the headland from x = 0 to
+        // 35 looking ahead: the wrong shift puts the last post at x = 38, in its view, where it
+        // saw nothing; the right one puts the first post at x = -2, behind where it started.
+        let first = side(7, 3.0);
+        let truth_second = side(8, -2.0);
+        let seen = moved(&truth_second, &Rigid { theta: 0.0, t: Vec2::new(7.0, 0.0) });
+        let views: Vec<Viewpoint> = (0..=35).map(|x| Viewpoint { at: Vec2::new(x as f64, -8.0), heading: 0.0 }).collect();
+        let blind = register(&seen, &first, &[]).expect("registered");
+        assert!((blind.apply(seen[0]) - seen[0] - Vec2::new(-2.0, 0.0)).norm() < 0.05, "without views the smaller shift wins");
+        let h = register(&seen, &first, &views).expect("registered");
+        for (p, t) in seen.iter().zip(&truth_second) {
+            assert!((h.apply(*p) - t).norm() < 0.05, "{:?} vs {t:?}", h.apply(*p));
+        }
+    }
+
+    #[test]
     fn too_few_common_posts_are_not_registered() {
         let first = side(2, 3.0);
-        assert!(register(&side(2, 3.3), &first).is_none());
-        assert!(register(&side(5, 60.0), &side(5, 3.0)).is_none(), "beyond the largest shift");
+        assert!(register(&side(2, 3.3), &first, &[]).is_none());
+        assert!(register(&side(5, 60.0), &side(5, 3.0), &[]).is_none(), "beyond the largest shift");
     }
 }

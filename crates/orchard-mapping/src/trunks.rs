@@ -21,9 +21,14 @@
 //! along the line of sight. [`detect_line`] is this step alone; the autopilot uses it too.
 //!
 //! Tracking: a sighting joins the nearest trunk track seen within [`TRACK_TIMEOUT_S`] whose
-//! mean lies within [`TRACK_GATE_M`] (about a quarter of the tree spacing), else starts a
-//! track. Tracks with fewer than [`MIN_TRACK_SIGHTINGS`] sightings or whose sightings scatter
-//! more than [`MAX_TRACK_SPREAD_M`] (RMS about their mean) are dropped.
+//! latest sighting lies within [`TRACK_GATE_M`] (about a quarter of the tree spacing), else
+//! starts a track. The gate is against the latest sighting, not the track's mean, because the
+//! sightings are placed with the encoder odometry: a vehicle crabbing down a cross slope (2-3 %
+//! of the distance driven, invisible to the encoders) moves a trunk seen over 15 m by ~0.4 m
+//! in the odometry frame, which the graph corrects but a gate on the mean would split into
+//! fragments. For the same reason the scatter of a track is measured between consecutive
+//! sightings: tracks with fewer than [`MIN_TRACK_SIGHTINGS`] sightings or whose consecutive
+//! sightings differ by more than [`MAX_TRACK_STEP_RMS_M`] (RMS) are dropped.
 //!
 //! Known limits: trunks are only associated within one pass (they are not re-identified across
 //! laps; the posts close the loops), and the trunk radius is a nominal one: a trunk of radius r
@@ -62,25 +67,30 @@ pub const TRACK_GATE_M: f64 = 0.3;
 pub const TRACK_TIMEOUT_S: f64 = 20.0;
 /// Fewest sightings of a kept track.
 pub const MIN_TRACK_SIGHTINGS: usize = 3;
-/// Largest RMS scatter of a kept track's sightings about their mean (m).
-pub const MAX_TRACK_SPREAD_M: f64 = 0.1;
+/// Largest RMS difference between consecutive sightings of a kept track (m): ~3 cm per
+/// sighting of range and placement noise, with margin; a track that alternates between two
+/// objects differs by their spacing.
+pub const MAX_TRACK_STEP_RMS_M: f64 = 0.1;
 
 /// One trunk track during detection.
 #[derive(Debug, Clone)]
 struct TrunkTrack {
-    sum: Vec2,
     points: Vec<Vec2>,
     sightings: Vec<Sighting>,
     last: Stamp,
 }
 
 impl TrunkTrack {
-    fn mean(&self) -> Vec2 {
-        self.sum / self.points.len() as f64
+    fn last_point(&self) -> Vec2 {
+        self.points[self.points.len() - 1]
     }
-    fn spread(&self) -> f64 {
-        let m = self.mean();
-        (self.points.iter().map(|p| (p - m).norm_squared()).sum::<f64>() / self.points.len() as f64).sqrt()
+    /// RMS difference between consecutive sightings (m); 0 for a single sighting.
+    fn step_rms(&self) -> f64 {
+        let n = self.points.len();
+        if n < 2 {
+            return 0.0;
+        }
+        (self.points.windows(2).map(|w| (w[1] - w[0]).norm_squared()).sum::<f64>() / (n - 1) as f64).sqrt()
     }
 }
 
@@ -141,16 +151,15 @@ impl TrunkDetector {
                 k += 1;
             }
         }
-        let best = self.open.iter().enumerate().map(|(j, t)| (j, (t.mean() - at).norm())).filter(|(_, d)| *d <= TRACK_GATE_M).min_by(|a, b| a.1.total_cmp(&b.1));
+        let best = self.open.iter().enumerate().map(|(j, t)| (j, (t.last_point() - at).norm())).filter(|(_, d)| *d <= TRACK_GATE_M).min_by(|a, b| a.1.total_cmp(&b.1));
         match best {
             Some((j, _)) => {
                 let t = &mut self.open[j];
-                t.sum += at;
                 t.points.push(at);
                 t.sightings.push(s);
                 t.last = s.stamp;
             }
-            None => self.open.push(TrunkTrack { sum: at, points: vec![at], sightings: vec![s], last: s.stamp }),
+            None => self.open.push(TrunkTrack { points: vec![at], sightings: vec![s], last: s.stamp }),
         }
     }
 
@@ -161,7 +170,7 @@ impl TrunkDetector {
         let mut out: Vec<Pass> = self
             .closed
             .into_iter()
-            .filter(|t| t.sightings.len() >= MIN_TRACK_SIGHTINGS && t.spread() <= MAX_TRACK_SPREAD_M)
+            .filter(|t| t.sightings.len() >= MIN_TRACK_SIGHTINGS && t.step_rms() <= MAX_TRACK_STEP_RMS_M)
             .map(|mut t| {
                 t.sightings.sort_by_key(|s| s.stamp);
                 Pass { sightings: t.sightings, lap: 0 }
@@ -326,6 +335,28 @@ mod tests {
         // Nominal radius 0.045 against a true 0.05: within a centimetre.
         assert!((p - trunk).norm() < 0.01, "{p:?}");
         assert_eq!(passes[0].sightings.len(), 4);
+    }
+
+    #[test]
+    fn a_trunk_drifting_in_the_odometry_frame_stays_one_track() {
+        // A vehicle crabbing down a slope: each sighting of the same trunk is placed 3 cm
+        // further aside, 0.6 m over the pass, more than the gate about the track's mean.
+        let mut d = TrunkDetector::new();
+        let pose = PlanarPose { stamp: Stamp(0), x: 0.0, y: 0.0, theta: 0.0, distance: 0.0 };
+        for k in 0..20u64 {
+            let at = Vec2::new(5.0, 2.0 + 0.03 * k as f64);
+            d.add(Sighting { stamp: Stamp(k * 25_000_000), pose, range: at.norm(), bearing: at.y.atan2(at.x) }, at);
+        }
+        let passes = d.finish();
+        assert_eq!(passes.len(), 1);
+        assert_eq!(passes[0].sightings.len(), 20);
+        // Two trunks 0.25 m apart seen alternately are no track of either.
+        let mut d = TrunkDetector::new();
+        for k in 0..20u64 {
+            let at = Vec2::new(5.0, 2.0 + 0.25 * (k % 2) as f64);
+            d.add(Sighting { stamp: Stamp(k * 25_000_000), pose, range: at.norm(), bearing: at.y.atan2(at.x) }, at);
+        }
+        assert!(d.finish().is_empty());
     }
 
     #[test]
