@@ -2,6 +2,7 @@
 //!
 //! - [`odometry`]: the first paper's encoder odometry (v_x = v·cos θ, v_y = v·sin θ,
 //!   θ̇ = α·v/L) from drive-wheel and steering encoder streams.
+//! - [`attitude`]: the vehicle's roll and pitch, to level the odometry and the lidar returns.
 //! - [`registration`]: bright returns registered with odometry poses, landmark sightings as
 //!   range and bearing (x_l = x_v + d·cos(θ+β), y_l = y_v + d·sin(θ+β)).
 //! - [`paper`]: the paper's loop closure (c = γ·S'/S) and four-corner-landmark constraints.
@@ -11,6 +12,7 @@
 //! - [`pipeline`]: bag → map, with the method chosen by [`pipeline::Method`].
 #![warn(missing_docs)]
 
+pub mod attitude;
 pub mod graph_method;
 pub mod graph_slam;
 pub mod landmark_map;

@@ -20,7 +20,7 @@ use orchard_core::Vec2;
 use orchard_io::map::{ellipse_of, BlockFrame, BlockMap, MapLandmark, MapRow, Provenance};
 use orchard_io::ros::LaserScan;
 use orchard_io::BagReader;
-use orchard_perception::AngleTrack;
+use orchard_perception::{AngleTrack, ScanLineRef};
 
 use crate::graph_method::map_graph;
 use crate::graph_slam::SlamError;
@@ -143,7 +143,7 @@ pub fn map_reader(bag: &BagReader, opts: &MapOptions) -> Result<MapOutput, MapEr
     let mut backwards = 0usize;
     let mut gaps: Vec<(u64, u64)> = Vec::new();
     let mut first_scan: Option<u64> = None;
-    let lines = scans.iter().filter_map(|(log, s)| {
+    let lines: Vec<ScanLineRef<'_>> = scans.iter().filter_map(|(log, s)| {
         let stamp = s.header.stamp.to_stamp().unwrap_or(*log);
         if stamp.0 < prev {
             backwards += 1;
@@ -156,9 +156,14 @@ pub fn map_reader(bag: &BagReader, opts: &MapOptions) -> Result<MapOutput, MapEr
         prev = stamp.0;
 
         Some(crate::streams::scan_line(s, stamp))
-    });
+    }).collect();
+    // The graph method levels the odometry and the returns with the tilt seen on the trunks;
+    // the paper's method is planar.
+    let graph = opts.method == Method::Graph;
+    let tilt = if graph { crate::attitude::estimate_tilt(lines.iter().copied(), &mount, &motor, &odometry) } else { crate::attitude::AttitudeTrack::default() };
+    let odometry = if tilt.is_empty() { odometry } else { crate::attitude::level_odometry(&odometry, &tilt) };
     // Trunks feed the graph method only.
-    let det = detect(lines, &mount, &motor, &odometry, opts.method == Method::Graph);
+    let det = detect(lines.iter().copied(), &mount, &motor, &odometry, &tilt, graph);
     if backwards > 0 {
         warnings.push(format!("{backwards} scan lines on {} went back in time and were skipped", t.scan));
     }

@@ -125,8 +125,16 @@ pub fn register_cloud<'a>(lines: impl IntoIterator<Item = ScanLineRef<'a>>, moun
 /// Detects landmark sightings in `lines` (time order): bright runs projected with the odometry
 /// `poses`, grouped into tracks, judged for shape, turned into range-bearing sightings; with
 /// `trunks`, also the trunk tracks of [`crate::trunks`] (only the graph method uses them).
-pub fn detect<'a>(lines: impl IntoIterator<Item = ScanLineRef<'a>>, mount: &Isometry3<f64>, motor: &AngleTrack, poses: &[PlanarPose], trunks: bool) -> Detections {
-    let track = pose_track(poses);
+///
+/// `tilt` places the beams with the vehicle's roll and pitch ([`crate::attitude`]); an empty
+/// track is the paper's planar placement.
+pub fn detect<'a>(lines: impl IntoIterator<Item = ScanLineRef<'a>>, mount: &Isometry3<f64>, motor: &AngleTrack, poses: &[PlanarPose], tilt: &crate::attitude::AttitudeTrack, trunks: bool) -> Detections {
+    // Shapes are judged in the vehicle's own plane (the tape's height above the ground the
+    // vehicle stands on), positions are taken from the levelled projection.
+    let planar = pose_track(poses);
+    let levelled = (!tilt.is_empty()).then(|| crate::attitude::tilted_pose_track(poses, tilt));
+    let track = levelled.as_ref().unwrap_or(&planar);
+    let mut body_pts: Vec<LidarPoint> = Vec::new();
     let mut tracker = Tracker::new();
     let mut pts: Vec<LidarPoint> = Vec::new();
     let mut det = Detections::default();
@@ -134,15 +142,22 @@ pub fn detect<'a>(lines: impl IntoIterator<Item = ScanLineRef<'a>>, mount: &Isom
     for line in lines {
         det.lines += 1;
         if let Some(t) = trunk_detector.as_mut() {
-            t.push_line(&line, mount, motor, &track, poses);
+            t.push_line(&line, mount, motor, track, poses);
         }
         for (a, b) in bright_runs(&line, RETRO_INTENSITY_MIN) {
             pts.clear();
-            project_line(&sub_line(&line, a, b), mount, motor, &track, &mut pts);
+            let run = sub_line(&line, a, b);
+            project_line(&run, mount, motor, track, &mut pts);
             det.bright_points += pts.len();
             if let Some(blob) = Blob::from_points(&pts, POST_RADIUS_M) {
-                // The odometry frame has the ground under the vehicle at z = 0.
-                let ok = blob.looks_like_tape(0.0);
+                // The planar frame has the ground under the vehicle at z = 0.
+                let ok = if levelled.is_some() {
+                    body_pts.clear();
+                    project_line(&run, mount, motor, &planar, &mut body_pts);
+                    Blob::from_points(&body_pts, POST_RADIUS_M).is_some_and(|b| b.looks_like_tape(0.0))
+                } else {
+                    blob.looks_like_tape(0.0)
+                };
                 tracker.push(blob, ok);
             }
         }

@@ -188,6 +188,9 @@ pub struct TrunkHit {
     pub axis: Vec2,
     /// Mean sensor origin of the trunk's beams: the line of sight is `axis − origin`.
     pub origin: Vec2,
+    /// Centroid of the trunk's beams in the vehicle frame (the cut's height above the
+    /// vehicle's ground plane is its z), for the tilt estimate of [`crate::attitude`].
+    pub body: Vec3,
 }
 
 /// The trunks of one scan line (module docs, "Detection"), appended to `out` in beam order;
@@ -231,17 +234,20 @@ pub fn detect_line(line: &ScanLineRef<'_>, mount: &Isometry3<f64>, motor: &Angle
         };
         // The run of in-band beams that continue the object.
         let start = i;
+        let mut sum = prev.coords;
         i += 1;
         while i < n {
             match band_point(i) {
                 Some(p) if (p - prev).norm() <= JOIN_GAP_M => {
                     prev = p;
+                    sum += p.coords;
                     i += 1;
                 }
                 _ => break,
             }
         }
-        if let Some(hit) = try_object(line, start, i, mount, motor, track, points) {
+        if let Some(mut hit) = try_object(line, start, i, mount, motor, track, points) {
+            hit.body = sum / (i - start) as f64;
             out.push(hit);
         }
     }
@@ -277,7 +283,7 @@ fn try_object(line: &ScanLineRef<'_>, start: usize, end: usize, mount: &Isometry
     if sight.norm() < 1e-6 {
         return None;
     }
-    Some(TrunkHit { axis: centroid + sight.normalize() * TRUNK_RADIUS_M, origin })
+    Some(TrunkHit { axis: centroid + sight.normalize() * TRUNK_RADIUS_M, origin, body: Vec3::zeros() })
 }
 
 #[cfg(test)]

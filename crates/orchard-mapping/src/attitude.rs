@@ -1,0 +1,298 @@
+//! The vehicle's tilt (roll and pitch against gravity) along the drive, and what the mapping
+//! does with it: the paper's odometry is planar, so on a slope it integrates the distance
+//! driven *along the ground* as horizontal distance and the lidar's returns are placed in the
+//! vehicle's slope plane. Across an 8° slope both are 1 % long (0.4 m over a 40 m headland).
+//! With the tilt known, each odometry step is levelled to its horizontal length
+//! ds·cos(pitch) ([`level_odometry`]) and every beam is projected with the full attitude
+//! R_z(θ)·R_y(pitch)·R_x(roll) ([`tilted_pose_track`]), so the map is horizontal as a survey is.
+//!
+//! **Tilt from the trunks** ([`estimate_tilt`]). The sensors are a lidar and wheel encoders, no
+//! inclinometer; but tree trunks stand vertical, and the rotating scan plane cuts each trunk
+//! at several heights within a fraction of a second. In the vehicle frame a vertical trunk
+//! leans by the vehicle's tilt: for roll φ and pitch p, a cut at height z above the vehicle's
+//! plane lies at
+//!
+//! x_b = X − z·tan p,  y_b = Y + z·tan φ
+//!
+//! (to first order), so the horizontal difference between two cuts of one trunk, Δ_b, and
+//! their height difference Δz give u = (−tan p, tan φ) from Δ_b = u·Δz. Pairs are taken from
+//! cuts of the same trunk less than [`PAIR_MAX_DT_S`] apart (the odometry's error over that
+//! time is millimetres, so the wheel slip that drives the odometry astray does not enter) and
+//! at least [`PAIR_MIN_DZ_M`] apart in height; u is their pooled least-squares slope over a
+//! window of [`WINDOW_HALF_S`] either side of each sample, with the pairs whose residual
+//! exceeds [`PAIR_RESIDUAL_GATE_M`] dropped and the slope refitted once.
+//!
+//! Known limits: leaning trees bias the estimate by their mean lean (a planted block's trunks
+//! are staked upright); where no trunk is in view (a bare headland) the tilt is interpolated
+//! between the nearest estimates, so a hump crossed there is not seen.
+
+use nalgebra::{Isometry3, Translation3, UnitQuaternion};
+use orchard_core::{Stamp, Vec2};
+use orchard_perception::{AngleTrack, PoseTrack, ScanLineRef};
+
+use crate::odometry::PlanarPose;
+use crate::registration::pose_track;
+use crate::trunks::{detect_line, TrunkHit};
+
+/// Longest time between two cuts of a trunk paired for the tilt (s): the scan plane's sweep
+/// across the trunk band takes about a tenth of a second.
+pub const PAIR_MAX_DT_S: f64 = 0.3;
+/// Smallest height difference of a pair (m).
+pub const PAIR_MIN_DZ_M: f64 = 0.04;
+/// Largest horizontal distance between two cuts taken as the same trunk (m): a cut's
+/// placement noise (~2 cm) plus a 20° lean over the band, well below the tree spacing.
+pub const PAIR_MAX_DISTANCE_M: f64 = 0.15;
+/// Half-width of the estimation window (s).
+pub const WINDOW_HALF_S: f64 = 1.5;
+/// Spacing of the tilt samples (s).
+pub const SAMPLE_STEP_S: f64 = 0.5;
+/// Fewest pairs in a window for a tilt sample.
+pub const MIN_PAIRS: usize = 8;
+/// Pairs whose horizontal residual exceeds this after the first fit are dropped (m).
+pub const PAIR_RESIDUAL_GATE_M: f64 = 0.04;
+/// Largest tilt accepted from a window (rad): 30°, beyond any drivable slope.
+pub const MAX_TILT_RAD: f64 = 0.52;
+
+/// The vehicle's tilt at one time (rad; ROS convention: roll about the body's forward axis,
+/// pitch about its left axis, positive nose down).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Tilt {
+    /// Time.
+    pub stamp: Stamp,
+    /// Roll (rad).
+    pub roll: f64,
+    /// Pitch (rad).
+    pub pitch: f64,
+}
+
+/// Tilt samples in time order, linearly interpolated and held at the ends.
+#[derive(Debug, Clone, Default)]
+pub struct AttitudeTrack {
+    samples: Vec<Tilt>,
+}
+
+impl AttitudeTrack {
+    /// From samples; they are sorted by time and non-finite ones dropped.
+    pub fn new(samples: impl IntoIterator<Item = Tilt>) -> Self {
+        let mut s: Vec<Tilt> = samples.into_iter().filter(|t| t.roll.is_finite() && t.pitch.is_finite()).collect();
+        s.sort_by_key(|t| t.stamp);
+        s.dedup_by_key(|t| t.stamp);
+        Self { samples: s }
+    }
+
+    /// The samples.
+    pub fn samples(&self) -> &[Tilt] {
+        &self.samples
+    }
+
+    /// Whether there are no samples.
+    pub fn is_empty(&self) -> bool {
+        self.samples.is_empty()
+    }
+
+    /// (roll, pitch) at `t`: interpolated between samples, the nearest end sample outside them,
+    /// level when there are none.
+    pub fn at(&self, t: Stamp) -> (f64, f64) {
+        let s = &self.samples;
+        let k = s.partition_point(|x| x.stamp <= t);
+        match (k.checked_sub(1).map(|i| s[i]), s.get(k)) {
+            (None, None) => (0.0, 0.0),
+            (Some(a), None) => (a.roll, a.pitch),
+            (None, Some(b)) => (b.roll, b.pitch),
+            (Some(a), Some(b)) => {
+                let span = (b.stamp.0 - a.stamp.0) as f64;
+                let u = if span > 0.0 { (t.0 - a.stamp.0) as f64 / span } else { 0.0 };
+                (a.roll + (b.roll - a.roll) * u, a.pitch + (b.pitch - a.pitch) * u)
+            }
+        }
+    }
+}
+
+/// The odometry with every step levelled: the step's displacement scaled by cos(pitch) at its
+/// midpoint, headings unchanged; the distance driven stays the distance along the ground.
+pub fn level_odometry(poses: &[PlanarPose], tilt: &AttitudeTrack) -> Vec<PlanarPose> {
+    let Some(first) = poses.first() else {
+        return Vec::new();
+    };
+    let mut out = Vec::with_capacity(poses.len());
+    out.push(*first);
+    let (mut x, mut y) = (first.x, first.y);
+    for w in poses.windows(2) {
+        let (a, b) = (w[0], w[1]);
+        let mid = Stamp(a.stamp.0 + (b.stamp.0 - a.stamp.0) / 2);
+        let c = tilt.at(mid).1.cos();
+        x += (b.x - a.x) * c;
+        y += (b.y - a.y) * c;
+        out.push(PlanarPose { x, y, ..b });
+    }
+    out
+}
+
+/// Odometry poses as a 3D pose track with the tilt: rotation R_z(θ)·R_y(pitch)·R_x(roll),
+/// z = 0 (heights stay relative to the vehicle).
+pub fn tilted_pose_track(poses: &[PlanarPose], tilt: &AttitudeTrack) -> PoseTrack {
+    PoseTrack::new(poses.iter().map(|p| {
+        let (roll, pitch) = tilt.at(p.stamp);
+        (p.stamp, Isometry3::from_parts(Translation3::new(p.x, p.y, 0.0), UnitQuaternion::from_euler_angles(roll, pitch, p.theta)))
+    }))
+}
+
+/// One pair of cuts of a trunk: time, height difference and horizontal difference in the
+/// vehicle's axes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CutPair {
+    /// Mean time of the two cuts.
+    pub stamp: Stamp,
+    /// Height difference (m), later minus earlier.
+    pub dz: f64,
+    /// Horizontal difference in the vehicle's forward and left axes (m).
+    pub d: Vec2,
+}
+
+/// The pooled slope u (Δ_b = u·Δz) of `pairs`, refitted once without the pairs off by more
+/// than [`PAIR_RESIDUAL_GATE_M`]; `None` with fewer than [`MIN_PAIRS`] pairs left.
+pub fn slope(pairs: &[CutPair]) -> Option<Vec2> {
+    let fit = |keep: &dyn Fn(&CutPair) -> bool| {
+        let (mut szz, mut szd, mut n) = (0.0, Vec2::zeros(), 0usize);
+        for p in pairs.iter().filter(|p| keep(p)) {
+            szz += p.dz * p.dz;
+            szd += p.d * p.dz;
+            n += 1;
+        }
+        (n >= MIN_PAIRS && szz > 0.0).then(|| szd / szz)
+    };
+    let u = fit(&|_| true)?;
+    fit(&|p: &CutPair| (p.d - u * p.dz).norm() <= PAIR_RESIDUAL_GATE_M)
+}
+
+/// (roll, pitch) from a slope u = (−tan p, tan φ).
+pub fn tilt_of_slope(u: Vec2) -> (f64, f64) {
+    (u.y.atan(), (-u.x).atan())
+}
+
+/// Tilt samples every [`SAMPLE_STEP_S`] from the pairs (in time order) of windows of
+/// ±[`WINDOW_HALF_S`]; windows with too few pairs or an implausible tilt give no sample.
+pub fn tilt_from_pairs(pairs: &[CutPair]) -> AttitudeTrack {
+    let (Some(first), Some(last)) = (pairs.first(), pairs.last()) else {
+        return AttitudeTrack::default();
+    };
+    let (step, half) = ((SAMPLE_STEP_S * 1e9) as u64, (WINDOW_HALF_S * 1e9) as u64);
+    let mut out = Vec::new();
+    let mut t = first.stamp.0;
+    while t <= last.stamp.0 {
+        let a = pairs.partition_point(|p| p.stamp.0 + half < t);
+        let b = pairs.partition_point(|p| p.stamp.0 <= t + half);
+        if let Some(u) = slope(&pairs[a..b]) {
+            let (roll, pitch) = tilt_of_slope(u);
+            if roll.abs() <= MAX_TILT_RAD && pitch.abs() <= MAX_TILT_RAD {
+                out.push(Tilt { stamp: Stamp(t), roll, pitch });
+            }
+        }
+        t += step;
+    }
+    AttitudeTrack::new(out)
+}
+
+/// The cut pairs of a drive's scan lines (time order), the trunks found by
+/// [`crate::trunks::detect_line`] placed with the planar odometry `poses`.
+pub fn cut_pairs<'a>(lines: impl IntoIterator<Item = ScanLineRef<'a>>, mount: &Isometry3<f64>, motor: &AngleTrack, poses: &[PlanarPose]) -> Vec<CutPair> {
+    let track = pose_track(poses);
+    let (mut points, mut hits) = (Vec::new(), Vec::new());
+    // Recent cuts: (stamp, odometry-frame axis, height, heading).
+    let mut recent: std::collections::VecDeque<(Stamp, Vec2, f64, f64)> = std::collections::VecDeque::new();
+    let max_dt = (PAIR_MAX_DT_S * 1e9) as u64;
+    let mut pairs = Vec::new();
+    for line in lines {
+        hits.clear();
+        let Some(stamp) = detect_line(&line, mount, motor, &track, &mut points, &mut hits) else { continue };
+        let Some(pose) = crate::registration::pose_at(poses, stamp) else { continue };
+        while recent.front().is_some_and(|r| stamp.0.saturating_sub(r.0 .0) > max_dt) {
+            recent.pop_front();
+        }
+        let n_before = recent.len();
+        for h in hits.iter().copied() {
+            let TrunkHit { axis, body, .. } = h;
+            let near = recent.iter().take(n_before).filter(|r| r.0 != stamp && (r.1 - axis).norm() <= PAIR_MAX_DISTANCE_M);
+            for r in near {
+                let dz = body.z - r.2;
+                if dz.abs() < PAIR_MIN_DZ_M {
+                    continue;
+                }
+                let heading = 0.5 * (pose.theta + r.3);
+                let (s, c) = heading.sin_cos();
+                let w = axis - r.1;
+                pairs.push(CutPair { stamp: Stamp(stamp.0 / 2 + r.0 .0 / 2), dz, d: Vec2::new(c * w.x + s * w.y, -s * w.x + c * w.y) });
+            }
+            recent.push_back((stamp, axis, body.z, pose.theta));
+        }
+    }
+    pairs.sort_by_key(|p| p.stamp);
+    pairs
+}
+
+/// The vehicle's tilt along a drive from the trunks in its scan lines (module docs).
+pub fn estimate_tilt<'a>(lines: impl IntoIterator<Item = ScanLineRef<'a>>, mount: &Isometry3<f64>, motor: &AngleTrack, poses: &[PlanarPose]) -> AttitudeTrack {
+    tilt_from_pairs(&cut_pairs(lines, mount, motor, poses))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn pose(t: u64, x: f64) -> PlanarPose {
+        PlanarPose { stamp: Stamp(t), x, y: 0.0, theta: 0.0, distance: x }
+    }
+
+    #[test]
+    fn tilt_is_interpolated_and_held_at_the_ends() {
+        let a = AttitudeTrack::new([Tilt { stamp: Stamp(10), roll: 0.1, pitch: 0.0 }, Tilt { stamp: Stamp(20), roll: 0.3, pitch: -0.2 }]);
+        let (r, p) = a.at(Stamp(15));
+        assert!((r - 0.2).abs() < 1e-12 && (p + 0.1).abs() < 1e-12);
+        assert_eq!(a.at(Stamp(0)), (0.1, 0.0));
+        assert_eq!(a.at(Stamp(99)), (0.3, -0.2));
+        assert_eq!(AttitudeTrack::default().at(Stamp(5)), (0.0, 0.0));
+    }
+
+    #[test]
+    fn the_slope_of_cut_pairs_is_the_tilt() {
+        // Pairs from a vehicle rolled 8° and pitched -3°, with 1 cm noise and two outliers.
+        let (roll, pitch) = (8f64.to_radians(), -3f64.to_radians());
+        let u = Vec2::new(-pitch.tan(), roll.tan());
+        let mut pairs: Vec<CutPair> = (0..40)
+            .map(|k| {
+                let dz = 0.05 + 0.005 * (k % 30) as f64;
+                let noise = Vec2::new(0.01 * ((k * 7 % 11) as f64 / 5.0 - 1.0), 0.01 * ((k * 5 % 13) as f64 / 6.0 - 1.0));
+                CutPair { stamp: Stamp(k * 50_000_000), dz, d: u * dz + noise }
+            })
+            .collect();
+        pairs[3].d += Vec2::new(0.3, 0.0);
+        pairs[17].d += Vec2::new(0.0, -0.4);
+        let (r, p) = tilt_of_slope(slope(&pairs).unwrap());
+        assert!((r - roll).abs() < 0.5f64.to_radians() && (p - pitch).abs() < 0.5f64.to_radians(), "{} {}", r.to_degrees(), p.to_degrees());
+        let track = tilt_from_pairs(&pairs);
+        assert!(!track.is_empty());
+        assert!((track.at(Stamp(1_000_000_000)).0 - roll).abs() < 1f64.to_radians());
+        assert!(slope(&pairs[..MIN_PAIRS - 1]).is_none(), "too few pairs");
+    }
+
+    #[test]
+    fn levelled_odometry_is_the_horizontal_distance() {
+        // 10 m along a 10° grade is 10·cos 10° horizontally; the distance driven is unchanged.
+        let poses: Vec<PlanarPose> = (0..=10).map(|k| pose(k * 1_000, k as f64)).collect();
+        let tilt = AttitudeTrack::new([Tilt { stamp: Stamp(0), roll: 0.0, pitch: 10f64.to_radians() }]);
+        let l = level_odometry(&poses, &tilt);
+        assert!((l[10].x - 10.0 * 10f64.to_radians().cos()).abs() < 1e-12);
+        assert_eq!(l[10].distance, 10.0);
+    }
+
+    #[test]
+    fn a_rolled_vehicle_sees_a_point_beside_it_lower() {
+        // Rolled 10° to the right (positive roll, left side up): a point 2 m to the left in
+        // the body frame is 2·sin 10° higher and 2·cos 10° aside in the level frame.
+        let poses = [pose(0, 0.0), pose(1_000, 0.0)];
+        let roll = 10f64.to_radians();
+        let track = tilted_pose_track(&poses, &AttitudeTrack::new([Tilt { stamp: Stamp(0), roll, pitch: 0.0 }]));
+        let p = track.at(Stamp(500)).unwrap() * nalgebra::Point3::new(0.0, 2.0, 0.0);
+        assert!((p.y - 2.0 * roll.cos()).abs() < 1e-9 && (p.z - 2.0 * roll.sin()).abs() < 1e-9, "{p:?}");
+    }
+}
