@@ -22,6 +22,13 @@
 //! window of [`WINDOW_HALF_S`] either side of each sample, with the pairs whose residual
 //! exceeds [`PAIR_RESIDUAL_GATE_M`] dropped and the slope refitted once.
 //!
+//! **Side slip.** On a cross slope the tyres carry part of the vehicle's weight sideways and
+//! it slides towards the low side at a slip angle proportional to that side load (the linear
+//! tyre model: slip angle = side force / cornering stiffness, Wong, "Theory of Ground
+//! Vehicles", §1.4): v_lat = −k·v·tan(roll). The encoders cannot see it; over a 100 m row on
+//! an 8° cross slope with k = 0.2 it is 2.8 m. [`with_side_slip`] adds it to the odometry for
+//! a given gain k, which the graph method estimates per drive from the trunks.
+//!
 //! Known limits: leaning trees bias the estimate by their mean lean (a planted block's trunks
 //! are staked upright); where no trunk is in view (a bare headland) the tilt is interpolated
 //! between the nearest estimates, so a hump crossed there is not seen.
@@ -123,6 +130,28 @@ pub fn level_odometry(poses: &[PlanarPose], tilt: &AttitudeTrack) -> Vec<PlanarP
         let c = tilt.at(mid).1.cos();
         x += (b.x - a.x) * c;
         y += (b.y - a.y) * c;
+        out.push(PlanarPose { x, y, ..b });
+    }
+    out
+}
+
+/// The odometry with the vehicle's slide down a cross slope added: each step of length ds gets
+/// a lateral component −k·ds·tan(roll) (towards the low side), `k` the side-slip gain
+/// ([`crate::graph_method`] estimates it). Headings and distances driven are unchanged.
+pub fn with_side_slip(poses: &[PlanarPose], tilt: &AttitudeTrack, k: f64) -> Vec<PlanarPose> {
+    let Some(first) = poses.first() else {
+        return Vec::new();
+    };
+    let mut out = Vec::with_capacity(poses.len());
+    out.push(*first);
+    let (mut x, mut y) = (first.x, first.y);
+    for w in poses.windows(2) {
+        let (a, b) = (w[0], w[1]);
+        let mid = Stamp(a.stamp.0 + (b.stamp.0 - a.stamp.0) / 2);
+        let lat = -k * tilt.at(mid).0.tan();
+        let (dx, dy) = (b.x - a.x, b.y - a.y);
+        x += dx - lat * dy;
+        y += dy + lat * dx;
         out.push(PlanarPose { x, y, ..b });
     }
     out
@@ -283,6 +312,17 @@ mod tests {
         let l = level_odometry(&poses, &tilt);
         assert!((l[10].x - 10.0 * 10f64.to_radians().cos()).abs() < 1e-12);
         assert_eq!(l[10].distance, 10.0);
+    }
+
+    #[test]
+    fn side_slip_moves_the_vehicle_towards_the_low_side() {
+        // Rolled left side up (positive roll): the low side is to the right, −y when driving +x.
+        let poses: Vec<PlanarPose> = (0..=100).map(|k| pose(k * 1_000, k as f64)).collect();
+        let roll = 8f64.to_radians();
+        let s = with_side_slip(&poses, &AttitudeTrack::new([Tilt { stamp: Stamp(0), roll, pitch: 0.0 }]), 0.2);
+        assert!((s[100].y + 0.2 * roll.tan() * 100.0).abs() < 1e-9, "{:?}", s[100]);
+        assert!((s[100].x - 100.0).abs() < 1e-12);
+        assert_eq!(with_side_slip(&poses, &AttitudeTrack::default(), 0.2)[100].y, 0.0);
     }
 
     #[test]

@@ -27,9 +27,11 @@
 //!    corrected by the last keyframe's correction, raw odometry before any loop closure);
 //! 2. if earlier laps left landmarks there (last passed more than [`REVISIT_DISTANCE_M`]
 //!    before), the visit is registered to them rigidly by exhaustive two-point RANSAC: the
-//!    hypothesis with the most distinct landmarks matched within [`PASS_GATE_M`], less the
-//!    visit points it puts where the earlier laps looked and saw no post (negative evidence,
-//!    [`CONTRADICTION_RADIUS_M`]), wins, ties to the smallest displacement;
+//!    hypothesis with the highest score wins: the distinct landmarks matched within
+//!    [`PASS_GATE_M`], each counted as 1 − (d/gate)² so a match 0.5 m off counts little, less
+//!    the visit points it puts where the earlier laps looked and saw no post (negative
+//!    evidence, [`CONTRADICTION_RADIUS_M`]); scores within [`SCORE_TIE_TOLERANCE`] of the best
+//!    are tied and the smallest displacement among them wins;
 //! 3. the passes the registration brings within [`PASS_GATE_M`] of a revisited landmark join
 //!    it, and the graph built so far is optimised (the first re-observed posts pull the
 //!    estimate in);
@@ -79,6 +81,7 @@ use nalgebra::Vector2;
 use orchard_core::Vec2;
 use orchard_io::map::LandmarkRole;
 
+use crate::attitude::{with_side_slip, AttitudeTrack};
 use crate::graph_slam::{self, SlamConfig, SlamError, SlamOutput};
 use crate::landmark_map::Merged;
 use crate::odometry::PlanarPose;
@@ -116,6 +119,11 @@ pub const VIEW_HALF_ANGLE_RAD: f64 = std::f64::consts::FRAC_PI_4;
 /// landmark contradicts the registration (m): well above the gate, so drift within a visit does
 /// not count, and below the 4.5-5 m post spacing.
 pub const CONTRADICTION_RADIUS_M: f64 = 1.5;
+/// Registration scores closer than this to the best are taken as tied (broken by the smaller
+/// displacement): a few centimetres of noise on each of a dozen matches moves the soft count by
+/// less, a post matched 0.5 m off (the 4.5 m corner spacing against the 5 m row spacing, the
+/// pattern's break) lowers it by 0.7.
+pub const SCORE_TIE_TOLERANCE: f64 = 0.3;
 /// Largest difference between the lengths of the two segments that define a registration
 /// hypothesis (m).
 pub const PAIR_LENGTH_TOLERANCE_M: f64 = 0.4;
@@ -130,8 +138,16 @@ pub const TRUNK_LABEL_BASE: u64 = 1 << 40;
 /// estimate the scale: ±0.5 %, a few times the calibration error of a wheel radius measured by
 /// driving a known distance (≈0.15 %) plus the slip variation between ground and grades.
 pub const SCALE_PROBES: [f64; 3] = [-0.005, 0.0, 0.005];
+/// Side-slip gains ([`crate::attitude::with_side_slip`]) at which the lidar-aided graph's χ²
+/// is evaluated to estimate the gain: no slip, and the range of wet grass.
+pub const SIDE_SLIP_PROBES: [f64; 3] = [0.0, 0.15, 0.3];
+/// Largest side-slip gain accepted.
+pub const MAX_SIDE_SLIP_GAIN: f64 = 0.5;
 /// Largest relative distance-scale correction (2 %).
 pub const MAX_SCALE_CORRECTION: f64 = 0.02;
+/// Two post landmarks the optimised graph puts closer than this are one post seen in passes
+/// that association left apart (m): posts stand at least the row spacing (≥ 2.5 m) apart.
+pub const DUPLICATE_RADIUS_M: f64 = 1.0;
 /// Smallest number of sightings for a landmark to be kept by the back end: a pass is at least a
 /// few scan lines, so this only removes fragments.
 pub const MIN_SIGHTINGS: usize = 2;
@@ -148,6 +164,8 @@ pub struct GraphMap {
     pub unregistered_visits: usize,
     /// Encoder distance scale estimated from the sightings (1 = as integrated).
     pub distance_scale: f64,
+    /// Side-slip gain estimated from the trunks (0 without a tilt estimate).
+    pub side_slip_gain: f64,
     /// Back-end report of the final optimisation.
     pub report: graph_slam::SlamReport,
 }
@@ -194,16 +212,18 @@ fn predicted_mean(p: &Pass, estimate: Option<&SlamOutput>) -> Vec2 {
 }
 
 /// Inliers of `h`: the number of distinct targets that a visit point lands within
-/// [`PASS_GATE_M`] of after the transform (two passes of one post count once).
-fn inliers(h: &Rigid, points: &[Vec2], targets: &[Vec2]) -> usize {
-    let mut hit = vec![false; targets.len()];
+/// [`PASS_GATE_M`] of after the transform (two passes of one post count once), and their soft
+/// count Σ (1 − (d/gate)²) over those targets, d the nearest point's distance.
+fn inliers(h: &Rigid, points: &[Vec2], targets: &[Vec2]) -> (usize, f64) {
+    let mut best = vec![f64::INFINITY; targets.len()];
     for p in points {
         let q = h.apply(*p);
-        if let Some((j, _)) = targets.iter().enumerate().map(|(j, t)| (j, (t - q).norm())).filter(|(_, d)| *d <= PASS_GATE_M).min_by(|a, b| a.1.total_cmp(&b.1)) {
-            hit[j] = true;
+        if let Some((j, d)) = targets.iter().enumerate().map(|(j, t)| (j, (t - q).norm())).filter(|(_, d)| *d <= PASS_GATE_M).min_by(|a, b| a.1.total_cmp(&b.1)) {
+            best[j] = best[j].min(d);
         }
     }
-    hit.iter().filter(|h| **h).count()
+    let hit = best.iter().filter(|d| d.is_finite());
+    (hit.clone().count(), hit.map(|d| 1.0 - (d / PASS_GATE_M).powi(2)).sum())
 }
 
 /// A vehicle pose of an earlier visit, as the place it had in view.
@@ -237,14 +257,14 @@ fn displacement(h: &Rigid, points: &[Vec2]) -> f64 {
 
 /// Registers a visit's points to the revisitable landmarks: every pair of visit points and
 /// every pair of targets of about the same length define a rigid hypothesis (two-point
-/// RANSAC, exhaustive at these sizes); the one with the highest score — distinct targets
-/// matched less the [`contradictions`] with the earlier visits' `views` — wins, ties to the
-/// smallest displacement (drift grows with distance, so the smaller correction is the likelier
+/// RANSAC, exhaustive at these sizes); the one with the highest score — the soft count of
+/// distinct targets matched ([`inliers`]) less the [`contradictions`] with the earlier visits'
+/// `views` — wins, ties (within [`SCORE_TIE_TOLERANCE`]) to the smallest displacement (drift grows with distance, so the smaller correction is the likelier
 /// one on a row of evenly spaced posts). Accepted only with at least
 /// [`MIN_REGISTRATION_INLIERS`] targets matched.
 fn register(points: &[Vec2], targets: &[Vec2], views: &[Viewpoint]) -> Option<Rigid> {
-    // (score, inliers, displacement, hypothesis)
-    let mut best: Option<(i64, usize, f64, Rigid)> = None;
+    // (score, displacement, hypothesis)
+    let mut hypotheses: Vec<(f64, f64, Rigid)> = Vec::new();
     for (i, a) in points.iter().enumerate() {
         for b in &points[i + 1..] {
             let u = b - a;
@@ -267,19 +287,17 @@ fn register(points: &[Vec2], targets: &[Vec2], views: &[Viewpoint]) -> Option<Ri
                     if shift > MAX_REGISTRATION_SHIFT_M {
                         continue;
                     }
-                    let n = inliers(&h, points, targets);
+                    let (n, soft) = inliers(&h, points, targets);
                     if n < MIN_REGISTRATION_INLIERS {
                         continue;
                     }
-                    let score = n as i64 - contradictions(&h, points, targets, views) as i64;
-                    if best.is_none_or(|(bsc, _, bs, _)| score > bsc || (score == bsc && shift < bs)) {
-                        best = Some((score, n, shift, h));
-                    }
+                    hypotheses.push((soft - contradictions(&h, points, targets, views) as f64, shift, h));
                 }
             }
         }
     }
-    best.map(|b| b.3)
+    let top = hypotheses.iter().map(|h| h.0).fold(f64::NEG_INFINITY, f64::max);
+    hypotheses.into_iter().filter(|h| h.0 >= top - SCORE_TIE_TOLERANCE).min_by(|a, b| a.1.total_cmp(&b.1)).map(|h| h.2)
 }
 
 /// The odometry with its distances scaled by `s` about the first pose (positions are the
@@ -304,21 +322,35 @@ fn distance_scale(odometry: &[PlanarPose], sightings: &[graph_slam::Sighting], c
             pts.push((d, o.report.final_chi2));
         }
     }
+    parabola_vertex(&pts).map_or(1.0, |d| 1.0 + d.clamp(-MAX_SCALE_CORRECTION, MAX_SCALE_CORRECTION))
+}
+
+/// Vertex of the parabola through three or more (x, χ²) points, `None` when it is not convex.
+fn parabola_vertex(pts: &[(f64, f64)]) -> Option<f64> {
     if pts.len() < 3 {
-        return 1.0;
+        return None;
     }
-    // Normal equations of chi2 ≈ a + b·d + c·d².
     let mut m = nalgebra::Matrix3::<f64>::zeros();
     let mut r = nalgebra::Vector3::<f64>::zeros();
-    for &(d, c) in &pts {
+    for &(d, c) in pts {
         let v = nalgebra::Vector3::new(1.0, d, d * d);
         m += v * v.transpose();
         r += v * c;
     }
-    match m.try_inverse().map(|mi| mi * r) {
-        Some(k) if k[2] > 0.0 && (-k[1] / (2.0 * k[2])).is_finite() => 1.0 + (-k[1] / (2.0 * k[2])).clamp(-MAX_SCALE_CORRECTION, MAX_SCALE_CORRECTION),
-        _ => 1.0,
-    }
+    let k = m.try_inverse().map(|mi| mi * r)?;
+    let x = -k[1] / (2.0 * k[2]);
+    (k[2] > 0.0 && x.is_finite()).then_some(x)
+}
+
+/// Maximum-likelihood side-slip gain: the χ² of the lidar-aided graph (every pass its own
+/// landmark, so no association is needed: within a pass the trunks see the slide) at the gains
+/// of [`SIDE_SLIP_PROBES`], the parabola's vertex, limited to [0, [`MAX_SIDE_SLIP_GAIN`]]; 0 when
+/// not convex or a run fails.
+fn side_slip_gain(det: &Detections, odometry: &[PlanarPose], tilt: &AttitudeTrack, cfg: &SlamConfig) -> f64 {
+    let sightings = local_sightings(det);
+    let probe = SlamConfig { marginal_labels: Some(0..0), ..cfg.clone() };
+    let pts: Vec<(f64, f64)> = SIDE_SLIP_PROBES.iter().filter_map(|&k| graph_slam::run(&with_side_slip(odometry, tilt, k), &sightings, &probe).ok().map(|o| (k, o.report.final_chi2))).collect();
+    parabola_vertex(&pts).map_or(0.0, |k| k.clamp(0.0, MAX_SIDE_SLIP_GAIN))
 }
 
 /// Spacing of the viewpoints kept from earlier visits (m driven).
@@ -344,12 +376,17 @@ fn nearest_within(cands: &[Candidate], among: &[usize], q: Vec2) -> Option<usize
 /// passes. Within a pass the lidar measures the motion, so the along-alley distance and heading
 /// drift shrink before loop closures are looked for. `None` when there is nothing to aid with.
 pub fn lidar_aided_odometry(det: &Detections, odometry: &[PlanarPose], cfg: &SlamConfig) -> Option<Vec<PlanarPose>> {
+    let local = SlamConfig { marginal_labels: Some(0..0), ..cfg.clone() };
+    graph_slam::run(odometry, &local_sightings(det), &local).ok().map(|o| o.corrected_track(odometry))
+}
+
+/// Every trunk track and every post pass as a landmark of its own.
+fn local_sightings(det: &Detections) -> Vec<graph_slam::Sighting> {
     let labels: Vec<u64> = (0..det.passes.len() as u64).collect();
     let trunk_labels: Vec<u64> = (0..det.trunks.len() as u64).map(|k| TRUNK_LABEL_BASE + k).collect();
     let mut sightings = to_slam(&det.passes, &labels);
     sightings.extend(to_slam(&det.trunks, &trunk_labels));
-    let local = SlamConfig { marginal_labels: Some(0..0), ..cfg.clone() };
-    graph_slam::run(odometry, &sightings, &local).ok().map(|o| o.corrected_track(odometry))
+    sightings
 }
 
 /// The detections with every sighting's vehicle pose taken from `track` at its time.
@@ -361,8 +398,16 @@ fn reposed(det: &Detections, track: &[PlanarPose]) -> Detections {
 /// Maps the detections with graph SLAM over `odometry`: lidar-aided odometry
 /// ([`lidar_aided_odometry`]), association across laps on it, then the final graph on the
 /// encoder odometry with every sighting labelled.
-pub fn map_graph(det: &Detections, odometry: &[PlanarPose]) -> Result<GraphMap, SlamError> {
+pub fn map_graph(det: &Detections, odometry: &[PlanarPose], tilt: &AttitudeTrack) -> Result<GraphMap, SlamError> {
     let cfg = config();
+    let side_slip_gain = if tilt.is_empty() { 0.0 } else { side_slip_gain(det, odometry, tilt, &cfg) };
+    let slid;
+    let odometry = if side_slip_gain != 0.0 {
+        slid = with_side_slip(odometry, tilt, side_slip_gain);
+        slid.as_slice()
+    } else {
+        odometry
+    };
     let aided = lidar_aided_odometry(det, odometry, &cfg);
     let aided_det = aided.as_ref().map(|a| reposed(det, a));
     let (det_a, odo_a) = match (&aided_det, &aided) {
@@ -370,12 +415,43 @@ pub fn map_graph(det: &Detections, odometry: &[PlanarPose]) -> Result<GraphMap, 
         _ => (det, odometry),
     };
     let (labels, registered_visits, unregistered_visits) = associate(det_a, odo_a, &cfg);
-    let mut sightings = to_slam(&det.passes, &labels);
+    let mut labels = labels;
     let trunk_labels: Vec<u64> = (0..det.trunks.len() as u64).map(|k| TRUNK_LABEL_BASE + k).collect();
-    sightings.extend(to_slam(&det.trunks, &trunk_labels));
-    let scale = distance_scale(odometry, &sightings, &cfg);
-    let out = graph_slam::run(&scaled(odometry, scale), &sightings, &cfg)?;
-    Ok(GraphMap { landmarks: to_merged(&out, det, &labels), registered_visits, unregistered_visits, distance_scale: scale, report: out.report })
+    let all_sightings = |labels: &[u64]| {
+        let mut s = to_slam(&det.passes, labels);
+        s.extend(to_slam(&det.trunks, &trunk_labels));
+        s
+    };
+    let scale = distance_scale(odometry, &all_sightings(&labels), &cfg);
+    let odometry = scaled(odometry, scale);
+    let mut out = graph_slam::run(&odometry, &all_sightings(&labels), &cfg)?;
+    // Two landmarks for one post: merge and optimise again.
+    if merge_duplicates(&out, &mut labels) {
+        out = graph_slam::run(&odometry, &all_sightings(&labels), &cfg)?;
+    }
+    Ok(GraphMap { landmarks: to_merged(&out, det, &labels), registered_visits, unregistered_visits, distance_scale: scale, side_slip_gain, report: out.report })
+}
+
+/// Relabels the passes of post landmarks that the optimised graph `out` puts within
+/// [`DUPLICATE_RADIUS_M`] of each other with one label (the lower); whether any was merged.
+fn merge_duplicates(out: &SlamOutput, labels: &mut [u64]) -> bool {
+    let posts: Vec<(u64, Vec2)> = out.landmarks.iter().filter_map(|l| l.label.filter(|&lab| lab < TRUNK_LABEL_BASE).map(|lab| (lab, Vec2::new(l.position.x, l.position.y)))).collect();
+    let mut into: std::collections::HashMap<u64, u64> = std::collections::HashMap::new();
+    for (i, (a, pa)) in posts.iter().enumerate() {
+        for (b, pb) in &posts[i + 1..] {
+            if (pa - pb).norm() < DUPLICATE_RADIUS_M {
+                let (keep, drop) = (*a.min(b), *a.max(b));
+                let keep = *into.get(&keep).unwrap_or(&keep);
+                into.entry(drop).or_insert(keep);
+            }
+        }
+    }
+    for l in labels.iter_mut() {
+        if let Some(&k) = into.get(l) {
+            *l = k;
+        }
+    }
+    !into.is_empty()
 }
 
 /// Cross-lap association of the passes by visit registration (module documentation):

@@ -183,7 +183,7 @@ pub fn map_reader(bag: &BagReader, opts: &MapOptions) -> Result<MapOutput, MapEr
     }
     let turned = odometry.last().map_or(0.0, |p| p.theta) - odometry[0].theta;
     let laps = ((turned.abs() / std::f64::consts::TAU).round() as usize).max(1);
-    let (mut merged, loop_gap_m) = map_detections(&det, &odometry, opts, laps, &mut warnings);
+    let (mut merged, loop_gap_m) = map_detections(&det, &odometry, &tilt, opts, laps, &mut warnings);
     if laps >= 2 {
         let before = merged.len();
         let min_gap = VISIT_GAP_FRACTION * odometry.last().map_or(0.0, |p| p.distance) / laps as f64;
@@ -206,10 +206,11 @@ fn fmt_points(p: &[Vec2]) -> String {
 
 /// Applies the method's correction to the detections; returns landmarks (odometry frame) and
 /// the first loop's gap when a loop was closed.
-pub fn map_detections(det: &Detections, odometry: &[PlanarPose], opts: &MapOptions, laps: usize, warnings: &mut Vec<String>) -> (Vec<Merged>, Option<f64>) {
+/// `tilt` is the vehicle's estimated tilt (empty for the planar paper method).
+pub fn map_detections(det: &Detections, odometry: &[PlanarPose], tilt: &crate::attitude::AttitudeTrack, opts: &MapOptions, laps: usize, warnings: &mut Vec<String>) -> (Vec<Merged>, Option<f64>) {
     let mut passes = det.passes.clone();
     match opts.method {
-        Method::Graph => match map_graph(det, odometry) {
+        Method::Graph => match map_graph(det, odometry, tilt) {
             Ok(g) => {
                 if g.unregistered_visits > 0 {
                     warnings.push(format!("graph: {} headland visits could not be registered to the landmarks of earlier laps (no loop closure there); their posts may be mapped twice and dropped as seen once", g.unregistered_visits));
