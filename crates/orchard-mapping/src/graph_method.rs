@@ -28,7 +28,8 @@
 //! 2. if earlier laps left landmarks there (last passed more than [`REVISIT_DISTANCE_M`]
 //!    before), the visit is registered to them rigidly by exhaustive two-point RANSAC: the
 //!    hypothesis with the highest score wins: the distinct landmarks matched within
-//!    [`PASS_GATE_M`], each counted as 1 − (d/gate)² so a match 0.5 m off counts little, less
+//!    [`PASS_GATE_M`] after a least-squares refit on them, each counted as
+//!    exp(−d²/2σ²) ([`REGISTRATION_SIGMA_M`]) so a match 0.3 m off counts little, less
 //!    the visit points it puts where the earlier laps looked and saw no post (negative
 //!    evidence, [`CONTRADICTION_RADIUS_M`]); scores within [`SCORE_TIE_TOLERANCE`] of the best
 //!    are tied and the smallest displacement among them wins;
@@ -119,10 +120,16 @@ pub const VIEW_HALF_ANGLE_RAD: f64 = std::f64::consts::FRAC_PI_4;
 /// landmark contradicts the registration (m): well above the gate, so drift within a visit does
 /// not count, and below the 4.5-5 m post spacing.
 pub const CONTRADICTION_RADIUS_M: f64 = 1.5;
+/// Largest stretch of a visit registration: one pass of a headland against another differs
+/// by the change of wheel slip between laps, ~1.5 % measured on `steep`.
+pub const MAX_VISIT_STRETCH: f64 = 0.03;
+/// σ of a registered point's distance to its landmark in the soft count of matches (m): the
+/// relative drift within one visit (a few centimetres to ~0.15 m on a slippery slope).
+pub const REGISTRATION_SIGMA_M: f64 = 0.15;
 /// Registration scores closer than this to the best are taken as tied (broken by the smaller
 /// displacement): a few centimetres of noise on each of a dozen matches moves the soft count by
-/// less, a post matched 0.5 m off (the 4.5 m corner spacing against the 5 m row spacing, the
-/// pattern's break) lowers it by 0.7.
+/// less; the pattern's break (the 4.5 m corner spacing against the 5 m row spacing) leaves a
+/// shifted registration with residuals of ~0.25 m on two posts, 1.2 lower.
 pub const SCORE_TIE_TOLERANCE: f64 = 0.3;
 /// Largest difference between the lengths of the two segments that define a registration
 /// hypothesis (m).
@@ -189,17 +196,23 @@ struct Candidate {
     last_distance: f64,
 }
 
-/// A rigid 2D transform `p ↦ R(θ)·p + t`.
+/// A 2D similarity `p ↦ s·R(θ)·p + t` with s near 1: a visit's registration (rotation and
+/// shift of the drift, and the few per cent by which wheel slip stretches one pass of a
+/// headland against another).
 #[derive(Debug, Clone, Copy, PartialEq)]
-struct Rigid {
+struct Similarity {
     theta: f64,
+    scale: f64,
     t: Vec2,
 }
 
-impl Rigid {
+impl Similarity {
+    fn rigid(theta: f64, t: Vec2) -> Self {
+        Self { theta, scale: 1.0, t }
+    }
     fn apply(&self, p: Vec2) -> Vec2 {
         let (s, c) = self.theta.sin_cos();
-        Vec2::new(c * p.x - s * p.y, s * p.x + c * p.y) + self.t
+        self.scale * Vec2::new(c * p.x - s * p.y, s * p.x + c * p.y) + self.t
     }
 }
 
@@ -213,17 +226,47 @@ fn predicted_mean(p: &Pass, estimate: Option<&SlamOutput>) -> Vec2 {
 
 /// Inliers of `h`: the number of distinct targets that a visit point lands within
 /// [`PASS_GATE_M`] of after the transform (two passes of one post count once), and their soft
-/// count Σ (1 − (d/gate)²) over those targets, d the nearest point's distance.
-fn inliers(h: &Rigid, points: &[Vec2], targets: &[Vec2]) -> (usize, f64) {
-    let mut best = vec![f64::INFINITY; targets.len()];
-    for p in points {
+/// count Σ exp(−d²/2σ²) over those targets (σ = [`REGISTRATION_SIGMA_M`], d the nearest
+/// point's distance), with the matched (point, target) pairs.
+fn inliers(h: &Similarity, points: &[Vec2], targets: &[Vec2]) -> (usize, f64, Vec<(usize, usize)>) {
+    let mut best: Vec<Option<(usize, f64)>> = vec![None; targets.len()];
+    for (i, p) in points.iter().enumerate() {
         let q = h.apply(*p);
         if let Some((j, d)) = targets.iter().enumerate().map(|(j, t)| (j, (t - q).norm())).filter(|(_, d)| *d <= PASS_GATE_M).min_by(|a, b| a.1.total_cmp(&b.1)) {
-            best[j] = best[j].min(d);
+            if best[j].is_none_or(|(_, e)| d < e) {
+                best[j] = Some((i, d));
+            }
         }
     }
-    let hit = best.iter().filter(|d| d.is_finite());
-    (hit.clone().count(), hit.map(|d| 1.0 - (d / PASS_GATE_M).powi(2)).sum())
+    let pairs: Vec<(usize, usize)> = best.iter().enumerate().filter_map(|(j, b)| b.map(|(i, _)| (i, j))).collect();
+    let soft = best.iter().flatten().map(|(_, d)| (-0.5 * (d / REGISTRATION_SIGMA_M).powi(2)).exp()).sum();
+    (pairs.len(), soft, pairs)
+}
+
+/// The similarity that best maps `points[i]` onto `targets[j]` over `pairs` in the least
+/// squares sense (Umeyama 1991, in 2D), its scale limited to 1 ± [`MAX_VISIT_STRETCH`];
+/// `None` for fewer than two pairs.
+fn refine(points: &[Vec2], targets: &[Vec2], pairs: &[(usize, usize)]) -> Option<Similarity> {
+    if pairs.len() < 2 {
+        return None;
+    }
+    let n = pairs.len() as f64;
+    let pc = pairs.iter().fold(Vec2::zeros(), |a, &(i, _)| a + points[i]) / n;
+    let tc = pairs.iter().fold(Vec2::zeros(), |a, &(_, j)| a + targets[j]) / n;
+    let (mut sxx, mut sxy, mut suu) = (0.0, 0.0, 0.0);
+    for &(i, j) in pairs {
+        let (u, v) = (points[i] - pc, targets[j] - tc);
+        sxx += u.x * v.x + u.y * v.y;
+        sxy += u.x * v.y - u.y * v.x;
+        suu += u.norm_squared();
+    }
+    if suu <= 0.0 {
+        return None;
+    }
+    let theta = sxy.atan2(sxx);
+    let scale = ((sxx * sxx + sxy * sxy).sqrt() / suu).clamp(1.0 - MAX_VISIT_STRETCH, 1.0 + MAX_VISIT_STRETCH);
+    let r = Similarity { theta, scale, t: Vec2::zeros() };
+    Some(Similarity { theta, scale, t: tc - r.apply(pc) })
 }
 
 /// A vehicle pose of an earlier visit, as the place it had in view.
@@ -242,7 +285,7 @@ impl Viewpoint {
 
 /// Visit points that `h` puts in a place an earlier visit had in view (`views`) but farther than
 /// [`CONTRADICTION_RADIUS_M`] from every target: posts the earlier visit would have seen.
-fn contradictions(h: &Rigid, points: &[Vec2], targets: &[Vec2], views: &[Viewpoint]) -> usize {
+fn contradictions(h: &Similarity, points: &[Vec2], targets: &[Vec2], views: &[Viewpoint]) -> usize {
     points
         .iter()
         .map(|p| h.apply(*p))
@@ -251,7 +294,7 @@ fn contradictions(h: &Rigid, points: &[Vec2], targets: &[Vec2], views: &[Viewpoi
 }
 
 /// Mean displacement of the visit points under `h` (m).
-fn displacement(h: &Rigid, points: &[Vec2]) -> f64 {
+fn displacement(h: &Similarity, points: &[Vec2]) -> f64 {
     points.iter().map(|p| (h.apply(*p) - p).norm()).sum::<f64>() / points.len().max(1) as f64
 }
 
@@ -262,9 +305,9 @@ fn displacement(h: &Rigid, points: &[Vec2]) -> f64 {
 /// `views` — wins, ties (within [`SCORE_TIE_TOLERANCE`]) to the smallest displacement (drift grows with distance, so the smaller correction is the likelier
 /// one on a row of evenly spaced posts). Accepted only with at least
 /// [`MIN_REGISTRATION_INLIERS`] targets matched.
-fn register(points: &[Vec2], targets: &[Vec2], views: &[Viewpoint]) -> Option<Rigid> {
+fn register(points: &[Vec2], targets: &[Vec2], views: &[Viewpoint]) -> Option<Similarity> {
     // (score, displacement, hypothesis)
-    let mut hypotheses: Vec<(f64, f64, Rigid)> = Vec::new();
+    let mut hypotheses: Vec<(f64, f64, Similarity)> = Vec::new();
     for (i, a) in points.iter().enumerate() {
         for b in &points[i + 1..] {
             let u = b - a;
@@ -281,17 +324,24 @@ fn register(points: &[Vec2], targets: &[Vec2], views: &[Viewpoint]) -> Option<Ri
                     if theta.abs() > MAX_REGISTRATION_ROTATION_RAD {
                         continue;
                     }
-                    let r = Rigid { theta, t: Vec2::zeros() };
-                    let h = Rigid { theta, t: (p + q) / 2.0 - r.apply((a + b) / 2.0) };
+                    let r = Similarity::rigid(theta, Vec2::zeros());
+                    let h = Similarity::rigid(theta, (p + q) / 2.0 - r.apply((a + b) / 2.0));
                     let shift = displacement(&h, points);
                     if shift > MAX_REGISTRATION_SHIFT_M {
                         continue;
                     }
-                    let (n, soft) = inliers(&h, points, targets);
+                    let (n, _, pairs) = inliers(&h, points, targets);
                     if n < MIN_REGISTRATION_INLIERS {
                         continue;
                     }
-                    hypotheses.push((soft - contradictions(&h, points, targets, views) as f64, shift, h));
+                    // Scored after a least-squares refit on its matches (a similarity, for the
+                    // stretch), so the two points that defined it weigh no more than the others.
+                    let h = refine(points, targets, &pairs).unwrap_or(h);
+                    let (n, soft, _) = inliers(&h, points, targets);
+                    if n < MIN_REGISTRATION_INLIERS {
+                        continue;
+                    }
+                    hypotheses.push((soft - contradictions(&h, points, targets, views) as f64, displacement(&h, points), h));
                 }
             }
         }
@@ -584,7 +634,7 @@ mod tests {
         (0..n).map(|i| Vec2::new(x0 + 5.0 * i as f64, -4.0)).collect()
     }
 
-    fn moved(pts: &[Vec2], h: &Rigid) -> Vec<Vec2> {
+    fn moved(pts: &[Vec2], h: &Similarity) -> Vec<Vec2> {
         pts.iter().map(|p| h.apply(*p)).collect()
     }
 
@@ -594,7 +644,7 @@ mod tests {
         // 1.5 m and 2.5° of drift.
         let first = side(7, 3.0);
         let truth_second = side(8, -2.0);
-        let drift = Rigid { theta: 0.044, t: Vec2::new(-1.5, -0.6) };
+        let drift = Similarity::rigid(0.044, Vec2::new(-1.5, -0.6));
         let seen = moved(&truth_second, &drift);
         let h = register(&seen, &first, &[]).expect("registered");
         for (p, t) in seen.iter().zip(&truth_second).skip(1) {
@@ -610,7 +660,7 @@ mod tests {
         // is pulled 2.3 m further instead of 2.7 m back.
         let first = side(7, 3.0);
         let truth_second = side(8, -2.0);
-        let drift = Rigid { theta: 0.0, t: Vec2::new(2.7, 0.0) };
+        let drift = Similarity::rigid(0.0, Vec2::new(2.7, 0.0));
         let seen = moved(&truth_second, &drift);
         let h = register(&seen, &first, &[]).expect("registered");
         let shift = h.apply(seen[1]) - seen[1];
@@ -625,7 +675,7 @@ mod tests {
         // saw nothing; the right one puts the first post at x = -2, behind where it started.
         let first = side(7, 3.0);
         let truth_second = side(8, -2.0);
-        let seen = moved(&truth_second, &Rigid { theta: 0.0, t: Vec2::new(7.0, 0.0) });
+        let seen = moved(&truth_second, &Similarity::rigid(0.0, Vec2::new(7.0, 0.0)));
         let views: Vec<Viewpoint> = (0..=35).map(|x| Viewpoint { at: Vec2::new(x as f64, -8.0), heading: 0.0 }).collect();
         let blind = register(&seen, &first, &[]).expect("registered");
         assert!((blind.apply(seen[0]) - seen[0] - Vec2::new(-2.0, 0.0)).norm() < 0.05, "without views the smaller shift wins");
