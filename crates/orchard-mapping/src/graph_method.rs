@@ -47,6 +47,11 @@
 //! post. Registering a whole visit at once uses the spacing pattern of the headland instead of
 //! one post. The final graph is optimised with every sighting labelled.
 //!
+//! **Side slip.** With a tilt estimate, the odometry is given the slide down the cross slope
+//! of [`crate::attitude::with_side_slip`] with the gain k of maximum likelihood: the χ² of the
+//! lidar-aided graph (no association needed) at the gains of [`SIDE_SLIP_PROBES`], the vertex
+//! of the parabola through them. On `steep` it finds 0.195-0.207 (the simulator's is 0.2).
+//!
 //! **Distance scale.** A wrong encoder distance scale (wheel radius, mean slip) closes every
 //! loop perfectly and stretches the rows, so loop closures cannot see it; the lidar can, since
 //! the ranges to a post seen from along a headland measure the distance driven past it. The
@@ -73,10 +78,11 @@
 //! rows' trunks, the interior rows' first and last trees seen from the headland, the corner
 //! post); with too few of them the mapped headlands shear against the rows.
 //! A scale that varies along the drive (slip on grades) is estimated as its mean only. On
-//! `steep` (slippery, rough, 8° across the rows) too few trunk sightings survive to hold the
-//! alleys' shape, sightings are placed in the vehicle's slope plane, the rows come out 0.5-2 m
-//! long and the error stays near 0.6 m (docs/BENCHMARKS.md). A post seen in one visit only is dropped by the pipeline's consistency rule, as for
-//! the paper method.
+//! `steep` (slippery, rough, 8° across the rows) the drive is levelled with the tilt seen on
+//! the trunks and the side slip down the cross slope is modelled ([`crate::attitude`]); both
+//! headlands still come out sheared against the rows by 0.5-0.8° on several seeds, for a
+//! reason not yet found (docs/BENCHMARKS.md). A post seen in one visit only is dropped by the
+//! pipeline's consistency rule, as for the paper method.
 
 use nalgebra::Vector2;
 use orchard_core::Vec2;
