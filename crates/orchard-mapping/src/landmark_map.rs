@@ -14,7 +14,9 @@
 //!   boundaries instead drops real posts: the start-corner post is seen just before and just
 //!   after each return to the start corner, so both of its sightings can fall in the same lap.
 //! - Structure: the rows are the long axis of the landmark cloud; the sides are split at the
-//!   largest gap along it; the start side is the one with the landmark nearest the start pose.
+//!   largest gap along it; the start side is the one with the landmark nearest the start pose;
+//!   the start corner is the outermost regular post of that side nearer the start pose (a drive
+//!   that starts beside the second row still numbers the rows from the block's edge).
 //!
 //! Known failure cases: a block wider than its rows are long has its long axis across the rows
 //! and gets sides and rows swapped (`landmark_map::tests::wide_blocks_swap_rows_and_sides`).
@@ -158,10 +160,13 @@ pub fn structure(points: &[Vec2], start_pose: Vec2, corners: bool) -> Option<Str
     for side in [&mut a, &mut b] {
         side.sort_by(|&p, &q| across.dot(&points[p]).total_cmp(&across.dot(&points[q])));
     }
-    let origin = *a.iter().filter(|&&i| is_regular(&a, i)).min_by(|&&p, &&q| (points[p] - start_pose).norm().total_cmp(&(points[q] - start_pose).norm()))?;
+    // The start corner: of the two outermost row-end posts of the start side, the one nearer
+    // the start pose (the vehicle may start beside any row; the corner is the block's).
+    let regular: Vec<usize> = a.iter().copied().filter(|&i| is_regular(&a, i)).collect();
+    let (first, last) = (*regular.first()?, *regular.last()?);
+    let origin = if (points[last] - start_pose).norm() < (points[first] - start_pose).norm() { last } else { first };
     // Order both sides away from the start corner.
-    let pos = a.iter().position(|&i| i == origin)?;
-    if pos > a.len() / 2 || (a.len() > 1 && pos == a.len() - 1) {
+    if origin != first {
         a.reverse();
         b.reverse();
     }
@@ -226,6 +231,11 @@ mod tests {
         let s = structure(&pts, Vec2::new(-4.0, 35.0), false).unwrap();
         assert_eq!(s.origin, 14);
         assert_eq!(s.rows[0], (14, 15));
+        // Starting beside the second row: the corner is still the outermost post, and no row
+        // is lost before it.
+        let s = structure(&pts, Vec2::new(-4.0, 6.5), false).unwrap();
+        assert_eq!(s.origin, 0);
+        assert_eq!(s.rows.len(), 8);
     }
 
     #[test]

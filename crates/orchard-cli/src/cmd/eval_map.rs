@@ -1,7 +1,8 @@
 //! `orchard eval map`: compare a block map with the true landmarks stored in a simulated bag.
 //!
 //! Both sides are compared in their block frame, defined identically: origin at the start-corner
-//! landmark (the row-end post of the start headland nearest the vehicle's start pose), x axis
+//! landmark (of the two outermost row-end posts of the start headland, the one nearer the
+//! vehicle's start pose), x axis
 //! along the mean direction of the rows (start post → end post). The map file gives its
 //! landmarks in that frame; the truth is put into it here from `truth.json` and the first
 //! ground-truth pose. Truth is read only here, never by the mapper.
@@ -72,12 +73,13 @@ fn truth_block_frame(t: &[TruthLandmark], start: Vector2<f64>) -> anyhow::Result
     if dir.norm() < 1e-9 {
         bail!("truth has no complete row (start and end posts)");
     }
-    let origin = t
-        .iter()
-        .filter(|l| l.kind.kind == "row_end" && l.kind.end == "start")
-        .min_by(|a, b| (pos(a) - start).norm().total_cmp(&(pos(b) - start).norm()))
-        .map(pos)
-        .context("truth has no start-side row-end post")?;
+    // The start corner: of the two outermost start-side row-end posts (across the rows), the
+    // one nearer the start pose.
+    let across = Vector2::new(-dir.y, dir.x);
+    let starts: Vec<Vector2<f64>> = t.iter().filter(|l| l.kind.kind == "row_end" && l.kind.end == "start").map(pos).collect();
+    let lo = starts.iter().copied().min_by(|a, b| across.dot(a).total_cmp(&across.dot(b))).context("truth has no start-side row-end post")?;
+    let hi = starts.iter().copied().max_by(|a, b| across.dot(a).total_cmp(&across.dot(b))).context("truth has no start-side row-end post")?;
+    let origin = if (hi - start).norm() < (lo - start).norm() { hi } else { lo };
     Ok(Isometry2::new(origin, dir.y.atan2(dir.x)))
 }
 
