@@ -37,7 +37,7 @@ def test_the_autopilot_covers_the_block(orchard_bin, mapped):
     r = json.loads(run_orchard(orchard_bin, "run", "--world", world, "--map", m, "--seed", "3", "--out", out, "--json").stdout)
     assert all(k in r for k in KEYS), r.keys()
     assert r["end"] == "done", r["stop_reason"]
-    assert r["rows_total"] == 4
+    assert r["rows_total"] == 4 and r["rows_mapped"] == 4
     assert r["rows_covered"] == 4 and r["entries_succeeded"] == 4 and r["entries_attempted"] == 4
     assert r["collisions"] == 0 and r["min_clearance_m"] > 0.0
     assert r["lateral_median_m"] <= 0.05 and r["lateral_p99_m"] < 0.25, r

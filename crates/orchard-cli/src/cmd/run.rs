@@ -139,9 +139,11 @@ pub struct RunReport {
     pub end: String,
     /// Why the autopilot stopped (empty when done).
     pub stop_reason: String,
-    /// Lanes of the block (between adjacent tree rows).
+    /// Lanes of the block (between adjacent tree rows of the world).
     pub rows_total: usize,
-    /// Lanes the truth drove along at least 90 % of their length.
+    /// Lanes the map describes (fewer when it missed a row's posts).
+    pub rows_mapped: usize,
+    /// Lanes of the block the truth drove along at least 90 % of their length.
     pub rows_covered: usize,
     /// Row entries the autopilot started.
     pub entries_attempted: usize,
@@ -289,16 +291,45 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn score(w: &World, lanes: &[Lane], pilot: &Autopilot, r: &ClosedLoopReport, map_from_world: &Isometry2<f64>, a: &Args) -> anyhow::Result<RunReport> {
-    let to_map = |x: f64, y: f64| (map_from_world * Point2::new(x, y)).coords;
-    // Coverage: along-lane extent the truth drove inside each lane.
+/// The block's true lanes (between adjacent tree rows of the world, missing posts included),
+/// in map coordinates: coverage is scored against these, not against the lanes the map found.
+fn true_lanes(w: &World, map_from_world: &Isometry2<f64>) -> Vec<Lane> {
+    let all: Vec<&orchard_world::world::Landmark> = w.landmarks.iter().chain(&w.missing_landmarks).collect();
+    let end = |row: usize, e: RowEnd| all.iter().find(|l| matches!(l.kind, LandmarkKind::RowEnd { row: r, end } if r == row && end == e)).map(|l| (map_from_world * Point2::from(Vector2::from(l.world))).coords);
+    let ends: Vec<(Vector2<f64>, Vector2<f64>)> = (0..w.config.block.rows).map_while(|row| end(row, RowEnd::Start).zip(end(row, RowEnd::End))).collect();
+    ends.windows(2)
+        .enumerate()
+        .filter_map(|(index, p)| {
+            let ((s0, e0), (s1, e1)) = (p[0], p[1]);
+            let (start, end) = (0.5 * (s0 + s1), 0.5 * (e0 + e1));
+            let dir = (end - start).try_normalize(1e-9)?;
+            let normal = Vector2::new(-dir.y, dir.x);
+            let across = 0.5 * ((s1 - s0) + (e1 - e0));
+            let toward_next_row = if across.dot(&normal) >= 0.0 { normal } else { -normal };
+            Some(Lane { index, start, end, width_m: across.dot(&toward_next_row).abs(), toward_next_row })
+        })
+        .collect()
+}
+
+/// Along-lane extent the truth drove inside each of `lanes` (map coordinates), and whether it
+/// covers at least 90 % of each lane's length.
+fn coverage(lanes: &[Lane], r: &ClosedLoopReport, to_map: &dyn Fn(f64, f64) -> Vector2<f64>) -> Vec<bool> {
     let mut extent = vec![(f64::INFINITY, f64::NEG_INFINITY); lanes.len()];
     for t in &r.truth {
         if let Some((i, along, _)) = lane_at(lanes, to_map(t.x, t.y)) {
             extent[i] = (extent[i].0.min(along), extent[i].1.max(along));
         }
     }
-    let covered: Vec<bool> = lanes.iter().zip(&extent).map(|(l, e)| e.1 - e.0 >= 0.9 * (l.end - l.start).norm()).collect();
+    lanes.iter().zip(&extent).map(|(l, e)| e.1 - e.0 >= 0.9 * (l.end - l.start).norm()).collect()
+}
+
+fn score(w: &World, lanes: &[Lane], pilot: &Autopilot, r: &ClosedLoopReport, map_from_world: &Isometry2<f64>, a: &Args) -> anyhow::Result<RunReport> {
+    let to_map = |x: f64, y: f64| (map_from_world * Point2::new(x, y)).coords;
+    // Coverage of the block's true lanes; entries are judged in the map's lanes, the ones the
+    // autopilot entered.
+    let block_lanes = true_lanes(w, map_from_world);
+    let block_covered = coverage(&block_lanes, r, &to_map);
+    let covered = coverage(lanes, r, &to_map);
     let events = pilot.events();
     let entries_attempted = events.iter().filter(|e| matches!(e, PilotEvent::RowEntryAttempted { .. })).count();
     let entries_succeeded = events.iter().filter(|e| matches!(e, PilotEvent::RowEntered { lane, .. } if covered.get(*lane).copied().unwrap_or(false))).count();
@@ -361,8 +392,9 @@ fn score(w: &World, lanes: &[Lane], pilot: &Autopilot, r: &ClosedLoopReport, map
         use_map: !a.no_map,
         end: end.into(),
         stop_reason,
-        rows_total: lanes.len(),
-        rows_covered: covered.iter().filter(|c| **c).count(),
+        rows_total: block_lanes.len(),
+        rows_mapped: lanes.len(),
+        rows_covered: block_covered.iter().filter(|c| **c).count(),
         entries_attempted,
         entries_succeeded,
         collisions: r.collisions,
@@ -391,7 +423,7 @@ fn score(w: &World, lanes: &[Lane], pilot: &Autopilot, r: &ClosedLoopReport, map
 fn print_report(o: &RunReport) {
     println!("world           {} (seed {}){}", o.world, o.seed, if o.use_map { "" } else { ", perception only (no map posts)" });
     println!("end             {}{}", o.end, if o.stop_reason.is_empty() { String::new() } else { format!(": {}", o.stop_reason) });
-    println!("rows            {} of {} covered; entries {} attempted, {} succeeded", o.rows_covered, o.rows_total, o.entries_attempted, o.entries_succeeded);
+    println!("rows            {} of {} covered ({} mapped); entries {} attempted, {} succeeded", o.rows_covered, o.rows_total, o.rows_mapped, o.entries_attempted, o.entries_succeeded);
     println!("collisions      {} (min clearance {:.2} m)", o.collisions, o.min_clearance_m);
     println!("lateral error   median {:.3} m, p99 {:.3} m, max {:.3} m (in rows; paper: 0.15 m median)", o.lateral.median_m, o.lateral.p99_m, o.lateral.max_m);
     println!("longit. error   median {:.3} m, p99 {:.3} m, max {:.3} m (in rows; paper: 0.30 m median)", o.longitudinal.median_m, o.longitudinal.p99_m, o.longitudinal.max_m);
