@@ -12,7 +12,8 @@
 //!   [`GROUND_MEMORY_S`] in the [`GROUND_CELL_M`] cell and its eight neighbours, a
 //!   height-filtered grid in the spirit of the second paper's occupancy map — so a hump or a
 //!   rise of grade ahead is not an obstacle (the vehicle's own ground plane does not follow
-//!   it); elsewhere from the vehicle's plane;
+//!   it); elsewhere from the vehicle's plane; its lower edge rises with range by
+//!   [`OBSTACLE_TILT_SLACK_RAD`] for the pitch on bumps that the planar frame does not follow;
 //! - trunks: narrow objects in the low trunk band standing in front of their background
 //!   (`orchard_mapping::trunks::detect_line`, the mapping's detector), as axis positions, for
 //!   the trunk odometry (`trunk_odometry`).
@@ -40,6 +41,10 @@ pub const GROUND_CELL_M: f64 = 0.5;
 /// A cell's lowest return is forgotten after this long (s): the ground under a cell is seen
 /// again within one motor half-turn (1.8 s).
 pub const GROUND_MEMORY_S: f64 = 3.0;
+/// Tilt of the vehicle against the ground ahead that the planar frame does not model, for the
+/// obstacle band's lower edge (rad): 3°, the pitch of a 4 cm bump under a 1.5 m wheelbase.
+/// At 5 m the band starts 0.26 m higher; a person or a bin is far taller.
+pub const OBSTACLE_TILT_SLACK_RAD: f64 = 3.0 * std::f64::consts::PI / 180.0;
 /// Only returns of beams descending at least this steeply (rad, 2°) are ground evidence: a
 /// level beam's return is an object's side, never the ground under it.
 pub const GROUND_BEAM_DESCENT_RAD: f64 = 2.0 * std::f64::consts::PI / 180.0;
@@ -185,14 +190,18 @@ impl LineProcessor {
                 continue;
             }
             let z = lp.p.z;
-            if z >= bands.row[0] && z <= bands.row[1] {
+            // Height above the local ground where the ground is known to rise above the
+            // vehicle's plane (a hump ahead, the uphill side of a cross slope), else above the
+            // vehicle's plane: the grid only ever removes candidates, it never adds one. Both
+            // bands use it, so rising ground is neither an obstacle nor a row.
+            let h = z - self.ground.ground(q, lp.stamp.0).unwrap_or(0.0).clamp(0.0, z.max(0.0));
+            if h >= bands.row[0] && z <= bands.row[1] {
                 out.row_points.push(q);
             }
-            // Height above the local ground where the ground is known to rise above the
-            // vehicle's plane (a hump ahead), else above the vehicle's plane: the grid only
-            // ever removes candidates, it never adds one.
-            let h = z - self.ground.ground(q, lp.stamp.0).unwrap_or(0.0).clamp(0.0, z.max(0.0));
-            if h >= bands.obstacle[0] && z <= bands.obstacle[1] && has_neighbour(pts, k) {
+            // The vehicle pitches and rolls on bumps and the planar frame does not follow: the
+            // ground at range r may appear up to r·tan(OBSTACLE_TILT_SLACK) above its plane.
+            let slack = OBSTACLE_TILT_SLACK_RAD.tan() * (lp.p - lp.origin).xy().norm();
+            if h >= bands.obstacle[0] + slack && z <= bands.obstacle[1] && has_neighbour(pts, k) {
                 out.obstacle_points.push(q);
             }
         }

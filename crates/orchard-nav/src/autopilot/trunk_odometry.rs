@@ -51,7 +51,11 @@
 //!
 //! Tracking: a sighting joins the nearest track within [`TRACK_GATE_M`] not yet joined by the
 //! same line, else starts one; a sighting more than [`OUTLIER_M`] from its track's fit is not
-//! used; a track not seen over [`TRACK_CLOSE_M`] of driving is closed (its centred sums stay
+//! used (the fit's slope enters that prediction only once it is known to [`PREDICT_MAX_SIGMA`]:
+//! a slope fitted over the first few metres of a lane is no reason to reject what follows, and
+//! on `steep` such a fit, b = −1.9 from 2 m, once rejected every later sighting and left the
+//! lane's 2.8 % slip uncorrected); a track not seen
+//! over [`TRACK_CLOSE_M`] of driving is closed (its centred sums stay
 //! in the scale fit, decaying).
 //!
 //! Known failure cases: a tree row with few trunks (gaps, young plantings) gives fewer
@@ -82,8 +86,12 @@ const NOMINAL_SIGHTING_SIGMA_M: f64 = 0.02;
 pub const MIN_RESIDUAL_SIGMA_M: f64 = 0.01;
 /// Fewest degrees of freedom (weighted sightings less one per track) of a usable scale fit.
 pub const MIN_DOF: f64 = 30.0;
-/// Largest |b| = |1 − s| believed; beyond it the scale fit is not used.
-pub const MAX_SCALE_ERROR: f64 = 0.03;
+/// Largest |b| = |1 − s| believed; beyond it the scale fit is not used: 8 %, the slip of a
+/// wet 4-8° grade (3.5-5 % on `steep`) plus the wheel-radius error, with margin.
+pub const MAX_SCALE_ERROR: f64 = 0.08;
+/// The scale fit's slope predicts a track's next sighting (for the outlier test) only once its
+/// σ is below this (1 %).
+pub const PREDICT_MAX_SIGMA: f64 = 0.01;
 /// Growth of the along error's variance per metre from the random slip (m²/m): an
 /// Ornstein–Uhlenbeck slip of σ 0.4 % and 3 s correlation at 1.5 m/s, 2·σ²·τ·v.
 pub const SLIP_VAR_PER_M: f64 = 1.5e-4;
@@ -364,8 +372,14 @@ impl TrunkOdometry {
             let t = &mut self.tracks[j];
             t.line = line;
             if let Some(f) = fit {
+                // The fit predicts with its slope only once that is known to a per cent and
+                // believable; before, with none (an early fit from a few metres is no reason to
+                // reject what follows).
                 let w = t.sums.w;
-                let pred = t.sums.x / w + f.b * (p - t.sums.d / w) + f.c * (ell - t.sums.l / w);
+                let since = p - t.sums.d / w;
+                let known = f.sigma_b <= PREDICT_MAX_SIGMA && f.b.abs() <= MAX_SCALE_ERROR;
+                let b = if known { f.b } else { 0.0 };
+                let pred = t.sums.x / w + b * since + f.c * (ell - t.sums.l / w);
                 if w <= 0.0 || (q.x - pred).abs() > OUTLIER_M {
                     continue;
                 }

@@ -165,3 +165,18 @@ fn disabled_hands_on_the_encoder_distance() {
     let cfg = TrunkOdometryConfig { enabled: false, ..TrunkOdometryConfig::default() };
     assert_eq!(odo.drive(0.03, HEADING, 0.0, &cfg, DEFAULT_Q), Correction { distance_m: 0.03, distance_var_per_m: DEFAULT_Q });
 }
+
+#[test]
+fn the_slip_of_a_wet_grade_is_recovered() {
+    // Uphill on wet grass the encoder reports 4 % too much (4 m over 100 m): beyond the 3 %
+    // once believed, and the early fits over the first metres are far off; the gate must not
+    // let them reject what follows.
+    let truth = 1.0 / 1.04;
+    let out = Drive::new(truth, 0.0).run(100.0, 21);
+    let e = out.odo.estimate().expect("an estimate after 100 m");
+    println!("{e:?}; encoder {:.3} m, corrected {:.3} m, true {:.3} m", out.encoder_m, out.corrected_m, out.true_m);
+    assert!((e.scale - truth).abs() < 1e-3, "scale {} vs {truth}", e.scale);
+    assert!((out.encoder_m - out.true_m - 4.0).abs() < 0.05);
+    // The first metres, before the fit is usable, keep their slip: 4 m cut to under 0.2 m.
+    assert!((out.corrected_m - out.true_m).abs() < 0.2, "corrected {} vs true {}", out.corrected_m, out.true_m);
+}
