@@ -116,12 +116,52 @@ fn scan(t: u64, x: f64, y: f64, circles: &[Circle]) -> LaserScan {
     }
 }
 
+/// A scan line with the motor at `phi` (the plane turned about the forward axis) from the
+/// vehicle at (x, y, heading 0) over the flat ground (z = 0) and vertical cylinders
+/// `(centre, radius, intensity)` of height `height`.
+fn tilted_scan(t: u64, x: f64, y: f64, phi: f64, circles: &[Circle], height: f64) -> LaserScan {
+    let o = nalgebra::Vector3::new(x + MOUNT[0], y, MOUNT[1]);
+    let (s, c) = phi.sin_cos();
+    let (mut ranges, mut intensities) = (Vec::new(), Vec::new());
+    for i in 0..BEAMS {
+        let a = -std::f64::consts::FRAC_PI_2 + i as f64 * 0.25f64.to_radians();
+        // R_x(φ)·(cos a, sin a, 0).
+        let d = nalgebra::Vector3::new(a.cos(), a.sin() * c, a.sin() * s);
+        let mut best = (f64::INFINITY, 0.0f32);
+        if d.z < -1e-9 {
+            best = ((-o.z / d.z).min(f64::INFINITY), 20.0);
+        }
+        let dh = Vec2::new(d.x, d.y);
+        for &(cc, r, intensity) in circles {
+            // Horizontal ray-circle intersection, then the height at the hit.
+            let m = Vec2::new(o.x, o.y) - cc;
+            let (aa, b) = (dh.norm_squared(), m.dot(&dh));
+            let disc = b * b - aa * (m.norm_squared() - r * r);
+            if aa > 1e-12 && disc >= 0.0 {
+                let tt = (-b - disc.sqrt()) / aa;
+                let z = o.z + tt * d.z;
+                if tt > 0.1 && tt < best.0 && (0.0..=height).contains(&z) {
+                    best = (tt, intensity);
+                }
+            }
+        }
+        ranges.push(if best.0 <= 30.0 { best.0 as f32 } else { f32::INFINITY });
+        intensities.push(best.1);
+    }
+    LaserScan { ranges, intensities, ..scan(t, x, y, &[]) }
+}
+
 /// Standing still at the start: encoders at 0, 20, 40 ms, motor pulses at 0.5 and 25.5 ms.
 fn stand_still(ap: &mut Autopilot) {
+    stand_still_at(ap, 0.0);
+}
+
+/// [`stand_still`] with the motor held at `phi`.
+fn stand_still_at(ap: &mut Autopilot, phi: f64) {
     ap.on_joint_states(&joints(T0, 0.0, 0.0));
-    ap.on_motor(&motor(T0 + MS / 2, 0.0));
+    ap.on_motor(&motor(T0 + MS / 2, phi));
     ap.on_joint_states(&joints(T0 + 20 * MS, 0.0, 0.0));
-    ap.on_motor(&motor(T0 + 25 * MS + MS / 2, 0.0));
+    ap.on_motor(&motor(T0 + 25 * MS + MS / 2, phi));
     ap.on_joint_states(&joints(T0 + 40 * MS, 0.0, 0.0));
 }
 
@@ -179,11 +219,13 @@ fn a_person_in_the_corridor_stops_the_vehicle() {
     let lane = first_lane();
     let y = (lane as f64 + 0.5) * W;
     let mut ap = pilot(-6.0, y, 0.05);
-    stand_still(&mut ap);
+    stand_still_at(&mut ap, 60f64.to_radians());
     assert!(matches!(ap.control(Stamp(T0 + 40 * MS)), PilotCommand::Drive { .. }));
-    // A person (radius 0.25 m) 3 m ahead of the front bumper (at x = −3.5), on the route.
+    // A person (radius 0.25 m, 1.7 m tall) 3 m ahead of the front bumper (at x = −3.5), on
+    // the route, seen by a scan line tilted by 60° (obstacles need a steep face on the line;
+    // half of every motor half-turn has one).
     let person = (Vec2::new(-0.5 + 0.25, y + 0.1), 0.25, 300.0);
-    ap.on_scan(&scan(T0 + 25 * MS + MS / 2, -6.0, y, &[person]));
+    ap.on_scan(&tilted_scan(T0 + 25 * MS + MS / 2, -6.0, y, 60f64.to_radians(), &[person], 1.7));
     match ap.control(Stamp(T0 + 40 * MS)) {
         PilotCommand::Stop { reason } => {
             println!("{reason}");
@@ -193,6 +235,11 @@ fn a_person_in_the_corridor_stops_the_vehicle() {
         c => panic!("{c:?}"),
     }
     assert!(ap.events().iter().any(|e| matches!(e, PilotEvent::Stopped { .. })));
+    // The flat ground that the same tilted line sweeps is no obstacle.
+    let mut ap = pilot(-6.0, y, 0.05);
+    stand_still_at(&mut ap, 60f64.to_radians());
+    ap.on_scan(&tilted_scan(T0 + 25 * MS + MS / 2, -6.0, y, 60f64.to_radians(), &[], 1.7));
+    assert!(matches!(ap.control(Stamp(T0 + 40 * MS)), PilotCommand::Drive { .. }));
     // The row-end posts themselves, beside the corridor, are explained by the map.
     let mut ap = pilot(-6.0, y, 0.05);
     stand_still(&mut ap);

@@ -12,8 +12,9 @@
 //!   [`GROUND_MEMORY_S`] in the [`GROUND_CELL_M`] cell and its eight neighbours, a
 //!   height-filtered grid in the spirit of the second paper's occupancy map — so a hump or a
 //!   rise of grade ahead is not an obstacle (the vehicle's own ground plane does not follow
-//!   it); elsewhere from the vehicle's plane; its lower edge rises with range by
-//!   [`OBSTACLE_TILT_SLACK_RAD`] for the pitch on bumps that the planar frame does not follow;
+//!   it); elsewhere from the vehicle's plane; and only where the scan line crosses a face
+//!   steeper than [`OBSTACLE_MIN_STEEPNESS`], since on bumps and humps the planar frame does
+//!   not follow the vehicle's pitch and ground ahead can appear inside the band;
 //! - trunks: narrow objects in the low trunk band standing in front of their background
 //!   (`orchard_mapping::trunks::detect_line`, the mapping's detector), as axis positions, for
 //!   the trunk odometry (`trunk_odometry`).
@@ -41,10 +42,16 @@ pub const GROUND_CELL_M: f64 = 0.5;
 /// A cell's lowest return is forgotten after this long (s): the ground under a cell is seen
 /// again within one motor half-turn (1.8 s).
 pub const GROUND_MEMORY_S: f64 = 3.0;
-/// Tilt of the vehicle against the ground ahead that the planar frame does not model, for the
-/// obstacle band's lower edge (rad): 3°, the pitch of a 4 cm bump under a 1.5 m wheelbase.
-/// At 5 m the band starts 0.26 m higher; a person or a bin is far taller.
-pub const OBSTACLE_TILT_SLACK_RAD: f64 = 3.0 * std::f64::consts::PI / 180.0;
+/// An obstacle return needs a face steeper than this (rise over horizontal run, 45°) along its
+/// scan line: drivable ground, even a hump seen from a vehicle tilted the other way, rises
+/// less; a person, a bin or a post's side rises more wherever the scan plane is tilted by more
+/// than 45° (half of every motor half-turn, so a standing obstacle is seen within 0.9 s).
+pub const OBSTACLE_MIN_STEEPNESS: f64 = 1.0;
+/// Beams either side searched for the face (a few centimetres of surface at 2-10 m).
+const STEEP_SEARCH_BEAMS: u32 = 8;
+/// Horizontal reach of that search (m) and the smallest rise that counts (m).
+const STEEP_SEARCH_M: f64 = 0.3;
+const STEEP_MIN_RISE_M: f64 = 0.04;
 /// Only returns of beams descending at least this steeply (rad, 2°) are ground evidence: a
 /// level beam's return is an object's side, never the ground under it.
 pub const GROUND_BEAM_DESCENT_RAD: f64 = 2.0 * std::f64::consts::PI / 180.0;
@@ -198,10 +205,10 @@ impl LineProcessor {
             if h >= bands.row[0] && z <= bands.row[1] {
                 out.row_points.push(q);
             }
-            // The vehicle pitches and rolls on bumps and the planar frame does not follow: the
-            // ground at range r may appear up to r·tan(OBSTACLE_TILT_SLACK) above its plane.
-            let slack = OBSTACLE_TILT_SLACK_RAD.tan() * (lp.p - lp.origin).xy().norm();
-            if h >= bands.obstacle[0] + slack && z <= bands.obstacle[1] && has_neighbour(pts, k) {
+            // The vehicle pitches and rolls on bumps and humps and the planar frame does not
+            // follow, so ground ahead can appear well inside the band; an obstacle also has a
+            // face steeper than any drivable ground where the scan line crosses it.
+            if h >= bands.obstacle[0] && z <= bands.obstacle[1] && has_neighbour(pts, k) && rises_steeply(pts, k) {
                 out.obstacle_points.push(q);
             }
         }
@@ -228,6 +235,20 @@ fn has_neighbour(pts: &[LidarPoint], k: usize) -> bool {
     let p = &pts[k];
     let tol = NEIGHBOUR_RANGE_TOLERANCE_M + NEIGHBOUR_RANGE_FRACTION * p.range;
     [k.wrapping_sub(1), k + 1].into_iter().filter_map(|j| pts.get(j)).any(|q| q.beam.abs_diff(p.beam) == 1 && (q.range - p.range).abs() <= tol)
+}
+
+/// Whether a return within [`STEEP_SEARCH_BEAMS`] beams and [`STEEP_SEARCH_M`] of `pts[k]` on
+/// its scan line differs from it in height by at least [`STEEP_MIN_RISE_M`] and
+/// [`OBSTACLE_MIN_STEEPNESS`] times their horizontal distance.
+fn rises_steeply(pts: &[LidarPoint], k: usize) -> bool {
+    let p = &pts[k];
+    let lo = k.saturating_sub(STEEP_SEARCH_BEAMS as usize);
+    let hi = (k + STEEP_SEARCH_BEAMS as usize + 1).min(pts.len());
+    pts[lo..hi].iter().any(|q| {
+        let run = (q.p.xy() - p.p.xy()).norm();
+        let rise = (q.p.z - p.p.z).abs();
+        q.beam.abs_diff(p.beam) <= STEEP_SEARCH_BEAMS && run <= STEEP_SEARCH_M && rise >= STEEP_MIN_RISE_M && rise >= OBSTACLE_MIN_STEEPNESS * run
+    })
 }
 
 /// Range and bearing of `q` (odometry frame) from the vehicle at `pose`.
