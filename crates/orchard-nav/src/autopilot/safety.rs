@@ -18,9 +18,11 @@
 //! vehicle is entering or leaving are missing and the position 1-σ along the lane exceeds
 //! `max_sigma_without_posts_m`, localization cannot place the row end and the vehicle stops.
 //!
-//! Known failure cases: the obstacle band is measured from the vehicle's own ground plane, so
-//! a hump or a steep change of grade ahead rising above the band's floor within the corridor
-//! reads as an obstacle.
+//! Known failure cases: the obstacle band is measured from the vehicle's own ground plane (or
+//! the local ground where it rises), and a return counts only where its scan line crosses a
+//! face steeper than 45° (`scan::OBSTACLE_MIN_STEEPNESS`); a ground step or a bank steeper than
+//! that within the corridor, as at the foot of a steep hump, still reads as an obstacle
+//! (`steep` seed 1 stops so in its far headland).
 
 use std::collections::{BTreeMap, VecDeque};
 
