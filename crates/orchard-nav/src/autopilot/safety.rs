@@ -22,7 +22,7 @@
 //! the local ground where it rises), and a return counts only where its scan line crosses a
 //! face steeper than 45° (`scan::OBSTACLE_MIN_STEEPNESS`); a ground step or a bank steeper than
 //! that within the corridor, as at the foot of a steep hump, still reads as an obstacle
-//! (`steep` seed 1 stops so in its far headland).
+//! (`steep` seed 1 stops on such returns at the front bumper on its humped far headland).
 
 use std::collections::{BTreeMap, VecDeque};
 
