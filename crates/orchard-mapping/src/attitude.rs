@@ -115,9 +115,9 @@ impl AttitudeTrack {
     }
 }
 
-/// The odometry with every step levelled: the step's displacement scaled by cos(pitch) at its
-/// midpoint, headings unchanged; the distance driven stays the distance along the ground.
-pub fn level_odometry(poses: &[PlanarPose], tilt: &AttitudeTrack) -> Vec<PlanarPose> {
+/// The odometry with every step's displacement (dx, dy) replaced by `step(dx, dy, roll, pitch)`,
+/// the tilt taken at the step's midpoint; headings and distances driven unchanged.
+fn restep(poses: &[PlanarPose], tilt: &AttitudeTrack, step: impl Fn(f64, f64, f64, f64) -> (f64, f64)) -> Vec<PlanarPose> {
     let Some(first) = poses.first() else {
         return Vec::new();
     };
@@ -126,35 +126,29 @@ pub fn level_odometry(poses: &[PlanarPose], tilt: &AttitudeTrack) -> Vec<PlanarP
     let (mut x, mut y) = (first.x, first.y);
     for w in poses.windows(2) {
         let (a, b) = (w[0], w[1]);
-        let mid = Stamp(a.stamp.0 + (b.stamp.0 - a.stamp.0) / 2);
-        let c = tilt.at(mid).1.cos();
-        x += (b.x - a.x) * c;
-        y += (b.y - a.y) * c;
+        let (roll, pitch) = tilt.at(Stamp(a.stamp.0 + (b.stamp.0 - a.stamp.0) / 2));
+        let (dx, dy) = step(b.x - a.x, b.y - a.y, roll, pitch);
+        x += dx;
+        y += dy;
         out.push(PlanarPose { x, y, ..b });
     }
     out
+}
+
+/// The odometry with every step levelled: the step's displacement scaled by cos(pitch) at its
+/// midpoint, headings unchanged; the distance driven stays the distance along the ground.
+pub fn level_odometry(poses: &[PlanarPose], tilt: &AttitudeTrack) -> Vec<PlanarPose> {
+    restep(poses, tilt, |dx, dy, _, pitch| (dx * pitch.cos(), dy * pitch.cos()))
 }
 
 /// The odometry with the vehicle's slide down a cross slope added: each step of length ds gets
 /// a lateral component −k·ds·tan(roll) (towards the low side), `k` the side-slip gain
 /// ([`crate::graph_method`] estimates it). Headings and distances driven are unchanged.
 pub fn with_side_slip(poses: &[PlanarPose], tilt: &AttitudeTrack, k: f64) -> Vec<PlanarPose> {
-    let Some(first) = poses.first() else {
-        return Vec::new();
-    };
-    let mut out = Vec::with_capacity(poses.len());
-    out.push(*first);
-    let (mut x, mut y) = (first.x, first.y);
-    for w in poses.windows(2) {
-        let (a, b) = (w[0], w[1]);
-        let mid = Stamp(a.stamp.0 + (b.stamp.0 - a.stamp.0) / 2);
-        let lat = -k * tilt.at(mid).0.tan();
-        let (dx, dy) = (b.x - a.x, b.y - a.y);
-        x += dx - lat * dy;
-        y += dy + lat * dx;
-        out.push(PlanarPose { x, y, ..b });
-    }
-    out
+    restep(poses, tilt, |dx, dy, roll, _| {
+        let lat = -k * roll.tan();
+        (dx - lat * dy, dy + lat * dx)
+    })
 }
 
 /// Odometry poses as a 3D pose track with the tilt: rotation R_z(θ)·R_y(pitch)·R_x(roll),
