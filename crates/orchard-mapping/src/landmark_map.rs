@@ -16,7 +16,8 @@
 //! - Structure: the rows are the long axis of the landmark cloud; the sides are split at the
 //!   largest gap along it; the start side is the one with the landmark nearest the start pose;
 //!   the start corner is the outermost regular post of that side nearer the start pose (a drive
-//!   that starts beside the second row still numbers the rows from the block's edge).
+//!   that starts beside the second row still numbers the rows from the block's edge); rows pair
+//!   the posts of the two sides by the row vector most of them share ([`ROW_PAIR_TOLERANCE`]).
 //!
 //! Known failure cases: a block wider than its rows are long has its long axis across the rows
 //! and gets sides and rows swapped (`landmark_map::tests::wide_blocks_swap_rows_and_sides`).
@@ -173,20 +174,50 @@ pub fn structure(points: &[Vec2], start_pose: Vec2, corners: bool) -> Option<Str
     let ra: Vec<usize> = a.iter().copied().filter(|&i| is_regular(&a, i)).collect();
     let rb: Vec<usize> = b.iter().copied().filter(|&i| is_regular(&b, i)).collect();
     let start_idx = ra.iter().position(|&i| i == origin)?;
-    let mut rows = Vec::new();
-    if ra.len() == rb.len() {
-        rows = ra[start_idx..].iter().zip(&rb[start_idx..]).map(|(&p, &q)| (p, q)).collect();
-    } else {
-        // Unequal counts: pair each start-side post with the end-side post nearest across.
-        let spacing = if ra.len() > 1 { (across.dot(&(points[ra[ra.len() - 1]] - points[ra[0]])) / (ra.len() - 1) as f64).abs() } else { f64::INFINITY };
-        for &p in &ra[start_idx..] {
-            let q = rb.iter().copied().min_by(|&x, &y| (across.dot(&(points[x] - points[p]))).abs().total_cmp(&(across.dot(&(points[y] - points[p]))).abs()));
-            if let Some(q) = q.filter(|&q| across.dot(&(points[q] - points[p])).abs() < 0.5 * spacing) {
-                rows.push((p, q));
+    let rows = pair_rows(points, &ra[start_idx..], &rb, across);
+    Some(Structure { start: a, end: b, along, rows, origin })
+}
+
+/// Share of the post spacing within which a row's end post must lie from where the row vector
+/// puts it.
+pub const ROW_PAIR_TOLERANCE: f64 = 0.35;
+
+/// Pairs start-side posts `ra` with end-side posts `rb` into rows. The rows of a block are
+/// parallel, so the true pairs share one row vector (end minus start): every pair's vector is a
+/// candidate, the one that the most start posts agree with (an end post within
+/// [`ROW_PAIR_TOLERANCE`] of the spacing of where it puts them) wins, ties to the smaller sum of
+/// residuals, and each start post takes the end post nearest to where the mean agreeing vector
+/// puts it. Missing posts on either side cost only their own rows: pairing by order, or by the
+/// nearest post across the long axis of the cloud (which tilts when one side misses posts)
+/// shifts every row after the gap.
+fn pair_rows(points: &[Vec2], ra: &[usize], rb: &[usize], across: Vec2) -> Vec<(usize, usize)> {
+    let mut gaps: Vec<f64> = [ra, rb].iter().flat_map(|side| side.windows(2).map(|w| across.dot(&(points[w[1]] - points[w[0]])).abs())).filter(|g| *g > 0.0).collect();
+    if gaps.is_empty() {
+        // One post per side: a single row.
+        return ra.first().zip(rb.first()).map(|(&p, &q)| vec![(p, q)]).unwrap_or_default();
+    }
+    gaps.sort_by(f64::total_cmp);
+    let tol = ROW_PAIR_TOLERANCE * gaps[gaps.len() / 2];
+    // Start posts that the row vector `d` pairs, with the end post and the residual of each.
+    let agreeing = |d: Vec2| -> Vec<(usize, usize, f64)> {
+        ra.iter()
+            .filter_map(|&p| rb.iter().map(|&q| (p, q, (points[q] - points[p] - d).norm())).filter(|m| m.2 < tol).min_by(|x, y| x.2.total_cmp(&y.2)))
+            .collect()
+    };
+    let mut best: Option<(usize, f64, Vec2)> = None;
+    for &p in ra {
+        for &q in rb {
+            let m = agreeing(points[q] - points[p]);
+            let residual: f64 = m.iter().map(|x| x.2).sum();
+            if best.is_none_or(|(n, r, _)| m.len() > n || (m.len() == n && residual < r)) {
+                let d = m.iter().fold(Vec2::zeros(), |a, &(p, q, _)| a + (points[q] - points[p])) / m.len().max(1) as f64;
+                best = Some((m.len(), residual, d));
             }
         }
     }
-    Some(Structure { start: a, end: b, along, rows, origin })
+    let Some((_, _, d)) = best else { return Vec::new() };
+    let mut used = std::collections::HashSet::new();
+    agreeing(d).into_iter().filter(|&(_, q, _)| used.insert(q)).map(|(p, q, _)| (p, q)).collect()
 }
 
 /// Writes roles, sides and rows from `s` into `landmarks`.
@@ -260,6 +291,25 @@ mod tests {
         assert_eq!(m.visits(0.5 * 313.0), 2);
         let once = Merged { pass_distances: vec![150.0, 171.0], ..m };
         assert_eq!(once.visits(0.5 * 313.0), 1);
+    }
+
+    #[test]
+    fn missing_end_posts_cost_only_their_rows() {
+        // Ten rows 3 m apart and 82 m long; the end side misses the posts of rows 7 and 8, which
+        // tilts the cloud's long axis by 1.6° and shifts "nearest across" by 2.3 m at the far
+        // side, almost a spacing.
+        let pts: Vec<Vec2> = block(10, 82.0, 3.0).into_iter().enumerate().filter(|(i, _)| *i != 15 && *i != 17).map(|(_, p)| p).collect();
+        let s = structure(&pts, Vec2::new(-4.0, -0.5), false).unwrap();
+        assert_eq!(s.rows.len(), 8);
+        for &(p, q) in &s.rows {
+            assert!((pts[q].y - pts[p].y).abs() < 1e-9 && pts[q].x > pts[p].x, "row {:?} -> {:?}", pts[p], pts[q]);
+        }
+        // One spurious post on the end side between two rows changes nothing.
+        let mut with_spurious = pts.clone();
+        with_spurious.push(Vec2::new(82.0, 4.4));
+        let s = structure(&with_spurious, Vec2::new(-4.0, -0.5), false).unwrap();
+        assert_eq!(s.rows.len(), 8);
+        assert!(s.rows.iter().all(|&(p, q)| (with_spurious[q].y - with_spurious[p].y).abs() < 1e-9));
     }
 
     #[test]
