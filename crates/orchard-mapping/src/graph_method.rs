@@ -40,6 +40,11 @@
 //!    within [`PASS_GATE_M`] or found a new one; later visits are predicted with the estimate
 //!    too.
 //!
+//! Glimpses (a post the scan plane crossed in one scan line only, [`Detections::glimpses`])
+//! are placed with the last estimate and join the landmark within [`PASS_GATE_M`]; they found
+//! none. On `narrow` a few end-side posts are crossed so on one lap; without the glimpse they
+//! were seen on one lap only and dropped by the consistency rule (seeds 9 and 10).
+//!
 //! The back end's own nearest-neighbour Mahalanobis gating was tried first and is not used: its
 //! drift bound for a revisit after a whole lap is at its 3 m cap, so its gate (~9 m) spans
 //! neighbouring posts 5 m apart, and on `flat` the first revisited post — the start-corner
@@ -81,8 +86,8 @@
 //! `steep` (slippery, rough, 8° across the rows) the drive is levelled with the tilt seen on
 //! the trunks and the side slip down the cross slope is modelled ([`crate::attitude`]); both
 //! headlands still come out sheared against the rows by 0.5-0.8° on several seeds, for a
-//! reason not yet found (docs/BENCHMARKS.md). A post seen in one visit only is dropped by the
-//! pipeline's consistency rule, as for the paper method.
+//! reason not yet found (docs/BENCHMARKS.md). A post seen in one visit only (not even glimpsed
+//! on the other) is dropped by the pipeline's consistency rule, as for the paper method.
 
 use nalgebra::Vector2;
 use orchard_core::Vec2;
@@ -448,7 +453,7 @@ fn local_sightings(det: &Detections) -> Vec<graph_slam::Sighting> {
 /// The detections with every sighting's vehicle pose taken from `track` at its time.
 fn reposed(det: &Detections, track: &[PlanarPose]) -> Detections {
     let repose = |p: &Pass| Pass { sightings: p.sightings.iter().map(|s| Sighting { pose: crate::registration::pose_at(track, s.stamp).unwrap_or(s.pose), ..*s }).collect(), lap: p.lap };
-    Detections { passes: det.passes.iter().map(repose).collect(), trunks: det.trunks.iter().map(repose).collect(), ..det.clone() }
+    Detections { passes: det.passes.iter().map(repose).collect(), trunks: det.trunks.iter().map(repose).collect(), glimpses: det.glimpses.iter().map(repose).collect(), ..det.clone() }
 }
 
 /// Maps the detections with graph SLAM over `odometry`: lidar-aided odometry
@@ -470,11 +475,15 @@ pub fn map_graph(det: &Detections, odometry: &[PlanarPose], tilt: &AttitudeTrack
         (Some(d), Some(a)) => (d, a.as_slice()),
         _ => (det, odometry),
     };
-    let (labels, registered_visits, unregistered_visits) = associate(det_a, odo_a, &cfg);
-    let mut labels = labels;
+    let (labels, glimpse_labels, registered_visits, unregistered_visits) = associate(det_a, odo_a, &cfg);
+    // The passes and the glimpses that joined a landmark, labelled.
+    let glimpsed: Vec<(Pass, u64)> = det.glimpses.iter().zip(&glimpse_labels).filter_map(|(g, l)| l.map(|l| (g.clone(), l))).collect();
+    let mut passes: Vec<Pass> = det.passes.clone();
+    passes.extend(glimpsed.iter().map(|(g, _)| g.clone()));
+    let mut labels: Vec<u64> = labels.into_iter().chain(glimpsed.iter().map(|(_, l)| *l)).collect();
     let trunk_labels: Vec<u64> = (0..det.trunks.len() as u64).map(|k| TRUNK_LABEL_BASE + k).collect();
     let all_sightings = |labels: &[u64]| {
-        let mut s = to_slam(&det.passes, labels);
+        let mut s = to_slam(&passes, labels);
         s.extend(to_slam(&det.trunks, &trunk_labels));
         s
     };
@@ -485,7 +494,7 @@ pub fn map_graph(det: &Detections, odometry: &[PlanarPose], tilt: &AttitudeTrack
     if merge_duplicates(&out, &mut labels) {
         out = graph_slam::run(&odometry, &all_sightings(&labels), &cfg)?;
     }
-    Ok(GraphMap { landmarks: to_merged(&out, det, &labels), registered_visits, unregistered_visits, distance_scale: scale, side_slip_gain, report: out.report })
+    Ok(GraphMap { landmarks: to_merged(&out, &passes, &labels), registered_visits, unregistered_visits, distance_scale: scale, side_slip_gain, report: out.report })
 }
 
 /// Relabels the passes of post landmarks that the optimised graph `out` puts within
@@ -511,8 +520,9 @@ fn merge_duplicates(out: &SlamOutput, labels: &mut [u64]) -> bool {
 }
 
 /// Cross-lap association of the passes by visit registration (module documentation):
-/// labels per pass, and the numbers of registered and unregistered visits.
-fn associate(det: &Detections, odometry: &[PlanarPose], cfg: &SlamConfig) -> (Vec<u64>, usize, usize) {
+/// labels per pass, the label of each glimpse that confirms a landmark, and the numbers of
+/// registered and unregistered visits.
+fn associate(det: &Detections, odometry: &[PlanarPose], cfg: &SlamConfig) -> (Vec<u64>, Vec<Option<u64>>, usize, usize) {
     let n = det.passes.len();
     let mut labels: Vec<u64> = vec![0; n];
     let mut cands: Vec<Candidate> = Vec::new();
@@ -606,15 +616,19 @@ fn associate(det: &Detections, odometry: &[PlanarPose], cfg: &SlamConfig) -> (Ve
             done.push(i);
         }
     }
-    (labels, registered_visits, unregistered_visits)
+    // Glimpses, placed with the last estimate, confirm the landmark within the gate; they found
+    // none (a single scan line is no evidence of a post on its own).
+    let all: Vec<usize> = (0..cands.len()).collect();
+    let glimpse_labels = det.glimpses.iter().map(|g| nearest_within(&cands, &all, predicted_mean(g, estimate.as_ref())).map(|j| j as u64)).collect();
+    (labels, glimpse_labels, registered_visits, unregistered_visits)
 }
 
-fn to_merged(out: &SlamOutput, det: &Detections, labels: &[u64]) -> Vec<Merged> {
+fn to_merged(out: &SlamOutput, passes: &[Pass], labels: &[u64]) -> Vec<Merged> {
     out.landmarks
         .iter()
         .filter(|l| l.label.is_some_and(|lab| lab < TRUNK_LABEL_BASE))
         .map(|l| {
-            let pass_distances: Vec<f64> = det.passes.iter().zip(labels).filter(|(_, &lab)| Some(lab) == l.label).map(|(p, _)| pass_distance(p)).collect();
+            let pass_distances: Vec<f64> = passes.iter().zip(labels).filter(|(_, &lab)| Some(lab) == l.label).map(|(p, _)| pass_distance(p)).collect();
             let c = l.covariance;
             let p: Vector2<f64> = l.position;
             Merged {

@@ -79,6 +79,10 @@ pub struct Detections {
     pub rejected_shape: Vec<Vec2>,
     /// Tracks rejected as too short.
     pub rejected_short: usize,
+    /// Tracks of a single tape-like blob (a post the scan plane crossed once): too little to
+    /// found a landmark, enough to confirm one found from other passes (the graph method uses
+    /// them so; the paper method does not).
+    pub glimpses: Vec<Pass>,
     /// Bright returns projected.
     pub bright_points: usize,
     /// Scan lines read.
@@ -166,7 +170,16 @@ pub fn detect<'a>(lines: impl IntoIterator<Item = ScanLineRef<'a>>, mount: &Isom
     let theta0 = poses.first().map_or(0.0, |p| p.theta);
     for t in tracker.finish() {
         match judge_track(&t) {
-            Err(Rejection::TooShort) => det.rejected_short += 1,
+            Err(Rejection::TooShort) => {
+                det.rejected_short += 1;
+                if t.tape_like.iter().all(|ok| *ok) {
+                    let sightings: Vec<Sighting> = t.blobs.iter().filter_map(|b| sighting(b, poses)).collect();
+                    if let Some(s0) = sightings.first() {
+                        let lap = ((s0.pose.theta - theta0).abs() / std::f64::consts::TAU).floor() as usize;
+                        det.glimpses.push(Pass { sightings, lap });
+                    }
+                }
+            }
             Err(Rejection::Shape) => det.rejected_shape.push(t.mean_axis()),
             Ok(()) => {
                 let sightings: Vec<Sighting> = t.blobs.iter().filter_map(|b| sighting(b, poses)).collect();

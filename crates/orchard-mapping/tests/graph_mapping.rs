@@ -55,3 +55,23 @@ fn graph_error_is_below_the_paper_method_s() {
         assert!(mean(&g) < mean(&p), "seed {seed}: graph mean {:.3} m, paper mean {:.3} m", mean(&g), mean(&p));
     }
 }
+
+/// `narrow` seed 10 (nominal noise, ten rows 3 m apart): on each lap one end-side post is
+/// crossed by the scan plane only once (a glimpse), so each is found by one lap only. The
+/// glimpses confirm them, and the rows are paired by their shared row vector, not by the
+/// cloud's long axis, which those two missing posts tilted by 1.6° (all rows but the first
+/// were paired with the wrong end post, 0.42 m mean error).
+#[test]
+fn posts_glimpsed_once_on_a_lap_are_kept_and_rows_pair_correctly() {
+    let mut c = orchard_world::parse(orchard_world::builtin::builtin_toml("narrow").unwrap(), "narrow").unwrap();
+    c.seed = 10;
+    let w = orchard_world::World::build(c).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let bag = common::simulate(&w, dir.path(), "narrow.mcap", 2);
+    let map = map_bag(&bag, &MapOptions { method: Method::Graph, ..MapOptions::default() }).unwrap().map;
+    assert_eq!(map.landmarks.len(), w.landmarks.len(), "warnings {:?}", map.warnings);
+    assert_eq!(map.rows.len(), 10, "{:?}", map.rows);
+    assert!(map.rows.iter().all(|r| r.direction_rad.abs() < 0.005), "{:?}", map.rows);
+    let e = errors(&w, &map);
+    assert!(mean(&e) < 0.05, "mean error {:.3} m", mean(&e));
+}
