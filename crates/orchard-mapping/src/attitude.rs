@@ -29,6 +29,14 @@
 //! an 8° cross slope with k = 0.2 it is 2.8 m. [`with_side_slip`] adds it to the odometry for
 //! a given gain k, which the graph method estimates per drive from the trunks.
 //!
+//! **Grade slip.** Driving up or down a grade the tyres slip more (drawbar pull on soft
+//! ground: Wong, "Theory of Ground Vehicles", §2.1), so the ground covered is
+//! 1 − g·|tan(pitch)| of what the encoder counts; and since the heading changes by
+//! steer·ds/L over the ground actually covered, the encoder over-counts the turns too — on the
+//! humped headlands of `steep` its 90° corners come out 3-9 % too large.
+//! [`with_grade_slip`] scales each step's length and heading change by that factor; the graph
+//! method estimates g per drive.
+//!
 //! Known limits: leaning trees bias the estimate by their mean lean (a planted block's trunks
 //! are staked upright); where no trunk is in view (a bare headland) the tilt is interpolated
 //! between the nearest estimates, so a hump crossed there is not seen.
@@ -149,6 +157,46 @@ pub fn with_side_slip(poses: &[PlanarPose], tilt: &AttitudeTrack, k: f64) -> Vec
         let lat = -k * roll.tan();
         (dx - lat * dy, dy + lat * dx)
     })
+}
+
+/// The odometry with the wheel slip on grades taken out: the ground moves under the wheels by
+/// 1 − g·|tan(pitch)| of what the encoder counts, and since the heading changes by
+/// steer·ds/L over the ground actually covered, each step's length *and* heading change are
+/// scaled by that factor (tilt at the step's midpoint). `g` is the grade-slip gain
+/// ([`crate::graph_method`] estimates it); the distance driven (the wheels') is unchanged.
+pub fn with_grade_slip(poses: &[PlanarPose], tilt: &AttitudeTrack, g: f64) -> Vec<PlanarPose> {
+    rescale_steps(poses, |t| {
+        let f = (1.0 - g * tilt.at(t).1.tan().abs()).max(0.0);
+        (f, f)
+    })
+}
+
+/// The odometry re-integrated with every step's length and heading change scaled by the
+/// factors `factors(t)` gives at the step's midpoint time `t`: the step is taken in the frame
+/// of its first pose and laid out again from the new pose. The distance driven is unchanged.
+pub fn rescale_steps(poses: &[PlanarPose], factors: impl Fn(Stamp) -> (f64, f64)) -> Vec<PlanarPose> {
+    let Some(first) = poses.first() else {
+        return Vec::new();
+    };
+    let mut out = Vec::with_capacity(poses.len());
+    out.push(*first);
+    let (mut x, mut y, mut theta) = (first.x, first.y, first.theta);
+    for w in poses.windows(2) {
+        let (a, b) = (w[0], w[1]);
+        let (fl, ft) = factors(Stamp(a.stamp.0 + (b.stamp.0 - a.stamp.0) / 2));
+        // The step's chord leaves at half its turn from the first heading; with the turn
+        // scaled, so is that half.
+        let dth = b.theta - a.theta;
+        let (s, c) = a.theta.sin_cos();
+        let (dx, dy) = (b.x - a.x, b.y - a.y);
+        let (fwd, left) = (c * dx + s * dy, -s * dx + c * dy);
+        let (s2, c2) = (theta + 0.5 * (ft - 1.0) * dth).sin_cos();
+        x += fl * (c2 * fwd - s2 * left);
+        y += fl * (s2 * fwd + c2 * left);
+        theta += ft * dth;
+        out.push(PlanarPose { x, y, theta, ..b });
+    }
+    out
 }
 
 /// Odometry poses as a 3D pose track with the tilt: rotation R_z(θ)·R_y(pitch)·R_x(roll),
@@ -306,6 +354,29 @@ mod tests {
         let l = level_odometry(&poses, &tilt);
         assert!((l[10].x - 10.0 * 10f64.to_radians().cos()).abs() < 1e-12);
         assert_eq!(l[10].distance, 10.0);
+    }
+
+    #[test]
+    fn grade_slip_shortens_steps_and_turns_on_grades_only() {
+        // A quarter circle of radius 5 m driven in 100 steps.
+        let n = 100;
+        let poses: Vec<PlanarPose> = (0..=n)
+            .map(|k| {
+                let a = std::f64::consts::FRAC_PI_2 * k as f64 / n as f64;
+                PlanarPose { stamp: Stamp(k * 1_000), x: 5.0 * a.sin(), y: 5.0 * (1.0 - a.cos()), theta: a, distance: 5.0 * a }
+            })
+            .collect();
+        let level = with_grade_slip(&poses, &AttitudeTrack::new([Tilt { stamp: Stamp(0), roll: 0.0, pitch: 0.0 }]), 0.3);
+        assert!((level[n as usize].x - 5.0).abs() < 1e-9 && (level[n as usize].theta - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
+        // On a 10° grade with g = 0.3 the ground covered and the turn are both 5.3 % short.
+        let f = 1.0 - 0.3 * 10f64.to_radians().tan();
+        let graded = with_grade_slip(&poses, &AttitudeTrack::new([Tilt { stamp: Stamp(0), roll: 0.0, pitch: -10f64.to_radians() }]), 0.3);
+        let end = graded[n as usize];
+        assert!((end.theta - f * std::f64::consts::FRAC_PI_2).abs() < 1e-9, "{}", end.theta);
+        let a = f * std::f64::consts::FRAC_PI_2;
+        // Radius unchanged (both scaled alike), so the end lies on the same circle at the shorter angle.
+        assert!((end.x - 5.0 * a.sin()).abs() < 1e-4 && (end.y - 5.0 * (1.0 - a.cos())).abs() < 1e-4, "{end:?}");
+        assert_eq!(end.distance, poses[n as usize].distance);
     }
 
     #[test]

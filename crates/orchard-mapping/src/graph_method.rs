@@ -57,6 +57,12 @@
 //! lidar-aided graph (no association needed) at the gains of [`SIDE_SLIP_PROBES`], the vertex
 //! of the parabola through them. On `steep` it finds 0.195-0.207 (the simulator's is 0.2).
 //!
+//! **Grade slip.** Likewise the gain g of the slip on grades ([`crate::attitude::with_grade_slip`]),
+//! which shortens both the steps and the turns on the humps and slopes: the χ² of the
+//! lidar-aided graph at [`GRADE_SLIP_PROBES`], the vertex of the parabola, on drives steeper
+//! than [`MIN_GRADE_FOR_SLIP`] only. On `steep` it finds 0.26-0.40 (the simulator's is 0.3)
+//! and lowers the mean landmark error over ten seeds from 0.156 to 0.139 m.
+//!
 //! **Distance scale.** A wrong encoder distance scale (wheel radius, mean slip) closes every
 //! loop perfectly and stretches the rows, so loop closures cannot see it; the lidar can, since
 //! the ranges to a post seen from along a headland measure the distance driven past it. The
@@ -159,6 +165,21 @@ pub const SCALE_PROBES: [f64; 3] = [-0.005, 0.0, 0.005];
 /// Side-slip gains ([`crate::attitude::with_side_slip`]) at which the lidar-aided graph's χ²
 /// is evaluated to estimate the gain: no slip, and the range of wet grass.
 pub const SIDE_SLIP_PROBES: [f64; 3] = [0.0, 0.15, 0.3];
+/// The grade slip is estimated only on drives whose mean |tan(pitch)| reaches this (≈1.7°):
+/// below, the slip it could explain is under the scale the distance probes already cover
+/// ([`SCALE_PROBES`]), and the three probe solves would be spent for nothing.
+pub const MIN_GRADE_FOR_SLIP: f64 = 0.03;
+/// Mean |tan(pitch)| over the tilt samples (0 without samples).
+fn mean_grade(tilt: &AttitudeTrack) -> f64 {
+    let s = tilt.samples();
+    s.iter().map(|t| t.pitch.tan().abs()).sum::<f64>() / s.len().max(1) as f64
+}
+/// Grade-slip gains at which the lidar-aided graph's χ² is evaluated to estimate the gain: no
+/// extra slip on grades, and the range of wet grass (terramechanics puts slip at a few tenths
+/// of the grade for tyres on soft ground).
+pub const GRADE_SLIP_PROBES: [f64; 3] = [0.0, 0.15, 0.3];
+/// Largest grade-slip gain accepted.
+pub const MAX_GRADE_SLIP_GAIN: f64 = 0.6;
 /// Largest side-slip gain accepted.
 pub const MAX_SIDE_SLIP_GAIN: f64 = 0.5;
 /// Largest relative distance-scale correction (2 %).
@@ -184,6 +205,9 @@ pub struct GraphMap {
     pub distance_scale: f64,
     /// Side-slip gain estimated from the trunks (0 without a tilt estimate).
     pub side_slip_gain: f64,
+    /// Grade-slip gain estimated from the trunks (0 without a tilt estimate or on a level
+    /// drive).
+    pub grade_slip_gain: f64,
     /// Back-end report of the final optimisation.
     pub report: graph_slam::SlamReport,
 }
@@ -414,6 +438,16 @@ fn side_slip_gain(det: &Detections, odometry: &[PlanarPose], tilt: &AttitudeTrac
     parabola_vertex(&pts).map_or(0.0, |k| k.clamp(0.0, MAX_SIDE_SLIP_GAIN))
 }
 
+/// Maximum-likelihood grade-slip gain ([`crate::attitude::with_grade_slip`]): the χ² of the
+/// lidar-aided graph at the gains of [`GRADE_SLIP_PROBES`], the parabola's vertex, limited to
+/// [0, [`MAX_GRADE_SLIP_GAIN`]]; 0 when not convex or a run fails.
+fn grade_slip_gain(det: &Detections, odometry: &[PlanarPose], tilt: &AttitudeTrack, cfg: &SlamConfig) -> f64 {
+    let sightings = local_sightings(det);
+    let probe = SlamConfig { marginal_labels: Some(0..0), ..cfg.clone() };
+    let pts: Vec<(f64, f64)> = GRADE_SLIP_PROBES.iter().filter_map(|&g| graph_slam::run(&crate::attitude::with_grade_slip(odometry, tilt, g), &sightings, &probe).ok().map(|o| (g, o.report.final_chi2))).collect();
+    parabola_vertex(&pts).map_or(0.0, |g| g.clamp(0.0, MAX_GRADE_SLIP_GAIN))
+}
+
 /// Spacing of the viewpoints kept from earlier visits (m driven).
 const VIEWPOINT_SPACING_M: f64 = 1.0;
 
@@ -469,6 +503,14 @@ pub fn map_graph(det: &Detections, odometry: &[PlanarPose], tilt: &AttitudeTrack
     } else {
         odometry
     };
+    let grade_slip_gain = if mean_grade(tilt) < MIN_GRADE_FOR_SLIP { 0.0 } else { grade_slip_gain(det, odometry, tilt, &cfg) };
+    let graded;
+    let odometry = if grade_slip_gain != 0.0 {
+        graded = crate::attitude::with_grade_slip(odometry, tilt, grade_slip_gain);
+        graded.as_slice()
+    } else {
+        odometry
+    };
     let aided = lidar_aided_odometry(det, odometry, &cfg);
     let aided_det = aided.as_ref().map(|a| reposed(det, a));
     let (det_a, odo_a) = match (&aided_det, &aided) {
@@ -494,7 +536,7 @@ pub fn map_graph(det: &Detections, odometry: &[PlanarPose], tilt: &AttitudeTrack
     if merge_duplicates(&out, &mut labels) {
         out = graph_slam::run(&odometry, &all_sightings(&labels), &cfg)?;
     }
-    Ok(GraphMap { landmarks: to_merged(&out, &passes, &labels), registered_visits, unregistered_visits, distance_scale: scale, side_slip_gain, report: out.report })
+    Ok(GraphMap { landmarks: to_merged(&out, &passes, &labels), registered_visits, unregistered_visits, distance_scale: scale, side_slip_gain, grade_slip_gain, report: out.report })
 }
 
 /// Relabels the passes of post landmarks that the optimised graph `out` puts within

@@ -183,7 +183,7 @@ pub fn map_reader(bag: &BagReader, opts: &MapOptions) -> Result<MapOutput, MapEr
     }
     let turned = odometry.last().map_or(0.0, |p| p.theta) - odometry[0].theta;
     let laps = ((turned.abs() / std::f64::consts::TAU).round() as usize).max(1);
-    let (mut merged, loop_gap_m) = map_detections(&det, &odometry, &tilt, opts, laps, &mut warnings);
+    let (mut merged, loop_gap_m, calibration) = map_detections(&det, &odometry, &tilt, opts, laps, &mut warnings);
     if laps >= 2 {
         let before = merged.len();
         let min_gap = VISIT_GAP_FRACTION * odometry.last().map_or(0.0, |p| p.distance) / laps as f64;
@@ -195,7 +195,10 @@ pub fn map_reader(bag: &BagReader, opts: &MapOptions) -> Result<MapOutput, MapEr
     if merged.is_empty() {
         warnings.push("no landmarks: the map is empty".into());
     }
-    let map = build_map(&mut merged, opts, &bag.path().display().to_string(), &mut warnings);
+    let mut map = build_map(&mut merged, opts, &bag.path().display().to_string(), &mut warnings);
+    for (key, value) in calibration {
+        map.provenance.parameters.insert(key.into(), value.into());
+    }
     let raw_passes = det.passes.iter().map(|p| p.mean()).collect();
     Ok(MapOutput { map, odometry, raw_passes, scan_lines: det.lines, bright_points: det.bright_points, trunk_tracks: det.trunks.len(), laps, loop_gap_m })
 }
@@ -204,10 +207,11 @@ fn fmt_points(p: &[Vec2]) -> String {
     p.iter().take(5).map(|q| format!("({:.1}, {:.1})", q.x, q.y)).collect::<Vec<_>>().join(", ")
 }
 
-/// Applies the method's correction to the detections; returns landmarks (odometry frame) and
-/// the first loop's gap when a loop was closed.
+/// Applies the method's correction to the detections; returns landmarks (odometry frame), the
+/// first loop's gap when a loop was closed, and the calibration the method estimated (the graph
+/// method's distance scale and slip gains, for the map's provenance).
 /// `tilt` is the vehicle's estimated tilt (empty for the planar paper method).
-pub fn map_detections(det: &Detections, odometry: &[PlanarPose], tilt: &crate::attitude::AttitudeTrack, opts: &MapOptions, laps: usize, warnings: &mut Vec<String>) -> (Vec<Merged>, Option<f64>) {
+pub fn map_detections(det: &Detections, odometry: &[PlanarPose], tilt: &crate::attitude::AttitudeTrack, opts: &MapOptions, laps: usize, warnings: &mut Vec<String>) -> (Vec<Merged>, Option<f64>, Vec<(&'static str, f64)>) {
     let mut passes = det.passes.clone();
     match opts.method {
         Method::Graph => match map_graph(det, odometry, tilt) {
@@ -215,12 +219,13 @@ pub fn map_detections(det: &Detections, odometry: &[PlanarPose], tilt: &crate::a
                 if g.unregistered_visits > 0 {
                     warnings.push(format!("graph: {} headland visits could not be registered to the landmarks of earlier laps (no loop closure there); their posts may be mapped twice and dropped as seen once", g.unregistered_visits));
                 }
-                (g.landmarks, None)
+                let calibration = vec![("distance_scale", g.distance_scale), ("side_slip_gain", g.side_slip_gain), ("grade_slip_gain", g.grade_slip_gain)];
+                (g.landmarks, None, calibration)
             }
-            Err(SlamError::NoLandmarks { .. }) => (Vec::new(), None),
+            Err(SlamError::NoLandmarks { .. }) => (Vec::new(), None, Vec::new()),
             Err(e) => {
                 warnings.push(format!("graph SLAM failed ({e}); map built from uncorrected odometry"));
-                (merge(&passes, |s| s.position(0.0, 0.0, 0.0)), None)
+                (merge(&passes, |s| s.position(0.0, 0.0, 0.0)), None, Vec::new())
             }
         },
         Method::Paper => match close_loops(&passes, odometry, laps) {
@@ -232,7 +237,7 @@ pub fn map_detections(det: &Detections, odometry: &[PlanarPose], tilt: &crate::a
                 if opts.corner_landmarks {
                     apply_corner_constraints(&mut m, warnings);
                 }
-                (m, lc.closures.first().map(|c| c.gap_m))
+                (m, lc.closures.first().map(|c| c.gap_m), Vec::new())
             }
             Err(e) => {
                 // No loop: laps counted in distance from the first landmark.
@@ -252,12 +257,12 @@ pub fn map_detections(det: &Detections, odometry: &[PlanarPose], tilt: &crate::a
                     for l in &mut m {
                         l.pass_distances = (0..laps).map(|k| k as f64 * lap_len).collect();
                     }
-                    (m, None)
+                    (m, None, Vec::new())
                 } else {
                     if e != PaperError::NoLandmarks {
                         warnings.push(format!("{e}; map built from uncorrected odometry"));
                     }
-                    (merge(&passes, |s| s.position(0.0, 0.0, 0.0)), None)
+                    (merge(&passes, |s| s.position(0.0, 0.0, 0.0)), None, Vec::new())
                 }
             }
         },
