@@ -33,7 +33,14 @@
 //! nearer the heading and n_d its left normal, h = (n_d·(p − a), θ − ∠d); the measurement
 //! covariance is diag(σ_l², σ_ψ²)/confidence plus the lane's own uncertainty from its four end
 //! posts. A detection outside the χ²₂(0.99) gate of the predicted pose (the wrong lane, a
-//! detection locked onto other rows) is rejected.
+//! detection locked onto other rows) is rejected. A detection whose two rows are not the lane's
+//! width apart (within `row_width_tolerance_m`: a hump of ground or a line of posts in the
+//! trunk band) is ignored without counting as a rejection. When `row_reset_after` consecutive
+//! detections are gated out but agree with each other (lateral innovations within
+//! `row_reset_spread_m`, their mean within `row_reset_max_m` and 3°), the estimate is taken to
+//! be overconfident — placed on a map a few decimetres off, or carried through a slipping turn —
+//! and its covariance is widened by their mean innovation (covariance inflation) so the rows
+//! are fused again instead of gated out until the filter is Lost.
 //!
 //! Why an EKF and not a particle filter: the vehicle starts at a known corner, so the posterior
 //! is unimodal from the first step and stays so while the gates hold; the EKF costs a few
@@ -70,6 +77,12 @@ use crate::coverage::{lanes_from_map, CoverageError, Lane};
 pub const CHI2_2_99: f64 = 9.210_340_371_976_184;
 /// χ²₁(0.99).
 const CHI2_1_99: f64 = 6.634_896_601_021_214;
+/// Largest spread of the heading innovations of the row detections a covariance widening is
+/// based on (rad): 1.5°.
+const ROW_RESET_HEADING_SPREAD_RAD: f64 = 0.026;
+/// Largest mean heading innovation the covariance is widened for (rad): 3°; a larger one is a
+/// detection at a row end or in a turn, not an overconfident heading.
+const ROW_RESET_MAX_HEADING_RAD: f64 = 0.052;
 /// The 0.99 quantile of the standard normal distribution.
 const Z_99: f64 = 2.326_347_874_040_841;
 /// Shortest predicted range of a landmark that is linearised (m).
@@ -111,7 +124,9 @@ pub struct LocalizerConfig {
     /// Default 10⁻⁴ (a 0.2° steering offset on L = 1.9 m drifts about 10⁻³ rad/m).
     pub heading_var_per_m: f64,
     /// q_α: heading variance per radian turned (rad²/rad), for scale error and slip in turns.
-    /// Default 10⁻³.
+    /// Default 5·10⁻³: 5° (1σ) over a 90° turn, the spread of the encoder's turn error on wet
+    /// humped headlands (3-9 % too large on `steep`, where the wheels slip); on firm ground the
+    /// turns are good to about 1 %, and the posts after the turn then simply weigh more.
     pub heading_var_per_rad: f64,
     /// Pose (x, y, yaw) of the range-bearing sensor in the vehicle frame (m, m, rad).
     pub sensor_pose: [f64; 3],
@@ -134,6 +149,21 @@ pub struct LocalizerConfig {
     pub min_row_confidence: f64,
     /// Row gate on d² (2 dof). Default [`CHI2_2_99`].
     pub row_gate_chi2: f64,
+    /// Largest difference between a row detection's width and its lane's for the detection to
+    /// be used (m). Default 1.0: the lane width varies by a few centimetres along a row, and a
+    /// detector locked onto a hump or a line of posts reports half the width or less.
+    pub row_width_tolerance_m: f64,
+    /// Consecutive gated row detections, agreeing within [`Self::row_reset_spread_m`], after
+    /// which the pose covariance is widened to take them (module docs). Default 5 (half a
+    /// second at the default detection rate).
+    pub row_reset_after: usize,
+    /// Largest spread of the lateral innovations of those detections about their mean (m).
+    /// Default 0.1.
+    pub row_reset_spread_m: f64,
+    /// Largest mean lateral innovation the covariance is widened for (m). Default 0.5, a tenth
+    /// of a 5 m lane: a larger disagreement is not overconfidence but a wrong lane or a wrong
+    /// detection, and stays gated until the filter is Lost.
+    pub row_reset_max_m: f64,
     /// Largest position 1-σ (major semi-axis) before the health is `Degraded` (m). Default 0.5.
     pub degraded_sigma_m: f64,
     /// Largest position 1-σ before the health is `Lost` (m). Default 1.0, a fifth of a 5 m lane.
@@ -158,7 +188,7 @@ impl Default for LocalizerConfig {
             distance_var_per_m: 2e-3,
             lateral_var_per_m: 1e-4,
             heading_var_per_m: 1e-4,
-            heading_var_per_rad: 1e-3,
+            heading_var_per_rad: 5e-3,
             sensor_pose: [0.0; 3],
             range_sigma_m: 0.05,
             bearing_sigma_rad: 0.5f64.to_radians(),
@@ -169,6 +199,10 @@ impl Default for LocalizerConfig {
             row_heading_sigma_rad: 0.02,
             min_row_confidence: 0.1,
             row_gate_chi2: CHI2_2_99,
+            row_width_tolerance_m: 1.0,
+            row_reset_after: 5,
+            row_reset_spread_m: 0.1,
+            row_reset_max_m: 0.5,
             degraded_sigma_m: 0.5,
             lost_sigma_m: 1.0,
             lost_heading_sigma_rad: 10f64.to_radians(),
@@ -193,6 +227,9 @@ impl LocalizerConfig {
             ("row_lateral_sigma_m", self.row_lateral_sigma_m),
             ("row_heading_sigma_rad", self.row_heading_sigma_rad),
             ("row_gate_chi2", self.row_gate_chi2),
+            ("row_width_tolerance_m", self.row_width_tolerance_m),
+            ("row_reset_spread_m", self.row_reset_spread_m),
+            ("row_reset_max_m", self.row_reset_max_m),
             ("degraded_sigma_m", self.degraded_sigma_m),
             ("lost_sigma_m", self.lost_sigma_m),
             ("lost_heading_sigma_rad", self.lost_heading_sigma_rad),
@@ -224,6 +261,9 @@ impl LocalizerConfig {
         }
         if self.lost_after_rejections == 0 || self.degraded_after_rejections > self.lost_after_rejections {
             return bad("lost_after_rejections", format!("must be ≥ 1 and ≥ degraded_after_rejections ({}), found {}", self.degraded_after_rejections, self.lost_after_rejections));
+        }
+        if self.row_reset_after == 0 {
+            return bad("row_reset_after", "must be ≥ 1, found 0".into());
         }
         Ok(())
     }
@@ -318,11 +358,13 @@ pub struct RowObservation {
     pub heading_error_rad: f64,
     /// Detection confidence in [0, 1].
     pub confidence: f64,
+    /// Distance between the two detected rows (m), when the detector reports it.
+    pub row_width_m: Option<f64>,
 }
 
 impl From<&RowDetection> for RowObservation {
     fn from(d: &RowDetection) -> Self {
-        RowObservation { lateral_offset_m: d.lateral_offset_m, heading_error_rad: d.heading_error_rad, confidence: d.confidence }
+        RowObservation { lateral_offset_m: d.lateral_offset_m, heading_error_rad: d.heading_error_rad, confidence: d.confidence, row_width_m: Some(d.row_width_m) }
     }
 }
 
@@ -371,6 +413,14 @@ pub enum Rejection {
         /// The confidence.
         confidence: f64,
     },
+    /// The two detected rows are not as far apart as the lane's rows: the detector locked onto
+    /// something else (a hump of ground in the trunk band, a row-end line of posts).
+    RowWidth {
+        /// Detected width (m).
+        width: f64,
+        /// The lane's width (m).
+        expected: f64,
+    },
     /// Row detection outside the gate of the predicted pose.
     RowGate {
         /// The lane of the predicted pose.
@@ -395,6 +445,7 @@ impl fmt::Display for Rejection {
             Rejection::Singular => write!(f, "innovation covariance not positive definite"),
             Rejection::NotInLane => write!(f, "predicted pose in no lane"),
             Rejection::LowConfidence { confidence } => write!(f, "row confidence {confidence:.2} too low"),
+            Rejection::RowWidth { width, expected } => write!(f, "detected rows {width:.2} m apart, the lane's are {expected:.2} m"),
             Rejection::RowGate { lane, d2, bound } => write!(f, "row detection inconsistent with lane {lane} (d² {d2:.1} > {bound:.1})"),
         }
     }
@@ -553,6 +604,9 @@ pub struct EkfLocalizer {
     rejections: usize,
     last_rejection: Option<String>,
     lost: Option<String>,
+    /// Innovations (lateral, heading) of the row detections gated out since the last accepted
+    /// row update, in the lane's frame.
+    gated_rows: Vec<Vector2<f64>>,
 }
 
 impl EkfLocalizer {
@@ -577,7 +631,7 @@ impl EkfLocalizer {
                 LaneGeometry { lane, start_cov: (cov(r0.start_landmark) + cov(r1.start_landmark)) / 4.0, end_cov: (cov(r0.end_landmark) + cov(r1.end_landmark)) / 4.0 }
             })
             .collect();
-        let mut loc = EkfLocalizer { cfg, landmarks, lanes, x: Vector3::zeros(), p: Matrix3::zeros(), since_fix_m: 0.0, rejections: 0, last_rejection: None, lost: None };
+        let mut loc = EkfLocalizer { cfg, landmarks, lanes, x: Vector3::zeros(), p: Matrix3::zeros(), since_fix_m: 0.0, rejections: 0, last_rejection: None, lost: None, gated_rows: Vec::new() };
         loc.reinitialize(initial)?;
         Ok(loc)
     }
@@ -598,6 +652,7 @@ impl EkfLocalizer {
         self.rejections = 0;
         self.last_rejection = None;
         self.lost = None;
+        self.gated_rows.clear();
         self.refresh_health();
         Ok(())
     }
@@ -885,6 +940,13 @@ impl EkfLocalizer {
         };
         let g = self.lanes[li];
         let lane = g.lane;
+        // A detection of rows that are not the lane's (wrong width) says nothing about the pose:
+        // like a low confidence, it is neither used nor counted as a rejection.
+        if let Some(width) = obs.row_width_m {
+            if !(width - lane.width_m).abs().le(&self.cfg.row_width_tolerance_m) {
+                return Ok(RowUpdate { lane: Some(lane.index), d2: None, rejection: Some(Rejection::RowWidth { width, expected: lane.width_m }) });
+            }
+        }
         let (u, len) = ((lane.end - lane.start).normalize(), (lane.end - lane.start).norm());
         let nu_ = Vec2::new(-u.y, u.x);
         // Row direction as the detector reports it: the lane direction nearer the heading.
@@ -905,6 +967,28 @@ impl EkfLocalizer {
         let hd = DMatrix::from_column_slice(2, 3, hx.as_slice());
         let rd = DMatrix::from_column_slice(2, 2, r.as_slice());
         let nd_ = DVector::from_column_slice(innov.as_slice());
+        // Row detections that agree with each other but not with the estimate: the estimate is
+        // overconfident (a map a few decimetres off where the vehicle was placed, slip the
+        // model does not have). After `row_reset_after` of them within `row_reset_spread_m` of
+        // their mean, the pose covariance is widened by their mean innovation (covariance
+        // inflation) so the next one is fused, instead of gating every row out until Lost.
+        let gated = self.kalman(&hd, &nd_, &rd).is_some_and(|(d2, _, _)| d2 > self.cfg.row_gate_chi2);
+        if gated {
+            self.gated_rows.push(innov);
+            let n = self.gated_rows.len();
+            if n >= self.cfg.row_reset_after {
+                let recent = &self.gated_rows[n - self.cfg.row_reset_after..];
+                let mean = recent.iter().sum::<Vector2<f64>>() / recent.len() as f64;
+                let agree = recent.iter().all(|v| (v[0] - mean[0]).abs() <= self.cfg.row_reset_spread_m && (v[1] - mean[1]).abs() <= ROW_RESET_HEADING_SPREAD_RAD);
+                if mean[0].abs() <= self.cfg.row_reset_max_m && mean[1].abs() <= ROW_RESET_MAX_HEADING_RAD && agree {
+                    let n3 = Vector3::new(nd.x, nd.y, 0.0);
+                    self.p += n3 * n3.transpose() * (2.0 * mean[0] * mean[0]) + Matrix3::from_diagonal(&Vector3::new(0.0, 0.0, 2.0 * mean[1] * mean[1]));
+                    self.gated_rows.clear();
+                }
+            }
+        } else {
+            self.gated_rows.clear();
+        }
         let (update, rejection) = match self.kalman(&hd, &nd_, &rd) {
             None => (RowUpdate { lane: Some(lane.index), d2: None, rejection: Some(Rejection::Singular) }, None),
             Some((d2, _, _)) if d2 > self.cfg.row_gate_chi2 => {
@@ -1138,7 +1222,7 @@ mod tests {
                 if psi.abs() < 25f64.to_radians() {
                     let centre = W * lane_of(t[1]).unwrap() as f64 + 0.5 * W;
                     let lat = dir.x * (t[1] - centre);
-                    let obs = RowObservation { lateral_offset_m: lat + gauss(&mut rng, 0.04), heading_error_rad: psi + gauss(&mut rng, 0.015), confidence: 0.8 };
+                    let obs = RowObservation { lateral_offset_m: lat + gauss(&mut rng, 0.04), heading_error_rad: psi + gauss(&mut rng, 0.015), confidence: 0.8, row_width_m: None };
                     if loc.update_row(&obs).unwrap().applied() {
                         run.row_fixes += 1;
                     }
@@ -1280,10 +1364,42 @@ mod tests {
     }
 
     #[test]
+    fn consistent_row_detections_widen_an_overconfident_estimate() {
+        // The estimate sits 0.35 m off the lane's centre line with σ 3 cm; every detection says
+        // so. The first five are gated out, then the covariance is widened and they are fused.
+        let (_, mut loc) = at(50.0, 7.5, 0.0, 0.03);
+        let truth = RowObservation { lateral_offset_m: -0.35, heading_error_rad: 0.0, confidence: 1.0, row_width_m: Some(5.0) };
+        let mut applied = Vec::new();
+        for _ in 0..10 {
+            applied.push(loc.update_row(&truth).unwrap().applied());
+        }
+        assert_eq!(&applied[..4], &[false; 4], "{applied:?}");
+        assert!(applied[5..].iter().all(|a| *a), "{applied:?}");
+        assert_eq!(loc.health(), Health::Ok);
+        let lane = loc.lane_at(loc.estimate().position()).unwrap();
+        let off = along_across(loc.estimate().position() - lane.start, lane.end - lane.start).lateral_m;
+        assert!((off + 0.35).abs() < 0.05, "offset {off:.3}");
+    }
+
+    #[test]
+    fn row_detections_of_the_wrong_width_are_ignored_not_counted() {
+        // A detector locked onto a hump in the trunk band: rows 2 m apart in a 5 m lane.
+        let (_, mut loc) = at(50.0, 7.5, 0.0, 0.05);
+        let before = loc.estimate();
+        let narrow = RowObservation { lateral_offset_m: 0.9, heading_error_rad: 0.0, confidence: 1.0, row_width_m: Some(2.0) };
+        for _ in 0..40 {
+            let u = loc.update_row(&narrow).unwrap();
+            assert!(matches!(u.rejection, Some(Rejection::RowWidth { .. })), "{u:?}");
+        }
+        assert_eq!(loc.health(), Health::Ok);
+        assert_eq!(loc.estimate(), before);
+    }
+
+    #[test]
     fn many_rejected_updates_are_lost() {
         let (_, mut loc) = at(50.0, 7.5, 0.0, 0.05);
         let before = loc.estimate();
-        let wrong = RowObservation { lateral_offset_m: 2.0, heading_error_rad: 0.0, confidence: 1.0 };
+        let wrong = RowObservation { lateral_offset_m: 2.0, heading_error_rad: 0.0, confidence: 1.0, row_width_m: None };
         for k in 1..=25 {
             let u = loc.update_row(&wrong).unwrap();
             assert!(matches!(u.rejection, Some(Rejection::RowGate { lane: 1, .. })), "{u:?}");
@@ -1318,12 +1434,12 @@ mod tests {
         // Truth in lane 2's centre, the estimate 1 m off lane 1's centre toward row 2: the
         // detection (0 m offset in its lane) is inconsistent with lane 1.
         let (_, mut loc) = at(50.0, 8.5, 0.0, 0.1);
-        let u = loc.update_row(&RowObservation { lateral_offset_m: 0.0, heading_error_rad: 0.0, confidence: 0.9 }).unwrap();
+        let u = loc.update_row(&RowObservation { lateral_offset_m: 0.0, heading_error_rad: 0.0, confidence: 0.9, row_width_m: None }).unwrap();
         assert!(matches!(u.rejection, Some(Rejection::RowGate { lane: 1, .. })), "{u:?}");
         // In the headland no lane applies, and a low confidence is ignored.
         let (_, mut loc) = at(116.0, 7.5, PI / 2.0, 0.1);
-        assert_eq!(loc.update_row(&RowObservation { lateral_offset_m: 0.0, heading_error_rad: 0.0, confidence: 0.9 }).unwrap().rejection, Some(Rejection::NotInLane));
-        let u = loc.update_row(&RowObservation { lateral_offset_m: 0.0, heading_error_rad: 0.0, confidence: 0.05 }).unwrap();
+        assert_eq!(loc.update_row(&RowObservation { lateral_offset_m: 0.0, heading_error_rad: 0.0, confidence: 0.9, row_width_m: None }).unwrap().rejection, Some(Rejection::NotInLane));
+        let u = loc.update_row(&RowObservation { lateral_offset_m: 0.0, heading_error_rad: 0.0, confidence: 0.05, row_width_m: None }).unwrap();
         assert!(matches!(u.rejection, Some(Rejection::LowConfidence { .. })));
         assert_eq!(loc.health(), Health::Ok, "neither counts as a rejection");
     }
@@ -1387,7 +1503,7 @@ mod tests {
         // Truth at lane 2's centre, the estimate at lane 1's: the detection (0 m offset) agrees
         // with the wrong lane and is accepted. Only the posts reveal the error.
         let (posts, mut loc) = at(60.0, 7.5, 0.0, 0.1);
-        let u = loc.update_row(&RowObservation { lateral_offset_m: 0.0, heading_error_rad: 0.0, confidence: 0.9 }).unwrap();
+        let u = loc.update_row(&RowObservation { lateral_offset_m: 0.0, heading_error_rad: 0.0, confidence: 0.9, row_width_m: None }).unwrap();
         assert!(u.applied() && u.lane == Some(1));
         assert!((loc.estimate().y - 7.5).abs() < 0.05, "{:?}", loc.estimate());
         let z = sight([60.0, 12.5, 0.0], posts[5]);
@@ -1445,7 +1561,7 @@ mod tests {
         let e = loc.update_landmarks(&[ok, Sighting { range_m: 10.0, bearing_rad: f64::NAN }]).unwrap_err();
         assert_eq!(e.to_string(), "sighting[1].bearing_rad is not finite: NaN");
         assert!(matches!(loc.update_landmarks(&[Sighting { range_m: -1.0, bearing_rad: 0.0 }]), Err(LocalizationError::OutOfRange { .. })));
-        let row = RowObservation { lateral_offset_m: f64::NEG_INFINITY, heading_error_rad: 0.0, confidence: 1.0 };
+        let row = RowObservation { lateral_offset_m: f64::NEG_INFINITY, heading_error_rad: 0.0, confidence: 1.0, row_width_m: None };
         assert!(loc.update_row(&row).unwrap_err().to_string().contains("row.lateral_offset_m"));
         assert!(loc.update_row(&RowObservation { lateral_offset_m: 0.0, confidence: 1.5, ..row }).is_err());
         assert_eq!(loc.estimate(), before, "nothing changed");
