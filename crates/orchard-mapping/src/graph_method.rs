@@ -42,7 +42,8 @@
 //!
 //! Glimpses (a post the scan plane crossed in one scan line only, [`Detections::glimpses`])
 //! are placed with the last estimate and join the landmark within [`PASS_GATE_M`]; they found
-//! none. On `narrow` a few end-side posts are crossed so on one lap; without the glimpse they
+//! none, and confirm none within [`SUSPECT_RADIUS_M`] of a bright object rejected by shape (on
+//! `flat` seed 19 a sign passed the shape check on one lap and was glimpsed on the other). On `narrow` a few end-side posts are crossed so on one lap; without the glimpse they
 //! were seen on one lap only and dropped by the consistency rule (seeds 9 and 10).
 //!
 //! The back end's own nearest-neighbour Mahalanobis gating was tried first and is not used: its
@@ -88,11 +89,16 @@
 //! headland is held only by the landmarks seen on both sides of each corner turn (the outer
 //! rows' trunks, the interior rows' first and last trees seen from the headland, the corner
 //! post); with too few of them the mapped headlands shear against the rows.
-//! A scale that varies along the drive (slip on grades) is estimated as its mean only. On
-//! `steep` (slippery, rough, 8° across the rows) the drive is levelled with the tilt seen on
-//! the trunks and the side slip down the cross slope is modelled ([`crate::attitude`]); both
-//! headlands still come out sheared against the rows by 0.5-0.8° on several seeds, for a
-//! reason not yet found (docs/BENCHMARKS.md). A post seen in one visit only (not even glimpsed
+//! A scale that varies along the drive is estimated as its mean and, on grades, as the grade
+//! slip's gain. On `steep` (slippery, rough, 8° across the rows) the drive is levelled with the
+//! tilt seen on the trunks and the side and grade slip are modelled ([`crate::attitude`]);
+//! the headlands still come out sheared against the rows by up to ~1° on some seeds. The limit
+//! is the tilt estimate: with the simulator's true attitude in its place the same method maps
+//! seeds 2, 6, 7 and 10 to 0.02-0.06 m. On seed 7 the estimate's roll is 2.5° (1σ) off the
+//! truth: 2° of noise against the truth smoothed over the same ±1.5 s window, and 1.4° of
+//! attitude change on the rough ground that the window smooths away. It matters most where
+//! the returns are placed (far sightings are foreshortened by the cosine of the slope), less
+//! in the levelling and the slip models (docs/BENCHMARKS.md). A post seen in one visit only (not even glimpsed
 //! on the other) is dropped by the pipeline's consistency rule, as for the paper method.
 
 use nalgebra::Vector2;
@@ -187,6 +193,9 @@ pub const MAX_SCALE_CORRECTION: f64 = 0.02;
 /// Two post landmarks the optimised graph puts closer than this are one post seen in passes
 /// that association left apart (m): posts stand at least the row spacing (≥ 2.5 m) apart.
 pub const DUPLICATE_RADIUS_M: f64 = 1.0;
+/// Glimpses do not confirm a landmark within this distance of a bright object rejected by
+/// shape (m): well under the 2.5-5 m post spacing, above the drift left after association.
+pub const SUSPECT_RADIUS_M: f64 = 1.5;
 /// Smallest number of sightings for a landmark to be kept by the back end: a pass is at least a
 /// few scan lines, so this only removes fragments.
 pub const MIN_SIGHTINGS: usize = 2;
@@ -487,7 +496,13 @@ fn local_sightings(det: &Detections) -> Vec<graph_slam::Sighting> {
 /// The detections with every sighting's vehicle pose taken from `track` at its time.
 fn reposed(det: &Detections, track: &[PlanarPose]) -> Detections {
     let repose = |p: &Pass| Pass { sightings: p.sightings.iter().map(|s| Sighting { pose: crate::registration::pose_at(track, s.stamp).unwrap_or(s.pose), ..*s }).collect(), lap: p.lap };
-    Detections { passes: det.passes.iter().map(repose).collect(), trunks: det.trunks.iter().map(repose).collect(), glimpses: det.glimpses.iter().map(repose).collect(), ..det.clone() }
+    Detections {
+        passes: det.passes.iter().map(repose).collect(),
+        trunks: det.trunks.iter().map(repose).collect(),
+        glimpses: det.glimpses.iter().map(repose).collect(),
+        rejected_passes: det.rejected_passes.iter().map(repose).collect(),
+        ..det.clone()
+    }
 }
 
 /// Maps the detections with graph SLAM over `odometry`: lidar-aided odometry
@@ -659,9 +674,15 @@ fn associate(det: &Detections, odometry: &[PlanarPose], cfg: &SlamConfig) -> (Ve
         }
     }
     // Glimpses, placed with the last estimate, confirm the landmark within the gate; they found
-    // none (a single scan line is no evidence of a post on its own).
+    // none (a single scan line is no evidence of a post on its own), and confirm nothing where a
+    // bright object was rejected by shape (a sign's edge can pass for tape on one line).
     let all: Vec<usize> = (0..cands.len()).collect();
-    let glimpse_labels = det.glimpses.iter().map(|g| nearest_within(&cands, &all, predicted_mean(g, estimate.as_ref())).map(|j| j as u64)).collect();
+    let suspects: Vec<Vec2> = det.rejected_passes.iter().map(|r| predicted_mean(r, estimate.as_ref())).collect();
+    let glimpse_labels = det
+        .glimpses
+        .iter()
+        .map(|g| nearest_within(&cands, &all, predicted_mean(g, estimate.as_ref())).filter(|&j| suspects.iter().all(|q| (q - cands[j].position).norm() > SUSPECT_RADIUS_M)).map(|j| j as u64))
+        .collect();
     (labels, glimpse_labels, registered_visits, unregistered_visits)
 }
 

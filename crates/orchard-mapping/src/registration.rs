@@ -77,6 +77,9 @@ pub struct Detections {
     pub passes: Vec<Pass>,
     /// Tracks rejected by shape, with their mean position (odometry frame).
     pub rejected_shape: Vec<Vec2>,
+    /// The same tracks as passes (their sightings), so a method can place them with its
+    /// corrected track.
+    pub rejected_passes: Vec<Pass>,
     /// Tracks rejected as too short.
     pub rejected_short: usize,
     /// Tracks of a single tape-like blob (a post the scan plane crossed once): too little to
@@ -180,7 +183,13 @@ pub fn detect<'a>(lines: impl IntoIterator<Item = ScanLineRef<'a>>, mount: &Isom
                     }
                 }
             }
-            Err(Rejection::Shape) => det.rejected_shape.push(t.mean_axis()),
+            Err(Rejection::Shape) => {
+                det.rejected_shape.push(t.mean_axis());
+                let sightings: Vec<Sighting> = t.blobs.iter().filter_map(|b| sighting(b, poses)).collect();
+                if !sightings.is_empty() {
+                    det.rejected_passes.push(Pass { sightings, lap: 0 });
+                }
+            }
             Ok(()) => {
                 let sightings: Vec<Sighting> = t.blobs.iter().filter_map(|b| sighting(b, poses)).collect();
                 if let Some(s0) = sightings.first() {

@@ -75,3 +75,20 @@ fn posts_glimpsed_once_on_a_lap_are_kept_and_rows_pair_correctly() {
     let e = errors(&w, &map);
     assert!(mean(&e) < 0.05, "mean error {:.3} m", mean(&e));
 }
+
+/// `flat` seed 19: the sign beside the start headland passes the shape check on one lap and is
+/// crossed by one scan line on the other. A glimpse confirms no landmark where a bright object
+/// was rejected by shape, so the sign stays out of the map.
+#[test]
+fn a_glimpse_does_not_confirm_a_sign() {
+    let mut c = orchard_world::parse(orchard_world::builtin::builtin_toml("flat").unwrap(), "flat").unwrap();
+    c.seed = 19;
+    let w = orchard_world::World::build(c).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let bag = common::simulate(&w, dir.path(), "flat.mcap", 2);
+    let map = map_bag(&bag, &MapOptions { method: Method::Graph, ..MapOptions::default() }).unwrap().map;
+    assert_eq!(map.landmarks.len(), w.landmarks.len(), "warnings {:?}", map.warnings);
+    let sign = w.reflectors.first().map(|r| r.world).expect("flat has a sign");
+    let e = errors(&w, &map);
+    assert!(e.iter().all(|d| *d < 0.1), "{e:?} (sign at {sign:?})");
+}
