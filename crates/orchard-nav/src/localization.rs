@@ -929,6 +929,9 @@ impl EkfLocalizer {
         finite(|| "row.lateral_offset_m".into(), obs.lateral_offset_m)?;
         finite(|| "row.heading_error_rad".into(), obs.heading_error_rad)?;
         finite(|| "row.confidence".into(), obs.confidence)?;
+        if let Some(w) = obs.row_width_m {
+            finite(|| "row.row_width_m".into(), w)?;
+        }
         if !(0.0..=1.0).contains(&obs.confidence) {
             return Err(LocalizationError::OutOfRange { input: "row.confidence".into(), message: format!("{} outside [0, 1]", obs.confidence) });
         }
@@ -1564,6 +1567,7 @@ mod tests {
         let row = RowObservation { lateral_offset_m: f64::NEG_INFINITY, heading_error_rad: 0.0, confidence: 1.0, row_width_m: None };
         assert!(loc.update_row(&row).unwrap_err().to_string().contains("row.lateral_offset_m"));
         assert!(loc.update_row(&RowObservation { lateral_offset_m: 0.0, confidence: 1.5, ..row }).is_err());
+        assert!(loc.update_row(&RowObservation { lateral_offset_m: 0.0, row_width_m: Some(f64::NAN), ..row }).unwrap_err().to_string().contains("row.row_width_m"));
         assert_eq!(loc.estimate(), before, "nothing changed");
         assert_eq!(loc.health(), Health::Ok);
         let mut bad = before;
