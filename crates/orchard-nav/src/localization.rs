@@ -60,6 +60,10 @@
 //!   encoder scale error until the far posts come into view (the autopilot corrects the
 //!   distance it predicts with from the trunks beside the lane)
 //!   (`tests::drives_a_lane_and_a_headland_turn_within_the_paper_errors`, bounded there);
+//! - a row detector biased consistently by less than `row_reset_max_m` (a tree row leaning
+//!   into the lane, a canopy cut back on one side only) is followed once the covariance is
+//!   widened for it: the estimate then sits on the detected centre line, not the mapped one
+//!   (`tests::consistent_row_detections_widen_an_overconfident_estimate` shows the mechanism);
 //! - no global localization: a start far from the given pose, or a kidnapped vehicle, is not
 //!   recovered; the gates reject everything and the health goes `Lost`
 //!   (`tests::many_rejected_updates_are_lost`, `tests::lost_when_measurements_stop`).
