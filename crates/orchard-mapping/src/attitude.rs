@@ -174,7 +174,7 @@ pub fn with_grade_slip(poses: &[PlanarPose], tilt: &AttitudeTrack, g: f64) -> Ve
 /// The odometry re-integrated with every step's length and heading change scaled by the
 /// factors `factors(t)` gives at the step's midpoint time `t`: the step is taken in the frame
 /// of its first pose and laid out again from the new pose. The distance driven is unchanged.
-pub fn rescale_steps(poses: &[PlanarPose], factors: impl Fn(Stamp) -> (f64, f64)) -> Vec<PlanarPose> {
+fn rescale_steps(poses: &[PlanarPose], factors: impl Fn(Stamp) -> (f64, f64)) -> Vec<PlanarPose> {
     let Some(first) = poses.first() else {
         return Vec::new();
     };

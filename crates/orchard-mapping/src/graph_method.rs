@@ -43,8 +43,9 @@
 //! Glimpses (a post the scan plane crossed in one scan line only, [`Detections::glimpses`])
 //! are placed with the last estimate and join the landmark within [`PASS_GATE_M`]; they found
 //! none, and confirm none within [`SUSPECT_RADIUS_M`] of a bright object rejected by shape (on
-//! `flat` seed 19 a sign passed the shape check on one lap and was glimpsed on the other). On `narrow` a few end-side posts are crossed so on one lap; without the glimpse they
-//! were seen on one lap only and dropped by the consistency rule (seeds 9 and 10).
+//! `flat` seed 19 a sign passed the shape check on one lap and was glimpsed on the other). On
+//! `narrow` a few end-side posts are crossed so on one lap; without the glimpse they were seen
+//! on one lap only and dropped by the consistency rule (seeds 9 and 10).
 //!
 //! The back end's own nearest-neighbour Mahalanobis gating was tried first and is not used: its
 //! drift bound for a revisit after a whole lap is at its 3 m cap, so its gate (~9 m) spans
@@ -98,8 +99,9 @@
 //! truth: 2° of noise against the truth smoothed over the same ±1.5 s window, and 1.4° of
 //! attitude change on the rough ground that the window smooths away. It matters most where
 //! the returns are placed (far sightings are foreshortened by the cosine of the slope), less
-//! in the levelling and the slip models (docs/BENCHMARKS.md). A post seen in one visit only (not even glimpsed
-//! on the other) is dropped by the pipeline's consistency rule, as for the paper method.
+//! in the levelling and the slip models (docs/BENCHMARKS.md). A post seen in one visit only
+//! (not even glimpsed on the other) is dropped by the pipeline's consistency rule, as for the
+//! paper method.
 
 use nalgebra::Vector2;
 use orchard_core::Vec2;
@@ -441,20 +443,25 @@ fn parabola_vertex(pts: &[(f64, f64)]) -> Option<f64> {
 /// of [`SIDE_SLIP_PROBES`], the parabola's vertex, limited to [0, [`MAX_SIDE_SLIP_GAIN`]]; 0 when
 /// not convex or a run fails.
 fn side_slip_gain(det: &Detections, odometry: &[PlanarPose], tilt: &AttitudeTrack, cfg: &SlamConfig) -> f64 {
+    ml_gain(det, &SIDE_SLIP_PROBES, MAX_SIDE_SLIP_GAIN, |k| with_side_slip(odometry, tilt, k), cfg)
+}
+
+/// The gain of maximum likelihood of an odometry model `model(gain)`: the χ² of the lidar-aided
+/// graph (every pass and trunk track its own landmark, so no association is needed) at each of
+/// `probes`, the vertex of the parabola through them, limited to [0, `max`]; 0 when not convex
+/// or a run fails.
+fn ml_gain(det: &Detections, probes: &[f64], max: f64, model: impl Fn(f64) -> Vec<PlanarPose>, cfg: &SlamConfig) -> f64 {
     let sightings = local_sightings(det);
     let probe = SlamConfig { marginal_labels: Some(0..0), ..cfg.clone() };
-    let pts: Vec<(f64, f64)> = SIDE_SLIP_PROBES.iter().filter_map(|&k| graph_slam::run(&with_side_slip(odometry, tilt, k), &sightings, &probe).ok().map(|o| (k, o.report.final_chi2))).collect();
-    parabola_vertex(&pts).map_or(0.0, |k| k.clamp(0.0, MAX_SIDE_SLIP_GAIN))
+    let pts: Vec<(f64, f64)> = probes.iter().filter_map(|&g| graph_slam::run(&model(g), &sightings, &probe).ok().map(|o| (g, o.report.final_chi2))).collect();
+    parabola_vertex(&pts).map_or(0.0, |g| g.clamp(0.0, max))
 }
 
 /// Maximum-likelihood grade-slip gain ([`crate::attitude::with_grade_slip`]): the χ² of the
 /// lidar-aided graph at the gains of [`GRADE_SLIP_PROBES`], the parabola's vertex, limited to
 /// [0, [`MAX_GRADE_SLIP_GAIN`]]; 0 when not convex or a run fails.
 fn grade_slip_gain(det: &Detections, odometry: &[PlanarPose], tilt: &AttitudeTrack, cfg: &SlamConfig) -> f64 {
-    let sightings = local_sightings(det);
-    let probe = SlamConfig { marginal_labels: Some(0..0), ..cfg.clone() };
-    let pts: Vec<(f64, f64)> = GRADE_SLIP_PROBES.iter().filter_map(|&g| graph_slam::run(&crate::attitude::with_grade_slip(odometry, tilt, g), &sightings, &probe).ok().map(|o| (g, o.report.final_chi2))).collect();
-    parabola_vertex(&pts).map_or(0.0, |g| g.clamp(0.0, MAX_GRADE_SLIP_GAIN))
+    ml_gain(det, &GRADE_SLIP_PROBES, MAX_GRADE_SLIP_GAIN, |g| crate::attitude::with_grade_slip(odometry, tilt, g), cfg)
 }
 
 /// Spacing of the viewpoints kept from earlier visits (m driven).
@@ -534,10 +541,14 @@ pub fn map_graph(det: &Detections, odometry: &[PlanarPose], tilt: &AttitudeTrack
     };
     let (labels, glimpse_labels, registered_visits, unregistered_visits) = associate(det_a, odo_a, &cfg);
     // The passes and the glimpses that joined a landmark, labelled.
-    let glimpsed: Vec<(Pass, u64)> = det.glimpses.iter().zip(&glimpse_labels).filter_map(|(g, l)| l.map(|l| (g.clone(), l))).collect();
     let mut passes: Vec<Pass> = det.passes.clone();
-    passes.extend(glimpsed.iter().map(|(g, _)| g.clone()));
-    let mut labels: Vec<u64> = labels.into_iter().chain(glimpsed.iter().map(|(_, l)| *l)).collect();
+    let mut labels = labels;
+    for (g, l) in det.glimpses.iter().zip(&glimpse_labels) {
+        if let Some(l) = *l {
+            passes.push(g.clone());
+            labels.push(l);
+        }
+    }
     let trunk_labels: Vec<u64> = (0..det.trunks.len() as u64).map(|k| TRUNK_LABEL_BASE + k).collect();
     let all_sightings = |labels: &[u64]| {
         let mut s = to_slam(&passes, labels);

@@ -171,32 +171,25 @@ pub fn detect<'a>(lines: impl IntoIterator<Item = ScanLineRef<'a>>, mount: &Isom
     }
     det.trunks = trunk_detector.map(TrunkDetector::finish).unwrap_or_default();
     let theta0 = poses.first().map_or(0.0, |p| p.theta);
+    // A track as a pass: its blobs' sightings, lap from the heading turned at the first.
+    let as_pass = |t: &orchard_perception::landmarks::Track| {
+        let sightings: Vec<Sighting> = t.blobs.iter().filter_map(|b| sighting(b, poses)).collect();
+        let lap = sightings.first().map(|s0| ((s0.pose.theta - theta0).abs() / std::f64::consts::TAU).floor() as usize)?;
+        Some(Pass { sightings, lap })
+    };
     for t in tracker.finish() {
         match judge_track(&t) {
             Err(Rejection::TooShort) => {
                 det.rejected_short += 1;
                 if t.tape_like.iter().all(|ok| *ok) {
-                    let sightings: Vec<Sighting> = t.blobs.iter().filter_map(|b| sighting(b, poses)).collect();
-                    if let Some(s0) = sightings.first() {
-                        let lap = ((s0.pose.theta - theta0).abs() / std::f64::consts::TAU).floor() as usize;
-                        det.glimpses.push(Pass { sightings, lap });
-                    }
+                    det.glimpses.extend(as_pass(&t));
                 }
             }
             Err(Rejection::Shape) => {
                 det.rejected_shape.push(t.mean_axis());
-                let sightings: Vec<Sighting> = t.blobs.iter().filter_map(|b| sighting(b, poses)).collect();
-                if !sightings.is_empty() {
-                    det.rejected_passes.push(Pass { sightings, lap: 0 });
-                }
+                det.rejected_passes.extend(as_pass(&t));
             }
-            Ok(()) => {
-                let sightings: Vec<Sighting> = t.blobs.iter().filter_map(|b| sighting(b, poses)).collect();
-                if let Some(s0) = sightings.first() {
-                    let lap = ((s0.pose.theta - theta0).abs() / std::f64::consts::TAU).floor() as usize;
-                    det.passes.push(Pass { sightings, lap });
-                }
-            }
+            Ok(()) => det.passes.extend(as_pass(&t)),
         }
     }
     det

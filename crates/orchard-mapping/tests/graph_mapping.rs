@@ -56,6 +56,17 @@ fn graph_error_is_below_the_paper_method_s() {
     }
 }
 
+/// A built-in world at `seed`, and the graph-method map of its two-lap mapping drive.
+fn graph_map_of_builtin(name: &str, seed: u64) -> (orchard_world::World, orchard_io::map::BlockMap) {
+    let mut c = orchard_world::parse(orchard_world::builtin::builtin_toml(name).unwrap(), name).unwrap();
+    c.seed = seed;
+    let w = orchard_world::World::build(c).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let bag = common::simulate(&w, dir.path(), &format!("{name}.mcap"), 2);
+    let map = map_bag(&bag, &MapOptions { method: Method::Graph, ..MapOptions::default() }).unwrap().map;
+    (w, map)
+}
+
 /// `narrow` seed 10 (nominal noise, ten rows 3 m apart): on each lap one end-side post is
 /// crossed by the scan plane only once (a glimpse), so each is found by one lap only. The
 /// glimpses confirm them, and the rows are paired by their shared row vector, not by the
@@ -63,12 +74,7 @@ fn graph_error_is_below_the_paper_method_s() {
 /// were paired with the wrong end post, 0.42 m mean error).
 #[test]
 fn posts_glimpsed_once_on_a_lap_are_kept_and_rows_pair_correctly() {
-    let mut c = orchard_world::parse(orchard_world::builtin::builtin_toml("narrow").unwrap(), "narrow").unwrap();
-    c.seed = 10;
-    let w = orchard_world::World::build(c).unwrap();
-    let dir = tempfile::tempdir().unwrap();
-    let bag = common::simulate(&w, dir.path(), "narrow.mcap", 2);
-    let map = map_bag(&bag, &MapOptions { method: Method::Graph, ..MapOptions::default() }).unwrap().map;
+    let (w, map) = graph_map_of_builtin("narrow", 10);
     assert_eq!(map.landmarks.len(), w.landmarks.len(), "warnings {:?}", map.warnings);
     assert_eq!(map.rows.len(), 10, "{:?}", map.rows);
     assert!(map.rows.iter().all(|r| r.direction_rad.abs() < 0.005), "{:?}", map.rows);
@@ -81,12 +87,7 @@ fn posts_glimpsed_once_on_a_lap_are_kept_and_rows_pair_correctly() {
 /// was rejected by shape, so the sign stays out of the map.
 #[test]
 fn a_glimpse_does_not_confirm_a_sign() {
-    let mut c = orchard_world::parse(orchard_world::builtin::builtin_toml("flat").unwrap(), "flat").unwrap();
-    c.seed = 19;
-    let w = orchard_world::World::build(c).unwrap();
-    let dir = tempfile::tempdir().unwrap();
-    let bag = common::simulate(&w, dir.path(), "flat.mcap", 2);
-    let map = map_bag(&bag, &MapOptions { method: Method::Graph, ..MapOptions::default() }).unwrap().map;
+    let (w, map) = graph_map_of_builtin("flat", 19);
     assert_eq!(map.landmarks.len(), w.landmarks.len(), "warnings {:?}", map.warnings);
     let sign = w.reflectors.first().map(|r| r.world).expect("flat has a sign");
     let e = errors(&w, &map);

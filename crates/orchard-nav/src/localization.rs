@@ -979,8 +979,8 @@ impl EkfLocalizer {
         // model does not have). After `row_reset_after` of them within `row_reset_spread_m` of
         // their mean, the pose covariance is widened by their mean innovation (covariance
         // inflation) so the next one is fused, instead of gating every row out until Lost.
-        let gated = self.kalman(&hd, &nd_, &rd).is_some_and(|(d2, _, _)| d2 > self.cfg.row_gate_chi2);
-        if gated {
+        let mut result = self.kalman(&hd, &nd_, &rd);
+        if result.is_some_and(|(d2, _, _)| d2 > self.cfg.row_gate_chi2) {
             self.gated_rows.push(innov);
             let n = self.gated_rows.len();
             if n >= self.cfg.row_reset_after {
@@ -991,12 +991,13 @@ impl EkfLocalizer {
                     let n3 = Vector3::new(nd.x, nd.y, 0.0);
                     self.p += n3 * n3.transpose() * (2.0 * mean[0] * mean[0]) + Matrix3::from_diagonal(&Vector3::new(0.0, 0.0, 2.0 * mean[1] * mean[1]));
                     self.gated_rows.clear();
+                    result = self.kalman(&hd, &nd_, &rd);
                 }
             }
         } else {
             self.gated_rows.clear();
         }
-        let (update, rejection) = match self.kalman(&hd, &nd_, &rd) {
+        let (update, rejection) = match result {
             None => (RowUpdate { lane: Some(lane.index), d2: None, rejection: Some(Rejection::Singular) }, None),
             Some((d2, _, _)) if d2 > self.cfg.row_gate_chi2 => {
                 let rej = Rejection::RowGate { lane: lane.index, d2, bound: self.cfg.row_gate_chi2 };
