@@ -119,6 +119,7 @@ def test_mcap_reader_counts_rates_and_fields(sim_bag):
     assert "[block]" in attachments["world.toml"].decode()
     assert metadata["orchard"]["world"] == "interop"
     assert float(metadata["vehicle"]["wheelbase_m"]) > 0
+    assert float(metadata["vehicle"]["track_m"]) > 0
 
 
 def test_rosbags_reads_the_same_messages(sim_bag):

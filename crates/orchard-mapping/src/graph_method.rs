@@ -92,14 +92,15 @@
 //! post); with too few of them the mapped headlands shear against the rows.
 //! A scale that varies along the drive is estimated as its mean and, on grades, as the grade
 //! slip's gain. On `steep` (slippery, rough, 8° across the rows) the drive is levelled with the
-//! tilt seen on the trunks and the side and grade slip are modelled ([`crate::attitude`]);
-//! the headlands still come out sheared against the rows by up to ~1° on some seeds. The limit
-//! is the tilt estimate: with the simulator's true attitude in its place the same method maps
-//! seeds 2, 6, 7 and 10 to 0.02-0.06 m. On seed 7 the estimate's roll is 2.5° (1σ) off the
-//! truth: 2° of noise against the truth smoothed over the same ±1.5 s window, and 1.4° of
-//! attitude change on the rough ground that the window smooths away. It matters most where
-//! the returns are placed (far sightings are foreshortened by the cosine of the slope), less
-//! in the levelling and the slip models (docs/BENCHMARKS.md). A post seen in one visit only
+//! tilt seen on the trunks and refined with the ground under the wheels
+//! ([`crate::attitude`], [`crate::ground_attitude`]), and the side and grade slip are modelled;
+//! the headlands still come out sheared against the rows by a fraction of a degree on some
+//! seeds. The limit is still the tilt: with the simulator's true attitude in its place the
+//! same method maps seeds 2, 6, 7 and 10 to 0.02-0.06 m. On seed 7 the trunk lean alone is
+//! 2.5° (1σ) off the truth in roll, mostly the rocking on the rough ground that its ±1.5 s
+//! window smooths away; with the ground it is 1.1-1.2°, left mostly in slow offsets of the
+//! trunks' reference and in the humped headlands' turns. It matters most where the returns are
+//! placed, less in the levelling and the slip models (docs/BENCHMARKS.md). A post seen in one visit only
 //! (not even glimpsed on the other) is dropped by the pipeline's consistency rule, as for the
 //! paper method.
 

@@ -3,6 +3,7 @@
 //! - [`odometry`]: the first paper's encoder odometry (v_x = v·cos θ, v_y = v·sin θ,
 //!   θ̇ = α·v/L) from drive-wheel and steering encoder streams.
 //! - [`attitude`]: the vehicle's roll and pitch, to level the odometry and the lidar returns.
+//! - [`ground_attitude`]: the attitude from the ground under the wheels, fused with the trunks.
 //! - [`registration`]: bright returns registered with odometry poses, landmark sightings as
 //!   range and bearing (x_l = x_v + d·cos(θ+β), y_l = y_v + d·sin(θ+β)).
 //! - [`paper`]: the paper's loop closure (c = γ·S'/S) and four-corner-landmark constraints.
@@ -14,6 +15,7 @@
 
 pub mod attitude;
 pub mod graph_method;
+pub mod ground_attitude;
 pub mod graph_slam;
 pub mod landmark_map;
 pub mod odometry;

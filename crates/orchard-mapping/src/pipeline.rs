@@ -16,6 +16,7 @@
 
 use std::path::Path;
 
+use nalgebra::Isometry3;
 use orchard_core::Vec2;
 use orchard_io::map::{ellipse_of, BlockFrame, BlockMap, MapLandmark, MapRow, Provenance};
 use orchard_io::ros::LaserScan;
@@ -23,6 +24,7 @@ use orchard_io::BagReader;
 use orchard_perception::{AngleTrack, ScanLineRef};
 
 use crate::graph_method::map_graph;
+use crate::ground_attitude::WheelGeometry;
 use crate::graph_slam::SlamError;
 use crate::landmark_map::{label, merge, structure, Merged, VISIT_GAP_FRACTION};
 use crate::odometry::{encoder_odometry, OdometryError, PlanarPose};
@@ -65,11 +67,14 @@ pub struct MapOptions {
     pub topics: TopicNames,
     /// The block has the four extra corner landmarks (the paper's steep-block method).
     pub corner_landmarks: bool,
+    /// The graph method refines the tilt with the ground under the wheels
+    /// ([`crate::ground_attitude`]); off, the tilt is the trunk lean's alone.
+    pub ground_attitude: bool,
 }
 
 impl Default for MapOptions {
     fn default() -> Self {
-        MapOptions { method: Method::Paper, topics: TopicNames::default(), corner_landmarks: false }
+        MapOptions { method: Method::Paper, topics: TopicNames::default(), corner_landmarks: false, ground_attitude: true }
     }
 }
 
@@ -117,6 +122,23 @@ pub struct MapOutput {
     pub laps: usize,
     /// Gap between the first landmark's first and last odometry positions, if closed (m).
     pub loop_gap_m: Option<f64>,
+    /// The vehicle's tilt the graph method used (empty for the paper method).
+    pub tilt: crate::attitude::AttitudeTrack,
+}
+
+/// The vehicle's tilt along the drive: the trunk lean ([`crate::attitude`]), refined with
+/// the ground under the wheels ([`crate::ground_attitude`]) when the wheel geometry is known
+/// and the block is not level.
+fn vehicle_tilt(lines: &[ScanLineRef<'_>], mount: &Isometry3<f64>, motor: &AngleTrack, odometry: &[PlanarPose], wheels: Option<WheelGeometry>) -> crate::attitude::AttitudeTrack {
+    let pairs = crate::attitude::cut_pairs(lines.iter().copied(), mount, motor, odometry);
+    let trunk = crate::attitude::tilt_from_pairs(&pairs);
+    match wheels {
+        Some(w) if crate::ground_attitude::worth_refining(&trunk) => {
+            let levelled = crate::attitude::level_odometry(odometry, &trunk);
+            crate::ground_attitude::refine(lines.iter().copied(), mount, motor, &levelled, &pairs, &trunk, w)
+        }
+        _ => trunk,
+    }
 }
 
 /// Maps the bag at `path`.
@@ -160,7 +182,8 @@ pub fn map_reader(bag: &BagReader, opts: &MapOptions) -> Result<MapOutput, MapEr
     // The graph method levels the odometry and the returns with the tilt seen on the trunks;
     // the paper's method is planar.
     let graph = opts.method == Method::Graph;
-    let tilt = if graph { crate::attitude::estimate_tilt(lines.iter().copied(), &mount, &motor, &odometry) } else { crate::attitude::AttitudeTrack::default() };
+    let wheels = if opts.ground_attitude { crate::streams::wheel_track(bag)?.map(|track| WheelGeometry { wheelbase: params.wheelbase, track }) } else { None };
+    let tilt = if graph { vehicle_tilt(&lines, &mount, &motor, &odometry, wheels) } else { crate::attitude::AttitudeTrack::default() };
     let odometry = if tilt.is_empty() { odometry } else { crate::attitude::level_odometry(&odometry, &tilt) };
     // Trunks feed the graph method only.
     let det = detect(lines.iter().copied(), &mount, &motor, &odometry, &tilt, graph);
@@ -200,7 +223,7 @@ pub fn map_reader(bag: &BagReader, opts: &MapOptions) -> Result<MapOutput, MapEr
         map.provenance.parameters.insert(key.into(), value.into());
     }
     let raw_passes = det.passes.iter().map(|p| p.mean()).collect();
-    Ok(MapOutput { map, odometry, raw_passes, scan_lines: det.lines, bright_points: det.bright_points, trunk_tracks: det.trunks.len(), laps, loop_gap_m })
+    Ok(MapOutput { map, odometry, raw_passes, scan_lines: det.lines, bright_points: det.bright_points, trunk_tracks: det.trunks.len(), laps, loop_gap_m, tilt })
 }
 
 fn fmt_points(p: &[Vec2]) -> String {

@@ -77,6 +77,17 @@ pub fn odometry_params(bag: &BagReader) -> Result<OdometryParams, StreamError> {
     Ok(OdometryParams { wheelbase: get("wheelbase_m")?, wheel_radius: get("wheel_radius_m")? })
 }
 
+/// The wheel track (left to right contact, m) from the bag's `vehicle` metadata, `None` when
+/// the record or its `track_m` key is absent; present but not a positive number is an error.
+pub fn wheel_track(bag: &BagReader) -> Result<Option<f64>, StreamError> {
+    let meta = bag.metadata("vehicle")?;
+    let Some(found) = meta.as_ref().and_then(|m| m.get("track_m").cloned()) else { return Ok(None) };
+    match found.parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(Some(v)),
+        _ => Err(StreamError::Metadata { path: bag.path().display().to_string(), record: "vehicle".into(), key: "track_m".into(), found: Some(found) }),
+    }
+}
+
 /// Opens a bag, naming the path in errors.
 pub fn open(path: &Path) -> Result<BagReader, StreamError> {
     Ok(BagReader::open(path)?)

@@ -214,6 +214,7 @@ pub(crate) fn write_vehicle_metadata(bag: &mut BagWriter, world: &World) -> Resu
     let mut veh = BTreeMap::new();
     veh.insert("wheelbase_m".to_string(), v.wheelbase_m.to_string());
     veh.insert("wheel_radius_m".to_string(), v.wheel_radius_m.to_string());
+    veh.insert("track_m".to_string(), v.track_m().to_string());
     veh.insert("wheel_ticks_per_rev".to_string(), world.noise.wheel_ticks_per_rev.to_string());
     veh.insert("max_steer_deg".to_string(), v.max_steer_deg.to_string());
     veh.insert("lidar_scan_rate_hz".to_string(), SCAN_RATE_HZ.to_string());

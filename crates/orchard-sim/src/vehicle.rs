@@ -61,7 +61,7 @@ impl VehicleParams {
             max_speed: v.max_speed_mps,
             max_accel: v.max_accel_mps2,
             wheel_radius_true: v.wheel_radius_m / (1.0 + noise.wheel_radius_scale_error),
-            track: (v.width_m - 0.2).max(0.5),
+            track: v.track_m(),
             width: v.width_m,
             front_overhang: v.front_overhang_m,
             rear_overhang: v.length_m - v.front_overhang_m,

@@ -388,6 +388,14 @@ impl Default for TreeConfig {
     }
 }
 
+impl VehicleConfig {
+    /// Distance between the left and right wheel contacts (m): the overall width less the
+    /// tyres' outer half-widths (0.1 m a side), at least 0.5 m.
+    pub fn track_m(&self) -> f64 {
+        (self.width_m - 0.2).max(0.5)
+    }
+}
+
 impl Default for VehicleConfig {
     fn default() -> Self {
         VehicleConfig {

@@ -32,6 +32,10 @@ pub struct Args {
     /// The block has the four extra corner landmarks (steep blocks, as in the paper).
     #[arg(long)]
     corner_landmarks: bool,
+    /// Tilt from the trunk lean alone, without the ground under the wheels (graph method; for
+    /// ground the lidar cannot see, such as tall grass).
+    #[arg(long)]
+    no_ground_attitude: bool,
     /// Print one JSON object instead of text.
     #[arg(long)]
     json: bool,
@@ -73,7 +77,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         MethodArg::Paper => Method::Paper,
         MethodArg::Graph => Method::Graph,
     };
-    let opts = MapOptions { method, topics, corner_landmarks: a.corner_landmarks };
+    let opts = MapOptions { method, topics, corner_landmarks: a.corner_landmarks, ground_attitude: !a.no_ground_attitude };
     let t0 = Instant::now();
     let out = map_bag(&a.bag, &opts).with_context(|| format!("mapping {}", a.bag.display()))?;
     let wall = t0.elapsed().as_secs_f64();
