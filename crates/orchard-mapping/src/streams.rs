@@ -28,8 +28,8 @@ pub enum StreamError {
         /// The joints present.
         present: Vec<String>,
     },
-    /// A metadata key is missing or not a number.
-    #[error("{path}: metadata {record:?} key {key:?}: expected a number, found {found:?}")]
+    /// A metadata key is missing or not what it should be.
+    #[error("{path}: metadata {record:?} key {key:?}: expected {expected}, found {found:?}")]
     Metadata {
         /// Bag path.
         path: String,
@@ -37,6 +37,8 @@ pub enum StreamError {
         record: String,
         /// Key.
         key: String,
+        /// What the key should hold.
+        expected: &'static str,
         /// What was there.
         found: Option<String>,
     },
@@ -71,6 +73,7 @@ pub fn odometry_params(bag: &BagReader) -> Result<OdometryParams, StreamError> {
             path: bag.path().display().to_string(),
             record: "vehicle".into(),
             key: key.into(),
+            expected: "a positive number",
             found,
         })
     };
@@ -84,7 +87,7 @@ pub fn wheel_track(bag: &BagReader) -> Result<Option<f64>, StreamError> {
     let Some(found) = meta.as_ref().and_then(|m| m.get("track_m").cloned()) else { return Ok(None) };
     match found.parse::<f64>() {
         Ok(v) if v.is_finite() && v > 0.0 => Ok(Some(v)),
-        _ => Err(StreamError::Metadata { path: bag.path().display().to_string(), record: "vehicle".into(), key: "track_m".into(), found: Some(found) }),
+        _ => Err(StreamError::Metadata { path: bag.path().display().to_string(), record: "vehicle".into(), key: "track_m".into(), expected: "a positive number", found: Some(found) }),
     }
 }
 
@@ -151,6 +154,7 @@ pub fn lidar_mount(bag: &BagReader, topic: &str) -> Result<nalgebra::Isometry3<f
         path: bag.path().display().to_string(),
         record: topic.into(),
         key: "transforms".into(),
+        expected: "the base_link to lidar mount transform",
         found: None,
     })?;
     let (tr, q) = (t.transform.translation, t.transform.rotation);
@@ -170,5 +174,32 @@ pub fn scan_line(msg: &LaserScan, stamp: orchard_core::Stamp) -> orchard_percept
         range_max: msg.range_max as f64,
         ranges: &msg.ranges,
         intensities: &msg.intensities,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::collections::BTreeMap;
+
+    /// A bag holding only a `vehicle` metadata record with `entries`.
+    fn bag_with_vehicle(dir: &std::path::Path, entries: &[(&str, &str)]) -> BagReader {
+        let path = dir.join("meta.mcap");
+        let mut w = orchard_io::BagWriter::create(&path).unwrap();
+        let meta: BTreeMap<String, String> = entries.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect();
+        w.metadata("vehicle", &meta).unwrap();
+        w.finish().unwrap();
+        BagReader::open(&path).unwrap()
+    }
+
+    #[test]
+    fn the_wheel_track_is_optional_but_must_be_a_positive_number() {
+        let dir = tempfile::tempdir().unwrap();
+        assert_eq!(wheel_track(&bag_with_vehicle(dir.path(), &[("track_m", "1.3")])).unwrap(), Some(1.3));
+        assert_eq!(wheel_track(&bag_with_vehicle(dir.path(), &[("wheelbase_m", "1.9")])).unwrap(), None);
+        for bad in ["wide", "-1", "NaN", "0"] {
+            let err = wheel_track(&bag_with_vehicle(dir.path(), &[("track_m", bad)])).unwrap_err().to_string();
+            assert!(err.contains("track_m") && err.contains(bad) && err.contains("meta.mcap"), "{err}");
+        }
     }
 }
