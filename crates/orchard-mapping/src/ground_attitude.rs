@@ -5,32 +5,41 @@
 //! seconds: on rough ground the vehicle rocks faster than that, by a couple of degrees, and
 //! the returns placed with the smoothed tilt are off by that much. The rocking is the terrain
 //! under the four wheels, and the lidar sees that terrain a few metres before the wheels
-//! reach it. So the attitude is solved as one linear least-squares problem over the drive
-//! (linearised and iterated, Gauss-Newton), with per sample k (every [`SAMPLE_STEP_S`]) the
-//! height z_k of the rear axle's ground point and the roll r_k and pitch p_k:
+//! reach it. So the attitude is solved as one least-squares problem over the drive
+//! (linearised and iterated, Gauss-Newton; the normal equations are banded in time and solved
+//! with the project's sparse Cholesky). The unknowns of each sample k (every
+//! [`SAMPLE_STEP_S`]) are the ground heights under its four wheels, at (0 or L, ±T/2) in the
+//! body axes (L the wheelbase, T the track). The body's pose is the plane they fit, as a
+//! sprung four-wheeled vehicle (and the simulator) sits: z_k the rear axle's mean height,
+//! tan p_k = −(front − rear)/L, tan r_k = (left − right)/T from the axles' and sides' means.
 //!
 //! - **Ground under the wheels.** A ground return p seen at time j in the body frame lies at
-//!   height z_j + [R_y(p_j)·R_x(r_j)·p]_z. When the vehicle later stands there (time k) with a
-//!   wheel within [`CONTACT_RADIUS_M`], the ground is the plane the four contacts define:
-//!   z_k − q_x·tan p_k + q_y·tan r_k, q the return's horizontal offset in the body-k axes
-//!   (the four contacts at (0 or L, ±T/2), L the wheelbase and T the track). Each contact's
-//!   returns share a weight of 1/[`CONTACT_SIGMA_M`]², so the solution is the plane the four
-//!   contacts fit, the usual definition of a four-wheeled vehicle's attitude.
+//!   height z_j + [R_y(p_j)·R_x(r_j)·p]_z. When a wheel of sample k later stands within
+//!   [`CONTACT_RADIUS_M`] of it, that is the wheel's ground height, carried to the return's
+//!   offset from the contact along the sample's plane. Each contact's returns share a weight of
+//!   1/[`CONTACT_SIGMA_M`]². Only returns a wheel stands on within [`MAX_LAG_S`] are kept,
+//!   looked up in an index of where the wheels stand, so the curving tracks of a turn are
+//!   covered and a second lap does not compare ground across the drift.
 //! - **Trunk lean.** Each pair of cuts of one trunk ([`crate::attitude::CutPair`]) measures
 //!   Δ_b = (−tan p / cos r, tan r)·Δz at its time, with [`PAIR_SIGMA_M`] on each component;
 //!   the trunks stand vertical, so they fix the tilt against gravity, which the ground alone
 //!   cannot (tilting the whole terrain and the vehicle with it changes no return).
-//! - **Motion.** The rear axle climbs by −sin p·Δs over a step Δs along the ground; roll and pitch change by
-//!   at most a little per metre driven (random-walk priors), which carries the solution over
-//!   stretches with no returns near the wheels.
+//! - **Motion and priors.** The rear axle climbs by about −sin p·Δs over a step Δs along the
+//!   ground (loosely: it follows the ground under the rear wheels, not the chord to the
+//!   front); roll and pitch change by a little per metre driven (random walk); a weak pull of
+//!   the tilt towards the trunk lean and of the twist towards none only matters where nothing
+//!   else does.
 //!
-//! Returns far from the ground (a trunk, a person) are dropped after the first solve by
-//! their residual. The horizontal positions come from the odometry, which over the few
-//! seconds between seeing the ground and driving over it is centimetre-accurate; returns older
-//! than [`MAX_LAG_S`] are not used, so a second lap does not compare ground across the drift.
+//! Returns far from the ground (a trunk, a person) are dropped after the first solve by their
+//! residual. The horizontal positions come from the odometry; the residual of the ground rows
+//! at the solution is the scanner's noise (~1 cm).
 //!
-//! Known limits: the vehicle is taken as rigid on its wheels (no suspension travel); where
-//! the ground is hidden (tall grass) only the trunks and the priors remain.
+//! Known limits: the odometry's slip over the seconds between seeing the ground and standing
+//! on it (a few percent on wet slopes, 10-20 cm) misplaces the returns along the slope and
+//! biases the tilt; the trunk-cut pairs carry the same slip as a bias, since on a sweep one
+//! side's cuts follow each other downwards (docs/BENCHMARKS.md). The vehicle is taken as
+//! sitting on the plane of its wheels (no suspension travel); where the ground is hidden
+//! (tall grass) only the trunks and the priors remain.
 
 use nalgebra::{Isometry3, Point3, Rotation3};
 use orchard_core::{Stamp, Vec2};
