@@ -6,7 +6,7 @@
 //! ds·cos(pitch) ([`level_odometry`]) and every beam is projected with the full attitude
 //! R_z(θ)·R_y(pitch)·R_x(roll) ([`tilted_pose_track`]), so the map is horizontal as a survey is.
 //!
-//! **Tilt from the trunks** ([`estimate_tilt`]). The sensors are a lidar and wheel encoders, no
+//! **Tilt from the trunks** ([`cut_pairs`], [`tilt_from_pairs`]). The sensors are a lidar and wheel encoders, no
 //! inclinometer; but tree trunks stand vertical, and the rotating scan plane cuts each trunk
 //! at several heights within a fraction of a second. In the vehicle frame a vertical trunk
 //! leans by the vehicle's tilt: for roll φ and pitch p, a cut at height z above the vehicle's
@@ -299,11 +299,6 @@ pub fn cut_pairs<'a>(lines: impl IntoIterator<Item = ScanLineRef<'a>>, mount: &I
     }
     pairs.sort_by_key(|p| p.stamp);
     pairs
-}
-
-/// The vehicle's tilt along a drive from the trunks in its scan lines (module docs).
-pub fn estimate_tilt<'a>(lines: impl IntoIterator<Item = ScanLineRef<'a>>, mount: &Isometry3<f64>, motor: &AngleTrack, poses: &[PlanarPose]) -> AttitudeTrack {
-    tilt_from_pairs(&cut_pairs(lines, mount, motor, poses))
 }
 
 #[cfg(test)]

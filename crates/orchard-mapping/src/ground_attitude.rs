@@ -204,16 +204,13 @@ impl Grid {
     fn new(points: &[GroundReturn], cell: f64) -> Self {
         let mut cells: std::collections::HashMap<(i64, i64), Vec<u32>> = std::collections::HashMap::new();
         for (i, p) in points.iter().enumerate() {
-            cells.entry(Self::key(p.world, cell)).or_default().push(i as u32);
+            cells.entry(cell_of(p.world, cell)).or_default().push(i as u32);
         }
         Self { cell, cells }
     }
-    fn key(p: Vec2, cell: f64) -> (i64, i64) {
-        ((p.x / cell).floor() as i64, (p.y / cell).floor() as i64)
-    }
     /// Indices of the points within `radius` (≤ the cell size) of `c`.
     fn near<'s>(&'s self, points: &'s [GroundReturn], c: Vec2, radius: f64) -> impl Iterator<Item = usize> + 's {
-        let (kx, ky) = Self::key(c, self.cell);
+        let (kx, ky) = cell_of(c, self.cell);
         (-1..=1).flat_map(move |dx| (-1..=1).map(move |dy| (kx + dx, ky + dy))).filter_map(|k| self.cells.get(&k)).flatten().map(|&i| i as usize).filter(move |&i| (points[i].world - c).norm() <= radius)
     }
 }
@@ -225,44 +222,47 @@ struct Row {
     j: Vec<(usize, f64)>,
 }
 
-/// Normal equations H·δ = −g over a band of half-width `bw` (upper triangle, column-major by
-/// band).
+/// Normal equations H·δ = −g over a band of half-width `bw`, the upper triangle stored in the
+/// compressed-column layout the sparse Cholesky takes (column j holds rows j − bw ..= j).
 struct Banded {
-    n: usize,
     bw: usize,
+    col_ptr: Vec<usize>,
     h: Vec<f64>,
     g: Vec<f64>,
 }
 
 impl Banded {
     fn new(n: usize, bw: usize) -> Self {
-        Self { n, bw, h: vec![0.0; n * (bw + 1)], g: vec![0.0; n] }
+        let mut col_ptr = Vec::with_capacity(n + 1);
+        col_ptr.push(0);
+        for j in 0..n {
+            col_ptr.push(col_ptr[j] + j.min(bw) + 1);
+        }
+        let len = col_ptr[n];
+        Self { bw, col_ptr, h: vec![0.0; len], g: vec![0.0; n] }
+    }
+    /// Position of (row a, column b), a ≤ b ≤ a + bw.
+    fn at(&self, a: usize, b: usize) -> usize {
+        self.col_ptr[b] + a - b.saturating_sub(self.bw)
     }
     fn add(&mut self, row: &Row) {
-        debug_assert!(row.j.iter().all(|&(a, _)| row.j.iter().all(|&(b, _)| a.abs_diff(b) <= self.bw)), "row outside the band");
+        let (lo, hi) = row.j.iter().fold((usize::MAX, 0), |(lo, hi), &(a, _)| (lo.min(a), hi.max(a)));
+        assert!(hi.saturating_sub(lo) <= self.bw, "row outside the band");
         for &(a, va) in &row.j {
             self.g[a] += va * row.e;
             for &(b, vb) in &row.j {
                 if a <= b {
-                    self.h[b * (self.bw + 1) + (b - a)] += va * vb;
+                    let i = self.at(a, b);
+                    self.h[i] += va * vb;
                 }
             }
         }
     }
-    fn solve(&self) -> Option<Vec<f64>> {
-        let (n, bw) = (self.n, self.bw);
-        let mut col_ptr = Vec::with_capacity(n + 1);
-        let (mut rows, mut vals) = (Vec::new(), Vec::new());
-        col_ptr.push(0);
-        for j in 0..n {
-            for i in j.saturating_sub(bw)..=j {
-                rows.push(i);
-                vals.push(self.h[j * (bw + 1) + (j - i)]);
-            }
-            col_ptr.push(rows.len());
-        }
-        let mut chol = SparseCholesky::new(n, col_ptr, rows, false).ok()?;
-        chol.factor(&vals).ok()?;
+    fn solve(self) -> Option<Vec<f64>> {
+        let n = self.g.len();
+        let rows: Vec<usize> = (0..n).flat_map(|j| j.saturating_sub(self.bw)..=j).collect();
+        let mut chol = SparseCholesky::new(n, self.col_ptr, rows, false).ok()?;
+        chol.factor(&self.h).ok()?;
         let mut rhs: Vec<f64> = self.g.iter().map(|g| -g).collect();
         chol.solve_in_place(&mut rhs).ok()?;
         Some(rhs)
@@ -360,18 +360,17 @@ pub fn refine<'a>(lines: impl IntoIterator<Item = ScanLineRef<'a>>, mount: &Isom
         let (s, c) = p.theta.sin_cos();
         Vec2::new(p.x + c * cx - s * cy, p.y + s * cx + c * cy)
     };
-    let wheel_cells = WheelCells::new((0..n).flat_map(|k| contacts.iter().map(move |&c| (t_of(k), c))).map(|(t, c)| (t, contact_at(((t.0 - first.stamp.0) / step) as usize, c))));
+    let wheel_cells = WheelCells::new((0..n).flat_map(|k| contacts.iter().map(move |&c| (t_of(k), contact_at(k, c)))));
     let ground = ground_returns(lines, mount, motor, poses, initial, &wheel_cells);
     let grid = Grid::new(&ground, CONTACT_RADIUS_M.max(0.2));
     // Every return under a wheel: (sample, contact, weight share, return).
     let lag = (MAX_LAG_S * 1e9) as u64;
     let mut matches: Vec<(usize, usize, f64, usize)> = Vec::new();
     let mut near: Vec<usize> = Vec::new();
-    for (k, pose) in sample_poses.iter().enumerate() {
+    for k in 0..n {
         let tk = t_of(k);
-        let (s, c) = pose.theta.sin_cos();
-        for (ci, &(cx, cy)) in contacts.iter().enumerate() {
-            let at = Vec2::new(pose.x + c * cx - s * cy, pose.y + s * cx + c * cy);
+        for (ci, &contact) in contacts.iter().enumerate() {
+            let at = contact_at(k, contact);
             near.clear();
             near.extend(grid.near(&ground, at, CONTACT_RADIUS_M).filter(|&i| ground[i].stamp.0 < tk.0 && tk.0 - ground[i].stamp.0 <= lag));
             if near.len() > MAX_RETURNS_PER_CONTACT {
@@ -458,7 +457,7 @@ fn ground_row(x: &[f64], g: &GroundReturn, k: usize, contact: (f64, f64), ci: us
     let (dx, dy) = (c * d.x + s * d.y - contact.0, -s * d.x + c * d.y - contact.1);
     let st = stance(x, k, w);
     let target = x[PER_SAMPLE * k + ci] - dx * st.pitch.tan() + dy * st.roll.tan();
-    let mut jac = Vec::with_capacity(29);
+    let mut jac = Vec::with_capacity(13);
     for q in 0..8 {
         let (i, v) = src.j[0][q];
         jac.push((i, wt * (v + dh_dr * src.j[1][q].1 + dh_dp * src.j[2][q].1)));

@@ -66,29 +66,29 @@ pub fn encoder_samples(bag: &BagReader, topic: &str, wheel_joint: &str, steer_jo
 
 /// Vehicle constants from the bag's `vehicle` metadata record (`wheelbase_m`, `wheel_radius_m`).
 pub fn odometry_params(bag: &BagReader) -> Result<OdometryParams, StreamError> {
-    let meta = bag.metadata("vehicle")?;
-    let get = |key: &str| -> Result<f64, StreamError> {
-        let found = meta.as_ref().and_then(|m| m.get(key).cloned());
-        found.as_deref().and_then(|s| s.parse::<f64>().ok()).filter(|v| v.is_finite() && *v > 0.0).ok_or_else(|| StreamError::Metadata {
-            path: bag.path().display().to_string(),
-            record: "vehicle".into(),
-            key: key.into(),
-            expected: "a positive number",
-            found,
-        })
-    };
-    Ok(OdometryParams { wheelbase: get("wheelbase_m")?, wheel_radius: get("wheel_radius_m")? })
+    let required = |key: &'static str| -> Result<f64, StreamError> { vehicle_number(bag, key)?.ok_or_else(|| bad_vehicle_key(bag, key, None)) };
+    Ok(OdometryParams { wheelbase: required("wheelbase_m")?, wheel_radius: required("wheel_radius_m")? })
 }
 
 /// The wheel track (left to right contact, m) from the bag's `vehicle` metadata, `None` when
 /// the record or its `track_m` key is absent; present but not a positive number is an error.
 pub fn wheel_track(bag: &BagReader) -> Result<Option<f64>, StreamError> {
+    vehicle_number(bag, "track_m")
+}
+
+/// A positive number from the bag's `vehicle` metadata record: `None` when the record or the
+/// key is absent, an error naming the key and the value when it is not a positive number.
+fn vehicle_number(bag: &BagReader, key: &'static str) -> Result<Option<f64>, StreamError> {
     let meta = bag.metadata("vehicle")?;
-    let Some(found) = meta.as_ref().and_then(|m| m.get("track_m").cloned()) else { return Ok(None) };
+    let Some(found) = meta.as_ref().and_then(|m| m.get(key).cloned()) else { return Ok(None) };
     match found.parse::<f64>() {
         Ok(v) if v.is_finite() && v > 0.0 => Ok(Some(v)),
-        _ => Err(StreamError::Metadata { path: bag.path().display().to_string(), record: "vehicle".into(), key: "track_m".into(), expected: "a positive number", found: Some(found) }),
+        _ => Err(bad_vehicle_key(bag, key, Some(found))),
     }
+}
+
+fn bad_vehicle_key(bag: &BagReader, key: &str, found: Option<String>) -> StreamError {
+    StreamError::Metadata { path: bag.path().display().to_string(), record: "vehicle".into(), key: key.into(), expected: "a positive number", found }
 }
 
 /// Opens a bag, naming the path in errors.
