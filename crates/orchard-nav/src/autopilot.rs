@@ -155,7 +155,7 @@ impl Autopilot {
             odom: OdomTrack::default(),
             motor: MotorTrack::default(),
             lines: LineProcessor::default(),
-            trunks: TrunkOdometry::new(config.trunk_odometry.forget_m),
+            trunks: TrunkOdometry::new(config.trunk_odometry.slip_rate_var_per_m),
             window: RowWindow::default(),
             obstacles: ObstacleMonitor::default(),
             posts: PostMonitor::default(),
@@ -394,8 +394,8 @@ impl Autopilot {
         let detection = if self.line_count.is_multiple_of(self.cfg.perception.row_every_lines as u64) { self.window.detect(&now, &self.cfg.perception.rows, self.cfg.perception.row_max_points).ok() } else { None };
         let perception = t0.elapsed();
         let t1 = Instant::now();
-        let heading = self.loc.estimate().theta;
-        self.trunks.push_line(res.trunks.iter().map(|h| (now.local(h.axis), now.local(h.origin))), heading);
+        let est = self.loc.estimate();
+        self.trunks.push_line(res.trunks.iter().map(|h| (now.local(h.axis), now.local(h.origin))), est.theta, est.heading_sigma_rad());
         if self.cfg.use_map {
             let sightings: Vec<Sighting> = res.posts.iter().map(|q| scan::range_bearing(&now, *q)).map(|(r, b)| Sighting { range_m: r, bearing_rad: b }).filter(|s| s.range_m > 0.0).collect();
             if !sightings.is_empty() {

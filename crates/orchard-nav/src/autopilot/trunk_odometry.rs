@@ -1,106 +1,102 @@
-//! Along-lane motion from the trunks beside the lane: the encoder's distance scale and its
+//! Along-lane motion from the trunks beside the lane: the encoder's slip rate and its
 //! accumulated along-track error, estimated online, so the localizer's predict uses the
 //! distance the lidar saw rather than the one the slipping wheel reports.
 //!
 //! Between the row-end posts (seen within about 30 m) nothing else measures the motion along
-//! the lane, and a wheel that slips by a fraction of a percent (more uphill than downhill, and
-//! with a random part correlated over seconds) moves the estimate along the lane. The trunks
-//! are fixed in the world and the rotating scanner's low band slices each of them on many scan
-//! lines while it is within [`orchard_mapping::trunks::MAX_RANGE_M`]: their apparent motion
-//! against the encoder distance measures the slip (a visual-odometry-like chain along one
-//! axis).
+//! the lane, and a wheel that slips by a few per cent (more uphill than downhill, most just
+//! after a turn on wet headland grass, and with a random part correlated over seconds) moves
+//! the estimate along the lane. The trunks are fixed in the world and the rotating scanner's
+//! low band slices each of them on many scan lines while it is within
+//! [`orchard_mapping::trunks::MAX_RANGE_M`]: their apparent motion against the encoder distance
+//! measures the slip (a visual-odometry-like chain along one axis).
 //!
 //! Frame: a lane frame fixed at the last reset, x along the heading θ_ref then; the encoder
 //! displacement in it is (P, Q) = Σ Δs_enc·(cos, sin)(θₘ − θ_ref), θₘ the localizer's heading
 //! over each increment (corrected by the rows, so it does not drift as the odometry's own
 //! heading does). A trunk sighting at l in the vehicle frame lies at (P, Q) + R(θ − θ_ref)·l;
-//! its x coordinate X, for a trunk fixed at X*, is
+//! its x coordinate X, for trunk j fixed at X*ⱼ, is
 //!
-//! X = X* + e(P) + c·ℓ,
+//! X = X*ⱼ + e + c·ℓ,
 //!
-//! where e(P) = P − S(P) is the encoder's accumulated along error (S the true displacement),
+//! where e = P − S is the encoder's accumulated along error (S the true displacement),
 //! ℓ = [R(θ − θ_ref)·(l − o)]ₓ/|l − o| the along component of the line of sight from the sensor
 //! origin o, and c the mean error of the nominal trunk radius (the axis is placed c too far
 //! along the line of sight; that direction turns from ahead to behind as the vehicle passes,
-//! so left out c would look like a slope of about 2c over 30 m: 10⁻³ for c = 1.5 cm).
+//! so left out c would read as a slip of about 2c over 30 m: 10⁻³ for c = 1.5 cm).
 //!
-//! Scale: with e(P) ≈ b·P + const over the forgetting length, b = 1 − s (s the true distance
-//! per encoder distance), least squares for (b, c) with a free intercept per trunk track
-//! (profiled out by centring each track's sums), each sighting's weight decaying as
-//! exp(−D/L) over the distance D driven since (L = [`TrunkOdometryConfig::forget_m`]), and a
-//! weak prior c ~ N(0, [`RADIUS_PRIOR_SIGMA_M`]²):
+//! Filter: a one-dimensional EKF-SLAM (Smith, Self & Cheeseman's stochastic map) over
+//! z = (e, b, c, X*₁ … X*ₙ), b = de/dP the slip rate and X*ⱼ the open trunk tracks. Predict per
+//! encoder increment Δs: e += b·Δs, with process noise [`SLIP_VAR_PER_M`]·|Δs| on e (the random
+//! slip) and `slip_rate_var_per_m`·|Δs| on b (the slip rate changes with the grade and the
+//! ground). A sighting of track j updates z with H = (1, 0, ℓ, 0 … 1ⱼ … 0) and variance
+//! [`SIGHTING_SIGMA_M`]²; a new track is added with X*ⱼ = X − e − c·ℓ and its covariance and
+//! cross-covariances from (e, c) (so a trunk first seen while ê lags the truth is corrected
+//! when ê is, and the lag is not handed down the chain of trunks, as a filter on e alone with
+//! X*ⱼ fixed at first sight does). The localizer is fed Δs = Δs_enc − Δê.
 //!
-//! (b, c) = M⁻¹·v,  M = Σⱼ Cⱼ[(P, ℓ)(P, ℓ)ᵀ] + diag(0, σ_n²/σ_c²),  v = Σⱼ Cⱼ[(P, ℓ)·X],
-//!
-//! Cⱼ[·] the weighted centred sums of track j; σ(b)² = σ̂²·(M⁻¹)₀₀, σ̂² the residual variance
-//! (at least [`MIN_RESIDUAL_SIGMA_M`]²) over the degrees of freedom left by the intercepts.
-//!
-//! Along error: a scalar Kalman filter on e. Predict per increment: ê += b̂·Δs_enc (b̂ = 0
-//! until the fit is usable), V += [`SLIP_VAR_PER_M`]·|Δs_enc| (the random slip). Update per
-//! scan line: a sighting of track j measures e as mⱼ = X − c·ℓ − X̂*ⱼ, with X̂*ⱼ the mean of
-//! X − ê − c·ℓ over the track's earlier sightings and variance Rⱼ = σ̂²·(1 + 1/nⱼ); the line's
-//! measurements within [`OUTLIER_M`] of their median are fused as their inverse-variance mean
-//! (not gated against ê, so an ê that has run off is pulled back; variance at least
-//! [`MIN_LINE_SIGMA_M`]², since the tracks share the past ê they were placed with). The
-//! localizer is then fed Δs = Δs_enc − Δê.
-//!
-//! The state is reset (tracks and sums cleared, P = Q = ê = V = 0, θ_ref = θ) when the
+//! The state is reset (tracks dropped, e = 0, b and c at their priors, θ_ref = θ) when the
 //! heading leaves θ_ref by more than [`RESET_HEADING_RAD`]: each lane, driven in its own
-//! direction and on its own grade, gets its own scale. Sightings are only used while the
-//! steering angle is below [`MAX_STEER_RAD`] (in the turns the slip differs).
+//! direction and on its own grade, gets its own slip. Sightings are only used while the
+//! steering angle is below [`MAX_STEER_RAD`] (the end of a turn, when the lane's trunks are
+//! already in view ahead, but not the turn itself, where the lane frame's along axis is not the
+//! direction of travel).
 //!
-//! Tracking: a sighting joins the nearest track within [`TRACK_GATE_M`] not yet joined by the
-//! same line, else starts one; a sighting more than [`OUTLIER_M`] from its track's fit is not
-//! used (the fit's slope enters that prediction only once it is known to [`PREDICT_MAX_SIGMA`]:
-//! a slope fitted over the first few metres of a lane is no reason to reject what follows, and
-//! on `steep` such a fit, b = −1.9 from 2 m, once rejected every later sighting and left the
-//! lane's 2.8 % slip uncorrected); a track not seen
-//! over [`TRACK_CLOSE_M`] of driving is closed (its centred sums stay
-//! in the scale fit, decaying).
+//! Tracking: tracks are predicted at X*ⱼ + ê + ĉ·ℓ, where a fixed trunk stays put however far
+//! the encoder has run. A line's sightings are first shifted by their common along drift
+//! against the open tracks (the mode of the offsets, [`TrunkOdometry::line_shift`]; the
+//! scanner slices the two rows in bursts 2.7 m apart, and right after a turn the slip is not
+//! yet known), then each joins the nearest track within [`TRACK_GATE_M`] not yet joined by the
+//! same line, else starts one. A joined sighting whose innovation exceeds the
+//! χ²₁(0.999) gate is not used. A track not seen over [`TRACK_CLOSE_M`] of driving is dropped
+//! from the state (marginalised).
 //!
 //! Known failure cases: a tree row with few trunks (gaps, young plantings) gives fewer
 //! sightings, and with none there is no correction: the encoder's nominal scale and the
 //! localizer's default distance noise apply (`tests::no_estimate_from_too_few_sightings`). The
-//! along error is relative to the trunks seen since the lane was entered: it drifts slowly
-//! with the chain of trunk handovers, which the localizer's along noise while tracking
+//! slip in the turn, before the lane's trunks are in view, is not measured here; the posts of
+//! the row end and the localizer's along noise cover it. The along error is relative to the
+//! trunks seen since the lane was entered: it drifts slowly with the chain of trunk handovers,
+//! which the localizer's along noise while tracking
 //! ([`TrunkOdometryConfig::tracked_distance_var_per_m`]) covers.
 
+use nalgebra::{DMatrix, DVector};
 use orchard_core::{wrap_angle, Vec2};
 
 /// Tracks more than this apart from a sighting are not joined (m): a quarter of the 1.2 m
 /// tree spacing.
 pub const TRACK_GATE_M: f64 = 0.3;
-/// A track not seen over this much driving is closed (m).
+/// Offsets to the open tracks that agree within this make a line's common along drift (m).
+pub const SHIFT_AGREEMENT_M: f64 = 0.05;
+/// Largest along drift searched for between a line and a track (m): under half the 1.2 m
+/// tree spacing, so the neighbouring trunk is never the nearer match.
+pub const MAX_SHIFT_M: f64 = 0.5;
+/// A track not seen over this much driving is dropped (m).
 pub const TRACK_CLOSE_M: f64 = 12.0;
-/// A sighting farther than this from its track's fit is not used (m).
-pub const OUTLIER_M: f64 = 0.08;
 /// The state resets when the heading leaves the lane frame's by more than this (rad): 15°.
 pub const RESET_HEADING_RAD: f64 = 0.2618;
-/// Sightings are used only while |steering angle| is below this (rad): 3°.
-pub const MAX_STEER_RAD: f64 = 0.0524;
+/// Sightings are used only while |steering angle| is below this (rad): 10°.
+pub const MAX_STEER_RAD: f64 = 0.1745;
 /// σ of the prior on the radius error c (m).
 pub const RADIUS_PRIOR_SIGMA_M: f64 = 0.03;
-/// Nominal σ of a sighting's along coordinate, for the weight of the radius prior (m).
-const NOMINAL_SIGHTING_SIGMA_M: f64 = 0.02;
-/// Floor of the residual σ of a sighting (m).
-pub const MIN_RESIDUAL_SIGMA_M: f64 = 0.01;
-/// Fewest degrees of freedom (weighted sightings less one per track) of a usable scale fit.
-pub const MIN_DOF: f64 = 30.0;
-/// Largest |b| = |1 − s| believed; beyond it the scale fit is not used: 8 %, the slip of a
-/// wet 4-8° grade (3.5-5 % on `steep`) plus the wheel-radius error, with margin.
+/// σ of the prior on the slip rate b at a reset: 4 %, the slip of a wet 4-8° grade.
+pub const SLIP_RATE_PRIOR_SIGMA: f64 = 0.04;
+/// σ of one sighting's along coordinate (m): 1 cm of range noise, the trunk's shape and the
+/// heading's error over the 2.5 m to the row.
+pub const SIGHTING_SIGMA_M: f64 = 0.02;
+/// Largest |b| = |1 − s| believed for the scale handed on: 8 %, the slip of a wet 4-8° grade
+/// (3.5-7 % on `steep`) plus the wheel-radius error, with margin.
 pub const MAX_SCALE_ERROR: f64 = 0.08;
-/// The scale fit's slope predicts a track's next sighting (for the outlier test) only once its
-/// σ is below this (1 %).
-pub const PREDICT_MAX_SIGMA: f64 = 0.01;
 /// Growth of the along error's variance per metre from the random slip (m²/m): an
 /// Ornstein–Uhlenbeck slip of σ 0.4 % and 3 s correlation at 1.5 m/s, 2·σ²·τ·v.
 pub const SLIP_VAR_PER_M: f64 = 1.5e-4;
-/// Floor of the σ of one line's fused along measurement (m).
-pub const MIN_LINE_SIGMA_M: f64 = 0.005;
-/// Fewest earlier-seen tracks in a line for its along measurement to count as tracking.
+/// Innovation gate of one sighting: χ²₁(0.999).
+pub const SIGHTING_GATE_CHI2: f64 = 10.83;
+/// Fewest sightings of earlier-seen tracks in a line for it to count as tracking.
 pub const MIN_LINE_TRACKS: usize = 3;
 /// The along error counts as tracked for this long after the last line that measured it (m).
 pub const TRACKED_FOR_M: f64 = 6.0;
+/// Most open tracks kept in the state; the oldest-seen beyond it are dropped.
+pub const MAX_TRACKS: usize = 80;
 
 /// Settings of the trunk odometry and of how the localizer uses it.
 #[derive(Debug, Clone, PartialEq)]
@@ -108,13 +104,15 @@ pub struct TrunkOdometryConfig {
     /// Correct the localizer's predict (true), or predict with the raw encoder distance.
     /// Default true.
     pub enabled: bool,
-    /// Forgetting length L of the scale fit: a sighting's weight is exp(−D/L) after D metres
-    /// (m). Default 60, about half a row.
-    pub forget_m: f64,
-    /// The scale fit is used while σ(s) is below this. Default 1.5·10⁻³ (15 cm over 100 m).
+    /// Random walk of the slip rate b (1/m): its variance grows by this per metre. Default
+    /// 10⁻⁵ (b may move by 1 % over 10 m, as it does in the first metres after a turn on wet
+    /// grass).
+    pub slip_rate_var_per_m: f64,
+    /// The slip rate is handed on as a scale while its σ is below this. Default 1.5·10⁻³
+    /// (15 cm over 100 m).
     pub max_sigma: f64,
-    /// q_s with only the scale fit in use: tracked_distance_var_per_m + σ(s)²·gap_m, the
-    /// random walk whose variance after `gap_m` equals the scale's, (σ(s)·gap_m)². Default
+    /// q_s with only the slip rate in use: tracked_distance_var_per_m + σ(b)²·gap_m, the
+    /// random walk whose variance after `gap_m` equals the rate's, (σ(b)·gap_m)². Default
     /// 60 m, the stretch of a 110 m row where no post is in view.
     pub gap_m: f64,
     /// q_s while the along error is tracked (m²/m): the drift of the trunk chain. Default
@@ -124,20 +122,22 @@ pub struct TrunkOdometryConfig {
 
 impl Default for TrunkOdometryConfig {
     fn default() -> Self {
-        TrunkOdometryConfig { enabled: true, forget_m: 60.0, max_sigma: 1.5e-3, gap_m: 60.0, tracked_distance_var_per_m: 2e-4 }
+        TrunkOdometryConfig { enabled: true, slip_rate_var_per_m: 1e-5, max_sigma: 1.5e-3, gap_m: 60.0, tracked_distance_var_per_m: 2e-4 }
     }
 }
 
 impl TrunkOdometryConfig {
     /// Checks the fields; the error names the first bad one.
     pub fn validate(&self) -> Result<(), String> {
-        for (key, v) in [("forget_m", self.forget_m), ("max_sigma", self.max_sigma), ("gap_m", self.gap_m)] {
+        for (key, v) in [("max_sigma", self.max_sigma), ("gap_m", self.gap_m)] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(format!("autopilot config trunk_odometry.{key} must be finite and > 0, found {v}"));
             }
         }
-        if !(self.tracked_distance_var_per_m.is_finite() && self.tracked_distance_var_per_m >= 0.0) {
-            return Err(format!("autopilot config trunk_odometry.tracked_distance_var_per_m must be finite and ≥ 0, found {}", self.tracked_distance_var_per_m));
+        for (key, v) in [("tracked_distance_var_per_m", self.tracked_distance_var_per_m), ("slip_rate_var_per_m", self.slip_rate_var_per_m)] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!("autopilot config trunk_odometry.{key} must be finite and ≥ 0, found {v}"));
+            }
         }
         Ok(())
     }
@@ -163,150 +163,81 @@ pub struct Correction {
     pub distance_var_per_m: f64,
 }
 
-/// Weighted raw sums of (P, ℓ, X) over one track's sightings.
-#[derive(Debug, Clone, Copy, Default)]
-struct Sums {
-    w: f64,
-    d: f64,
-    l: f64,
-    x: f64,
-    dd: f64,
-    dl: f64,
-    ll: f64,
-    dx: f64,
-    lx: f64,
-    xx: f64,
-}
+/// Indices of e, b and c in the state; tracks follow.
+const E: usize = 0;
+const B: usize = 1;
+const C: usize = 2;
+const FIXED: usize = 3;
 
-impl Sums {
-    fn add(&mut self, d: f64, l: f64, x: f64) {
-        self.w += 1.0;
-        self.d += d;
-        self.l += l;
-        self.x += x;
-        self.dd += d * d;
-        self.dl += d * l;
-        self.ll += l * l;
-        self.dx += d * x;
-        self.lx += l * x;
-        self.xx += x * x;
-    }
-
-    fn scale(&mut self, f: f64) {
-        for v in [&mut self.w, &mut self.d, &mut self.l, &mut self.x, &mut self.dd, &mut self.dl, &mut self.ll, &mut self.dx, &mut self.lx, &mut self.xx] {
-            *v *= f;
-        }
-    }
-
-    /// Centred sums C[a·b] = S_ab − S_a·S_b/W; `n` sightings (unweighted) give the degrees of
-    /// freedom W·(n − 1)/n.
-    fn centred(&self, n: usize) -> Centred {
-        if n < 2 || self.w <= 0.0 {
-            return Centred::default();
-        }
-        let w = self.w;
-        Centred {
-            dd: self.dd - self.d * self.d / w,
-            dl: self.dl - self.d * self.l / w,
-            ll: self.ll - self.l * self.l / w,
-            dx: self.dx - self.d * self.x / w,
-            lx: self.lx - self.l * self.x / w,
-            xx: self.xx - self.x * self.x / w,
-            dof: w * (n - 1) as f64 / n as f64,
-        }
-    }
-}
-
-/// Centred sums of one or more tracks.
-#[derive(Debug, Clone, Copy, Default)]
-struct Centred {
-    dd: f64,
-    dl: f64,
-    ll: f64,
-    dx: f64,
-    lx: f64,
-    xx: f64,
-    dof: f64,
-}
-
-impl Centred {
-    fn add(&mut self, o: &Centred) {
-        self.dd += o.dd;
-        self.dl += o.dl;
-        self.ll += o.ll;
-        self.dx += o.dx;
-        self.lx += o.lx;
-        self.xx += o.xx;
-        self.dof += o.dof;
-    }
-
-    fn scale(&mut self, f: f64) {
-        for v in [&mut self.dd, &mut self.dl, &mut self.ll, &mut self.dx, &mut self.lx, &mut self.xx, &mut self.dof] {
-            *v *= f;
-        }
-    }
-}
-
-/// One trunk track in the lane frame.
+/// One open trunk track: its state index is FIXED + its position in `TrunkOdometry::tracks`.
 #[derive(Debug, Clone)]
 struct Track {
-    /// Decaying sums for the scale fit.
-    sums: Sums,
-    /// Sightings used.
-    n: usize,
-    /// Σ (X − ê) and Σ ℓ over the sightings used, for X̂* = mean(X − ê) − c·mean(ℓ).
-    sum_x_minus_e: f64,
-    sum_l: f64,
-    /// Last position in the lane frame.
-    last: Vec2,
+    /// Lateral coordinate of the last sighting in the lane frame (m).
+    last_y: f64,
     /// P at the last sighting.
     last_p: f64,
     /// Index of the line that last joined it.
     line: u64,
-}
-
-/// Fit of the scale: (b, c, σ(b), σ̂).
-#[derive(Debug, Clone, Copy)]
-struct Fit {
-    b: f64,
-    c: f64,
-    sigma_b: f64,
-    sigma_n: f64,
+    /// Sightings used.
+    n: usize,
 }
 
 /// The trunk odometry (module docs).
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 pub struct TrunkOdometry {
-    forget_m: f64,
+    slip_rate_var_per_m: f64,
     theta_ref: Option<f64>,
     /// Encoder displacement (P, Q) in the lane frame.
     pq: Vec2,
     steering: bool,
     tracks: Vec<Track>,
-    closed: Centred,
     lines: u64,
-    fit: Option<Fit>,
-    /// ê and its variance V.
-    e: f64,
-    v: f64,
-    /// Line corrections of ê not yet handed to the localizer.
+    /// State z and covariance.
+    z: DVector<f64>,
+    p: DMatrix<f64>,
+    /// Corrections of ê by the sightings not yet handed to the localizer.
     pending: f64,
     /// P of the last line that measured ê.
     measured_at: Option<f64>,
+    /// Sightings of earlier-seen tracks used since the reset.
+    used: usize,
+}
+
+impl Default for TrunkOdometry {
+    fn default() -> Self {
+        TrunkOdometry::new(TrunkOdometryConfig::default().slip_rate_var_per_m)
+    }
 }
 
 impl TrunkOdometry {
-    /// An estimator whose scale fit forgets over `forget_m` metres.
-    pub fn new(forget_m: f64) -> Self {
-        TrunkOdometry { forget_m, ..TrunkOdometry::default() }
+    /// An estimator whose slip rate walks by `slip_rate_var_per_m` per metre.
+    pub fn new(slip_rate_var_per_m: f64) -> Self {
+        let mut t = TrunkOdometry { slip_rate_var_per_m, theta_ref: None, pq: Vec2::zeros(), steering: false, tracks: Vec::new(), lines: 0, z: DVector::zeros(FIXED), p: DMatrix::zeros(FIXED, FIXED), pending: 0.0, measured_at: None, used: 0 };
+        t.reset_state();
+        t
+    }
+
+    fn reset_state(&mut self) {
+        self.tracks.clear();
+        self.z = DVector::zeros(FIXED);
+        self.p = DMatrix::zeros(FIXED, FIXED);
+        self.p[(B, B)] = SLIP_RATE_PRIOR_SIGMA * SLIP_RATE_PRIOR_SIGMA;
+        self.p[(C, C)] = RADIUS_PRIOR_SIGMA_M * RADIUS_PRIOR_SIGMA_M;
+        self.pq = Vec2::zeros();
+        self.pending = 0.0;
+        self.measured_at = None;
+        self.used = 0;
     }
 
     fn reset(&mut self, theta: f64) {
-        *self = TrunkOdometry { forget_m: self.forget_m, theta_ref: Some(theta), ..TrunkOdometry::default() };
+        self.reset_state();
+        self.theta_ref = Some(theta);
     }
 
-    fn scale_fit(&self) -> Option<Fit> {
-        self.fit.filter(|f| f.b.abs() <= MAX_SCALE_ERROR)
+    /// The slip rate b and its σ, once it is known well enough to hand on.
+    fn slip_rate(&self, max_sigma: f64) -> Option<(f64, f64)> {
+        let (b, s) = (self.z[B], self.p[(B, B)].max(0.0).sqrt());
+        (self.used >= MIN_LINE_TRACKS && s <= max_sigma && b.abs() <= MAX_SCALE_ERROR).then_some((b, s))
     }
 
     /// One encoder increment: `distance_m` as the encoder reports it, `heading_rad` the
@@ -320,29 +251,94 @@ impl TrunkOdometry {
         let (s, c) = wrap_angle(heading_rad - r).sin_cos();
         self.pq += Vec2::new(c, s) * distance_m;
         self.steering = steer_rad.abs() > MAX_STEER_RAD;
-        let f = (-distance_m.abs() / self.forget_m).exp();
-        self.tracks.iter_mut().for_each(|t| t.sums.scale(f));
-        self.closed.scale(f);
-        let fit = self.scale_fit().filter(|f| f.sigma_b <= cfg.max_sigma);
-        let de = fit.map_or(0.0, |f| f.b) * distance_m + self.pending;
-        self.e += de;
-        self.v += SLIP_VAR_PER_M * distance_m.abs();
+        // e += b·Δs: F = I + Δs·(row e, column b).
+        let ds = distance_m;
+        let de = self.z[B].clamp(-MAX_SCALE_ERROR, MAX_SCALE_ERROR) * ds;
+        self.z[E] += de;
+        let n = self.z.len();
+        for k in 0..n {
+            let v = self.p[(B, k)];
+            self.p[(E, k)] += ds * v;
+        }
+        for k in 0..n {
+            let v = self.p[(k, B)];
+            self.p[(k, E)] += ds * v;
+        }
+        self.p[(E, E)] += SLIP_VAR_PER_M * ds.abs();
+        self.p[(B, B)] += self.slip_rate_var_per_m * ds.abs();
+        let handed = de + self.pending;
         self.pending = 0.0;
         if !cfg.enabled {
             return Correction { distance_m, distance_var_per_m: default_q };
         }
         let tracked = self.measured_at.is_some_and(|p| (self.pq.x - p).abs() <= TRACKED_FOR_M);
-        let q = match fit {
+        let q = match self.slip_rate(cfg.max_sigma) {
             _ if tracked => cfg.tracked_distance_var_per_m,
-            Some(f) => cfg.tracked_distance_var_per_m + f.sigma_b * f.sigma_b * cfg.gap_m,
+            Some((_, sb)) => cfg.tracked_distance_var_per_m + sb * sb * cfg.gap_m,
             None => default_q,
         };
-        Correction { distance_m: distance_m - de, distance_var_per_m: q }
+        Correction { distance_m: distance_m - handed, distance_var_per_m: q }
+    }
+
+    /// Scalar EKF update with measurement row `h` (sparse: (index, coefficient)), innovation
+    /// `nu` and variance `r`; `None` (and no update) when the innovation is outside the gate.
+    fn update(&mut self, h: &[(usize, f64)], nu: f64, r: f64) -> Option<f64> {
+        let n = self.z.len();
+        let mut ph = DVector::zeros(n);
+        for &(k, v) in h {
+            ph.axpy(v, &self.p.column(k), 1.0);
+        }
+        let s = h.iter().map(|&(k, v)| v * ph[k]).sum::<f64>() + r;
+        if !(s > 0.0) || nu * nu / s > SIGHTING_GATE_CHI2 {
+            return None;
+        }
+        let k = ph / s;
+        let de = k[E] * nu;
+        self.z.axpy(nu, &k, 1.0);
+        self.p.ger(-s, &k, &k, 1.0);
+        Some(de)
+    }
+
+    /// Adds a track at X* = X − e − c·ℓ.
+    fn add_track(&mut self, x: f64, ell: f64, y: f64, var_x: f64, p: f64, line: u64) {
+        if self.tracks.len() >= MAX_TRACKS {
+            let oldest = (0..self.tracks.len()).min_by(|&a, &b| self.tracks[a].line.cmp(&self.tracks[b].line)).unwrap_or(0);
+            self.drop_track(oldest);
+        }
+        let n = self.z.len();
+        // J = ∂X*/∂(e, c) = (−1, −ℓ); the new row is −(P_e· + ℓ·P_c·).
+        let cross: DVector<f64> = -(self.p.column(E) + self.p.column(C) * ell);
+        let var = self.p[(E, E)] + ell * ell * self.p[(C, C)] + 2.0 * ell * self.p[(E, C)] + var_x;
+        let mut pn = DMatrix::zeros(n + 1, n + 1);
+        pn.view_mut((0, 0), (n, n)).copy_from(&self.p);
+        for k in 0..n {
+            pn[(n, k)] = cross[k];
+            pn[(k, n)] = cross[k];
+        }
+        pn[(n, n)] = var;
+        self.p = pn;
+        let x_star = x - self.z[E] - self.z[C] * ell;
+        self.z = self.z.clone().insert_row(n, x_star);
+        self.tracks.push(Track { last_y: y, last_p: p, line, n: 1 });
+    }
+
+    fn drop_track(&mut self, j: usize) {
+        let k = FIXED + j;
+        self.p = self.p.clone().remove_row(k).remove_column(k);
+        self.z = self.z.clone().remove_row(k);
+        self.tracks.remove(j);
+    }
+
+    /// Where the state places track j's axis for a sighting with along line of sight `ell`.
+    fn predicted_x(&self, j: usize, ell: f64) -> f64 {
+        self.z[FIXED + j] + self.z[E] + self.z[C] * ell
     }
 
     /// The trunks of one scan line, each as (axis, sensor origin) in the vehicle frame of the
-    /// newest encoder pose, with `heading_rad` the localizer's heading at that pose.
-    pub fn push_line(&mut self, hits: impl IntoIterator<Item = (Vec2, Vec2)>, heading_rad: f64) {
+    /// newest encoder pose, with `heading_rad` the localizer's heading at that pose and
+    /// `heading_sigma_rad` its 1-σ (a heading error δ moves a trunk y to the side by −y·δ
+    /// along, which enters each sighting's variance).
+    pub fn push_line(&mut self, hits: impl IntoIterator<Item = (Vec2, Vec2)>, heading_rad: f64, heading_sigma_rad: f64) {
         let Some(r) = self.theta_ref else { return };
         if self.steering || wrap_angle(heading_rad - r).abs() > RESET_HEADING_RAD {
             return;
@@ -352,129 +348,111 @@ impl TrunkOdometry {
         let (s, c) = wrap_angle(heading_rad - r).sin_cos();
         let rot = |v: Vec2| Vec2::new(c * v.x - s * v.y, s * v.x + c * v.y);
         let p = self.pq.x;
-        let fit = self.fit;
-        let sigma_n = fit.map_or(NOMINAL_SIGHTING_SIGMA_M, |f| f.sigma_n);
-        // Associate; (track, X, ℓ, measured e) per joined sighting, None for new tracks.
-        let mut joined: Vec<(Option<usize>, Vec2, f64, Option<(f64, f64)>)> = Vec::new();
-        for (axis, origin) in hits {
-            let sight = axis - origin;
-            let range = sight.norm();
-            if !(range > 1e-6 && range.is_finite()) {
-                continue;
-            }
-            let q = rot(axis) + self.pq;
-            let ell = rot(sight).x / range;
-            let best = self.tracks.iter().enumerate().filter(|(_, t)| t.line != line).map(|(j, t)| (j, (t.last - q).norm())).filter(|(_, d)| *d <= TRACK_GATE_M).min_by(|a, b| a.1.total_cmp(&b.1));
-            let Some((j, _)) = best else {
-                joined.push((None, q, ell, None));
-                continue;
-            };
-            let t = &mut self.tracks[j];
-            t.line = line;
-            if let Some(f) = fit {
-                // The fit predicts with its slope only once that is known to a per cent and
-                // believable; before, with none (an early fit from a few metres is no reason to
-                // reject what follows).
-                let w = t.sums.w;
-                let since = p - t.sums.d / w;
-                let known = f.sigma_b <= PREDICT_MAX_SIGMA && f.b.abs() <= MAX_SCALE_ERROR;
-                let b = if known { f.b } else { 0.0 };
-                let pred = t.sums.x / w + b * since + f.c * (ell - t.sums.l / w);
-                if w <= 0.0 || (q.x - pred).abs() > OUTLIER_M {
-                    continue;
+        // The line's sightings in the lane frame: (X, Y, ℓ, variance of X).
+        let sightings: Vec<(f64, f64, f64, f64)> = hits
+            .into_iter()
+            .filter_map(|(axis, origin)| {
+                let sight = axis - origin;
+                let range = sight.norm();
+                (range > 1e-6 && range.is_finite()).then(|| {
+                    let a = rot(axis);
+                    let q = a + self.pq;
+                    (q.x, q.y, rot(sight).x / range, SIGHTING_SIGMA_M * SIGHTING_SIGMA_M + (a.y * heading_sigma_rad).powi(2))
+                })
+            })
+            .collect();
+        let shift = self.line_shift(&sightings, line, p);
+        // Associate against the predicted positions (shifted by the line's common drift).
+        let mut joined: Vec<(usize, f64, f64, f64, f64)> = Vec::new();
+        let mut fresh: Vec<(f64, f64, f64, f64)> = Vec::new();
+        for &(x, y, ell, var) in &sightings {
+            let best = (0..self.tracks.len())
+                .filter(|&j| self.tracks[j].line != line)
+                .map(|j| (j, Vec2::new(x - shift - self.predicted_x(j, ell), y - self.tracks[j].last_y).norm()))
+                .filter(|(_, d)| *d <= TRACK_GATE_M)
+                .min_by(|a, b| a.1.total_cmp(&b.1));
+            match best {
+                Some((j, _)) => {
+                    self.tracks[j].line = line;
+                    joined.push((j, x, y, ell, var));
                 }
-            }
-            let cr = fit.map_or(0.0, |f| f.c);
-            let n = t.n as f64;
-            let x_star = (t.sum_x_minus_e - cr * t.sum_l) / n;
-            let m = q.x - cr * ell - x_star;
-            let var = sigma_n * sigma_n * (1.0 + 1.0 / n);
-            joined.push((Some(j), q, ell, Some((m, var))));
-        }
-        // Fuse the line's measurements of e that agree with their median.
-        let mut ms: Vec<f64> = joined.iter().filter_map(|j| j.3.map(|m| m.0)).collect();
-        ms.sort_by(|a, b| a.total_cmp(b));
-        let median = ms.get(ms.len() / 2).copied().unwrap_or(0.0);
-        let (mut wsum, mut wm, mut count) = (0.0, 0.0, 0);
-        for (_, _, _, meas) in &joined {
-            if let Some((m, var)) = meas.filter(|(m, _)| (m - median).abs() <= OUTLIER_M) {
-                wsum += 1.0 / var;
-                wm += m / var;
-                count += 1;
+                None => fresh.push((x, y, ell, var)),
             }
         }
-        if count >= MIN_LINE_TRACKS {
-            let (m, r) = (wm / wsum, (1.0 / wsum).max(MIN_LINE_SIGMA_M * MIN_LINE_SIGMA_M));
-            let k = self.v / (self.v + r);
-            let de = k * (m - self.e);
-            self.e += de;
-            self.pending += de;
-            self.v *= 1.0 - k;
+        let mut used = 0;
+        for &(j, x, y, ell, var) in &joined {
+            let nu = x - self.predicted_x(j, ell);
+            if let Some(de) = self.update(&[(E, 1.0), (C, ell), (FIXED + j, 1.0)], nu, var) {
+                self.pending += de;
+                let t = &mut self.tracks[j];
+                t.last_y = y;
+                t.last_p = p;
+                t.n += 1;
+                used += 1;
+            }
+        }
+        if used > 0 {
+            self.p = 0.5 * (&self.p + self.p.transpose());
+        }
+        if used >= MIN_LINE_TRACKS {
             self.measured_at = Some(p);
         }
-        // Add the sightings with the updated ê.
-        let mut changed = false;
-        for (j, q, ell, _) in joined {
-            match j {
-                Some(j) => {
-                    let t = &mut self.tracks[j];
-                    t.sums.add(p, ell, q.x);
-                    t.n += 1;
-                    t.sum_x_minus_e += q.x - self.e;
-                    t.sum_l += ell;
-                    t.last = q;
-                    t.last_p = p;
-                    changed = true;
-                }
-                None => {
-                    let mut sums = Sums::default();
-                    sums.add(p, ell, q.x);
-                    self.tracks.push(Track { sums, n: 1, sum_x_minus_e: q.x - self.e, sum_l: ell, last: q, last_p: p, line });
-                }
-            }
+        self.used += used;
+        for (x, y, ell, var) in fresh {
+            self.add_track(x, ell, y, var, p, line);
         }
-        let mut k = 0;
-        while k < self.tracks.len() {
-            if (p - self.tracks[k].last_p).abs() > TRACK_CLOSE_M {
-                let t = self.tracks.swap_remove(k);
-                self.closed.add(&t.sums.centred(t.n));
+        let mut j = 0;
+        while j < self.tracks.len() {
+            if (p - self.tracks[j].last_p).abs() > TRACK_CLOSE_M {
+                self.drop_track(j);
             } else {
-                k += 1;
+                j += 1;
             }
         }
-        if changed {
-            self.fit = self.solve();
-        }
     }
 
-    /// The scale fit from the current sums, `None` when there are too few degrees of freedom.
-    fn solve(&self) -> Option<Fit> {
-        let mut a = self.closed;
-        for t in &self.tracks {
-            a.add(&t.sums.centred(t.n));
+    /// The along drift common to one line's trunks since their tracks were last seen: the
+    /// mode of the along offsets from the predicted tracks within [`TRACK_GATE_M`] across and
+    /// [`TRACK_GATE_M`] plus [`MAX_SCALE_ERROR`] per metre driven since each track's last
+    /// sighting along (at most [`MAX_SHIFT_M`]), when at least [`MIN_LINE_TRACKS`] offsets agree
+    /// within [`SHIFT_AGREEMENT_M`]; 0 otherwise.
+    fn line_shift(&self, sightings: &[(f64, f64, f64, f64)], line: u64, p: f64) -> f64 {
+        let mut offsets: Vec<f64> = Vec::new();
+        for &(x, y, ell, _) in sightings {
+            for (j, t) in self.tracks.iter().enumerate().filter(|(_, t)| t.line != line) {
+                let dx = x - self.predicted_x(j, ell);
+                let reach = (TRACK_GATE_M + MAX_SCALE_ERROR * (p - t.last_p).abs()).min(MAX_SHIFT_M);
+                if (y - t.last_y).abs() <= TRACK_GATE_M && dx.abs() <= reach {
+                    offsets.push(dx);
+                }
+            }
         }
-        if a.dof < MIN_DOF {
-            return None;
+        offsets.sort_by(f64::total_cmp);
+        // Densest window of width 2·SHIFT_AGREEMENT_M over the sorted offsets.
+        let (mut best, mut lo) = ((0usize, 0usize), 0usize);
+        for hi in 0..offsets.len() {
+            while offsets[hi] - offsets[lo] > 2.0 * SHIFT_AGREEMENT_M {
+                lo += 1;
+            }
+            if hi + 1 - lo > best.1 - best.0 {
+                best = (lo, hi + 1);
+            }
         }
-        let prior = (NOMINAL_SIGHTING_SIGMA_M / RADIUS_PRIOR_SIGMA_M).powi(2);
-        let m = nalgebra::Matrix2::new(a.dd, a.dl, a.dl, a.ll + prior);
-        let mi = m.try_inverse()?;
-        let v = nalgebra::Vector2::new(a.dx, a.lx);
-        let th = mi * v;
-        let rss = (a.xx - th.dot(&v)).max(0.0);
-        let var = (rss / (a.dof - 2.0)).max(MIN_RESIDUAL_SIGMA_M * MIN_RESIDUAL_SIGMA_M);
-        let sigma_b = (var * mi[(0, 0)]).sqrt();
-        (th[0].is_finite() && sigma_b.is_finite()).then_some(Fit { b: th[0], c: th[1], sigma_b, sigma_n: var.sqrt() })
+        let support = &offsets[best.0..best.1];
+        if support.len() < MIN_LINE_TRACKS {
+            return 0.0;
+        }
+        support.iter().sum::<f64>() / support.len() as f64
     }
 
-    /// The scale estimate, when there is one and its |1 − s| is plausible.
+    /// The scale estimate, when the slip rate is known to 1 % and its |1 − s| is plausible.
     pub fn estimate(&self) -> Option<ScaleEstimate> {
-        self.scale_fit().map(|f| ScaleEstimate { scale: 1.0 - f.b, sigma: f.sigma_b, radius_error_m: f.c })
+        self.slip_rate(0.01).map(|(b, sigma)| ScaleEstimate { scale: 1.0 - b, sigma, radius_error_m: self.z[C] })
     }
 
     /// ê, the encoder's along error accumulated since the lane frame was set (m), and its 1-σ.
     pub fn along_error(&self) -> (f64, f64) {
-        (self.e, self.v.sqrt())
+        (self.z[E], self.p[(E, E)].max(0.0).sqrt())
     }
 }
 

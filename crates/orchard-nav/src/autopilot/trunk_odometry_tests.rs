@@ -13,6 +13,10 @@ struct Drive {
     slip_sigma: f64,
     /// Steering angle reported with every increment (rad).
     steer: f64,
+    /// Extra slip at the start, decaying over 10 m (as after a turn on wet grass).
+    entry_slip: f64,
+    /// Time between band slices, alternating sides (s).
+    slice_s: f64,
 }
 
 /// Sensor position in the vehicle frame (m).
@@ -20,8 +24,6 @@ const SENSOR: Vec2 = Vec2::new(1.2, 0.0);
 /// Encoder period (s) and speed (m/s).
 const DT_S: f64 = 0.02;
 const SPEED: f64 = 1.5;
-/// Time between band slices, alternating sides (s).
-const SLICE_S: f64 = 0.9;
 const HEADING: f64 = 0.6;
 /// q_s of the localizer without trunks (m²/m).
 const DEFAULT_Q: f64 = 2e-3;
@@ -36,27 +38,27 @@ struct Outcome {
 
 impl Drive {
     fn new(scale: f64, radius_error_m: f64) -> Self {
-        Drive { scale, radius_error_m, slip_sigma: 0.0, steer: 0.0 }
+        Drive { scale, radius_error_m, slip_sigma: 0.0, steer: 0.0, entry_slip: 0.0, slice_s: 0.9 }
     }
 
     /// Drives `metres` (true).
     fn run(&self, metres: f64, seed: u64) -> Outcome {
         let mut rng = Pcg64Mcg::seed_from_u64(seed);
         let cfg = TrunkOdometryConfig::default();
-        let mut odo = TrunkOdometry::new(cfg.forget_m);
+        let mut odo = TrunkOdometry::new(cfg.slip_rate_var_per_m);
         let (s, c) = HEADING.sin_cos();
         let u = Vec2::new(c, s);
         let n = Vec2::new(-s, c);
         let trunks: Vec<Vec2> = (-20..((metres / 1.2) as i32 + 20)).flat_map(|k| [-2.5, 2.5].map(|y| u * (k as f64 * 1.2) + n * y)).collect();
         let steps = (metres / (SPEED * DT_S)) as usize;
-        let per_slice = (SLICE_S / DT_S) as usize;
+        let per_slice = (self.slice_s / DT_S) as usize;
         let a = (-DT_S / 3.0f64).exp();
         let mut slip = 0.0;
         let mut out = Outcome { odo: TrunkOdometry::default(), true_m: 0.0, corrected_m: 0.0, encoder_m: 0.0 };
         for k in 1..=steps {
             let ds = SPEED * DT_S;
             slip = a * slip + (1.0 - a * a).sqrt() * self.slip_sigma * rng.sample::<f64, _>(StandardNormal);
-            let enc = ds / self.scale * (1.0 + slip);
+            let enc = ds / self.scale * (1.0 + slip + self.entry_slip * (-out.true_m / 10.0).exp());
             let heading_noise: f64 = 1e-3 * rng.sample::<f64, _>(StandardNormal);
             let corr = odo.drive(enc, HEADING + heading_noise, self.steer, &cfg, DEFAULT_Q);
             out.true_m += ds;
@@ -80,7 +82,7 @@ impl Drive {
                     (l + los * self.radius_error_m + noise, SENSOR)
                 })
                 .collect();
-            odo.push_line(hits, HEADING + 1e-3 * rng.sample::<f64, _>(StandardNormal));
+            odo.push_line(hits, HEADING + 1e-3 * rng.sample::<f64, _>(StandardNormal), 1e-3);
         }
         out.odo = odo;
         out
@@ -95,7 +97,9 @@ fn a_known_scale_error_is_recovered_from_trunk_sightings() {
     let e = out.odo.estimate().expect("an estimate after 80 m");
     println!("{e:?}");
     assert!((e.scale - truth).abs() < 3e-4, "scale {} vs {truth}", e.scale);
-    assert!(e.sigma < 5e-4 && e.sigma > 2e-5, "sigma {}", e.sigma);
+    // b is a random walk (the slip changes along a lane), so its σ stays at the level its
+    // walk allows over the metres the trunks are seen, well above the error of a constant fit.
+    assert!(e.sigma < 0.01 && e.sigma > 1e-4, "sigma {}", e.sigma);
     assert!((e.radius_error_m + 0.015).abs() < 0.005, "radius error {}", e.radius_error_m);
     assert!((e.scale - truth).abs() < 3.0 * e.sigma.max(1e-4));
     // The distance handed on is near the true one: 32 cm of encoder error cut to a few
@@ -107,9 +111,13 @@ fn a_known_scale_error_is_recovered_from_trunk_sightings() {
 
 #[test]
 fn the_scale_is_recovered_for_every_seed_and_a_slower_encoder() {
+    // The rate is a random walk: after 60 m it is the recent slip, within a tenth of a per cent;
+    // what the localizer is handed, the along error, is held to a few centimetres.
     for (seed, truth) in [(2, 1.0 / 1.0024), (3, 1.0 / 1.0044), (4, 1.002), (5, 1.0)] {
-        let e = Drive::new(truth, 0.01).run(60.0, seed).odo.estimate().expect("an estimate");
-        assert!((e.scale - truth).abs() < 4e-4, "seed {seed}: scale {} vs {truth} (σ {})", e.scale, e.sigma);
+        let out = Drive::new(truth, 0.01).run(60.0, seed);
+        let e = out.odo.estimate().expect("an estimate");
+        assert!((e.scale - truth).abs() < 1e-3, "seed {seed}: scale {} vs {truth} (σ {})", e.scale, e.sigma);
+        assert!((out.corrected_m - out.true_m).abs() < 0.03, "seed {seed}: corrected {} vs true {}", out.corrected_m, out.true_m);
     }
 }
 
@@ -126,17 +134,15 @@ fn random_slip_is_followed_along_the_lane() {
 }
 
 #[test]
-fn leaving_the_radius_error_out_would_bias_the_scale() {
-    // The model without c, fitted to the same sightings, is off by about 2c/30 m; with c it is not.
+fn a_radius_error_is_estimated_and_does_not_bias_the_scale() {
+    // Left out, a 2 cm radius error would read as a slip of about 2c/30 m (1.3·10⁻³).
     let truth = 1.0 / 1.003;
-    let odo = Drive::new(truth, -0.02).run(80.0, 6).odo;
-    let mut a = odo.closed;
-    odo.tracks.iter().for_each(|t| a.add(&t.sums.centred(t.n)));
-    let b_without_c = a.dx / a.dd;
-    let with_c = odo.estimate().unwrap().scale;
-    println!("without c: {}, with c: {with_c}, truth {truth}", 1.0 - b_without_c);
-    assert!(((1.0 - b_without_c) - truth).abs() > 5e-4);
-    assert!((with_c - truth).abs() < 3e-4);
+    for c in [0.0, -0.02, 0.02] {
+        let e = Drive::new(truth, c).run(80.0, 6).odo.estimate().expect("an estimate after 80 m");
+        println!("radius error {c}: {e:?}");
+        assert!((e.scale - truth).abs() < 3e-4, "radius error {c}: scale {} vs {truth}", e.scale);
+        assert!((e.radius_error_m - c).abs() < 0.005, "radius error {c}: estimated {}", e.radius_error_m);
+    }
 }
 
 #[test]
@@ -155,7 +161,7 @@ fn a_turn_resets_and_steering_stops_the_sightings() {
     let c = odo.drive(0.03, HEADING + 0.3, 0.2, &cfg, DEFAULT_Q);
     assert!(odo.estimate().is_none(), "a new lane frame after a 17° heading change");
     assert_eq!(c, Correction { distance_m: 0.03, distance_var_per_m: DEFAULT_Q });
-    let steering = Drive { steer: 0.1, ..Drive::new(1.0 / 1.004, 0.0) }.run(60.0, 8).odo;
+    let steering = Drive { steer: 0.2, ..Drive::new(1.0 / 1.004, 0.0) }.run(60.0, 8).odo;
     assert!(steering.estimate().is_none() && steering.tracks.is_empty());
 }
 
@@ -179,4 +185,18 @@ fn the_slip_of_a_wet_grade_is_recovered() {
     assert!((out.encoder_m - out.true_m - 4.0).abs() < 0.05);
     // The first metres, before the fit is usable, keep their slip: 4 m cut to under 0.2 m.
     assert!((out.corrected_m - out.true_m).abs() < 0.2, "corrected {} vs true {}", out.corrected_m, out.true_m);
+}
+
+#[test]
+fn the_slip_just_after_a_turn_is_followed() {
+    // On `steep` the encoder runs 5-7 % ahead for the first ten metres of a lane after a turn
+    // and the scanner slices the two rows in bursts 2.7 m apart: the drift between bursts is
+    // larger than the track gate unless the line's common shift is found.
+    for seed in 30..34 {
+        let out = Drive { entry_slip: 0.04, slice_s: 1.8, ..Drive::new(1.0 / 1.03, 0.0) }.run(40.0, seed);
+        let (raw, corrected) = (out.encoder_m - out.true_m, out.corrected_m - out.true_m);
+        println!("seed {seed}: encoder {raw:.3} m ahead, after correction {corrected:.3} m");
+        assert!(raw > 1.5, "seed {seed}: {raw}");
+        assert!(corrected.abs() < 0.15, "seed {seed}: {corrected} (encoder alone {raw})");
+    }
 }
