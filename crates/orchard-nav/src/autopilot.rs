@@ -289,7 +289,15 @@ impl Autopilot {
             return self.bad(why);
         }
         let heading = self.loc.estimate().theta + 0.5 * inc.steer_rad * inc.distance_m / l;
-        let c = self.trunks.drive(inc.distance_m, heading, inc.steer_rad, &self.cfg.trunk_odometry, self.cfg.localization.distance_var_per_m);
+        // The trunk odometry runs along the lanes only: in the headland the posts are in view,
+        // and the trunks there are the rows' first trees, seen across the rows from humped
+        // ground (on `steep` seed 7 they moved the estimate 0.27 m along the headland).
+        let c = if self.on_row_leg() {
+            self.trunks.drive(inc.distance_m, heading, inc.steer_rad, &self.cfg.trunk_odometry, self.cfg.localization.distance_var_per_m)
+        } else {
+            self.trunks.pause();
+            trunk_odometry::Correction { distance_m: inc.distance_m, distance_var_per_m: self.cfg.localization.distance_var_per_m }
+        };
         let ds = c.distance_m;
         if let Err(err) = self.loc.predict_with_distance_var(ds, inc.steer_rad, c.distance_var_per_m) {
             return self.bad(format!("joint_states at {} ns: {err}", t.0));
@@ -325,6 +333,12 @@ impl Autopilot {
                 self.loc.distance_since_fix_m()
             ));
         }
+    }
+
+    /// Whether the vehicle is on a row leg of the route.
+    fn on_row_leg(&self) -> bool {
+        let s = self.plan.samples.get(self.track_index).map_or(0.0, |p| p.s);
+        self.plan.legs.get(self.plan.leg_at(s)).is_some_and(|l| matches!(l.kind, LegKind::Row { .. }))
     }
 
     /// The lane of the current row leg, or of the next one.

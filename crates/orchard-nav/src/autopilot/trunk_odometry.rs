@@ -37,9 +37,9 @@
 //! The state is reset (tracks dropped, e = 0, b and c at their priors, θ_ref = θ) when the
 //! heading leaves θ_ref by more than [`RESET_HEADING_RAD`]: each lane, driven in its own
 //! direction and on its own grade, gets its own slip. Sightings are only used while the
-//! steering angle is below [`MAX_STEER_RAD`] (the end of a turn, when the lane's trunks are
-//! already in view ahead, but not the turn itself, where the lane frame's along axis is not the
-//! direction of travel).
+//! steering angle is below [`MAX_STEER_RAD`] (row following on a cross slope steers a few
+//! degrees; the lane frame's along axis must stay the direction of travel). The autopilot runs
+//! it on the row legs only ([`TrunkOdometry::pause`] elsewhere).
 //!
 //! Tracking: tracks are predicted at X*ⱼ + ê + ĉ·ℓ, where a fixed trunk stays put however far
 //! the encoder has run. A line's sightings are first shifted by their common along drift
@@ -232,6 +232,15 @@ impl TrunkOdometry {
     fn reset(&mut self, theta: f64) {
         self.reset_state();
         self.theta_ref = Some(theta);
+    }
+
+    /// Stops the estimate until the next [`TrunkOdometry::drive`], which starts a new lane
+    /// frame (the autopilot pauses it off the row legs).
+    pub fn pause(&mut self) {
+        if self.theta_ref.is_some() {
+            self.reset_state();
+            self.theta_ref = None;
+        }
     }
 
     /// The slip rate b and its σ, once it is known well enough to hand on.

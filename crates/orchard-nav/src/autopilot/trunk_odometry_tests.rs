@@ -200,3 +200,17 @@ fn the_slip_just_after_a_turn_is_followed() {
         assert!(corrected.abs() < 0.15, "seed {seed}: {corrected} (encoder alone {raw})");
     }
 }
+
+#[test]
+fn a_pause_drops_the_lane_and_the_next_drive_starts_a_new_one() {
+    let cfg = TrunkOdometryConfig::default();
+    let mut odo = Drive::new(1.0 / 1.004, 0.0).run(60.0, 12).odo;
+    assert!(odo.estimate().is_some());
+    odo.pause();
+    assert!(odo.estimate().is_none() && odo.tracks.is_empty() && odo.along_error().0 == 0.0);
+    // Sightings while paused are ignored; the next increment sets a new lane frame and hands
+    // on the encoder distance.
+    odo.push_line([(Vec2::new(3.0, 2.5), SENSOR)], HEADING, 1e-3);
+    assert!(odo.tracks.is_empty());
+    assert_eq!(odo.drive(0.03, HEADING, 0.0, &cfg, DEFAULT_Q), Correction { distance_m: 0.03, distance_var_per_m: DEFAULT_Q });
+}
