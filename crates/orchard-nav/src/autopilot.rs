@@ -434,7 +434,7 @@ impl Autopilot {
         let t2 = Instant::now();
         let est = self.loc.estimate();
         let iso = orchard_core::Iso2::new(est.position(), est.theta);
-        let pts = res.obstacle_points.iter().map(|q| (iso * nalgebra::Point2::from(now.local(*q))).coords);
+        let pts = res.obstacle_points.iter().map(|(q, z)| ((iso * nalgebra::Point2::from(now.local(*q))).coords, *z));
         let half = 0.5 * self.cfg.vehicle.width_m + self.cfg.safety.corridor_margin_m;
         let s_now = self.plan.samples.get(self.track_index).map_or(0.0, |p| p.s);
         let from = self.track_index;

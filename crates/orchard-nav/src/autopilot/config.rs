@@ -77,6 +77,10 @@ pub struct SafetyConfig {
     /// 1 m) are explained by the map's rows (m). Default 1.2: canopy radius up to 0.9 m plus
     /// localization error.
     pub row_band_half_width_m: f64,
+    /// The row band widens by this much per metre of a point's height above the vehicle's
+    /// plane (m/m). Default 0.18 (tan 10°): the horizontal misplacement of a return at that
+    /// height on a 10° slope, which the planar projection does not model.
+    pub row_band_per_height: f64,
     /// Points within this distance of a map landmark are explained by it (m). Default 0.4.
     pub landmark_radius_m: f64,
     /// Unexplained corridor points over the last [`Self::obstacle_lines`] scan lines that make
@@ -117,6 +121,7 @@ impl Default for SafetyConfig {
             corridor_margin_m: 0.3,
             obstacle_band_m: [0.25, 2.0],
             row_band_half_width_m: 1.2,
+            row_band_per_height: 0.18,
             landmark_radius_m: 0.4,
             obstacle_min_points: 6,
             obstacle_lines: 4,
@@ -220,6 +225,7 @@ impl AutopilotConfig {
             ("run_out_m", self.run_out_m),
             ("safety.corridor_margin_m", self.safety.corridor_margin_m),
             ("safety.row_band_half_width_m", self.safety.row_band_half_width_m),
+            ("safety.row_band_per_height", self.safety.row_band_per_height),
             ("safety.landmark_radius_m", self.safety.landmark_radius_m),
             ("safety.obstacle_clear_s", self.safety.obstacle_clear_s),
             ("safety.startup_grace_s", self.safety.startup_grace_s),

@@ -7,8 +7,13 @@
 //! nearest route sample lies between the front bumper and [`SafetyConfig::obstacle_distance_m`]
 //! beyond it along the route, within half the vehicle width plus the corridor margin of it. It
 //! is explained by the map when it lies within `row_band_half_width_m` of a tree-row line (the
-//! segment between the row's end posts, extended by 1 m at each end) or within
-//! `landmark_radius_m` of a mapped landmark. The corridor is blocked when the unexplained
+//! segment between the row's end posts, extended by 1 m at each end), widened by
+//! `row_band_per_height` per metre of the return's height above the vehicle's plane, or within
+//! `landmark_radius_m` of a mapped landmark. The widening is the unmodelled tilt: returns are
+//! placed in the vehicle's plane, and on a slope of θ a return z above it lies up to z·sin θ
+//! from where it is placed (on `steep`, 8° across the rows, canopy 2 m up is placed 0.28 m into
+//! the lane, and stopped the vehicle at row entries); an obstacle standing in the lane is still
+//! seen by its lower returns, where the band is narrow. The corridor is blocked when the unexplained
 //! corridor points of the last `obstacle_lines` scan lines number at least
 //! `obstacle_min_points` (single spurious returns never reach that).
 //!
@@ -72,9 +77,11 @@ impl MapGeometry {
         MapGeometry { rows, landmarks }
     }
 
-    /// Whether `p` (map frame) is explained by a tree row or a landmark.
-    pub fn explains(&self, p: Vec2, cfg: &SafetyConfig) -> bool {
-        self.landmarks.iter().any(|(_, q)| (p - q).norm() <= cfg.landmark_radius_m) || self.rows.iter().any(|(a, b)| segment_distance(p, *a, *b) <= cfg.row_band_half_width_m)
+    /// Whether `p` (map frame), `z` above the vehicle's plane, is explained by a tree row or a
+    /// landmark.
+    pub fn explains(&self, p: Vec2, z: f64, cfg: &SafetyConfig) -> bool {
+        let band = cfg.row_band_half_width_m + cfg.row_band_per_height * z.max(0.0);
+        self.landmarks.iter().any(|(_, q)| (p - q).norm() <= cfg.landmark_radius_m) || self.rows.iter().any(|(a, b)| segment_distance(p, *a, *b) <= band)
     }
 
     /// Every landmark: (id, position).
@@ -108,16 +115,17 @@ pub struct ObstacleMonitor {
 }
 
 impl ObstacleMonitor {
-    /// Adds one line's obstacle-band points (map frame); `samples` is the route ahead of the
+    /// Adds one line's obstacle-band points (map frame, with their height above the vehicle's
+    /// plane); `samples` is the route ahead of the
     /// vehicle (starting at the closest sample) and `s_bumper` the arc length of the front
     /// bumper. Returns the blockage over the last lines, if any.
-    pub fn push_line(&mut self, points: impl Iterator<Item = Vec2>, samples: &[PathPoint], s_bumper: f64, half_width_m: f64, geo: &MapGeometry, cfg: &SafetyConfig) -> Option<Blocked> {
+    pub fn push_line(&mut self, points: impl Iterator<Item = (Vec2, f64)>, samples: &[PathPoint], s_bumper: f64, half_width_m: f64, geo: &MapGeometry, cfg: &SafetyConfig) -> Option<Blocked> {
         let s_max = s_bumper + cfg.obstacle_distance_m;
         let ahead: Vec<&PathPoint> = samples.iter().filter(|q| q.s >= s_bumper - 0.5 * super::plan::STEP_M).take_while(|q| q.s <= s_max).step_by(SAMPLE_STRIDE).collect();
         let (mut count, mut nearest, mut off) = (0usize, f64::INFINITY, 0.0);
         if let Some(first) = ahead.first() {
             let reach = cfg.obstacle_distance_m + half_width_m + 1.0;
-            for p in points {
+            for (p, z) in points {
                 if (p - first.position).norm() > reach {
                     continue;
                 }
@@ -126,7 +134,7 @@ impl ObstacleMonitor {
                 // point lies more than half a sample spacing along it.
                 let (t, r) = (q.tangent(), p - q.position);
                 let d = (t.x * r.y - t.y * r.x).abs();
-                if t.dot(&r).abs() > SAMPLE_SPACING_M || d > half_width_m || geo.explains(p, cfg) {
+                if t.dot(&r).abs() > SAMPLE_SPACING_M || d > half_width_m || geo.explains(p, z, cfg) {
                     continue;
                 }
                 count += 1;
@@ -204,5 +212,65 @@ impl PostMonitor {
     /// Whether post `id` is missing in its current pass.
     pub fn missing(&self, id: usize) -> bool {
         self.passes.get(&id).is_some_and(|p| p.reported && !p.seen)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use orchard_io::map::{ellipse_of, BlockFrame, LandmarkRole, MapLandmark, MapRow, Provenance, Side};
+
+    /// Two rows 5 m apart along x from 0 to 50 m (posts at the ends), the lane between them
+    /// along y = 2.5.
+    fn lane() -> (MapGeometry, Vec<PathPoint>) {
+        let mut m = BlockMap::new(BlockFrame { origin_odom_m: [0.0, 0.0], heading_odom_rad: 0.0, origin_landmark: Some(0) }, Provenance { bag: "synthetic".into(), method: "graph".into(), software: "test".into(), parameters: Default::default() });
+        let cov = [1e-4, 0.0, 1e-4];
+        for row in 0..2 {
+            for (k, x) in [0.0, 50.0].into_iter().enumerate() {
+                m.landmarks.push(MapLandmark { id: 2 * row + k, position_m: [x, 5.0 * row as f64], position_odom_m: [x, 5.0 * row as f64], covariance_m2: cov, sigma: ellipse_of(cov), role: LandmarkRole::RowEnd, side: Some(if k == 0 { Side::Start } else { Side::End }), row: Some(row), sightings: 8, passes: 2 });
+            }
+            m.rows.push(MapRow { index: row, start_landmark: 2 * row, end_landmark: 2 * row + 1, direction_rad: 0.0, length_m: 50.0 });
+        }
+        let samples = (0..200).map(|i| PathPoint { s: 0.1 * i as f64, position: Vec2::new(10.0 + 0.1 * i as f64, 2.5), heading: 0.0, curvature: 0.0 }).collect();
+        (MapGeometry::new(&m), samples)
+    }
+
+    #[test]
+    fn the_row_band_widens_with_height_for_the_unmodelled_tilt() {
+        let (geo, _) = lane();
+        let cfg = SafetyConfig::default();
+        // 1.5 m from the row line: canopy 2 m up (placed up to 0.36 m off on a 10° slope) is
+        // the row's; the same place at knee height is not.
+        let p = Vec2::new(20.0, 1.5);
+        assert!(geo.explains(p, 2.0, &cfg));
+        assert!(!geo.explains(p, 0.5, &cfg));
+        // Without the widening, neither is.
+        let flat = SafetyConfig { row_band_per_height: 0.0, ..cfg.clone() };
+        assert!(!geo.explains(p, 2.0, &flat));
+    }
+
+    #[test]
+    fn a_person_in_the_corridor_beside_a_row_still_blocks_it() {
+        let (geo, samples) = lane();
+        let cfg = SafetyConfig::default();
+        let half = 1.05;
+        // The bumper at x = 12. A person 1.5 m ahead of it, 0.9 m off the route towards the row
+        // (1.6 m from the row line): returns from the shins to the head, a few per line.
+        let person: Vec<(Vec2, f64)> = (0..8).map(|k| (Vec2::new(13.5 + 0.02 * k as f64, 1.6), 0.3 + 0.2 * k as f64)).collect();
+        let mut mon = ObstacleMonitor::default();
+        let mut blocked = None;
+        for _ in 0..cfg.obstacle_lines {
+            blocked = mon.push_line(person.iter().copied(), &samples, 2.0, half, &geo, &cfg);
+        }
+        let b = blocked.expect("the person blocks the corridor");
+        assert!(b.points >= cfg.obstacle_min_points && (b.distance_m - 1.5).abs() < 0.2, "{b:?}");
+        // Canopy hanging 1.9-2 m up 1.0 m off the route (inside the corridor) does not.
+        let canopy: Vec<(Vec2, f64)> = (0..8).map(|k| (Vec2::new(13.5 + 0.05 * k as f64, 1.5), 1.9 + 0.01 * k as f64)).collect();
+        let mut mon = ObstacleMonitor::default();
+        let mut blocked = None;
+        for _ in 0..cfg.obstacle_lines {
+            blocked = mon.push_line(canopy.iter().copied(), &samples, 2.0, half, &geo, &cfg);
+        }
+        assert!(blocked.is_none(), "{blocked:?}");
     }
 }

@@ -110,8 +110,9 @@ pub struct LineResult {
     pub posts: Vec<Vec2>,
     /// Points in the row band (odometry frame).
     pub row_points: Vec<Vec2>,
-    /// Points in the obstacle band within reach (odometry frame).
-    pub obstacle_points: Vec<Vec2>,
+    /// Points in the obstacle band within reach (odometry frame), with their height above the
+    /// vehicle's plane (m).
+    pub obstacle_points: Vec<(Vec2, f64)>,
     /// Trunks: axes and sensor origins (odometry frame).
     pub trunks: Vec<TrunkHit>,
 }
@@ -209,7 +210,7 @@ impl LineProcessor {
             // follow, so ground ahead can appear well inside the band; an obstacle also has a
             // face steeper than any drivable ground where the scan line crosses it.
             if h >= bands.obstacle[0] && z <= bands.obstacle[1] && has_neighbour(pts, k) && rises_steeply(pts, k) {
-                out.obstacle_points.push(q);
+                out.obstacle_points.push((q, z));
             }
         }
         for (a, b) in bright_runs(line, RETRO_INTENSITY_MIN) {
