@@ -447,8 +447,10 @@ impl Autopilot {
             None if self.blocked.is_some() && self.clear_since_ns.is_none() => self.clear_since_ns = Some(res.end_ns),
             None => {}
         }
-        self.timing.perception.add(perception + t2.elapsed());
+        let perception = perception + t2.elapsed();
+        self.timing.perception.add(perception);
         self.timing.localization.add(localization);
+        self.timing.add_scan_line(perception + localization);
     }
 
     /// Perception-only variant: a tape-like sighting at `l` (vehicle frame) near a row end of

@@ -171,7 +171,7 @@ impl StageTiming {
 /// Per-stage timing: perception per scan line (projection, blobs, row window and detection,
 /// obstacle check), localization (EKF predict per encoder reading, updates per scan line) and
 /// control per cycle.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct CycleTiming {
     /// Perception, per scan line.
     pub perception: StageTiming,
@@ -179,11 +179,77 @@ pub struct CycleTiming {
     pub localization: StageTiming,
     /// Control, per cycle.
     pub control: StageTiming,
+    /// Perception and localization of one scan line together (the part of a cycle that runs
+    /// per scan line; its `max_ns` plus control's bounds the longest cycle).
+    pub scan_line: StageTiming,
+    /// Histogram of `scan_line` in [`SCAN_LINE_BUCKET_US`] buckets, the last one open-ended.
+    pub scan_line_histogram: [u64; SCAN_LINE_BUCKETS],
+}
+
+/// Width of one bucket of [`CycleTiming::scan_line_histogram`] (µs).
+pub const SCAN_LINE_BUCKET_US: u64 = 100;
+/// Buckets of [`CycleTiming::scan_line_histogram`]: 0-5 ms in 0.1 ms steps, then one for the rest.
+pub const SCAN_LINE_BUCKETS: usize = 51;
+
+impl Default for CycleTiming {
+    fn default() -> Self {
+        CycleTiming { perception: StageTiming::default(), localization: StageTiming::default(), control: StageTiming::default(), scan_line: StageTiming::default(), scan_line_histogram: [0; SCAN_LINE_BUCKETS] }
+    }
+}
+
+impl CycleTiming {
+    /// Adds one scan line's perception and localization time.
+    pub fn add_scan_line(&mut self, d: Duration) {
+        self.scan_line.add(d);
+        let us = (d.as_micros().min(u64::MAX as u128) as u64) / SCAN_LINE_BUCKET_US;
+        self.scan_line_histogram[(us as usize).min(SCAN_LINE_BUCKETS - 1)] += 1;
+    }
+
+    /// The `q` quantile (0-1) of the scan-line time, as the upper edge of its bucket (µs);
+    /// `None` without scan lines or when it falls in the open-ended last bucket.
+    pub fn scan_line_quantile_us(&self, q: f64) -> Option<f64> {
+        let n: u64 = self.scan_line_histogram.iter().sum();
+        if n == 0 {
+            return None;
+        }
+        let rank = (q.clamp(0.0, 1.0) * n as f64).ceil().max(1.0) as u64;
+        let mut seen = 0;
+        for (k, c) in self.scan_line_histogram.iter().enumerate() {
+            seen += c;
+            if seen >= rank {
+                return (k + 1 < SCAN_LINE_BUCKETS).then(|| ((k as u64 + 1) * SCAN_LINE_BUCKET_US) as f64);
+            }
+        }
+        None
+    }
 }
 
 impl fmt::Display for CycleTiming {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let s = |t: &StageTiming| format!("{:.1} µs mean, {:.1} µs max over {}", t.mean_us(), t.max_ns as f64 * 1e-3, t.count);
-        write!(f, "perception {}; localization {}; control {}", s(&self.perception), s(&self.localization), s(&self.control))
+        write!(f, "perception {}; localization {}; control {}; scan line {}", s(&self.perception), s(&self.localization), s(&self.control), s(&self.scan_line))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn scan_line_quantiles_come_from_the_histogram() {
+        let mut t = CycleTiming::default();
+        assert_eq!(t.scan_line_quantile_us(0.99), None);
+        // 98 lines of 150 µs, one of 1.25 ms, one of 7 ms (beyond the histogram).
+        for _ in 0..98 {
+            t.add_scan_line(Duration::from_micros(150));
+        }
+        t.add_scan_line(Duration::from_micros(1250));
+        t.add_scan_line(Duration::from_millis(7));
+        assert_eq!(t.scan_line.count, 100);
+        assert_eq!(t.scan_line.max_ns, 7_000_000);
+        assert_eq!(t.scan_line_quantile_us(0.5), Some(200.0));
+        assert_eq!(t.scan_line_quantile_us(0.98), Some(200.0));
+        assert_eq!(t.scan_line_quantile_us(0.99), Some(1300.0));
+        assert_eq!(t.scan_line_quantile_us(1.0), None);
     }
 }
