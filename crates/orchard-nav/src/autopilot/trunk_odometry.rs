@@ -369,6 +369,7 @@ impl TrunkOdometry {
                     (q.x, q.y, rot(sight).x / range, SIGHTING_SIGMA_M * SIGHTING_SIGMA_M + (a.y * heading_sigma_rad).powi(2))
                 })
             })
+            .filter(|(x, y, ell, var)| x.is_finite() && y.is_finite() && ell.is_finite() && var.is_finite())
             .collect();
         let shift = self.line_shift(&sightings, line, p);
         // Associate against the predicted positions (shifted by the line's common drift).
@@ -409,6 +410,12 @@ impl TrunkOdometry {
         self.used += used;
         for (x, y, ell, var) in fresh {
             self.add_track(x, ell, y, var, p, line);
+        }
+        // A state that is no longer finite (it cannot become so from finite sightings, but a
+        // filter fed on for hours must not carry it on) starts the lane over.
+        if !(self.z.iter().all(|v| v.is_finite()) && self.p.iter().all(|v| v.is_finite())) {
+            self.reset_state();
+            return;
         }
         let mut j = 0;
         while j < self.tracks.len() {

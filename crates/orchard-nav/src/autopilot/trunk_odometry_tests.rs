@@ -214,3 +214,15 @@ fn a_pause_drops_the_lane_and_the_next_drive_starts_a_new_one() {
     assert!(odo.tracks.is_empty());
     assert_eq!(odo.drive(0.03, HEADING, 0.0, &cfg, DEFAULT_Q), Correction { distance_m: 0.03, distance_var_per_m: DEFAULT_Q });
 }
+
+#[test]
+fn non_finite_sightings_are_skipped() {
+    let cfg = TrunkOdometryConfig::default();
+    let mut odo = Drive::new(1.0 / 1.004, 0.0).run(30.0, 13).odo;
+    let before = odo.along_error();
+    odo.push_line([(Vec2::new(f64::NAN, 2.5), SENSOR), (Vec2::new(3.0, f64::INFINITY), SENSOR)], HEADING, 1e-3);
+    odo.push_line([(Vec2::new(3.0, 2.5), SENSOR)], HEADING, f64::NAN);
+    assert_eq!(odo.along_error(), before);
+    let c = odo.drive(0.03, HEADING, 0.0, &cfg, DEFAULT_Q);
+    assert!(c.distance_m.is_finite() && c.distance_var_per_m.is_finite());
+}
