@@ -155,7 +155,7 @@ impl Autopilot {
             odom: OdomTrack::default(),
             motor: MotorTrack::default(),
             lines: LineProcessor::default(),
-            trunks: TrunkOdometry::new(config.trunk_odometry.slip_rate_var_per_m),
+            trunks: TrunkOdometry::new(),
             window: RowWindow::default(),
             obstacles: ObstacleMonitor::default(),
             posts: PostMonitor::default(),
@@ -296,7 +296,7 @@ impl Autopilot {
             self.trunks.drive(inc.distance_m, heading, inc.steer_rad, &self.cfg.trunk_odometry, self.cfg.localization.distance_var_per_m)
         } else {
             self.trunks.pause();
-            trunk_odometry::Correction { distance_m: inc.distance_m, distance_var_per_m: self.cfg.localization.distance_var_per_m }
+            trunk_odometry::Correction::uncorrected(inc.distance_m, self.cfg.localization.distance_var_per_m)
         };
         let ds = c.distance_m;
         if let Err(err) = self.loc.predict_with_distance_var(ds, inc.steer_rad, c.distance_var_per_m) {

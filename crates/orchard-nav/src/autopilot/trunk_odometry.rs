@@ -163,6 +163,13 @@ pub struct Correction {
     pub distance_var_per_m: f64,
 }
 
+impl Correction {
+    /// The encoder's distance as it is, with the localizer's own q_s `default_q`.
+    pub fn uncorrected(distance_m: f64, default_q: f64) -> Self {
+        Correction { distance_m, distance_var_per_m: default_q }
+    }
+}
+
 /// Indices of e, b and c in the state; tracks follow.
 const E: usize = 0;
 const B: usize = 1;
@@ -178,14 +185,11 @@ struct Track {
     last_p: f64,
     /// Index of the line that last joined it.
     line: u64,
-    /// Sightings used.
-    n: usize,
 }
 
 /// The trunk odometry (module docs).
 #[derive(Debug, Clone)]
 pub struct TrunkOdometry {
-    slip_rate_var_per_m: f64,
     theta_ref: Option<f64>,
     /// Encoder displacement (P, Q) in the lane frame.
     pq: Vec2,
@@ -205,14 +209,14 @@ pub struct TrunkOdometry {
 
 impl Default for TrunkOdometry {
     fn default() -> Self {
-        TrunkOdometry::new(TrunkOdometryConfig::default().slip_rate_var_per_m)
+        TrunkOdometry::new()
     }
 }
 
 impl TrunkOdometry {
-    /// An estimator whose slip rate walks by `slip_rate_var_per_m` per metre.
-    pub fn new(slip_rate_var_per_m: f64) -> Self {
-        let mut t = TrunkOdometry { slip_rate_var_per_m, theta_ref: None, pq: Vec2::zeros(), steering: false, tracks: Vec::new(), lines: 0, z: DVector::zeros(FIXED), p: DMatrix::zeros(FIXED, FIXED), pending: 0.0, measured_at: None, used: 0 };
+    /// An estimator with no lane frame yet (the first [`TrunkOdometry::drive`] sets one).
+    pub fn new() -> Self {
+        let mut t = TrunkOdometry { theta_ref: None, pq: Vec2::zeros(), steering: false, tracks: Vec::new(), lines: 0, z: DVector::zeros(FIXED), p: DMatrix::zeros(FIXED, FIXED), pending: 0.0, measured_at: None, used: 0 };
         t.reset_state();
         t
     }
@@ -255,7 +259,7 @@ impl TrunkOdometry {
     pub fn drive(&mut self, distance_m: f64, heading_rad: f64, steer_rad: f64, cfg: &TrunkOdometryConfig, default_q: f64) -> Correction {
         let Some(r) = self.theta_ref.filter(|r| wrap_angle(heading_rad - r).abs() <= RESET_HEADING_RAD) else {
             self.reset(heading_rad);
-            return Correction { distance_m, distance_var_per_m: default_q };
+            return Correction::uncorrected(distance_m, default_q);
         };
         let (s, c) = wrap_angle(heading_rad - r).sin_cos();
         self.pq += Vec2::new(c, s) * distance_m;
@@ -274,11 +278,11 @@ impl TrunkOdometry {
             self.p[(k, E)] += ds * v;
         }
         self.p[(E, E)] += SLIP_VAR_PER_M * ds.abs();
-        self.p[(B, B)] += self.slip_rate_var_per_m * ds.abs();
+        self.p[(B, B)] += cfg.slip_rate_var_per_m * ds.abs();
         let handed = de + self.pending;
         self.pending = 0.0;
         if !cfg.enabled {
-            return Correction { distance_m, distance_var_per_m: default_q };
+            return Correction::uncorrected(distance_m, default_q);
         }
         let tracked = self.measured_at.is_some_and(|p| (self.pq.x - p).abs() <= TRACKED_FOR_M);
         let q = match self.slip_rate(cfg.max_sigma) {
@@ -327,14 +331,14 @@ impl TrunkOdometry {
         pn[(n, n)] = var;
         self.p = pn;
         let x_star = x - self.z[E] - self.z[C] * ell;
-        self.z = self.z.clone().insert_row(n, x_star);
-        self.tracks.push(Track { last_y: y, last_p: p, line, n: 1 });
+        self.z = std::mem::take(&mut self.z).insert_row(n, x_star);
+        self.tracks.push(Track { last_y: y, last_p: p, line });
     }
 
     fn drop_track(&mut self, j: usize) {
         let k = FIXED + j;
-        self.p = self.p.clone().remove_row(k).remove_column(k);
-        self.z = self.z.clone().remove_row(k);
+        self.p = std::mem::take(&mut self.p).remove_row(k).remove_column(k);
+        self.z = std::mem::take(&mut self.z).remove_row(k);
         self.tracks.remove(j);
     }
 
@@ -397,7 +401,6 @@ impl TrunkOdometry {
                 let t = &mut self.tracks[j];
                 t.last_y = y;
                 t.last_p = p;
-                t.n += 1;
                 used += 1;
             }
         }

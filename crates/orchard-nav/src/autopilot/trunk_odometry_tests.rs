@@ -45,7 +45,7 @@ impl Drive {
     fn run(&self, metres: f64, seed: u64) -> Outcome {
         let mut rng = Pcg64Mcg::seed_from_u64(seed);
         let cfg = TrunkOdometryConfig::default();
-        let mut odo = TrunkOdometry::new(cfg.slip_rate_var_per_m);
+        let mut odo = TrunkOdometry::new();
         let (s, c) = HEADING.sin_cos();
         let u = Vec2::new(c, s);
         let n = Vec2::new(-s, c);
