@@ -269,36 +269,54 @@ pub fn tilt_from_pairs(pairs: &[CutPair]) -> AttitudeTrack {
 pub fn cut_pairs<'a>(lines: impl IntoIterator<Item = ScanLineRef<'a>>, mount: &Isometry3<f64>, motor: &AngleTrack, poses: &[PlanarPose]) -> Vec<CutPair> {
     let track = pose_track(poses);
     let (mut points, mut hits) = (Vec::new(), Vec::new());
-    // Recent cuts: (stamp, odometry-frame axis, height, heading).
-    let mut recent: std::collections::VecDeque<(Stamp, Vec2, f64, f64)> = std::collections::VecDeque::new();
-    let max_dt = (PAIR_MAX_DT_S * 1e9) as u64;
+    let mut pairer = CutPairer::default();
     let mut pairs = Vec::new();
     for line in lines {
         hits.clear();
         let Some(stamp) = detect_line(&line, mount, motor, &track, &mut points, &mut hits) else { continue };
         let Some(pose) = crate::registration::pose_at(poses, stamp) else { continue };
-        while recent.front().is_some_and(|r| stamp.0.saturating_sub(r.0 .0) > max_dt) {
-            recent.pop_front();
+        pairer.push(stamp, pose.theta, &hits, &mut pairs);
+    }
+    pairs.sort_by_key(|p| p.stamp);
+    pairs
+}
+
+/// Pairs the cuts of each trunk as the scan lines arrive (the incremental form of
+/// [`cut_pairs`], also what an online tilt estimate needs): a cut is paired with every
+/// earlier cut of another line less than [`PAIR_MAX_DT_S`] before it, within
+/// [`PAIR_MAX_DISTANCE_M`] of it and at least [`PAIR_MIN_DZ_M`] above or below it.
+#[derive(Debug, Clone, Default)]
+pub struct CutPairer {
+    /// Recent cuts: (stamp, odometry-frame axis, height, heading).
+    recent: std::collections::VecDeque<(Stamp, Vec2, f64, f64)>,
+}
+
+impl CutPairer {
+    /// The trunks `hits` of one scan line at `stamp` (axes in the odometry frame the heading
+    /// `theta` is in); the new pairs are appended to `out`, each stamped at the mean time of
+    /// its cuts.
+    pub fn push(&mut self, stamp: Stamp, theta: f64, hits: &[TrunkHit], out: &mut Vec<CutPair>) {
+        let max_dt = (PAIR_MAX_DT_S * 1e9) as u64;
+        while self.recent.front().is_some_and(|r| stamp.0.saturating_sub(r.0 .0) > max_dt) {
+            self.recent.pop_front();
         }
-        let n_before = recent.len();
+        let n_before = self.recent.len();
         for h in hits.iter().copied() {
             let TrunkHit { axis, body, .. } = h;
-            let near = recent.iter().take(n_before).filter(|r| r.0 != stamp && (r.1 - axis).norm() <= PAIR_MAX_DISTANCE_M);
+            let near = self.recent.iter().take(n_before).filter(|r| r.0 != stamp && (r.1 - axis).norm() <= PAIR_MAX_DISTANCE_M);
             for r in near {
                 let dz = body.z - r.2;
                 if dz.abs() < PAIR_MIN_DZ_M {
                     continue;
                 }
-                let heading = 0.5 * (pose.theta + r.3);
+                let heading = 0.5 * (theta + r.3);
                 let (s, c) = heading.sin_cos();
                 let w = axis - r.1;
-                pairs.push(CutPair { stamp: Stamp(stamp.0 / 2 + r.0 .0 / 2), dz, d: Vec2::new(c * w.x + s * w.y, -s * w.x + c * w.y) });
+                out.push(CutPair { stamp: Stamp(stamp.0 / 2 + r.0 .0 / 2), dz, d: Vec2::new(c * w.x + s * w.y, -s * w.x + c * w.y) });
             }
-            recent.push_back((stamp, axis, body.z, pose.theta));
+            self.recent.push_back((stamp, axis, body.z, theta));
         }
     }
-    pairs.sort_by_key(|p| p.stamp);
-    pairs
 }
 
 #[cfg(test)]

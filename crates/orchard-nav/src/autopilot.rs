@@ -43,6 +43,7 @@ mod report;
 mod row_window;
 mod safety;
 mod scan;
+mod tilt;
 mod trunk_odometry;
 
 use std::time::Instant;
@@ -65,6 +66,7 @@ use plan::Plan;
 use row_window::RowWindow;
 use safety::{Blocked, MapGeometry, ObstacleMonitor, PostMonitor};
 use scan::{Bands, LineProcessor};
+use tilt::OnlineTilt;
 use trunk_odometry::TrunkOdometry;
 
 /// Largest plausible wheel speed from one encoder increment (m/s); beyond it the reading is a
@@ -121,6 +123,8 @@ pub struct Autopilot {
     motor: MotorTrack,
     lines: LineProcessor,
     trunks: TrunkOdometry,
+    tilt: OnlineTilt,
+    side_slip_gain: f64,
     window: RowWindow,
     obstacles: ObstacleMonitor,
     posts: PostMonitor,
@@ -156,6 +160,8 @@ impl Autopilot {
             motor: MotorTrack::default(),
             lines: LineProcessor::default(),
             trunks: TrunkOdometry::new(),
+            tilt: OnlineTilt::default(),
+            side_slip_gain: config.side_slip_gain.or_else(|| map.provenance.parameters.get("side_slip_gain").and_then(|v| v.as_f64())).filter(|k| k.is_finite() && (0.0..=1.0).contains(k)).unwrap_or(0.0),
             window: RowWindow::default(),
             obstacles: ObstacleMonitor::default(),
             posts: PostMonitor::default(),
@@ -299,7 +305,9 @@ impl Autopilot {
             trunk_odometry::Correction::uncorrected(inc.distance_m, self.cfg.localization.distance_var_per_m)
         };
         let ds = c.distance_m;
-        if let Err(err) = self.loc.predict_with_distance_var(ds, inc.steer_rad, c.distance_var_per_m) {
+        // Side slip towards the low side of a cross slope: −k·ds·tan(roll) (module docs).
+        let lateral = self.tilt.tilt().map_or(0.0, |(roll, _)| -self.side_slip_gain * ds.abs() * roll.tan());
+        if let Err(err) = self.loc.predict_with_side_slip(ds, inc.steer_rad, c.distance_var_per_m, lateral) {
             return self.bad(format!("joint_states at {} ns: {err}", t.0));
         }
         self.speed_mps = ds / inc.dt_s.max(1e-6);
@@ -399,8 +407,10 @@ impl Autopilot {
         let t0 = Instant::now();
         let line = scan::line_ref(msg, stamp);
         let bands = Bands { row: self.cfg.perception.row_band_m, obstacle: self.cfg.safety.obstacle_band_m };
-        let Some(res) = self.lines.process(&line, &mount, &self.motor, &self.odom, bands) else { return };
+        let tilt = if self.cfg.perception.level_returns { self.tilt.tilt() } else { None };
+        let Some(res) = self.lines.process(&line, &mount, &self.motor, &self.odom, bands, tilt) else { return };
         let Some(now) = self.odom.latest() else { return };
+        self.tilt.push_line(Stamp(res.end_ns), now.theta, &res.trunks);
         self.inputs.last_scan_ns = Some(res.end_ns);
         self.line_count += 1;
         let span = (self.cfg.perception.row_window_s * 1e9) as u64;
@@ -409,7 +419,7 @@ impl Autopilot {
         let perception = t0.elapsed();
         let t1 = Instant::now();
         let est = self.loc.estimate();
-        self.trunks.push_line(res.trunks.iter().map(|h| (now.local(h.axis), now.local(h.origin))), est.theta, est.heading_sigma_rad());
+        self.trunks.push_line(res.trunk_axes.iter().map(|(a, o)| (now.local(*a), now.local(*o))), est.theta, est.heading_sigma_rad());
         if self.cfg.use_map {
             let sightings: Vec<Sighting> = res.posts.iter().map(|q| scan::range_bearing(&now, *q)).map(|(r, b)| Sighting { range_m: r, bearing_rad: b }).filter(|s| s.range_m > 0.0).collect();
             if !sightings.is_empty() {

@@ -751,7 +751,15 @@ impl EkfLocalizer {
     /// [`LocalizerConfig::distance_var_per_m`] (e.g. while the encoder scale is estimated online
     /// and the distance known better than the default assumes).
     pub fn predict_with_distance_var(&mut self, distance_m: f64, steer_rad: f64, distance_var_per_m: f64) -> Result<(), LocalizationError> {
+        self.predict_with_side_slip(distance_m, steer_rad, distance_var_per_m, 0.0)
+    }
+
+    /// [`Self::predict_with_distance_var`] with the vehicle also moved `lateral_m` sideways
+    /// (positive to its left) over the increment: the side slip on a cross slope that the
+    /// encoders do not see (`orchard_mapping::attitude`, "Side slip").
+    pub fn predict_with_side_slip(&mut self, distance_m: f64, steer_rad: f64, distance_var_per_m: f64, lateral_m: f64) -> Result<(), LocalizationError> {
         let ds = finite(|| "distance_m".into(), distance_m)?;
+        let lat = finite(|| "lateral_m".into(), lateral_m)?;
         let qs = finite(|| "distance_var_per_m".into(), distance_var_per_m)?;
         if qs < 0.0 {
             return Err(LocalizationError::OutOfRange { input: "distance_var_per_m".into(), message: format!("{qs} < 0") });
@@ -764,14 +772,14 @@ impl EkfLocalizer {
         let dth = steer * ds / c.wheelbase_m;
         let tm = self.x[2] + 0.5 * dth;
         let (co, si) = (tm.cos(), tm.sin());
-        let f = Matrix3::new(1.0, 0.0, -ds * si, 0.0, 1.0, ds * co, 0.0, 0.0, 1.0);
+        let f = Matrix3::new(1.0, 0.0, -ds * si - lat * co, 0.0, 1.0, ds * co - lat * si, 0.0, 0.0, 1.0);
         let g = nalgebra::Matrix3x2::new(co, -0.5 * ds * si, si, 0.5 * ds * co, 0.0, 1.0);
         let a = ds.abs();
         let qu = Matrix2::new(qs * a, 0.0, 0.0, c.heading_var_per_m * a + c.heading_var_per_rad * dth.abs());
         let n = Vector3::new(-si, co, 0.0);
         self.p = f * self.p * f.transpose() + g * qu * g.transpose() + n * n.transpose() * (c.lateral_var_per_m * a);
         self.p = 0.5 * (self.p + self.p.transpose());
-        self.x = Vector3::new(self.x[0] + ds * co, self.x[1] + ds * si, wrap_angle(self.x[2] + dth));
+        self.x = Vector3::new(self.x[0] + ds * co - lat * si, self.x[1] + ds * si + lat * co, wrap_angle(self.x[2] + dth));
         self.since_fix_m += a;
         self.refresh_health();
         Ok(())
@@ -1556,6 +1564,25 @@ mod tests {
         loc.predict(3.0, 0.0).unwrap();
         loc.predict(-3.0, 0.0).unwrap();
         assert!((loc.estimate().x - 10.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn side_slip_moves_the_pose_sideways_and_its_jacobian_matches() {
+        // Heading +y, 1 m ahead and 0.03 m to the right (the low side of a cross slope).
+        let (_, mut loc) = at(50.0, 7.5, PI / 2.0, 0.01);
+        loc.predict_with_side_slip(1.0, 0.0, 1e-3, -0.03).unwrap();
+        let e = loc.estimate();
+        assert!((e.x - 50.03).abs() < 1e-12 && (e.y - 8.5).abs() < 1e-12 && (e.theta - PI / 2.0).abs() < 1e-12, "{e:?}");
+        // The heading's lever arm acts through the side step too: with heading variance σ²θ
+        // the x–θ covariance gains −lat·σ²θ, the y–θ one is unchanged (heading +x).
+        let (_, mut a) = at(50.0, 7.5, 0.0, 0.01);
+        let (_, mut b) = at(50.0, 7.5, 0.0, 0.01);
+        a.predict_with_side_slip(2.0, 0.0, 0.0, 0.5).unwrap();
+        b.predict_with_side_slip(2.0, 0.0, 0.0, 0.0).unwrap();
+        let (pa, pb) = (a.estimate().covariance, b.estimate().covariance);
+        assert!((pa[(0, 2)] - (pb[(0, 2)] - 0.5 * 1e-4)).abs() < 1e-9, "{pa} {pb}");
+        assert!((pa[(1, 2)] - pb[(1, 2)]).abs() < 1e-12);
+        assert!(matches!(a.predict_with_side_slip(1.0, 0.0, 1e-3, f64::NAN), Err(LocalizationError::NonFinite { ref input, .. }) if input == "lateral_m"));
     }
 
     #[test]

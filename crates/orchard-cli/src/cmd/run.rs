@@ -60,6 +60,14 @@ pub struct Args {
     /// lanes from the map's geometry).
     #[arg(long)]
     pub no_map: bool,
+    /// Place the returns in the vehicle's plane, not levelled with the roll and pitch the
+    /// trunks show (the variant before levelling, for comparison).
+    #[arg(long)]
+    pub no_level: bool,
+    /// Side-slip gain of the predict; default: the one the map was made with (its
+    /// provenance's `side_slip_gain`), or 0. `--side-slip-gain 0` is the variant without it.
+    #[arg(long)]
+    pub side_slip_gain: Option<f64>,
     /// Give up after this much simulated time (s).
     #[arg(long, default_value_t = 3600.0)]
     pub max_sim_s: f64,
@@ -271,6 +279,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     cfg.vehicle.width_m = v.width_m;
     cfg.encoders.wheel_radius_m = v.wheel_radius_m;
     cfg.use_map = !a.no_map;
+    cfg.perception.level_returns = !a.no_level;
+    cfg.side_slip_gain = a.side_slip_gain;
 
     // Start: rear axle 5 m before the first lane's row-end line, on its centre line.
     let route = orchard_nav::plan_coverage(&lanes, &cfg.vehicle, &cfg.coverage).with_context(|| format!("{}: no coverage route", a.map.display()))?;

@@ -52,13 +52,17 @@ pub struct PerceptionConfig {
     pub row_every_lines: usize,
     /// Most window points handed to the detector (an even subsample of the window). Default 600.
     pub row_max_points: usize,
+    /// Level the returns with the roll and pitch the trunks show (`tilt`) before they are
+    /// used. Default true; without it a return z above the vehicle's plane is placed
+    /// z·sin(roll) across from where it is.
+    pub level_returns: bool,
     /// The RANSAC detector's settings.
     pub rows: RowConfig,
 }
 
 impl Default for PerceptionConfig {
     fn default() -> Self {
-        PerceptionConfig { row_band_m: [0.3, 2.2], row_window_s: 1.0, row_every_lines: 4, row_max_points: 600, rows: RowConfig { max_iterations: 200, ..RowConfig::default() } }
+        PerceptionConfig { row_band_m: [0.3, 2.2], row_window_s: 1.0, row_every_lines: 4, row_max_points: 600, level_returns: true, rows: RowConfig { max_iterations: 200, ..RowConfig::default() } }
     }
 }
 
@@ -169,6 +173,11 @@ pub struct AutopilotConfig {
     /// Correct the pose from map posts (true), or only from the rows and unassociated post
     /// sightings at the row ends (false: the perception-only variant).
     pub use_map: bool,
+    /// Side-slip gain k of the predict (the vehicle slides towards the low side at k·v·tan(roll),
+    /// `orchard_mapping::attitude`, "Side slip"), with the roll the trunks show. Default `None`:
+    /// the `side_slip_gain` the graph method estimated when it mapped the block (the map's
+    /// provenance), or 0 when the map has none.
+    pub side_slip_gain: Option<f64>,
     /// Safety.
     pub safety: SafetyConfig,
 }
@@ -192,6 +201,7 @@ impl AutopilotConfig {
             trunk_odometry: TrunkOdometryConfig::default(),
             perception: PerceptionConfig::default(),
             use_map: true,
+            side_slip_gain: None,
             safety: SafetyConfig::default(),
         }
     }
@@ -240,6 +250,11 @@ impl AutopilotConfig {
                 "autopilot config turn_speed_mps {} exceeds the speed the turns are planned for (vehicle.turn_speed_mps {}): the steering rate could not follow their clothoids",
                 self.turn_speed_mps, self.vehicle.turn_speed_mps
             ));
+        }
+        if let Some(k) = self.side_slip_gain {
+            if !(k.is_finite() && (0.0..=1.0).contains(&k)) {
+                return Err(format!("autopilot config side_slip_gain must be finite and in [0, 1], found {k}"));
+            }
         }
         if self.encoders.wheel_ticks_per_rev == 0 {
             return Err("autopilot config encoders.wheel_ticks_per_rev must be ≥ 1".into());

@@ -17,7 +17,13 @@
 //!   not follow the vehicle's pitch and ground ahead can appear inside the band;
 //! - trunks: narrow objects in the low trunk band standing in front of their background
 //!   (`orchard_mapping::trunks::detect_line`, the mapping's detector), as axis positions, for
-//!   the trunk odometry (`trunk_odometry`).
+//!   the trunk odometry (`trunk_odometry`) and, as cut, for the tilt (`tilt`).
+//!
+//! With a tilt known (`tilt`), the returns the localization uses (row points, posts, trunk
+//! axes) are levelled: moved horizontally to where they lie under the vehicle's roll and
+//! pitch, their height above the vehicle's plane kept for the bands. The obstacle check keeps
+//! the vehicle's plane (its row band allows for the tilt, `safety`), so a tilt that is stale
+//! on a hump cannot move a return into the corridor.
 //!
 //! Known failure cases: a single blob is judged alone, without the band check over a track of
 //! lines that mapping does, so a narrow reflector at tape height is taken for a post and left
@@ -31,6 +37,7 @@ use orchard_perception::projection::{project_line, LidarPoint};
 use orchard_perception::{AngleTrack, PoseTrack, ScanLineRef};
 
 use super::inputs::{MotorTrack, OdomPose, OdomTrack};
+use super::tilt::level_offset;
 
 /// Longest span of one scan line accepted (s).
 const MAX_LINE_SPAN_S: f64 = 0.1;
@@ -113,8 +120,11 @@ pub struct LineResult {
     /// Points in the obstacle band within reach (odometry frame), with their height above the
     /// vehicle's plane (m).
     pub obstacle_points: Vec<(Vec2, f64)>,
-    /// Trunks: axes and sensor origins (odometry frame).
+    /// Trunks as cut, placed in the vehicle's plane (odometry frame): for the tilt.
     pub trunks: Vec<TrunkHit>,
+    /// Trunk axes, levelled with the tilt, and sensor origins (odometry frame): for the trunk
+    /// odometry.
+    pub trunk_axes: Vec<(Vec2, Vec2)>,
 }
 
 /// Checks a scan message; the error says what is wrong.
@@ -165,9 +175,10 @@ pub struct Bands {
 }
 
 impl LineProcessor {
-    /// Projects `line` and sorts its points; `None` when the tracks do not cover the line (no
-    /// motor reading or encoder pose near it).
-    pub fn process(&mut self, line: &ScanLineRef<'_>, mount: &nalgebra::Isometry3<f64>, motor: &MotorTrack, odom: &OdomTrack, bands: Bands) -> Option<LineResult> {
+    /// Projects `line`, levelled with `tilt` (roll, pitch) when there is one, and sorts its
+    /// points; `None` when the tracks do not cover the line (no motor reading or encoder pose
+    /// near it).
+    pub fn process(&mut self, line: &ScanLineRef<'_>, mount: &nalgebra::Isometry3<f64>, motor: &MotorTrack, odom: &OdomTrack, bands: Bands, tilt: Option<(f64, f64)>) -> Option<LineResult> {
         let t0 = line.stamp.0;
         let span_ns = (line.time_increment * (line.ranges.len().saturating_sub(1)) as f64 * 1e9).ceil() as u64 + 1;
         let t1 = t0 + span_ns;
@@ -204,7 +215,7 @@ impl LineProcessor {
             // bands use it, so rising ground is neither an obstacle nor a row.
             let h = z - self.ground.ground(q, lp.stamp.0).unwrap_or(0.0).clamp(0.0, z.max(0.0));
             if h >= bands.row[0] && z <= bands.row[1] {
-                out.row_points.push(q);
+                out.row_points.push(tilt.map_or(q, |t| levelled(lp, (&p0, &p1), t)));
             }
             // The vehicle pitches and rolls on bumps and humps and the planar frame does not
             // follow, so ground ahead can appear well inside the band; an obstacle also has a
@@ -216,6 +227,12 @@ impl LineProcessor {
         for (a, b) in bright_runs(line, RETRO_INTENSITY_MIN) {
             self.bright.clear();
             project_line(&sub_line(line, a, b), mount, &motor_track, &pose_track, &mut self.bright);
+            if let Some(tilt) = tilt {
+                for lp in self.bright.iter_mut() {
+                    let q = levelled(lp, (&p0, &p1), tilt);
+                    (lp.p.x, lp.p.y) = (q.x, q.y);
+                }
+            }
             if let Some(blob) = Blob::from_points(&self.bright, POST_RADIUS_M) {
                 // The odometry frame has the ground under the vehicle at z = 0.
                 if blob.looks_like_tape(0.0) {
@@ -224,8 +241,30 @@ impl LineProcessor {
             }
         }
         detect_line(line, mount, &motor_track, &pose_track, &mut self.trunk, &mut out.trunks);
+        let (s, c) = p1.theta.sin_cos();
+        out.trunk_axes = out
+            .trunks
+            .iter()
+            .map(|h| {
+                let d = tilt.map_or(Vec2::zeros(), |t| level_offset(h.body, t));
+                (h.axis + Vec2::new(c * d.x - s * d.y, s * d.x + c * d.y), h.origin)
+            })
+            .collect();
         Some(out)
     }
+}
+
+/// Where the point `lp` lies horizontally under the vehicle's `tilt` (module docs); the
+/// vehicle's pose at the beam is interpolated between the line's first and last poses.
+fn levelled(lp: &LidarPoint, (p0, p1): (&OdomPose, &OdomPose), tilt: (f64, f64)) -> Vec2 {
+    let span = p1.t.saturating_sub(p0.t).max(1) as f64;
+    let u = (lp.stamp.0.saturating_sub(p0.t) as f64 / span).clamp(0.0, 1.0);
+    let at = p0.p + (p1.p - p0.p) * u;
+    let theta = p0.theta + (p1.theta - p0.theta) * u;
+    let (s, c) = theta.sin_cos();
+    let q = lp.p.xy() - at;
+    let d = level_offset(orchard_core::Vec3::new(c * q.x + s * q.y, -s * q.x + c * q.y, lp.p.z), tilt);
+    lp.p.xy() + Vec2::new(c * d.x - s * d.y, s * d.x + c * d.y)
 }
 
 /// Whether the return `k` has a neighbouring beam of its line at a consistent range: an
