@@ -5,15 +5,20 @@
 //!
 //! Pipeline, per input:
 //! 1. `/vehicle/joint_states` (drive-wheel angle, steering angle): Δs = Δφ·r and the mean α of
-//!    the period, corrected by the trunk odometry (`trunk_odometry`: the encoder scale and
-//!    along error estimated from the trunks beside the lane) →
-//!    [`EkfLocalizer::predict_with_distance_var`] with the along-track noise of that estimate
-//!    (`inputs`); the raw increments dead-reckon a short odometry track that scan lines are
-//!    projected in;
+//!    the period; on a grade scaled by 1 − g·|tan(pitch)| (grade slip), then corrected by the
+//!    trunk odometry (`trunk_odometry`: the encoder scale and along error estimated from the
+//!    trunks beside the lane) → [`EkfLocalizer::predict_with_side_slip`] with the along-track
+//!    noise of that estimate and the side slip −k·Δs·tan(roll) towards the low side of a
+//!    cross slope (`inputs`). The gains g and k are the ones the graph method estimated when
+//!    it mapped the block (the map's provenance; `orchard_mapping::attitude` has the models),
+//!    the roll and pitch the trunks show (`tilt`). The raw increments dead-reckon a short
+//!    odometry track that scan lines are projected in;
 //! 2. `/lidar/scan`, each line: projected with the motor angle interpolated between
-//!    `/lidar/motor` readings and the pose at each beam's instant (`scan`); tape-like bright
-//!    blobs → range-bearing sightings → [`EkfLocalizer::update_landmarks`], one group per line;
-//!    trunks in the low band (the mapping's per-line detector) → the trunk odometry;
+//!    `/lidar/motor` readings and the pose at each beam's instant, and levelled with the tilt
+//!    (`scan`); tape-like bright blobs → range-bearing sightings →
+//!    [`EkfLocalizer::update_landmarks`], one group per line; trunks in the low band (the
+//!    mapping's per-line detector) → the tilt (`tilt`: pairs of cuts of one trunk) and the
+//!    trunk odometry;
 //! 3. the row band points of the last second (`row_window`) → `detect_rows` every few lines
 //!    → [`EkfLocalizer::update_row`] inside the lanes;
 //! 4. the coverage route with its speed profile (`plan`), followed by pure pursuit on the
@@ -78,6 +83,23 @@ const ROW_END_SIGMA_M: f64 = 0.1;
 /// the lane and of a tree-row line across it (m).
 const ROW_END_GATE_M: [f64; 2] = [2.0, 0.7];
 
+/// Smallest factor the grade slip model scales an encoder increment by (a grade of 1.5 at the
+/// largest gain the config accepts): beyond it the model is not the ground.
+const MIN_GRADE_SCALE: f64 = 0.5;
+
+/// The slip gains the predict uses (`orchard_mapping::attitude`, "Side slip" and "Grade slip").
+#[derive(Debug, Clone, Copy)]
+struct SlipGains {
+    side: f64,
+    grade: f64,
+}
+
+/// A slip gain: the configured one, else the map's provenance `key` (what the graph method
+/// estimated when it mapped the block) when it is in [0, 1], else 0.
+fn slip_gain(configured: Option<f64>, map: &BlockMap, key: &str) -> f64 {
+    configured.or_else(|| map.provenance.parameters.get(key).and_then(|v| v.as_f64())).filter(|k| k.is_finite() && (0.0..=1.0).contains(k)).unwrap_or(0.0)
+}
+
 /// Why an autopilot could not be made.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum AutopilotError {
@@ -124,7 +146,7 @@ pub struct Autopilot {
     lines: LineProcessor,
     trunks: TrunkOdometry,
     tilt: OnlineTilt,
-    side_slip_gain: f64,
+    slip: SlipGains,
     window: RowWindow,
     obstacles: ObstacleMonitor,
     posts: PostMonitor,
@@ -161,7 +183,7 @@ impl Autopilot {
             lines: LineProcessor::default(),
             trunks: TrunkOdometry::new(),
             tilt: OnlineTilt::default(),
-            side_slip_gain: config.side_slip_gain.or_else(|| map.provenance.parameters.get("side_slip_gain").and_then(|v| v.as_f64())).filter(|k| k.is_finite() && (0.0..=1.0).contains(k)).unwrap_or(0.0),
+            slip: SlipGains { side: slip_gain(config.side_slip_gain, map, "side_slip_gain"), grade: slip_gain(config.grade_slip_gain, map, "grade_slip_gain") },
             window: RowWindow::default(),
             obstacles: ObstacleMonitor::default(),
             posts: PostMonitor::default(),
@@ -294,19 +316,24 @@ impl Autopilot {
             self.odom.undo_last();
             return self.bad(why);
         }
+        // Grade slip: on a grade the wheel turns more than the ground passes,
+        // ds = ds_enc·(1 − g·|tan pitch|), with the pitch the trunks show (module docs).
+        let tilt = self.tilt.tilt();
+        let grade = tilt.map_or(1.0, |(_, pitch)| (1.0 - self.slip.grade * pitch.tan().abs()).max(MIN_GRADE_SCALE));
+        let inc = inputs::Increment { distance_m: inc.distance_m * grade, ..inc };
         let heading = self.loc.estimate().theta + 0.5 * inc.steer_rad * inc.distance_m / l;
         // The trunk odometry runs along the lanes only: in the headland the posts are in view,
         // and the trunks there are the rows' first trees, seen across the rows from humped
         // ground (on `steep` seed 7 they moved the estimate 0.27 m along the headland).
         let c = if self.on_row_leg() {
-            self.trunks.drive(inc.distance_m, heading, inc.steer_rad, &self.cfg.trunk_odometry, self.cfg.localization.distance_var_per_m)
+            self.trunks.drive(inc.distance_m, heading, inc.steer_rad * inc.distance_m / l, inc.steer_rad, &self.cfg.trunk_odometry, self.cfg.localization.distance_var_per_m)
         } else {
             self.trunks.pause();
             trunk_odometry::Correction::uncorrected(inc.distance_m, self.cfg.localization.distance_var_per_m)
         };
         let ds = c.distance_m;
         // Side slip towards the low side of a cross slope: −k·ds·tan(roll) (module docs).
-        let lateral = self.tilt.tilt().map_or(0.0, |(roll, _)| -self.side_slip_gain * ds.abs() * roll.tan());
+        let lateral = tilt.map_or(0.0, |(roll, _)| -self.slip.side * ds.abs() * roll.tan());
         if let Err(err) = self.loc.predict_with_side_slip(ds, inc.steer_rad, c.distance_var_per_m, lateral) {
             return self.bad(format!("joint_states at {} ns: {err}", t.0));
         }
@@ -419,7 +446,7 @@ impl Autopilot {
         let perception = t0.elapsed();
         let t1 = Instant::now();
         let est = self.loc.estimate();
-        self.trunks.push_line(res.trunk_axes.iter().map(|(a, o)| (now.local(*a), now.local(*o))), est.theta, est.heading_sigma_rad());
+        self.trunks.push_line(res.trunk_axes.iter().map(|(a, o)| (now.local(*a), now.local(*o))), est.heading_sigma_rad());
         if self.cfg.use_map {
             let sightings: Vec<Sighting> = res.posts.iter().map(|q| scan::range_bearing(&now, *q)).map(|(r, b)| Sighting { range_m: r, bearing_rad: b }).filter(|s| s.range_m > 0.0).collect();
             if !sightings.is_empty() {

@@ -40,7 +40,14 @@
 //! `row_reset_spread_m`, their mean within `row_reset_max_m` and 3°), the estimate is taken to
 //! be overconfident — placed on a map a few decimetres off, or carried through a slipping turn —
 //! and its covariance is widened by their mean innovation (covariance inflation) so the rows
-//! are fused again instead of gated out until the filter is Lost.
+//! are fused again instead of gated out until the filter is Lost. The posts get the same
+//! treatment: when `landmark_reset_after` consecutive sighting groups are all outside the gate
+//! but each within `landmark_reset_max_d2` of its nearest post, and those nearest posts are at
+//! least two different ones (a lone false reflector cannot make that), the heading and
+//! position are taken to be off by more than the covariance says — a turn on wet grass whose
+//! yaw the encoder over-counts by 5 % leaves the heading 4-5° off after 90° — and the
+//! covariance is scaled by twice the largest d² over the gate before the group is associated again;
+//! the joint update's consistency test still applies.
 //!
 //! Why an EKF and not a particle filter: the vehicle starts at a known corner, so the posterior
 //! is unimodal from the first step and stays so while the gates hold; the EKF costs a few
@@ -168,6 +175,13 @@ pub struct LocalizerConfig {
     /// of a 5 m lane: a larger disagreement is not overconfidence but a wrong lane or a wrong
     /// detection, and stays gated until the filter is Lost.
     pub row_reset_max_m: f64,
+    /// Consecutive sighting groups outside the landmark gate but within
+    /// [`Self::landmark_reset_max_d2`] of their nearest posts (at least two different ones),
+    /// after which the pose covariance is widened to take them (module docs). Default 6.
+    pub landmark_reset_after: usize,
+    /// Largest d² to the nearest post of a sighting counted towards the widening. Default 50
+    /// (about 7σ): farther is clutter or a lost filter, not overconfidence.
+    pub landmark_reset_max_d2: f64,
     /// Largest position 1-σ (major semi-axis) before the health is `Degraded` (m). Default 0.5.
     pub degraded_sigma_m: f64,
     /// Largest position 1-σ before the health is `Lost` (m). Default 1.0, a fifth of a 5 m lane.
@@ -205,6 +219,8 @@ impl Default for LocalizerConfig {
             row_gate_chi2: CHI2_2_99,
             row_width_tolerance_m: 1.0,
             row_reset_after: 5,
+            landmark_reset_after: 6,
+            landmark_reset_max_d2: 50.0,
             row_reset_spread_m: 0.1,
             row_reset_max_m: 0.5,
             degraded_sigma_m: 0.5,
@@ -231,6 +247,7 @@ impl LocalizerConfig {
             ("row_lateral_sigma_m", self.row_lateral_sigma_m),
             ("row_heading_sigma_rad", self.row_heading_sigma_rad),
             ("row_gate_chi2", self.row_gate_chi2),
+            ("landmark_reset_max_d2", self.landmark_reset_max_d2),
             ("row_width_tolerance_m", self.row_width_tolerance_m),
             ("row_reset_spread_m", self.row_reset_spread_m),
             ("row_reset_max_m", self.row_reset_max_m),
@@ -265,6 +282,9 @@ impl LocalizerConfig {
         }
         if self.lost_after_rejections == 0 || self.degraded_after_rejections > self.lost_after_rejections {
             return bad("lost_after_rejections", format!("must be ≥ 1 and ≥ degraded_after_rejections ({}), found {}", self.degraded_after_rejections, self.lost_after_rejections));
+        }
+        if self.landmark_reset_after == 0 {
+            return bad("landmark_reset_after", "must be ≥ 1, found 0".into());
         }
         if self.row_reset_after == 0 {
             return bad("row_reset_after", "must be ≥ 1, found 0".into());
@@ -611,6 +631,8 @@ pub struct EkfLocalizer {
     /// Innovations (lateral, heading) of the row detections gated out since the last accepted
     /// row update, in the lane's frame.
     gated_rows: Vec<Vector2<f64>>,
+    /// Per recent sighting group gated out near posts: the nearest post ids and largest d².
+    near_misses: Vec<(Vec<usize>, f64)>,
 }
 
 impl EkfLocalizer {
@@ -635,7 +657,7 @@ impl EkfLocalizer {
                 LaneGeometry { lane, start_cov: (cov(r0.start_landmark) + cov(r1.start_landmark)) / 4.0, end_cov: (cov(r0.end_landmark) + cov(r1.end_landmark)) / 4.0 }
             })
             .collect();
-        let mut loc = EkfLocalizer { cfg, landmarks, lanes, x: Vector3::zeros(), p: Matrix3::zeros(), since_fix_m: 0.0, rejections: 0, last_rejection: None, lost: None, gated_rows: Vec::new() };
+        let mut loc = EkfLocalizer { cfg, landmarks, lanes, x: Vector3::zeros(), p: Matrix3::zeros(), since_fix_m: 0.0, rejections: 0, last_rejection: None, lost: None, gated_rows: Vec::new(), near_misses: Vec::new() };
         loc.reinitialize(initial)?;
         Ok(loc)
     }
@@ -657,6 +679,7 @@ impl EkfLocalizer {
         self.last_rejection = None;
         self.lost = None;
         self.gated_rows.clear();
+        self.near_misses.clear();
         self.refresh_health();
         Ok(())
     }
@@ -839,6 +862,36 @@ impl EkfLocalizer {
     /// associated by nearest neighbour within the gate, and the unambiguous ones are fused in
     /// one joint update. An empty group changes nothing.
     pub fn update_landmarks(&mut self, sightings: &[Sighting]) -> Result<LandmarkUpdate, LocalizationError> {
+        let out = self.associate_and_fuse(sightings)?;
+        let near: Vec<(usize, f64)> = out.rejected.iter().filter_map(|(_, r)| match r {
+            Rejection::NoLandmarkInGate { nearest: Some((id, d2)) } if *d2 <= self.cfg.landmark_reset_max_d2 => Some((*id, *d2)),
+            _ => None,
+        }).collect();
+        if out.applied() || near.len() < out.rejected.len() || near.is_empty() {
+            self.near_misses.clear();
+            return Ok(out);
+        }
+        self.near_misses.push((near.iter().map(|n| n.0).collect(), near.iter().fold(0.0, |m, n| m.max(n.1))));
+        let n = self.near_misses.len();
+        let after = self.cfg.landmark_reset_after;
+        if n < after {
+            return Ok(out);
+        }
+        let recent = &self.near_misses[n - after..];
+        let mut ids: Vec<usize> = recent.iter().flat_map(|m| m.0.iter().copied()).collect();
+        ids.sort_unstable();
+        ids.dedup();
+        if ids.len() < 2 {
+            return Ok(out);
+        }
+        let worst = recent.iter().fold(0.0, |m: f64, r| m.max(r.1));
+        self.p *= 2.0 * worst / self.cfg.landmark_gate_chi2;
+        self.near_misses.clear();
+        self.associate_and_fuse(sightings)
+    }
+
+    /// The association and joint update of [`Self::update_landmarks`] (module docs).
+    fn associate_and_fuse(&mut self, sightings: &[Sighting]) -> Result<LandmarkUpdate, LocalizationError> {
         for (i, s) in sightings.iter().enumerate() {
             finite(|| format!("sighting[{i}].range_m"), s.range_m)?;
             finite(|| format!("sighting[{i}].bearing_rad"), s.bearing_rad)?;
@@ -1395,6 +1448,33 @@ mod tests {
         let lane = loc.lane_at(loc.estimate().position()).unwrap();
         let off = along_across(loc.estimate().position() - lane.start, lane.end - lane.start).lateral_m;
         assert!((off + 0.35).abs() < 0.05, "offset {off:.3}");
+    }
+
+    #[test]
+    fn posts_seen_consistently_outside_the_gate_widen_an_overconfident_estimate() {
+        // The estimate's heading is 2.5° off the truth with σ 0.57° (a turn whose yaw the
+        // encoder over-counted): the far row-end posts of lanes 1 and 2 fall outside the gate,
+        // until six groups in a row have missed them and the covariance is widened.
+        let (posts, mut loc) = at(95.0, 7.5, 0.0, 0.05);
+        let truth = [95.0, 7.5, -2.5f64.to_radians()];
+        let far: Vec<Vec2> = posts.iter().copied().filter(|p| p.x > 100.0 && (p.y - 7.5).abs() < 6.0).collect();
+        assert_eq!(far.len(), 2);
+        let group: Vec<Sighting> = far.iter().map(|&p| sight(truth, p)).collect();
+        let first = loc.update_landmarks(&group).unwrap();
+        assert!(!first.applied());
+        assert!(first.rejected.iter().all(|(_, r)| matches!(r, Rejection::NoLandmarkInGate { nearest: Some((_, d2)) } if *d2 > CHI2_2_99 && *d2 <= 50.0)), "{:?}", first.rejected);
+        let mut applied = vec![false];
+        for _ in 0..7 {
+            applied.push(loc.update_landmarks(&group).unwrap().applied());
+        }
+        assert_eq!(&applied[..5], &[false; 5], "{applied:?}");
+        assert!(applied[6..].iter().all(|a| *a), "{applied:?}");
+        assert!((loc.estimate().theta - truth[2]).abs() < 0.5f64.to_radians(), "heading {}", loc.estimate().theta.to_degrees());
+        // One post alone (a single reflector, always the same nearest post) never widens it.
+        let (_, mut loc) = at(95.0, 7.5, 0.0, 0.05);
+        for _ in 0..20 {
+            assert!(!loc.update_landmarks(&group[..1]).unwrap().applied());
+        }
     }
 
     #[test]

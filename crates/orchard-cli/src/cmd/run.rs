@@ -68,6 +68,10 @@ pub struct Args {
     /// provenance's `side_slip_gain`), or 0. `--side-slip-gain 0` is the variant without it.
     #[arg(long)]
     pub side_slip_gain: Option<f64>,
+    /// Grade-slip gain of the predict; default: the map's `grade_slip_gain`, or 0.
+    /// `--grade-slip-gain 0` is the variant without it.
+    #[arg(long)]
+    pub grade_slip_gain: Option<f64>,
     /// Give up after this much simulated time (s).
     #[arg(long, default_value_t = 3600.0)]
     pub max_sim_s: f64,
@@ -281,6 +285,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     cfg.use_map = !a.no_map;
     cfg.perception.level_returns = !a.no_level;
     cfg.side_slip_gain = a.side_slip_gain;
+    cfg.grade_slip_gain = a.grade_slip_gain;
 
     // Start: rear axle 5 m before the first lane's row-end line, on its centre line.
     let route = orchard_nav::plan_coverage(&lanes, &cfg.vehicle, &cfg.coverage).with_context(|| format!("{}: no coverage route", a.map.display()))?;

@@ -178,6 +178,10 @@ pub struct AutopilotConfig {
     /// the `side_slip_gain` the graph method estimated when it mapped the block (the map's
     /// provenance), or 0 when the map has none.
     pub side_slip_gain: Option<f64>,
+    /// Grade-slip gain g of the predict (on a grade the wheel turns 1/(1 − g·|tan(pitch)|) times
+    /// the ground it covers, `orchard_mapping::attitude`, "Grade slip"), with the pitch the
+    /// trunks show. Default `None`: the map's `grade_slip_gain`, or 0 when the map has none.
+    pub grade_slip_gain: Option<f64>,
     /// Safety.
     pub safety: SafetyConfig,
 }
@@ -202,6 +206,7 @@ impl AutopilotConfig {
             perception: PerceptionConfig::default(),
             use_map: true,
             side_slip_gain: None,
+            grade_slip_gain: None,
             safety: SafetyConfig::default(),
         }
     }
@@ -251,9 +256,11 @@ impl AutopilotConfig {
                 self.turn_speed_mps, self.vehicle.turn_speed_mps
             ));
         }
-        if let Some(k) = self.side_slip_gain {
-            if !(k.is_finite() && (0.0..=1.0).contains(&k)) {
-                return Err(format!("autopilot config side_slip_gain must be finite and in [0, 1], found {k}"));
+        for (key, gain) in [("side_slip_gain", self.side_slip_gain), ("grade_slip_gain", self.grade_slip_gain)] {
+            if let Some(k) = gain {
+                if !(k.is_finite() && (0.0..=1.0).contains(&k)) {
+                    return Err(format!("autopilot config {key} must be finite and in [0, 1], found {k}"));
+                }
             }
         }
         if self.encoders.wheel_ticks_per_rev == 0 {

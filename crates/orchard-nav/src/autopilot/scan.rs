@@ -37,7 +37,7 @@ use orchard_perception::projection::{project_line, LidarPoint};
 use orchard_perception::{AngleTrack, PoseTrack, ScanLineRef};
 
 use super::inputs::{MotorTrack, OdomPose, OdomTrack};
-use super::tilt::level_offset;
+use super::tilt::{level_offset, TiltTrig};
 
 /// Longest span of one scan line accepted (s).
 const MAX_LINE_SPAN_S: f64 = 0.1;
@@ -189,6 +189,7 @@ impl LineProcessor {
         self.points.clear();
         project_line(line, mount, &motor_track, &pose_track, &mut self.points);
         let mut out = LineResult { end_ns: t1, ..LineResult::default() };
+        let level = tilt.map(|t| Leveller::new(&p0, &p1, t));
         let centre = p1.p;
         let pts = &self.points;
         let descent = GROUND_BEAM_DESCENT_RAD.tan();
@@ -215,7 +216,7 @@ impl LineProcessor {
             // bands use it, so rising ground is neither an obstacle nor a row.
             let h = z - self.ground.ground(q, lp.stamp.0).unwrap_or(0.0).clamp(0.0, z.max(0.0));
             if h >= bands.row[0] && z <= bands.row[1] {
-                out.row_points.push(tilt.map_or(q, |t| levelled(lp, (&p0, &p1), t)));
+                out.row_points.push(level.as_ref().map_or(q, |l| l.apply(lp)));
             }
             // The vehicle pitches and rolls on bumps and humps and the planar frame does not
             // follow, so ground ahead can appear well inside the band; an obstacle also has a
@@ -227,9 +228,9 @@ impl LineProcessor {
         for (a, b) in bright_runs(line, RETRO_INTENSITY_MIN) {
             self.bright.clear();
             project_line(&sub_line(line, a, b), mount, &motor_track, &pose_track, &mut self.bright);
-            if let Some(tilt) = tilt {
+            if let Some(l) = level.as_ref() {
                 for lp in self.bright.iter_mut() {
-                    let q = levelled(lp, (&p0, &p1), tilt);
+                    let q = l.apply(lp);
                     (lp.p.x, lp.p.y) = (q.x, q.y);
                 }
             }
@@ -254,17 +255,31 @@ impl LineProcessor {
     }
 }
 
-/// Where the point `lp` lies horizontally under the vehicle's `tilt` (module docs); the
-/// vehicle's pose at the beam is interpolated between the line's first and last poses.
-fn levelled(lp: &LidarPoint, (p0, p1): (&OdomPose, &OdomPose), tilt: (f64, f64)) -> Vec2 {
-    let span = p1.t.saturating_sub(p0.t).max(1) as f64;
-    let u = (lp.stamp.0.saturating_sub(p0.t) as f64 / span).clamp(0.0, 1.0);
-    let at = p0.p + (p1.p - p0.p) * u;
-    let theta = p0.theta + (p1.theta - p0.theta) * u;
-    let (s, c) = theta.sin_cos();
-    let q = lp.p.xy() - at;
-    let d = level_offset(orchard_core::Vec3::new(c * q.x + s * q.y, -s * q.x + c * q.y, lp.p.z), tilt);
-    lp.p.xy() + Vec2::new(c * d.x - s * d.y, s * d.x + c * d.y)
+/// Levels the points of one scan line (module docs): the vehicle's pose at each beam is
+/// interpolated between the line's first and last poses, its heading taken as the line's mean
+/// (a line spans 25 ms, in which the heading turns by a few hundredths of a degree).
+struct Leveller {
+    p0: Vec2,
+    dp: Vec2,
+    t0: u64,
+    span: f64,
+    sin_cos: (f64, f64),
+    tilt: TiltTrig,
+}
+
+impl Leveller {
+    fn new(p0: &OdomPose, p1: &OdomPose, tilt: (f64, f64)) -> Self {
+        Leveller { p0: p0.p, dp: p1.p - p0.p, t0: p0.t, span: p1.t.saturating_sub(p0.t).max(1) as f64, sin_cos: (0.5 * (p0.theta + p1.theta)).sin_cos(), tilt: TiltTrig::new(tilt) }
+    }
+
+    /// Where `lp` lies horizontally under the tilt.
+    fn apply(&self, lp: &LidarPoint) -> Vec2 {
+        let u = (lp.stamp.0.saturating_sub(self.t0) as f64 / self.span).clamp(0.0, 1.0);
+        let (s, c) = self.sin_cos;
+        let q = lp.p.xy() - (self.p0 + self.dp * u);
+        let d = self.tilt.offset(orchard_core::Vec3::new(c * q.x + s * q.y, -s * q.x + c * q.y, lp.p.z));
+        lp.p.xy() + Vec2::new(c * d.x - s * d.y, s * d.x + c * d.y)
+    }
 }
 
 /// Whether the return `k` has a neighbouring beam of its line at a consistent range: an

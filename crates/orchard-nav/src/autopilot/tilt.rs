@@ -69,11 +69,32 @@ impl OnlineTilt {
 /// from where the plane places it, in the vehicle's forward and left axes, for the tilt
 /// (roll φ, pitch p): (X, Y) − (b.x, b.y) with (X, Y) the first two rows of R_y(p)·R_x(φ)·b.
 pub fn level_offset(b: Vec3, (roll, pitch): (f64, f64)) -> Vec2 {
-    let (sr, cr) = roll.sin_cos();
-    let (sp, cp) = pitch.sin_cos();
-    let x = b.x * cp + sp * (b.y * sr + b.z * cr);
-    let y = b.y * cr - b.z * sr;
-    Vec2::new(x - b.x, y - b.y)
+    TiltTrig::new((roll, pitch)).offset(b)
+}
+
+/// The sines and cosines of a tilt, for levelling many points with it.
+#[derive(Debug, Clone, Copy)]
+pub struct TiltTrig {
+    sr: f64,
+    cr: f64,
+    sp: f64,
+    cp: f64,
+}
+
+impl TiltTrig {
+    /// For (roll, pitch).
+    pub fn new((roll, pitch): (f64, f64)) -> Self {
+        let (sr, cr) = roll.sin_cos();
+        let (sp, cp) = pitch.sin_cos();
+        TiltTrig { sr, cr, sp, cp }
+    }
+
+    /// [`level_offset`] of `b`.
+    pub fn offset(&self, b: Vec3) -> Vec2 {
+        let x = b.x * self.cp + self.sp * (b.y * self.sr + b.z * self.cr);
+        let y = b.y * self.cr - b.z * self.sr;
+        Vec2::new(x - b.x, y - b.y)
+    }
 }
 
 #[cfg(test)]

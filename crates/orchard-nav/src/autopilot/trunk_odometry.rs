@@ -10,11 +10,16 @@
 //! [`orchard_mapping::trunks::MAX_RANGE_M`]: their apparent motion against the encoder distance
 //! measures the slip (a visual-odometry-like chain along one axis).
 //!
-//! Frame: a lane frame fixed at the last reset, x along the heading θ_ref then; the encoder
-//! displacement in it is (P, Q) = Σ Δs_enc·(cos, sin)(θₘ − θ_ref), θₘ the localizer's heading
-//! over each increment (corrected by the rows, so it does not drift as the odometry's own
-//! heading does). A trunk sighting at l in the vehicle frame lies at (P, Q) + R(θ − θ_ref)·l;
-//! its x coordinate X, for trunk j fixed at X*ⱼ, is
+//! Frame: a lane frame fixed at the last reset, x along the localizer's heading θ_ref then;
+//! the encoder displacement in it is (P, Q) = Σ Δs_enc·(cos, sin)(θₘ − θ_ref), θₘ the heading
+//! over each increment, which starts at θ_ref and then moves by the encoder's heading change
+//! only. The localizer's own heading is corrected in steps by the rows and posts (by 1-2°
+//! just after a turn, whose yaw the encoder over-counts on wet grass); placed with it, every
+//! trunk would jump by y·Δθ along (6 cm per degree at 2.5 m to the side) and the jumps would
+//! read as slip. The encoder's heading is smooth and drifts slowly on a straight lane; an
+//! error in θ_ref only turns the lane frame, in which the trunks stay fixed all the same. A
+//! trunk sighting at l in the vehicle frame lies at (P, Q) + R(θ − θ_ref)·l; its x coordinate
+//! X, for trunk j fixed at X*ⱼ, is
 //!
 //! X = X*ⱼ + e + c·ℓ,
 //!
@@ -41,6 +46,11 @@
 //! degrees; the lane frame's along axis must stay the direction of travel). The autopilot runs
 //! it on the row legs only ([`TrunkOdometry::pause`] elsewhere).
 //!
+//! Sightings nearer than [`MIN_LATERAL_M`] to the line of travel are not used: trunks stand
+//! beside the lane, and what the low band finds on the driving line is ground rising into it
+//! as the vehicle pitches off a hump (on `steep` seed 3 one such sighting set the slip rate to
+//! −9 % at a lane entry) or an obstacle.
+//!
 //! Tracking: tracks are predicted at X*ⱼ + ê + ĉ·ℓ, where a fixed trunk stays put however far
 //! the encoder has run. A line's sightings are first shifted by their common along drift
 //! against the open tracks (the mode of the offsets, [`TrunkOdometry::line_shift`]; the
@@ -65,6 +75,11 @@ use orchard_core::{wrap_angle, Vec2};
 /// Tracks more than this apart from a sighting are not joined (m): a quarter of the 1.2 m
 /// tree spacing.
 pub const TRACK_GATE_M: f64 = 0.3;
+/// Sightings nearer than this to the vehicle's own line of travel (m) are not trunks beside
+/// the lane but something on the driving line (ground rising into the low band as the
+/// vehicle pitches off a hump, an obstacle): trunks stand half a lane width (2.5 m on a 5 m
+/// lane) either side.
+pub const MIN_LATERAL_M: f64 = 1.0;
 /// Offsets to the open tracks that agree within this make a line's common along drift (m).
 pub const SHIFT_AGREEMENT_M: f64 = 0.05;
 /// Largest along drift searched for between a line and a track (m): under half the 1.2 m
@@ -191,6 +206,9 @@ struct Track {
 #[derive(Debug, Clone)]
 pub struct TrunkOdometry {
     theta_ref: Option<f64>,
+    /// The heading the sightings are placed with: the localizer's at the reset, then advanced
+    /// by the encoder's heading change only (module docs, "Frame").
+    theta: f64,
     /// Encoder displacement (P, Q) in the lane frame.
     pq: Vec2,
     steering: bool,
@@ -216,7 +234,7 @@ impl Default for TrunkOdometry {
 impl TrunkOdometry {
     /// An estimator with no lane frame yet (the first [`TrunkOdometry::drive`] sets one).
     pub fn new() -> Self {
-        let mut t = TrunkOdometry { theta_ref: None, pq: Vec2::zeros(), steering: false, tracks: Vec::new(), lines: 0, z: DVector::zeros(FIXED), p: DMatrix::zeros(FIXED, FIXED), pending: 0.0, measured_at: None, used: 0 };
+        let mut t = TrunkOdometry { theta_ref: None, theta: 0.0, pq: Vec2::zeros(), steering: false, tracks: Vec::new(), lines: 0, z: DVector::zeros(FIXED), p: DMatrix::zeros(FIXED, FIXED), pending: 0.0, measured_at: None, used: 0 };
         t.reset_state();
         t
     }
@@ -236,6 +254,7 @@ impl TrunkOdometry {
     fn reset(&mut self, theta: f64) {
         self.reset_state();
         self.theta_ref = Some(theta);
+        self.theta = theta;
     }
 
     /// Stops the estimate until the next [`TrunkOdometry::drive`], which starts a new lane
@@ -254,14 +273,19 @@ impl TrunkOdometry {
     }
 
     /// One encoder increment: `distance_m` as the encoder reports it, `heading_rad` the
-    /// localizer's heading over the increment, `steer_rad` the steering angle; returns what
-    /// the localizer should predict with (`default_q` its q_s without trunks).
-    pub fn drive(&mut self, distance_m: f64, heading_rad: f64, steer_rad: f64, cfg: &TrunkOdometryConfig, default_q: f64) -> Correction {
+    /// localizer's heading over the increment (it sets the lane frame and says when to reset
+    /// it), `heading_change_rad` the encoder's heading change over it, `steer_rad` the steering
+    /// angle; returns what the localizer should predict with (`default_q` its q_s without
+    /// trunks).
+    pub fn drive(&mut self, distance_m: f64, heading_rad: f64, heading_change_rad: f64, steer_rad: f64, cfg: &TrunkOdometryConfig, default_q: f64) -> Correction {
         let Some(r) = self.theta_ref.filter(|r| wrap_angle(heading_rad - r).abs() <= RESET_HEADING_RAD) else {
-            self.reset(heading_rad);
+            self.reset(heading_rad - 0.5 * heading_change_rad);
+            self.theta += heading_change_rad;
             return Correction::uncorrected(distance_m, default_q);
         };
-        let (s, c) = wrap_angle(heading_rad - r).sin_cos();
+        let mid = self.theta + 0.5 * heading_change_rad;
+        self.theta += heading_change_rad;
+        let (s, c) = wrap_angle(mid - r).sin_cos();
         self.pq += Vec2::new(c, s) * distance_m;
         self.steering = steer_rad.abs() > MAX_STEER_RAD;
         // e += b·Δs: F = I + Δs·(row e, column b).
@@ -348,11 +372,12 @@ impl TrunkOdometry {
     }
 
     /// The trunks of one scan line, each as (axis, sensor origin) in the vehicle frame of the
-    /// newest encoder pose, with `heading_rad` the localizer's heading at that pose and
-    /// `heading_sigma_rad` its 1-σ (a heading error δ moves a trunk y to the side by −y·δ
-    /// along, which enters each sighting's variance).
-    pub fn push_line(&mut self, hits: impl IntoIterator<Item = (Vec2, Vec2)>, heading_rad: f64, heading_sigma_rad: f64) {
+    /// newest encoder pose, placed with the estimator's own heading there (module docs,
+    /// "Frame"); `heading_sigma_rad` is the localizer's heading 1-σ (a heading error δ moves a
+    /// trunk y to the side by −y·δ along, which enters each sighting's variance).
+    pub fn push_line(&mut self, hits: impl IntoIterator<Item = (Vec2, Vec2)>, heading_sigma_rad: f64) {
         let Some(r) = self.theta_ref else { return };
+        let heading_rad = self.theta;
         if self.steering || wrap_angle(heading_rad - r).abs() > RESET_HEADING_RAD {
             return;
         }
@@ -364,6 +389,7 @@ impl TrunkOdometry {
         // The line's sightings in the lane frame: (X, Y, ℓ, variance of X).
         let sightings: Vec<(f64, f64, f64, f64)> = hits
             .into_iter()
+            .filter(|(axis, _)| axis.y.abs() >= MIN_LATERAL_M)
             .filter_map(|(axis, origin)| {
                 let sight = axis - origin;
                 let range = sight.norm();

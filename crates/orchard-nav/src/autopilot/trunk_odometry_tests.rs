@@ -17,6 +17,8 @@ struct Drive {
     entry_slip: f64,
     /// Time between band slices, alternating sides (s).
     slice_s: f64,
+    /// A step in the localizer's heading halfway (rad), as a row update makes it.
+    heading_step: f64,
 }
 
 /// Sensor position in the vehicle frame (m).
@@ -38,7 +40,7 @@ struct Outcome {
 
 impl Drive {
     fn new(scale: f64, radius_error_m: f64) -> Self {
-        Drive { scale, radius_error_m, slip_sigma: 0.0, steer: 0.0, entry_slip: 0.0, slice_s: 0.9 }
+        Drive { scale, radius_error_m, slip_sigma: 0.0, steer: 0.0, entry_slip: 0.0, slice_s: 0.9, heading_step: 0.0 }
     }
 
     /// Drives `metres` (true).
@@ -60,7 +62,8 @@ impl Drive {
             slip = a * slip + (1.0 - a * a).sqrt() * self.slip_sigma * rng.sample::<f64, _>(StandardNormal);
             let enc = ds / self.scale * (1.0 + slip + self.entry_slip * (-out.true_m / 10.0).exp());
             let heading_noise: f64 = 1e-3 * rng.sample::<f64, _>(StandardNormal);
-            let corr = odo.drive(enc, HEADING + heading_noise, self.steer, &cfg, DEFAULT_Q);
+            let step = if k > steps / 2 { self.heading_step } else { 0.0 };
+            let corr = odo.drive(enc, HEADING + heading_noise + step, 0.0, self.steer, &cfg, DEFAULT_Q);
             out.true_m += ds;
             out.encoder_m += enc;
             out.corrected_m += corr.distance_m;
@@ -82,7 +85,7 @@ impl Drive {
                     (l + los * self.radius_error_m + noise, SENSOR)
                 })
                 .collect();
-            odo.push_line(hits, HEADING + 1e-3 * rng.sample::<f64, _>(StandardNormal), 1e-3);
+            odo.push_line(hits, 1e-3);
         }
         out.odo = odo;
         out
@@ -92,21 +95,28 @@ impl Drive {
 #[test]
 fn a_known_scale_error_is_recovered_from_trunk_sightings() {
     // The encoder reports 0.4 % too much; the trunk radius is 1.5 cm larger than the nominal.
+    // One lane's estimate scatters by about 6·10⁻⁴ from drive to drive (the sighting noise
+    // over 80 m); over ten drives it is unbiased.
     let truth = 1.0 / 1.004;
-    let out = Drive::new(truth, -0.015).run(80.0, 1);
-    let e = out.odo.estimate().expect("an estimate after 80 m");
-    println!("{e:?}");
-    assert!((e.scale - truth).abs() < 3e-4, "scale {} vs {truth}", e.scale);
-    // b is a random walk (the slip changes along a lane), so its σ stays at the level its
-    // walk allows over the metres the trunks are seen, well above the error of a constant fit.
-    assert!(e.sigma < 0.01 && e.sigma > 1e-4, "sigma {}", e.sigma);
-    assert!((e.radius_error_m + 0.015).abs() < 0.005, "radius error {}", e.radius_error_m);
-    assert!((e.scale - truth).abs() < 3.0 * e.sigma.max(1e-4));
-    // The distance handed on is near the true one: 32 cm of encoder error cut to a few
-    // centimetres (the rest is the drift of the trunk chain).
-    println!("encoder {:.3} m, corrected {:.3} m, true {:.3} m", out.encoder_m, out.corrected_m, out.true_m);
-    assert!((out.encoder_m - out.true_m - 0.32).abs() < 0.01);
-    assert!((out.corrected_m - out.true_m).abs() < 0.05);
+    let mut mean = 0.0;
+    for seed in 1..=10 {
+        let out = Drive::new(truth, -0.015).run(80.0, seed);
+        let e = out.odo.estimate().expect("an estimate after 80 m");
+        println!("seed {seed}: {e:?}");
+        mean += (e.scale - truth) / 10.0;
+        assert!((e.scale - truth).abs() < 1.5e-3, "seed {seed}: scale {} vs {truth}", e.scale);
+        // b is a random walk (the slip changes along a lane), so its σ stays at the level its
+        // walk allows over the metres the trunks are seen, well above the error of a constant fit.
+        assert!(e.sigma < 0.01 && e.sigma > 1e-4, "sigma {}", e.sigma);
+        assert!((e.radius_error_m + 0.015).abs() < 0.005, "seed {seed}: radius error {}", e.radius_error_m);
+        assert!((e.scale - truth).abs() < 3.0 * e.sigma.max(1e-4));
+        // The distance handed on is near the true one: 32 cm of encoder error cut to a few
+        // centimetres (the rest is the drift of the trunk chain).
+        println!("encoder {:.3} m, corrected {:.3} m, true {:.3} m", out.encoder_m, out.corrected_m, out.true_m);
+        assert!((out.encoder_m - out.true_m - 0.32).abs() < 0.01);
+        assert!((out.corrected_m - out.true_m).abs() < 0.05, "seed {seed}");
+    }
+    assert!(mean.abs() < 3e-4, "mean scale error {mean}");
 }
 
 #[test]
@@ -135,13 +145,19 @@ fn random_slip_is_followed_along_the_lane() {
 
 #[test]
 fn a_radius_error_is_estimated_and_does_not_bias_the_scale() {
-    // Left out, a 2 cm radius error would read as a slip of about 2c/30 m (1.3·10⁻³).
+    // Left out, a 2 cm radius error would read as a slip of about 2c/30 m (1.3·10⁻³); with it
+    // estimated the scale error over ten drives has no such bias.
     let truth = 1.0 / 1.003;
     for c in [0.0, -0.02, 0.02] {
-        let e = Drive::new(truth, c).run(80.0, 6).odo.estimate().expect("an estimate after 80 m");
-        println!("radius error {c}: {e:?}");
-        assert!((e.scale - truth).abs() < 3e-4, "radius error {c}: scale {} vs {truth}", e.scale);
-        assert!((e.radius_error_m - c).abs() < 0.005, "radius error {c}: estimated {}", e.radius_error_m);
+        let mut mean = 0.0;
+        for seed in 6..16 {
+            let e = Drive::new(truth, c).run(80.0, seed).odo.estimate().expect("an estimate after 80 m");
+            println!("radius error {c}, seed {seed}: {e:?}");
+            mean += (e.scale - truth) / 10.0;
+            assert!((e.scale - truth).abs() < 1.5e-3, "radius error {c}, seed {seed}: scale {} vs {truth}", e.scale);
+            assert!((e.radius_error_m - c).abs() < 0.005, "radius error {c}, seed {seed}: estimated {}", e.radius_error_m);
+        }
+        assert!(mean.abs() < 3e-4, "radius error {c}: mean scale error {mean}");
     }
 }
 
@@ -149,7 +165,7 @@ fn a_radius_error_is_estimated_and_does_not_bias_the_scale() {
 fn no_estimate_from_too_few_sightings() {
     let mut odo = Drive::new(1.0 / 1.004, 0.0).run(1.0, 7).odo;
     assert!(odo.estimate().is_none());
-    let c = odo.drive(0.03, HEADING, 0.0, &TrunkOdometryConfig::default(), DEFAULT_Q);
+    let c = odo.drive(0.03, HEADING, 0.0, 0.0, &TrunkOdometryConfig::default(), DEFAULT_Q);
     assert_eq!(c, Correction { distance_m: 0.03, distance_var_per_m: DEFAULT_Q });
 }
 
@@ -158,7 +174,7 @@ fn a_turn_resets_and_steering_stops_the_sightings() {
     let cfg = TrunkOdometryConfig::default();
     let mut odo = Drive::new(1.0 / 1.004, 0.0).run(60.0, 8).odo;
     assert!(odo.estimate().is_some());
-    let c = odo.drive(0.03, HEADING + 0.3, 0.2, &cfg, DEFAULT_Q);
+    let c = odo.drive(0.03, HEADING + 0.3, 0.0, 0.2, &cfg, DEFAULT_Q);
     assert!(odo.estimate().is_none(), "a new lane frame after a 17° heading change");
     assert_eq!(c, Correction { distance_m: 0.03, distance_var_per_m: DEFAULT_Q });
     let steering = Drive { steer: 0.2, ..Drive::new(1.0 / 1.004, 0.0) }.run(60.0, 8).odo;
@@ -169,7 +185,7 @@ fn a_turn_resets_and_steering_stops_the_sightings() {
 fn disabled_hands_on_the_encoder_distance() {
     let mut odo = Drive::new(1.0 / 1.004, 0.0).run(60.0, 9).odo;
     let cfg = TrunkOdometryConfig { enabled: false, ..TrunkOdometryConfig::default() };
-    assert_eq!(odo.drive(0.03, HEADING, 0.0, &cfg, DEFAULT_Q), Correction { distance_m: 0.03, distance_var_per_m: DEFAULT_Q });
+    assert_eq!(odo.drive(0.03, HEADING, 0.0, 0.0, &cfg, DEFAULT_Q), Correction { distance_m: 0.03, distance_var_per_m: DEFAULT_Q });
 }
 
 #[test]
@@ -210,9 +226,9 @@ fn a_pause_drops_the_lane_and_the_next_drive_starts_a_new_one() {
     assert!(odo.estimate().is_none() && odo.tracks.is_empty() && odo.along_error().0 == 0.0);
     // Sightings while paused are ignored; the next increment sets a new lane frame and hands
     // on the encoder distance.
-    odo.push_line([(Vec2::new(3.0, 2.5), SENSOR)], HEADING, 1e-3);
+    odo.push_line([(Vec2::new(3.0, 2.5), SENSOR)], 1e-3);
     assert!(odo.tracks.is_empty());
-    assert_eq!(odo.drive(0.03, HEADING, 0.0, &cfg, DEFAULT_Q), Correction { distance_m: 0.03, distance_var_per_m: DEFAULT_Q });
+    assert_eq!(odo.drive(0.03, HEADING, 0.0, 0.0, &cfg, DEFAULT_Q), Correction { distance_m: 0.03, distance_var_per_m: DEFAULT_Q });
 }
 
 #[test]
@@ -220,9 +236,34 @@ fn non_finite_sightings_are_skipped() {
     let cfg = TrunkOdometryConfig::default();
     let mut odo = Drive::new(1.0 / 1.004, 0.0).run(30.0, 13).odo;
     let before = odo.along_error();
-    odo.push_line([(Vec2::new(f64::NAN, 2.5), SENSOR), (Vec2::new(3.0, f64::INFINITY), SENSOR)], HEADING, 1e-3);
-    odo.push_line([(Vec2::new(3.0, 2.5), SENSOR)], HEADING, f64::NAN);
+    odo.push_line([(Vec2::new(f64::NAN, 2.5), SENSOR), (Vec2::new(3.0, f64::INFINITY), SENSOR)], 1e-3);
+    odo.push_line([(Vec2::new(3.0, 2.5), SENSOR)], f64::NAN);
     assert_eq!(odo.along_error(), before);
-    let c = odo.drive(0.03, HEADING, 0.0, &cfg, DEFAULT_Q);
+    let c = odo.drive(0.03, HEADING, 0.0, 0.0, &cfg, DEFAULT_Q);
     assert!(c.distance_m.is_finite() && c.distance_var_per_m.is_finite());
 }
+
+#[test]
+fn a_step_in_the_localizers_heading_does_not_move_the_trunks() {
+    // A row update turning the localizer's heading by 1.5° halfway down the lane: placed with
+    // that heading, every trunk 2.5 m to the side would jump 6.5 cm along; placed with the
+    // encoder's own heading, nothing changes.
+    let base = Drive { slip_sigma: 0.01, ..Drive::new(1.0 / 1.02, 0.0) };
+    let a = base.run(60.0, 21);
+    let b = Drive { heading_step: 1.5f64.to_radians(), ..base }.run(60.0, 21);
+    assert!((a.corrected_m - b.corrected_m).abs() < 1e-9, "{} vs {}", a.corrected_m, b.corrected_m);
+    assert!((a.corrected_m - a.true_m).abs() < 0.05, "corrected {} true {}", a.corrected_m, a.true_m);
+}
+
+#[test]
+fn nothing_on_the_driving_line_is_taken_for_a_trunk() {
+    let mut odo = TrunkOdometry::new();
+    let cfg = TrunkOdometryConfig::default();
+    odo.drive(0.03, HEADING, 0.0, 0.0, &cfg, DEFAULT_Q);
+    // Ground rising into the band 5 m ahead, 0.3 m off the line of travel.
+    odo.push_line([(Vec2::new(5.0, 0.3), SENSOR), (Vec2::new(5.0, -0.9), SENSOR)], 1e-3);
+    assert!(odo.tracks.is_empty());
+    odo.push_line([(Vec2::new(5.0, 2.5), SENSOR)], 1e-3);
+    assert_eq!(odo.tracks.len(), 1);
+}
+
