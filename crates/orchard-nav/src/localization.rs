@@ -25,7 +25,11 @@
 //! only with two or more posts; here a single sighting is also used, but only when the next
 //! nearest landmark lies beyond `single_separation_chi2` (default 50, about 7σ), so a lone
 //! sighting cannot be pinned on the wrong post ([`LocalizerConfig::allow_single_landmark`]
-//! switches back to the paper's rule).
+//! switches back to the paper's rule). A sighting with two posts in its gate is still used when
+//! its nearest is `ambiguity_ratio` times nearer in d² than the next and the group holds at
+//! least two sightings so placed on different posts: after a long turn (a bulb turn in 3 m
+//! rows leaves the heading σ at 8°) every post is in two gates, while the joint update of two
+//! or more, with its NIS test, tells the placements apart.
 //!
 //! Row update, from a tree-row detection (`orchard_perception::rows`): the lateral offset from
 //! the centre line of the current lane and the heading error relative to the rows, where lane i
@@ -152,6 +156,9 @@ pub struct LocalizerConfig {
     pub allow_single_landmark: bool,
     /// A lone sighting is used only when the next nearest landmark's d² exceeds this. Default 50.
     pub single_separation_chi2: f64,
+    /// A sighting with two landmarks in its gate joins a group of two or more when its nearest
+    /// is this many times nearer in d² than the next (module docs). Default 4.
+    pub ambiguity_ratio: f64,
     /// σ of a row detection's lateral offset at confidence 1 (m). Default 0.05.
     pub row_lateral_sigma_m: f64,
     /// σ of a row detection's heading error at confidence 1 (rad). Default 0.02.
@@ -213,6 +220,7 @@ impl Default for LocalizerConfig {
             landmark_gate_chi2: CHI2_2_99,
             allow_single_landmark: true,
             single_separation_chi2: 50.0,
+            ambiguity_ratio: 4.0,
             row_lateral_sigma_m: 0.05,
             row_heading_sigma_rad: 0.02,
             min_row_confidence: 0.1,
@@ -244,6 +252,7 @@ impl LocalizerConfig {
             ("landmark_gate_chi2", self.landmark_gate_chi2),
             ("clutter_d2", self.clutter_d2),
             ("single_separation_chi2", self.single_separation_chi2),
+            ("ambiguity_ratio", self.ambiguity_ratio),
             ("row_lateral_sigma_m", self.row_lateral_sigma_m),
             ("row_heading_sigma_rad", self.row_heading_sigma_rad),
             ("row_gate_chi2", self.row_gate_chi2),
@@ -908,6 +917,9 @@ impl EkfLocalizer {
         // Per sighting: (landmark index, d², next d², innovation, Hx, R_total).
         type Candidate = (usize, f64, f64, Vector2<f64>, Matrix2x3<f64>, Matrix2<f64>);
         let mut tentative: Vec<(usize, Candidate)> = Vec::new();
+        // Sightings placed on their nearest post by the ratio test, with the rejection they
+        // get when no other sighting of the group joins them.
+        let mut resolved: Vec<(usize, Rejection)> = Vec::new();
         for (i, s) in sightings.iter().enumerate() {
             let mut cands: Vec<Candidate> = self
                 .landmarks
@@ -926,6 +938,10 @@ impl EkfLocalizer {
             match cands.as_slice() {
                 [] => out.rejected.push((i, Rejection::NoLandmarkInGate { nearest: None })),
                 [a, ..] if a.1 > gate => out.rejected.push((i, Rejection::NoLandmarkInGate { nearest: Some((self.landmarks[a.0].id, a.1)) })),
+                [a, b, ..] if b.1 <= gate && a.1 * self.cfg.ambiguity_ratio <= b.1 => {
+                    resolved.push((i, Rejection::Ambiguous { ids: [self.landmarks[a.0].id, self.landmarks[b.0].id], d2: [a.1, b.1] }));
+                    tentative.push((i, (a.0, a.1, b.1, a.3, a.4, a.5)));
+                }
                 [a, b, ..] if b.1 <= gate => out.rejected.push((i, Rejection::Ambiguous { ids: [self.landmarks[a.0].id, self.landmarks[b.0].id], d2: [a.1, b.1] })),
                 [a, rest @ ..] => tentative.push((i, (a.0, a.1, rest.first().map_or(f64::INFINITY, |b| b.1), a.3, a.4, a.5))),
             }
@@ -937,6 +953,16 @@ impl EkfLocalizer {
             out.rejected.push((i, Rejection::Contested { landmark: self.landmarks[c.0].id }));
         }
         let mut keep = keep;
+        // A sighting placed by the ratio test needs another sighting on a different post.
+        if keep.len() < 2 {
+            let placed = |i: &usize| resolved.iter().find(|(j, _)| j == i).map(|(_, r)| r.clone());
+            for (i, _) in &keep {
+                if let Some(r) = placed(i) {
+                    out.rejected.push((*i, r));
+                }
+            }
+            keep.retain(|(i, _)| placed(i).is_none());
+        }
         if let [(i, c)] = keep.as_slice() {
             let reason = if !self.cfg.allow_single_landmark {
                 Some(Rejection::SingleDisabled)
@@ -1557,6 +1583,23 @@ mod tests {
         assert_eq!(u.rejected.iter().map(|(i, _)| *i).collect::<Vec<_>>(), vec![0, 1]);
         assert!(u.rejected.iter().all(|(_, r)| *r == Rejection::Contested { landmark: 3 }));
         assert_eq!(u.used.iter().map(|a| (a.sighting, a.landmark)).collect::<Vec<_>>(), vec![(2, 5)]);
+    }
+
+    #[test]
+    fn two_sightings_each_nearest_one_post_are_fused_though_both_posts_are_in_their_gates() {
+        // Heading σ 8° after a long turn, 1-σ 0.4 m: at 15 m the posts 5 m apart are both in
+        // each sighting's gate, but each sighting is far nearer one of them.
+        let truth = [95.0, 7.5, 0.0];
+        let (posts, mut loc) = at(95.0, 7.5, 0.0, 0.4);
+        loc.p[(2, 2)] = 8f64.to_radians().powi(2);
+        let pair = [sight(truth, posts[3]), sight(truth, posts[5])];
+        let u = loc.update_landmarks(&pair).unwrap();
+        assert_eq!(u.used.iter().map(|a| a.landmark).collect::<Vec<_>>(), vec![3, 5], "{:?}", u.rejected);
+        // Alone, the same sighting stays ambiguous.
+        let (posts, mut loc) = at(95.0, 7.5, 0.0, 0.4);
+        loc.p[(2, 2)] = 8f64.to_radians().powi(2);
+        let u = loc.update_landmarks(&[sight(truth, posts[3])]).unwrap();
+        assert!(!u.applied() && matches!(u.rejected[..], [(0, Rejection::Ambiguous { .. })]), "{:?}", u.rejected);
     }
 
     #[test]
