@@ -292,6 +292,9 @@ impl LocalizerConfig {
         if self.lost_after_rejections == 0 || self.degraded_after_rejections > self.lost_after_rejections {
             return bad("lost_after_rejections", format!("must be ≥ 1 and ≥ degraded_after_rejections ({}), found {}", self.degraded_after_rejections, self.lost_after_rejections));
         }
+        if !(self.ambiguity_ratio >= 1.0) {
+            return bad("ambiguity_ratio", format!("must be ≥ 1 (the nearest post at least as near as the next), found {}", self.ambiguity_ratio));
+        }
         if self.landmark_reset_after == 0 {
             return bad("landmark_reset_after", "must be ≥ 1, found 0".into());
         }
@@ -640,7 +643,8 @@ pub struct EkfLocalizer {
     /// Innovations (lateral, heading) of the row detections gated out since the last accepted
     /// row update, in the lane's frame.
     gated_rows: Vec<Vector2<f64>>,
-    /// Per recent sighting group gated out near posts: the nearest post ids and largest d².
+    /// The last (at most `landmark_reset_after`) consecutive sighting groups gated out near
+    /// posts: their nearest post ids and largest d².
     near_misses: Vec<(Vec<usize>, f64)>,
 }
 
@@ -880,13 +884,15 @@ impl EkfLocalizer {
             self.near_misses.clear();
             return Ok(out);
         }
-        self.near_misses.push((near.iter().map(|n| n.0).collect(), near.iter().fold(0.0, |m, n| m.max(n.1))));
-        let n = self.near_misses.len();
         let after = self.cfg.landmark_reset_after;
-        if n < after {
+        if self.near_misses.len() == after {
+            self.near_misses.remove(0);
+        }
+        self.near_misses.push((near.iter().map(|n| n.0).collect(), near.iter().fold(0.0, |m, n| m.max(n.1))));
+        if self.near_misses.len() < after {
             return Ok(out);
         }
-        let recent = &self.near_misses[n - after..];
+        let recent = &self.near_misses[..];
         let mut ids: Vec<usize> = recent.iter().flat_map(|m| m.0.iter().copied()).collect();
         ids.sort_unstable();
         ids.dedup();
@@ -1500,6 +1506,7 @@ mod tests {
         let (_, mut loc) = at(95.0, 7.5, 0.0, 0.05);
         for _ in 0..20 {
             assert!(!loc.update_landmarks(&group[..1]).unwrap().applied());
+            assert!(loc.near_misses.len() <= loc.cfg.landmark_reset_after, "only the last groups are kept");
         }
     }
 
@@ -1735,6 +1742,8 @@ mod tests {
         let (_, mut map) = block(9);
         let e = EkfLocalizer::new(&map, LocalizerConfig { wheelbase_m: 0.0, ..config() }, before).unwrap_err();
         assert!(e.to_string().contains("wheelbase_m"), "{e}");
+        let e = EkfLocalizer::new(&map, LocalizerConfig { ambiguity_ratio: 0.5, ..config() }, before).unwrap_err();
+        assert!(e.to_string().contains("ambiguity_ratio"), "{e}");
         map.landmarks[3].covariance_m2[0] = f64::NAN;
         assert!(EkfLocalizer::new(&map, config(), before).unwrap_err().to_string().contains("landmark 3"));
         map.rows.truncate(1);

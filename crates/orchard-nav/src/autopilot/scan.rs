@@ -37,7 +37,7 @@ use orchard_perception::projection::{project_line, LidarPoint};
 use orchard_perception::{AngleTrack, PoseTrack, ScanLineRef};
 
 use super::inputs::{MotorTrack, OdomPose, OdomTrack};
-use super::tilt::{level_offset, TiltTrig};
+use super::tilt::TiltTrig;
 
 /// Longest span of one scan line accepted (s).
 const MAX_LINE_SPAN_S: f64 = 0.1;
@@ -247,7 +247,7 @@ impl LineProcessor {
             .trunks
             .iter()
             .map(|h| {
-                let d = tilt.map_or(Vec2::zeros(), |t| level_offset(h.body, t));
+                let d = level.as_ref().map_or(Vec2::zeros(), |l| l.tilt.offset(h.body));
                 (h.axis + Vec2::new(c * d.x - s * d.y, s * d.x + c * d.y), h.origin)
             })
             .collect();

@@ -10,7 +10,7 @@
 //! second. The cut pairs of [`orchard_mapping::attitude`] (horizontal difference Δ_b = u·Δz
 //! in the vehicle's axes, u = (−tan p, tan φ)) over the last [`WINDOW_S`] give the tilt as
 //! their pooled slope ([`orchard_mapping::attitude::slope`]); a point b of the vehicle frame
-//! then lies horizontally at the first two rows of R_y(p)·R_x(φ)·b ([`level_offset`]).
+//! then lies horizontally at the first two rows of R_y(p)·R_x(φ)·b ([`TiltTrig::offset`]).
 //!
 //! Heights stay above the vehicle's plane (the bands the points are sorted into keep their
 //! meaning), only the horizontal positions move. With fewer than
@@ -65,14 +65,7 @@ impl OnlineTilt {
     }
 }
 
-/// How far the point `b` of the vehicle frame (z above the vehicle's plane) lies horizontally
-/// from where the plane places it, in the vehicle's forward and left axes, for the tilt
-/// (roll φ, pitch p): (X, Y) − (b.x, b.y) with (X, Y) the first two rows of R_y(p)·R_x(φ)·b.
-pub fn level_offset(b: Vec3, (roll, pitch): (f64, f64)) -> Vec2 {
-    TiltTrig::new((roll, pitch)).offset(b)
-}
-
-/// The sines and cosines of a tilt, for levelling many points with it.
+/// A tilt (roll φ, pitch p) with its sines and cosines, for levelling many points with it.
 #[derive(Debug, Clone, Copy)]
 pub struct TiltTrig {
     sr: f64,
@@ -89,7 +82,9 @@ impl TiltTrig {
         TiltTrig { sr, cr, sp, cp }
     }
 
-    /// [`level_offset`] of `b`.
+    /// How far the point `b` of the vehicle frame (z above the vehicle's plane) lies
+    /// horizontally from where the plane places it, in the vehicle's forward and left axes:
+    /// (X, Y) − (b.x, b.y) with (X, Y) the first two rows of R_y(p)·R_x(φ)·b.
     pub fn offset(&self, b: Vec3) -> Vec2 {
         let x = b.x * self.cp + self.sp * (b.y * self.sr + b.z * self.cr);
         let y = b.y * self.cr - b.z * self.sr;
@@ -103,16 +98,16 @@ mod tests {
     use nalgebra::{Rotation3, Vector3};
 
     #[test]
-    fn level_offset_is_the_rotation_into_the_horizontal() {
+    fn the_offset_is_the_rotation_into_the_horizontal() {
         let (roll, pitch) = (8f64.to_radians(), -4f64.to_radians());
         let r = Rotation3::from_euler_angles(roll, pitch, 0.0);
         for b in [Vector3::new(2.0, 2.5, 1.2), Vector3::new(-1.0, -2.5, 0.4), Vector3::new(5.0, 0.0, 0.0)] {
             let w = r * b;
-            let d = level_offset(b, (roll, pitch));
+            let d = TiltTrig::new((roll, pitch)).offset(b);
             assert!((b.x + d.x - w.x).abs() < 1e-12 && (b.y + d.y - w.y).abs() < 1e-12, "{b:?}");
         }
         // Canopy 1.2 m up on an 8° cross slope: 0.167 m towards the low side.
-        assert!((level_offset(Vector3::new(0.0, 0.0, 1.2), (roll, 0.0)).y + 1.2 * roll.sin()).abs() < 1e-12);
+        assert!((TiltTrig::new((roll, 0.0)).offset(Vector3::new(0.0, 0.0, 1.2)).y + 1.2 * roll.sin()).abs() < 1e-12);
     }
 
     /// Cuts of trunks beside a vehicle driving along +x at 1.25 m/s, rolled and pitched: each
