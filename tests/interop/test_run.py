@@ -86,3 +86,12 @@ def test_a_broken_map_file_names_the_file(orchard_bin, mapped, tmp_path):
     r = run_orchard(orchard_bin, "run", "--world", world, "--map", bad, check=False)
     assert r.returncode != 0
     assert "bad.map.json" in r.stderr, r.stderr
+
+
+@pytest.mark.parametrize("flag,value", [("--side-slip-gain", "2"), ("--grade-slip-gain", "nan"), ("--side-slip-gain", "-0.1")])
+def test_a_slip_gain_outside_zero_to_one_names_the_flag(orchard_bin, mapped, flag, value):
+    _, world, m = mapped
+    r = run_orchard(orchard_bin, "run", "--world", world, "--map", m, f"{flag}={value}", check=False)
+    assert r.returncode != 0
+    assert flag in r.stderr and "[0, 1]" in r.stderr, r.stderr
+    assert "panicked" not in r.stderr

@@ -284,6 +284,11 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     cfg.encoders.wheel_radius_m = v.wheel_radius_m;
     cfg.use_map = !a.no_map;
     cfg.perception.level_returns = !a.no_level;
+    for (flag, gain) in [("--side-slip-gain", a.side_slip_gain), ("--grade-slip-gain", a.grade_slip_gain)] {
+        if let Some(k) = gain.filter(|k| !(k.is_finite() && (0.0..=1.0).contains(k))) {
+            bail!("{flag} {k}: expected a slip gain in [0, 1]");
+        }
+    }
     cfg.side_slip_gain = a.side_slip_gain;
     cfg.grade_slip_gain = a.grade_slip_gain;
 
