@@ -53,6 +53,8 @@ mod trunk_odometry;
 
 use std::time::Instant;
 
+use cpu_time::ThreadTime;
+
 use nalgebra::Isometry3;
 use orchard_core::{Stamp, Vec2};
 use orchard_io::map::BlockMap;
@@ -432,6 +434,7 @@ impl Autopilot {
         };
         let Some(mount) = self.inputs.mount else { return };
         let t0 = Instant::now();
+        let c0 = ThreadTime::try_now().ok();
         let line = scan::line_ref(msg, stamp);
         let bands = Bands { row: self.cfg.perception.row_band_m, obstacle: self.cfg.safety.obstacle_band_m };
         let tilt = if self.cfg.perception.level_returns { self.tilt.tilt() } else { None };
@@ -488,6 +491,9 @@ impl Autopilot {
         self.timing.perception.add(perception);
         self.timing.localization.add(localization);
         self.timing.add_scan_line(perception + localization);
+        if let Some(d) = c0.and_then(|c| c.try_elapsed().ok()) {
+            self.timing.scan_line_cpu.add(d);
+        }
     }
 
     /// Perception-only variant: a tape-like sighting at `l` (vehicle frame) near a row end of

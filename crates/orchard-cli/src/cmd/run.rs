@@ -196,6 +196,9 @@ pub struct RunReport {
     /// Longest cycle, bounded as the longest scan line (perception + localization) plus the
     /// longest control step (µs).
     pub cycle_max_us: f64,
+    /// The same bound as the thread's CPU time (µs), which leaves out the time the operating
+    /// system gave the core to other processes; null where the platform has no thread clock.
+    pub cycle_max_cpu_us: Option<f64>,
     /// 99th percentile of a scan line's perception + localization time, to 0.1 ms (µs); null
     /// when above 5 ms.
     pub scan_line_p99_us: Option<f64>,
@@ -440,6 +443,7 @@ fn score(w: &World, lanes: &[Lane], pilot: &Autopilot, r: &ClosedLoopReport, map
         cycle_mean_us: (timing.perception.total_ns + timing.localization.total_ns + timing.control.total_ns) as f64 / cycles * 1e-3,
         perception_max_us: timing.perception.max_ns as f64 * 1e-3,
         cycle_max_us: (timing.scan_line.max_ns + timing.control.max_ns) as f64 * 1e-3,
+        cycle_max_cpu_us: timing.cycle_max_cpu_us(),
         scan_line_p99_us: timing.scan_line_quantile_us(0.99),
         posts_missing,
         bag: r.bag.clone(),
@@ -456,7 +460,7 @@ fn print_report(o: &RunReport) {
     println!("lateral error   median {:.3} m, p99 {:.3} m, max {:.3} m (in rows; paper: 0.15 m median)", o.lateral.median_m, o.lateral.p99_m, o.lateral.max_m);
     println!("longit. error   median {:.3} m, p99 {:.3} m, max {:.3} m (in rows; paper: 0.30 m median)", o.longitudinal.median_m, o.longitudinal.p99_m, o.longitudinal.max_m);
     println!("path tracking   median {:.3} m, p99 {:.3} m", o.tracking.median_m, o.tracking.p99_m);
-    println!("time            {:.0} s simulated in {:.1} s ({:.0}x real time); autopilot {:.1} µs per scan line, longest cycle {:.0} µs", o.sim_seconds, o.wall_seconds, o.sim_seconds / o.wall_seconds.max(1e-9), o.cycle_mean_us, o.cycle_max_us);
+    println!("time            {:.0} s simulated in {:.1} s ({:.0}x real time); autopilot {:.1} µs per scan line, longest cycle {:.0} µs{}", o.sim_seconds, o.wall_seconds, o.sim_seconds / o.wall_seconds.max(1e-9), o.cycle_mean_us, o.cycle_max_us, o.cycle_max_cpu_us.map_or(String::new(), |c| format!(" ({c:.0} µs of CPU time)")));
     if let Some(b) = &o.bag {
         println!("bag             {}", b.display());
     }

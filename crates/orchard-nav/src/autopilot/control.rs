@@ -8,6 +8,8 @@
 
 use std::time::Instant;
 
+use cpu_time::ThreadTime;
+
 use orchard_core::{Iso2, Stamp, Vec2};
 
 use super::plan::LegKind;
@@ -23,6 +25,7 @@ impl Autopilot {
     /// One control cycle at `stamp` (50 Hz).
     pub fn control(&mut self, stamp: Stamp) -> PilotCommand {
         let t0 = Instant::now();
+        let c0 = ThreadTime::try_now().ok();
         let cmd = self.control_inner(stamp);
         match &cmd {
             PilotCommand::Stop { reason } => {
@@ -39,6 +42,9 @@ impl Autopilot {
             PilotCommand::Done => {}
         }
         self.timing.control.add(t0.elapsed());
+        if let Some(d) = c0.and_then(|c| c.try_elapsed().ok()) {
+            self.timing.control_cpu.add(d);
+        }
         cmd
     }
 

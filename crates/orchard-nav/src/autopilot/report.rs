@@ -184,6 +184,11 @@ pub struct CycleTiming {
     pub scan_line: StageTiming,
     /// Histogram of `scan_line` in [`SCAN_LINE_BUCKET_US`] buckets, the last one open-ended.
     pub scan_line_histogram: [u64; SCAN_LINE_BUCKETS],
+    /// `scan_line` as the thread's CPU time, which leaves out the time the operating system
+    /// gave the core to other processes (empty where the platform has no thread clock).
+    pub scan_line_cpu: StageTiming,
+    /// `control` as the thread's CPU time.
+    pub control_cpu: StageTiming,
 }
 
 /// Width of one bucket of [`CycleTiming::scan_line_histogram`] (µs).
@@ -193,7 +198,7 @@ pub const SCAN_LINE_BUCKETS: usize = 51;
 
 impl Default for CycleTiming {
     fn default() -> Self {
-        CycleTiming { perception: StageTiming::default(), localization: StageTiming::default(), control: StageTiming::default(), scan_line: StageTiming::default(), scan_line_histogram: [0; SCAN_LINE_BUCKETS] }
+        CycleTiming { perception: StageTiming::default(), localization: StageTiming::default(), control: StageTiming::default(), scan_line: StageTiming::default(), scan_line_histogram: [0; SCAN_LINE_BUCKETS], scan_line_cpu: StageTiming::default(), control_cpu: StageTiming::default() }
     }
 }
 
@@ -203,6 +208,12 @@ impl CycleTiming {
         self.scan_line.add(d);
         let us = (d.as_micros().min(u64::MAX as u128) as u64) / SCAN_LINE_BUCKET_US;
         self.scan_line_histogram[(us as usize).min(SCAN_LINE_BUCKETS - 1)] += 1;
+    }
+
+    /// The longest cycle as CPU time (µs): the longest scan line's plus the longest control
+    /// step's; `None` where the platform has no thread clock.
+    pub fn cycle_max_cpu_us(&self) -> Option<f64> {
+        (self.scan_line_cpu.count > 0).then(|| (self.scan_line_cpu.max_ns + self.control_cpu.max_ns) as f64 * 1e-3)
     }
 
     /// The `q` quantile (0-1) of the scan-line time, as the upper edge of its bucket (µs);
@@ -251,5 +262,24 @@ mod tests {
         assert_eq!(t.scan_line_quantile_us(0.98), Some(200.0));
         assert_eq!(t.scan_line_quantile_us(0.99), Some(1300.0));
         assert_eq!(t.scan_line_quantile_us(1.0), None);
+    }
+
+    #[test]
+    fn the_cpu_bound_adds_the_longest_scan_line_and_control_step() {
+        let mut t = CycleTiming::default();
+        assert_eq!(t.cycle_max_cpu_us(), None);
+        t.scan_line_cpu.add(Duration::from_micros(900));
+        t.scan_line_cpu.add(Duration::from_micros(300));
+        t.control_cpu.add(Duration::from_micros(40));
+        assert_eq!(t.cycle_max_cpu_us(), Some(940.0));
+    }
+
+    #[test]
+    fn a_scan_line_is_timed_on_the_thread_clock_too() {
+        // The thread clock leaves out the time the thread is off the core: 20 ms asleep is
+        // almost no CPU time.
+        let c0 = cpu_time::ThreadTime::try_now().expect("a thread clock on this platform");
+        std::thread::sleep(Duration::from_millis(20));
+        assert!(c0.try_elapsed().unwrap() < Duration::from_millis(10));
     }
 }
