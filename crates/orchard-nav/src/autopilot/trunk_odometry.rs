@@ -12,14 +12,18 @@
 //!
 //! Frame: a lane frame fixed at the last reset, x along the localizer's heading θ_ref then;
 //! the encoder displacement in it is (P, Q) = Σ Δs_enc·(cos, sin)(θₘ − θ_ref), θₘ the heading
-//! over each increment, which starts at θ_ref and then moves by the encoder's heading change
-//! only. The localizer's own heading is corrected in steps by the rows and posts (by 1-2°
-//! just after a turn, whose yaw the encoder over-counts on wet grass); placed with it, every
-//! trunk would jump by y·Δθ along (6 cm per degree at 2.5 m to the side) and the jumps would
-//! read as slip. The encoder's heading is smooth and drifts slowly on a straight lane; an
-//! error in θ_ref only turns the lane frame, in which the trunks stay fixed all the same. A
-//! trunk sighting at l in the vehicle frame lies at (P, Q) + R(θ − θ_ref)·l; its x coordinate
-//! X, for trunk j fixed at X*ⱼ, is
+//! over each increment: the localizer's, which the rows and posts correct in steps (by 1-2°
+//! just after a turn, whose yaw the encoder over-counts on wet grass). Placed with the new
+//! heading, every trunk already tracked would jump by −a_y·Δθ along (6 cm per degree at
+//! 2.5 m to the side) and the jumps would read as slip; so at each step the open tracks are
+//! turned with the heading about the vehicle ([`TrunkOdometry::realign`]): they stay where
+//! the next sightings put them. A heading held from the reset on the encoder's yaw alone
+//! would keep the error the localizer had at the reset for the whole lane, while the rows
+//! bring the localizer's back within metres; through the trunks of the farther rows
+//! (a_y·δ: 0.28 m for 2° at 8 m to the side) that error would be handed on as slip. An error in
+//! θ_ref only turns the lane frame, in which the trunks stay fixed all the same. A trunk
+//! sighting at l in the vehicle frame lies at (P, Q) + R(θ − θ_ref)·l; its x coordinate X,
+//! for trunk j fixed at X*ⱼ, is
 //!
 //! X = X*ⱼ + e + c·ℓ,
 //!
@@ -53,7 +57,8 @@
 //!
 //! Tracking: tracks are predicted at X*ⱼ + ê + ĉ·ℓ, where a fixed trunk stays put however far
 //! the encoder has run. A line's sightings are first shifted by their common along drift
-//! against the open tracks (the mode of the offsets, [`TrunkOdometry::line_shift`]; the
+//! against the open tracks (the mode of the offsets, counted in distinct sightings and
+//! tracks, [`TrunkOdometry::line_shift`]; the
 //! scanner slices the two rows in bursts 2.7 m apart, and right after a turn the slip is not
 //! yet known), then each joins the nearest track within [`TRACK_GATE_M`] not yet joined by the
 //! same line, else starts one. A joined sighting whose innovation exceeds the
@@ -206,8 +211,8 @@ struct Track {
 #[derive(Debug, Clone)]
 pub struct TrunkOdometry {
     theta_ref: Option<f64>,
-    /// The heading the sightings are placed with: the localizer's at the reset, then advanced
-    /// by the encoder's heading change only (module docs, "Frame").
+    /// The heading the sightings are placed with: the localizer's at the start of each
+    /// increment, advanced by the encoder's heading change over it (module docs, "Frame").
     theta: f64,
     /// Encoder displacement (P, Q) in the lane frame.
     pq: Vec2,
@@ -283,6 +288,7 @@ impl TrunkOdometry {
             self.theta += heading_change_rad;
             return Correction::uncorrected(distance_m, default_q);
         };
+        self.realign(heading_rad - 0.5 * heading_change_rad);
         let mid = self.theta + 0.5 * heading_change_rad;
         self.theta += heading_change_rad;
         let (s, c) = wrap_angle(mid - r).sin_cos();
@@ -315,6 +321,25 @@ impl TrunkOdometry {
             None => default_q,
         };
         Correction { distance_m: distance_m - handed, distance_var_per_m: q }
+    }
+
+    /// Turns the heading the sightings are placed with to `heading` (the localizer's before
+    /// the increment), and every open track with it about the vehicle: a turn by Δ places a trunk at (a_x, a_y)
+    /// from the vehicle Δ·(−a_y, a_x) further, so each track's X* moves by −Δ·a_y and its
+    /// lateral coordinate by Δ·a_x, and the trunks already seen stay where the next sightings
+    /// put them (module docs, "Frame").
+    fn realign(&mut self, heading: f64) {
+        let d = wrap_angle(heading - self.theta);
+        if d == 0.0 || !d.is_finite() {
+            return;
+        }
+        for j in 0..self.tracks.len() {
+            let ax = self.z[FIXED + j] + self.z[E] - self.pq.x;
+            let ay = self.tracks[j].last_y - self.pq.y;
+            self.z[FIXED + j] -= d * ay;
+            self.tracks[j].last_y += d * ax;
+        }
+        self.theta += d;
     }
 
     /// Scalar EKF update with measurement row `h` (sparse: (index, coefficient)), innovation
@@ -372,7 +397,7 @@ impl TrunkOdometry {
     }
 
     /// The trunks of one scan line, each as (axis, sensor origin) in the vehicle frame of the
-    /// newest encoder pose, placed with the estimator's own heading there (module docs,
+    /// newest encoder pose, placed with the heading of the last increment (module docs,
     /// "Frame"); `heading_sigma_rad` is the localizer's heading 1-σ (a heading error δ moves a
     /// trunk y to the side by −y·δ along, which enters each sighting's variance).
     pub fn push_line(&mut self, hits: impl IntoIterator<Item = (Vec2, Vec2)>, heading_sigma_rad: f64) {
@@ -459,35 +484,49 @@ impl TrunkOdometry {
     /// The along drift common to one line's trunks since their tracks were last seen: the
     /// mode of the along offsets from the predicted tracks within [`TRACK_GATE_M`] across and
     /// [`TRACK_GATE_M`] plus [`MAX_SCALE_ERROR`] per metre driven since each track's last
-    /// sighting along (at most [`MAX_SHIFT_M`]), when at least [`MIN_LINE_TRACKS`] offsets agree
-    /// within [`SHIFT_AGREEMENT_M`]; 0 otherwise.
+    /// sighting along (at most [`MAX_SHIFT_M`]), when the offsets of at least
+    /// [`MIN_LINE_TRACKS`] distinct sightings to as many distinct tracks agree within
+    /// [`SHIFT_AGREEMENT_M`]; 0 otherwise.
     fn line_shift(&self, sightings: &[(f64, f64, f64, f64)], line: u64, p: f64) -> f64 {
-        let mut offsets: Vec<f64> = Vec::new();
-        for &(x, y, ell, _) in sightings {
+        // (offset, sighting index, track index).
+        let mut offsets: Vec<(f64, usize, usize)> = Vec::new();
+        for (i, &(x, y, ell, _)) in sightings.iter().enumerate() {
             for (j, t) in self.tracks.iter().enumerate().filter(|(_, t)| t.line != line) {
                 let dx = x - self.predicted_x(j, ell);
                 let reach = (TRACK_GATE_M + MAX_SCALE_ERROR * (p - t.last_p).abs()).min(MAX_SHIFT_M);
                 if (y - t.last_y).abs() <= TRACK_GATE_M && dx.abs() <= reach {
-                    offsets.push(dx);
+                    offsets.push((dx, i, j));
                 }
             }
         }
-        offsets.sort_by(f64::total_cmp);
-        // Densest window of width 2·SHIFT_AGREEMENT_M over the sorted offsets.
-        let (mut best, mut lo) = ((0usize, 0usize), 0usize);
+        offsets.sort_by(|a, b| a.0.total_cmp(&b.0));
+        // The window of width 2·SHIFT_AGREEMENT_M over the sorted offsets with the most
+        // distinct sightings and distinct tracks in it: one trunk cut twice in a line, or
+        // one sighting within reach of two tracks, is one piece of evidence, not two.
+        let distinct = |w: &[(f64, usize, usize)]| {
+            let mut si: Vec<usize> = w.iter().map(|o| o.1).collect();
+            let mut tj: Vec<usize> = w.iter().map(|o| o.2).collect();
+            si.sort_unstable();
+            si.dedup();
+            tj.sort_unstable();
+            tj.dedup();
+            si.len().min(tj.len())
+        };
+        let (mut best, mut support, mut lo) = ((0usize, 0usize), 0usize, 0usize);
         for hi in 0..offsets.len() {
-            while offsets[hi] - offsets[lo] > 2.0 * SHIFT_AGREEMENT_M {
+            while offsets[hi].0 - offsets[lo].0 > 2.0 * SHIFT_AGREEMENT_M {
                 lo += 1;
             }
-            if hi + 1 - lo > best.1 - best.0 {
-                best = (lo, hi + 1);
+            let n = distinct(&offsets[lo..=hi]);
+            if n > support {
+                (best, support) = ((lo, hi + 1), n);
             }
         }
-        let support = &offsets[best.0..best.1];
-        if support.len() < MIN_LINE_TRACKS {
+        if support < MIN_LINE_TRACKS {
             return 0.0;
         }
-        support.iter().sum::<f64>() / support.len() as f64
+        let window = &offsets[best.0..best.1];
+        window.iter().map(|o| o.0).sum::<f64>() / window.len() as f64
     }
 
     /// The scale estimate, when the slip rate is known to 1 % and its |1 − s| is plausible.

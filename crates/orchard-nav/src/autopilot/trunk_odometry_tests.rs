@@ -6,7 +6,8 @@ use rand_pcg::Pcg64Mcg;
 /// A straight drive along heading 0.6 rad past two rows of trunks (1.2 m apart, ±2.5 m
 /// across) at 1.5 m/s, the encoder reporting `1/scale` of the true distance (times 1 + a
 /// random slip of σ `slip_sigma` correlated over 3 s), the trunk axes placed `radius_error_m`
-/// too far along the line of sight, 1 cm of noise on each coordinate and 1 mrad on the heading.
+/// too far along the line of sight, 1 cm of noise on each coordinate and 1 mrad on the
+/// localizer's heading (correlated over a second).
 struct Drive {
     scale: f64,
     radius_error_m: f64,
@@ -56,12 +57,16 @@ impl Drive {
         let per_slice = (self.slice_s / DT_S) as usize;
         let a = (-DT_S / 3.0f64).exp();
         let mut slip = 0.0;
+        // The localizer's heading error: σ 1 mrad, correlated over a second (an EKF's heading
+        // moves with the predicted yaw between its updates, not by a fresh error every step).
+        let ah = (-DT_S / 1.0f64).exp();
+        let mut heading_noise = 0.0f64;
         let mut out = Outcome { odo: TrunkOdometry::default(), true_m: 0.0, corrected_m: 0.0, encoder_m: 0.0 };
         for k in 1..=steps {
             let ds = SPEED * DT_S;
             slip = a * slip + (1.0 - a * a).sqrt() * self.slip_sigma * rng.sample::<f64, _>(StandardNormal);
             let enc = ds / self.scale * (1.0 + slip + self.entry_slip * (-out.true_m / 10.0).exp());
-            let heading_noise: f64 = 1e-3 * rng.sample::<f64, _>(StandardNormal);
+            heading_noise = ah * heading_noise + (1.0 - ah * ah).sqrt() * 1e-3 * rng.sample::<f64, _>(StandardNormal);
             let step = if k > steps / 2 { self.heading_step } else { 0.0 };
             let corr = odo.drive(enc, HEADING + heading_noise + step, 0.0, self.steer, &cfg, DEFAULT_Q);
             out.true_m += ds;
@@ -246,12 +251,14 @@ fn non_finite_sightings_are_skipped() {
 #[test]
 fn a_step_in_the_localizers_heading_does_not_move_the_trunks() {
     // A row update turning the localizer's heading by 1.5° halfway down the lane: placed with
-    // that heading, every trunk 2.5 m to the side would jump 6.5 cm along; placed with the
-    // encoder's own heading, nothing changes.
+    // that heading, every trunk 2.5 m to the side would jump 6.5 cm along and read as slip;
+    // with the open tracks turned along, the distance handed on moves by under a centimetre
+    // (the rest of the lane is driven 1.5° off the placement's axis in this drive, whose true
+    // heading does not change).
     let base = Drive { slip_sigma: 0.01, ..Drive::new(1.0 / 1.02, 0.0) };
     let a = base.run(60.0, 21);
     let b = Drive { heading_step: 1.5f64.to_radians(), ..base }.run(60.0, 21);
-    assert!((a.corrected_m - b.corrected_m).abs() < 1e-9, "{} vs {}", a.corrected_m, b.corrected_m);
+    assert!((a.corrected_m - b.corrected_m).abs() < 0.01, "{} vs {}", a.corrected_m, b.corrected_m);
     assert!((a.corrected_m - a.true_m).abs() < 0.05, "corrected {} true {}", a.corrected_m, a.true_m);
 }
 
