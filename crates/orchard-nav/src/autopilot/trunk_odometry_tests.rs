@@ -274,3 +274,26 @@ fn nothing_on_the_driving_line_is_taken_for_a_trunk() {
     assert_eq!(odo.tracks.len(), 1);
 }
 
+
+#[test]
+fn a_line_drift_needs_three_distinct_trunks_to_agree() {
+    let cfg = TrunkOdometryConfig::default();
+    // Tracks at `xs` (2.5 m to the side), last seen 3 m of driving ago, so offsets up to the
+    // 0.5 m cap are searched.
+    let with_tracks = |xs: &[f64]| {
+        let mut odo = TrunkOdometry::new();
+        odo.drive(0.03, HEADING, 0.0, 0.0, &cfg, DEFAULT_Q);
+        for &x in xs {
+            odo.add_track(x, 1.0, 2.5, 4e-4, 0.0, 1);
+        }
+        odo
+    };
+    let sight = |x: f64| (x, 2.5, 1.0, 4e-4);
+    // One trunk tracked twice (5 cm apart) and cut twice by a line 0.4 m further on: four
+    // offsets within 7 cm of each other, but two sightings of two tracks behind them.
+    let odo = with_tracks(&[10.0, 10.05]);
+    assert_eq!(odo.line_shift(&[sight(10.40), sight(10.42)], 2, 3.0), 0.0);
+    // Three trunks 1.2 m apart that all moved 0.4 m: their common drift.
+    let odo = with_tracks(&[10.0, 11.2, 12.4]);
+    assert!((odo.line_shift(&[sight(10.4), sight(11.6), sight(12.8)], 2, 3.0) - 0.4).abs() < 1e-9);
+}
