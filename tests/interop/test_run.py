@@ -42,6 +42,8 @@ def test_the_autopilot_covers_the_block(orchard_bin, mapped):
     assert r["collisions"] == 0 and r["min_clearance_m"] > 0.0
     assert r["lateral_median_m"] <= 0.05 and r["lateral_p99_m"] < 0.25, r
     assert r["sim_seconds"] > 0 and out.exists()
+    # Linux has a thread clock, so the longest cycle is reported as CPU time too.
+    assert r["cycle_max_cpu_us"] > 0 and r["cycle_max_us"] > 0, r
     info = run_orchard(orchard_bin, "info", out).stdout
     for topic in ["/lidar/scan", "/vehicle/joint_states", "/ground_truth/odom", "/estimate/pose", "/cmd/drive"]:
         assert topic in info, info
