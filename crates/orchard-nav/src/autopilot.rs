@@ -54,7 +54,6 @@ mod trunk_odometry;
 use std::time::Instant;
 
 use cpu_time::ThreadTime;
-
 use nalgebra::Isometry3;
 use orchard_core::{Stamp, Vec2};
 use orchard_io::map::BlockMap;

@@ -9,7 +9,6 @@
 use std::time::Instant;
 
 use cpu_time::ThreadTime;
-
 use orchard_core::{Iso2, Stamp, Vec2};
 
 use super::plan::LegKind;

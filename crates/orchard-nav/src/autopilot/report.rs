@@ -275,7 +275,7 @@ mod tests {
     }
 
     #[test]
-    fn a_scan_line_is_timed_on_the_thread_clock_too() {
+    fn the_thread_clock_leaves_out_the_time_off_the_core() {
         // The thread clock leaves out the time the thread is off the core: 20 ms asleep is
         // almost no CPU time.
         let c0 = cpu_time::ThreadTime::try_now().expect("a thread clock on this platform");

@@ -278,8 +278,8 @@ impl TrunkOdometry {
     }
 
     /// One encoder increment: `distance_m` as the encoder reports it, `heading_rad` the
-    /// localizer's heading over the increment (it sets the lane frame and says when to reset
-    /// it), `heading_change_rad` the encoder's heading change over it, `steer_rad` the steering
+    /// localizer's heading over the increment (it sets the lane frame, says when to reset it, and
+    /// the sightings are placed with it), `heading_change_rad` the encoder's heading change over it, `steer_rad` the steering
     /// angle; returns what the localizer should predict with (`default_q` its q_s without
     /// trunks).
     pub fn drive(&mut self, distance_m: f64, heading_rad: f64, heading_change_rad: f64, steer_rad: f64, cfg: &TrunkOdometryConfig, default_q: f64) -> Correction {
@@ -324,10 +324,10 @@ impl TrunkOdometry {
     }
 
     /// Turns the heading the sightings are placed with to `heading` (the localizer's before
-    /// the increment), and every open track with it about the vehicle: a turn by Δ places a trunk at (a_x, a_y)
-    /// from the vehicle Δ·(−a_y, a_x) further, so each track's X* moves by −Δ·a_y and its
-    /// lateral coordinate by Δ·a_x, and the trunks already seen stay where the next sightings
-    /// put them (module docs, "Frame").
+    /// the increment), and every open track with it about the vehicle: a turn by Δ places a
+    /// trunk at (a_x, a_y) from the vehicle Δ·(−a_y, a_x) further, so each track's X* moves by
+    /// −Δ·a_y and its lateral coordinate by Δ·a_x, and the trunks already seen stay where the
+    /// next sightings put them (module docs, "Frame").
     fn realign(&mut self, heading: f64) {
         let d = wrap_angle(heading - self.theta);
         if d == 0.0 || !d.is_finite() {
@@ -503,21 +503,18 @@ impl TrunkOdometry {
         // The window of width 2·SHIFT_AGREEMENT_M over the sorted offsets with the most
         // distinct sightings and distinct tracks in it: one trunk cut twice in a line, or
         // one sighting within reach of two tracks, is one piece of evidence, not two.
-        let distinct = |w: &[(f64, usize, usize)]| {
-            let mut si: Vec<usize> = w.iter().map(|o| o.1).collect();
-            let mut tj: Vec<usize> = w.iter().map(|o| o.2).collect();
-            si.sort_unstable();
-            si.dedup();
-            tj.sort_unstable();
-            tj.dedup();
-            si.len().min(tj.len())
-        };
+        // The windows hold a few offsets each, so the distinct ones are counted in place.
+        let distinct = |w: &[(f64, usize, usize)], key: fn(&(f64, usize, usize)) -> usize| (0..w.len()).filter(|&k| !w[..k].iter().any(|o| key(o) == key(&w[k]))).count();
         let (mut best, mut support, mut lo) = ((0usize, 0usize), 0usize, 0usize);
         for hi in 0..offsets.len() {
             while offsets[hi].0 - offsets[lo].0 > 2.0 * SHIFT_AGREEMENT_M {
                 lo += 1;
             }
-            let n = distinct(&offsets[lo..=hi]);
+            let w = &offsets[lo..=hi];
+            if w.len() <= support {
+                continue;
+            }
+            let n = distinct(w, |o| o.1).min(distinct(w, |o| o.2));
             if n > support {
                 (best, support) = ((lo, hi + 1), n);
             }

@@ -274,7 +274,6 @@ fn nothing_on_the_driving_line_is_taken_for_a_trunk() {
     assert_eq!(odo.tracks.len(), 1);
 }
 
-
 #[test]
 fn a_line_drift_needs_three_distinct_trunks_to_agree() {
     let cfg = TrunkOdometryConfig::default();
