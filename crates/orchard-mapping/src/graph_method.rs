@@ -74,6 +74,17 @@
 //! and halves the aligned error. Landmark odometry-frame positions are in the scale-corrected
 //! odometry frame (the odometry scaled about the start pose).
 //!
+//! **Block structure prior.** Planted rows are straight and their end posts are set out to a
+//! line, so once the posts are paired into rows the graph is solved once more with line priors
+//! ([`structure_lines`], [`graph_slam::LinePrior`]): each row's end posts and the trunk
+//! landmarks along it on one straight line ([`ROW_LINE_SIGMA_M`]), each side's row-end posts on
+//! another ([`HEADLAND_LINE_SIGMA_M`]). A line is a variable of its own, so only straightness
+//! is imposed, not a direction, a spacing or right angles. The row lines tie the heading of a
+//! headland to the 100 m rows through the first trees of each row seen from it; they cannot
+//! see a headland that is straight but not square to parallel rows (a row end slid along its
+//! row), which is most of what is left on `steep`. Blocks with curved rows or ragged row ends
+//! turn it off (`orchard map --no-straight-rows`).
+//!
 //! **Negative evidence.** On a headland of evenly spaced posts a registration shifted by one or
 //! two spacings matches as many posts as the right one: the posts at one end of the visit that
 //! the earlier lap did not see are traded for posts at the other end. The earlier lap did look
@@ -199,6 +210,19 @@ pub const DUPLICATE_RADIUS_M: f64 = 1.0;
 /// Glimpses do not confirm a landmark within this distance of a bright object rejected by
 /// shape (m): well under the 2.5-5 m post spacing, above the drift left after association.
 pub const SUSPECT_RADIUS_M: f64 = 1.5;
+/// Largest distance (m) of a trunk landmark from the line between a row's end posts for it to
+/// be held on that row's line: a tenth of the 5 m row spacing of the built-in blocks, well
+/// above the trees' planting scatter (5 cm) and the shear it corrects (a few centimetres
+/// across the rows).
+pub const ROW_LINE_GATE_M: f64 = 0.5;
+/// How far (m) beyond a row's end posts trunks still count as the row's.
+pub const ROW_LINE_END_MARGIN_M: f64 = 3.0;
+/// Standard deviation (m) of a row member's distance from the row's straight line: the
+/// planting scatter of a trunk (5 cm) and its placement from one pass (3 cm).
+pub const ROW_LINE_SIGMA_M: f64 = 0.06;
+/// Standard deviation (m) of a row-end post's distance from the straight line through its
+/// side's row ends: end posts set out to a string line, within about 5 cm.
+pub const HEADLAND_LINE_SIGMA_M: f64 = 0.05;
 /// Smallest number of sightings for a landmark to be kept by the back end: a pass is at least a
 /// few scan lines, so this only removes fragments.
 pub const MIN_SIGHTINGS: usize = 2;
@@ -515,8 +539,10 @@ fn reposed(det: &Detections, track: &[PlanarPose]) -> Detections {
 
 /// Maps the detections with graph SLAM over `odometry`: lidar-aided odometry
 /// ([`lidar_aided_odometry`]), association across laps on it, then the final graph on the
-/// encoder odometry with every sighting labelled.
-pub fn map_graph(det: &Detections, odometry: &[PlanarPose], tilt: &AttitudeTrack) -> Result<GraphMap, SlamError> {
+/// encoder odometry with every sighting labelled; with `straight_rows`, solved once more with
+/// the block's straight rows and row-end lines as priors ([`structure_lines`]). `corners` says
+/// the outermost post of each side is a corner landmark.
+pub fn map_graph(det: &Detections, odometry: &[PlanarPose], tilt: &AttitudeTrack, corners: bool, straight_rows: bool) -> Result<GraphMap, SlamError> {
     let cfg = config();
     let side_slip_gain = if tilt.is_empty() { 0.0 } else { side_slip_gain(det, odometry, tilt, &cfg) };
     let slid;
@@ -563,7 +589,55 @@ pub fn map_graph(det: &Detections, odometry: &[PlanarPose], tilt: &AttitudeTrack
     if merge_duplicates(&out, &mut labels) {
         out = graph_slam::run(&odometry, &all_sightings(&labels), &cfg)?;
     }
+    if straight_rows {
+        let lines = structure_lines(&out, corners);
+        if !lines.is_empty() {
+            let lined = SlamConfig { line_priors: lines, ..cfg.clone() };
+            out = graph_slam::run(&odometry, &all_sightings(&labels), &lined)?;
+        }
+    }
     Ok(GraphMap { landmarks: to_merged(&out, &passes, &labels), registered_visits, unregistered_visits, distance_scale: scale, side_slip_gain, grade_slip_gain, report: out.report })
+}
+
+/// The block structure of the optimised graph `out` as line priors: the structure of its posts
+/// ([`crate::landmark_map::structure`], `corners` as for the map) pairs them into rows; each
+/// row's line holds its two end posts and every trunk landmark within [`ROW_LINE_GATE_M`] of
+/// the segment between them (extended by [`ROW_LINE_END_MARGIN_M`]) with
+/// [`ROW_LINE_SIGMA_M`], and each side's row-end posts (not the corner posts) lie on one line
+/// with [`HEADLAND_LINE_SIGMA_M`] when there are at least three of them.
+fn structure_lines(out: &SlamOutput, corners: bool) -> Vec<graph_slam::LinePrior> {
+    let posts: Vec<&graph_slam::Landmark> = out.landmarks.iter().filter(|l| l.label.is_some_and(|lab| lab < TRUNK_LABEL_BASE)).collect();
+    let points: Vec<Vec2> = posts.iter().map(|l| Vec2::new(l.position.x, l.position.y)).collect();
+    let Some(st) = crate::landmark_map::structure(&points, Vec2::zeros(), corners) else { return Vec::new() };
+    let trunks: Vec<(u64, Vec2)> = out.landmarks.iter().filter_map(|l| l.label.filter(|&lab| lab >= TRUNK_LABEL_BASE).map(|lab| (lab, Vec2::new(l.position.x, l.position.y)))).collect();
+    let mut lines: Vec<graph_slam::LinePrior> = st
+        .rows
+        .iter()
+        .filter_map(|&(a, b)| {
+            let (pa, pb) = (points[a], points[b]);
+            let len = (pb - pa).norm();
+            if len < 1e-6 {
+                return None;
+            }
+            let u = (pb - pa) / len;
+            let mut labels = vec![posts[a].label?, posts[b].label?];
+            for (lab, p) in &trunks {
+                let d = p - pa;
+                let s = u.dot(&d);
+                if (u.x * d.y - u.y * d.x).abs() <= ROW_LINE_GATE_M && s >= -ROW_LINE_END_MARGIN_M && s <= len + ROW_LINE_END_MARGIN_M {
+                    labels.push(*lab);
+                }
+            }
+            Some(graph_slam::LinePrior { labels, sigma_m: ROW_LINE_SIGMA_M })
+        })
+        .collect();
+    for side in [|r: &(usize, usize)| r.0, |r: &(usize, usize)| r.1] {
+        let labels: Vec<u64> = st.rows.iter().filter_map(|r| posts[side(r)].label).collect();
+        if labels.len() >= 3 {
+            lines.push(graph_slam::LinePrior { labels, sigma_m: HEADLAND_LINE_SIGMA_M });
+        }
+    }
+    lines
 }
 
 /// Relabels the passes of post landmarks that the optimised graph `out` puts within
@@ -786,4 +860,37 @@ mod tests {
         assert!(register(&side(2, 3.3), &first, &[]).is_none());
         assert!(register(&side(5, 60.0), &side(5, 3.0), &[]).is_none(), "beyond the largest shift");
     }
+    /// An optimised graph's landmarks: posts labelled from 0, trunks from [`TRUNK_LABEL_BASE`].
+    fn output(posts: &[Vec2], trunks: &[Vec2]) -> SlamOutput {
+        let landmark = |(id, (p, label)): (usize, (&Vec2, u64))| graph_slam::Landmark { id, position: *p, covariance: nalgebra::Matrix2::identity() * 1e-4, sightings: 10, label: Some(label) };
+        let labelled = posts.iter().zip(0..).chain(trunks.iter().zip(TRUNK_LABEL_BASE..));
+        SlamOutput { keyframes: Vec::new(), landmarks: labelled.enumerate().map(landmark).collect(), associations: Vec::new(), report: Default::default() }
+    }
+
+    #[test]
+    fn structure_lines_hold_each_rows_posts_and_trunks_and_each_sides_row_ends() {
+        // Four rows 5 m apart along x from 0 to 50 m, a trunk every 2 m (a metre in from each
+        // post), one trunk 1 m off its row and one 4 m beyond an end post.
+        let ys = [0.0, 5.0, 10.0, 15.0];
+        let posts: Vec<Vec2> = ys.iter().map(|&y| Vec2::new(0.0, y)).chain(ys.iter().map(|&y| Vec2::new(50.0, y))).collect();
+        let mut trunks: Vec<Vec2> = ys.iter().flat_map(|&y| (0..25).map(move |k| Vec2::new(1.0 + 2.0 * k as f64, y + 0.03))).collect();
+        trunks.push(Vec2::new(20.0, 6.0));
+        trunks.push(Vec2::new(54.0, 10.0));
+        let lines = structure_lines(&output(&posts, &trunks), false);
+        assert_eq!(lines.len(), 4 + 2, "a line per row and per side");
+        for (r, line) in lines[..4].iter().enumerate() {
+            assert_eq!(line.sigma_m, ROW_LINE_SIGMA_M);
+            let mut expect: Vec<u64> = vec![r as u64, 4 + r as u64];
+            expect.extend((0..25).map(|k| TRUNK_LABEL_BASE + 25 * r as u64 + k));
+            let mut got = line.labels.clone();
+            got.sort_unstable();
+            assert_eq!(got, expect, "row {r}");
+        }
+        let sides: Vec<Vec<u64>> = lines[4..].iter().map(|l| { let mut v = l.labels.clone(); v.sort_unstable(); v }).collect();
+        assert_eq!(sides, vec![vec![0, 1, 2, 3], vec![4, 5, 6, 7]]);
+        assert!(lines[4..].iter().all(|l| l.sigma_m == HEADLAND_LINE_SIGMA_M));
+        // No two sides, no structure: no lines.
+        assert!(structure_lines(&output(&posts[..1], &trunks), false).is_empty());
+    }
 }
+

@@ -70,11 +70,15 @@ pub struct MapOptions {
     /// The graph method refines the tilt with the ground under the wheels
     /// ([`crate::ground_attitude`]); off, the tilt is the trunk lean's alone.
     pub ground_attitude: bool,
+    /// The graph method holds each row's end posts and trunks on one straight line, and each
+    /// side's row ends on another (the block-structure prior of
+    /// [`crate::graph_method::map_graph`]); off for blocks with curved rows or ragged row ends.
+    pub straight_rows: bool,
 }
 
 impl Default for MapOptions {
     fn default() -> Self {
-        MapOptions { method: Method::Paper, topics: TopicNames::default(), corner_landmarks: false, ground_attitude: true }
+        MapOptions { method: Method::Paper, topics: TopicNames::default(), corner_landmarks: false, ground_attitude: true, straight_rows: true }
     }
 }
 
@@ -237,7 +241,7 @@ fn fmt_points(p: &[Vec2]) -> String {
 pub fn map_detections(det: &Detections, odometry: &[PlanarPose], tilt: &crate::attitude::AttitudeTrack, opts: &MapOptions, laps: usize, warnings: &mut Vec<String>) -> (Vec<Merged>, Option<f64>, Vec<(&'static str, f64)>) {
     let mut passes = det.passes.clone();
     match opts.method {
-        Method::Graph => match map_graph(det, odometry, tilt) {
+        Method::Graph => match map_graph(det, odometry, tilt, opts.corner_landmarks, opts.straight_rows) {
             Ok(g) => {
                 if g.unregistered_visits > 0 {
                     warnings.push(format!("graph: {} headland visits could not be registered to the landmarks of earlier laps (no loop closure there); their posts may be mapped twice and dropped as seen once", g.unregistered_visits));
@@ -346,6 +350,11 @@ fn build_map(merged: &mut [Merged], opts: &MapOptions, bag: &str, warnings: &mut
             parameters.insert("new_landmark_gate_chi2".into(), c.new_landmark_gate.into());
             parameters.insert("reoptimize_every".into(), c.reoptimize_every.into());
             parameters.insert("min_sightings".into(), c.min_sightings.into());
+            parameters.insert("straight_rows".into(), opts.straight_rows.into());
+            if opts.straight_rows {
+                parameters.insert("row_line_sigma_m".into(), crate::graph_method::ROW_LINE_SIGMA_M.into());
+                parameters.insert("headland_line_sigma_m".into(), crate::graph_method::HEADLAND_LINE_SIGMA_M.into());
+            }
         }
     }
     let provenance = Provenance { bag: bag.into(), method: opts.method.name().into(), software: format!("orchard {}", env!("CARGO_PKG_VERSION")), parameters };

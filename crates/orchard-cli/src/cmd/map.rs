@@ -36,6 +36,10 @@ pub struct Args {
     /// ground the lidar cannot see, such as tall grass).
     #[arg(long)]
     no_ground_attitude: bool,
+    /// Do not hold the rows straight and the row ends on two lines (graph method; for blocks
+    /// with curved rows or ragged row ends).
+    #[arg(long)]
+    no_straight_rows: bool,
     /// Print one JSON object instead of text.
     #[arg(long)]
     json: bool,
@@ -77,7 +81,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         MethodArg::Paper => Method::Paper,
         MethodArg::Graph => Method::Graph,
     };
-    let opts = MapOptions { method, topics, corner_landmarks: a.corner_landmarks, ground_attitude: !a.no_ground_attitude };
+    let opts = MapOptions { method, topics, corner_landmarks: a.corner_landmarks, ground_attitude: !a.no_ground_attitude, straight_rows: !a.no_straight_rows };
     let t0 = Instant::now();
     let out = map_bag(&a.bag, &opts).with_context(|| format!("mapping {}", a.bag.display()))?;
     let wall = t0.elapsed().as_secs_f64();

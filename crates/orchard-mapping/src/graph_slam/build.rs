@@ -13,6 +13,13 @@ use orchard_graph::{Factor, FactorKind, Graph, GraphError, RobustKernel, Variabl
 /// Variable ids of landmarks start here; keyframe `k` has id `k`.
 pub const LANDMARK_ID_BASE: u64 = 1 << 40;
 
+/// Variable ids of line priors start here.
+pub const LINE_ID_BASE: u64 = 1 << 41;
+/// Standard deviation (m) of a landmark's position along its line prior about where it was
+/// when the line was added: only there to fix the line's free slide along itself, far weaker
+/// than any sighting.
+pub const LINE_ALONG_SIGMA_M: f64 = 10.0;
+
 /// Variable id of keyframe `k`.
 pub fn keyframe_id(k: usize) -> u64 {
     k as u64
@@ -177,4 +184,44 @@ pub fn build_full(
         add_sighting(&mut g, s, *j, kernel)?;
     }
     Ok(g)
+}
+
+/// Adds line prior `i` through the landmarks `members` (`(landmark index, current position)`):
+/// a line variable (an SE(2) pose at the members' centroid, x axis along their principal
+/// direction) and, per member, a point factor whose across component (the distance from the
+/// line) has standard deviation `sigma` and whose along component only holds the line's slide
+/// ([`LINE_ALONG_SIGMA_M`]). Nothing is added for fewer than two members or a non-positive
+/// `sigma`.
+pub fn add_line(
+    graph: &mut Graph,
+    i: usize,
+    members: &[(usize, Vector2<f64>)],
+    sigma: f64,
+    kernel: Option<RobustKernel>,
+) -> Result<(), GraphError> {
+    if members.len() < 2 || !(sigma.is_finite() && sigma > 0.0) {
+        return Ok(());
+    }
+    let n = members.len() as f64;
+    let c = members.iter().fold(Vector2::zeros(), |a, (_, p)| a + p) / n;
+    let mut m = nalgebra::Matrix2::zeros();
+    for (_, p) in members {
+        let d = p - c;
+        m += d * d.transpose();
+    }
+    let eig = m.symmetric_eigen();
+    let k = if eig.eigenvalues[0] >= eig.eigenvalues[1] { 0 } else { 1 };
+    let u: Vector2<f64> = eig.eigenvectors.column(k).into();
+    let pose = Iso2::new(c, u.y.atan2(u.x));
+    let line = graph.add_variable(LINE_ID_BASE + i as u64, Variable::Pose2(pose))?;
+    let info = nalgebra::Matrix2::new(1.0 / (LINE_ALONG_SIGMA_M * LINE_ALONG_SIGMA_M), 0.0, 0.0, 1.0 / (sigma * sigma));
+    for (j, p) in members {
+        let point = graph.index_of(landmark_id(*j)).ok_or_else(|| GraphError::BadVariable {
+            context: format!("landmark {j}"),
+            msg: "missing".into(),
+        })?;
+        let z = Vector2::new(u.dot(&(p - c)), 0.0);
+        graph.add_factor(Factor { kind: FactorKind::PointSe2 { pose: line, point, z, info }, kernel })?;
+    }
+    Ok(())
 }

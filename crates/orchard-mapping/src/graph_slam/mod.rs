@@ -102,6 +102,23 @@ pub struct SlamConfig {
     /// Labels of the landmarks that get a marginal covariance (`None`: every landmark); the
     /// others get a zero matrix. Marginals cost two sparse solves per landmark.
     pub marginal_labels: Option<std::ops::Range<u64>>,
+    /// Groups of labelled landmarks known to stand on one straight line each (a planted row),
+    /// added to the final graph ([`build::add_line`]); empty for none.
+    pub line_priors: Vec<LinePrior>,
+}
+
+/// A prior that some labelled landmarks stand on one straight line: the trunks and end posts
+/// of a planted row. The line is a variable of its own (an SE(2) pose whose x axis runs along
+/// it), and each landmark's distance from it is a measurement of zero with `sigma_m`
+/// ([`build::add_line`]), under the configuration's robust kernel so a trunk taken for the
+/// wrong row is down-weighted.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LinePrior {
+    /// Labels of the landmarks on the line (unknown or dropped labels are skipped; a line with
+    /// fewer than two of its landmarks kept is not added).
+    pub labels: Vec<u64>,
+    /// Standard deviation of each landmark's distance from the line (m).
+    pub sigma_m: f64,
 }
 
 impl Default for SlamConfig {
@@ -117,6 +134,7 @@ impl Default for SlamConfig {
             min_sightings: MIN_SIGHTINGS,
             kernel: Some(RobustKernel::Cauchy(ROBUST_KERNEL_WIDTH)),
             marginal_labels: None,
+            line_priors: Vec::new(),
         }
     }
 }

@@ -152,6 +152,20 @@ pub fn run(
         &config.odometry_noise,
         config.kernel,
     )?;
+    // Line priors on the labelled landmarks that were kept.
+    let by_label: HashMap<u64, usize> = kept
+        .iter()
+        .enumerate()
+        .filter_map(|(n, &j)| landmarks[j].label.map(|l| (l, n)))
+        .collect();
+    for (i, line) in config.line_priors.iter().enumerate() {
+        let members: Vec<(usize, Vector2<f64>)> = line
+            .labels
+            .iter()
+            .filter_map(|l| by_label.get(l).map(|&n| (n, landmarks[kept[n]].position)))
+            .collect();
+        build::add_line(&mut graph, i, &members, line.sigma_m, config.kernel)?;
+    }
     let r = optimize(&mut graph, &params(FINAL_MAX_ITERATIONS))?;
     report.optimizations += 1;
     report.iterations += r.iterations;
@@ -232,6 +246,13 @@ fn check_config(c: &SlamConfig) -> Result<(), SlamError> {
     }
     if c.reoptimize_every == 0 {
         return bad("reoptimize_every must be at least 1");
+    }
+    if c
+        .line_priors
+        .iter()
+        .any(|l| !(l.sigma_m.is_finite() && l.sigma_m > 0.0))
+    {
+        return bad("line prior σ must be finite and positive");
     }
     Ok(())
 }

@@ -16,6 +16,9 @@ const SENSOR_X: f64 = 0.5;
 const MAX_RANGE: f64 = 10.0;
 const SCAN_EVERY_STEPS: usize = 2;
 
+/// Across-row coordinates of the three landmark rows (m); landmark `i` is in row `i / 7`.
+const ROW_Y: [f64; 3] = [-2.5, 7.5, 17.5];
+
 struct World {
     landmarks: Vec<Vector2<f64>>,
     odometry: Vec<PlanarPose>,
@@ -40,13 +43,19 @@ fn lap() -> Vec<(f64, f64)> {
 }
 
 fn simulate(seed: u64, laps: usize, heading_bias_per_m: f64) -> World {
+    simulate_rows(seed, laps, heading_bias_per_m, 0.3)
+}
+
+/// [`simulate`] with the landmarks scattered by `across_sd` (m, 1σ) across their rows (0: on
+/// three straight lines); 0.3 m along them either way.
+fn simulate_rows(seed: u64, laps: usize, heading_bias_per_m: f64, across_sd: f64) -> World {
     let mut rng = Pcg64Mcg::seed_from_u64(seed);
     let n = |rng: &mut Pcg64Mcg| -> f64 { rng.sample(StandardNormal) };
     let mut landmarks = Vec::new();
-    for y in [-2.5, 7.5, 17.5] {
+    for y in ROW_Y {
         for i in 0..7 {
             let x = -2.0 + 5.0 * i as f64;
-            landmarks.push(Vector2::new(x + 0.3 * n(&mut rng), y + 0.3 * n(&mut rng)));
+            landmarks.push(Vector2::new(x + 0.3 * n(&mut rng), y + across_sd * n(&mut rng)));
         }
     }
     let (mut x, mut y, mut th) = (0.0f64, 0.0f64, 0.0f64);
@@ -252,6 +261,81 @@ fn bad_inputs_are_counted_or_typed_errors() {
     );
     let bad = SlamConfig {
         reoptimize_every: 0,
+        ..SlamConfig::default()
+    };
+    assert!(matches!(
+        run(&w.odometry, &w.sightings, &bad),
+        Err(SlamError::BadConfig(_))
+    ));
+}
+
+/// RMS distance (m) of the mapped landmarks labelled `labels` from their own best-fit line.
+fn line_scatter(out: &SlamOutput, labels: &[u64]) -> f64 {
+    let p: Vec<Vector2<f64>> = out
+        .landmarks
+        .iter()
+        .filter(|l| l.label.is_some_and(|lab| labels.contains(&lab)))
+        .map(|l| l.position)
+        .collect();
+    let c = p.iter().sum::<Vector2<f64>>() / p.len() as f64;
+    let m = p
+        .iter()
+        .fold(Matrix2::zeros(), |m, q| m + (q - c) * (q - c).transpose());
+    (m.symmetric_eigen().eigenvalues.min() / p.len() as f64).sqrt()
+}
+
+#[test]
+fn line_priors_pull_landmarks_onto_their_lines() {
+    // One lap with a steering bias, every sighting labelled: the rows are mapped with the
+    // scatter of the sightings about a line; a tight line prior per row removes it.
+    let mut w = simulate_rows(5, 1, 0.004, 0.0);
+    for (s, t) in w.sightings.iter_mut().zip(&w.truth_ids) {
+        s.landmark = Some(*t as u64);
+    }
+    let rows: Vec<Vec<u64>> = (0..3).map(|r| (7 * r..7 * r + 7).collect()).collect();
+    let plain = run(&w.odometry, &w.sightings, &SlamConfig::default()).expect("plain");
+    let lined = SlamConfig {
+        line_priors: rows
+            .iter()
+            .map(|labels| LinePrior {
+                labels: labels.clone(),
+                sigma_m: 0.001,
+            })
+            .collect(),
+        ..SlamConfig::default()
+    };
+    let straight = run(&w.odometry, &w.sightings, &lined).expect("lined");
+    let scatter = |out: &SlamOutput| {
+        rows.iter()
+            .map(|r| line_scatter(out, r))
+            .fold(0.0, f64::max)
+    };
+    eprintln!(
+        "worst row scatter: plain {:.4} m, lined {:.4} m",
+        scatter(&plain),
+        scatter(&straight)
+    );
+    assert_eq!(straight.landmarks.len(), w.landmarks.len());
+    assert!(scatter(&plain) > 0.003, "plain scatter {}", scatter(&plain));
+    assert!(
+        scatter(&straight) < 0.25 * scatter(&plain),
+        "lined scatter {}",
+        scatter(&straight)
+    );
+    // Unknown labels are skipped; a non-positive σ is a configuration error.
+    let unknown = SlamConfig {
+        line_priors: vec![LinePrior {
+            labels: vec![1000, 1001, 0],
+            sigma_m: 0.01,
+        }],
+        ..SlamConfig::default()
+    };
+    assert!(run(&w.odometry, &w.sightings, &unknown).is_ok());
+    let bad = SlamConfig {
+        line_priors: vec![LinePrior {
+            labels: rows[0].clone(),
+            sigma_m: 0.0,
+        }],
         ..SlamConfig::default()
     };
     assert!(matches!(
