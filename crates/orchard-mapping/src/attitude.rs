@@ -268,12 +268,12 @@ pub fn tilt_from_pairs(pairs: &[CutPair]) -> AttitudeTrack {
 /// [`crate::trunks::detect_line`] placed with the planar odometry `poses`.
 pub fn cut_pairs<'a>(lines: impl IntoIterator<Item = ScanLineRef<'a>>, mount: &Isometry3<f64>, motor: &AngleTrack, poses: &[PlanarPose]) -> Vec<CutPair> {
     let track = pose_track(poses);
-    let (mut points, mut hits) = (Vec::new(), Vec::new());
+    let (mut scratch, mut hits) = (crate::trunks::LineScratch::new(), Vec::new());
     let mut pairer = CutPairer::default();
     let mut pairs = Vec::new();
     for line in lines {
         hits.clear();
-        let Some(stamp) = detect_line(&line, mount, motor, &track, &mut points, &mut hits) else { continue };
+        let Some(stamp) = detect_line(&line, mount, motor, &track, &mut scratch, &mut hits) else { continue };
         let Some(pose) = crate::registration::pose_at(poses, stamp) else { continue };
         pairer.push(stamp, pose.theta, &hits, &mut pairs);
     }

@@ -99,7 +99,7 @@ impl TrunkTrack {
 pub struct TrunkDetector {
     open: Vec<TrunkTrack>,
     closed: Vec<TrunkTrack>,
-    points: Vec<LidarPoint>,
+    scratch: LineScratch,
     hits: Vec<TrunkHit>,
     /// Trunk objects detected in single scan lines.
     pub detections: usize,
@@ -119,7 +119,7 @@ impl TrunkDetector {
         // All trunks of a line share the line's middle stamp (one keyframe per line in the
         // graph); the axis is in the odometry frame, so the sighting from the pose at that
         // stamp places it exactly where the beams' own poses did.
-        if let Some(stamp) = detect_line(line, mount, motor, track, &mut self.points, &mut hits) {
+        if let Some(stamp) = detect_line(line, mount, motor, track, &mut self.scratch, &mut hits) {
             self.add_hits(stamp, &hits, poses);
         }
         self.hits = hits;
@@ -193,28 +193,61 @@ pub struct TrunkHit {
     pub body: Vec3,
 }
 
+/// Reusable buffers of [`detect_line`]: the projected beams of a candidate object and the
+/// beams' unit directions in the laser plane, kept while successive lines share their angles
+/// (every line of one scanner does), so each beam costs no sine or cosine.
+#[derive(Debug, Clone, Default)]
+pub struct LineScratch {
+    points: Vec<LidarPoint>,
+    directions: Vec<(f64, f64)>,
+    angles: (u64, u64),
+}
+
+impl LineScratch {
+    /// Empty buffers.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Makes `directions` hold (cos aᵢ, sin aᵢ) for every beam of `line`.
+    fn directions_for(&mut self, line: &ScanLineRef<'_>) {
+        let angles = (line.angle_min.to_bits(), line.angle_increment.to_bits());
+        if angles != self.angles || self.directions.len() != line.ranges.len() {
+            self.directions.clear();
+            self.directions.extend((0..line.ranges.len()).map(|i| {
+                let (s, c) = (line.angle_min + i as f64 * line.angle_increment).sin_cos();
+                (c, s)
+            }));
+            self.angles = angles;
+        }
+    }
+}
+
 /// The trunks of one scan line (module docs, "Detection"), appended to `out` in beam order;
-/// `points` is a reusable buffer. Returns the line's middle stamp, or `None` (and nothing
+/// `scratch` holds reusable buffers. Returns the line's middle stamp, or `None` (and nothing
 /// appended) when the line has fewer than 3 beams or the motor track does not cover it.
-pub fn detect_line(line: &ScanLineRef<'_>, mount: &Isometry3<f64>, motor: &AngleTrack, track: &PoseTrack, points: &mut Vec<LidarPoint>, out: &mut Vec<TrunkHit>) -> Option<Stamp> {
+pub fn detect_line(line: &ScanLineRef<'_>, mount: &Isometry3<f64>, motor: &AngleTrack, track: &PoseTrack, scratch: &mut LineScratch, out: &mut Vec<TrunkHit>) -> Option<Stamp> {
     let n = line.ranges.len();
     if n < 3 {
         return None;
     }
+    scratch.directions_for(line);
+    let LineScratch { points, directions, .. } = scratch;
     // Coarse placement in the vehicle frame with the motor angle of the line's middle: the
     // motor turns 0.25° during a line, a few millimetres at the band's ranges.
     let mid = Stamp(line.stamp.0 + (0.5 * n as f64 * line.time_increment * 1e9).round() as u64);
     let phi = motor.at(mid)?;
     let laser = Isometry3::from_parts(Translation3::identity(), UnitQuaternion::from_rotation_matrix(&Rotation3::from_axis_angle(&Vec3::x_axis(), phi)));
     let sensor = mount * laser;
+    let rotation = sensor.rotation.to_rotation_matrix();
     let valid = |i: usize| {
         let r = line.ranges[i] as f64;
         r.is_finite() && r >= line.range_min && r <= line.range_max
     };
     let local = |i: usize| {
         let r = line.ranges[i] as f64;
-        let a = line.angle_min + i as f64 * line.angle_increment;
-        sensor * Point3::new(r * a.cos(), r * a.sin(), 0.0)
+        let (c, s) = directions[i];
+        Point3::from(rotation * Vec3::new(r * c, r * s, 0.0) + sensor.translation.vector)
     };
     // The beam's point in the vehicle frame when it lies in the band (each beam placed once).
     let band_point = |i: usize| {

@@ -31,7 +31,7 @@
 
 use orchard_core::{Stamp, Vec2};
 use orchard_io::ros::LaserScan;
-use orchard_mapping::trunks::{detect_line, TrunkHit};
+use orchard_mapping::trunks::{detect_line, LineScratch, TrunkHit};
 use orchard_perception::landmarks::{bright_runs, sub_line, Blob, POST_RADIUS_M, RETRO_INTENSITY_MIN};
 use orchard_perception::projection::{project_line, LidarPoint};
 use orchard_perception::{AngleTrack, PoseTrack, ScanLineRef};
@@ -160,7 +160,7 @@ pub use orchard_mapping::streams::scan_line as line_ref;
 pub struct LineProcessor {
     points: Vec<LidarPoint>,
     bright: Vec<LidarPoint>,
-    trunk: Vec<LidarPoint>,
+    trunk: LineScratch,
     ground: GroundGrid,
     lines: u64,
 }
