@@ -20,6 +20,7 @@ pub mod rotation;
 pub mod rpe;
 pub mod stats;
 pub mod sync;
+pub mod trunks;
 pub mod umeyama;
 
 pub use align::AlignOptions;

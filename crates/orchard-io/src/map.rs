@@ -28,6 +28,10 @@ pub struct BlockMap {
     pub landmarks: Vec<MapLandmark>,
     /// Rows, each between two landmarks.
     pub rows: Vec<MapRow>,
+    /// Tree trunks mapped as landmarks (the graph method; absent from older maps and from
+    /// the paper method's).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub trunks: Vec<MapTrunk>,
     /// Where the map came from.
     pub provenance: Provenance,
     /// Non-fatal problems found while mapping (empty for a clean map).
@@ -104,6 +108,15 @@ pub struct MapLandmark {
     pub passes: usize,
 }
 
+/// One mapped tree trunk: where its axis stands at the height of the lidar's low band.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MapTrunk {
+    /// Position in the block frame (m).
+    pub position_m: [f64; 2],
+    /// The row it stands in (its line between the row's end posts), when assigned.
+    pub row: Option<usize>,
+}
+
 /// One row of trees, between its two end landmarks.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct MapRow {
@@ -171,7 +184,7 @@ pub enum MapFileError {
 impl BlockMap {
     /// An empty map of the current version.
     pub fn new(block_frame: BlockFrame, provenance: Provenance) -> Self {
-        BlockMap { format: MAP_FORMAT.into(), version: MAP_VERSION, block_frame, landmarks: Vec::new(), rows: Vec::new(), provenance, warnings: Vec::new() }
+        BlockMap { format: MAP_FORMAT.into(), version: MAP_VERSION, block_frame, landmarks: Vec::new(), rows: Vec::new(), trunks: Vec::new(), provenance, warnings: Vec::new() }
     }
 
     /// Writes the map as pretty JSON, atomically (temporary file + rename).
@@ -210,14 +223,18 @@ impl BlockMap {
             other => return Err(key("version", format!("this software reads version {MAP_VERSION}, found {other:?}"))),
         }
         // Deserialise element by element so errors can name the key path.
-        for list in ["landmarks", "rows"] {
-            let items = obj.get(list).ok_or_else(|| key(list, "missing".into()))?;
+        for list in ["landmarks", "rows", "trunks"] {
+            let items = match obj.get(list) {
+                Some(items) => items,
+                None if list == "trunks" => continue,
+                None => return Err(key(list, "missing".into())),
+            };
             let items = items.as_array().ok_or_else(|| key(list, "expected an array".into()))?;
             for (i, item) in items.iter().enumerate() {
-                let r = if list == "landmarks" {
-                    serde_json::from_value::<MapLandmark>(item.clone()).map(|_| ())
-                } else {
-                    serde_json::from_value::<MapRow>(item.clone()).map(|_| ())
+                let r = match list {
+                    "landmarks" => serde_json::from_value::<MapLandmark>(item.clone()).map(|_| ()),
+                    "rows" => serde_json::from_value::<MapRow>(item.clone()).map(|_| ()),
+                    _ => serde_json::from_value::<MapTrunk>(item.clone()).map(|_| ()),
                 };
                 r.map_err(|e| key(&format!("{list}[{i}]"), e.to_string()))?;
             }
@@ -239,6 +256,14 @@ impl BlockMap {
             }
             if !(l.position_m.iter().all(|v| v.is_finite())) {
                 return Err(key(&format!("landmarks[{i}].position_m"), "not finite".into()));
+            }
+        }
+        for (i, t) in map.trunks.iter().enumerate() {
+            if !(t.position_m.iter().all(|v| v.is_finite())) {
+                return Err(key(&format!("trunks[{i}].position_m"), "not finite".into()));
+            }
+            if let Some(row) = t.row.filter(|&r| !map.rows.iter().any(|x| x.index == r)) {
+                return Err(key(&format!("trunks[{i}].row"), format!("no row with index {row}")));
             }
         }
         for (i, r) in map.rows.iter().enumerate() {
@@ -319,6 +344,27 @@ mod tests {
         let e = BlockMap::from_json(&v.to_string(), p).unwrap_err().to_string();
         assert!(e.contains("rows[0].end_landmark"), "{e}");
         assert!(BlockMap::from_json("{", p).unwrap_err().to_string().contains("not valid JSON"));
+    }
+
+    #[test]
+    fn trunks_are_optional_and_checked() {
+        let p = Path::new("t.map.json");
+        let mut m = sample();
+        let text = serde_json::to_string(&m).unwrap();
+        assert!(!text.contains("trunks"), "a map without trunks writes no trunks key");
+        assert_eq!(BlockMap::from_json(&text, p).unwrap(), m);
+        m.trunks.push(MapTrunk { position_m: [1.2, 0.1], row: Some(0) });
+        m.trunks.push(MapTrunk { position_m: [2.4, 5.0], row: None });
+        let v = serde_json::to_value(&m).unwrap();
+        assert_eq!(BlockMap::from_json(&v.to_string(), p).unwrap(), m);
+        let mut bad = v.clone();
+        bad["trunks"][1]["position_m"] = serde_json::json!([1.0]);
+        let e = BlockMap::from_json(&bad.to_string(), p).unwrap_err().to_string();
+        assert!(e.contains("t.map.json") && e.contains("trunks[1]"), "{e}");
+        let mut bad = v;
+        bad["trunks"][0]["row"] = serde_json::json!(3);
+        let e = BlockMap::from_json(&bad.to_string(), p).unwrap_err().to_string();
+        assert!(e.contains("trunks[0].row") && e.contains("no row with index 3"), "{e}");
     }
 
     #[test]

@@ -232,6 +232,9 @@ pub const MIN_SIGHTINGS: usize = 2;
 pub struct GraphMap {
     /// Landmarks in the odometry frame, with the marginal covariance as ellipse.
     pub landmarks: Vec<Merged>,
+    /// Trunk landmarks in the odometry frame (no marginal covariance: it is computed for the
+    /// posts only).
+    pub trunks: Vec<Vec2>,
     /// Visits (headland passes) registered to earlier laps' landmarks (loop closures).
     pub registered_visits: usize,
     /// Visits that had earlier landmarks to revisit but no registration hypothesis was
@@ -596,7 +599,8 @@ pub fn map_graph(det: &Detections, odometry: &[PlanarPose], tilt: &AttitudeTrack
             out = graph_slam::run(&odometry, &all_sightings(&labels), &lined)?;
         }
     }
-    Ok(GraphMap { landmarks: to_merged(&out, &passes, &labels), registered_visits, unregistered_visits, distance_scale: scale, side_slip_gain, grade_slip_gain, report: out.report })
+    let trunks = out.landmarks.iter().filter(|l| l.label.is_some_and(|lab| lab >= TRUNK_LABEL_BASE)).map(|l| Vec2::new(l.position.x, l.position.y)).collect();
+    Ok(GraphMap { landmarks: to_merged(&out, &passes, &labels), trunks, registered_visits, unregistered_visits, distance_scale: scale, side_slip_gain, grade_slip_gain, report: out.report })
 }
 
 /// The block structure of the optimised graph `out` as line priors: the structure of its posts

@@ -18,7 +18,7 @@ use std::path::Path;
 
 use nalgebra::Isometry3;
 use orchard_core::Vec2;
-use orchard_io::map::{ellipse_of, BlockFrame, BlockMap, MapLandmark, MapRow, Provenance};
+use orchard_io::map::{ellipse_of, BlockFrame, BlockMap, MapLandmark, MapRow, MapTrunk, Provenance};
 use orchard_io::ros::LaserScan;
 use orchard_io::BagReader;
 use orchard_perception::{AngleTrack, ScanLineRef};
@@ -210,7 +210,7 @@ pub fn map_reader(bag: &BagReader, opts: &MapOptions) -> Result<MapOutput, MapEr
     }
     let turned = odometry.last().map_or(0.0, |p| p.theta) - odometry[0].theta;
     let laps = ((turned.abs() / std::f64::consts::TAU).round() as usize).max(1);
-    let (mut merged, loop_gap_m, calibration) = map_detections(&det, &odometry, &tilt, opts, laps, &mut warnings);
+    let (mut merged, loop_gap_m, calibration, trunks) = map_detections(&det, &odometry, &tilt, opts, laps, &mut warnings);
     if laps >= 2 {
         let before = merged.len();
         let min_gap = VISIT_GAP_FRACTION * odometry.last().map_or(0.0, |p| p.distance) / laps as f64;
@@ -222,7 +222,7 @@ pub fn map_reader(bag: &BagReader, opts: &MapOptions) -> Result<MapOutput, MapEr
     if merged.is_empty() {
         warnings.push("no landmarks: the map is empty".into());
     }
-    let mut map = build_map(&mut merged, opts, &bag.path().display().to_string(), &mut warnings);
+    let mut map = build_map(&mut merged, &trunks, opts, &bag.path().display().to_string(), &mut warnings);
     for (key, value) in calibration {
         map.provenance.parameters.insert(key.into(), value.into());
     }
@@ -235,10 +235,11 @@ fn fmt_points(p: &[Vec2]) -> String {
 }
 
 /// Applies the method's correction to the detections; returns landmarks (odometry frame), the
-/// first loop's gap when a loop was closed, and the calibration the method estimated (the graph
-/// method's distance scale and slip gains, for the map's provenance).
+/// first loop's gap when a loop was closed, the calibration the method estimated (the graph
+/// method's distance scale and slip gains, for the map's provenance) and the trunk landmarks
+/// (odometry frame; the graph method only).
 /// `tilt` is the vehicle's estimated tilt (empty for the planar paper method).
-pub fn map_detections(det: &Detections, odometry: &[PlanarPose], tilt: &crate::attitude::AttitudeTrack, opts: &MapOptions, laps: usize, warnings: &mut Vec<String>) -> (Vec<Merged>, Option<f64>, Vec<(&'static str, f64)>) {
+pub fn map_detections(det: &Detections, odometry: &[PlanarPose], tilt: &crate::attitude::AttitudeTrack, opts: &MapOptions, laps: usize, warnings: &mut Vec<String>) -> (Vec<Merged>, Option<f64>, Vec<(&'static str, f64)>, Vec<Vec2>) {
     let mut passes = det.passes.clone();
     match opts.method {
         Method::Graph => match map_graph(det, odometry, tilt, opts.corner_landmarks, opts.straight_rows) {
@@ -247,12 +248,12 @@ pub fn map_detections(det: &Detections, odometry: &[PlanarPose], tilt: &crate::a
                     warnings.push(format!("graph: {} headland visits could not be registered to the landmarks of earlier laps (no loop closure there); their posts may be mapped twice and dropped as seen once", g.unregistered_visits));
                 }
                 let calibration = vec![("distance_scale", g.distance_scale), ("side_slip_gain", g.side_slip_gain), ("grade_slip_gain", g.grade_slip_gain)];
-                (g.landmarks, None, calibration)
+                (g.landmarks, None, calibration, g.trunks)
             }
-            Err(SlamError::NoLandmarks { .. }) => (Vec::new(), None, Vec::new()),
+            Err(SlamError::NoLandmarks { .. }) => (Vec::new(), None, Vec::new(), Vec::new()),
             Err(e) => {
                 warnings.push(format!("graph SLAM failed ({e}); map built from uncorrected odometry"));
-                (merge(&passes, |s| s.position(0.0, 0.0, 0.0)), None, Vec::new())
+                (merge(&passes, |s| s.position(0.0, 0.0, 0.0)), None, Vec::new(), Vec::new())
             }
         },
         Method::Paper => match close_loops(&passes, odometry, laps) {
@@ -264,7 +265,7 @@ pub fn map_detections(det: &Detections, odometry: &[PlanarPose], tilt: &crate::a
                 if opts.corner_landmarks {
                     apply_corner_constraints(&mut m, warnings);
                 }
-                (m, lc.closures.first().map(|c| c.gap_m), Vec::new())
+                (m, lc.closures.first().map(|c| c.gap_m), Vec::new(), Vec::new())
             }
             Err(e) => {
                 // No loop: laps counted in distance from the first landmark.
@@ -284,12 +285,12 @@ pub fn map_detections(det: &Detections, odometry: &[PlanarPose], tilt: &crate::a
                     for l in &mut m {
                         l.pass_distances = (0..laps).map(|k| k as f64 * lap_len).collect();
                     }
-                    (m, None, Vec::new())
+                    (m, None, Vec::new(), Vec::new())
                 } else {
                     if e != PaperError::NoLandmarks {
                         warnings.push(format!("{e}; map built from uncorrected odometry"));
                     }
-                    (merge(&passes, |s| s.position(0.0, 0.0, 0.0)), None, Vec::new())
+                    (merge(&passes, |s| s.position(0.0, 0.0, 0.0)), None, Vec::new(), Vec::new())
                 }
             }
         },
@@ -317,8 +318,9 @@ fn apply_corner_constraints(m: &mut [Merged], warnings: &mut Vec<String>) {
     }
 }
 
-/// Builds the map file content: structure, block frame, rows, landmarks in the block frame.
-fn build_map(merged: &mut [Merged], opts: &MapOptions, bag: &str, warnings: &mut Vec<String>) -> BlockMap {
+/// Builds the map file content: structure, block frame, rows, landmarks and trunks in the block
+/// frame.
+fn build_map(merged: &mut [Merged], trunks: &[Vec2], opts: &MapOptions, bag: &str, warnings: &mut Vec<String>) -> BlockMap {
     let pts: Vec<Vec2> = merged.iter().map(|l| l.position).collect();
     let st = structure(&pts, Vec2::zeros(), opts.corner_landmarks);
     let (origin, heading, origin_id) = match &st {
@@ -384,6 +386,88 @@ fn build_map(merged: &mut [Merged], opts: &MapOptions, bag: &str, warnings: &mut
             map.rows.push(MapRow { index, start_landmark: p, end_landmark: q, direction_rad: d.y.atan2(d.x), length_m: d.norm() });
         }
     }
+    for t in merge_trunks(trunks) {
+        let p = to_block * nalgebra::Point2::from(t);
+        map.trunks.push(MapTrunk { position_m: [p.x, p.y], row: row_of_trunk(&map, Vec2::new(p.x, p.y)) });
+    }
     map.warnings = std::mem::take(warnings);
     map
+}
+
+/// Trunk landmarks nearer than this to each other are one tree (m): a quarter of the usual
+/// 1.2 m tree spacing. The graph keeps a tree seen on two passes that were not associated (the
+/// two laps, or the two sides of a row) as two landmarks a few centimetres apart; the map holds
+/// it once, at their mean.
+pub const TRUNK_MERGE_RADIUS_M: f64 = 0.3;
+
+/// The trunks with those within [`TRUNK_MERGE_RADIUS_M`] of a kept one's running mean merged
+/// into it.
+fn merge_trunks(trunks: &[Vec2]) -> Vec<Vec2> {
+    let mut groups: Vec<(Vec2, usize)> = Vec::new();
+    for t in trunks {
+        match groups.iter_mut().find(|(sum, n)| (sum / *n as f64 - t).norm() < TRUNK_MERGE_RADIUS_M) {
+            Some((sum, n)) => {
+                *sum += t;
+                *n += 1;
+            }
+            None => groups.push((*t, 1)),
+        }
+    }
+    groups.into_iter().map(|(sum, n)| sum / n as f64).collect()
+}
+
+/// The row a trunk at `p` (block frame) stands in: the row whose segment between its end posts
+/// (extended by [`crate::graph_method::ROW_LINE_END_MARGIN_M`]) passes within
+/// [`crate::graph_method::ROW_LINE_GATE_M`] of it, the nearest if several do.
+fn row_of_trunk(map: &BlockMap, p: Vec2) -> Option<usize> {
+    map.rows
+        .iter()
+        .filter_map(|r| {
+            let a = map.landmark(r.start_landmark)?.position_m;
+            let b = map.landmark(r.end_landmark)?.position_m;
+            let (a, b) = (Vec2::new(a[0], a[1]), Vec2::new(b[0], b[1]));
+            let len = (b - a).norm();
+            if len < 1e-9 {
+                return None;
+            }
+            let u = (b - a) / len;
+            let d = p - a;
+            let (along, across) = (u.dot(&d), (u.x * d.y - u.y * d.x).abs());
+            let margin = crate::graph_method::ROW_LINE_END_MARGIN_M;
+            (across <= crate::graph_method::ROW_LINE_GATE_M && along >= -margin && along <= len + margin).then_some((r.index, across))
+        })
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .map(|(i, _)| i)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_tree_mapped_twice_is_one_trunk_and_its_neighbours_stay_apart() {
+        let trunks = [Vec2::new(0.0, 0.0), Vec2::new(1.2, 0.0), Vec2::new(0.04, 0.02), Vec2::new(2.4, 0.1), Vec2::new(1.25, -0.02)];
+        let merged = merge_trunks(&trunks);
+        assert_eq!(merged.len(), 3, "{merged:?}");
+        assert!((merged[0] - Vec2::new(0.02, 0.01)).norm() < 1e-12);
+        assert!((merged[1] - Vec2::new(1.225, -0.01)).norm() < 1e-12);
+    }
+
+    #[test]
+    fn a_trunk_is_given_the_row_whose_line_it_stands_on() {
+        let mut map = BlockMap::new(
+            BlockFrame { origin_odom_m: [0.0, 0.0], heading_odom_rad: 0.0, origin_landmark: Some(0) },
+            Provenance { bag: "b".into(), method: "graph".into(), software: "t".into(), parameters: Default::default() },
+        );
+        for (id, (x, y)) in [(0.0, 0.0), (100.0, 0.0), (0.0, 5.0), (100.0, 5.0)].into_iter().enumerate() {
+            map.landmarks.push(MapLandmark { id, position_m: [x, y], position_odom_m: [x, y], covariance_m2: [0.0; 3], sigma: ellipse_of([0.0; 3]), role: orchard_io::map::LandmarkRole::RowEnd, side: None, row: Some(id / 2), sightings: 1, passes: 1 });
+        }
+        for i in 0..2 {
+            map.rows.push(MapRow { index: i, start_landmark: 2 * i, end_landmark: 2 * i + 1, direction_rad: 0.0, length_m: 100.0 });
+        }
+        assert_eq!(row_of_trunk(&map, Vec2::new(50.0, 0.3)), Some(0));
+        assert_eq!(row_of_trunk(&map, Vec2::new(1.0, 4.8)), Some(1));
+        assert_eq!(row_of_trunk(&map, Vec2::new(50.0, 2.5)), None, "between the rows");
+        assert_eq!(row_of_trunk(&map, Vec2::new(-5.0, 0.0)), None, "beyond the row end");
+    }
 }

@@ -17,8 +17,8 @@
 //!    `/lidar/motor` readings and the pose at each beam's instant, and levelled with the tilt
 //!    (`scan`); tape-like bright blobs → range-bearing sightings →
 //!    [`EkfLocalizer::update_landmarks`], one group per line; trunks in the low band (the
-//!    mapping's per-line detector) → the tilt (`tilt`: pairs of cuts of one trunk) and the
-//!    trunk odometry;
+//!    mapping's per-line detector) → the tilt (`tilt`: pairs of cuts of one trunk), the
+//!    trunk odometry, and [`EkfLocalizer::update_trunks`] against the map's trunks;
 //! 3. the row band points of the last second (`row_window`) → `detect_rows` every few lines
 //!    → [`EkfLocalizer::update_row`] inside the lanes;
 //! 4. the coverage route with its speed profile (`plan`), followed by pure pursuit on the
@@ -30,7 +30,7 @@
 //! 6. bookkeeping: events, route progress, per-stage timing (`report`).
 //!
 //! With `use_map = false` (the perception-only variant) no sighting is associated with a map
-//! post: the rows keep the vehicle in its lane, and a tape-like sighting near a row end places
+//! post or trunk: the rows keep the vehicle in its lane, and a tape-like sighting near a row end places
 //! the row-end line ahead (one update along the lane, gated by χ²₁(0.99)) — the map supplies the
 //! lane geometry only. The row detector losing both sides is not used as the row end: the
 //! rotating scanner's plane leaves the band of one side or the other for part of every half
@@ -449,6 +449,12 @@ impl Autopilot {
         let t1 = Instant::now();
         let est = self.loc.estimate();
         self.trunks.push_line(res.trunk_axes.iter().map(|(a, o)| (now.local(*a), now.local(*o))), est.heading_sigma_rad());
+        if self.cfg.use_map && !res.trunk_axes.is_empty() {
+            let axes: Vec<Vec2> = res.trunk_axes.iter().map(|(a, _)| now.local(*a)).collect();
+            if let Err(e) = self.loc.update_trunks(&axes) {
+                self.bad(format!("trunks at {} ns: {e}", stamp.0));
+            }
+        }
         if self.cfg.use_map {
             let sightings: Vec<Sighting> = res.posts.iter().map(|q| scan::range_bearing(&now, *q)).map(|(r, b)| Sighting { range_m: r, bearing_rad: b }).filter(|s| s.range_m > 0.0).collect();
             if !sightings.is_empty() {

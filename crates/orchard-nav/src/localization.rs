@@ -53,6 +53,13 @@
 //! covariance is scaled by twice the largest d² over the gate before the group is associated again;
 //! the joint update's consistency test still applies.
 //!
+//! Trunk update, from the trunks of one scan line against the map's trunks (graph-method maps
+//! hold them): each trunk is a point landmark, and the line's sightings are fused jointly
+//! with the map error shared by all of them, once per metre driven ([`EkfLocalizer::update_trunks`],
+//! module `trunk_fix`). Between the row ends this is the only absolute measurement along the
+//! lane: the rows give the lateral offset and heading, the encoder (corrected by the trunk
+//! odometry) the motion, and the trunks where along the row the vehicle is.
+//!
 //! Why an EKF and not a particle filter: the vehicle starts at a known corner, so the posterior
 //! is unimodal from the first step and stays so while the gates hold; the EKF costs a few
 //! 3×3 products per encoder step, far within the 40 Hz budget on an embedded computer; and it
@@ -67,9 +74,11 @@
 //! - a whole-lane error (the estimate one lane width off, with a small covariance) is
 //!   invisible to row detections, which look the same in every lane; only the posts can fix it
 //!   (`tests::a_whole_lane_error_is_invisible_to_rows`);
-//! - between the row ends only the rows are seen, so the longitudinal error grows with the
-//!   encoder scale error until the far posts come into view (the autopilot corrects the
-//!   distance it predicts with from the trunks beside the lane)
+//! - between the row ends, in a lane whose neighbouring rows the map holds no trunks of (a map
+//!   made by the paper method, or rows out of the mapping drive's trunk range), only the rows
+//!   are seen, so the longitudinal error grows with the encoder scale error until the far
+//!   posts come into view (the autopilot corrects the distance it predicts with from the
+//!   trunks beside the lane)
 //!   (`tests::drives_a_lane_and_a_headland_turn_within_the_paper_errors`, bounded there);
 //! - a row detector biased consistently by less than `row_reset_max_m` (a tree row leaning
 //!   into the lane, a canopy cut back on one side only) is followed once the covariance is
@@ -87,6 +96,9 @@ use orchard_io::map::BlockMap;
 use orchard_perception::rows::RowDetection;
 
 use crate::coverage::{lanes_from_map, CoverageError, Lane};
+
+mod trunk_fix;
+pub use trunk_fix::TrunkUpdate;
 
 /// χ²₂(0.99) = −2·ln 0.01, the 99 % gate of a 2-dof innovation.
 pub const CHI2_2_99: f64 = 9.210_340_371_976_184;
@@ -204,6 +216,20 @@ pub struct LocalizerConfig {
     /// a rejection nor resets the count. Default 100 (10 σ). A filter that has really drifted
     /// that far is caught by its covariance growth (`lost_sigma_m`).
     pub clutter_d2: f64,
+    /// Correct the pose with the map's trunks ([`EkfLocalizer::update_trunks`]). Default true;
+    /// a map without trunks changes nothing.
+    pub use_trunks: bool,
+    /// σ of a trunk sighting's axis, each axis in the vehicle frame (m). Default 0.03.
+    pub trunk_sigma_m: f64,
+    /// σ of a mapped trunk's position, each axis, shared by the trunks of one scan line (m).
+    /// Default 0.08.
+    pub trunk_map_sigma_m: f64,
+    /// Trunk association gate on d² (2 dof). Default [`CHI2_2_99`].
+    pub trunk_gate_chi2: f64,
+    /// Driving between two trunk updates (m). Default 1.0.
+    pub trunk_every_m: f64,
+    /// Fewest associated trunks in a line for an update. Default 2.
+    pub min_trunks: usize,
 }
 
 impl Default for LocalizerConfig {
@@ -237,6 +263,12 @@ impl Default for LocalizerConfig {
             degraded_after_rejections: 5,
             lost_after_rejections: 25,
             clutter_d2: 100.0,
+            use_trunks: true,
+            trunk_sigma_m: 0.03,
+            trunk_map_sigma_m: 0.08,
+            trunk_gate_chi2: CHI2_2_99,
+            trunk_every_m: 1.0,
+            min_trunks: 2,
         }
     }
 }
@@ -263,6 +295,9 @@ impl LocalizerConfig {
             ("degraded_sigma_m", self.degraded_sigma_m),
             ("lost_sigma_m", self.lost_sigma_m),
             ("lost_heading_sigma_rad", self.lost_heading_sigma_rad),
+            ("trunk_sigma_m", self.trunk_sigma_m),
+            ("trunk_map_sigma_m", self.trunk_map_sigma_m),
+            ("trunk_gate_chi2", self.trunk_gate_chi2),
         ];
         for (key, v) in positive {
             if !(v.is_finite() && v > 0.0) {
@@ -274,6 +309,7 @@ impl LocalizerConfig {
             ("lateral_var_per_m", self.lateral_var_per_m),
             ("heading_var_per_m", self.heading_var_per_m),
             ("heading_var_per_rad", self.heading_var_per_rad),
+            ("trunk_every_m", self.trunk_every_m),
         ];
         for (key, v) in non_negative {
             if !(v.is_finite() && v >= 0.0) {
@@ -300,6 +336,9 @@ impl LocalizerConfig {
         }
         if self.row_reset_after == 0 {
             return bad("row_reset_after", "must be ≥ 1, found 0".into());
+        }
+        if self.min_trunks == 0 {
+            return bad("min_trunks", "must be ≥ 1, found 0".into());
         }
         Ok(())
     }
@@ -646,6 +685,10 @@ pub struct EkfLocalizer {
     /// The last (at most `landmark_reset_after`) consecutive sighting groups gated out near
     /// posts: their nearest post ids and largest d².
     near_misses: Vec<(Vec<usize>, f64)>,
+    /// The map's trunks ([`EkfLocalizer::update_trunks`]).
+    trunks: trunk_fix::TrunkIndex,
+    /// Driving since the last trunk update (m).
+    since_trunks_m: f64,
 }
 
 impl EkfLocalizer {
@@ -670,7 +713,8 @@ impl EkfLocalizer {
                 LaneGeometry { lane, start_cov: (cov(r0.start_landmark) + cov(r1.start_landmark)) / 4.0, end_cov: (cov(r0.end_landmark) + cov(r1.end_landmark)) / 4.0 }
             })
             .collect();
-        let mut loc = EkfLocalizer { cfg, landmarks, lanes, x: Vector3::zeros(), p: Matrix3::zeros(), since_fix_m: 0.0, rejections: 0, last_rejection: None, lost: None, gated_rows: Vec::new(), near_misses: Vec::new() };
+        let trunks = trunk_fix::TrunkIndex::from_map(map)?;
+        let mut loc = EkfLocalizer { cfg, landmarks, lanes, x: Vector3::zeros(), p: Matrix3::zeros(), since_fix_m: 0.0, rejections: 0, last_rejection: None, lost: None, gated_rows: Vec::new(), near_misses: Vec::new(), trunks, since_trunks_m: f64::INFINITY };
         loc.reinitialize(initial)?;
         Ok(loc)
     }
@@ -817,6 +861,7 @@ impl EkfLocalizer {
         self.p = 0.5 * (self.p + self.p.transpose());
         self.x = Vector3::new(self.x[0] + ds * co - lat * si, self.x[1] + ds * si + lat * co, wrap_angle(self.x[2] + dth));
         self.since_fix_m += a;
+        self.since_trunks_m += a;
         self.refresh_health();
         Ok(())
     }

@@ -43,6 +43,13 @@ pub struct Args {
 #[derive(serde::Deserialize)]
 struct Truth {
     landmarks: Vec<TruthLandmark>,
+    #[serde(default)]
+    trees: Vec<TruthTree>,
+}
+
+#[derive(serde::Deserialize)]
+struct TruthTree {
+    world: [f64; 2],
 }
 
 #[derive(serde::Deserialize)]
@@ -95,6 +102,8 @@ pub struct Outcome {
     pub figures: Vec<PathBuf>,
     /// True landmark ids, in the order `ev` indexes them.
     pub truth_ids: Vec<usize>,
+    /// The mapped trunks against the true trees, when the map has trunks.
+    pub trunks: Option<orchard_eval::trunks::TrunkErrors>,
 }
 
 /// Compares `map` with the truth stored in the bag at `truth_bag`; writes the paper's Figures 4
@@ -112,6 +121,11 @@ pub fn evaluate_against_bag(map: &BlockMap, truth_bag: &Path, gate: f64, truth_t
     let truth_pts: Vec<Vector2<f64>> = truth.landmarks.iter().map(|l| (frame * Point2::new(l.world[0], l.world[1])).coords).collect();
     let map_pts: Vec<Vector2<f64>> = map.landmarks.iter().map(|l| Vector2::new(l.position_m[0], l.position_m[1])).collect();
     let ev = evaluate(&map_pts, &truth_pts, gate);
+    let trunks = (!map.trunks.is_empty()).then(|| {
+        let mapped: Vec<Vector2<f64>> = map.trunks.iter().map(|t| Vector2::new(t.position_m[0], t.position_m[1])).collect();
+        let trees: Vec<Vector2<f64>> = truth.trees.iter().map(|t| (frame * Point2::new(t.world[0], t.world[1])).coords).collect();
+        orchard_eval::trunks::compare_trunks(&mapped, &trees, orchard_eval::trunks::DEFAULT_TRUNK_GATE_M)
+    });
     let mut figures = Vec::new();
     if let Some(dir) = plots {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
@@ -129,18 +143,21 @@ pub fn evaluate_against_bag(map: &BlockMap, truth_bag: &Path, gate: f64, truth_t
         crate::cmd::map_plots::figure8(&f8, &title, &map_pts.iter().map(pt).collect::<Vec<_>>(), &truth_pts.iter().map(pt).collect::<Vec<_>>(), &rows)?;
         figures = vec![f4, f8];
     }
-    Ok(Outcome { ev, figures, truth_ids: truth.landmarks.iter().map(|l| l.id).collect() })
+    Ok(Outcome { ev, figures, truth_ids: truth.landmarks.iter().map(|l| l.id).collect(), trunks })
 }
 
 /// Runs `orchard eval map`.
 pub fn run(a: Args) -> anyhow::Result<()> {
     let map = BlockMap::read(&a.map)?;
-    let Outcome { ev, figures, truth_ids } = evaluate_against_bag(&map, &a.truth, a.gate, &a.truth_topic, a.plots.as_deref())?;
+    let Outcome { ev, figures, truth_ids, trunks } = evaluate_against_bag(&map, &a.truth, a.gate, &a.truth_topic, a.plots.as_deref())?;
     if a.json {
         let mut v = serde_json::to_value(&ev)?;
         v["map"] = serde_json::json!(a.map);
         v["method"] = serde_json::json!(map.provenance.method);
         v["figures"] = serde_json::json!(figures);
+        if let Some(t) = &trunks {
+            v["trunks"] = serde_json::to_value(t)?;
+        }
         v["per_landmark"] = serde_json::json!(ev.block.pairs.iter().map(|&(i, j, d)| serde_json::json!({"map_id": map.landmarks[i].id, "truth_id": truth_ids[j], "error_m": d})).collect::<Vec<_>>());
         println!("{v}");
     } else {
@@ -148,6 +165,9 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         println!("truth        {} ({} landmarks)", a.truth.display(), truth_ids.len());
         print_errors("block frame", &ev.block);
         print_errors("aligned", &ev.aligned);
+        if let Some(t) = &trunks {
+            println!("trunks       {} mapped, {} matched, {} unmatched  mean {:.3} m  p95 {:.3} m  along mean {:.3} m  along p95 {:.3} m  across mean {:.3} m", t.mapped, t.matched, t.unmatched, t.mean_m, t.p95_m, t.along_mean_m, t.along_p95_m, t.across_mean_m);
+        }
         for f in &figures {
             println!("figure       {}", f.display());
         }

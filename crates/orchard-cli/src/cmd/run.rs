@@ -64,6 +64,10 @@ pub struct Args {
     /// trunks show (the variant before levelling, for comparison).
     #[arg(long)]
     pub no_level: bool,
+    /// Do not correct the pose with the map's trunks (the variant with the posts and rows
+    /// only; a map without trunks is the same).
+    #[arg(long)]
+    pub no_trunks: bool,
     /// Side-slip gain of the predict; default: the one the map was made with (its
     /// provenance's `side_slip_gain`), or 0. `--side-slip-gain 0` is the variant without it.
     #[arg(long)]
@@ -287,6 +291,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     cfg.encoders.wheel_radius_m = v.wheel_radius_m;
     cfg.use_map = !a.no_map;
     cfg.perception.level_returns = !a.no_level;
+    cfg.localization.use_trunks = !a.no_trunks;
     for (flag, gain) in [("--side-slip-gain", a.side_slip_gain), ("--grade-slip-gain", a.grade_slip_gain)] {
         if let Some(k) = gain.filter(|k| !(k.is_finite() && (0.0..=1.0).contains(k))) {
             bail!("{flag} {k}: expected a slip gain in [0, 1]");

@@ -1,0 +1,275 @@
+//! Trunk update: the mapped tree trunks as point landmarks of the EKF, fixing the position
+//! along the lane between the row ends, where the posts are out of view and only the rows
+//! (lateral offset, heading) are seen.
+//!
+//! A trunk seen at l in the vehicle frame is predicted at h = R(θ)ᵀ·(m − p) for a mapped trunk
+//! m. Each sighting is associated with its nearest mapped trunk in d² = νᵀS⁻¹ν,
+//! S = H·P·Hᵀ + σ_s²·I + σ_m²·I, and kept when d² ≤ `trunk_gate_chi2` and the next nearest
+//! trunk is at least `ambiguity_ratio` times farther in d² (the trees of a row stand 1.2 m
+//! apart: the gate and the ratio keep a sighting off the neighbouring tree). Two sightings on
+//! one trunk are both dropped.
+//!
+//! The mapped trunks' errors are not independent: the trunks of one stretch of row were placed
+//! from the same stretch of the mapping drive and share its error. So the kept sightings of one
+//! scan line are fused jointly with the map error σ_m common to all of them (R = σ_s²·I +
+//! σ_m²·𝟙𝟙ᵀ ⊗ I₂: many trunks in one line are worth one map error, not a fraction of it), and
+//! only once per `trunk_every_m` of driving: lines a few centimetres apart see the same trunks
+//! through the same map error. A joint update whose NIS exceeds χ²₂ₖ(0.99) is refused.
+//!
+//! Trunks the map does not hold (the inner rows, which the mapping drive round the block does
+//! not see) find no trunk in the gate and are simply not used; they neither count as rejected
+//! updates nor move the health.
+
+use std::collections::HashMap;
+
+use nalgebra::{DMatrix, DVector, Matrix2, Matrix2x3, Vector2};
+use orchard_core::Vec2;
+use orchard_io::map::BlockMap;
+
+use super::{chi2_99, finite, EkfLocalizer, LocalizationError};
+
+/// Cell size of the trunk index (m).
+const CELL_M: f64 = 2.0;
+
+/// The mapped trunks, indexed by grid cell for nearest-neighbour queries.
+#[derive(Debug, Clone, Default)]
+pub(super) struct TrunkIndex {
+    points: Vec<Vector2<f64>>,
+    cells: HashMap<(i64, i64), Vec<usize>>,
+}
+
+fn cell(p: &Vector2<f64>) -> (i64, i64) {
+    ((p.x / CELL_M).floor() as i64, (p.y / CELL_M).floor() as i64)
+}
+
+impl TrunkIndex {
+    /// The trunks of `map`; a non-finite position is an error naming it.
+    pub(super) fn from_map(map: &BlockMap) -> Result<Self, LocalizationError> {
+        let mut idx = TrunkIndex::default();
+        for (i, t) in map.trunks.iter().enumerate() {
+            if !t.position_m.iter().all(|v| v.is_finite()) {
+                return Err(LocalizationError::Map(format!("trunks[{i}]: position not finite ({:?})", t.position_m)));
+            }
+            let p = Vector2::new(t.position_m[0], t.position_m[1]);
+            idx.cells.entry(cell(&p)).or_default().push(idx.points.len());
+            idx.points.push(p);
+        }
+        Ok(idx)
+    }
+
+    /// Number of trunks.
+    pub(super) fn len(&self) -> usize {
+        self.points.len()
+    }
+
+    /// Trunks within one cell of `p`'s cell (every trunk within `CELL_M` of `p`).
+    fn near(&self, p: &Vector2<f64>) -> impl Iterator<Item = usize> + '_ {
+        let (cx, cy) = cell(p);
+        (-1..=1).flat_map(move |dx| (-1..=1).map(move |dy| (cx + dx, cy + dy))).filter_map(|c| self.cells.get(&c)).flatten().copied()
+    }
+}
+
+/// What a trunk update did.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct TrunkUpdate {
+    /// Sightings kept and fused (or refused with the group).
+    pub associated: usize,
+    /// Whether the pose was corrected.
+    pub applied: bool,
+    /// NIS of the joint update, when one was computed.
+    pub nis: Option<f64>,
+}
+
+impl EkfLocalizer {
+    /// Number of mapped trunks the filter holds.
+    pub fn mapped_trunks(&self) -> usize {
+        self.trunks.len()
+    }
+
+    /// Corrects the pose with the trunks of one scan line, `axes` in the vehicle frame (module
+    /// `trunk_fix`): used at most once per `trunk_every_m` of driving, and only when the map
+    /// holds trunks and `use_trunks` is set.
+    pub fn update_trunks(&mut self, axes: &[Vec2]) -> Result<TrunkUpdate, LocalizationError> {
+        for (i, a) in axes.iter().enumerate() {
+            finite(|| format!("trunk[{i}].x"), a.x)?;
+            finite(|| format!("trunk[{i}].y"), a.y)?;
+        }
+        let mut out = TrunkUpdate::default();
+        if !self.cfg.use_trunks || self.trunks.len() == 0 || axes.is_empty() || self.since_trunks_m < self.cfg.trunk_every_m {
+            return Ok(out);
+        }
+        let (c, s) = (self.x[2].cos(), self.x[2].sin());
+        let p = Vector2::new(self.x[0], self.x[1]);
+        let r = Matrix2::identity() * self.cfg.trunk_sigma_m.powi(2);
+        let rm = Matrix2::identity() * self.cfg.trunk_map_sigma_m.powi(2);
+        // Per kept sighting: (trunk, innovation, H).
+        let mut kept: Vec<(usize, Vector2<f64>, Matrix2x3<f64>)> = Vec::new();
+        for l in axes {
+            let q = p + Vector2::new(c * l.x - s * l.y, s * l.x + c * l.y);
+            // h = R(θ)ᵀ·(m − p); ∂h/∂p = −R(θ)ᵀ, ∂h/∂θ = ∂R(θ)ᵀ/∂θ·(m − p).
+            let mut best: [(usize, f64, Vector2<f64>, Matrix2x3<f64>); 2] = [(usize::MAX, f64::INFINITY, Vector2::zeros(), Matrix2x3::zeros()); 2];
+            for k in self.trunks.near(&q) {
+                let d = self.trunks.points[k] - p;
+                let h = Vector2::new(c * d.x + s * d.y, -s * d.x + c * d.y);
+                let hx = Matrix2x3::new(-c, -s, -s * d.x + c * d.y, s, -c, -c * d.x - s * d.y);
+                let nu = Vector2::new(l.x, l.y) - h;
+                let Some(sinv) = (hx * self.p * hx.transpose() + r + rm).try_inverse() else { continue };
+                let d2 = nu.dot(&(sinv * nu));
+                if d2 < best[0].1 {
+                    best[1] = best[0];
+                    best[0] = (k, d2, nu, hx);
+                } else if d2 < best[1].1 {
+                    best[1] = (k, d2, nu, hx);
+                }
+            }
+            let [a, b] = best;
+            if a.1 <= self.cfg.trunk_gate_chi2 && b.1 >= self.cfg.ambiguity_ratio * a.1 {
+                kept.push((a.0, a.2, a.3));
+            }
+        }
+        let claims = |k: usize, v: &[(usize, Vector2<f64>, Matrix2x3<f64>)]| v.iter().filter(|e| e.0 == k).count();
+        let all = kept.clone();
+        kept.retain(|e| claims(e.0, &all) == 1);
+        out.associated = kept.len();
+        if kept.len() < self.cfg.min_trunks {
+            return Ok(out);
+        }
+        let n = kept.len();
+        let mut h = DMatrix::zeros(2 * n, 3);
+        let mut nu = DVector::zeros(2 * n);
+        let mut rr = DMatrix::zeros(2 * n, 2 * n);
+        // The map error is common to the line's trunks and expressed in the vehicle frame; it
+        // is isotropic, so it is the same in either.
+        for (i, (_, v, hx)) in kept.iter().enumerate() {
+            h.view_mut((2 * i, 0), (2, 3)).copy_from(hx);
+            nu.rows_mut(2 * i, 2).copy_from(v);
+            for j in 0..n {
+                rr.view_mut((2 * i, 2 * j), (2, 2)).copy_from(&rm);
+            }
+            let block = rr.view((2 * i, 2 * i), (2, 2)) + r;
+            rr.view_mut((2 * i, 2 * i), (2, 2)).copy_from(&block);
+        }
+        let Some((nis, dx, pn)) = self.kalman(&h, &nu, &rr) else { return Ok(out) };
+        out.nis = Some(nis);
+        if nis > chi2_99(2 * n) {
+            return Ok(out);
+        }
+        self.apply(dx, pn);
+        self.since_trunks_m = 0.0;
+        self.since_fix_m = 0.0;
+        out.applied = true;
+        self.refresh_health();
+        Ok(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::localization::{LocalizerConfig, PoseEstimate};
+    use orchard_io::map::{ellipse_of, BlockFrame, LandmarkRole, MapLandmark, MapRow, MapTrunk, Provenance, Side};
+
+    const SPACING_M: f64 = 1.2;
+
+    /// Two tree rows at y = ±2.5 m between posts at x = −1 and 60 m, trunks every 1.2 m from
+    /// x = 0 (the posts are never sighted here).
+    fn map() -> (BlockMap, Vec<Vec2>) {
+        let mut m = BlockMap::new(
+            BlockFrame { origin_odom_m: [0.0, 0.0], heading_odom_rad: 0.0, origin_landmark: Some(0) },
+            Provenance { bag: "synthetic".into(), method: "graph".into(), software: "test".into(), parameters: Default::default() },
+        );
+        let cov = [1e-4, 0.0, 1e-4];
+        for (row, y) in [-2.5, 2.5].into_iter().enumerate() {
+            for (k, x) in [-1.0, 60.0].into_iter().enumerate() {
+                let side = if k == 0 { Side::Start } else { Side::End };
+                m.landmarks.push(MapLandmark { id: 2 * row + k, position_m: [x, y], position_odom_m: [x, y], covariance_m2: cov, sigma: ellipse_of(cov), role: LandmarkRole::RowEnd, side: Some(side), row: Some(row), sightings: 8, passes: 2 });
+            }
+            m.rows.push(MapRow { index: row, start_landmark: 2 * row, end_landmark: 2 * row + 1, direction_rad: 0.0, length_m: 61.0 });
+        }
+        let mut truth = Vec::new();
+        for y in [-2.5, 2.5] {
+            for k in 0..50 {
+                let p = Vec2::new(k as f64 * SPACING_M, y);
+                truth.push(p);
+                m.trunks.push(MapTrunk { position_m: [p.x, p.y], row: None });
+            }
+        }
+        (m, truth)
+    }
+
+    /// The trunks within 8 m of the true pose (x, y, θ), in its vehicle frame.
+    fn seen(truth: &[Vec2], pose: [f64; 3]) -> Vec<Vec2> {
+        let (c, s) = (pose[2].cos(), pose[2].sin());
+        truth
+            .iter()
+            .map(|t| t - Vec2::new(pose[0], pose[1]))
+            .filter(|d| d.norm() < 8.0)
+            .map(|d| Vec2::new(c * d.x + s * d.y, -s * d.x + c * d.y))
+            .collect()
+    }
+
+    fn localizer(m: &BlockMap, x0: f64, sigma: f64) -> EkfLocalizer {
+        let cfg = LocalizerConfig { distance_var_per_m: 1e-4, ..LocalizerConfig::default() };
+        EkfLocalizer::new(m, cfg, PoseEstimate::new(x0, 0.0, 0.0, sigma, 0.01)).unwrap()
+    }
+
+    #[test]
+    fn mapped_trunks_take_out_an_along_error() {
+        let (m, truth) = map();
+        // Estimate 0.3 m ahead of the truth, σ 0.2 m; drive 30 m along the lane.
+        let mut loc = localizer(&m, 10.3, 0.2);
+        assert_eq!(loc.mapped_trunks(), 100);
+        let mut applied = 0;
+        for k in 1..=240 {
+            loc.predict(0.125, 0.0).unwrap();
+            let x = 10.0 + 0.125 * k as f64;
+            applied += usize::from(loc.update_trunks(&seen(&truth, [x, 0.0, 0.0])).unwrap().applied);
+        }
+        let err = loc.estimate().x - 40.0;
+        assert!(err.abs() < 0.02, "along error {err}");
+        // Once per metre driven.
+        assert!((29..=31).contains(&applied), "{applied} updates");
+    }
+
+    #[test]
+    fn half_a_tree_spacing_off_is_not_pulled_onto_the_neighbouring_tree() {
+        let (m, truth) = map();
+        // 0.6 m ahead, half the spacing: every sighting is as near the next tree as its own.
+        let mut loc = localizer(&m, 20.6, 0.5);
+        for k in 1..=50 {
+            loc.predict(0.1, 0.0).unwrap();
+            loc.update_trunks(&seen(&truth, [20.0 + 0.1 * k as f64, 0.0, 0.0])).unwrap();
+        }
+        let err = loc.estimate().x - 25.0;
+        assert!(err.abs() < 0.7, "along error {err}: the estimate was pulled a whole tree off");
+    }
+
+    #[test]
+    fn no_trunks_or_no_driving_changes_nothing() {
+        let (mut m, truth) = map();
+        let mut loc = localizer(&m, 10.3, 0.2);
+        loc.predict(1.0, 0.0).unwrap();
+        assert!(loc.update_trunks(&seen(&truth, [11.0, 0.0, 0.0])).unwrap().applied);
+        let before = loc.estimate();
+        assert!(!loc.update_trunks(&seen(&truth, [11.0, 0.0, 0.0])).unwrap().applied, "a second update without driving");
+        assert_eq!(loc.estimate(), before);
+        m.trunks.clear();
+        let mut plain = localizer(&m, 10.3, 0.2);
+        plain.predict(1.0, 0.0).unwrap();
+        let before = plain.estimate();
+        assert!(!plain.update_trunks(&seen(&truth, [11.0, 0.0, 0.0])).unwrap().applied);
+        assert_eq!(plain.estimate(), before);
+    }
+
+    #[test]
+    fn bad_input_names_the_sighting_and_the_map_trunk() {
+        let (mut m, _) = map();
+        let mut loc = localizer(&m, 0.0, 0.2);
+        let e = loc.update_trunks(&[Vec2::new(1.0, 2.0), Vec2::new(f64::NAN, 0.0)]).unwrap_err().to_string();
+        assert!(e.contains("trunk[1].x"), "{e}");
+        m.trunks[3].position_m[1] = f64::INFINITY;
+        let cfg = LocalizerConfig::default();
+        let e = EkfLocalizer::new(&m, cfg, PoseEstimate::new(0.0, 0.0, 0.0, 0.1, 0.01)).unwrap_err().to_string();
+        assert!(e.contains("trunks[3]"), "{e}");
+    }
+}
