@@ -136,7 +136,10 @@ pub struct TrunkOdometryConfig {
     /// 60 m, the stretch of a 110 m row where no post is in view.
     pub gap_m: f64,
     /// q_s while the along error is tracked (m²/m): the drift of the trunk chain. Default
-    /// 2·10⁻⁴ (11 cm 1-σ over 60 m), a tenth of the localizer's default.
+    /// 2·10⁻⁴ (11 cm 1-σ over 60 m), a tenth of the localizer's default. The slip rate's own
+    /// variance times [`TRACKED_FOR_M`] is added to it: between the lines that measure it the
+    /// along error is extrapolated with b, so a rate still near its prior (a lane's first
+    /// metres) leaves the localizer's along noise loose for the posts and the map's trunks.
     pub tracked_distance_var_per_m: f64,
 }
 
@@ -315,8 +318,9 @@ impl TrunkOdometry {
             return Correction::uncorrected(distance_m, default_q);
         }
         let tracked = self.measured_at.is_some_and(|p| (self.pq.x - p).abs() <= TRACKED_FOR_M);
+        let sb2 = self.p[(B, B)].max(0.0);
         let q = match self.slip_rate(cfg.max_sigma) {
-            _ if tracked => cfg.tracked_distance_var_per_m,
+            _ if tracked => cfg.tracked_distance_var_per_m + sb2 * TRACKED_FOR_M,
             Some((_, sb)) => cfg.tracked_distance_var_per_m + sb * sb * cfg.gap_m,
             None => default_q,
         };

@@ -37,6 +37,8 @@ struct Outcome {
     true_m: f64,
     corrected_m: f64,
     encoder_m: f64,
+    /// q_s handed on with the last increment (m²/m).
+    last_q: f64,
 }
 
 impl Drive {
@@ -61,7 +63,7 @@ impl Drive {
         // moves with the predicted yaw between its updates, not by a fresh error every step).
         let ah = (-DT_S / 1.0f64).exp();
         let mut heading_noise = 0.0f64;
-        let mut out = Outcome { odo: TrunkOdometry::default(), true_m: 0.0, corrected_m: 0.0, encoder_m: 0.0 };
+        let mut out = Outcome { odo: TrunkOdometry::default(), true_m: 0.0, corrected_m: 0.0, encoder_m: 0.0, last_q: 0.0 };
         for k in 1..=steps {
             let ds = SPEED * DT_S;
             slip = a * slip + (1.0 - a * a).sqrt() * self.slip_sigma * rng.sample::<f64, _>(StandardNormal);
@@ -72,6 +74,7 @@ impl Drive {
             out.true_m += ds;
             out.encoder_m += enc;
             out.corrected_m += corr.distance_m;
+            out.last_q = corr.distance_var_per_m;
             if k % per_slice != 0 {
                 continue;
             }
@@ -295,4 +298,23 @@ fn a_line_drift_needs_three_distinct_trunks_to_agree() {
     // Three trunks 1.2 m apart that all moved 0.4 m: their common drift.
     let odo = with_tracks(&[10.0, 11.2, 12.4]);
     assert!((odo.line_shift(&[sight(10.4), sight(11.6), sight(12.8)], 2, 3.0) - 0.4).abs() < 1e-9);
+}
+
+#[test]
+fn the_localizer_is_told_how_well_the_slip_rate_is_known() {
+    // Tracked, the along error is extrapolated with b between the lines that measure it, so
+    // q_s carries b's variance over TRACKED_FOR_M: loose in a lane's first metres, where b is
+    // still near its 4 % prior, tighter as the trunks pin it down (to the level its random
+    // walk allows).
+    let cfg = TrunkOdometryConfig::default();
+    let q: Vec<f64> = [8.0, 20.0, 80.0].iter().map(|&m| Drive::new(1.0 / 1.004, 0.0).run(m, 3).last_q).collect();
+    println!("q after 8, 20, 80 m: {q:?}");
+    let sb2 = |q: f64| (q - cfg.tracked_distance_var_per_m) / TRACKED_FOR_M;
+    assert!(q[0] < DEFAULT_Q, "tracked after 8 m: {}", q[0]);
+    assert!(q[0] > q[1] && q[1] > q[2], "{q:?}");
+    // σ(b) of a few 10⁻³: above the tracked q_s by b's variance, not by the whole prior's.
+    for (m, q) in [8, 20, 80].iter().zip(&q) {
+        let sb = sb2(*q).max(0.0).sqrt();
+        assert!(sb > 1e-3 && sb < 0.01, "σ(b) after {m} m: {sb}");
+    }
 }

@@ -16,6 +16,12 @@
 //! only once per `trunk_every_m` of driving: lines a few centimetres apart see the same trunks
 //! through the same map error. A joint update whose NIS exceeds χ²₂ₖ(0.99) is refused.
 //!
+//! The trees repeat every spacing along a row, and a pose off by about a spacing fits the next
+//! tree as well as its own, consistently for every trunk of the line (the NIS cannot tell). So
+//! trunk updates are only tried while 3σ of the position (its major semi-axis) stays within
+//! half the tree spacing, the median nearest-neighbour distance of the mapped trunks; a pose
+//! less certain than that waits for the posts.
+//!
 //! Trunks the map does not hold (the inner rows, which the mapping drive round the block does
 //! not see) find no trunk in the gate and are simply not used; they neither count as rejected
 //! updates nor move the health.
@@ -36,6 +42,8 @@ const CELL_M: f64 = 2.0;
 pub(super) struct TrunkIndex {
     points: Vec<Vector2<f64>>,
     cells: HashMap<(i64, i64), Vec<usize>>,
+    /// The tree spacing: the median distance from a mapped trunk to its nearest neighbour (m).
+    spacing_m: f64,
 }
 
 fn cell(p: &Vector2<f64>) -> (i64, i64) {
@@ -54,6 +62,11 @@ impl TrunkIndex {
             idx.cells.entry(cell(&p)).or_default().push(idx.points.len());
             idx.points.push(p);
         }
+        let mut nearest: Vec<f64> = (0..idx.points.len())
+            .filter_map(|i| idx.near(&idx.points[i]).filter(|&k| k != i).map(|k| (idx.points[k] - idx.points[i]).norm()).min_by(f64::total_cmp))
+            .collect();
+        nearest.sort_by(f64::total_cmp);
+        idx.spacing_m = nearest.get(nearest.len() / 2).copied().unwrap_or(0.0);
         Ok(idx)
     }
 
@@ -96,6 +109,12 @@ impl EkfLocalizer {
         }
         let mut out = TrunkUpdate::default();
         if !self.cfg.use_trunks || self.trunks.len() == 0 || axes.is_empty() || self.since_trunks_m < self.cfg.trunk_every_m {
+            return Ok(out);
+        }
+        // The trees repeat every spacing along a row, and a pose off by most of a spacing fits
+        // the next tree as well as its own: the update is only tried while three σ of the
+        // position stay within half a spacing.
+        if 6.0 * self.estimate().position_sigma_m() > self.trunks.spacing_m {
             return Ok(out);
         }
         let (c, s) = (self.x[2].cos(), self.x[2].sin());
