@@ -235,8 +235,9 @@ mod tests {
     #[test]
     fn mapped_trunks_take_out_an_along_error() {
         let (m, truth) = map();
-        // Estimate 0.3 m ahead of the truth, σ 0.2 m; drive 30 m along the lane.
-        let mut loc = localizer(&m, 10.3, 0.2);
+        // Estimate 0.3 m ahead of the truth, σ 0.15 m (3σ within half the 1.2 m spacing);
+        // drive 30 m along the lane.
+        let mut loc = localizer(&m, 10.3, 0.15);
         assert_eq!(loc.mapped_trunks(), 100);
         let mut applied = 0;
         for k in 1..=240 {
@@ -254,26 +255,38 @@ mod tests {
     fn half_a_tree_spacing_off_is_not_pulled_onto_the_neighbouring_tree() {
         let (m, truth) = map();
         // 0.6 m ahead, half the spacing: every sighting is as near the next tree as its own.
+        // With σ 0.5 m the position is too uncertain to tell the trees apart: no update.
         let mut loc = localizer(&m, 20.6, 0.5);
+        let mut applied = 0;
+        for k in 1..=50 {
+            loc.predict(0.1, 0.0).unwrap();
+            applied += usize::from(loc.update_trunks(&seen(&truth, [20.0 + 0.1 * k as f64, 0.0, 0.0])).unwrap().applied);
+        }
+        assert_eq!(applied, 0, "updates while 3 sigma exceeded half the spacing");
+        let err = loc.estimate().x - 25.0;
+        assert!(err.abs() < 0.7, "along error {err}: the estimate was pulled a whole tree off");
+        // Told it is within 0.1 m while 0.6 m off (overconfident), it must still not settle on
+        // the neighbouring tree: the gate rejects sightings that fit no tree well.
+        let mut loc = localizer(&m, 20.6, 0.1);
         for k in 1..=50 {
             loc.predict(0.1, 0.0).unwrap();
             loc.update_trunks(&seen(&truth, [20.0 + 0.1 * k as f64, 0.0, 0.0])).unwrap();
         }
         let err = loc.estimate().x - 25.0;
-        assert!(err.abs() < 0.7, "along error {err}: the estimate was pulled a whole tree off");
+        assert!(err.abs() < 0.7, "along error {err}: the overconfident estimate was pulled a whole tree off");
     }
 
     #[test]
     fn no_trunks_or_no_driving_changes_nothing() {
         let (mut m, truth) = map();
-        let mut loc = localizer(&m, 10.3, 0.2);
+        let mut loc = localizer(&m, 10.3, 0.15);
         loc.predict(1.0, 0.0).unwrap();
         assert!(loc.update_trunks(&seen(&truth, [11.0, 0.0, 0.0])).unwrap().applied);
         let before = loc.estimate();
         assert!(!loc.update_trunks(&seen(&truth, [11.0, 0.0, 0.0])).unwrap().applied, "a second update without driving");
         assert_eq!(loc.estimate(), before);
         m.trunks.clear();
-        let mut plain = localizer(&m, 10.3, 0.2);
+        let mut plain = localizer(&m, 10.3, 0.15);
         plain.predict(1.0, 0.0).unwrap();
         let before = plain.estimate();
         assert!(!plain.update_trunks(&seen(&truth, [11.0, 0.0, 0.0])).unwrap().applied);
