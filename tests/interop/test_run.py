@@ -40,6 +40,7 @@ def test_the_autopilot_covers_the_block(orchard_bin, mapped):
     assert r["rows_total"] == 4 and r["rows_mapped"] == 4
     assert r["rows_covered"] == 4 and r["entries_succeeded"] == 4 and r["entries_attempted"] == 4
     assert r["collisions"] == 0 and r["min_clearance_m"] > 0.0
+    assert r["collisions_at"] == [], r["collisions_at"]
     assert r["lateral_median_m"] <= 0.05 and r["lateral_p99_m"] < 0.25, r
     assert r["sim_seconds"] > 0 and out.exists()
     # Linux has a thread clock, so the longest cycle is reported as CPU time too.

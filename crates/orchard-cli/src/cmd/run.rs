@@ -19,6 +19,7 @@ use orchard_io::ros::{JointState, LaserScan, TFMessage};
 use orchard_nav::autopilot::{Autopilot, AutopilotConfig, PilotCommand, PilotEvent};
 use orchard_nav::localization::PoseEstimate;
 use orchard_nav::{lanes_from_map, Lane};
+use orchard_sim::obstacles::Struck;
 use orchard_sim::{run_closed_loop, ClosedLoopOptions, ClosedLoopReport, Control, EndReason, EstimatedPose};
 use orchard_world::world::{LandmarkKind, RowEnd};
 use orchard_world::World;
@@ -167,6 +168,8 @@ pub struct RunReport {
     pub entries_succeeded: usize,
     /// Footprint contacts with trunks, posts, reflectors or obstacles.
     pub collisions: usize,
+    /// Each contact: what was struck, when and where.
+    pub collisions_at: Vec<CollisionAt>,
     /// Smallest footprint clearance to any of them (m).
     pub min_clearance_m: f64,
     /// Lateral localization error inside the rows: median (m).
@@ -432,6 +435,7 @@ fn score(w: &World, lanes: &[Lane], pilot: &Autopilot, r: &ClosedLoopReport, map
         entries_attempted,
         entries_succeeded,
         collisions: r.collisions,
+        collisions_at: collisions_at(r, &to_map),
         min_clearance_m: r.min_clearance_m,
         lateral_median_m: lat.median_m,
         lateral_p99_m: lat.p99_m,
@@ -457,11 +461,43 @@ fn score(w: &World, lanes: &[Lane], pilot: &Autopilot, r: &ClosedLoopReport, map
     })
 }
 
+/// One footprint contact, as the report gives it.
+#[derive(Debug, Clone, Serialize)]
+pub struct CollisionAt {
+    /// Seconds since the run began.
+    pub t_s: f64,
+    /// What was struck: `trunk N`, `post N`, `reflector N` or `obstacle N` (indices into the
+    /// world's trees, landmarks, reflectors and obstacles).
+    pub struck: String,
+    /// Rear-axle position then, in the map's block frame (m).
+    pub position_m: [f64; 2],
+}
+
+fn collisions_at(r: &ClosedLoopReport, to_map: &impl Fn(f64, f64) -> Vector2<f64>) -> Vec<CollisionAt> {
+    let t0 = r.truth.first().map_or(0, |t| t.stamp.0);
+    r.collision_events
+        .iter()
+        .map(|e| {
+            let struck = match e.struck {
+                Struck::Trunk(i) => format!("trunk {i}"),
+                Struck::Post(i) => format!("post {i}"),
+                Struck::Reflector(i) => format!("reflector {i}"),
+                Struck::Obstacle(i) => format!("obstacle {i}"),
+            };
+            let p = to_map(e.x, e.y);
+            CollisionAt { t_s: e.stamp.0.saturating_sub(t0) as f64 * 1e-9, struck, position_m: [p.x, p.y] }
+        })
+        .collect()
+}
+
 fn print_report(o: &RunReport) {
     println!("world           {} (seed {}){}", o.world, o.seed, if o.use_map { "" } else { ", perception only (no map posts)" });
     println!("end             {}{}", o.end, if o.stop_reason.is_empty() { String::new() } else { format!(": {}", o.stop_reason) });
     println!("rows            {} of {} covered ({} mapped); entries {} attempted, {} succeeded", o.rows_covered, o.rows_total, o.rows_mapped, o.entries_attempted, o.entries_succeeded);
     println!("collisions      {} (min clearance {:.2} m)", o.collisions, o.min_clearance_m);
+    for c in &o.collisions_at {
+        println!("                {} at ({:.2}, {:.2}) m in the block frame, {:.1} s in", c.struck, c.position_m[0], c.position_m[1], c.t_s);
+    }
     println!("lateral error   median {:.3} m, p99 {:.3} m, max {:.3} m (in rows; paper: 0.15 m median)", o.lateral.median_m, o.lateral.p99_m, o.lateral.max_m);
     println!("longit. error   median {:.3} m, p99 {:.3} m, max {:.3} m (in rows; paper: 0.30 m median)", o.longitudinal.median_m, o.longitudinal.p99_m, o.longitudinal.max_m);
     println!("path tracking   median {:.3} m, p99 {:.3} m", o.tracking.median_m, o.tracking.p99_m);
