@@ -67,6 +67,15 @@ fn np_sum(a: &[f64]) -> f64 {
     0.0 + pairwise_sum(a)
 }
 
+/// The `q` quantile (0-1) of ascending `sorted` by nearest rank: the value at index
+/// round(q·(n − 1)); 0 for an empty slice.
+pub fn nearest_rank(sorted: &[f64], q: f64) -> f64 {
+    match sorted.len() {
+        0 => 0.0,
+        n => sorted[((q * (n - 1) as f64).round() as usize).min(n - 1)],
+    }
+}
+
 /// Computes the statistics of `e`; `None` for an empty array (evo cannot either).
 pub fn compute(e: &[f64]) -> Option<Stats> {
     if e.is_empty() {
@@ -112,6 +121,15 @@ pub fn compute(e: &[f64]) -> Option<Stats> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn nearest_rank_picks_the_rounded_index() {
+        let v = [1.0, 2.0, 3.0, 4.0, 5.0];
+        assert_eq!(nearest_rank(&v, 0.5), 3.0);
+        assert_eq!(nearest_rank(&v, 0.99), 5.0);
+        assert_eq!(nearest_rank(&v, 0.1), 1.0);
+        assert_eq!(nearest_rank(&[], 0.5), 0.0);
+    }
 
     #[test]
     fn small_example() {

@@ -13,6 +13,8 @@
 use nalgebra::Vector2;
 use serde::Serialize;
 
+use crate::stats::nearest_rank;
+
 /// Default trunk association gate (m): a third of the built-in worlds' 1.2 m tree spacing.
 pub const DEFAULT_TRUNK_GATE_M: f64 = 0.4;
 
@@ -37,14 +39,6 @@ pub struct TrunkErrors {
     pub along_p95_m: f64,
     /// Mean |across-row error| (block y, m).
     pub across_mean_m: f64,
-}
-
-fn percentile(sorted: &[f64], q: f64) -> f64 {
-    if sorted.is_empty() {
-        return 0.0;
-    }
-    let k = ((sorted.len() - 1) as f64 * q).round() as usize;
-    sorted[k.min(sorted.len() - 1)]
 }
 
 fn nearest(p: &Vector2<f64>, set: &[Vector2<f64>]) -> Option<(usize, f64)> {
@@ -74,10 +68,10 @@ pub fn compare_trunks(map: &[Vector2<f64>], truth: &[Vector2<f64>], gate: f64) -
         matched: pairs.len(),
         unmatched: map.len() - pairs.len(),
         mean_m: mean(&dist),
-        p95_m: percentile(&dist, 0.95),
+        p95_m: nearest_rank(&dist, 0.95),
         max_m: dist.last().copied().unwrap_or(0.0),
         along_mean_m: mean(&along),
-        along_p95_m: percentile(&along, 0.95),
+        along_p95_m: nearest_rank(&along, 0.95),
         across_mean_m: mean(&across),
     }
 }

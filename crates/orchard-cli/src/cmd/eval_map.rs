@@ -121,7 +121,9 @@ pub fn evaluate_against_bag(map: &BlockMap, truth_bag: &Path, gate: f64, truth_t
     let truth_pts: Vec<Vector2<f64>> = truth.landmarks.iter().map(|l| (frame * Point2::new(l.world[0], l.world[1])).coords).collect();
     let map_pts: Vec<Vector2<f64>> = map.landmarks.iter().map(|l| Vector2::new(l.position_m[0], l.position_m[1])).collect();
     let ev = evaluate(&map_pts, &truth_pts, gate);
-    let trunks = (!map.trunks.is_empty()).then(|| {
+    // Scored only when both sides have trees: a truth without them would count every mapped
+    // trunk as unmatched.
+    let trunks = (!map.trunks.is_empty() && !truth.trees.is_empty()).then(|| {
         let mapped: Vec<Vector2<f64>> = map.trunks.iter().map(|t| Vector2::new(t.position_m[0], t.position_m[1])).collect();
         let trees: Vec<Vector2<f64>> = truth.trees.iter().map(|t| (frame * Point2::new(t.world[0], t.world[1])).coords).collect();
         orchard_eval::trunks::compare_trunks(&mapped, &trees, orchard_eval::trunks::DEFAULT_TRUNK_GATE_M)

@@ -139,7 +139,7 @@ fn spread(mut v: Vec<f64>) -> Spread {
         return Spread::default();
     }
     v.sort_by(|a, b| a.total_cmp(b));
-    let q = |p: f64| v[((p * (v.len() - 1) as f64).round() as usize).min(v.len() - 1)];
+    let q = |p: f64| orchard_eval::stats::nearest_rank(&v, p);
     Spread { n: v.len(), median_m: q(0.5), p95_m: q(0.95), p99_m: q(0.99), max_m: v[v.len() - 1] }
 }
 
