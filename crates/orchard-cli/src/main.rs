@@ -86,7 +86,10 @@ mod tests {
         }
         let io = std::io::Error::new(std::io::ErrorKind::NotFound, "no such file");
         let e = anyhow::Error::new(Read { source: io }).context("loading the map");
-        assert_eq!(error_chain(&e), "loading the map: map.json: read: no such file");
+        assert_eq!(
+            error_chain(&e),
+            "loading the map: map.json: read: no such file"
+        );
         let plain = anyhow::anyhow!("inner").context("outer");
         assert_eq!(error_chain(&plain), "outer: inner");
     }

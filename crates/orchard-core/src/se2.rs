@@ -184,7 +184,10 @@ mod tests {
                 let num = (local(&x, &exp(&(xi + d))) - local(&x, &exp(&(xi - d)))) / (2.0 * h);
                 assert!((num - jr.column(k)).norm() < 1e-6, "{xi:?} col {k}");
                 let numinv = (log(&(x * exp(&d))) - log(&(x * exp(&(-d))))) / (2.0 * h);
-                assert!((numinv - jinv.column(k)).norm() < 1e-6, "{xi:?} inv col {k}");
+                assert!(
+                    (numinv - jinv.column(k)).norm() < 1e-6,
+                    "{xi:?} inv col {k}"
+                );
             }
         }
     }

@@ -25,7 +25,11 @@ pub fn so3_exp(w: &Vector3<f64>) -> Quat {
 /// SO(3) logarithm: unit quaternion to rotation vector with angle in `[0, π]`.
 pub fn so3_log(q: &Quat) -> Vector3<f64> {
     // Use the quaternion with non-negative scalar part so the angle is in [0, π].
-    let (w, v) = if q.w < 0.0 { (-q.w, -q.imag()) } else { (q.w, q.imag()) };
+    let (w, v) = if q.w < 0.0 {
+        (-q.w, -q.imag())
+    } else {
+        (q.w, q.imag())
+    };
     let s = v.norm();
     if s < 1e-8 {
         // θ ≈ 2·s; log ≈ 2·v/w (first order, w ≈ 1).
@@ -41,7 +45,10 @@ pub fn so3_right_jacobian(w: &Vector3<f64>) -> Matrix3<f64> {
     let t = t2.sqrt();
     let k = hat(w);
     let (a, b) = if t < SMALL_ANGLE {
-        (0.5 - t2 / 24.0 + t2 * t2 / 720.0, 1.0 / 6.0 - t2 / 120.0 + t2 * t2 / 5040.0)
+        (
+            0.5 - t2 / 24.0 + t2 * t2 / 720.0,
+            1.0 / 6.0 - t2 / 120.0 + t2 * t2 / 5040.0,
+        )
     } else {
         ((1.0 - t.cos()) / t2, (t - t.sin()) / (t2 * t))
     };
@@ -219,9 +226,16 @@ mod tests {
                 let mut d = Vector6::zeros();
                 d[k] = h;
                 let num = (local(&x, &exp(&(xi + d))) - local(&x, &exp(&(xi - d)))) / (2.0 * h);
-                assert!((num - jr.column(k)).norm() < 1e-6, "{xi:?} col {k}: {num:?} vs {:?}", jr.column(k));
+                assert!(
+                    (num - jr.column(k)).norm() < 1e-6,
+                    "{xi:?} col {k}: {num:?} vs {:?}",
+                    jr.column(k)
+                );
                 let numinv = (log(&(x * exp(&d))) - log(&(x * exp(&(-d))))) / (2.0 * h);
-                assert!((numinv - jinv.column(k)).norm() < 1e-6, "{xi:?} inv col {k}");
+                assert!(
+                    (numinv - jinv.column(k)).norm() < 1e-6,
+                    "{xi:?} inv col {k}"
+                );
             }
         }
     }

@@ -3,7 +3,9 @@
 use serde::{Deserialize, Serialize};
 
 /// A time stamp in nanoseconds, as ROS 2 bags store them.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Default, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Default, Serialize, Deserialize,
+)]
 pub struct Stamp(pub u64);
 
 impl Stamp {
@@ -27,7 +29,10 @@ impl Stamp {
     /// assert_eq!(Stamp(3_000_000_007).to_ros(), (3, 7));
     /// ```
     pub fn to_ros(self) -> (i32, u32) {
-        ((self.0 / 1_000_000_000) as i32, (self.0 % 1_000_000_000) as u32)
+        (
+            (self.0 / 1_000_000_000) as i32,
+            (self.0 % 1_000_000_000) as u32,
+        )
     }
     /// Build from ROS `(sec, nanosec)` fields; `None` for negative seconds.
     pub fn from_ros(sec: i32, nanosec: u32) -> Option<Self> {

@@ -127,9 +127,29 @@ pub fn hungarian(cost: &[Vec<f64>]) -> Vec<Option<usize>> {
 pub fn compare(map: &[Vector2<f64>], truth: &[Vector2<f64>], gate: f64) -> MapErrors {
     // Costs beyond the gate are capped so they never beat a pair inside it.
     let big = 10.0 * gate.max(1.0) * (map.len() + truth.len()) as f64;
-    let cost: Vec<Vec<f64>> = map.iter().map(|a| truth.iter().map(|b| { let d = (a - b).norm(); if d <= gate { d } else { big } }).collect()).collect();
+    let cost: Vec<Vec<f64>> = map
+        .iter()
+        .map(|a| {
+            truth
+                .iter()
+                .map(|b| {
+                    let d = (a - b).norm();
+                    if d <= gate {
+                        d
+                    } else {
+                        big
+                    }
+                })
+                .collect()
+        })
+        .collect();
     let assign = hungarian(&cost);
-    let mut pairs: Vec<(usize, usize, f64)> = assign.iter().enumerate().filter_map(|(i, j)| j.map(|j| (i, j, (map[i] - truth[j]).norm()))).filter(|p| p.2 <= gate).collect();
+    let mut pairs: Vec<(usize, usize, f64)> = assign
+        .iter()
+        .enumerate()
+        .filter_map(|(i, j)| j.map(|j| (i, j, (map[i] - truth[j]).norm())))
+        .filter(|p| p.2 <= gate)
+        .collect();
     pairs.sort_by_key(|p| p.0);
     let mut d: Vec<f64> = pairs.iter().map(|p| p.2).collect();
     d.sort_by(f64::total_cmp);
@@ -139,10 +159,23 @@ pub fn compare(map: &[Vector2<f64>], truth: &[Vector2<f64>], gate: f64) -> MapEr
     } else {
         let mean = d.iter().sum::<f64>() / n as f64;
         let rmse = (d.iter().map(|x| x * x).sum::<f64>() / n as f64).sqrt();
-        let median = if n % 2 == 1 { d[n / 2] } else { 0.5 * (d[n / 2 - 1] + d[n / 2]) };
+        let median = if n % 2 == 1 {
+            d[n / 2]
+        } else {
+            0.5 * (d[n / 2 - 1] + d[n / 2])
+        };
         (mean, rmse, median, d[n - 1])
     };
-    MapErrors { matched: n, missed: truth.len() - n, spurious: map.len() - n, mean_m: mean, median_m: median, max_m: max, rmse_m: rmse, pairs }
+    MapErrors {
+        matched: n,
+        missed: truth.len() - n,
+        spurious: map.len() - n,
+        mean_m: mean,
+        median_m: median,
+        max_m: max,
+        rmse_m: rmse,
+        pairs,
+    }
 }
 
 /// Best-fit rigid transform (rotation, translation) taking `a[i]` onto `b[i]` in the least
@@ -173,13 +206,19 @@ pub fn evaluate(map: &[Vector2<f64>], truth: &[Vector2<f64>], gate: f64) -> MapE
     for _ in 0..3 {
         let a: Vec<Vector2<f64>> = current.pairs.iter().map(|p| map[p.0]).collect();
         let b: Vec<Vector2<f64>> = current.pairs.iter().map(|p| truth[p.1]).collect();
-        let Some((r, t)) = rigid_fit(&a, &b) else { break };
+        let Some((r, t)) = rigid_fit(&a, &b) else {
+            break;
+        };
         let moved: Vec<Vector2<f64>> = map.iter().map(|p| r * p + t).collect();
         current = compare(&moved, truth, gate);
         aligned = current.clone();
         alignment = [r.angle(), t.x, t.y];
     }
-    MapEvaluation { block, aligned, alignment }
+    MapEvaluation {
+        block,
+        aligned,
+        alignment,
+    }
 }
 
 #[cfg(test)]
@@ -195,7 +234,10 @@ mod tests {
         // Greedy takes (0,0) at cost 1 and leaves row 1 with cost 10; optimal is 2 + 2.
         let a = hungarian(&[vec![1.0, 2.0], vec![2.0, 10.0]]);
         assert_eq!(a, vec![Some(1), Some(0)]);
-        assert_eq!(hungarian(&[vec![1.0], vec![0.5], vec![3.0]]), vec![None, Some(0), None]);
+        assert_eq!(
+            hungarian(&[vec![1.0], vec![0.5], vec![3.0]]),
+            vec![None, Some(0), None]
+        );
     }
 
     #[test]
@@ -204,13 +246,19 @@ mod tests {
         let map = [v(0.1, 0.0), v(5.0, 0.3), v(50.0, 0.0)];
         let e = compare(&map, &truth, 2.5);
         assert_eq!((e.matched, e.missed, e.spurious), (2, 1, 1));
-        assert!((e.mean_m - 0.2).abs() < 1e-12 && (e.max_m - 0.3).abs() < 1e-12 && (e.median_m - 0.2).abs() < 1e-12);
+        assert!(
+            (e.mean_m - 0.2).abs() < 1e-12
+                && (e.max_m - 0.3).abs() < 1e-12
+                && (e.median_m - 0.2).abs() < 1e-12
+        );
         assert!((e.rmse_m - (0.05f64).sqrt()).abs() < 1e-12);
     }
 
     #[test]
     fn alignment_removes_a_rigid_offset() {
-        let truth: Vec<Vector2<f64>> = (0..8).flat_map(|r| [v(0.0, 5.0 * r as f64), v(110.0, 5.0 * r as f64)]).collect();
+        let truth: Vec<Vector2<f64>> = (0..8)
+            .flat_map(|r| [v(0.0, 5.0 * r as f64), v(110.0, 5.0 * r as f64)])
+            .collect();
         let r = Rotation2::new(0.003);
         let map: Vec<Vector2<f64>> = truth.iter().map(|p| r * p + v(0.3, -0.2)).collect();
         let e = evaluate(&map, &truth, 2.5);
@@ -220,7 +268,11 @@ mod tests {
 
     #[test]
     fn a_far_map_matches_nothing() {
-        let e = evaluate(&[v(100.0, 0.0), v(105.0, 0.0)], &[v(0.0, 0.0), v(5.0, 0.0)], 2.5);
+        let e = evaluate(
+            &[v(100.0, 0.0), v(105.0, 0.0)],
+            &[v(0.0, 0.0), v(5.0, 0.0)],
+            2.5,
+        );
         assert_eq!(e.block.matched, 0);
         assert_eq!(e.aligned, e.block);
     }

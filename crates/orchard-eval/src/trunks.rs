@@ -42,14 +42,19 @@ pub struct TrunkErrors {
 }
 
 fn nearest(p: &Vector2<f64>, set: &[Vector2<f64>]) -> Option<(usize, f64)> {
-    set.iter().enumerate().map(|(i, q)| (i, (q - p).norm())).min_by(|a, b| a.1.total_cmp(&b.1))
+    set.iter()
+        .enumerate()
+        .map(|(i, q)| (i, (q - p).norm()))
+        .min_by(|a, b| a.1.total_cmp(&b.1))
 }
 
 /// Compares mapped trunks with the true trees, both in the block frame (x along the rows).
 pub fn compare_trunks(map: &[Vector2<f64>], truth: &[Vector2<f64>], gate: f64) -> TrunkErrors {
     let mut pairs: Vec<Vector2<f64>> = Vec::new();
     for (i, m) in map.iter().enumerate() {
-        let Some((j, d)) = nearest(m, truth) else { continue };
+        let Some((j, d)) = nearest(m, truth) else {
+            continue;
+        };
         if d <= gate && nearest(&truth[j], map).is_some_and(|(k, _)| k == i) {
             pairs.push(m - truth[j]);
         }
@@ -62,7 +67,13 @@ pub fn compare_trunks(map: &[Vector2<f64>], truth: &[Vector2<f64>], gate: f64) -
     let dist = sorted(&|e| e.norm());
     let along = sorted(&|e| e.x.abs());
     let across = sorted(&|e| e.y.abs());
-    let mean = |v: &[f64]| if v.is_empty() { 0.0 } else { v.iter().sum::<f64>() / v.len() as f64 };
+    let mean = |v: &[f64]| {
+        if v.is_empty() {
+            0.0
+        } else {
+            v.iter().sum::<f64>() / v.len() as f64
+        }
+    };
     TrunkErrors {
         mapped: map.len(),
         matched: pairs.len(),
@@ -91,7 +102,10 @@ mod tests {
         let map = [v(0.1, 0.02), v(1.3, -0.02), v(2.5, 0.02), v(3.0, 3.0)];
         let e = compare_trunks(&map, &truth, DEFAULT_TRUNK_GATE_M);
         assert_eq!((e.mapped, e.matched, e.unmatched), (4, 3, 1));
-        assert!((e.along_mean_m - 0.1).abs() < 1e-12 && (e.across_mean_m - 0.02).abs() < 1e-12, "{e:?}");
+        assert!(
+            (e.along_mean_m - 0.1).abs() < 1e-12 && (e.across_mean_m - 0.02).abs() < 1e-12,
+            "{e:?}"
+        );
         assert!((e.max_m - (0.1f64.powi(2) + 0.02f64.powi(2)).sqrt()).abs() < 1e-12);
     }
 

@@ -11,7 +11,9 @@
 use crate::error::{GraphError, Result};
 use crate::graph::{FactorKind, Graph, Variable};
 use crate::solver::linear::SparseCholesky;
-use nalgebra::{DMatrix, Matrix2, Matrix3, Rotation3, UnitComplex, UnitQuaternion, Vector2, Vector3};
+use nalgebra::{
+    DMatrix, Matrix2, Matrix3, Rotation3, UnitComplex, UnitQuaternion, Vector2, Vector3,
+};
 use orchard_core::{Iso2, Iso3};
 
 /// One relative constraint `Xⱼ = A·Xᵢ + C` between unknown (or anchored) blocks.
@@ -24,7 +26,13 @@ struct Rel {
 }
 
 /// Weighted linear least squares over `d × k` blocks; `known[i]` holds anchored blocks.
-fn solve_blocks(nb: usize, d: usize, k: usize, rels: &[Rel], known: &[Option<DMatrix<f64>>]) -> Result<Vec<DMatrix<f64>>> {
+fn solve_blocks(
+    nb: usize,
+    d: usize,
+    k: usize,
+    rels: &[Rel],
+    known: &[Option<DMatrix<f64>>],
+) -> Result<Vec<DMatrix<f64>>> {
     let mut slot = vec![usize::MAX; nb];
     let mut n = 0;
     for b in 0..nb {
@@ -36,18 +44,23 @@ fn solve_blocks(nb: usize, d: usize, k: usize, rels: &[Rel], known: &[Option<DMa
     let dim = n * d;
     let mut trip: Vec<(usize, usize, f64)> = Vec::new();
     let mut rhs = DMatrix::<f64>::zeros(dim, k);
-    let add_block = |trip: &mut Vec<(usize, usize, f64)>, bi: usize, bj: usize, m: &DMatrix<f64>| {
-        // Upper triangle only: block (bi, bj) with bi ≤ bj.
-        let (bi, bj, m) = if bi <= bj { (bi, bj, m.clone()) } else { (bj, bi, m.transpose()) };
-        for c in 0..d {
-            for r in 0..d {
-                if bi == bj && r > c {
-                    continue;
+    let add_block =
+        |trip: &mut Vec<(usize, usize, f64)>, bi: usize, bj: usize, m: &DMatrix<f64>| {
+            // Upper triangle only: block (bi, bj) with bi ≤ bj.
+            let (bi, bj, m) = if bi <= bj {
+                (bi, bj, m.clone())
+            } else {
+                (bj, bi, m.transpose())
+            };
+            for c in 0..d {
+                for r in 0..d {
+                    if bi == bj && r > c {
+                        continue;
+                    }
+                    trip.push((bi * d + r, bj * d + c, m[(r, c)]));
                 }
-                trip.push((bi * d + r, bj * d + c, m[(r, c)]));
             }
-        }
-    };
+        };
     let eye = DMatrix::<f64>::identity(d, d);
     for rel in rels {
         let xi = known[rel.i].clone().unwrap_or_else(|| DMatrix::zeros(d, k));
@@ -69,7 +82,10 @@ fn solve_blocks(nb: usize, d: usize, k: usize, rels: &[Rel], known: &[Option<DMa
         }
     }
     if dim == 0 {
-        return Ok(known.iter().map(|x| x.clone().unwrap_or_else(|| DMatrix::zeros(d, k))).collect());
+        return Ok(known
+            .iter()
+            .map(|x| x.clone().unwrap_or_else(|| DMatrix::zeros(d, k)))
+            .collect());
     }
     // Triplets to CSC (sorted, duplicates summed).
     trip.sort_unstable_by_key(|&(r, c, _)| (c, r));
@@ -93,8 +109,11 @@ fn solve_blocks(nb: usize, d: usize, k: usize, rels: &[Rel], known: &[Option<DMa
         col_ptr[c + 1] += col_ptr[c];
     }
     let mut chol = SparseCholesky::new(dim, col_ptr, row_idx, true)?;
-    chol.factor(&vals)
-        .map_err(|_| GraphError::Linear("chordal initialisation: singular system (graph not connected to its anchor?)".into()))?;
+    chol.factor(&vals).map_err(|_| {
+        GraphError::Linear(
+            "chordal initialisation: singular system (graph not connected to its anchor?)".into(),
+        )
+    })?;
     let mut sol = rhs;
     for col in 0..k {
         let mut v: Vec<f64> = sol.column(col).iter().copied().collect();
@@ -102,7 +121,11 @@ fn solve_blocks(nb: usize, d: usize, k: usize, rels: &[Rel], known: &[Option<DMa
         sol.column_mut(col).copy_from_slice(&v);
     }
     Ok((0..nb)
-        .map(|b| known[b].clone().unwrap_or_else(|| sol.rows(slot[b] * d, d).into_owned()))
+        .map(|b| {
+            known[b]
+                .clone()
+                .unwrap_or_else(|| sol.rows(slot[b] * d, d).into_owned())
+        })
         .collect())
 }
 
@@ -121,14 +144,24 @@ pub fn chordal_initialise(graph: &mut Graph) -> Result<()> {
         return Ok(());
     }
     let three_d = matches!(graph.values()[poses[0]], Variable::Pose3(_));
-    if poses.iter().any(|&i| matches!(graph.values()[i], Variable::Pose3(_)) != three_d) {
-        return Err(GraphError::BadVariable { context: "chordal initialisation".into(), msg: "mixed SE(2) and SE(3) poses".into() });
+    if poses
+        .iter()
+        .any(|&i| matches!(graph.values()[i], Variable::Pose3(_)) != three_d)
+    {
+        return Err(GraphError::BadVariable {
+            context: "chordal initialisation".into(),
+            msg: "mixed SE(2) and SE(3) poses".into(),
+        });
     }
     let mut block = vec![usize::MAX; nv];
     for (b, &i) in poses.iter().enumerate() {
         block[i] = b;
     }
-    let mut anchors: Vec<usize> = poses.iter().copied().filter(|&i| graph.fixed()[i]).collect();
+    let mut anchors: Vec<usize> = poses
+        .iter()
+        .copied()
+        .filter(|&i| graph.fixed()[i])
+        .collect();
     if anchors.is_empty() {
         if let Some(&i) = poses.iter().min_by_key(|&&i| graph.id(i)) {
             anchors.push(i);
@@ -140,7 +173,16 @@ pub fn chordal_initialise(graph: &mut Graph) -> Result<()> {
     // Rotations: X = Rᵀ (3D) or (cos θ, sin θ) (2D); Xⱼ = A·Xᵢ.
     let rot_block = |v: &Variable| -> DMatrix<f64> {
         match v {
-            Variable::Pose3(p) => DMatrix::from_iterator(3, 3, p.rotation.to_rotation_matrix().matrix().transpose().iter().copied()),
+            Variable::Pose3(p) => DMatrix::from_iterator(
+                3,
+                3,
+                p.rotation
+                    .to_rotation_matrix()
+                    .matrix()
+                    .transpose()
+                    .iter()
+                    .copied(),
+            ),
             Variable::Pose2(p) => DMatrix::from_column_slice(2, 1, &[p.rotation.re, p.rotation.im]),
             _ => DMatrix::zeros(d, k),
         }
@@ -155,12 +197,24 @@ pub fn chordal_initialise(graph: &mut Graph) -> Result<()> {
             FactorKind::BetweenSe3 { from, to, z, info } => {
                 let r = z.rotation.to_rotation_matrix().into_inner();
                 let a = DMatrix::from_iterator(3, 3, r.transpose().iter().copied());
-                rels.push(Rel { i: block[*from], j: block[*to], a, c: DMatrix::zeros(3, 3), w: mean_diag(info, 0, 3) });
+                rels.push(Rel {
+                    i: block[*from],
+                    j: block[*to],
+                    a,
+                    c: DMatrix::zeros(3, 3),
+                    w: mean_diag(info, 0, 3),
+                });
             }
             FactorKind::BetweenSe2 { from, to, z, info } => {
                 let r = z.rotation.to_rotation_matrix().into_inner();
                 let a = DMatrix::from_iterator(2, 2, r.iter().copied());
-                rels.push(Rel { i: block[*from], j: block[*to], a, c: DMatrix::zeros(2, 1), w: info[(2, 2)] });
+                rels.push(Rel {
+                    i: block[*from],
+                    j: block[*to],
+                    a,
+                    c: DMatrix::zeros(2, 1),
+                    w: info[(2, 2)],
+                });
             }
             _ => {}
         }
@@ -190,7 +244,13 @@ pub fn chordal_initialise(graph: &mut Graph) -> Result<()> {
     let rotations2: Vec<Matrix2<f64>> = if three_d {
         Vec::new()
     } else {
-        rot.iter().map(|x| UnitComplex::new(x[(1, 0)].atan2(x[(0, 0)])).to_rotation_matrix().into_inner()).collect()
+        rot.iter()
+            .map(|x| {
+                UnitComplex::new(x[(1, 0)].atan2(x[(0, 0)]))
+                    .to_rotation_matrix()
+                    .into_inner()
+            })
+            .collect()
     };
     // Translations with rotations fixed: tⱼ = tᵢ + Rᵢ·tᵢⱼ.
     let mut known_t: Vec<Option<DMatrix<f64>>> = vec![None; nb];
@@ -207,11 +267,23 @@ pub fn chordal_initialise(graph: &mut Graph) -> Result<()> {
         match &f.kind {
             FactorKind::BetweenSe3 { from, to, z, info } => {
                 let c = rotations3[block[*from]] * z.translation.vector;
-                rels_t.push(Rel { i: block[*from], j: block[*to], a: DMatrix::identity(3, 3), c: DMatrix::from_column_slice(3, 1, c.as_slice()), w: mean_diag(info, 3, 3) });
+                rels_t.push(Rel {
+                    i: block[*from],
+                    j: block[*to],
+                    a: DMatrix::identity(3, 3),
+                    c: DMatrix::from_column_slice(3, 1, c.as_slice()),
+                    w: mean_diag(info, 3, 3),
+                });
             }
             FactorKind::BetweenSe2 { from, to, z, info } => {
                 let c = rotations2[block[*from]] * z.translation.vector;
-                rels_t.push(Rel { i: block[*from], j: block[*to], a: DMatrix::identity(2, 2), c: DMatrix::from_column_slice(2, 1, c.as_slice()), w: mean_diag(info, 0, 2) });
+                rels_t.push(Rel {
+                    i: block[*from],
+                    j: block[*to],
+                    a: DMatrix::identity(2, 2),
+                    c: DMatrix::from_column_slice(2, 1, c.as_slice()),
+                    w: mean_diag(info, 0, 2),
+                });
             }
             _ => {}
         }
@@ -223,8 +295,13 @@ pub fn chordal_initialise(graph: &mut Graph) -> Result<()> {
             continue;
         }
         values[i] = if three_d {
-            let q = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(rotations3[b]));
-            Variable::Pose3(Iso3::from_parts(Vector3::new(trans[b][0], trans[b][1], trans[b][2]).into(), q))
+            let q = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(
+                rotations3[b],
+            ));
+            Variable::Pose3(Iso3::from_parts(
+                Vector3::new(trans[b][0], trans[b][1], trans[b][2]).into(),
+                q,
+            ))
         } else {
             let ang = rotations2[b][(1, 0)].atan2(rotations2[b][(0, 0)]);
             Variable::Pose2(Iso2::new(Vector2::new(trans[b][0], trans[b][1]), ang))
@@ -234,13 +311,17 @@ pub fn chordal_initialise(graph: &mut Graph) -> Result<()> {
     let mut placed = vec![false; nv];
     for f in graph.factors() {
         match &f.kind {
-            FactorKind::PointSe2 { pose, point, z, .. } if !placed[*point] && !graph.fixed()[*point] => {
+            FactorKind::PointSe2 { pose, point, z, .. }
+                if !placed[*point] && !graph.fixed()[*point] =>
+            {
                 if let Variable::Pose2(x) = &values[*pose] {
                     values[*point] = Variable::Point2((x * nalgebra::Point2::from(*z)).coords);
                     placed[*point] = true;
                 }
             }
-            FactorKind::PointSe3 { pose, point, z, .. } if !placed[*point] && !graph.fixed()[*point] => {
+            FactorKind::PointSe3 { pose, point, z, .. }
+                if !placed[*point] && !graph.fixed()[*point] =>
+            {
                 if let Variable::Pose3(x) = &values[*pose] {
                     values[*point] = Variable::Point3((x * nalgebra::Point3::from(*z)).coords);
                     placed[*point] = true;

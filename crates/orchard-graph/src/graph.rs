@@ -138,7 +138,9 @@ impl FactorKind {
     /// Internal indices of the variables the factor connects (one or two).
     pub fn vars(&self) -> (usize, Option<usize>) {
         match *self {
-            Self::BetweenSe2 { from, to, .. } | Self::BetweenSe3 { from, to, .. } => (from, Some(to)),
+            Self::BetweenSe2 { from, to, .. } | Self::BetweenSe3 { from, to, .. } => {
+                (from, Some(to))
+            }
             Self::PriorSe2 { var, .. } | Self::PriorSe3 { var, .. } => (var, None),
             Self::PointSe2 { pose, point, .. }
             | Self::RangeBearing2 { pose, point, .. }
@@ -163,15 +165,26 @@ impl FactorKind {
                 && m.cholesky().is_some()
         }
         let (finite, ok) = match self {
-            Self::BetweenSe2 { z, info, .. } | Self::PriorSe2 { z, info, .. } => {
-                (z.translation.vector.iter().all(|v| v.is_finite()) && z.rotation.angle().is_finite(), spd(info))
-            }
+            Self::BetweenSe2 { z, info, .. } | Self::PriorSe2 { z, info, .. } => (
+                z.translation.vector.iter().all(|v| v.is_finite())
+                    && z.rotation.angle().is_finite(),
+                spd(info),
+            ),
             Self::BetweenSe3 { z, info, .. } | Self::PriorSe3 { z, info, .. } => (
-                z.translation.vector.iter().chain(z.rotation.coords.iter()).all(|v| v.is_finite()),
+                z.translation
+                    .vector
+                    .iter()
+                    .chain(z.rotation.coords.iter())
+                    .all(|v| v.is_finite()),
                 spd(info),
             ),
             Self::PointSe2 { z, info, .. } => (z.iter().all(|v| v.is_finite()), spd(info)),
-            Self::RangeBearing2 { bearing, range, info, .. } => (bearing.is_finite() && range.is_finite(), spd(info)),
+            Self::RangeBearing2 {
+                bearing,
+                range,
+                info,
+                ..
+            } => (bearing.is_finite() && range.is_finite(), spd(info)),
             Self::PointSe3 { z, info, .. } => (z.iter().all(|v| v.is_finite()), spd(info)),
         };
         if !finite {
@@ -212,16 +225,28 @@ impl Graph {
     /// Adds a variable with external id `id`; returns its internal index.
     pub fn add_variable(&mut self, id: u64, v: Variable) -> Result<usize> {
         if self.index.contains_key(&id) {
-            return Err(GraphError::BadVariable { context: format!("vertex {id}"), msg: "duplicate vertex id".into() });
+            return Err(GraphError::BadVariable {
+                context: format!("vertex {id}"),
+                msg: "duplicate vertex id".into(),
+            });
         }
         let finite = match &v {
-            Variable::Pose2(p) => p.translation.vector.iter().all(|x| x.is_finite()) && p.rotation.angle().is_finite(),
-            Variable::Pose3(p) => p.translation.vector.iter().chain(p.rotation.coords.iter()).all(|x| x.is_finite()),
+            Variable::Pose2(p) => {
+                p.translation.vector.iter().all(|x| x.is_finite()) && p.rotation.angle().is_finite()
+            }
+            Variable::Pose3(p) => p
+                .translation
+                .vector
+                .iter()
+                .chain(p.rotation.coords.iter())
+                .all(|x| x.is_finite()),
             Variable::Point2(p) => p.iter().all(|x| x.is_finite()),
             Variable::Point3(p) => p.iter().all(|x| x.is_finite()),
         };
         if !finite {
-            return Err(GraphError::NonFinite { context: format!("vertex {id}") });
+            return Err(GraphError::NonFinite {
+                context: format!("vertex {id}"),
+            });
         }
         let i = self.values.len();
         self.ids.push(id);
@@ -238,7 +263,10 @@ impl Graph {
         let (a, b) = f.kind.vars();
         for v in std::iter::once(a).chain(b) {
             if v >= self.values.len() {
-                return Err(GraphError::BadVariable { context: ctx(), msg: format!("unknown variable index {v}") });
+                return Err(GraphError::BadVariable {
+                    context: ctx(),
+                    msg: format!("unknown variable index {v}"),
+                });
             }
         }
         let ty = |i: usize| &self.values[i];
@@ -251,7 +279,8 @@ impl Graph {
             }
             FactorKind::PriorSe2 { var, .. } => matches!(ty(*var), Variable::Pose2(_)),
             FactorKind::PriorSe3 { var, .. } => matches!(ty(*var), Variable::Pose3(_)),
-            FactorKind::PointSe2 { pose, point, .. } | FactorKind::RangeBearing2 { pose, point, .. } => {
+            FactorKind::PointSe2 { pose, point, .. }
+            | FactorKind::RangeBearing2 { pose, point, .. } => {
                 matches!(ty(*pose), Variable::Pose2(_)) && matches!(ty(*point), Variable::Point2(_))
             }
             FactorKind::PointSe3 { pose, point, .. } => {
@@ -259,17 +288,26 @@ impl Graph {
             }
         };
         if !types_ok {
-            return Err(GraphError::BadVariable { context: ctx(), msg: "variable types do not match the factor".into() });
+            return Err(GraphError::BadVariable {
+                context: ctx(),
+                msg: "variable types do not match the factor".into(),
+            });
         }
         if b == Some(a) {
-            return Err(GraphError::BadVariable { context: ctx(), msg: "factor connects a variable to itself".into() });
+            return Err(GraphError::BadVariable {
+                context: ctx(),
+                msg: "factor connects a variable to itself".into(),
+            });
         }
         if let Some(k) = f.kernel {
             let width = match k {
                 RobustKernel::Huber(w) | RobustKernel::Cauchy(w) => w,
             };
             if !(width.is_finite() && width > 0.0) {
-                return Err(GraphError::BadVariable { context: ctx(), msg: "robust kernel width must be positive".into() });
+                return Err(GraphError::BadVariable {
+                    context: ctx(),
+                    msg: "robust kernel width must be positive".into(),
+                });
             }
         }
         match f.kind.check() {
@@ -313,8 +351,15 @@ impl Graph {
 
     /// Replaces the whole estimate (must have the same length and types).
     pub fn set_values(&mut self, v: Vec<Variable>) -> Result<()> {
-        if v.len() != self.values.len() || v.iter().zip(&self.values).any(|(a, b)| std::mem::discriminant(a) != std::mem::discriminant(b)) {
-            return Err(GraphError::BadVariable { context: "estimate".into(), msg: "does not match the graph's variables".into() });
+        if v.len() != self.values.len()
+            || v.iter()
+                .zip(&self.values)
+                .any(|(a, b)| std::mem::discriminant(a) != std::mem::discriminant(b))
+        {
+            return Err(GraphError::BadVariable {
+                context: "estimate".into(),
+                msg: "does not match the graph's variables".into(),
+            });
         }
         self.values = v;
         Ok(())
@@ -331,7 +376,11 @@ impl Graph {
     }
 
     /// Sets the robust kernel of every factor accepted by `select`.
-    pub fn set_kernel(&mut self, kernel: Option<RobustKernel>, mut select: impl FnMut(&Factor) -> bool) {
+    pub fn set_kernel(
+        &mut self,
+        kernel: Option<RobustKernel>,
+        mut select: impl FnMut(&Factor) -> bool,
+    ) {
         for f in &mut self.factors {
             if select(f) {
                 f.kernel = kernel;
@@ -356,7 +405,12 @@ impl Graph {
 
     /// Whether any factor is a prior.
     pub fn has_prior(&self) -> bool {
-        self.factors.iter().any(|f| matches!(f.kind, FactorKind::PriorSe2 { .. } | FactorKind::PriorSe3 { .. }))
+        self.factors.iter().any(|f| {
+            matches!(
+                f.kind,
+                FactorKind::PriorSe2 { .. } | FactorKind::PriorSe3 { .. }
+            )
+        })
     }
 
     /// Fixes the first pose (smallest id) when the graph has neither fixed variables nor priors,
@@ -365,7 +419,9 @@ impl Graph {
         if self.fixed.iter().any(|&f| f) || self.has_prior() {
             return None;
         }
-        let i = (0..self.len()).filter(|&i| self.values[i].is_pose()).min_by_key(|&i| self.ids[i])?;
+        let i = (0..self.len())
+            .filter(|&i| self.values[i].is_pose())
+            .min_by_key(|&i| self.ids[i])?;
         self.fixed[i] = true;
         Some(self.ids[i])
     }
@@ -410,7 +466,11 @@ impl Graph {
         }
         match example {
             None => Ok(()),
-            Some(example) => Err(GraphError::Disconnected { unanchored, components: bad_roots.len(), example }),
+            Some(example) => Err(GraphError::Disconnected {
+                unanchored,
+                components: bad_roots.len(),
+                example,
+            }),
         }
     }
 }

@@ -77,8 +77,14 @@ mod tests {
 
     #[test]
     fn parse_kernels() {
-        assert_eq!(RobustKernel::parse("huber:1.5"), Some(RobustKernel::Huber(1.5)));
-        assert_eq!(RobustKernel::parse("Cauchy:2"), Some(RobustKernel::Cauchy(2.0)));
+        assert_eq!(
+            RobustKernel::parse("huber:1.5"),
+            Some(RobustKernel::Huber(1.5))
+        );
+        assert_eq!(
+            RobustKernel::parse("Cauchy:2"),
+            Some(RobustKernel::Cauchy(2.0))
+        );
         assert_eq!(RobustKernel::parse("huber:-1"), None);
         assert_eq!(RobustKernel::parse("tukey:1"), None);
     }

@@ -27,7 +27,9 @@ fn reads_and_round_trips() {
     let back = parse_g2o(&text, InitMode::File).unwrap();
     for (a, b) in back.graph.values().iter().zip(f.graph.values()) {
         match (a, b) {
-            (Variable::Pose2(a), Variable::Pose2(b)) => assert!(orchard_core::se2::local(a, b).norm() < 1e-15),
+            (Variable::Pose2(a), Variable::Pose2(b)) => {
+                assert!(orchard_core::se2::local(a, b).norm() < 1e-15)
+            }
             other => panic!("unexpected {other:?}"),
         }
     }
@@ -37,7 +39,15 @@ fn reads_and_round_trips() {
 
 #[test]
 fn se3_information_is_permuted_and_restored() {
-    let info: Vec<String> = (0..21).map(|k| if [0, 6, 11, 15, 18, 20].contains(&k) { format!("{}", k + 1) } else { "0".into() }).collect();
+    let info: Vec<String> = (0..21)
+        .map(|k| {
+            if [0, 6, 11, 15, 18, 20].contains(&k) {
+                format!("{}", k + 1)
+            } else {
+                "0".into()
+            }
+        })
+        .collect();
     let text = format!(
         "VERTEX_SE3:QUAT 0 0 0 0 0 0 0 1\nVERTEX_SE3:QUAT 1 1 0 0 0 0 0 1\nEDGE_SE3:QUAT 0 1 1 0 0 0 0 0 1 {}\n",
         info.join(" ")
@@ -69,7 +79,9 @@ fn no_vertices_means_odometry_chain() {
     // With --init odometry the file's vertex values are ignored.
     let f = parse_g2o(SMALL, InitMode::Odometry).unwrap();
     match &f.graph.values()[2] {
-        Variable::Pose2(p) => assert!((p.translation.x - 2.0).abs() < 1e-12 && p.translation.y.abs() < 1e-12),
+        Variable::Pose2(p) => {
+            assert!((p.translation.x - 2.0).abs() < 1e-12 && p.translation.y.abs() < 1e-12)
+        }
         other => panic!("unexpected {other:?}"),
     }
 }
@@ -91,11 +103,20 @@ fn landmarks_are_read_and_initialised() {
 
 #[test]
 fn unknown_tags_warn_and_comments_are_skipped() {
-    let text = format!("{SMALL}PARAMS_SE2OFFSET 0 0 0 0\n# trailing comment\nEDGE_FOO 1 2\nEDGE_FOO 1 3\n");
+    let text = format!(
+        "{SMALL}PARAMS_SE2OFFSET 0 0 0 0\n# trailing comment\nEDGE_FOO 1 2\nEDGE_FOO 1 3\n"
+    );
     let f = parse_g2o(&text, InitMode::File).unwrap();
     assert_eq!(f.warnings.len(), 2, "{:?}", f.warnings);
-    assert!(f.warnings.iter().any(|w| w.contains("EDGE_FOO") && w.contains("2 line")));
-    assert!(f.warnings.iter().any(|w| w.starts_with("line 9:")), "{:?}", f.warnings);
+    assert!(f
+        .warnings
+        .iter()
+        .any(|w| w.contains("EDGE_FOO") && w.contains("2 line")));
+    assert!(
+        f.warnings.iter().any(|w| w.starts_with("line 9:")),
+        "{:?}",
+        f.warnings
+    );
 }
 
 #[test]
@@ -118,17 +139,29 @@ fn malformed_lines_report_line_numbers() {
 #[test]
 fn non_positive_definite_information_is_rejected() {
     let e = err_of("VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\nEDGE_SE2 0 1 1 0 0 1 0 0 -1 0 1\n");
-    assert!(matches!(&e, GraphError::NotPositiveDefinite { context } if context == "line 3"), "{e}");
+    assert!(
+        matches!(&e, GraphError::NotPositiveDefinite { context } if context == "line 3"),
+        "{e}"
+    );
     let e = err_of("EDGE_SE2 0 1 1 0 0 1 2 0 1 0 1\n");
-    assert!(matches!(&e, GraphError::NotPositiveDefinite { context } if context == "line 1"), "{e}");
+    assert!(
+        matches!(&e, GraphError::NotPositiveDefinite { context } if context == "line 1"),
+        "{e}"
+    );
 }
 
 #[test]
 fn nans_are_rejected() {
     let e = err_of("VERTEX_SE2 0 0 nan 0\n");
-    assert!(matches!(&e, GraphError::NonFinite { context } if context == "line 1"), "{e}");
+    assert!(
+        matches!(&e, GraphError::NonFinite { context } if context == "line 1"),
+        "{e}"
+    );
     let e = err_of("VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\nEDGE_SE2 0 1 1 0 0 1 0 0 inf 0 1\n");
-    assert!(matches!(&e, GraphError::NonFinite { context } if context == "line 3"), "{e}");
+    assert!(
+        matches!(&e, GraphError::NonFinite { context } if context == "line 3"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -138,7 +171,17 @@ fn disconnected_graph_is_an_error() {
     let mut f = parse_g2o(text, InitMode::File).unwrap();
     assert_eq!(f.graph.anchor_if_needed(), Some(0));
     let e = optimize(&mut f.graph, &Params::default()).expect_err("disconnected");
-    assert!(matches!(e, GraphError::Disconnected { unanchored: 2, components: 1, example: 5 }), "{e}");
+    assert!(
+        matches!(
+            e,
+            GraphError::Disconnected {
+                unanchored: 2,
+                components: 1,
+                example: 5
+            }
+        ),
+        "{e}"
+    );
 }
 
 #[test]
@@ -151,7 +194,11 @@ fn atomic_write_replaces_file() {
     write_g2o(&f.graph, &path).unwrap();
     let text = std::fs::read_to_string(&path).unwrap();
     assert!(text.starts_with("VERTEX_SE2 0"));
-    let leftovers: Vec<_> = std::fs::read_dir(&dir).unwrap().filter_map(|e| e.ok()).filter(|e| e.file_name().to_string_lossy().contains(".tmp")).collect();
+    let leftovers: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().contains(".tmp"))
+        .collect();
     assert!(leftovers.is_empty());
     std::fs::remove_dir_all(&dir).unwrap();
 }

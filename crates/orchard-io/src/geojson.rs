@@ -67,9 +67,16 @@ impl GeodeticOrigin {
 
 /// The map as a GeoJSON FeatureCollection.
 pub fn to_geojson(map: &BlockMap, origin: &GeodeticOrigin) -> Result<Value, GeoJsonError> {
-    let ok = origin.lat_deg.is_finite() && origin.lon_deg.is_finite() && origin.lat_deg.abs() < 90.0 && origin.lon_deg.abs() <= 180.0 && origin.heading_deg.is_finite();
+    let ok = origin.lat_deg.is_finite()
+        && origin.lon_deg.is_finite()
+        && origin.lat_deg.abs() < 90.0
+        && origin.lon_deg.abs() <= 180.0
+        && origin.heading_deg.is_finite();
     if !ok {
-        return Err(GeoJsonError::BadOrigin { lat: origin.lat_deg, lon: origin.lon_deg });
+        return Err(GeoJsonError::BadOrigin {
+            lat: origin.lat_deg,
+            lon: origin.lon_deg,
+        });
     }
     let mut features = Vec::new();
     for l in &map.landmarks {
@@ -85,7 +92,8 @@ pub fn to_geojson(map: &BlockMap, origin: &GeodeticOrigin) -> Result<Value, GeoJ
         }));
     }
     for r in &map.rows {
-        let (Some(a), Some(b)) = (map.landmark(r.start_landmark), map.landmark(r.end_landmark)) else {
+        let (Some(a), Some(b)) = (map.landmark(r.start_landmark), map.landmark(r.end_landmark))
+        else {
             continue;
         };
         let (la, pa) = origin.to_lon_lat(a.position_m);
@@ -96,7 +104,9 @@ pub fn to_geojson(map: &BlockMap, origin: &GeodeticOrigin) -> Result<Value, GeoJ
             "properties": { "kind": "row", "index": r.index, "length_m": r.length_m },
         }));
     }
-    Ok(json!({ "type": "FeatureCollection", "features": features, "properties": { "method": map.provenance.method, "bag": map.provenance.bag } }))
+    Ok(
+        json!({ "type": "FeatureCollection", "features": features, "properties": { "method": map.provenance.method, "bag": map.provenance.bag } }),
+    )
 }
 
 #[cfg(test)]
@@ -105,7 +115,11 @@ mod tests {
 
     #[test]
     fn east_offset_scales_with_cos_latitude() {
-        let o = GeodeticOrigin { lat_deg: 60.0, lon_deg: 0.0, heading_deg: 0.0 };
+        let o = GeodeticOrigin {
+            lat_deg: 60.0,
+            lon_deg: 0.0,
+            heading_deg: 0.0,
+        };
         let (lon, lat) = o.to_lon_lat([1000.0, 0.0]);
         // At 60° a degree of longitude is about 55.8 km.
         assert!((lon - 1000.0 / 55_800.0).abs() < 2e-4, "{lon}");
@@ -121,7 +135,14 @@ mod tests {
             "provenance": { "bag": "x", "method": "paper", "software": "t" }
         }))
         .unwrap();
-        let o = GeodeticOrigin { lat_deg: 95.0, lon_deg: 0.0, heading_deg: 0.0 };
-        assert!(matches!(to_geojson(&map, &o), Err(GeoJsonError::BadOrigin { .. })));
+        let o = GeodeticOrigin {
+            lat_deg: 95.0,
+            lon_deg: 0.0,
+            heading_deg: 0.0,
+        };
+        assert!(matches!(
+            to_geojson(&map, &o),
+            Err(GeoJsonError::BadOrigin { .. })
+        ));
     }
 }

@@ -11,9 +11,9 @@
 #![warn(missing_docs)]
 
 pub mod bag;
-pub mod geojson;
 pub mod cdr;
 mod error;
+pub mod geojson;
 pub mod map;
 pub mod ros;
 pub mod tum;

@@ -184,7 +184,16 @@ pub enum MapFileError {
 impl BlockMap {
     /// An empty map of the current version.
     pub fn new(block_frame: BlockFrame, provenance: Provenance) -> Self {
-        BlockMap { format: MAP_FORMAT.into(), version: MAP_VERSION, block_frame, landmarks: Vec::new(), rows: Vec::new(), trunks: Vec::new(), provenance, warnings: Vec::new() }
+        BlockMap {
+            format: MAP_FORMAT.into(),
+            version: MAP_VERSION,
+            block_frame,
+            landmarks: Vec::new(),
+            rows: Vec::new(),
+            trunks: Vec::new(),
+            provenance,
+            warnings: Vec::new(),
+        }
     }
 
     /// Writes the map as pretty JSON, atomically (temporary file + rename).
@@ -193,34 +202,68 @@ impl BlockMap {
             let path = path.to_path_buf();
             move |source| MapFileError::Io { path, op, source }
         };
-        let text = serde_json::to_string_pretty(self).map_err(|source| MapFileError::Json { path: path.to_path_buf(), source })?;
-        let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "map".into());
+        let text = serde_json::to_string_pretty(self).map_err(|source| MapFileError::Json {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let name = path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "map".into());
         let tmp = path.with_file_name(format!(".{name}.tmp{}", std::process::id()));
         std::fs::write(&tmp, text.as_bytes()).map_err(io("write temporary file"))?;
         std::fs::rename(&tmp, path).map_err(|e| {
             let _ = std::fs::remove_file(&tmp);
-            MapFileError::Io { path: path.to_path_buf(), op: "rename temporary file", source: e }
+            MapFileError::Io {
+                path: path.to_path_buf(),
+                op: "rename temporary file",
+                source: e,
+            }
         })
     }
 
     /// Reads and checks a map file.
     pub fn read(path: &Path) -> Result<Self, MapFileError> {
-        let text = std::fs::read_to_string(path).map_err(|source| MapFileError::Io { path: path.to_path_buf(), op: "read", source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| MapFileError::Io {
+            path: path.to_path_buf(),
+            op: "read",
+            source,
+        })?;
         Self::from_json(&text, path)
     }
 
     /// Parses map JSON; `path` labels errors.
     pub fn from_json(text: &str, path: &Path) -> Result<Self, MapFileError> {
-        let key = |key: &str, message: String| MapFileError::Key { path: path.to_path_buf(), key: key.into(), message };
-        let value: serde_json::Value = serde_json::from_str(text).map_err(|source| MapFileError::Json { path: path.to_path_buf(), source })?;
-        let obj = value.as_object().ok_or_else(|| key("(top level)", "expected an object".into()))?;
+        let key = |key: &str, message: String| MapFileError::Key {
+            path: path.to_path_buf(),
+            key: key.into(),
+            message,
+        };
+        let value: serde_json::Value =
+            serde_json::from_str(text).map_err(|source| MapFileError::Json {
+                path: path.to_path_buf(),
+                source,
+            })?;
+        let obj = value
+            .as_object()
+            .ok_or_else(|| key("(top level)", "expected an object".into()))?;
         match obj.get("format").and_then(|v| v.as_str()) {
             Some(MAP_FORMAT) => {}
-            other => return Err(key("format", format!("expected {MAP_FORMAT:?}, found {other:?}"))),
+            other => {
+                return Err(key(
+                    "format",
+                    format!("expected {MAP_FORMAT:?}, found {other:?}"),
+                ))
+            }
         }
         match obj.get("version").and_then(|v| v.as_u64()) {
             Some(v) if v == MAP_VERSION as u64 => {}
-            other => return Err(key("version", format!("this software reads version {MAP_VERSION}, found {other:?}"))),
+            other => {
+                return Err(key(
+                    "version",
+                    format!("this software reads version {MAP_VERSION}, found {other:?}"),
+                ))
+            }
         }
         // Deserialise element by element so errors can name the key path.
         for list in ["landmarks", "rows", "trunks"] {
@@ -229,7 +272,9 @@ impl BlockMap {
                 None if list == "trunks" => continue,
                 None => return Err(key(list, "missing".into())),
             };
-            let items = items.as_array().ok_or_else(|| key(list, "expected an array".into()))?;
+            let items = items
+                .as_array()
+                .ok_or_else(|| key(list, "expected an array".into()))?;
             for (i, item) in items.iter().enumerate() {
                 let r = match list {
                     "landmarks" => serde_json::from_value::<MapLandmark>(item.clone()).map(|_| ()),
@@ -248,14 +293,21 @@ impl BlockMap {
             };
             r.map_err(|e| key(field, e.to_string()))?;
         }
-        let map: BlockMap = serde_json::from_value(value).map_err(|e| key("(top level)", e.to_string()))?;
+        let map: BlockMap =
+            serde_json::from_value(value).map_err(|e| key("(top level)", e.to_string()))?;
         let mut ids = std::collections::BTreeSet::new();
         for (i, l) in map.landmarks.iter().enumerate() {
             if !ids.insert(l.id) {
-                return Err(key(&format!("landmarks[{i}].id"), format!("duplicate id {}", l.id)));
+                return Err(key(
+                    &format!("landmarks[{i}].id"),
+                    format!("duplicate id {}", l.id),
+                ));
             }
             if !(l.position_m.iter().all(|v| v.is_finite())) {
-                return Err(key(&format!("landmarks[{i}].position_m"), "not finite".into()));
+                return Err(key(
+                    &format!("landmarks[{i}].position_m"),
+                    "not finite".into(),
+                ));
             }
         }
         for (i, t) in map.trunks.iter().enumerate() {
@@ -263,13 +315,22 @@ impl BlockMap {
                 return Err(key(&format!("trunks[{i}].position_m"), "not finite".into()));
             }
             if let Some(row) = t.row.filter(|&r| !map.rows.iter().any(|x| x.index == r)) {
-                return Err(key(&format!("trunks[{i}].row"), format!("no row with index {row}")));
+                return Err(key(
+                    &format!("trunks[{i}].row"),
+                    format!("no row with index {row}"),
+                ));
             }
         }
         for (i, r) in map.rows.iter().enumerate() {
-            for (k, id) in [("start_landmark", r.start_landmark), ("end_landmark", r.end_landmark)] {
+            for (k, id) in [
+                ("start_landmark", r.start_landmark),
+                ("end_landmark", r.end_landmark),
+            ] {
                 if !ids.contains(&id) {
-                    return Err(key(&format!("rows[{i}].{k}"), format!("no landmark with id {id}")));
+                    return Err(key(
+                        &format!("rows[{i}].{k}"),
+                        format!("no landmark with id {id}"),
+                    ));
                 }
             }
         }
@@ -288,7 +349,11 @@ pub fn ellipse_of(cov: [f64; 3]) -> Ellipse {
     let mean = 0.5 * (a + c);
     let d = (0.25 * (a - c) * (a - c) + b * b).sqrt();
     let (l1, l2) = ((mean + d).max(0.0), (mean - d).max(0.0));
-    Ellipse { major_m: l1.sqrt(), minor_m: l2.sqrt(), angle_rad: 0.5 * (2.0 * b).atan2(a - c) }
+    Ellipse {
+        major_m: l1.sqrt(),
+        minor_m: l2.sqrt(),
+        angle_rad: 0.5 * (2.0 * b).atan2(a - c),
+    }
 }
 
 #[cfg(test)]
@@ -297,8 +362,17 @@ mod tests {
 
     fn sample() -> BlockMap {
         let mut m = BlockMap::new(
-            BlockFrame { origin_odom_m: [1.0, 2.0], heading_odom_rad: 0.1, origin_landmark: Some(0) },
-            Provenance { bag: "run.mcap".into(), method: "paper".into(), software: "orchard 0.1.0".into(), parameters: Default::default() },
+            BlockFrame {
+                origin_odom_m: [1.0, 2.0],
+                heading_odom_rad: 0.1,
+                origin_landmark: Some(0),
+            },
+            Provenance {
+                bag: "run.mcap".into(),
+                method: "paper".into(),
+                software: "orchard 0.1.0".into(),
+                parameters: Default::default(),
+            },
         );
         for (id, x) in [(0usize, 0.0), (1, 110.0)] {
             m.landmarks.push(MapLandmark {
@@ -314,7 +388,13 @@ mod tests {
                 passes: 2,
             });
         }
-        m.rows.push(MapRow { index: 0, start_landmark: 0, end_landmark: 1, direction_rad: 0.0, length_m: 110.0 });
+        m.rows.push(MapRow {
+            index: 0,
+            start_landmark: 0,
+            end_landmark: 1,
+            direction_rad: 0.0,
+            length_m: 110.0,
+        });
         m
     }
 
@@ -325,7 +405,11 @@ mod tests {
         let m = sample();
         m.write(&p).unwrap();
         assert_eq!(BlockMap::read(&p).unwrap(), m);
-        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1, "no temporary file left behind");
+        assert_eq!(
+            std::fs::read_dir(dir.path()).unwrap().count(),
+            1,
+            "no temporary file left behind"
+        );
     }
 
     #[test]
@@ -333,17 +417,29 @@ mod tests {
         let p = Path::new("bad.map.json");
         let mut v = serde_json::to_value(sample()).unwrap();
         v["landmarks"][1]["position_m"] = serde_json::json!("here");
-        let e = BlockMap::from_json(&v.to_string(), p).unwrap_err().to_string();
-        assert!(e.contains("bad.map.json") && e.contains("landmarks[1]"), "{e}");
+        let e = BlockMap::from_json(&v.to_string(), p)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("bad.map.json") && e.contains("landmarks[1]"),
+            "{e}"
+        );
         v = serde_json::to_value(sample()).unwrap();
         v["version"] = serde_json::json!(99);
-        let e = BlockMap::from_json(&v.to_string(), p).unwrap_err().to_string();
+        let e = BlockMap::from_json(&v.to_string(), p)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("key version"), "{e}");
         v = serde_json::to_value(sample()).unwrap();
         v["rows"][0]["end_landmark"] = serde_json::json!(7);
-        let e = BlockMap::from_json(&v.to_string(), p).unwrap_err().to_string();
+        let e = BlockMap::from_json(&v.to_string(), p)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("rows[0].end_landmark"), "{e}");
-        assert!(BlockMap::from_json("{", p).unwrap_err().to_string().contains("not valid JSON"));
+        assert!(BlockMap::from_json("{", p)
+            .unwrap_err()
+            .to_string()
+            .contains("not valid JSON"));
     }
 
     #[test]
@@ -351,25 +447,45 @@ mod tests {
         let p = Path::new("t.map.json");
         let mut m = sample();
         let text = serde_json::to_string(&m).unwrap();
-        assert!(!text.contains("trunks"), "a map without trunks writes no trunks key");
+        assert!(
+            !text.contains("trunks"),
+            "a map without trunks writes no trunks key"
+        );
         assert_eq!(BlockMap::from_json(&text, p).unwrap(), m);
-        m.trunks.push(MapTrunk { position_m: [1.2, 0.1], row: Some(0) });
-        m.trunks.push(MapTrunk { position_m: [2.4, 5.0], row: None });
+        m.trunks.push(MapTrunk {
+            position_m: [1.2, 0.1],
+            row: Some(0),
+        });
+        m.trunks.push(MapTrunk {
+            position_m: [2.4, 5.0],
+            row: None,
+        });
         let v = serde_json::to_value(&m).unwrap();
         assert_eq!(BlockMap::from_json(&v.to_string(), p).unwrap(), m);
         let mut bad = v.clone();
         bad["trunks"][1]["position_m"] = serde_json::json!([1.0]);
-        let e = BlockMap::from_json(&bad.to_string(), p).unwrap_err().to_string();
+        let e = BlockMap::from_json(&bad.to_string(), p)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("t.map.json") && e.contains("trunks[1]"), "{e}");
         let mut bad = v;
         bad["trunks"][0]["row"] = serde_json::json!(3);
-        let e = BlockMap::from_json(&bad.to_string(), p).unwrap_err().to_string();
-        assert!(e.contains("trunks[0].row") && e.contains("no row with index 3"), "{e}");
+        let e = BlockMap::from_json(&bad.to_string(), p)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("trunks[0].row") && e.contains("no row with index 3"),
+            "{e}"
+        );
     }
 
     #[test]
     fn ellipse_of_diagonal_covariance() {
         let e = ellipse_of([0.04, 0.0, 0.01]);
-        assert!((e.major_m - 0.2).abs() < 1e-12 && (e.minor_m - 0.1).abs() < 1e-12 && e.angle_rad.abs() < 1e-12);
+        assert!(
+            (e.major_m - 0.2).abs() < 1e-12
+                && (e.minor_m - 0.1).abs() < 1e-12
+                && e.angle_rad.abs() < 1e-12
+        );
     }
 }

@@ -22,11 +22,24 @@ pub fn write_tum(path: &Path, poses: &[TumPose]) -> Result<(), IoError> {
     let mut text = String::with_capacity(poses.len() * 96);
     for p in poses {
         use std::fmt::Write as _;
-        let _ = writeln!(text, "{:.9} {:.9} {:.9} {:.9} {:.12} {:.12} {:.12} {:.12}", p.t, p.xyz[0], p.xyz[1], p.xyz[2], p.q[0], p.q[1], p.q[2], p.q[3]);
+        let _ = writeln!(
+            text,
+            "{:.9} {:.9} {:.9} {:.9} {:.12} {:.12} {:.12} {:.12}",
+            p.t, p.xyz[0], p.xyz[1], p.xyz[2], p.q[0], p.q[1], p.q[2], p.q[3]
+        );
     }
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "trajectory".into());
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "trajectory".into());
     let tmp = path.with_file_name(format!(".{name}.partial"));
-    let io = |op: &'static str| move |source: std::io::Error| IoError::Io { path: path.to_path_buf(), op, source };
+    let io = |op: &'static str| {
+        move |source: std::io::Error| IoError::Io {
+            path: path.to_path_buf(),
+            op,
+            source,
+        }
+    };
     let mut f = std::fs::File::create(&tmp).map_err(io("create"))?;
     f.write_all(text.as_bytes()).map_err(io("write"))?;
     f.sync_all().map_err(io("sync"))?;
@@ -42,7 +55,15 @@ mod tests {
     fn writes_one_line_per_pose_with_eight_fields() {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("t.tum");
-        write_tum(&p, &[TumPose { t: 1.5, xyz: [1.0, 2.0, 3.0], q: [0.0, 0.0, 0.0, 1.0] }; 3]).unwrap();
+        write_tum(
+            &p,
+            &[TumPose {
+                t: 1.5,
+                xyz: [1.0, 2.0, 3.0],
+                q: [0.0, 0.0, 0.0, 1.0],
+            }; 3],
+        )
+        .unwrap();
         let text = std::fs::read_to_string(&p).unwrap();
         assert_eq!(text.lines().count(), 3);
         assert!(text.lines().all(|l| l.split(' ').count() == 8));

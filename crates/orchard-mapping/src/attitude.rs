@@ -89,7 +89,10 @@ pub struct AttitudeTrack {
 impl AttitudeTrack {
     /// From samples; they are sorted by time and non-finite ones dropped.
     pub fn new(samples: impl IntoIterator<Item = Tilt>) -> Self {
-        let mut s: Vec<Tilt> = samples.into_iter().filter(|t| t.roll.is_finite() && t.pitch.is_finite()).collect();
+        let mut s: Vec<Tilt> = samples
+            .into_iter()
+            .filter(|t| t.roll.is_finite() && t.pitch.is_finite())
+            .collect();
         s.sort_by_key(|t| t.stamp);
         s.dedup_by_key(|t| t.stamp);
         Self { samples: s }
@@ -116,8 +119,15 @@ impl AttitudeTrack {
             (None, Some(b)) => (b.roll, b.pitch),
             (Some(a), Some(b)) => {
                 let span = (b.stamp.0 - a.stamp.0) as f64;
-                let u = if span > 0.0 { (t.0 - a.stamp.0) as f64 / span } else { 0.0 };
-                (a.roll + (b.roll - a.roll) * u, a.pitch + (b.pitch - a.pitch) * u)
+                let u = if span > 0.0 {
+                    (t.0 - a.stamp.0) as f64 / span
+                } else {
+                    0.0
+                };
+                (
+                    a.roll + (b.roll - a.roll) * u,
+                    a.pitch + (b.pitch - a.pitch) * u,
+                )
             }
         }
     }
@@ -125,7 +135,11 @@ impl AttitudeTrack {
 
 /// The odometry with every step's displacement (dx, dy) replaced by `step(dx, dy, roll, pitch)`,
 /// the tilt taken at the step's midpoint; headings and distances driven unchanged.
-fn restep(poses: &[PlanarPose], tilt: &AttitudeTrack, step: impl Fn(f64, f64, f64, f64) -> (f64, f64)) -> Vec<PlanarPose> {
+fn restep(
+    poses: &[PlanarPose],
+    tilt: &AttitudeTrack,
+    step: impl Fn(f64, f64, f64, f64) -> (f64, f64),
+) -> Vec<PlanarPose> {
     let Some(first) = poses.first() else {
         return Vec::new();
     };
@@ -146,7 +160,9 @@ fn restep(poses: &[PlanarPose], tilt: &AttitudeTrack, step: impl Fn(f64, f64, f6
 /// The odometry with every step levelled: the step's displacement scaled by cos(pitch) at its
 /// midpoint, headings unchanged; the distance driven stays the distance along the ground.
 pub fn level_odometry(poses: &[PlanarPose], tilt: &AttitudeTrack) -> Vec<PlanarPose> {
-    restep(poses, tilt, |dx, dy, _, pitch| (dx * pitch.cos(), dy * pitch.cos()))
+    restep(poses, tilt, |dx, dy, _, pitch| {
+        (dx * pitch.cos(), dy * pitch.cos())
+    })
 }
 
 /// The odometry with the vehicle's slide down a cross slope added: each step of length ds gets
@@ -204,7 +220,13 @@ fn rescale_steps(poses: &[PlanarPose], factors: impl Fn(Stamp) -> (f64, f64)) ->
 pub fn tilted_pose_track(poses: &[PlanarPose], tilt: &AttitudeTrack) -> PoseTrack {
     PoseTrack::new(poses.iter().map(|p| {
         let (roll, pitch) = tilt.at(p.stamp);
-        (p.stamp, Isometry3::from_parts(Translation3::new(p.x, p.y, 0.0), UnitQuaternion::from_euler_angles(roll, pitch, p.theta)))
+        (
+            p.stamp,
+            Isometry3::from_parts(
+                Translation3::new(p.x, p.y, 0.0),
+                UnitQuaternion::from_euler_angles(roll, pitch, p.theta),
+            ),
+        )
     }))
 }
 
@@ -256,7 +278,11 @@ pub fn tilt_from_pairs(pairs: &[CutPair]) -> AttitudeTrack {
         if let Some(u) = slope(&pairs[a..b]) {
             let (roll, pitch) = tilt_of_slope(u);
             if roll.abs() <= MAX_TILT_RAD && pitch.abs() <= MAX_TILT_RAD {
-                out.push(Tilt { stamp: Stamp(t), roll, pitch });
+                out.push(Tilt {
+                    stamp: Stamp(t),
+                    roll,
+                    pitch,
+                });
             }
         }
         t += step;
@@ -266,15 +292,24 @@ pub fn tilt_from_pairs(pairs: &[CutPair]) -> AttitudeTrack {
 
 /// The cut pairs of a drive's scan lines (time order), the trunks found by
 /// [`crate::trunks::detect_line`] placed with the planar odometry `poses`.
-pub fn cut_pairs<'a>(lines: impl IntoIterator<Item = ScanLineRef<'a>>, mount: &Isometry3<f64>, motor: &AngleTrack, poses: &[PlanarPose]) -> Vec<CutPair> {
+pub fn cut_pairs<'a>(
+    lines: impl IntoIterator<Item = ScanLineRef<'a>>,
+    mount: &Isometry3<f64>,
+    motor: &AngleTrack,
+    poses: &[PlanarPose],
+) -> Vec<CutPair> {
     let track = pose_track(poses);
     let (mut scratch, mut hits) = (crate::trunks::LineScratch::new(), Vec::new());
     let mut pairer = CutPairer::default();
     let mut pairs = Vec::new();
     for line in lines {
         hits.clear();
-        let Some(stamp) = detect_line(&line, mount, motor, &track, &mut scratch, &mut hits) else { continue };
-        let Some(pose) = crate::registration::pose_at(poses, stamp) else { continue };
+        let Some(stamp) = detect_line(&line, mount, motor, &track, &mut scratch, &mut hits) else {
+            continue;
+        };
+        let Some(pose) = crate::registration::pose_at(poses, stamp) else {
+            continue;
+        };
         pairer.push(stamp, pose.theta, &hits, &mut pairs);
     }
     pairs.sort_by_key(|p| p.stamp);
@@ -297,13 +332,21 @@ impl CutPairer {
     /// its cuts.
     pub fn push(&mut self, stamp: Stamp, theta: f64, hits: &[TrunkHit], out: &mut Vec<CutPair>) {
         let max_dt = (PAIR_MAX_DT_S * 1e9) as u64;
-        while self.recent.front().is_some_and(|r| stamp.0.saturating_sub(r.0 .0) > max_dt) {
+        while self
+            .recent
+            .front()
+            .is_some_and(|r| stamp.0.saturating_sub(r.0 .0) > max_dt)
+        {
             self.recent.pop_front();
         }
         let n_before = self.recent.len();
         for h in hits.iter().copied() {
             let TrunkHit { axis, body, .. } = h;
-            let near = self.recent.iter().take(n_before).filter(|r| r.0 != stamp && (r.1 - axis).norm() <= PAIR_MAX_DISTANCE_M);
+            let near = self
+                .recent
+                .iter()
+                .take(n_before)
+                .filter(|r| r.0 != stamp && (r.1 - axis).norm() <= PAIR_MAX_DISTANCE_M);
             for r in near {
                 let dz = body.z - r.2;
                 if dz.abs() < PAIR_MIN_DZ_M {
@@ -312,7 +355,11 @@ impl CutPairer {
                 let heading = 0.5 * (theta + r.3);
                 let (s, c) = heading.sin_cos();
                 let w = axis - r.1;
-                out.push(CutPair { stamp: Stamp(stamp.0 / 2 + r.0 .0 / 2), dz, d: Vec2::new(c * w.x + s * w.y, -s * w.x + c * w.y) });
+                out.push(CutPair {
+                    stamp: Stamp(stamp.0 / 2 + r.0 .0 / 2),
+                    dz,
+                    d: Vec2::new(c * w.x + s * w.y, -s * w.x + c * w.y),
+                });
             }
             self.recent.push_back((stamp, axis, body.z, theta));
         }
@@ -324,12 +371,29 @@ mod tests {
     use super::*;
 
     fn pose(t: u64, x: f64) -> PlanarPose {
-        PlanarPose { stamp: Stamp(t), x, y: 0.0, theta: 0.0, distance: x }
+        PlanarPose {
+            stamp: Stamp(t),
+            x,
+            y: 0.0,
+            theta: 0.0,
+            distance: x,
+        }
     }
 
     #[test]
     fn tilt_is_interpolated_and_held_at_the_ends() {
-        let a = AttitudeTrack::new([Tilt { stamp: Stamp(10), roll: 0.1, pitch: 0.0 }, Tilt { stamp: Stamp(20), roll: 0.3, pitch: -0.2 }]);
+        let a = AttitudeTrack::new([
+            Tilt {
+                stamp: Stamp(10),
+                roll: 0.1,
+                pitch: 0.0,
+            },
+            Tilt {
+                stamp: Stamp(20),
+                roll: 0.3,
+                pitch: -0.2,
+            },
+        ]);
         let (r, p) = a.at(Stamp(15));
         assert!((r - 0.2).abs() < 1e-12 && (p + 0.1).abs() < 1e-12);
         assert_eq!(a.at(Stamp(0)), (0.1, 0.0));
@@ -345,14 +409,26 @@ mod tests {
         let mut pairs: Vec<CutPair> = (0..40)
             .map(|k| {
                 let dz = 0.05 + 0.005 * (k % 30) as f64;
-                let noise = Vec2::new(0.01 * ((k * 7 % 11) as f64 / 5.0 - 1.0), 0.01 * ((k * 5 % 13) as f64 / 6.0 - 1.0));
-                CutPair { stamp: Stamp(k * 50_000_000), dz, d: u * dz + noise }
+                let noise = Vec2::new(
+                    0.01 * ((k * 7 % 11) as f64 / 5.0 - 1.0),
+                    0.01 * ((k * 5 % 13) as f64 / 6.0 - 1.0),
+                );
+                CutPair {
+                    stamp: Stamp(k * 50_000_000),
+                    dz,
+                    d: u * dz + noise,
+                }
             })
             .collect();
         pairs[3].d += Vec2::new(0.3, 0.0);
         pairs[17].d += Vec2::new(0.0, -0.4);
         let (r, p) = tilt_of_slope(slope(&pairs).unwrap());
-        assert!((r - roll).abs() < 0.5f64.to_radians() && (p - pitch).abs() < 0.5f64.to_radians(), "{} {}", r.to_degrees(), p.to_degrees());
+        assert!(
+            (r - roll).abs() < 0.5f64.to_radians() && (p - pitch).abs() < 0.5f64.to_radians(),
+            "{} {}",
+            r.to_degrees(),
+            p.to_degrees()
+        );
         let track = tilt_from_pairs(&pairs);
         assert!(!track.is_empty());
         assert!((track.at(Stamp(1_000_000_000)).0 - roll).abs() < 1f64.to_radians());
@@ -363,7 +439,11 @@ mod tests {
     fn levelled_odometry_is_the_horizontal_distance() {
         // 10 m along a 10° grade is 10·cos 10° horizontally; the distance driven is unchanged.
         let poses: Vec<PlanarPose> = (0..=10).map(|k| pose(k * 1_000, k as f64)).collect();
-        let tilt = AttitudeTrack::new([Tilt { stamp: Stamp(0), roll: 0.0, pitch: 10f64.to_radians() }]);
+        let tilt = AttitudeTrack::new([Tilt {
+            stamp: Stamp(0),
+            roll: 0.0,
+            pitch: 10f64.to_radians(),
+        }]);
         let l = level_odometry(&poses, &tilt);
         assert!((l[10].x - 10.0 * 10f64.to_radians().cos()).abs() < 1e-12);
         assert_eq!(l[10].distance, 10.0);
@@ -376,19 +456,51 @@ mod tests {
         let poses: Vec<PlanarPose> = (0..=n)
             .map(|k| {
                 let a = std::f64::consts::FRAC_PI_2 * k as f64 / n as f64;
-                PlanarPose { stamp: Stamp(k * 1_000), x: 5.0 * a.sin(), y: 5.0 * (1.0 - a.cos()), theta: a, distance: 5.0 * a }
+                PlanarPose {
+                    stamp: Stamp(k * 1_000),
+                    x: 5.0 * a.sin(),
+                    y: 5.0 * (1.0 - a.cos()),
+                    theta: a,
+                    distance: 5.0 * a,
+                }
             })
             .collect();
-        let level = with_grade_slip(&poses, &AttitudeTrack::new([Tilt { stamp: Stamp(0), roll: 0.0, pitch: 0.0 }]), 0.3);
-        assert!((level[n as usize].x - 5.0).abs() < 1e-9 && (level[n as usize].theta - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
+        let level = with_grade_slip(
+            &poses,
+            &AttitudeTrack::new([Tilt {
+                stamp: Stamp(0),
+                roll: 0.0,
+                pitch: 0.0,
+            }]),
+            0.3,
+        );
+        assert!(
+            (level[n as usize].x - 5.0).abs() < 1e-9
+                && (level[n as usize].theta - std::f64::consts::FRAC_PI_2).abs() < 1e-12
+        );
         // On a 10° grade with g = 0.3 the ground covered and the turn are both 5.3 % short.
         let f = 1.0 - 0.3 * 10f64.to_radians().tan();
-        let graded = with_grade_slip(&poses, &AttitudeTrack::new([Tilt { stamp: Stamp(0), roll: 0.0, pitch: -10f64.to_radians() }]), 0.3);
+        let graded = with_grade_slip(
+            &poses,
+            &AttitudeTrack::new([Tilt {
+                stamp: Stamp(0),
+                roll: 0.0,
+                pitch: -10f64.to_radians(),
+            }]),
+            0.3,
+        );
         let end = graded[n as usize];
-        assert!((end.theta - f * std::f64::consts::FRAC_PI_2).abs() < 1e-9, "{}", end.theta);
+        assert!(
+            (end.theta - f * std::f64::consts::FRAC_PI_2).abs() < 1e-9,
+            "{}",
+            end.theta
+        );
         let a = f * std::f64::consts::FRAC_PI_2;
         // Radius unchanged (both scaled alike), so the end lies on the same circle at the shorter angle.
-        assert!((end.x - 5.0 * a.sin()).abs() < 1e-4 && (end.y - 5.0 * (1.0 - a.cos())).abs() < 1e-4, "{end:?}");
+        assert!(
+            (end.x - 5.0 * a.sin()).abs() < 1e-4 && (end.y - 5.0 * (1.0 - a.cos())).abs() < 1e-4,
+            "{end:?}"
+        );
         assert_eq!(end.distance, poses[n as usize].distance);
     }
 
@@ -397,10 +509,25 @@ mod tests {
         // Rolled left side up (positive roll): the low side is to the right, −y when driving +x.
         let poses: Vec<PlanarPose> = (0..=100).map(|k| pose(k * 1_000, k as f64)).collect();
         let roll = 8f64.to_radians();
-        let s = with_side_slip(&poses, &AttitudeTrack::new([Tilt { stamp: Stamp(0), roll, pitch: 0.0 }]), 0.2);
-        assert!((s[100].y + 0.2 * roll.tan() * 100.0).abs() < 1e-9, "{:?}", s[100]);
+        let s = with_side_slip(
+            &poses,
+            &AttitudeTrack::new([Tilt {
+                stamp: Stamp(0),
+                roll,
+                pitch: 0.0,
+            }]),
+            0.2,
+        );
+        assert!(
+            (s[100].y + 0.2 * roll.tan() * 100.0).abs() < 1e-9,
+            "{:?}",
+            s[100]
+        );
         assert!((s[100].x - 100.0).abs() < 1e-12);
-        assert_eq!(with_side_slip(&poses, &AttitudeTrack::default(), 0.2)[100].y, 0.0);
+        assert_eq!(
+            with_side_slip(&poses, &AttitudeTrack::default(), 0.2)[100].y,
+            0.0
+        );
     }
 
     #[test]
@@ -409,8 +536,18 @@ mod tests {
         // the body frame is 2·sin 10° higher and 2·cos 10° aside in the level frame.
         let poses = [pose(0, 0.0), pose(1_000, 0.0)];
         let roll = 10f64.to_radians();
-        let track = tilted_pose_track(&poses, &AttitudeTrack::new([Tilt { stamp: Stamp(0), roll, pitch: 0.0 }]));
+        let track = tilted_pose_track(
+            &poses,
+            &AttitudeTrack::new([Tilt {
+                stamp: Stamp(0),
+                roll,
+                pitch: 0.0,
+            }]),
+        );
         let p = track.at(Stamp(500)).unwrap() * nalgebra::Point3::new(0.0, 2.0, 0.0);
-        assert!((p.y - 2.0 * roll.cos()).abs() < 1e-9 && (p.z - 2.0 * roll.sin()).abs() < 1e-9, "{p:?}");
+        assert!(
+            (p.y - 2.0 * roll.cos()).abs() < 1e-9 && (p.z - 2.0 * roll.sin()).abs() < 1e-9,
+            "{p:?}"
+        );
     }
 }

@@ -253,14 +253,31 @@ pub struct GraphMap {
 
 /// The back-end configuration used by the graph method.
 pub fn config() -> SlamConfig {
-    SlamConfig { min_sightings: MIN_SIGHTINGS, sighting_noise: graph_slam::SightingNoise { range_sigma: SIGHTING_RANGE_SIGMA_M, bearing_sigma: SIGHTING_BEARING_SIGMA_RAD }, marginal_labels: Some(0..TRUNK_LABEL_BASE), ..SlamConfig::default() }
+    SlamConfig {
+        min_sightings: MIN_SIGHTINGS,
+        sighting_noise: graph_slam::SightingNoise {
+            range_sigma: SIGHTING_RANGE_SIGMA_M,
+            bearing_sigma: SIGHTING_BEARING_SIGMA_RAD,
+        },
+        marginal_labels: Some(0..TRUNK_LABEL_BASE),
+        ..SlamConfig::default()
+    }
 }
 
 fn to_slam(passes: &[Pass], labels: &[u64]) -> Vec<graph_slam::Sighting> {
     passes
         .iter()
         .zip(labels)
-        .flat_map(|(p, &l)| p.sightings.iter().map(move |s| graph_slam::Sighting { stamp: s.stamp, range: s.range, bearing: s.bearing, sensor_x: 0.0, sensor_y: 0.0, landmark: Some(l) }))
+        .flat_map(|(p, &l)| {
+            p.sightings.iter().map(move |s| graph_slam::Sighting {
+                stamp: s.stamp,
+                range: s.range,
+                bearing: s.bearing,
+                sensor_x: 0.0,
+                sensor_y: 0.0,
+                landmark: Some(l),
+            })
+        })
         .collect()
 }
 
@@ -282,7 +299,11 @@ struct Similarity {
 
 impl Similarity {
     fn rigid(theta: f64, t: Vec2) -> Self {
-        Self { theta, scale: 1.0, t }
+        Self {
+            theta,
+            scale: 1.0,
+            t,
+        }
     }
     fn apply(&self, p: Vec2) -> Vec2 {
         let (s, c) = self.theta.sin_cos();
@@ -294,7 +315,13 @@ impl Similarity {
 fn predicted_mean(p: &Pass, estimate: Option<&SlamOutput>) -> Vec2 {
     let poses: Vec<PlanarPose> = p.sightings.iter().map(|s| s.pose).collect();
     let corrected = estimate.map_or_else(|| poses.clone(), |e| e.corrected_track(&poses));
-    let sum = p.sightings.iter().zip(&corrected).fold(Vec2::zeros(), |a, (s, q)| a + Sighting { pose: *q, ..*s }.position(0.0, 0.0, 0.0));
+    let sum = p
+        .sightings
+        .iter()
+        .zip(&corrected)
+        .fold(Vec2::zeros(), |a, (s, q)| {
+            a + Sighting { pose: *q, ..*s }.position(0.0, 0.0, 0.0)
+        });
     sum / p.sightings.len().max(1) as f64
 }
 
@@ -306,14 +333,28 @@ fn inliers(h: &Similarity, points: &[Vec2], targets: &[Vec2]) -> (usize, f64, Ve
     let mut best: Vec<Option<(usize, f64)>> = vec![None; targets.len()];
     for (i, p) in points.iter().enumerate() {
         let q = h.apply(*p);
-        if let Some((j, d)) = targets.iter().enumerate().map(|(j, t)| (j, (t - q).norm())).filter(|(_, d)| *d <= PASS_GATE_M).min_by(|a, b| a.1.total_cmp(&b.1)) {
+        if let Some((j, d)) = targets
+            .iter()
+            .enumerate()
+            .map(|(j, t)| (j, (t - q).norm()))
+            .filter(|(_, d)| *d <= PASS_GATE_M)
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+        {
             if best[j].is_none_or(|(_, e)| d < e) {
                 best[j] = Some((i, d));
             }
         }
     }
-    let pairs: Vec<(usize, usize)> = best.iter().enumerate().filter_map(|(j, b)| b.map(|(i, _)| (i, j))).collect();
-    let soft = best.iter().flatten().map(|(_, d)| (-0.5 * (d / REGISTRATION_SIGMA_M).powi(2)).exp()).sum();
+    let pairs: Vec<(usize, usize)> = best
+        .iter()
+        .enumerate()
+        .filter_map(|(j, b)| b.map(|(i, _)| (i, j)))
+        .collect();
+    let soft = best
+        .iter()
+        .flatten()
+        .map(|(_, d)| (-0.5 * (d / REGISTRATION_SIGMA_M).powi(2)).exp())
+        .sum();
     (pairs.len(), soft, pairs)
 }
 
@@ -326,7 +367,10 @@ fn refine(points: &[Vec2], targets: &[Vec2], pairs: &[(usize, usize)]) -> Option
     }
     let n = pairs.len() as f64;
     let pc = pairs.iter().fold(Vec2::zeros(), |a, &(i, _)| a + points[i]) / n;
-    let tc = pairs.iter().fold(Vec2::zeros(), |a, &(_, j)| a + targets[j]) / n;
+    let tc = pairs
+        .iter()
+        .fold(Vec2::zeros(), |a, &(_, j)| a + targets[j])
+        / n;
     let (mut sxx, mut sxy, mut suu) = (0.0, 0.0, 0.0);
     for &(i, j) in pairs {
         let (u, v) = (points[i] - pc, targets[j] - tc);
@@ -338,9 +382,18 @@ fn refine(points: &[Vec2], targets: &[Vec2], pairs: &[(usize, usize)]) -> Option
         return None;
     }
     let theta = sxy.atan2(sxx);
-    let scale = ((sxx * sxx + sxy * sxy).sqrt() / suu).clamp(1.0 - MAX_VISIT_STRETCH, 1.0 + MAX_VISIT_STRETCH);
-    let r = Similarity { theta, scale, t: Vec2::zeros() };
-    Some(Similarity { theta, scale, t: tc - r.apply(pc) })
+    let scale = ((sxx * sxx + sxy * sxy).sqrt() / suu)
+        .clamp(1.0 - MAX_VISIT_STRETCH, 1.0 + MAX_VISIT_STRETCH);
+    let r = Similarity {
+        theta,
+        scale,
+        t: Vec2::zeros(),
+    };
+    Some(Similarity {
+        theta,
+        scale,
+        t: tc - r.apply(pc),
+    })
 }
 
 /// A vehicle pose of an earlier visit, as the place it had in view.
@@ -353,7 +406,8 @@ struct Viewpoint {
 impl Viewpoint {
     fn sees(&self, p: Vec2) -> bool {
         let d = p - self.at;
-        d.norm() <= VIEW_RANGE_M && orchard_core::wrap_angle(d.y.atan2(d.x) - self.heading).abs() <= VIEW_HALF_ANGLE_RAD
+        d.norm() <= VIEW_RANGE_M
+            && orchard_core::wrap_angle(d.y.atan2(d.x) - self.heading).abs() <= VIEW_HALF_ANGLE_RAD
     }
 }
 
@@ -363,7 +417,12 @@ fn contradictions(h: &Similarity, points: &[Vec2], targets: &[Vec2], views: &[Vi
     points
         .iter()
         .map(|p| h.apply(*p))
-        .filter(|q| targets.iter().all(|t| (t - q).norm() > CONTRADICTION_RADIUS_M) && views.iter().any(|v| v.sees(*q)))
+        .filter(|q| {
+            targets
+                .iter()
+                .all(|t| (t - q).norm() > CONTRADICTION_RADIUS_M)
+                && views.iter().any(|v| v.sees(*q))
+        })
         .count()
 }
 
@@ -415,13 +474,24 @@ fn register(points: &[Vec2], targets: &[Vec2], views: &[Viewpoint]) -> Option<Si
                     if n < MIN_REGISTRATION_INLIERS {
                         continue;
                     }
-                    hypotheses.push((soft - contradictions(&h, points, targets, views) as f64, displacement(&h, points), h));
+                    hypotheses.push((
+                        soft - contradictions(&h, points, targets, views) as f64,
+                        displacement(&h, points),
+                        h,
+                    ));
                 }
             }
         }
     }
-    let top = hypotheses.iter().map(|h| h.0).fold(f64::NEG_INFINITY, f64::max);
-    hypotheses.into_iter().filter(|h| h.0 >= top - SCORE_TIE_TOLERANCE).min_by(|a, b| a.1.total_cmp(&b.1)).map(|h| h.2)
+    let top = hypotheses
+        .iter()
+        .map(|h| h.0)
+        .fold(f64::NEG_INFINITY, f64::max);
+    hypotheses
+        .into_iter()
+        .filter(|h| h.0 >= top - SCORE_TIE_TOLERANCE)
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .map(|h| h.2)
 }
 
 /// The odometry with its distances scaled by `s` about the first pose (positions are the
@@ -430,23 +500,40 @@ fn scaled(odometry: &[PlanarPose], s: f64) -> Vec<PlanarPose> {
     let Some(o) = odometry.first().copied() else {
         return Vec::new();
     };
-    odometry.iter().map(|p| PlanarPose { x: o.x + s * (p.x - o.x), y: o.y + s * (p.y - o.y), distance: s * p.distance, ..*p }).collect()
+    odometry
+        .iter()
+        .map(|p| PlanarPose {
+            x: o.x + s * (p.x - o.x),
+            y: o.y + s * (p.y - o.y),
+            distance: s * p.distance,
+            ..*p
+        })
+        .collect()
 }
 
 /// Maximum-likelihood encoder distance scale: the χ² of the optimised, fully labelled graph at
 /// the scales of [`SCALE_PROBES`], the parabola through them, and its vertex,
 /// limited to ±[`MAX_SCALE_CORRECTION`]. 1 when the χ² is not convex in the scale or a run
 /// fails.
-fn distance_scale(odometry: &[PlanarPose], sightings: &[graph_slam::Sighting], cfg: &SlamConfig) -> f64 {
+fn distance_scale(
+    odometry: &[PlanarPose],
+    sightings: &[graph_slam::Sighting],
+    cfg: &SlamConfig,
+) -> f64 {
     let mut pts: Vec<(f64, f64)> = Vec::new();
     for d in SCALE_PROBES {
         // Only the χ² is needed here: no marginals.
-        let probe = SlamConfig { marginal_labels: Some(0..0), ..cfg.clone() };
+        let probe = SlamConfig {
+            marginal_labels: Some(0..0),
+            ..cfg.clone()
+        };
         if let Ok(o) = graph_slam::run(&scaled(odometry, 1.0 + d), sightings, &probe) {
             pts.push((d, o.report.final_chi2));
         }
     }
-    parabola_vertex(&pts).map_or(1.0, |d| 1.0 + d.clamp(-MAX_SCALE_CORRECTION, MAX_SCALE_CORRECTION))
+    parabola_vertex(&pts).map_or(1.0, |d| {
+        1.0 + d.clamp(-MAX_SCALE_CORRECTION, MAX_SCALE_CORRECTION)
+    })
 }
 
 /// Vertex of the parabola through three or more (x, χ²) points, `None` when it is not convex.
@@ -470,26 +557,64 @@ fn parabola_vertex(pts: &[(f64, f64)]) -> Option<f64> {
 /// landmark, so no association is needed: within a pass the trunks see the slide) at the gains
 /// of [`SIDE_SLIP_PROBES`], the parabola's vertex, limited to [0, [`MAX_SIDE_SLIP_GAIN`]]; 0 when
 /// not convex or a run fails.
-fn side_slip_gain(det: &Detections, odometry: &[PlanarPose], tilt: &AttitudeTrack, cfg: &SlamConfig) -> f64 {
-    ml_gain(det, &SIDE_SLIP_PROBES, MAX_SIDE_SLIP_GAIN, |k| with_side_slip(odometry, tilt, k), cfg)
+fn side_slip_gain(
+    det: &Detections,
+    odometry: &[PlanarPose],
+    tilt: &AttitudeTrack,
+    cfg: &SlamConfig,
+) -> f64 {
+    ml_gain(
+        det,
+        &SIDE_SLIP_PROBES,
+        MAX_SIDE_SLIP_GAIN,
+        |k| with_side_slip(odometry, tilt, k),
+        cfg,
+    )
 }
 
 /// The gain of maximum likelihood of an odometry model `model(gain)`: the χ² of the lidar-aided
 /// graph (every pass and trunk track its own landmark, so no association is needed) at each of
 /// `probes`, the vertex of the parabola through them, limited to [0, `max`]; 0 when not convex
 /// or a run fails.
-fn ml_gain(det: &Detections, probes: &[f64], max: f64, model: impl Fn(f64) -> Vec<PlanarPose>, cfg: &SlamConfig) -> f64 {
+fn ml_gain(
+    det: &Detections,
+    probes: &[f64],
+    max: f64,
+    model: impl Fn(f64) -> Vec<PlanarPose>,
+    cfg: &SlamConfig,
+) -> f64 {
     let sightings = local_sightings(det);
-    let probe = SlamConfig { marginal_labels: Some(0..0), ..cfg.clone() };
-    let pts: Vec<(f64, f64)> = probes.iter().filter_map(|&g| graph_slam::run(&model(g), &sightings, &probe).ok().map(|o| (g, o.report.final_chi2))).collect();
+    let probe = SlamConfig {
+        marginal_labels: Some(0..0),
+        ..cfg.clone()
+    };
+    let pts: Vec<(f64, f64)> = probes
+        .iter()
+        .filter_map(|&g| {
+            graph_slam::run(&model(g), &sightings, &probe)
+                .ok()
+                .map(|o| (g, o.report.final_chi2))
+        })
+        .collect();
     parabola_vertex(&pts).map_or(0.0, |g| g.clamp(0.0, max))
 }
 
 /// Maximum-likelihood grade-slip gain ([`crate::attitude::with_grade_slip`]): the χ² of the
 /// lidar-aided graph at the gains of [`GRADE_SLIP_PROBES`], the parabola's vertex, limited to
 /// [0, [`MAX_GRADE_SLIP_GAIN`]]; 0 when not convex or a run fails.
-fn grade_slip_gain(det: &Detections, odometry: &[PlanarPose], tilt: &AttitudeTrack, cfg: &SlamConfig) -> f64 {
-    ml_gain(det, &GRADE_SLIP_PROBES, MAX_GRADE_SLIP_GAIN, |g| crate::attitude::with_grade_slip(odometry, tilt, g), cfg)
+fn grade_slip_gain(
+    det: &Detections,
+    odometry: &[PlanarPose],
+    tilt: &AttitudeTrack,
+    cfg: &SlamConfig,
+) -> f64 {
+    ml_gain(
+        det,
+        &GRADE_SLIP_PROBES,
+        MAX_GRADE_SLIP_GAIN,
+        |g| crate::attitude::with_grade_slip(odometry, tilt, g),
+        cfg,
+    )
 }
 
 /// Spacing of the viewpoints kept from earlier visits (m driven).
@@ -497,32 +622,64 @@ const VIEWPOINT_SPACING_M: f64 = 1.0;
 
 /// The vehicle poses (placed with the latest estimate) of the sightings of the associated
 /// passes `done` whose landmark is among `old`, about one per [`VIEWPOINT_SPACING_M`] driven.
-fn viewpoints(det: &Detections, done: &[usize], labels: &[u64], old: &[usize], estimate: Option<&SlamOutput>) -> Vec<Viewpoint> {
-    let mut poses: Vec<PlanarPose> = done.iter().filter(|&&i| old.contains(&(labels[i] as usize))).flat_map(|&i| det.passes[i].sightings.iter().map(|s| s.pose)).collect();
+fn viewpoints(
+    det: &Detections,
+    done: &[usize],
+    labels: &[u64],
+    old: &[usize],
+    estimate: Option<&SlamOutput>,
+) -> Vec<Viewpoint> {
+    let mut poses: Vec<PlanarPose> = done
+        .iter()
+        .filter(|&&i| old.contains(&(labels[i] as usize)))
+        .flat_map(|&i| det.passes[i].sightings.iter().map(|s| s.pose))
+        .collect();
     poses.sort_by(|a, b| a.distance.total_cmp(&b.distance));
     poses.dedup_by(|b, a| (b.distance - a.distance).abs() < VIEWPOINT_SPACING_M);
     let placed = estimate.map_or_else(|| poses.clone(), |e| e.corrected_track(&poses));
-    placed.iter().map(|q| Viewpoint { at: Vec2::new(q.x, q.y), heading: q.theta }).collect()
+    placed
+        .iter()
+        .map(|q| Viewpoint {
+            at: Vec2::new(q.x, q.y),
+            heading: q.theta,
+        })
+        .collect()
 }
 
 /// The landmark among `among` nearest to `q` within [`PASS_GATE_M`].
 fn nearest_within(cands: &[Candidate], among: &[usize], q: Vec2) -> Option<usize> {
-    among.iter().map(|&j| (j, (cands[j].position - q).norm())).filter(|(_, e)| *e <= PASS_GATE_M).min_by(|a, b| a.1.total_cmp(&b.1)).map(|(j, _)| j)
+    among
+        .iter()
+        .map(|&j| (j, (cands[j].position - q).norm()))
+        .filter(|(_, e)| *e <= PASS_GATE_M)
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .map(|(j, _)| j)
 }
 
 /// Lidar-aided odometry: the encoder track corrected by a graph of the local landmarks only —
 /// every trunk track and every post pass as a landmark of its own, no association across
 /// passes. Within a pass the lidar measures the motion, so the along-alley distance and heading
 /// drift shrink before loop closures are looked for. `None` when there is nothing to aid with.
-pub fn lidar_aided_odometry(det: &Detections, odometry: &[PlanarPose], cfg: &SlamConfig) -> Option<Vec<PlanarPose>> {
-    let local = SlamConfig { marginal_labels: Some(0..0), ..cfg.clone() };
-    graph_slam::run(odometry, &local_sightings(det), &local).ok().map(|o| o.corrected_track(odometry))
+pub fn lidar_aided_odometry(
+    det: &Detections,
+    odometry: &[PlanarPose],
+    cfg: &SlamConfig,
+) -> Option<Vec<PlanarPose>> {
+    let local = SlamConfig {
+        marginal_labels: Some(0..0),
+        ..cfg.clone()
+    };
+    graph_slam::run(odometry, &local_sightings(det), &local)
+        .ok()
+        .map(|o| o.corrected_track(odometry))
 }
 
 /// Every trunk track and every post pass as a landmark of its own.
 fn local_sightings(det: &Detections) -> Vec<graph_slam::Sighting> {
     let labels: Vec<u64> = (0..det.passes.len() as u64).collect();
-    let trunk_labels: Vec<u64> = (0..det.trunks.len() as u64).map(|k| TRUNK_LABEL_BASE + k).collect();
+    let trunk_labels: Vec<u64> = (0..det.trunks.len() as u64)
+        .map(|k| TRUNK_LABEL_BASE + k)
+        .collect();
     let mut sightings = to_slam(&det.passes, &labels);
     sightings.extend(to_slam(&det.trunks, &trunk_labels));
     sightings
@@ -530,7 +687,17 @@ fn local_sightings(det: &Detections) -> Vec<graph_slam::Sighting> {
 
 /// The detections with every sighting's vehicle pose taken from `track` at its time.
 fn reposed(det: &Detections, track: &[PlanarPose]) -> Detections {
-    let repose = |p: &Pass| Pass { sightings: p.sightings.iter().map(|s| Sighting { pose: crate::registration::pose_at(track, s.stamp).unwrap_or(s.pose), ..*s }).collect(), lap: p.lap };
+    let repose = |p: &Pass| Pass {
+        sightings: p
+            .sightings
+            .iter()
+            .map(|s| Sighting {
+                pose: crate::registration::pose_at(track, s.stamp).unwrap_or(s.pose),
+                ..*s
+            })
+            .collect(),
+        lap: p.lap,
+    };
     Detections {
         passes: det.passes.iter().map(repose).collect(),
         trunks: det.trunks.iter().map(repose).collect(),
@@ -545,9 +712,19 @@ fn reposed(det: &Detections, track: &[PlanarPose]) -> Detections {
 /// encoder odometry with every sighting labelled; with `straight_rows`, solved once more with
 /// the block's straight rows and row-end lines as priors ([`structure_lines`]). `corners` says
 /// the outermost post of each side is a corner landmark.
-pub fn map_graph(det: &Detections, odometry: &[PlanarPose], tilt: &AttitudeTrack, corners: bool, straight_rows: bool) -> Result<GraphMap, SlamError> {
+pub fn map_graph(
+    det: &Detections,
+    odometry: &[PlanarPose],
+    tilt: &AttitudeTrack,
+    corners: bool,
+    straight_rows: bool,
+) -> Result<GraphMap, SlamError> {
     let cfg = config();
-    let side_slip_gain = if tilt.is_empty() { 0.0 } else { side_slip_gain(det, odometry, tilt, &cfg) };
+    let side_slip_gain = if tilt.is_empty() {
+        0.0
+    } else {
+        side_slip_gain(det, odometry, tilt, &cfg)
+    };
     let slid;
     let odometry = if side_slip_gain != 0.0 {
         slid = with_side_slip(odometry, tilt, side_slip_gain);
@@ -555,7 +732,11 @@ pub fn map_graph(det: &Detections, odometry: &[PlanarPose], tilt: &AttitudeTrack
     } else {
         odometry
     };
-    let grade_slip_gain = if mean_grade(tilt) < MIN_GRADE_FOR_SLIP { 0.0 } else { grade_slip_gain(det, odometry, tilt, &cfg) };
+    let grade_slip_gain = if mean_grade(tilt) < MIN_GRADE_FOR_SLIP {
+        0.0
+    } else {
+        grade_slip_gain(det, odometry, tilt, &cfg)
+    };
     let graded;
     let odometry = if grade_slip_gain != 0.0 {
         graded = crate::attitude::with_grade_slip(odometry, tilt, grade_slip_gain);
@@ -569,7 +750,8 @@ pub fn map_graph(det: &Detections, odometry: &[PlanarPose], tilt: &AttitudeTrack
         (Some(d), Some(a)) => (d, a.as_slice()),
         _ => (det, odometry),
     };
-    let (labels, glimpse_labels, registered_visits, unregistered_visits) = associate(det_a, odo_a, &cfg);
+    let (labels, glimpse_labels, registered_visits, unregistered_visits) =
+        associate(det_a, odo_a, &cfg);
     // The passes and the glimpses that joined a landmark, labelled.
     let mut passes: Vec<Pass> = det.passes.clone();
     let mut labels = labels;
@@ -579,7 +761,9 @@ pub fn map_graph(det: &Detections, odometry: &[PlanarPose], tilt: &AttitudeTrack
             labels.push(l);
         }
     }
-    let trunk_labels: Vec<u64> = (0..det.trunks.len() as u64).map(|k| TRUNK_LABEL_BASE + k).collect();
+    let trunk_labels: Vec<u64> = (0..det.trunks.len() as u64)
+        .map(|k| TRUNK_LABEL_BASE + k)
+        .collect();
     let all_sightings = |labels: &[u64]| {
         let mut s = to_slam(&passes, labels);
         s.extend(to_slam(&det.trunks, &trunk_labels));
@@ -595,12 +779,29 @@ pub fn map_graph(det: &Detections, odometry: &[PlanarPose], tilt: &AttitudeTrack
     if straight_rows {
         let lines = structure_lines(&out, corners);
         if !lines.is_empty() {
-            let lined = SlamConfig { line_priors: lines, ..cfg.clone() };
+            let lined = SlamConfig {
+                line_priors: lines,
+                ..cfg.clone()
+            };
             out = graph_slam::run(&odometry, &all_sightings(&labels), &lined)?;
         }
     }
-    let trunks = out.landmarks.iter().filter(|l| l.label.is_some_and(|lab| lab >= TRUNK_LABEL_BASE)).map(|l| Vec2::new(l.position.x, l.position.y)).collect();
-    Ok(GraphMap { landmarks: to_merged(&out, &passes, &labels), trunks, registered_visits, unregistered_visits, distance_scale: scale, side_slip_gain, grade_slip_gain, report: out.report })
+    let trunks = out
+        .landmarks
+        .iter()
+        .filter(|l| l.label.is_some_and(|lab| lab >= TRUNK_LABEL_BASE))
+        .map(|l| Vec2::new(l.position.x, l.position.y))
+        .collect();
+    Ok(GraphMap {
+        landmarks: to_merged(&out, &passes, &labels),
+        trunks,
+        registered_visits,
+        unregistered_visits,
+        distance_scale: scale,
+        side_slip_gain,
+        grade_slip_gain,
+        report: out.report,
+    })
 }
 
 /// The block structure of the optimised graph `out` as line priors: the structure of its posts
@@ -610,10 +811,27 @@ pub fn map_graph(det: &Detections, odometry: &[PlanarPose], tilt: &AttitudeTrack
 /// [`ROW_LINE_SIGMA_M`], and each side's row-end posts (not the corner posts) lie on one line
 /// with [`HEADLAND_LINE_SIGMA_M`] when there are at least three of them.
 fn structure_lines(out: &SlamOutput, corners: bool) -> Vec<graph_slam::LinePrior> {
-    let posts: Vec<&graph_slam::Landmark> = out.landmarks.iter().filter(|l| l.label.is_some_and(|lab| lab < TRUNK_LABEL_BASE)).collect();
-    let points: Vec<Vec2> = posts.iter().map(|l| Vec2::new(l.position.x, l.position.y)).collect();
-    let Some(st) = crate::landmark_map::structure(&points, Vec2::zeros(), corners) else { return Vec::new() };
-    let trunks: Vec<(u64, Vec2)> = out.landmarks.iter().filter_map(|l| l.label.filter(|&lab| lab >= TRUNK_LABEL_BASE).map(|lab| (lab, Vec2::new(l.position.x, l.position.y)))).collect();
+    let posts: Vec<&graph_slam::Landmark> = out
+        .landmarks
+        .iter()
+        .filter(|l| l.label.is_some_and(|lab| lab < TRUNK_LABEL_BASE))
+        .collect();
+    let points: Vec<Vec2> = posts
+        .iter()
+        .map(|l| Vec2::new(l.position.x, l.position.y))
+        .collect();
+    let Some(st) = crate::landmark_map::structure(&points, Vec2::zeros(), corners) else {
+        return Vec::new();
+    };
+    let trunks: Vec<(u64, Vec2)> = out
+        .landmarks
+        .iter()
+        .filter_map(|l| {
+            l.label
+                .filter(|&lab| lab >= TRUNK_LABEL_BASE)
+                .map(|lab| (lab, Vec2::new(l.position.x, l.position.y)))
+        })
+        .collect();
     let mut lines: Vec<graph_slam::LinePrior> = st
         .rows
         .iter()
@@ -628,17 +846,30 @@ fn structure_lines(out: &SlamOutput, corners: bool) -> Vec<graph_slam::LinePrior
             for (lab, p) in &trunks {
                 let d = p - pa;
                 let s = u.dot(&d);
-                if (u.x * d.y - u.y * d.x).abs() <= ROW_LINE_GATE_M && s >= -ROW_LINE_END_MARGIN_M && s <= len + ROW_LINE_END_MARGIN_M {
+                if (u.x * d.y - u.y * d.x).abs() <= ROW_LINE_GATE_M
+                    && s >= -ROW_LINE_END_MARGIN_M
+                    && s <= len + ROW_LINE_END_MARGIN_M
+                {
                     labels.push(*lab);
                 }
             }
-            Some(graph_slam::LinePrior { labels, sigma_m: ROW_LINE_SIGMA_M })
+            Some(graph_slam::LinePrior {
+                labels,
+                sigma_m: ROW_LINE_SIGMA_M,
+            })
         })
         .collect();
     for side in [|r: &(usize, usize)| r.0, |r: &(usize, usize)| r.1] {
-        let labels: Vec<u64> = st.rows.iter().filter_map(|r| posts[side(r)].label).collect();
+        let labels: Vec<u64> = st
+            .rows
+            .iter()
+            .filter_map(|r| posts[side(r)].label)
+            .collect();
         if labels.len() >= 3 {
-            lines.push(graph_slam::LinePrior { labels, sigma_m: HEADLAND_LINE_SIGMA_M });
+            lines.push(graph_slam::LinePrior {
+                labels,
+                sigma_m: HEADLAND_LINE_SIGMA_M,
+            });
         }
     }
     lines
@@ -647,7 +878,15 @@ fn structure_lines(out: &SlamOutput, corners: bool) -> Vec<graph_slam::LinePrior
 /// Relabels the passes of post landmarks that the optimised graph `out` puts within
 /// [`DUPLICATE_RADIUS_M`] of each other with one label (the lower); whether any was merged.
 fn merge_duplicates(out: &SlamOutput, labels: &mut [u64]) -> bool {
-    let posts: Vec<(u64, Vec2)> = out.landmarks.iter().filter_map(|l| l.label.filter(|&lab| lab < TRUNK_LABEL_BASE).map(|lab| (lab, Vec2::new(l.position.x, l.position.y)))).collect();
+    let posts: Vec<(u64, Vec2)> = out
+        .landmarks
+        .iter()
+        .filter_map(|l| {
+            l.label
+                .filter(|&lab| lab < TRUNK_LABEL_BASE)
+                .map(|lab| (lab, Vec2::new(l.position.x, l.position.y)))
+        })
+        .collect();
     let mut into: std::collections::HashMap<u64, u64> = std::collections::HashMap::new();
     for (i, (a, pa)) in posts.iter().enumerate() {
         for (b, pb) in &posts[i + 1..] {
@@ -669,7 +908,11 @@ fn merge_duplicates(out: &SlamOutput, labels: &mut [u64]) -> bool {
 /// Cross-lap association of the passes by visit registration (module documentation):
 /// labels per pass, the label of each glimpse that confirms a landmark, and the numbers of
 /// registered and unregistered visits.
-fn associate(det: &Detections, odometry: &[PlanarPose], cfg: &SlamConfig) -> (Vec<u64>, Vec<Option<u64>>, usize, usize) {
+fn associate(
+    det: &Detections,
+    odometry: &[PlanarPose],
+    cfg: &SlamConfig,
+) -> (Vec<u64>, Vec<Option<u64>>, usize, usize) {
     let n = det.passes.len();
     let mut labels: Vec<u64> = vec![0; n];
     let mut cands: Vec<Candidate> = Vec::new();
@@ -690,12 +933,26 @@ fn associate(det: &Detections, odometry: &[PlanarPose], cfg: &SlamConfig) -> (Ve
     }
     let mut done: Vec<usize> = Vec::with_capacity(n);
     for visit in &visits {
-        let start = visit.first().map_or(0.0, |&i| pass_distance(&det.passes[i]));
-        let points: Vec<Vec2> = visit.iter().map(|&i| predicted_mean(&det.passes[i], estimate.as_ref())).collect();
+        let start = visit
+            .first()
+            .map_or(0.0, |&i| pass_distance(&det.passes[i]));
+        let points: Vec<Vec2> = visit
+            .iter()
+            .map(|&i| predicted_mean(&det.passes[i], estimate.as_ref()))
+            .collect();
         // Landmarks of earlier laps that this visit could be seeing again.
-        let old: Vec<usize> = (0..cands.len()).filter(|&j| start - cands[j].last_distance > REVISIT_DISTANCE_M && points.iter().any(|p| (cands[j].position - p).norm() <= MAX_REGISTRATION_SHIFT_M)).collect();
+        let old: Vec<usize> = (0..cands.len())
+            .filter(|&j| {
+                start - cands[j].last_distance > REVISIT_DISTANCE_M
+                    && points
+                        .iter()
+                        .any(|p| (cands[j].position - p).norm() <= MAX_REGISTRATION_SHIFT_M)
+            })
+            .collect();
         let targets: Vec<Vec2> = old.iter().map(|&j| cands[j].position).collect();
-        let h = if targets.len() >= MIN_REGISTRATION_INLIERS && points.len() >= MIN_REGISTRATION_INLIERS {
+        let h = if targets.len() >= MIN_REGISTRATION_INLIERS
+            && points.len() >= MIN_REGISTRATION_INLIERS
+        {
             let views = viewpoints(det, &done, &labels, &old, estimate.as_ref());
             register(&points, &targets, &views)
         } else {
@@ -716,7 +973,8 @@ fn associate(det: &Detections, odometry: &[PlanarPose], cfg: &SlamConfig) -> (Ve
                     let q = h.apply(*p);
                     match nearest_within(&cands, &old, q) {
                         Some(j) => {
-                            cands[j].last_distance = cands[j].last_distance.max(pass_distance(&det.passes[i]));
+                            cands[j].last_distance =
+                                cands[j].last_distance.max(pass_distance(&det.passes[i]));
                             labels[i] = j as u64;
                             done.push(i);
                             revisited = true;
@@ -730,7 +988,11 @@ fn associate(det: &Detections, odometry: &[PlanarPose], cfg: &SlamConfig) -> (Ve
         if revisited {
             // Optimise what has been associated so far, so the remaining passes and the next
             // visits are predicted with the correction these loop closures bring.
-            let end = visit.iter().map(|&i| det.passes[i].last().stamp).max().unwrap_or_default();
+            let end = visit
+                .iter()
+                .map(|&i| det.passes[i].last().stamp)
+                .max()
+                .unwrap_or_default();
             let k = odometry.partition_point(|q| q.stamp <= end);
             let track = &odometry[..(k + 1).min(odometry.len())];
             let passes: Vec<Pass> = done.iter().map(|&i| det.passes[i].clone()).collect();
@@ -757,7 +1019,10 @@ fn associate(det: &Detections, odometry: &[PlanarPose], cfg: &SlamConfig) -> (Ve
                 }
                 None => {
                     labels[i] = cands.len() as u64;
-                    cands.push(Candidate { position: q, last_distance: d });
+                    cands.push(Candidate {
+                        position: q,
+                        last_distance: d,
+                    });
                 }
             }
             done.push(i);
@@ -767,13 +1032,30 @@ fn associate(det: &Detections, odometry: &[PlanarPose], cfg: &SlamConfig) -> (Ve
     // none (a single scan line is no evidence of a post on its own), and confirm nothing where a
     // bright object was rejected by shape (a sign's edge can pass for tape on one line).
     let all: Vec<usize> = (0..cands.len()).collect();
-    let suspects: Vec<Vec2> = det.rejected_passes.iter().map(|r| predicted_mean(r, estimate.as_ref())).collect();
+    let suspects: Vec<Vec2> = det
+        .rejected_passes
+        .iter()
+        .map(|r| predicted_mean(r, estimate.as_ref()))
+        .collect();
     let glimpse_labels = det
         .glimpses
         .iter()
-        .map(|g| nearest_within(&cands, &all, predicted_mean(g, estimate.as_ref())).filter(|&j| suspects.iter().all(|q| (q - cands[j].position).norm() > SUSPECT_RADIUS_M)).map(|j| j as u64))
+        .map(|g| {
+            nearest_within(&cands, &all, predicted_mean(g, estimate.as_ref()))
+                .filter(|&j| {
+                    suspects
+                        .iter()
+                        .all(|q| (q - cands[j].position).norm() > SUSPECT_RADIUS_M)
+                })
+                .map(|j| j as u64)
+        })
         .collect();
-    (labels, glimpse_labels, registered_visits, unregistered_visits)
+    (
+        labels,
+        glimpse_labels,
+        registered_visits,
+        unregistered_visits,
+    )
 }
 
 fn to_merged(out: &SlamOutput, passes: &[Pass], labels: &[u64]) -> Vec<Merged> {
@@ -781,7 +1063,12 @@ fn to_merged(out: &SlamOutput, passes: &[Pass], labels: &[u64]) -> Vec<Merged> {
         .iter()
         .filter(|l| l.label.is_some_and(|lab| lab < TRUNK_LABEL_BASE))
         .map(|l| {
-            let pass_distances: Vec<f64> = passes.iter().zip(labels).filter(|(_, &lab)| Some(lab) == l.label).map(|(p, _)| pass_distance(p)).collect();
+            let pass_distances: Vec<f64> = passes
+                .iter()
+                .zip(labels)
+                .filter(|(_, &lab)| Some(lab) == l.label)
+                .map(|(p, _)| pass_distance(p))
+                .collect();
             let c = l.covariance;
             let p: Vector2<f64> = l.position;
             Merged {
@@ -804,7 +1091,9 @@ mod tests {
 
     /// A headland: posts every 5 m along x.
     fn side(n: usize, x0: f64) -> Vec<Vec2> {
-        (0..n).map(|i| Vec2::new(x0 + 5.0 * i as f64, -4.0)).collect()
+        (0..n)
+            .map(|i| Vec2::new(x0 + 5.0 * i as f64, -4.0))
+            .collect()
     }
 
     fn moved(pts: &[Vec2], h: &Similarity) -> Vec<Vec2> {
@@ -821,7 +1110,11 @@ mod tests {
         let seen = moved(&truth_second, &drift);
         let h = register(&seen, &first, &[]).expect("registered");
         for (p, t) in seen.iter().zip(&truth_second).skip(1) {
-            assert!((h.apply(*p) - t).norm() < 0.05, "{:?} vs {t:?}", h.apply(*p));
+            assert!(
+                (h.apply(*p) - t).norm() < 0.05,
+                "{:?} vs {t:?}",
+                h.apply(*p)
+            );
         }
     }
 
@@ -849,12 +1142,24 @@ mod tests {
         let first = side(7, 3.0);
         let truth_second = side(8, -2.0);
         let seen = moved(&truth_second, &Similarity::rigid(0.0, Vec2::new(7.0, 0.0)));
-        let views: Vec<Viewpoint> = (0..=35).map(|x| Viewpoint { at: Vec2::new(x as f64, -8.0), heading: 0.0 }).collect();
+        let views: Vec<Viewpoint> = (0..=35)
+            .map(|x| Viewpoint {
+                at: Vec2::new(x as f64, -8.0),
+                heading: 0.0,
+            })
+            .collect();
         let blind = register(&seen, &first, &[]).expect("registered");
-        assert!((blind.apply(seen[0]) - seen[0] - Vec2::new(-2.0, 0.0)).norm() < 0.05, "without views the smaller shift wins");
+        assert!(
+            (blind.apply(seen[0]) - seen[0] - Vec2::new(-2.0, 0.0)).norm() < 0.05,
+            "without views the smaller shift wins"
+        );
         let h = register(&seen, &first, &views).expect("registered");
         for (p, t) in seen.iter().zip(&truth_second) {
-            assert!((h.apply(*p) - t).norm() < 0.05, "{:?} vs {t:?}", h.apply(*p));
+            assert!(
+                (h.apply(*p) - t).norm() < 0.05,
+                "{:?} vs {t:?}",
+                h.apply(*p)
+            );
         }
     }
 
@@ -862,13 +1167,30 @@ mod tests {
     fn too_few_common_posts_are_not_registered() {
         let first = side(2, 3.0);
         assert!(register(&side(2, 3.3), &first, &[]).is_none());
-        assert!(register(&side(5, 60.0), &side(5, 3.0), &[]).is_none(), "beyond the largest shift");
+        assert!(
+            register(&side(5, 60.0), &side(5, 3.0), &[]).is_none(),
+            "beyond the largest shift"
+        );
     }
     /// An optimised graph's landmarks: posts labelled from 0, trunks from [`TRUNK_LABEL_BASE`].
     fn output(posts: &[Vec2], trunks: &[Vec2]) -> SlamOutput {
-        let landmark = |(id, (p, label)): (usize, (&Vec2, u64))| graph_slam::Landmark { id, position: *p, covariance: nalgebra::Matrix2::identity() * 1e-4, sightings: 10, label: Some(label) };
-        let labelled = posts.iter().zip(0..).chain(trunks.iter().zip(TRUNK_LABEL_BASE..));
-        SlamOutput { keyframes: Vec::new(), landmarks: labelled.enumerate().map(landmark).collect(), associations: Vec::new(), report: Default::default() }
+        let landmark = |(id, (p, label)): (usize, (&Vec2, u64))| graph_slam::Landmark {
+            id,
+            position: *p,
+            covariance: nalgebra::Matrix2::identity() * 1e-4,
+            sightings: 10,
+            label: Some(label),
+        };
+        let labelled = posts
+            .iter()
+            .zip(0..)
+            .chain(trunks.iter().zip(TRUNK_LABEL_BASE..));
+        SlamOutput {
+            keyframes: Vec::new(),
+            landmarks: labelled.enumerate().map(landmark).collect(),
+            associations: Vec::new(),
+            report: Default::default(),
+        }
     }
 
     #[test]
@@ -876,8 +1198,15 @@ mod tests {
         // Four rows 5 m apart along x from 0 to 50 m, a trunk every 2 m (a metre in from each
         // post), one trunk 1 m off its row and one 4 m beyond an end post.
         let ys = [0.0, 5.0, 10.0, 15.0];
-        let posts: Vec<Vec2> = ys.iter().map(|&y| Vec2::new(0.0, y)).chain(ys.iter().map(|&y| Vec2::new(50.0, y))).collect();
-        let mut trunks: Vec<Vec2> = ys.iter().flat_map(|&y| (0..25).map(move |k| Vec2::new(1.0 + 2.0 * k as f64, y + 0.03))).collect();
+        let posts: Vec<Vec2> = ys
+            .iter()
+            .map(|&y| Vec2::new(0.0, y))
+            .chain(ys.iter().map(|&y| Vec2::new(50.0, y)))
+            .collect();
+        let mut trunks: Vec<Vec2> = ys
+            .iter()
+            .flat_map(|&y| (0..25).map(move |k| Vec2::new(1.0 + 2.0 * k as f64, y + 0.03)))
+            .collect();
         trunks.push(Vec2::new(20.0, 6.0));
         trunks.push(Vec2::new(54.0, 10.0));
         let lines = structure_lines(&output(&posts, &trunks), false);
@@ -890,11 +1219,19 @@ mod tests {
             got.sort_unstable();
             assert_eq!(got, expect, "row {r}");
         }
-        let sides: Vec<Vec<u64>> = lines[4..].iter().map(|l| { let mut v = l.labels.clone(); v.sort_unstable(); v }).collect();
+        let sides: Vec<Vec<u64>> = lines[4..]
+            .iter()
+            .map(|l| {
+                let mut v = l.labels.clone();
+                v.sort_unstable();
+                v
+            })
+            .collect();
         assert_eq!(sides, vec![vec![0, 1, 2, 3], vec![4, 5, 6, 7]]);
-        assert!(lines[4..].iter().all(|l| l.sigma_m == HEADLAND_LINE_SIGMA_M));
+        assert!(lines[4..]
+            .iter()
+            .all(|l| l.sigma_m == HEADLAND_LINE_SIGMA_M));
         // No two sides, no structure: no lines.
         assert!(structure_lines(&output(&posts[..1], &trunks), false).is_empty());
     }
 }
-

@@ -114,7 +114,8 @@ struct WheelCells {
 
 impl WheelCells {
     fn new(contacts_at: impl IntoIterator<Item = (Stamp, Vec2)>) -> Self {
-        let mut cells: std::collections::HashMap<(i64, i64), Vec<u64>> = std::collections::HashMap::new();
+        let mut cells: std::collections::HashMap<(i64, i64), Vec<u64>> =
+            std::collections::HashMap::new();
         for (t, c) in contacts_at {
             let (kx, ky) = cell_of(c, WHEEL_CELL_M);
             for dx in -1..=1 {
@@ -144,7 +145,14 @@ fn cell_of(p: Vec2, cell: f64) -> (i64, i64) {
 
 /// The ground returns in `lines` that a wheel later stands on (within [`MAX_LAG_S`]), placed
 /// horizontally with `poses` and the initial `tilt`.
-fn ground_returns<'a>(lines: impl IntoIterator<Item = ScanLineRef<'a>>, mount: &Isometry3<f64>, motor: &AngleTrack, poses: &[PlanarPose], tilt: &AttitudeTrack, wheels: &WheelCells) -> Vec<GroundReturn> {
+fn ground_returns<'a>(
+    lines: impl IntoIterator<Item = ScanLineRef<'a>>,
+    mount: &Isometry3<f64>,
+    motor: &AngleTrack,
+    poses: &[PlanarPose],
+    tilt: &AttitudeTrack,
+    wheels: &WheelCells,
+) -> Vec<GroundReturn> {
     let h = mount.translation.vector.z.max(0.1);
     let lag = (MAX_LAG_S * 1e9) as u64;
     let mut out = Vec::new();
@@ -164,29 +172,50 @@ fn ground_returns<'a>(lines: impl IntoIterator<Item = ScanLineRef<'a>>, mount: &
         // Motor angle and pose are interpolated linearly across the line's 25 ms.
         let span = (n - 1) as f64 * line.time_increment;
         let end = Stamp(line.stamp.0 + (span * 1e9).round() as u64);
-        let (Some(phi0), Some(phi1), Some(p0), Some(p1)) = (motor.at(line.stamp), motor.at(end), pose_at(poses, line.stamp), pose_at(poses, end)) else { continue };
+        let (Some(phi0), Some(phi1), Some(p0), Some(p1)) = (
+            motor.at(line.stamp),
+            motor.at(end),
+            pose_at(poses, line.stamp),
+            pose_at(poses, end),
+        ) else {
+            continue;
+        };
         for i in (0..n).step_by(BEAM_STRIDE) {
             let r = line.ranges[i] as f64;
             if !r.is_finite() || r < line.range_min || r > line.range_max.min(AHEAD_MAX_M + 1.0) {
                 continue;
             }
-            let u = if n > 1 { i as f64 / (n - 1) as f64 } else { 0.0 };
+            let u = if n > 1 {
+                i as f64 / (n - 1) as f64
+            } else {
+                0.0
+            };
             let phi = phi0 + (phi1 - phi0) * u;
             let a = line.angle_min + i as f64 * line.angle_increment;
             let (sa, ca) = a.sin_cos();
             let (sf, cf) = phi.sin_cos();
             let body = mount * Point3::new(r * ca, r * sa * cf, r * sa * sf);
             let reach = body.x.hypot(body.y);
-            if body.x < 0.0 || reach > AHEAD_MAX_M || body.z.abs() > GROUND_BAND_M + GROUND_BAND_PER_M * reach {
+            if body.x < 0.0
+                || reach > AHEAD_MAX_M
+                || body.z.abs() > GROUND_BAND_M + GROUND_BAND_PER_M * reach
+            {
                 continue;
             }
             let t = Stamp(line.stamp.0 + (i as f64 * line.time_increment * 1e9).round() as u64);
             let theta = p0.theta + (p1.theta - p0.theta) * u;
             let (roll, pitch) = tilt.at(t);
             let level = Rotation3::from_euler_angles(roll, pitch, theta) * body;
-            let world = Vec2::new(p0.x + (p1.x - p0.x) * u + level.x, p0.y + (p1.y - p0.y) * u + level.y);
+            let world = Vec2::new(
+                p0.x + (p1.x - p0.x) * u + level.x,
+                p0.y + (p1.y - p0.y) * u + level.y,
+            );
             if wheels.visited_after(world, t.0, lag) {
-                out.push(GroundReturn { stamp: t, body, world });
+                out.push(GroundReturn {
+                    stamp: t,
+                    body,
+                    world,
+                });
             }
         }
     }
@@ -202,16 +231,30 @@ struct Grid {
 
 impl Grid {
     fn new(points: &[GroundReturn], cell: f64) -> Self {
-        let mut cells: std::collections::HashMap<(i64, i64), Vec<u32>> = std::collections::HashMap::new();
+        let mut cells: std::collections::HashMap<(i64, i64), Vec<u32>> =
+            std::collections::HashMap::new();
         for (i, p) in points.iter().enumerate() {
-            cells.entry(cell_of(p.world, cell)).or_default().push(i as u32);
+            cells
+                .entry(cell_of(p.world, cell))
+                .or_default()
+                .push(i as u32);
         }
         Self { cell, cells }
     }
     /// Indices of the points within `radius` (≤ the cell size) of `c`.
-    fn near<'s>(&'s self, points: &'s [GroundReturn], c: Vec2, radius: f64) -> impl Iterator<Item = usize> + 's {
+    fn near<'s>(
+        &'s self,
+        points: &'s [GroundReturn],
+        c: Vec2,
+        radius: f64,
+    ) -> impl Iterator<Item = usize> + 's {
         let (kx, ky) = cell_of(c, self.cell);
-        (-1..=1).flat_map(move |dx| (-1..=1).map(move |dy| (kx + dx, ky + dy))).filter_map(|k| self.cells.get(&k)).flatten().map(|&i| i as usize).filter(move |&i| (points[i].world - c).norm() <= radius)
+        (-1..=1)
+            .flat_map(move |dx| (-1..=1).map(move |dy| (kx + dx, ky + dy)))
+            .filter_map(|k| self.cells.get(&k))
+            .flatten()
+            .map(|&i| i as usize)
+            .filter(move |&i| (points[i].world - c).norm() <= radius)
     }
 }
 
@@ -239,14 +282,22 @@ impl Banded {
             col_ptr.push(col_ptr[j] + j.min(bw) + 1);
         }
         let len = col_ptr[n];
-        Self { bw, col_ptr, h: vec![0.0; len], g: vec![0.0; n] }
+        Self {
+            bw,
+            col_ptr,
+            h: vec![0.0; len],
+            g: vec![0.0; n],
+        }
     }
     /// Position of (row a, column b), a ≤ b ≤ a + bw.
     fn at(&self, a: usize, b: usize) -> usize {
         self.col_ptr[b] + a - b.saturating_sub(self.bw)
     }
     fn add(&mut self, row: &Row) {
-        let (lo, hi) = row.j.iter().fold((usize::MAX, 0), |(lo, hi), &(a, _)| (lo.min(a), hi.max(a)));
+        let (lo, hi) = row
+            .j
+            .iter()
+            .fold((usize::MAX, 0), |(lo, hi), &(a, _)| (lo.min(a), hi.max(a)));
         assert!(hi.saturating_sub(lo) <= self.bw, "row outside the band");
         for &(a, va) in &row.j {
             self.g[a] += va * row.e;
@@ -293,7 +344,14 @@ fn stance(x: &[f64], k: usize, w: WheelGeometry) -> Stance {
     let b = (left - right) / w.track;
     let dp = -1.0 / (1.0 + a * a) * 0.5 / w.wheelbase;
     let dr = 1.0 / (1.0 + b * b) * 0.5 / w.track;
-    Stance { z: rear, roll: b.atan(), pitch: -a.atan(), dz: [0.5, 0.5, 0.0, 0.0], droll: [dr, -dr, dr, -dr], dpitch: [-dp, -dp, dp, dp] }
+    Stance {
+        z: rear,
+        roll: b.atan(),
+        pitch: -a.atan(),
+        dz: [0.5, 0.5, 0.0, 0.0],
+        droll: [dr, -dr, dr, -dr],
+        dpitch: [-dp, -dp, dp, dp],
+    }
 }
 
 /// A quantity interpolated between two samples: value and Jacobian entries.
@@ -305,8 +363,14 @@ struct Interp {
 /// (z, roll, pitch) at sample interval `k` and weight `u`.
 fn interpolated(x: &[f64], (k, u): (usize, f64), w: WheelGeometry) -> Interp {
     let (a, b) = (stance(x, k, w), stance(x, k + 1, w));
-    let mut out = Interp { v: [0.0; 3], j: [[(0, 0.0); 8]; 3] };
-    for (q, (sa, sb)) in [(a.z, b.z), (a.roll, b.roll), (a.pitch, b.pitch)].into_iter().enumerate() {
+    let mut out = Interp {
+        v: [0.0; 3],
+        j: [[(0, 0.0); 8]; 3],
+    };
+    for (q, (sa, sb)) in [(a.z, b.z), (a.roll, b.roll), (a.pitch, b.pitch)]
+        .into_iter()
+        .enumerate()
+    {
         out.v[q] = (1.0 - u) * sa + u * sb;
     }
     for (side, (st, wt)) in [(&a, 1.0 - u), (&b, u)].into_iter().enumerate() {
@@ -324,18 +388,35 @@ fn interpolated(x: &[f64], (k, u): (usize, f64), w: WheelGeometry) -> Interp {
 /// `pairs`, starting from `initial` (the trunk-lean track; module docs). `poses` is the
 /// odometry. Returns `initial` unchanged when there are too few samples or the system cannot
 /// be solved.
-pub fn refine<'a>(lines: impl IntoIterator<Item = ScanLineRef<'a>>, mount: &Isometry3<f64>, motor: &AngleTrack, poses: &[PlanarPose], pairs: &[CutPair], initial: &AttitudeTrack, wheels: WheelGeometry) -> AttitudeTrack {
-    let (Some(first), Some(last)) = (poses.first(), poses.last()) else { return initial.clone() };
+pub fn refine<'a>(
+    lines: impl IntoIterator<Item = ScanLineRef<'a>>,
+    mount: &Isometry3<f64>,
+    motor: &AngleTrack,
+    poses: &[PlanarPose],
+    pairs: &[CutPair],
+    initial: &AttitudeTrack,
+    wheels: WheelGeometry,
+) -> AttitudeTrack {
+    let (Some(first), Some(last)) = (poses.first(), poses.last()) else {
+        return initial.clone();
+    };
     let step = (SAMPLE_STEP_S * 1e9) as u64;
     let n = ((last.stamp.0 - first.stamp.0) / step) as usize + 1;
     if n < 3 {
         return initial.clone();
     }
     let t_of = |k: usize| Stamp(first.stamp.0 + k as u64 * step);
-    let sample_poses: Vec<PlanarPose> = (0..n).map(|k| pose_at(poses, t_of(k)).unwrap_or(*last)).collect();
+    let sample_poses: Vec<PlanarPose> = (0..n)
+        .map(|k| pose_at(poses, t_of(k)).unwrap_or(*last))
+        .collect();
     // Contact points in the body axes: rear left, rear right, front left, front right.
     let half = 0.5 * wheels.track;
-    let contacts = [(0.0, half), (0.0, -half), (wheels.wheelbase, half), (wheels.wheelbase, -half)];
+    let contacts = [
+        (0.0, half),
+        (0.0, -half),
+        (wheels.wheelbase, half),
+        (wheels.wheelbase, -half),
+    ];
     // Unknowns, initialised from the trunk lean with z integrated from the pitch.
     let mut x = vec![0.0; PER_SAMPLE * n];
     let mut z = 0.0;
@@ -360,7 +441,9 @@ pub fn refine<'a>(lines: impl IntoIterator<Item = ScanLineRef<'a>>, mount: &Isom
         let (s, c) = p.theta.sin_cos();
         Vec2::new(p.x + c * cx - s * cy, p.y + s * cx + c * cy)
     };
-    let wheel_cells = WheelCells::new((0..n).flat_map(|k| contacts.iter().map(move |&c| (t_of(k), contact_at(k, c)))));
+    let wheel_cells = WheelCells::new(
+        (0..n).flat_map(|k| contacts.iter().map(move |&c| (t_of(k), contact_at(k, c)))),
+    );
     let ground = ground_returns(lines, mount, motor, poses, initial, &wheel_cells);
     let grid = Grid::new(&ground, CONTACT_RADIUS_M.max(0.2));
     // Every return under a wheel: (sample, contact, weight share, return).
@@ -372,9 +455,16 @@ pub fn refine<'a>(lines: impl IntoIterator<Item = ScanLineRef<'a>>, mount: &Isom
         for (ci, &contact) in contacts.iter().enumerate() {
             let at = contact_at(k, contact);
             near.clear();
-            near.extend(grid.near(&ground, at, CONTACT_RADIUS_M).filter(|&i| ground[i].stamp.0 < tk.0 && tk.0 - ground[i].stamp.0 <= lag));
+            near.extend(
+                grid.near(&ground, at, CONTACT_RADIUS_M)
+                    .filter(|&i| ground[i].stamp.0 < tk.0 && tk.0 - ground[i].stamp.0 <= lag),
+            );
             if near.len() > MAX_RETURNS_PER_CONTACT {
-                near.select_nth_unstable_by(MAX_RETURNS_PER_CONTACT, |&a, &b| (ground[a].world - at).norm_squared().total_cmp(&(ground[b].world - at).norm_squared()));
+                near.select_nth_unstable_by(MAX_RETURNS_PER_CONTACT, |&a, &b| {
+                    (ground[a].world - at)
+                        .norm_squared()
+                        .total_cmp(&(ground[b].world - at).norm_squared())
+                });
                 near.truncate(MAX_RETURNS_PER_CONTACT);
             }
             let share = 1.0 / near.len().max(1) as f64;
@@ -383,14 +473,29 @@ pub fn refine<'a>(lines: impl IntoIterator<Item = ScanLineRef<'a>>, mount: &Isom
     }
     let bw = PER_SAMPLE * ((MAX_LAG_S / SAMPLE_STEP_S).ceil() as usize + 3);
     let mut keep_ground = vec![true; matches.len()];
-    let mut keep_pair: Vec<bool> = pairs.iter().map(|p| initial.is_empty() || pair_residual(p, initial.at(p.stamp)) <= PAIR_RESIDUAL_GATE_M).collect();
+    let mut keep_pair: Vec<bool> = pairs
+        .iter()
+        .map(|p| {
+            initial.is_empty() || pair_residual(p, initial.at(p.stamp)) <= PAIR_RESIDUAL_GATE_M
+        })
+        .collect();
     for iter in 0..ITERATIONS {
         let mut normal = Banded::new(PER_SAMPLE * n, bw);
         for (m, &(k, ci, share, i)) in matches.iter().enumerate() {
             if !keep_ground[m] {
                 continue;
             }
-            let row = ground_row(&x, &ground[i], k, contacts[ci], ci, &sample_poses[k], share, &locate, wheels);
+            let row = ground_row(
+                &x,
+                &ground[i],
+                k,
+                contacts[ci],
+                ci,
+                &sample_poses[k],
+                share,
+                &locate,
+                wheels,
+            );
             let raw = row.e / share_weight(share);
             // Drop what is not ground (a trunk, a person in the row) by its residual.
             if iter == 1 && raw.abs() > GROUND_RESIDUAL_GATE_M {
@@ -413,14 +518,20 @@ pub fn refine<'a>(lines: impl IntoIterator<Item = ScanLineRef<'a>>, mount: &Isom
         for r in motion_rows(&x, &sample_poses, initial, wheels) {
             normal.add(&r);
         }
-        let Some(dx) = normal.solve() else { return initial.clone() };
+        let Some(dx) = normal.solve() else {
+            return initial.clone();
+        };
         for (xi, d) in x.iter_mut().zip(&dx) {
             *xi += d;
         }
     }
     AttitudeTrack::new((0..n).map(|k| {
         let s = stance(&x, k, wheels);
-        Tilt { stamp: t_of(k), roll: s.roll, pitch: s.pitch }
+        Tilt {
+            stamp: t_of(k),
+            roll: s.roll,
+            pitch: s.pitch,
+        }
     }))
 }
 
@@ -429,7 +540,12 @@ pub fn refine<'a>(lines: impl IntoIterator<Item = ScanLineRef<'a>>, mount: &Isom
 /// (`registration::tests::tilt_error_is_second_order`) and the refinement would only cost time.
 pub fn worth_refining(trunk: &AttitudeTrack) -> bool {
     let s = trunk.samples();
-    !s.is_empty() && s.iter().map(|t| t.roll.tan().hypot(t.pitch.tan())).sum::<f64>() / s.len() as f64 >= MIN_MEAN_TILT
+    !s.is_empty()
+        && s.iter()
+            .map(|t| t.roll.tan().hypot(t.pitch.tan()))
+            .sum::<f64>()
+            / s.len() as f64
+            >= MIN_MEAN_TILT
 }
 
 /// Square-root weight of a ground return carrying `share` of its contact's weight.
@@ -441,7 +557,17 @@ fn share_weight(share: f64) -> f64 {
 /// `k`: its height seen from its own time's stance against the contact's height, carried to
 /// the return's offset from the contact along the sample's plane.
 #[allow(clippy::too_many_arguments)]
-fn ground_row(x: &[f64], g: &GroundReturn, k: usize, contact: (f64, f64), ci: usize, pose: &PlanarPose, share: f64, locate: &dyn Fn(Stamp) -> (usize, f64), w: WheelGeometry) -> Row {
+fn ground_row(
+    x: &[f64],
+    g: &GroundReturn,
+    k: usize,
+    contact: (f64, f64),
+    ci: usize,
+    pose: &PlanarPose,
+    share: f64,
+    locate: &dyn Fn(Stamp) -> (usize, f64),
+    w: WheelGeometry,
+) -> Row {
     let wt = share_weight(share);
     let src = interpolated(x, locate(g.stamp), w);
     let [zj, rj, pj] = src.v;
@@ -454,7 +580,10 @@ fn ground_row(x: &[f64], g: &GroundReturn, k: usize, contact: (f64, f64), ci: us
     // The return's offset from the contact, in the body-k axes.
     let (s, c) = pose.theta.sin_cos();
     let d = g.world - Vec2::new(pose.x, pose.y);
-    let (dx, dy) = (c * d.x + s * d.y - contact.0, -s * d.x + c * d.y - contact.1);
+    let (dx, dy) = (
+        c * d.x + s * d.y - contact.0,
+        -s * d.x + c * d.y - contact.1,
+    );
     let st = stance(x, k, w);
     let target = x[PER_SAMPLE * k + ci] - dx * st.pitch.tan() + dy * st.roll.tan();
     let mut jac = Vec::with_capacity(13);
@@ -465,9 +594,15 @@ fn ground_row(x: &[f64], g: &GroundReturn, k: usize, contact: (f64, f64), ci: us
     let (sec2p, sec2r) = (1.0 / st.pitch.cos().powi(2), 1.0 / st.roll.cos().powi(2));
     jac.push((PER_SAMPLE * k + ci, -wt));
     for c4 in 0..4 {
-        jac.push((PER_SAMPLE * k + c4, -wt * (-dx * sec2p * st.dpitch[c4] + dy * sec2r * st.droll[c4])));
+        jac.push((
+            PER_SAMPLE * k + c4,
+            -wt * (-dx * sec2p * st.dpitch[c4] + dy * sec2r * st.droll[c4]),
+        ));
     }
-    Row { e: wt * (height - target), j: jac }
+    Row {
+        e: wt * (height - target),
+        j: jac,
+    }
 }
 
 /// The horizontal residual of a cut pair against the tilt (roll, pitch).
@@ -477,7 +612,12 @@ fn pair_residual(p: &CutPair, (roll, pitch): (f64, f64)) -> f64 {
 }
 
 /// The two rows of a trunk-cut pair.
-fn pair_rows(x: &[f64], p: &CutPair, locate: &dyn Fn(Stamp) -> (usize, f64), w: WheelGeometry) -> [Row; 2] {
+fn pair_rows(
+    x: &[f64],
+    p: &CutPair,
+    locate: &dyn Fn(Stamp) -> (usize, f64),
+    w: WheelGeometry,
+) -> [Row; 2] {
     let wt = 1.0 / PAIR_SIGMA_M;
     let t = interpolated(x, locate(p.stamp), w);
     let [_, r, pt] = t.v;
@@ -485,17 +625,43 @@ fn pair_rows(x: &[f64], p: &CutPair, locate: &dyn Fn(Stamp) -> (usize, f64), w: 
     let dux_dp = -1.0 / (pt.cos() * pt.cos() * r.cos());
     let dux_dr = -pt.tan() * r.sin() / (r.cos() * r.cos());
     let duy_dr = 1.0 / (r.cos() * r.cos());
-    let jx = (0..8).map(|q| (t.j[1][q].0, -wt * p.dz * (dux_dr * t.j[1][q].1 + dux_dp * t.j[2][q].1))).collect();
-    let jy = (0..8).map(|q| (t.j[1][q].0, -wt * p.dz * duy_dr * t.j[1][q].1)).collect();
-    [Row { e: wt * (p.d.x - ux * p.dz), j: jx }, Row { e: wt * (p.d.y - uy * p.dz), j: jy }]
+    let jx = (0..8)
+        .map(|q| {
+            (
+                t.j[1][q].0,
+                -wt * p.dz * (dux_dr * t.j[1][q].1 + dux_dp * t.j[2][q].1),
+            )
+        })
+        .collect();
+    let jy = (0..8)
+        .map(|q| (t.j[1][q].0, -wt * p.dz * duy_dr * t.j[1][q].1))
+        .collect();
+    [
+        Row {
+            e: wt * (p.d.x - ux * p.dz),
+            j: jx,
+        },
+        Row {
+            e: wt * (p.d.y - uy * p.dz),
+            j: jy,
+        },
+    ]
 }
 
 /// The motion rows: the tilt's random walk, the rear axle's climb (loose: the ground under
 /// the rear axle is not the chord's slope), a weak pull of the tilt towards the trunk lean
 /// and of the twist towards none, which only matter where nothing else does, and the
 /// heights' origin.
-fn motion_rows(x: &[f64], poses: &[PlanarPose], initial: &AttitudeTrack, w: WheelGeometry) -> Vec<Row> {
-    let mut rows = vec![Row { e: x[0], j: vec![(0, 1.0)] }];
+fn motion_rows(
+    x: &[f64],
+    poses: &[PlanarPose],
+    initial: &AttitudeTrack,
+    w: WheelGeometry,
+) -> Vec<Row> {
+    let mut rows = vec![Row {
+        e: x[0],
+        j: vec![(0, 1.0)],
+    }];
     let entries = |k: usize, d: &[f64; 4], scale: f64| {
         let d = *d;
         (0..4).map(move |c| (PER_SAMPLE * k + c, scale * d[c]))
@@ -505,33 +671,61 @@ fn motion_rows(x: &[f64], poses: &[PlanarPose], initial: &AttitudeTrack, w: Whee
         let st = stance(x, k, w);
         let (r0, p0) = initial.at(pose.stamp);
         let wp = 1.0 / TILT_PRIOR_RAD;
-        rows.push(Row { e: wp * (st.roll - r0), j: entries(k, &st.droll, wp).collect() });
-        rows.push(Row { e: wp * (st.pitch - p0), j: entries(k, &st.dpitch, wp).collect() });
+        rows.push(Row {
+            e: wp * (st.roll - r0),
+            j: entries(k, &st.droll, wp).collect(),
+        });
+        rows.push(Row {
+            e: wp * (st.pitch - p0),
+            j: entries(k, &st.dpitch, wp).collect(),
+        });
         let h = &x[PER_SAMPLE * k..PER_SAMPLE * k + 4];
         let wtw = 1.0 / TWIST_PRIOR_M;
-        rows.push(Row { e: wtw * (h[0] - h[1] - h[2] + h[3]), j: entries(k, &[1.0, -1.0, -1.0, 1.0], wtw).collect() });
+        rows.push(Row {
+            e: wtw * (h[0] - h[1] - h[2] + h[3]),
+            j: entries(k, &[1.0, -1.0, -1.0, 1.0], wtw).collect(),
+        });
         if let Some(pr) = prev.as_ref() {
             let ds = (pose.distance - poses[k - 1].distance).abs();
             let wt = 1.0 / (0.002 + TILT_WALK_PER_M * ds);
-            rows.push(Row { e: wt * (st.roll - pr.roll), j: entries(k, &st.droll, wt).chain(entries(k - 1, &pr.droll, -wt)).collect() });
-            rows.push(Row { e: wt * (st.pitch - pr.pitch), j: entries(k, &st.dpitch, wt).chain(entries(k - 1, &pr.dpitch, -wt)).collect() });
+            rows.push(Row {
+                e: wt * (st.roll - pr.roll),
+                j: entries(k, &st.droll, wt)
+                    .chain(entries(k - 1, &pr.droll, -wt))
+                    .collect(),
+            });
+            rows.push(Row {
+                e: wt * (st.pitch - pr.pitch),
+                j: entries(k, &st.dpitch, wt)
+                    .chain(entries(k - 1, &pr.dpitch, -wt))
+                    .collect(),
+            });
             let wz = 1.0 / (0.01 + TILT_WALK_PER_M * ds);
             let pm = 0.5 * (st.pitch + pr.pitch);
             let dcl = 0.5 * ds * pm.cos();
-            let j = entries(k, &st.dz, wz).chain(entries(k - 1, &pr.dz, -wz)).chain(entries(k, &st.dpitch, wz * dcl)).chain(entries(k - 1, &pr.dpitch, wz * dcl)).collect();
-            rows.push(Row { e: wz * (st.z - pr.z + ds * pm.sin()), j });
+            let j = entries(k, &st.dz, wz)
+                .chain(entries(k - 1, &pr.dz, -wz))
+                .chain(entries(k, &st.dpitch, wz * dcl))
+                .chain(entries(k - 1, &pr.dpitch, wz * dcl))
+                .collect();
+            rows.push(Row {
+                e: wz * (st.z - pr.z + ds * pm.sin()),
+                j,
+            });
         }
         prev = Some(st);
     }
     rows
 }
 
-
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    const WHEELS: WheelGeometry = WheelGeometry { wheelbase: 1.9, track: 1.3 };
+    const WHEELS: WheelGeometry = WheelGeometry {
+        wheelbase: 1.9,
+        track: 1.3,
+    };
 
     #[test]
     fn contacts_on_a_tilted_plane_give_its_roll_and_pitch() {
@@ -540,11 +734,19 @@ mod tests {
         let h = |x: f64, y: f64| 0.2 - x * pitch.tan() + y * roll.tan();
         let x = [h(0.0, 0.65), h(0.0, -0.65), h(1.9, 0.65), h(1.9, -0.65)];
         let s = stance(&x, 0, WHEELS);
-        assert!((s.roll - roll).abs() < 1e-12 && (s.pitch - pitch).abs() < 1e-12 && (s.z - 0.2).abs() < 1e-12);
+        assert!(
+            (s.roll - roll).abs() < 1e-12
+                && (s.pitch - pitch).abs() < 1e-12
+                && (s.z - 0.2).abs() < 1e-12
+        );
         // A twist (one front wheel up) moves the plane by a quarter of it at each contact.
         let t = [x[0], x[1], x[2] + 0.04, x[3]];
         let st = stance(&t, 0, WHEELS);
-        assert!((st.roll - (roll.tan() + 0.02 / 1.3).atan()).abs() < 1e-12, "{}", st.roll.to_degrees());
+        assert!(
+            (st.roll - (roll.tan() + 0.02 / 1.3).atan()).abs() < 1e-12,
+            "{}",
+            st.roll.to_degrees()
+        );
     }
 
     #[test]
@@ -565,18 +767,33 @@ mod tests {
     fn a_return_counts_only_where_a_wheel_stands_later() {
         let cells = WheelCells::new([(Stamp(5_000_000_000), Vec2::new(1.0, 1.0))]);
         assert!(cells.visited_after(Vec2::new(1.05, 0.95), 1_000_000_000, 8_000_000_000));
-        assert!(!cells.visited_after(Vec2::new(1.05, 0.95), 6_000_000_000, 8_000_000_000), "seen after the wheel left");
-        assert!(!cells.visited_after(Vec2::new(1.05, 0.95), 0, 2_000_000_000), "too long before");
-        assert!(!cells.visited_after(Vec2::new(2.0, 1.0), 1_000_000_000, 8_000_000_000), "not under a wheel");
+        assert!(
+            !cells.visited_after(Vec2::new(1.05, 0.95), 6_000_000_000, 8_000_000_000),
+            "seen after the wheel left"
+        );
+        assert!(
+            !cells.visited_after(Vec2::new(1.05, 0.95), 0, 2_000_000_000),
+            "too long before"
+        );
+        assert!(
+            !cells.visited_after(Vec2::new(2.0, 1.0), 1_000_000_000, 8_000_000_000),
+            "not under a wheel"
+        );
     }
 
     #[test]
     fn banded_normal_equations_solve_a_chain() {
         // x0 = 1, x_{k+1} − x_k = 0.5: the rows of a 4-long chain.
         let mut b = Banded::new(4, 1);
-        b.add(&Row { e: -1.0, j: vec![(0, 1.0)] });
+        b.add(&Row {
+            e: -1.0,
+            j: vec![(0, 1.0)],
+        });
         for k in 0..3 {
-            b.add(&Row { e: -0.5, j: vec![(k + 1, 1.0), (k, -1.0)] });
+            b.add(&Row {
+                e: -0.5,
+                j: vec![(k + 1, 1.0), (k, -1.0)],
+            });
         }
         let x = b.solve().unwrap();
         for (k, v) in x.iter().enumerate() {
@@ -586,7 +803,13 @@ mod tests {
 
     #[test]
     fn only_a_tilted_drive_is_refined() {
-        let track = |deg: f64| AttitudeTrack::new((0..10).map(|k| Tilt { stamp: Stamp(k), roll: deg.to_radians(), pitch: 0.0 }));
+        let track = |deg: f64| {
+            AttitudeTrack::new((0..10).map(|k| Tilt {
+                stamp: Stamp(k),
+                roll: deg.to_radians(),
+                pitch: 0.0,
+            }))
+        };
         assert!(!worth_refining(&track(1.0)));
         assert!(worth_refining(&track(8.0)));
         assert!(!worth_refining(&AttitudeTrack::default()));

@@ -83,7 +83,12 @@ pub fn merge(passes: &[Pass], place: impl Fn(&Sighting) -> Vec2) -> Vec<Merged> 
     for p in passes {
         let pts: Vec<Vec2> = p.sightings.iter().map(&place).collect();
         let mean = pts.iter().fold(Vec2::zeros(), |a, q| a + q) / pts.len().max(1) as f64;
-        let best = groups.iter().enumerate().map(|(i, g)| (i, (g.0 - mean).norm())).filter(|(_, d)| *d <= MERGE_GATE_M).min_by(|a, b| a.1.total_cmp(&b.1));
+        let best = groups
+            .iter()
+            .enumerate()
+            .map(|(i, g)| (i, (g.0 - mean).norm()))
+            .filter(|(_, d)| *d <= MERGE_GATE_M)
+            .min_by(|a, b| a.1.total_cmp(&b.1));
         match best {
             Some((i, _)) => {
                 let g = &mut groups[i];
@@ -108,7 +113,16 @@ pub fn merge(passes: &[Pass], place: impl Fn(&Sighting) -> Vec2) -> Vec<Merged> 
             }
             c[0] += COVARIANCE_FLOOR_M2;
             c[2] += COVARIANCE_FLOOR_M2;
-            Merged { position, covariance: c, sightings: pts.len(), pass_distances, passes, role: LandmarkRole::Unknown, side: None, row: None }
+            Merged {
+                position,
+                covariance: c,
+                sightings: pts.len(),
+                pass_distances,
+                passes,
+                role: LandmarkRole::Unknown,
+                side: None,
+                row: None,
+            }
         })
         .collect()
 }
@@ -142,22 +156,36 @@ pub fn structure(points: &[Vec2], start_pose: Vec2, corners: bool) -> Option<Str
         m += d * d.transpose();
     }
     let eig = m.symmetric_eigen();
-    let k = if eig.eigenvalues[0] >= eig.eigenvalues[1] { 0 } else { 1 };
+    let k = if eig.eigenvalues[0] >= eig.eigenvalues[1] {
+        0
+    } else {
+        1
+    };
     let mut along: Vec2 = eig.eigenvectors.column(k).into();
     let mut order: Vec<usize> = (0..points.len()).collect();
     order.sort_by(|&a, &b| along.dot(&points[a]).total_cmp(&along.dot(&points[b])));
-    let (cut, gap) = order.windows(2).enumerate().map(|(i, w)| (i + 1, along.dot(&(points[w[1]] - points[w[0]])))).max_by(|a, b| a.1.total_cmp(&b.1))?;
+    let (cut, gap) = order
+        .windows(2)
+        .enumerate()
+        .map(|(i, w)| (i + 1, along.dot(&(points[w[1]] - points[w[0]]))))
+        .max_by(|a, b| a.1.total_cmp(&b.1))?;
     if gap < MIN_SIDE_GAP_M {
         return None;
     }
     let (mut a, mut b) = (order[..cut].to_vec(), order[cut..].to_vec());
-    let nearest = |ids: &[usize]| ids.iter().map(|&i| (points[i] - start_pose).norm()).fold(f64::INFINITY, f64::min);
+    let nearest = |ids: &[usize]| {
+        ids.iter()
+            .map(|&i| (points[i] - start_pose).norm())
+            .fold(f64::INFINITY, f64::min)
+    };
     if nearest(&b) < nearest(&a) {
         std::mem::swap(&mut a, &mut b);
         along = -along;
     }
     let across = Vec2::new(-along.y, along.x);
-    let is_regular = |side: &[usize], i: usize| !(corners && side.len() >= 4 && (side.first() == Some(&i) || side.last() == Some(&i)));
+    let is_regular = |side: &[usize], i: usize| {
+        !(corners && side.len() >= 4 && (side.first() == Some(&i) || side.last() == Some(&i)))
+    };
     for side in [&mut a, &mut b] {
         side.sort_by(|&p, &q| across.dot(&points[p]).total_cmp(&across.dot(&points[q])));
     }
@@ -165,7 +193,11 @@ pub fn structure(points: &[Vec2], start_pose: Vec2, corners: bool) -> Option<Str
     // the start pose (the vehicle may start beside any row; the corner is the block's).
     let regular: Vec<usize> = a.iter().copied().filter(|&i| is_regular(&a, i)).collect();
     let (first, last) = (*regular.first()?, *regular.last()?);
-    let origin = if (points[last] - start_pose).norm() < (points[first] - start_pose).norm() { last } else { first };
+    let origin = if (points[last] - start_pose).norm() < (points[first] - start_pose).norm() {
+        last
+    } else {
+        first
+    };
     // Order both sides away from the start corner.
     if origin != first {
         a.reverse();
@@ -175,7 +207,13 @@ pub fn structure(points: &[Vec2], start_pose: Vec2, corners: bool) -> Option<Str
     let rb: Vec<usize> = b.iter().copied().filter(|&i| is_regular(&b, i)).collect();
     let start_idx = ra.iter().position(|&i| i == origin)?;
     let rows = pair_rows(points, &ra[start_idx..], &rb, across);
-    Some(Structure { start: a, end: b, along, rows, origin })
+    Some(Structure {
+        start: a,
+        end: b,
+        along,
+        rows,
+        origin,
+    })
 }
 
 /// Share of the post spacing within which a row's end post must lie from where the row vector
@@ -191,17 +229,33 @@ pub const ROW_PAIR_TOLERANCE: f64 = 0.35;
 /// nearest post across the long axis of the cloud (which tilts when one side misses posts)
 /// shifts every row after the gap.
 fn pair_rows(points: &[Vec2], ra: &[usize], rb: &[usize], across: Vec2) -> Vec<(usize, usize)> {
-    let mut gaps: Vec<f64> = [ra, rb].iter().flat_map(|side| side.windows(2).map(|w| across.dot(&(points[w[1]] - points[w[0]])).abs())).filter(|g| *g > 0.0).collect();
+    let mut gaps: Vec<f64> = [ra, rb]
+        .iter()
+        .flat_map(|side| {
+            side.windows(2)
+                .map(|w| across.dot(&(points[w[1]] - points[w[0]])).abs())
+        })
+        .filter(|g| *g > 0.0)
+        .collect();
     if gaps.is_empty() {
         // One post per side: a single row.
-        return ra.first().zip(rb.first()).map(|(&p, &q)| vec![(p, q)]).unwrap_or_default();
+        return ra
+            .first()
+            .zip(rb.first())
+            .map(|(&p, &q)| vec![(p, q)])
+            .unwrap_or_default();
     }
     gaps.sort_by(f64::total_cmp);
     let tol = ROW_PAIR_TOLERANCE * gaps[gaps.len() / 2];
     // Start posts that the row vector `d` pairs, with the end post and the residual of each.
     let agreeing = |d: Vec2| -> Vec<(usize, usize, f64)> {
         ra.iter()
-            .filter_map(|&p| rb.iter().map(|&q| (p, q, (points[q] - points[p] - d).norm())).filter(|m| m.2 < tol).min_by(|x, y| x.2.total_cmp(&y.2)))
+            .filter_map(|&p| {
+                rb.iter()
+                    .map(|&q| (p, q, (points[q] - points[p] - d).norm()))
+                    .filter(|m| m.2 < tol)
+                    .min_by(|x, y| x.2.total_cmp(&y.2))
+            })
             .collect()
     };
     let mut best: Option<(usize, f64, Vec2)> = None;
@@ -210,14 +264,23 @@ fn pair_rows(points: &[Vec2], ra: &[usize], rb: &[usize], across: Vec2) -> Vec<(
             let m = agreeing(points[q] - points[p]);
             let residual: f64 = m.iter().map(|x| x.2).sum();
             if best.is_none_or(|(n, r, _)| m.len() > n || (m.len() == n && residual < r)) {
-                let d = m.iter().fold(Vec2::zeros(), |a, &(p, q, _)| a + (points[q] - points[p])) / m.len().max(1) as f64;
+                let d = m
+                    .iter()
+                    .fold(Vec2::zeros(), |a, &(p, q, _)| a + (points[q] - points[p]))
+                    / m.len().max(1) as f64;
                 best = Some((m.len(), residual, d));
             }
         }
     }
-    let Some((_, _, d)) = best else { return Vec::new() };
+    let Some((_, _, d)) = best else {
+        return Vec::new();
+    };
     let mut used = std::collections::HashSet::new();
-    agreeing(d).into_iter().filter(|&(_, q, _)| used.insert(q)).map(|(p, q, _)| (p, q)).collect()
+    agreeing(d)
+        .into_iter()
+        .filter(|&(_, q, _)| used.insert(q))
+        .map(|(p, q, _)| (p, q))
+        .collect()
 }
 
 /// Writes roles, sides and rows from `s` into `landmarks`.
@@ -227,7 +290,11 @@ pub fn label(landmarks: &mut [Merged], s: &Structure, corners: bool) {
             let l = &mut landmarks[i];
             l.side = Some(side);
             let outer = k == 0 || k + 1 == side_ids.len();
-            l.role = if corners && side_ids.len() >= 4 && outer { LandmarkRole::Corner } else { LandmarkRole::RowEnd };
+            l.role = if corners && side_ids.len() >= 4 && outer {
+                LandmarkRole::Corner
+            } else {
+                LandmarkRole::RowEnd
+            };
         }
     }
     for (r, &(p, q)) in s.rows.iter().enumerate() {
@@ -272,11 +339,28 @@ mod tests {
     #[test]
     fn corner_landmarks_are_outermost_and_not_rows() {
         let mut pts = block(8, 100.0, 5.0);
-        pts.extend([Vec2::new(0.0, -4.5), Vec2::new(100.0, -4.5), Vec2::new(0.0, 39.5), Vec2::new(100.0, 39.5)]);
+        pts.extend([
+            Vec2::new(0.0, -4.5),
+            Vec2::new(100.0, -4.5),
+            Vec2::new(0.0, 39.5),
+            Vec2::new(100.0, 39.5),
+        ]);
         let s = structure(&pts, Vec2::new(-4.0, 0.5), true).unwrap();
         assert_eq!(s.rows.len(), 8);
         assert_eq!(s.origin, 0);
-        let mut merged: Vec<Merged> = pts.iter().map(|&p| Merged { position: p, covariance: [0.0; 3], sightings: 1, pass_distances: vec![0.0], passes: 1, role: LandmarkRole::Unknown, side: None, row: None }).collect();
+        let mut merged: Vec<Merged> = pts
+            .iter()
+            .map(|&p| Merged {
+                position: p,
+                covariance: [0.0; 3],
+                sightings: 1,
+                pass_distances: vec![0.0],
+                passes: 1,
+                role: LandmarkRole::Unknown,
+                side: None,
+                row: None,
+            })
+            .collect();
         label(&mut merged, &s, true);
         assert_eq!(merged[16].role, LandmarkRole::Corner);
         assert_eq!(merged[0].role, LandmarkRole::RowEnd);
@@ -287,9 +371,21 @@ mod tests {
     fn visits_are_counted_from_driving_distance_not_lap_boundaries() {
         // The start-corner post seen at 297 m and 609 m of a 313 m lap: two visits, although a
         // lap boundary placed at the neighbouring post (297 m) puts both in the same lap.
-        let m = Merged { position: Vec2::zeros(), covariance: [0.0; 3], sightings: 2, pass_distances: vec![608.8, 297.6, 299.0], passes: 3, role: LandmarkRole::Unknown, side: None, row: None };
+        let m = Merged {
+            position: Vec2::zeros(),
+            covariance: [0.0; 3],
+            sightings: 2,
+            pass_distances: vec![608.8, 297.6, 299.0],
+            passes: 3,
+            role: LandmarkRole::Unknown,
+            side: None,
+            row: None,
+        };
         assert_eq!(m.visits(0.5 * 313.0), 2);
-        let once = Merged { pass_distances: vec![150.0, 171.0], ..m };
+        let once = Merged {
+            pass_distances: vec![150.0, 171.0],
+            ..m
+        };
         assert_eq!(once.visits(0.5 * 313.0), 1);
     }
 
@@ -298,18 +394,31 @@ mod tests {
         // Ten rows 3 m apart and 82 m long; the end side misses the posts of rows 7 and 8, which
         // tilts the cloud's long axis by 1.6° and shifts "nearest across" by 2.3 m at the far
         // side, almost a spacing.
-        let pts: Vec<Vec2> = block(10, 82.0, 3.0).into_iter().enumerate().filter(|(i, _)| *i != 15 && *i != 17).map(|(_, p)| p).collect();
+        let pts: Vec<Vec2> = block(10, 82.0, 3.0)
+            .into_iter()
+            .enumerate()
+            .filter(|(i, _)| *i != 15 && *i != 17)
+            .map(|(_, p)| p)
+            .collect();
         let s = structure(&pts, Vec2::new(-4.0, -0.5), false).unwrap();
         assert_eq!(s.rows.len(), 8);
         for &(p, q) in &s.rows {
-            assert!((pts[q].y - pts[p].y).abs() < 1e-9 && pts[q].x > pts[p].x, "row {:?} -> {:?}", pts[p], pts[q]);
+            assert!(
+                (pts[q].y - pts[p].y).abs() < 1e-9 && pts[q].x > pts[p].x,
+                "row {:?} -> {:?}",
+                pts[p],
+                pts[q]
+            );
         }
         // One spurious post on the end side between two rows changes nothing.
         let mut with_spurious = pts.clone();
         with_spurious.push(Vec2::new(82.0, 4.4));
         let s = structure(&with_spurious, Vec2::new(-4.0, -0.5), false).unwrap();
         assert_eq!(s.rows.len(), 8);
-        assert!(s.rows.iter().all(|&(p, q)| (with_spurious[q].y - with_spurious[p].y).abs() < 1e-9));
+        assert!(s
+            .rows
+            .iter()
+            .all(|&(p, q)| (with_spurious[q].y - with_spurious[p].y).abs() < 1e-9));
     }
 
     #[test]

@@ -15,8 +15,8 @@
 
 pub mod attitude;
 pub mod graph_method;
-pub mod ground_attitude;
 pub mod graph_slam;
+pub mod ground_attitude;
 pub mod landmark_map;
 pub mod odometry;
 pub mod paper;

@@ -88,9 +88,16 @@ pub enum OdometryError {
 /// let poses = encoder_odometry(&s, p, (0.0, 0.0, 0.0)).unwrap();
 /// assert!((poses[1].x - 1.0).abs() < 1e-12 && poses[1].y.abs() < 1e-12);
 /// ```
-pub fn encoder_odometry(samples: &[EncoderSample], params: OdometryParams, start: (f64, f64, f64)) -> Result<Vec<PlanarPose>, OdometryError> {
+pub fn encoder_odometry(
+    samples: &[EncoderSample],
+    params: OdometryParams,
+    start: (f64, f64, f64),
+) -> Result<Vec<PlanarPose>, OdometryError> {
     if !(params.wheelbase > 0.0 && params.wheel_radius > 0.0) {
-        return Err(OdometryError::BadParams { wheelbase: params.wheelbase, wheel_radius: params.wheel_radius });
+        return Err(OdometryError::BadParams {
+            wheelbase: params.wheelbase,
+            wheel_radius: params.wheel_radius,
+        });
     }
     let mut out = Vec::with_capacity(samples.len());
     let Some(first) = samples.first() else {
@@ -98,14 +105,28 @@ pub fn encoder_odometry(samples: &[EncoderSample], params: OdometryParams, start
     };
     let (mut x, mut y, mut theta) = start;
     let mut distance = 0.0;
-    out.push(PlanarPose { stamp: first.stamp, x, y, theta, distance });
+    out.push(PlanarPose {
+        stamp: first.stamp,
+        x,
+        y,
+        theta,
+        distance,
+    });
     for (i, w) in samples.windows(2).enumerate() {
         let (a, b) = (w[0], w[1]);
         if !(b.wheel_angle.is_finite() && b.steer.is_finite()) {
-            return Err(OdometryError::NotFinite { index: i + 1, wheel: b.wheel_angle, steer: b.steer });
+            return Err(OdometryError::NotFinite {
+                index: i + 1,
+                wheel: b.wheel_angle,
+                steer: b.steer,
+            });
         }
         if b.stamp < a.stamp {
-            return Err(OdometryError::TimeBackwards { index: i + 1, prev: a.stamp.0, next: b.stamp.0 });
+            return Err(OdometryError::TimeBackwards {
+                index: i + 1,
+                prev: a.stamp.0,
+                next: b.stamp.0,
+            });
         }
         // v·Δt = Δφ·r; θ̇·Δt = α·v·Δt/L, with α the mean of the period's two readings.
         let ds = (b.wheel_angle - a.wheel_angle) * params.wheel_radius;
@@ -115,7 +136,13 @@ pub fn encoder_odometry(samples: &[EncoderSample], params: OdometryParams, start
         y += ds * mid.sin();
         theta += dtheta;
         distance += ds.abs();
-        out.push(PlanarPose { stamp: b.stamp, x, y, theta, distance });
+        out.push(PlanarPose {
+            stamp: b.stamp,
+            x,
+            y,
+            theta,
+            distance,
+        });
     }
     Ok(out)
 }

@@ -93,7 +93,9 @@ pub struct Ramp {
 impl Ramp {
     /// Value at distance `s`.
     pub fn at(&self, s: f64) -> f64 {
-        let Some(&(s0, _)) = self.knots.first() else { return 0.0 };
+        let Some(&(s0, _)) = self.knots.first() else {
+            return 0.0;
+        };
         if s <= s0 {
             return 0.0;
         }
@@ -124,12 +126,24 @@ impl Ramp {
 
 /// Odometry poses with the heading corrected by `heading(S)` and the positions re-integrated
 /// from the encoder distances with that heading, then shifted by `(shift_x(S), shift_y(S))`.
-pub fn corrected_path(poses: &[PlanarPose], heading: &Ramp, shift_x: &Ramp, shift_y: &Ramp) -> Vec<PlanarPose> {
+pub fn corrected_path(
+    poses: &[PlanarPose],
+    heading: &Ramp,
+    shift_x: &Ramp,
+    shift_y: &Ramp,
+) -> Vec<PlanarPose> {
     let mut out = Vec::with_capacity(poses.len());
-    let Some(first) = poses.first() else { return out };
+    let Some(first) = poses.first() else {
+        return out;
+    };
     let (mut x, mut y) = (first.x, first.y);
     let mut th_prev = first.theta + heading.at(first.distance);
-    out.push(PlanarPose { x: x + shift_x.at(first.distance), y: y + shift_y.at(first.distance), theta: th_prev, ..*first });
+    out.push(PlanarPose {
+        x: x + shift_x.at(first.distance),
+        y: y + shift_y.at(first.distance),
+        theta: th_prev,
+        ..*first
+    });
     for w in poses.windows(2) {
         let (a, b) = (&w[0], &w[1]);
         // The odometry moved by ds along its midpoint heading: recover the signed ds exactly.
@@ -140,7 +154,12 @@ pub fn corrected_path(poses: &[PlanarPose], heading: &Ramp, shift_x: &Ramp, shif
         x += ds * mid_c.cos();
         y += ds * mid_c.sin();
         th_prev = th;
-        out.push(PlanarPose { x: x + shift_x.at(b.distance), y: y + shift_y.at(b.distance), theta: th, ..*b });
+        out.push(PlanarPose {
+            x: x + shift_x.at(b.distance),
+            y: y + shift_y.at(b.distance),
+            theta: th,
+            ..*b
+        });
     }
     out
 }
@@ -197,7 +216,10 @@ fn sighting_on(poses: &[PlanarPose], s: &Sighting) -> Vec2 {
 }
 
 fn pass_mean(poses: &[PlanarPose], p: &Pass) -> Vec2 {
-    p.sightings.iter().fold(Vec2::zeros(), |a, s| a + sighting_on(poses, s)) / p.sightings.len().max(1) as f64
+    p.sightings
+        .iter()
+        .fold(Vec2::zeros(), |a, s| a + sighting_on(poses, s))
+        / p.sightings.len().max(1) as f64
 }
 
 /// Mean distance driven over a pass's sightings (m).
@@ -219,31 +241,49 @@ pub fn assign_laps(passes: &mut [Pass], boundaries: &[f64]) {
 /// loop and the path re-integrated, then γ_x, γ_y close the anchor's remaining gap linearly.
 /// Loops after the first that cannot be closed are left out (the correction stays constant
 /// after the last loop closed).
-pub fn close_loops(passes: &[Pass], odometry: &[PlanarPose], laps: usize) -> Result<LoopCorrection, PaperError> {
+pub fn close_loops(
+    passes: &[Pass],
+    odometry: &[PlanarPose],
+    laps: usize,
+) -> Result<LoopCorrection, PaperError> {
     let first = passes.first().ok_or(PaperError::NoLandmarks)?;
     let total = odometry.last().map_or(0.0, |p| p.distance);
     let lap_len = total / laps.max(1) as f64;
     let sbar: Vec<f64> = passes.iter().map(pass_distance).collect();
     let s_start = sbar[0];
-    let (mut heading, mut sx, mut sy) = (Ramp::default().with(s_start, 0.0), Ramp::default().with(s_start, 0.0), Ramp::default().with(s_start, 0.0));
+    let (mut heading, mut sx, mut sy) = (
+        Ramp::default().with(s_start, 0.0),
+        Ramp::default().with(s_start, 0.0),
+        Ramp::default().with(s_start, 0.0),
+    );
     let mut closures = Vec::new();
     let mut poses = odometry.to_vec();
     let (mut prev_end, mut rate) = (s_start, 0.0);
     for k in 1..=laps.max(1) {
         // Provisional path: the previous loop's heading-correction rate carried on.
-        let provisional = heading.with(total.max(prev_end + 1.0), heading.last() + rate * (total - prev_end).max(0.0));
+        let provisional = heading.with(
+            total.max(prev_end + 1.0),
+            heading.last() + rate * (total - prev_end).max(0.0),
+        );
         let trial = corrected_path(odometry, &provisional, &sx, &sy);
         let means: Vec<Vec2> = passes.iter().map(|p| pass_mean(&trial, p)).collect();
         let expected = s_start + k as f64 * lap_len;
         let best = (1..passes.len())
-            .filter(|&i| (sbar[i] - expected).abs() <= LOOP_SEARCH_FRACTION * lap_len && sbar[i] > prev_end)
+            .filter(|&i| {
+                (sbar[i] - expected).abs() <= LOOP_SEARCH_FRACTION * lap_len && sbar[i] > prev_end
+            })
             .map(|i| (i, (means[i] - means[0]).norm()))
             .filter(|&(_, d)| d <= LOOP_GATE_M)
             .min_by(|a, b| a.1.total_cmp(&b.1));
         let Some((j, gap_m)) = best else {
             if k == 1 {
                 let p0 = first.mean();
-                return Err(PaperError::NoLoop { first_x: p0.x, first_y: p0.y, gate: LOOP_GATE_M, fraction: 100.0 * LOOP_SEARCH_FRACTION });
+                return Err(PaperError::NoLoop {
+                    first_x: p0.x,
+                    first_y: p0.y,
+                    gate: LOOP_GATE_M,
+                    fraction: 100.0 * LOOP_SEARCH_FRACTION,
+                });
             }
             break;
         };
@@ -257,7 +297,10 @@ pub fn close_loops(passes: &[Pass], odometry: &[PlanarPose], laps: usize) -> Res
             if v0.norm() < MIN_PAIR_DISTANCE_M {
                 continue;
             }
-            let q = (0..passes.len()).filter(|&q| q != j && (sbar[q] - s_end).abs() < window).map(|q| (q, ((means[q] - means[j]) - v0).norm())).min_by(|a, b| a.1.total_cmp(&b.1));
+            let q = (0..passes.len())
+                .filter(|&q| q != j && (sbar[q] - s_end).abs() < window)
+                .map(|q| (q, ((means[q] - means[j]) - v0).norm()))
+                .min_by(|a, b| a.1.total_cmp(&b.1));
             if let Some((q, _)) = q.filter(|&(_, d)| d <= LOOP_GATE_M) {
                 let v1 = means[q] - means[j];
                 num += v1.x * v0.y - v1.y * v0.x;
@@ -280,11 +323,24 @@ pub fn close_loops(passes: &[Pass], odometry: &[PlanarPose], laps: usize) -> Res
         sx = sx.with(s_end, sx.last() + gap.x);
         sy = sy.with(s_end, sy.last() + gap.y);
         poses = corrected_path(odometry, &heading, &sx, &sy);
-        closures.push(Closure { closing_pass: j, s_end, gamma: [gap.x, gap.y, gamma_theta], gap_m, pairs });
+        closures.push(Closure {
+            closing_pass: j,
+            s_end,
+            gamma: [gap.x, gap.y, gamma_theta],
+            gap_m,
+            pairs,
+        });
         rate = gamma_theta / loop_len;
         prev_end = s_end;
     }
-    Ok(LoopCorrection { anchor: 0, s_start, closures, poses, heading, shift: [sx, sy] })
+    Ok(LoopCorrection {
+        anchor: 0,
+        s_start,
+        closures,
+        poses,
+        heading,
+        shift: [sx, sy],
+    })
 }
 
 /// Straightens one side's landmarks (ordered along the side, extra landmarks first and last):
@@ -343,7 +399,10 @@ mod tests {
     /// True and odometry poses of `laps` laps (plus 10 m) around a 40 m × 30 m loop with
     /// rounded corners, driven clockwise from (0, 0) heading +y; the odometry heading is off by
     /// `heading_error(S)`.
-    fn drive(laps: usize, heading_error: impl Fn(f64) -> f64) -> (Vec<PlanarPose>, Vec<PlanarPose>) {
+    fn drive(
+        laps: usize,
+        heading_error: impl Fn(f64) -> f64,
+    ) -> (Vec<PlanarPose>, Vec<PlanarPose>) {
         let n = (ARC_M * std::f64::consts::FRAC_PI_2 / STEP_M).ceil() as usize;
         let turn = std::f64::consts::FRAC_PI_2 / n as f64;
         let mut seg: Vec<f64> = Vec::new();
@@ -354,7 +413,16 @@ mod tests {
             }
         }
         seg.extend(std::iter::repeat_n(0.0, (10.0 / STEP_M) as usize));
-        let (mut t, mut o) = (vec![PlanarPose { stamp: Stamp(0), x: 0.0, y: 0.0, theta: std::f64::consts::FRAC_PI_2, distance: 0.0 }], Vec::new());
+        let (mut t, mut o) = (
+            vec![PlanarPose {
+                stamp: Stamp(0),
+                x: 0.0,
+                y: 0.0,
+                theta: std::f64::consts::FRAC_PI_2,
+                distance: 0.0,
+            }],
+            Vec::new(),
+        );
         o.push(t[0]);
         for (i, dth) in seg.iter().enumerate() {
             let (a, b) = (t[i], o[i]);
@@ -362,17 +430,36 @@ mod tests {
             let th = a.theta + dth;
             let mid = 0.5 * (a.theta + th);
             let stamp = Stamp((i as u64 + 1) * 100_000_000);
-            t.push(PlanarPose { stamp, x: a.x + STEP_M * mid.cos(), y: a.y + STEP_M * mid.sin(), theta: th, distance: s });
+            t.push(PlanarPose {
+                stamp,
+                x: a.x + STEP_M * mid.cos(),
+                y: a.y + STEP_M * mid.sin(),
+                theta: th,
+                distance: s,
+            });
             let tho = th + heading_error(s);
             let mido = 0.5 * (b.theta + tho);
-            o.push(PlanarPose { stamp, x: b.x + STEP_M * mido.cos(), y: b.y + STEP_M * mido.sin(), theta: tho, distance: s });
+            o.push(PlanarPose {
+                stamp,
+                x: b.x + STEP_M * mido.cos(),
+                y: b.y + STEP_M * mido.sin(),
+                theta: tho,
+                distance: s,
+            });
         }
         (t, o)
     }
 
     /// Posts 4 m right of the start leg and 4 m left of the far leg (x = 36 m), 5 m apart.
     fn posts() -> Vec<Vec2> {
-        (1..8).flat_map(|k| [Vec2::new(4.0, 5.0 * k as f64), Vec2::new(32.0, 5.0 * k as f64)]).collect()
+        (1..8)
+            .flat_map(|k| {
+                [
+                    Vec2::new(4.0, 5.0 * k as f64),
+                    Vec2::new(32.0, 5.0 * k as f64),
+                ]
+            })
+            .collect()
     }
 
     /// Passes: every stretch of driving within [`SEE_M`] of a post, a sighting each metre, with
@@ -385,14 +472,25 @@ mod tests {
                 let rel = p - Vec2::new(t.x, t.y);
                 if rel.norm() <= SEE_M {
                     if i % 2 == 0 {
-                        cur.push(Sighting { stamp: o.stamp, pose: *o, range: rel.norm(), bearing: wrap_angle(rel.y.atan2(rel.x) - t.theta) });
+                        cur.push(Sighting {
+                            stamp: o.stamp,
+                            pose: *o,
+                            range: rel.norm(),
+                            bearing: wrap_angle(rel.y.atan2(rel.x) - t.theta),
+                        });
                     }
                 } else if !cur.is_empty() {
-                    out.push(Pass { sightings: std::mem::take(&mut cur), lap: 0 });
+                    out.push(Pass {
+                        sightings: std::mem::take(&mut cur),
+                        lap: 0,
+                    });
                 }
             }
             if !cur.is_empty() {
-                out.push(Pass { sightings: cur, lap: 0 });
+                out.push(Pass {
+                    sightings: cur,
+                    lap: 0,
+                });
             }
         }
         out.sort_by_key(|p| p.first().stamp.0);
@@ -403,15 +501,22 @@ mod tests {
     fn worst(ps: &[Pass], posts: &[Vec2], place: impl Fn(&Sighting) -> Vec2) -> f64 {
         ps.iter()
             .map(|p| {
-                let m = p.sightings.iter().fold(Vec2::zeros(), |a, s| a + place(s)) / p.sightings.len() as f64;
-                posts.iter().map(|q| (q - m).norm()).fold(f64::INFINITY, f64::min)
+                let m = p.sightings.iter().fold(Vec2::zeros(), |a, s| a + place(s))
+                    / p.sightings.len() as f64;
+                posts
+                    .iter()
+                    .map(|q| (q - m).norm())
+                    .fold(f64::INFINITY, f64::min)
             })
             .fold(0.0, f64::max)
     }
 
     #[test]
     fn ramps_are_zero_before_linear_between_and_constant_after() {
-        let r = Ramp::default().with(10.0, 0.0).with(20.0, 2.0).with(15.0, 9.0);
+        let r = Ramp::default()
+            .with(10.0, 0.0)
+            .with(20.0, 2.0)
+            .with(15.0, 9.0);
         assert_eq!(r.knots.len(), 2, "knots must be appended in increasing S");
         assert_eq!((r.at(5.0), r.at(15.0), r.at(30.0)), (0.0, 1.0, 2.0));
     }
@@ -426,19 +531,32 @@ mod tests {
         let raw = worst(&ps, &posts, |s| s.position(0.0, 0.0, 0.0));
         let lc = close_loops(&ps, &odo, 2).unwrap();
         assert_eq!(lc.closures.len(), 2);
-        assert!(lc.closures.iter().all(|c| c.pairs >= 2), "{:?}", lc.closures);
+        assert!(
+            lc.closures.iter().all(|c| c.pairs >= 2),
+            "{:?}",
+            lc.closures
+        );
         let fixed = worst(&ps, &posts, |s| lc.corrected(s));
         // What remains is the drift accrued before the anchor's mean sighting (S ≈ 5 m here),
         // where the correction starts: 0.08° over the 40 m legs.
-        assert!(raw > 1.5 && fixed < 0.08, "raw {raw:.2} m, corrected {fixed:.3} m");
+        assert!(
+            raw > 1.5 && fixed < 0.08,
+            "raw {raw:.2} m, corrected {fixed:.3} m"
+        );
         // The ray-only reading (c_θ rotates the final ray, the path keeps its drift) does not.
-        let th = Ramp::default().with(lc.s_start, 0.0).with(lc.closures[0].s_end, lc.heading.at(lc.closures[0].s_end));
+        let th = Ramp::default()
+            .with(lc.s_start, 0.0)
+            .with(lc.closures[0].s_end, lc.heading.at(lc.closures[0].s_end));
         let ray_only = |s: &Sighting| {
             let a = lc.s_start;
             let f = ((s.pose.distance - a) / (lc.closures[0].s_end - a)).clamp(0.0, 1.0);
             s.position(0.0, 0.0, th.at(a + f * (lc.closures[0].s_end - a)))
         };
-        let first_lap: Vec<Pass> = ps.iter().filter(|p| pass_distance(p) < lc.closures[0].s_end - 1.0).cloned().collect();
+        let first_lap: Vec<Pass> = ps
+            .iter()
+            .filter(|p| pass_distance(p) < lc.closures[0].s_end - 1.0)
+            .cloned()
+            .collect();
         assert!(worst(&first_lap, &posts, ray_only) > 0.5);
     }
 
@@ -448,7 +566,12 @@ mod tests {
         let posts = posts();
         let mut ps = passes(&truth, &odo, &posts);
         let lc = close_loops(&ps, &odo, 2).unwrap();
-        let mean = |p: &Pass| p.sightings.iter().fold(Vec2::zeros(), |acc, s| acc + lc.corrected(s)) / p.sightings.len() as f64;
+        let mean = |p: &Pass| {
+            p.sightings
+                .iter()
+                .fold(Vec2::zeros(), |acc, s| acc + lc.corrected(s))
+                / p.sightings.len() as f64
+        };
         // Each closing pass coincides with the anchor to within what the kink of the ramp at the
         // loop's end does to the part of the pass driven after its mean (a few millimetres).
         assert_eq!(lc.closures.len(), 2);
@@ -470,7 +593,10 @@ mod tests {
         match close_loops(&ps, &odo, 1) {
             Err(e) => assert!(matches!(e, PaperError::NoLoop { .. })),
             Ok(lc) => {
-                assert!(worst(&ps, &posts, |s| lc.corrected(s)) > 1.0, "the paper's nearest-landmark closure picks the wrong post");
+                assert!(
+                    worst(&ps, &posts, |s| lc.corrected(s)) > 1.0,
+                    "the paper's nearest-landmark closure picks the wrong post"
+                );
             }
         }
     }
@@ -480,8 +606,14 @@ mod tests {
         let (truth, odo) = drive(1, |_| 0.0);
         let posts = posts();
         // Drop every pass after the far side: the anchor is never seen again.
-        let ps: Vec<Pass> = passes(&truth, &odo, &posts).into_iter().filter(|p| pass_distance(p) < 100.0).collect();
-        assert!(matches!(close_loops(&ps, &odo, 1), Err(PaperError::NoLoop { .. })));
+        let ps: Vec<Pass> = passes(&truth, &odo, &posts)
+            .into_iter()
+            .filter(|p| pass_distance(p) < 100.0)
+            .collect();
+        assert!(matches!(
+            close_loops(&ps, &odo, 1),
+            Err(PaperError::NoLoop { .. })
+        ));
         assert_eq!(close_loops(&[], &odo, 1), Err(PaperError::NoLandmarks));
     }
 
@@ -493,7 +625,11 @@ mod tests {
         let posts = posts();
         let ps = passes(&truth, &odo, &posts);
         let lc = close_loops(&ps, &odo, 1).unwrap();
-        let far: Vec<Pass> = ps.iter().filter(|p| (50.0..120.0).contains(&pass_distance(p))).cloned().collect();
+        let far: Vec<Pass> = ps
+            .iter()
+            .filter(|p| (50.0..120.0).contains(&pass_distance(p)))
+            .cloned()
+            .collect();
         assert!(!far.is_empty());
         assert!(worst(&far, &posts, |s| lc.corrected(s)) > 0.2);
     }
@@ -511,8 +647,14 @@ mod tests {
         let d0 = s[1] - s[0];
         let d1 = s[9] - s[8];
         assert!((d0.y.atan2(d0.x) - d1.y.atan2(d1.x)).abs() < 1e-9);
-        assert!((s[9].x).abs() < 1e-6, "a steady drift is removed entirely: the side is straight");
-        let other: Vec<Vec2> = s.iter().map(|p| nalgebra::Rotation2::new(0.1) * p + Vec2::new(100.0, 0.0)).collect();
+        assert!(
+            (s[9].x).abs() < 1e-6,
+            "a steady drift is removed entirely: the side is straight"
+        );
+        let other: Vec<Vec2> = s
+            .iter()
+            .map(|p| nalgebra::Rotation2::new(0.1) * p + Vec2::new(100.0, 0.0))
+            .collect();
         let placed = place_sides(&s, &other);
         let d = side_direction(&placed).unwrap();
         assert!((d - side_direction(&s).unwrap()).norm() < 1e-9);

@@ -18,19 +18,25 @@ use std::path::Path;
 
 use nalgebra::Isometry3;
 use orchard_core::Vec2;
-use orchard_io::map::{ellipse_of, BlockFrame, BlockMap, MapLandmark, MapRow, MapTrunk, Provenance};
+use orchard_io::map::{
+    ellipse_of, BlockFrame, BlockMap, MapLandmark, MapRow, MapTrunk, Provenance,
+};
 use orchard_io::ros::LaserScan;
 use orchard_io::BagReader;
 use orchard_perception::{AngleTrack, ScanLineRef};
 
 use crate::graph_method::map_graph;
-use crate::ground_attitude::WheelGeometry;
 use crate::graph_slam::SlamError;
+use crate::ground_attitude::WheelGeometry;
 use crate::landmark_map::{label, merge, structure, Merged, VISIT_GAP_FRACTION};
 use crate::odometry::{encoder_odometry, OdometryError, PlanarPose};
-use crate::paper::{assign_laps, close_loops, pass_distance, place_sides, straighten_side, PaperError};
+use crate::paper::{
+    assign_laps, close_loops, pass_distance, place_sides, straighten_side, PaperError,
+};
 use crate::registration::{detect, Detections};
-use crate::streams::{encoder_samples, lidar_mount, motor_readings, odometry_params, StreamError, TopicNames};
+use crate::streams::{
+    encoder_samples, lidar_mount, motor_readings, odometry_params, StreamError, TopicNames,
+};
 
 /// Scan lines further apart than this are a gap in the recording (ns): 0.5 s, twenty lines of
 /// the 40 Hz scanner.
@@ -78,7 +84,13 @@ pub struct MapOptions {
 
 impl Default for MapOptions {
     fn default() -> Self {
-        MapOptions { method: Method::Paper, topics: TopicNames::default(), corner_landmarks: false, ground_attitude: true, straight_rows: true }
+        MapOptions {
+            method: Method::Paper,
+            topics: TopicNames::default(),
+            corner_landmarks: false,
+            ground_attitude: true,
+            straight_rows: true,
+        }
     }
 }
 
@@ -133,13 +145,27 @@ pub struct MapOutput {
 /// The vehicle's tilt along the drive: the trunk lean ([`crate::attitude`]), refined with
 /// the ground under the wheels ([`crate::ground_attitude`]) when the wheel geometry is known
 /// and the block is not level.
-fn vehicle_tilt(lines: &[ScanLineRef<'_>], mount: &Isometry3<f64>, motor: &AngleTrack, odometry: &[PlanarPose], wheels: Option<WheelGeometry>) -> crate::attitude::AttitudeTrack {
+fn vehicle_tilt(
+    lines: &[ScanLineRef<'_>],
+    mount: &Isometry3<f64>,
+    motor: &AngleTrack,
+    odometry: &[PlanarPose],
+    wheels: Option<WheelGeometry>,
+) -> crate::attitude::AttitudeTrack {
     let pairs = crate::attitude::cut_pairs(lines.iter().copied(), mount, motor, odometry);
     let trunk = crate::attitude::tilt_from_pairs(&pairs);
     match wheels {
         Some(w) if crate::ground_attitude::worth_refining(&trunk) => {
             let levelled = crate::attitude::level_odometry(odometry, &trunk);
-            crate::ground_attitude::refine(lines.iter().copied(), mount, motor, &levelled, &pairs, &trunk, w)
+            crate::ground_attitude::refine(
+                lines.iter().copied(),
+                mount,
+                motor,
+                &levelled,
+                &pairs,
+                &trunk,
+                w,
+            )
         }
         _ => trunk,
     }
@@ -157,42 +183,84 @@ pub fn map_reader(bag: &BagReader, opts: &MapOptions) -> Result<MapOutput, MapEr
     let t = &opts.topics;
     let samples = encoder_samples(bag, &t.joints, &t.wheel_joint, &t.steer_joint)?;
     if samples.len() < 2 {
-        return Err(MapError::Insufficient { path: label_path, what: format!("{} encoder messages on {}: at least 2 are needed", samples.len(), t.joints) });
+        return Err(MapError::Insufficient {
+            path: label_path,
+            what: format!(
+                "{} encoder messages on {}: at least 2 are needed",
+                samples.len(),
+                t.joints
+            ),
+        });
     }
     let params = odometry_params(bag)?;
-    let odometry = encoder_odometry(&samples, params, (0.0, 0.0, 0.0)).map_err(|source| MapError::Odometry { path: label_path.clone(), source })?;
+    let odometry = encoder_odometry(&samples, params, (0.0, 0.0, 0.0)).map_err(|source| {
+        MapError::Odometry {
+            path: label_path.clone(),
+            source,
+        }
+    })?;
     let motor = AngleTrack::new(motor_readings(bag, &t.motor, &t.motor_joint)?);
     let mount = lidar_mount(bag, &t.tf_static)?;
-    let scans = bag.messages::<LaserScan>(&t.scan).map_err(StreamError::from)?;
+    let scans = bag
+        .messages::<LaserScan>(&t.scan)
+        .map_err(StreamError::from)?;
     let mut warnings = Vec::new();
     let mut prev = 0u64;
     let mut backwards = 0usize;
     let mut gaps: Vec<(u64, u64)> = Vec::new();
     let mut first_scan: Option<u64> = None;
-    let lines: Vec<ScanLineRef<'_>> = scans.iter().filter_map(|(log, s)| {
-        let stamp = s.header.stamp.to_stamp().unwrap_or(*log);
-        if stamp.0 < prev {
-            backwards += 1;
-            return None;
-        }
-        first_scan.get_or_insert(stamp.0);
-        if prev > 0 && stamp.0 - prev > SCAN_GAP_NS {
-            gaps.push((prev, stamp.0));
-        }
-        prev = stamp.0;
+    let lines: Vec<ScanLineRef<'_>> = scans
+        .iter()
+        .filter_map(|(log, s)| {
+            let stamp = s.header.stamp.to_stamp().unwrap_or(*log);
+            if stamp.0 < prev {
+                backwards += 1;
+                return None;
+            }
+            first_scan.get_or_insert(stamp.0);
+            if prev > 0 && stamp.0 - prev > SCAN_GAP_NS {
+                gaps.push((prev, stamp.0));
+            }
+            prev = stamp.0;
 
-        Some(crate::streams::scan_line(s, stamp))
-    }).collect();
+            Some(crate::streams::scan_line(s, stamp))
+        })
+        .collect();
     // The graph method levels the odometry and the returns with the tilt seen on the trunks;
     // the paper's method is planar.
     let graph = opts.method == Method::Graph;
-    let wheels = if opts.ground_attitude { crate::streams::wheel_track(bag)?.map(|track| WheelGeometry { wheelbase: params.wheelbase, track }) } else { None };
-    let tilt = if graph { vehicle_tilt(&lines, &mount, &motor, &odometry, wheels) } else { crate::attitude::AttitudeTrack::default() };
-    let odometry = if tilt.is_empty() { odometry } else { crate::attitude::level_odometry(&odometry, &tilt) };
+    let wheels = if opts.ground_attitude {
+        crate::streams::wheel_track(bag)?.map(|track| WheelGeometry {
+            wheelbase: params.wheelbase,
+            track,
+        })
+    } else {
+        None
+    };
+    let tilt = if graph {
+        vehicle_tilt(&lines, &mount, &motor, &odometry, wheels)
+    } else {
+        crate::attitude::AttitudeTrack::default()
+    };
+    let odometry = if tilt.is_empty() {
+        odometry
+    } else {
+        crate::attitude::level_odometry(&odometry, &tilt)
+    };
     // Trunks feed the graph method only.
-    let det = detect(lines.iter().copied(), &mount, &motor, &odometry, &tilt, graph);
+    let det = detect(
+        lines.iter().copied(),
+        &mount,
+        &motor,
+        &odometry,
+        &tilt,
+        graph,
+    );
     if backwards > 0 {
-        warnings.push(format!("{backwards} scan lines on {} went back in time and were skipped", t.scan));
+        warnings.push(format!(
+            "{backwards} scan lines on {} went back in time and were skipped",
+            t.scan
+        ));
     }
     if let Some(&(a, b)) = gaps.iter().max_by_key(|(a, b)| b - a) {
         let t0 = first_scan.unwrap_or(a);
@@ -206,32 +274,61 @@ pub fn map_reader(bag: &BagReader, opts: &MapOptions) -> Result<MapOutput, MapEr
     }
 
     if !det.rejected_shape.is_empty() {
-        warnings.push(format!("{} bright objects rejected by shape (not a taped post): at {}", det.rejected_shape.len(), fmt_points(&det.rejected_shape)));
+        warnings.push(format!(
+            "{} bright objects rejected by shape (not a taped post): at {}",
+            det.rejected_shape.len(),
+            fmt_points(&det.rejected_shape)
+        ));
     }
     let turned = odometry.last().map_or(0.0, |p| p.theta) - odometry[0].theta;
     let laps = ((turned.abs() / std::f64::consts::TAU).round() as usize).max(1);
-    let (mut merged, loop_gap_m, calibration, trunks) = map_detections(&det, &odometry, &tilt, opts, laps, &mut warnings);
+    let (mut merged, loop_gap_m, calibration, trunks) =
+        map_detections(&det, &odometry, &tilt, opts, laps, &mut warnings);
     if laps >= 2 {
         let before = merged.len();
-        let min_gap = VISIT_GAP_FRACTION * odometry.last().map_or(0.0, |p| p.distance) / laps as f64;
+        let min_gap =
+            VISIT_GAP_FRACTION * odometry.last().map_or(0.0, |p| p.distance) / laps as f64;
         merged.retain(|m| m.visits(min_gap) >= 2);
         if merged.len() < before {
-            warnings.push(format!("{} landmarks seen in only one visit were dropped as inconsistent", before - merged.len()));
+            warnings.push(format!(
+                "{} landmarks seen in only one visit were dropped as inconsistent",
+                before - merged.len()
+            ));
         }
     }
     if merged.is_empty() {
         warnings.push("no landmarks: the map is empty".into());
     }
-    let mut map = build_map(&mut merged, &trunks, opts, &bag.path().display().to_string(), &mut warnings);
+    let mut map = build_map(
+        &mut merged,
+        &trunks,
+        opts,
+        &bag.path().display().to_string(),
+        &mut warnings,
+    );
     for (key, value) in calibration {
         map.provenance.parameters.insert(key.into(), value.into());
     }
     let raw_passes = det.passes.iter().map(|p| p.mean()).collect();
-    Ok(MapOutput { map, odometry, raw_passes, scan_lines: det.lines, bright_points: det.bright_points, trunk_tracks: det.trunks.len(), laps, loop_gap_m, tilt })
+    Ok(MapOutput {
+        map,
+        odometry,
+        raw_passes,
+        scan_lines: det.lines,
+        bright_points: det.bright_points,
+        trunk_tracks: det.trunks.len(),
+        laps,
+        loop_gap_m,
+        tilt,
+    })
 }
 
 fn fmt_points(p: &[Vec2]) -> String {
-    p.iter().take(5).map(|q| format!("({:.1}, {:.1})", q.x, q.y)).collect::<Vec<_>>().join(", ")
+    p.iter()
+        .take(5)
+        .map(|q| format!("({:.1}, {:.1})", q.x, q.y))
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 /// Applies the method's correction to the detections; returns landmarks (odometry frame), the
@@ -239,21 +336,50 @@ fn fmt_points(p: &[Vec2]) -> String {
 /// method's distance scale and slip gains, for the map's provenance) and the trunk landmarks
 /// (odometry frame; the graph method only).
 /// `tilt` is the vehicle's estimated tilt (empty for the planar paper method).
-pub fn map_detections(det: &Detections, odometry: &[PlanarPose], tilt: &crate::attitude::AttitudeTrack, opts: &MapOptions, laps: usize, warnings: &mut Vec<String>) -> (Vec<Merged>, Option<f64>, Vec<(&'static str, f64)>, Vec<Vec2>) {
+pub fn map_detections(
+    det: &Detections,
+    odometry: &[PlanarPose],
+    tilt: &crate::attitude::AttitudeTrack,
+    opts: &MapOptions,
+    laps: usize,
+    warnings: &mut Vec<String>,
+) -> (
+    Vec<Merged>,
+    Option<f64>,
+    Vec<(&'static str, f64)>,
+    Vec<Vec2>,
+) {
     let mut passes = det.passes.clone();
     match opts.method {
-        Method::Graph => match map_graph(det, odometry, tilt, opts.corner_landmarks, opts.straight_rows) {
+        Method::Graph => match map_graph(
+            det,
+            odometry,
+            tilt,
+            opts.corner_landmarks,
+            opts.straight_rows,
+        ) {
             Ok(g) => {
                 if g.unregistered_visits > 0 {
                     warnings.push(format!("graph: {} headland visits could not be registered to the landmarks of earlier laps (no loop closure there); their posts may be mapped twice and dropped as seen once", g.unregistered_visits));
                 }
-                let calibration = vec![("distance_scale", g.distance_scale), ("side_slip_gain", g.side_slip_gain), ("grade_slip_gain", g.grade_slip_gain)];
+                let calibration = vec![
+                    ("distance_scale", g.distance_scale),
+                    ("side_slip_gain", g.side_slip_gain),
+                    ("grade_slip_gain", g.grade_slip_gain),
+                ];
                 (g.landmarks, None, calibration, g.trunks)
             }
             Err(SlamError::NoLandmarks { .. }) => (Vec::new(), None, Vec::new(), Vec::new()),
             Err(e) => {
-                warnings.push(format!("graph SLAM failed ({e}); map built from uncorrected odometry"));
-                (merge(&passes, |s| s.position(0.0, 0.0, 0.0)), None, Vec::new(), Vec::new())
+                warnings.push(format!(
+                    "graph SLAM failed ({e}); map built from uncorrected odometry"
+                ));
+                (
+                    merge(&passes, |s| s.position(0.0, 0.0, 0.0)),
+                    None,
+                    Vec::new(),
+                    Vec::new(),
+                )
             }
         },
         Method::Paper => match close_loops(&passes, odometry, laps) {
@@ -265,7 +391,12 @@ pub fn map_detections(det: &Detections, odometry: &[PlanarPose], tilt: &crate::a
                 if opts.corner_landmarks {
                     apply_corner_constraints(&mut m, warnings);
                 }
-                (m, lc.closures.first().map(|c| c.gap_m), Vec::new(), Vec::new())
+                (
+                    m,
+                    lc.closures.first().map(|c| c.gap_m),
+                    Vec::new(),
+                    Vec::new(),
+                )
             }
             Err(e) => {
                 // No loop: laps counted in distance from the first landmark.
@@ -277,7 +408,9 @@ pub fn map_detections(det: &Detections, odometry: &[PlanarPose], tilt: &crate::a
                     // Loop closure alone cannot bridge the drift (the paper's steep block): map
                     // from the first lap's odometry only, one side at a time between the corner
                     // landmarks.
-                    warnings.push(format!("{e}; corner-landmark constraints applied to the first lap's odometry"));
+                    warnings.push(format!(
+                        "{e}; corner-landmark constraints applied to the first lap's odometry"
+                    ));
                     let first_lap: Vec<_> = passes.iter().filter(|p| p.lap == 0).cloned().collect();
                     let mut m = merge(&first_lap, |s| s.position(0.0, 0.0, 0.0));
                     apply_corner_constraints(&mut m, warnings);
@@ -290,7 +423,12 @@ pub fn map_detections(det: &Detections, odometry: &[PlanarPose], tilt: &crate::a
                     if e != PaperError::NoLandmarks {
                         warnings.push(format!("{e}; map built from uncorrected odometry"));
                     }
-                    (merge(&passes, |s| s.position(0.0, 0.0, 0.0)), None, Vec::new(), Vec::new())
+                    (
+                        merge(&passes, |s| s.position(0.0, 0.0, 0.0)),
+                        None,
+                        Vec::new(),
+                        Vec::new(),
+                    )
                 }
             }
         },
@@ -306,11 +444,16 @@ fn apply_corner_constraints(m: &mut [Merged], warnings: &mut Vec<String>) {
         return;
     };
     if s.start.len() < 4 || s.end.len() < 4 {
-        warnings.push("corner landmarks: a side has fewer than 4 landmarks; constraints not applied".into());
+        warnings.push(
+            "corner landmarks: a side has fewer than 4 landmarks; constraints not applied".into(),
+        );
         return;
     }
     let start: Vec<Vec2> = straighten_side(&s.start.iter().map(|&i| pts[i]).collect::<Vec<_>>());
-    let end = place_sides(&start, &straighten_side(&s.end.iter().map(|&i| pts[i]).collect::<Vec<_>>()));
+    let end = place_sides(
+        &start,
+        &straighten_side(&s.end.iter().map(|&i| pts[i]).collect::<Vec<_>>()),
+    );
     for (ids, new) in [(&s.start, start), (&s.end, end)] {
         for (&i, p) in ids.iter().zip(new) {
             m[i].position = p;
@@ -320,13 +463,21 @@ fn apply_corner_constraints(m: &mut [Merged], warnings: &mut Vec<String>) {
 
 /// Builds the map file content: structure, block frame, rows, landmarks and trunks in the block
 /// frame.
-fn build_map(merged: &mut [Merged], trunks: &[Vec2], opts: &MapOptions, bag: &str, warnings: &mut Vec<String>) -> BlockMap {
+fn build_map(
+    merged: &mut [Merged],
+    trunks: &[Vec2],
+    opts: &MapOptions,
+    bag: &str,
+    warnings: &mut Vec<String>,
+) -> BlockMap {
     let pts: Vec<Vec2> = merged.iter().map(|l| l.position).collect();
     let st = structure(&pts, Vec2::zeros(), opts.corner_landmarks);
     let (origin, heading, origin_id) = match &st {
         Some(s) => {
             label(merged, s, opts.corner_landmarks);
-            let dir = s.rows.iter().fold(Vec2::zeros(), |a, &(p, q)| a + (pts[q] - pts[p]).normalize());
+            let dir = s.rows.iter().fold(Vec2::zeros(), |a, &(p, q)| {
+                a + (pts[q] - pts[p]).normalize()
+            });
             let dir = if dir.norm() > 1e-9 { dir } else { s.along };
             (pts[s.origin], dir.y.atan2(dir.x), Some(s.origin))
         }
@@ -341,10 +492,16 @@ fn build_map(merged: &mut [Merged], trunks: &[Vec2], opts: &MapOptions, bag: &st
     let rot = nalgebra::Rotation2::new(-heading);
     let mut parameters = serde_json::Map::new();
     parameters.insert("corner_landmarks".into(), opts.corner_landmarks.into());
-    parameters.insert("retro_intensity_min".into(), (orchard_perception::landmarks::RETRO_INTENSITY_MIN as f64).into());
+    parameters.insert(
+        "retro_intensity_min".into(),
+        (orchard_perception::landmarks::RETRO_INTENSITY_MIN as f64).into(),
+    );
     match opts.method {
         Method::Paper => {
-            parameters.insert("merge_gate_m".into(), crate::landmark_map::MERGE_GATE_M.into());
+            parameters.insert(
+                "merge_gate_m".into(),
+                crate::landmark_map::MERGE_GATE_M.into(),
+            );
         }
         Method::Graph => {
             let c = crate::graph_method::config();
@@ -354,16 +511,39 @@ fn build_map(merged: &mut [Merged], trunks: &[Vec2], opts: &MapOptions, bag: &st
             parameters.insert("min_sightings".into(), c.min_sightings.into());
             parameters.insert("straight_rows".into(), opts.straight_rows.into());
             if opts.straight_rows {
-                parameters.insert("row_line_sigma_m".into(), crate::graph_method::ROW_LINE_SIGMA_M.into());
-                parameters.insert("headland_line_sigma_m".into(), crate::graph_method::HEADLAND_LINE_SIGMA_M.into());
+                parameters.insert(
+                    "row_line_sigma_m".into(),
+                    crate::graph_method::ROW_LINE_SIGMA_M.into(),
+                );
+                parameters.insert(
+                    "headland_line_sigma_m".into(),
+                    crate::graph_method::HEADLAND_LINE_SIGMA_M.into(),
+                );
             }
         }
     }
-    let provenance = Provenance { bag: bag.into(), method: opts.method.name().into(), software: format!("orchard {}", env!("CARGO_PKG_VERSION")), parameters };
-    let mut map = BlockMap::new(BlockFrame { origin_odom_m: [origin.x, origin.y], heading_odom_rad: heading, origin_landmark: origin_id }, provenance);
+    let provenance = Provenance {
+        bag: bag.into(),
+        method: opts.method.name().into(),
+        software: format!("orchard {}", env!("CARGO_PKG_VERSION")),
+        parameters,
+    };
+    let mut map = BlockMap::new(
+        BlockFrame {
+            origin_odom_m: [origin.x, origin.y],
+            heading_odom_rad: heading,
+            origin_landmark: origin_id,
+        },
+        provenance,
+    );
     for (id, l) in merged.iter().enumerate() {
         let p = to_block * nalgebra::Point2::from(l.position);
-        let c = nalgebra::Matrix2::new(l.covariance[0], l.covariance[1], l.covariance[1], l.covariance[2]);
+        let c = nalgebra::Matrix2::new(
+            l.covariance[0],
+            l.covariance[1],
+            l.covariance[1],
+            l.covariance[2],
+        );
         let cb = rot.matrix() * c * rot.matrix().transpose();
         let cov = [cb[(0, 0)], cb[(0, 1)], cb[(1, 1)]];
         map.landmarks.push(MapLandmark {
@@ -383,12 +563,21 @@ fn build_map(merged: &mut [Merged], trunks: &[Vec2], opts: &MapOptions, bag: &st
         for (index, &(p, q)) in s.rows.iter().enumerate() {
             let (a, b) = (map.landmarks[p].position_m, map.landmarks[q].position_m);
             let d = Vec2::new(b[0] - a[0], b[1] - a[1]);
-            map.rows.push(MapRow { index, start_landmark: p, end_landmark: q, direction_rad: d.y.atan2(d.x), length_m: d.norm() });
+            map.rows.push(MapRow {
+                index,
+                start_landmark: p,
+                end_landmark: q,
+                direction_rad: d.y.atan2(d.x),
+                length_m: d.norm(),
+            });
         }
     }
     for t in merge_trunks(trunks) {
         let p = to_block * nalgebra::Point2::from(t);
-        map.trunks.push(MapTrunk { position_m: [p.x, p.y], row: row_of_trunk(&map, Vec2::new(p.x, p.y)) });
+        map.trunks.push(MapTrunk {
+            position_m: [p.x, p.y],
+            row: row_of_trunk(&map, Vec2::new(p.x, p.y)),
+        });
     }
     map.warnings = std::mem::take(warnings);
     map
@@ -405,7 +594,10 @@ pub const TRUNK_MERGE_RADIUS_M: f64 = 0.3;
 fn merge_trunks(trunks: &[Vec2]) -> Vec<Vec2> {
     let mut groups: Vec<(Vec2, usize)> = Vec::new();
     for t in trunks {
-        match groups.iter_mut().find(|(sum, n)| (sum / *n as f64 - t).norm() < TRUNK_MERGE_RADIUS_M) {
+        match groups
+            .iter_mut()
+            .find(|(sum, n)| (sum / *n as f64 - t).norm() < TRUNK_MERGE_RADIUS_M)
+        {
             Some((sum, n)) => {
                 *sum += t;
                 *n += 1;
@@ -434,7 +626,10 @@ fn row_of_trunk(map: &BlockMap, p: Vec2) -> Option<usize> {
             let d = p - a;
             let (along, across) = (u.dot(&d), (u.x * d.y - u.y * d.x).abs());
             let margin = crate::graph_method::ROW_LINE_END_MARGIN_M;
-            (across <= crate::graph_method::ROW_LINE_GATE_M && along >= -margin && along <= len + margin).then_some((r.index, across))
+            (across <= crate::graph_method::ROW_LINE_GATE_M
+                && along >= -margin
+                && along <= len + margin)
+                .then_some((r.index, across))
         })
         .min_by(|a, b| a.1.total_cmp(&b.1))
         .map(|(i, _)| i)
@@ -446,7 +641,13 @@ mod tests {
 
     #[test]
     fn a_tree_mapped_twice_is_one_trunk_and_its_neighbours_stay_apart() {
-        let trunks = [Vec2::new(0.0, 0.0), Vec2::new(1.2, 0.0), Vec2::new(0.04, 0.02), Vec2::new(2.4, 0.1), Vec2::new(1.25, -0.02)];
+        let trunks = [
+            Vec2::new(0.0, 0.0),
+            Vec2::new(1.2, 0.0),
+            Vec2::new(0.04, 0.02),
+            Vec2::new(2.4, 0.1),
+            Vec2::new(1.25, -0.02),
+        ];
         let merged = merge_trunks(&trunks);
         assert_eq!(merged.len(), 3, "{merged:?}");
         assert!((merged[0] - Vec2::new(0.02, 0.01)).norm() < 1e-12);
@@ -456,18 +657,55 @@ mod tests {
     #[test]
     fn a_trunk_is_given_the_row_whose_line_it_stands_on() {
         let mut map = BlockMap::new(
-            BlockFrame { origin_odom_m: [0.0, 0.0], heading_odom_rad: 0.0, origin_landmark: Some(0) },
-            Provenance { bag: "b".into(), method: "graph".into(), software: "t".into(), parameters: Default::default() },
+            BlockFrame {
+                origin_odom_m: [0.0, 0.0],
+                heading_odom_rad: 0.0,
+                origin_landmark: Some(0),
+            },
+            Provenance {
+                bag: "b".into(),
+                method: "graph".into(),
+                software: "t".into(),
+                parameters: Default::default(),
+            },
         );
-        for (id, (x, y)) in [(0.0, 0.0), (100.0, 0.0), (0.0, 5.0), (100.0, 5.0)].into_iter().enumerate() {
-            map.landmarks.push(MapLandmark { id, position_m: [x, y], position_odom_m: [x, y], covariance_m2: [0.0; 3], sigma: ellipse_of([0.0; 3]), role: orchard_io::map::LandmarkRole::RowEnd, side: None, row: Some(id / 2), sightings: 1, passes: 1 });
+        for (id, (x, y)) in [(0.0, 0.0), (100.0, 0.0), (0.0, 5.0), (100.0, 5.0)]
+            .into_iter()
+            .enumerate()
+        {
+            map.landmarks.push(MapLandmark {
+                id,
+                position_m: [x, y],
+                position_odom_m: [x, y],
+                covariance_m2: [0.0; 3],
+                sigma: ellipse_of([0.0; 3]),
+                role: orchard_io::map::LandmarkRole::RowEnd,
+                side: None,
+                row: Some(id / 2),
+                sightings: 1,
+                passes: 1,
+            });
         }
         for i in 0..2 {
-            map.rows.push(MapRow { index: i, start_landmark: 2 * i, end_landmark: 2 * i + 1, direction_rad: 0.0, length_m: 100.0 });
+            map.rows.push(MapRow {
+                index: i,
+                start_landmark: 2 * i,
+                end_landmark: 2 * i + 1,
+                direction_rad: 0.0,
+                length_m: 100.0,
+            });
         }
         assert_eq!(row_of_trunk(&map, Vec2::new(50.0, 0.3)), Some(0));
         assert_eq!(row_of_trunk(&map, Vec2::new(1.0, 4.8)), Some(1));
-        assert_eq!(row_of_trunk(&map, Vec2::new(50.0, 2.5)), None, "between the rows");
-        assert_eq!(row_of_trunk(&map, Vec2::new(-5.0, 0.0)), None, "beyond the row end");
+        assert_eq!(
+            row_of_trunk(&map, Vec2::new(50.0, 2.5)),
+            None,
+            "between the rows"
+        );
+        assert_eq!(
+            row_of_trunk(&map, Vec2::new(-5.0, 0.0)),
+            None,
+            "beyond the row end"
+        );
     }
 }

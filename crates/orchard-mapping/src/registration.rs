@@ -16,7 +16,10 @@
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 use orchard_core::{Stamp, Vec2, Vec3};
-use orchard_perception::landmarks::{bright_runs, judge_track, sub_line, Blob, Rejection, Tracker, POST_RADIUS_M, RETRO_INTENSITY_MIN};
+use orchard_perception::landmarks::{
+    bright_runs, judge_track, sub_line, Blob, Rejection, Tracker, POST_RADIUS_M,
+    RETRO_INTENSITY_MIN,
+};
 use orchard_perception::projection::{project_line, LidarPoint};
 use orchard_perception::{AngleTrack, PoseTrack, ScanLineRef};
 
@@ -42,7 +45,10 @@ impl Sighting {
     /// x_l = x_v + d·cos(θ+β), y_l = y_v + d·sin(θ+β).
     pub fn position(&self, dx: f64, dy: f64, dtheta: f64) -> Vec2 {
         let a = self.pose.theta + dtheta + self.bearing;
-        Vec2::new(self.pose.x + dx + self.range * a.cos(), self.pose.y + dy + self.range * a.sin())
+        Vec2::new(
+            self.pose.x + dx + self.range * a.cos(),
+            self.pose.y + dy + self.range * a.sin(),
+        )
     }
 }
 
@@ -58,7 +64,10 @@ pub struct Pass {
 impl Pass {
     /// Mean uncorrected position.
     pub fn mean(&self) -> Vec2 {
-        self.sightings.iter().fold(Vec2::zeros(), |a, s| a + s.position(0.0, 0.0, 0.0)) / self.sightings.len().max(1) as f64
+        self.sightings
+            .iter()
+            .fold(Vec2::zeros(), |a, s| a + s.position(0.0, 0.0, 0.0))
+            / self.sightings.len().max(1) as f64
     }
     /// First sighting (a pass is never empty).
     pub fn first(&self) -> &Sighting {
@@ -96,11 +105,18 @@ pub struct Detections {
 
 /// Odometry poses as a 3D pose track (z = 0, yaw only: the paper's planar odometry).
 pub fn pose_track(poses: &[PlanarPose]) -> PoseTrack {
-    PoseTrack::new(poses.iter().map(|p| (p.stamp, planar_iso(p.x, p.y, p.theta))))
+    PoseTrack::new(
+        poses
+            .iter()
+            .map(|p| (p.stamp, planar_iso(p.x, p.y, p.theta))),
+    )
 }
 
 fn planar_iso(x: f64, y: f64, theta: f64) -> Isometry3<f64> {
-    Isometry3::from_parts(Translation3::new(x, y, 0.0), UnitQuaternion::from_axis_angle(&Vec3::z_axis(), theta))
+    Isometry3::from_parts(
+        Translation3::new(x, y, 0.0),
+        UnitQuaternion::from_axis_angle(&Vec3::z_axis(), theta),
+    )
 }
 
 /// Odometry pose at `t`, linearly interpolated; `None` outside the poses.
@@ -114,14 +130,29 @@ pub fn pose_at(poses: &[PlanarPose], t: Stamp) -> Option<PlanarPose> {
     }
     let (a, b) = (&poses[k - 1], &poses[k]);
     let span = (b.stamp.0 - a.stamp.0) as f64;
-    let u = if span > 0.0 { (t.0 - a.stamp.0) as f64 / span } else { 0.0 };
+    let u = if span > 0.0 {
+        (t.0 - a.stamp.0) as f64 / span
+    } else {
+        0.0
+    };
     let lerp = |p: f64, q: f64| p + (q - p) * u;
-    Some(PlanarPose { stamp: t, x: lerp(a.x, b.x), y: lerp(a.y, b.y), theta: lerp(a.theta, b.theta), distance: lerp(a.distance, b.distance) })
+    Some(PlanarPose {
+        stamp: t,
+        x: lerp(a.x, b.x),
+        y: lerp(a.y, b.y),
+        theta: lerp(a.theta, b.theta),
+        distance: lerp(a.distance, b.distance),
+    })
 }
 
 /// Projects whole scan lines (every valid beam) into the odometry frame: the registered point
 /// cloud of the paper's Figure 5.
-pub fn register_cloud<'a>(lines: impl IntoIterator<Item = ScanLineRef<'a>>, mount: &Isometry3<f64>, motor: &AngleTrack, poses: &PoseTrack) -> Vec<LidarPoint> {
+pub fn register_cloud<'a>(
+    lines: impl IntoIterator<Item = ScanLineRef<'a>>,
+    mount: &Isometry3<f64>,
+    motor: &AngleTrack,
+    poses: &PoseTrack,
+) -> Vec<LidarPoint> {
     let mut out = Vec::new();
     for l in lines {
         project_line(&l, mount, motor, poses, &mut out);
@@ -135,7 +166,14 @@ pub fn register_cloud<'a>(lines: impl IntoIterator<Item = ScanLineRef<'a>>, moun
 ///
 /// `tilt` places the beams with the vehicle's roll and pitch ([`crate::attitude`]); an empty
 /// track is the paper's planar placement.
-pub fn detect<'a>(lines: impl IntoIterator<Item = ScanLineRef<'a>>, mount: &Isometry3<f64>, motor: &AngleTrack, poses: &[PlanarPose], tilt: &crate::attitude::AttitudeTrack, trunks: bool) -> Detections {
+pub fn detect<'a>(
+    lines: impl IntoIterator<Item = ScanLineRef<'a>>,
+    mount: &Isometry3<f64>,
+    motor: &AngleTrack,
+    poses: &[PlanarPose],
+    tilt: &crate::attitude::AttitudeTrack,
+    trunks: bool,
+) -> Detections {
     // Shapes are judged in the vehicle's own plane (the tape's height above the ground the
     // vehicle stands on), positions are taken from the levelled projection.
     let planar = pose_track(poses);
@@ -161,7 +199,8 @@ pub fn detect<'a>(lines: impl IntoIterator<Item = ScanLineRef<'a>>, mount: &Isom
                 let ok = if levelled.is_some() {
                     body_pts.clear();
                     project_line(&run, mount, motor, &planar, &mut body_pts);
-                    Blob::from_points(&body_pts, POST_RADIUS_M).is_some_and(|b| b.looks_like_tape(0.0))
+                    Blob::from_points(&body_pts, POST_RADIUS_M)
+                        .is_some_and(|b| b.looks_like_tape(0.0))
                 } else {
                     blob.looks_like_tape(0.0)
                 };
@@ -169,12 +208,16 @@ pub fn detect<'a>(lines: impl IntoIterator<Item = ScanLineRef<'a>>, mount: &Isom
             }
         }
     }
-    det.trunks = trunk_detector.map(TrunkDetector::finish).unwrap_or_default();
+    det.trunks = trunk_detector
+        .map(TrunkDetector::finish)
+        .unwrap_or_default();
     let theta0 = poses.first().map_or(0.0, |p| p.theta);
     // A track as a pass: its blobs' sightings, lap from the heading turned at the first.
     let as_pass = |t: &orchard_perception::landmarks::Track| {
         let sightings: Vec<Sighting> = t.blobs.iter().filter_map(|b| sighting(b, poses)).collect();
-        let lap = sightings.first().map(|s0| ((s0.pose.theta - theta0).abs() / std::f64::consts::TAU).floor() as usize)?;
+        let lap = sightings
+            .first()
+            .map(|s0| ((s0.pose.theta - theta0).abs() / std::f64::consts::TAU).floor() as usize)?;
         Some(Pass { sightings, lap })
     };
     for t in tracker.finish() {
@@ -199,7 +242,12 @@ fn sighting(b: &Blob, poses: &[PlanarPose]) -> Option<Sighting> {
     let pose = pose_at(poses, b.stamp)?;
     let rel = b.axis - Vec2::new(pose.x, pose.y);
     let range = rel.norm();
-    (range.is_finite() && range > 0.0).then(|| Sighting { stamp: b.stamp, pose, range, bearing: orchard_core::wrap_angle(rel.y.atan2(rel.x) - pose.theta) })
+    (range.is_finite() && range > 0.0).then(|| Sighting {
+        stamp: b.stamp,
+        pose,
+        range,
+        bearing: orchard_core::wrap_angle(rel.y.atan2(rel.x) - pose.theta),
+    })
 }
 
 #[cfg(test)]
@@ -207,21 +255,42 @@ mod tests {
     use super::*;
 
     fn pose(t: u64, x: f64, th: f64, s: f64) -> PlanarPose {
-        PlanarPose { stamp: Stamp(t), x, y: 0.0, theta: th, distance: s }
+        PlanarPose {
+            stamp: Stamp(t),
+            x,
+            y: 0.0,
+            theta: th,
+            distance: s,
+        }
     }
 
     #[test]
     fn poses_interpolate_and_stop_at_the_ends() {
         let p = [pose(0, 0.0, 0.0, 0.0), pose(10, 1.0, 0.2, 1.0)];
         let m = pose_at(&p, Stamp(5)).unwrap();
-        assert!((m.x - 0.5).abs() < 1e-12 && (m.theta - 0.1).abs() < 1e-12 && (m.distance - 0.5).abs() < 1e-12);
+        assert!(
+            (m.x - 0.5).abs() < 1e-12
+                && (m.theta - 0.1).abs() < 1e-12
+                && (m.distance - 0.5).abs() < 1e-12
+        );
         assert!(pose_at(&p, Stamp(11)).is_none());
         assert_eq!(pose_at(&p, Stamp(10)).unwrap().x, 1.0);
     }
 
     #[test]
     fn sighting_reproduces_the_paper_equations() {
-        let s = Sighting { stamp: Stamp(0), pose: PlanarPose { stamp: Stamp(0), x: 1.0, y: 2.0, theta: 0.5, distance: 0.0 }, range: 3.0, bearing: -0.2 };
+        let s = Sighting {
+            stamp: Stamp(0),
+            pose: PlanarPose {
+                stamp: Stamp(0),
+                x: 1.0,
+                y: 2.0,
+                theta: 0.5,
+                distance: 0.0,
+            },
+            range: 3.0,
+            bearing: -0.2,
+        };
         let p = s.position(0.0, 0.0, 0.0);
         assert!((p - Vec2::new(1.0 + 3.0 * 0.3f64.cos(), 2.0 + 3.0 * 0.3f64.sin())).norm() < 1e-12);
         let q = s.position(0.1, -0.1, 0.2);

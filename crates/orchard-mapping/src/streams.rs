@@ -45,29 +45,47 @@ pub enum StreamError {
 }
 
 /// Encoder samples from `topic`, taking positions of the joints `wheel_joint` and `steer_joint`.
-pub fn encoder_samples(bag: &BagReader, topic: &str, wheel_joint: &str, steer_joint: &str) -> Result<Vec<EncoderSample>, StreamError> {
+pub fn encoder_samples(
+    bag: &BagReader,
+    topic: &str,
+    wheel_joint: &str,
+    steer_joint: &str,
+) -> Result<Vec<EncoderSample>, StreamError> {
     let msgs = bag.messages::<JointState>(topic)?;
     let mut out = Vec::with_capacity(msgs.len());
     for (index, (log_time, m)) in msgs.iter().enumerate() {
         let find = |joint: &str| -> Result<f64, StreamError> {
-            m.name.iter().position(|n| n == joint).and_then(|k| m.position.get(k).copied()).ok_or_else(|| StreamError::MissingJoint {
-                path: bag.path().display().to_string(),
-                topic: topic.to_string(),
-                index,
-                joint: joint.to_string(),
-                present: m.name.clone(),
-            })
+            m.name
+                .iter()
+                .position(|n| n == joint)
+                .and_then(|k| m.position.get(k).copied())
+                .ok_or_else(|| StreamError::MissingJoint {
+                    path: bag.path().display().to_string(),
+                    topic: topic.to_string(),
+                    index,
+                    joint: joint.to_string(),
+                    present: m.name.clone(),
+                })
         };
         let stamp = m.header.stamp.to_stamp().unwrap_or(*log_time);
-        out.push(EncoderSample { stamp, wheel_angle: find(wheel_joint)?, steer: find(steer_joint)? });
+        out.push(EncoderSample {
+            stamp,
+            wheel_angle: find(wheel_joint)?,
+            steer: find(steer_joint)?,
+        });
     }
     Ok(out)
 }
 
 /// Vehicle constants from the bag's `vehicle` metadata record (`wheelbase_m`, `wheel_radius_m`).
 pub fn odometry_params(bag: &BagReader) -> Result<OdometryParams, StreamError> {
-    let required = |key: &'static str| -> Result<f64, StreamError> { vehicle_number(bag, key)?.ok_or_else(|| bad_vehicle_key(bag, key, None)) };
-    Ok(OdometryParams { wheelbase: required("wheelbase_m")?, wheel_radius: required("wheel_radius_m")? })
+    let required = |key: &'static str| -> Result<f64, StreamError> {
+        vehicle_number(bag, key)?.ok_or_else(|| bad_vehicle_key(bag, key, None))
+    };
+    Ok(OdometryParams {
+        wheelbase: required("wheelbase_m")?,
+        wheel_radius: required("wheel_radius_m")?,
+    })
 }
 
 /// The wheel track (left to right contact, m) from the bag's `vehicle` metadata, `None` when
@@ -80,7 +98,9 @@ pub fn wheel_track(bag: &BagReader) -> Result<Option<f64>, StreamError> {
 /// key is absent, an error naming the key and the value when it is not a positive number.
 fn vehicle_number(bag: &BagReader, key: &'static str) -> Result<Option<f64>, StreamError> {
     let meta = bag.metadata("vehicle")?;
-    let Some(found) = meta.as_ref().and_then(|m| m.get(key).cloned()) else { return Ok(None) };
+    let Some(found) = meta.as_ref().and_then(|m| m.get(key).cloned()) else {
+        return Ok(None);
+    };
     match found.parse::<f64>() {
         Ok(v) if v.is_finite() && v > 0.0 => Ok(Some(v)),
         _ => Err(bad_vehicle_key(bag, key, Some(found))),
@@ -88,7 +108,13 @@ fn vehicle_number(bag: &BagReader, key: &'static str) -> Result<Option<f64>, Str
 }
 
 fn bad_vehicle_key(bag: &BagReader, key: &str, found: Option<String>) -> StreamError {
-    StreamError::Metadata { path: bag.path().display().to_string(), record: "vehicle".into(), key: key.into(), expected: "a positive number", found }
+    StreamError::Metadata {
+        path: bag.path().display().to_string(),
+        record: "vehicle".into(),
+        key: key.into(),
+        expected: "a positive number",
+        found,
+    }
 }
 
 /// Opens a bag, naming the path in errors.
@@ -132,13 +158,29 @@ impl Default for TopicNames {
 
 /// Motor-encoder readings `(stamp, cumulative angle)` from `topic`, joint `joint`, in time
 /// order; readings that are not finite are skipped.
-pub fn motor_readings(bag: &BagReader, topic: &str, joint: &str) -> Result<Vec<(orchard_core::Stamp, f64)>, StreamError> {
+pub fn motor_readings(
+    bag: &BagReader,
+    topic: &str,
+    joint: &str,
+) -> Result<Vec<(orchard_core::Stamp, f64)>, StreamError> {
     let msgs = bag.messages::<JointState>(topic)?;
     let mut out = Vec::with_capacity(msgs.len());
     for (index, (log_time, m)) in msgs.iter().enumerate() {
-        let k = m.name.iter().position(|n| n == joint).or(if m.name.is_empty() && !m.position.is_empty() { Some(0) } else { None });
+        let k = m.name.iter().position(|n| n == joint).or(
+            if m.name.is_empty() && !m.position.is_empty() {
+                Some(0)
+            } else {
+                None
+            },
+        );
         let Some(a) = k.and_then(|k| m.position.get(k).copied()) else {
-            return Err(StreamError::MissingJoint { path: bag.path().display().to_string(), topic: topic.into(), index, joint: joint.into(), present: m.name.clone() });
+            return Err(StreamError::MissingJoint {
+                path: bag.path().display().to_string(),
+                topic: topic.into(),
+                index,
+                joint: joint.into(),
+                present: m.name.clone(),
+            });
         };
         if a.is_finite() {
             out.push((m.header.stamp.to_stamp().unwrap_or(*log_time), a));
@@ -150,21 +192,33 @@ pub fn motor_readings(bag: &BagReader, topic: &str, joint: &str) -> Result<Vec<(
 /// base_link → lidar mount from the first transform on `topic` (`/tf_static`).
 pub fn lidar_mount(bag: &BagReader, topic: &str) -> Result<nalgebra::Isometry3<f64>, StreamError> {
     let msgs = bag.messages::<orchard_io::ros::TFMessage>(topic)?;
-    let t = msgs.iter().flat_map(|(_, m)| m.transforms.iter()).next().ok_or_else(|| StreamError::Metadata {
-        path: bag.path().display().to_string(),
-        record: topic.into(),
-        key: "transforms".into(),
-        expected: "the base_link to lidar mount transform",
-        found: None,
-    })?;
+    let t = msgs
+        .iter()
+        .flat_map(|(_, m)| m.transforms.iter())
+        .next()
+        .ok_or_else(|| StreamError::Metadata {
+            path: bag.path().display().to_string(),
+            record: topic.into(),
+            key: "transforms".into(),
+            expected: "the base_link to lidar mount transform",
+            found: None,
+        })?;
     let (tr, q) = (t.transform.translation, t.transform.rotation);
-    let rot = nalgebra::UnitQuaternion::try_new(nalgebra::Quaternion::new(q.w, q.x, q.y, q.z), 1e-9).unwrap_or_else(nalgebra::UnitQuaternion::identity);
-    Ok(nalgebra::Isometry3::from_parts(nalgebra::Translation3::new(tr.x, tr.y, tr.z), rot))
+    let rot =
+        nalgebra::UnitQuaternion::try_new(nalgebra::Quaternion::new(q.w, q.x, q.y, q.z), 1e-9)
+            .unwrap_or_else(nalgebra::UnitQuaternion::identity);
+    Ok(nalgebra::Isometry3::from_parts(
+        nalgebra::Translation3::new(tr.x, tr.y, tr.z),
+        rot,
+    ))
 }
 
 /// Borrowed view of one `LaserScan` scan line at `stamp` (the header's, or the log time when
 /// the header's does not convert), for projection (`orchard_perception::projection`).
-pub fn scan_line(msg: &LaserScan, stamp: orchard_core::Stamp) -> orchard_perception::ScanLineRef<'_> {
+pub fn scan_line(
+    msg: &LaserScan,
+    stamp: orchard_core::Stamp,
+) -> orchard_perception::ScanLineRef<'_> {
     orchard_perception::ScanLineRef {
         stamp,
         angle_min: msg.angle_min as f64,
@@ -186,7 +240,10 @@ mod tests {
     fn bag_with_vehicle(dir: &std::path::Path, entries: &[(&str, &str)]) -> BagReader {
         let path = dir.join("meta.mcap");
         let mut w = orchard_io::BagWriter::create(&path).unwrap();
-        let meta: BTreeMap<String, String> = entries.iter().map(|(k, v)| (k.to_string(), v.to_string())).collect();
+        let meta: BTreeMap<String, String> = entries
+            .iter()
+            .map(|(k, v)| (k.to_string(), v.to_string()))
+            .collect();
         w.metadata("vehicle", &meta).unwrap();
         w.finish().unwrap();
         BagReader::open(&path).unwrap()
@@ -195,11 +252,22 @@ mod tests {
     #[test]
     fn the_wheel_track_is_optional_but_must_be_a_positive_number() {
         let dir = tempfile::tempdir().unwrap();
-        assert_eq!(wheel_track(&bag_with_vehicle(dir.path(), &[("track_m", "1.3")])).unwrap(), Some(1.3));
-        assert_eq!(wheel_track(&bag_with_vehicle(dir.path(), &[("wheelbase_m", "1.9")])).unwrap(), None);
+        assert_eq!(
+            wheel_track(&bag_with_vehicle(dir.path(), &[("track_m", "1.3")])).unwrap(),
+            Some(1.3)
+        );
+        assert_eq!(
+            wheel_track(&bag_with_vehicle(dir.path(), &[("wheelbase_m", "1.9")])).unwrap(),
+            None
+        );
         for bad in ["wide", "-1", "NaN", "0"] {
-            let err = wheel_track(&bag_with_vehicle(dir.path(), &[("track_m", bad)])).unwrap_err().to_string();
-            assert!(err.contains("track_m") && err.contains(bad) && err.contains("meta.mcap"), "{err}");
+            let err = wheel_track(&bag_with_vehicle(dir.path(), &[("track_m", bad)]))
+                .unwrap_err()
+                .to_string();
+            assert!(
+                err.contains("track_m") && err.contains(bad) && err.contains("meta.mcap"),
+                "{err}"
+            );
         }
     }
 }

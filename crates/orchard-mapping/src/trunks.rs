@@ -90,7 +90,13 @@ impl TrunkTrack {
         if n < 2 {
             return 0.0;
         }
-        (self.points.windows(2).map(|w| (w[1] - w[0]).norm_squared()).sum::<f64>() / (n - 1) as f64).sqrt()
+        (self
+            .points
+            .windows(2)
+            .map(|w| (w[1] - w[0]).norm_squared())
+            .sum::<f64>()
+            / (n - 1) as f64)
+            .sqrt()
     }
 }
 
@@ -113,7 +119,14 @@ impl TrunkDetector {
 
     /// Detects the trunks in one scan line and adds them to the tracks. `poses` (the dense
     /// track) and `track` (the same as a [`PoseTrack`]) place the beams.
-    pub fn push_line(&mut self, line: &ScanLineRef<'_>, mount: &Isometry3<f64>, motor: &AngleTrack, track: &PoseTrack, poses: &[PlanarPose]) {
+    pub fn push_line(
+        &mut self,
+        line: &ScanLineRef<'_>,
+        mount: &Isometry3<f64>,
+        motor: &AngleTrack,
+        track: &PoseTrack,
+        poses: &[PlanarPose],
+    ) {
         let mut hits = std::mem::take(&mut self.hits);
         hits.clear();
         // All trunks of a line share the line's middle stamp (one keyframe per line in the
@@ -127,13 +140,20 @@ impl TrunkDetector {
 
     fn add_hits(&mut self, stamp: Stamp, hits: &[TrunkHit], poses: &[PlanarPose]) {
         for hit in hits {
-            let Some(pose) = pose_at(poses, stamp) else { return };
+            let Some(pose) = pose_at(poses, stamp) else {
+                return;
+            };
             let rel = hit.axis - Vec2::new(pose.x, pose.y);
             let range = rel.norm();
             if !(range.is_finite() && range > 0.0) {
                 continue;
             }
-            let s = Sighting { stamp, pose, range, bearing: orchard_core::wrap_angle(rel.y.atan2(rel.x) - pose.theta) };
+            let s = Sighting {
+                stamp,
+                pose,
+                range,
+                bearing: orchard_core::wrap_angle(rel.y.atan2(rel.x) - pose.theta),
+            };
             self.detections += 1;
             self.add(s, hit.axis);
         }
@@ -151,7 +171,13 @@ impl TrunkDetector {
                 k += 1;
             }
         }
-        let best = self.open.iter().enumerate().map(|(j, t)| (j, (t.last_point() - at).norm())).filter(|(_, d)| *d <= TRACK_GATE_M).min_by(|a, b| a.1.total_cmp(&b.1));
+        let best = self
+            .open
+            .iter()
+            .enumerate()
+            .map(|(j, t)| (j, (t.last_point() - at).norm()))
+            .filter(|(_, d)| *d <= TRACK_GATE_M)
+            .min_by(|a, b| a.1.total_cmp(&b.1));
         match best {
             Some((j, _)) => {
                 let t = &mut self.open[j];
@@ -159,7 +185,11 @@ impl TrunkDetector {
                 t.sightings.push(s);
                 t.last = s.stamp;
             }
-            None => self.open.push(TrunkTrack { points: vec![at], sightings: vec![s], last: s.stamp }),
+            None => self.open.push(TrunkTrack {
+                points: vec![at],
+                sightings: vec![s],
+                last: s.stamp,
+            }),
         }
     }
 
@@ -170,10 +200,15 @@ impl TrunkDetector {
         let mut out: Vec<Pass> = self
             .closed
             .into_iter()
-            .filter(|t| t.sightings.len() >= MIN_TRACK_SIGHTINGS && t.step_rms() <= MAX_TRACK_STEP_RMS_M)
+            .filter(|t| {
+                t.sightings.len() >= MIN_TRACK_SIGHTINGS && t.step_rms() <= MAX_TRACK_STEP_RMS_M
+            })
             .map(|mut t| {
                 t.sightings.sort_by_key(|s| s.stamp);
-                Pass { sightings: t.sightings, lap: 0 }
+                Pass {
+                    sightings: t.sightings,
+                    lap: 0,
+                }
             })
             .collect();
         out.sort_by_key(|p| p.first().stamp);
@@ -226,18 +261,30 @@ impl LineScratch {
 /// The trunks of one scan line (module docs, "Detection"), appended to `out` in beam order;
 /// `scratch` holds reusable buffers. Returns the line's middle stamp, or `None` (and nothing
 /// appended) when the line has fewer than 3 beams or the motor track does not cover it.
-pub fn detect_line(line: &ScanLineRef<'_>, mount: &Isometry3<f64>, motor: &AngleTrack, track: &PoseTrack, scratch: &mut LineScratch, out: &mut Vec<TrunkHit>) -> Option<Stamp> {
+pub fn detect_line(
+    line: &ScanLineRef<'_>,
+    mount: &Isometry3<f64>,
+    motor: &AngleTrack,
+    track: &PoseTrack,
+    scratch: &mut LineScratch,
+    out: &mut Vec<TrunkHit>,
+) -> Option<Stamp> {
     let n = line.ranges.len();
     if n < 3 {
         return None;
     }
     scratch.directions_for(line);
-    let LineScratch { points, directions, .. } = scratch;
+    let LineScratch {
+        points, directions, ..
+    } = scratch;
     // Coarse placement in the vehicle frame with the motor angle of the line's middle: the
     // motor turns 0.25° during a line, a few millimetres at the band's ranges.
     let mid = Stamp(line.stamp.0 + (0.5 * n as f64 * line.time_increment * 1e9).round() as u64);
     let phi = motor.at(mid)?;
-    let laser = Isometry3::from_parts(Translation3::identity(), UnitQuaternion::from_rotation_matrix(&Rotation3::from_axis_angle(&Vec3::x_axis(), phi)));
+    let laser = Isometry3::from_parts(
+        Translation3::identity(),
+        UnitQuaternion::from_rotation_matrix(&Rotation3::from_axis_angle(&Vec3::x_axis(), phi)),
+    );
     let sensor = mount * laser;
     let rotation = sensor.rotation.to_rotation_matrix();
     let valid = |i: usize| {
@@ -289,8 +336,18 @@ pub fn detect_line(line: &ScanLineRef<'_>, mount: &Isometry3<f64>, motor: &Angle
 
 /// The trunk made of beams `start..end` of `line`, if it stands in front of its background and
 /// is narrow enough.
-fn try_object(line: &ScanLineRef<'_>, start: usize, end: usize, mount: &Isometry3<f64>, motor: &AngleTrack, track: &PoseTrack, points: &mut Vec<LidarPoint>) -> Option<TrunkHit> {
-    let near = line.ranges[start..end].iter().fold(0.0f64, |m, &r| m.max(r as f64));
+fn try_object(
+    line: &ScanLineRef<'_>,
+    start: usize,
+    end: usize,
+    mount: &Isometry3<f64>,
+    motor: &AngleTrack,
+    track: &PoseTrack,
+    points: &mut Vec<LidarPoint>,
+) -> Option<TrunkHit> {
+    let near = line.ranges[start..end]
+        .iter()
+        .fold(0.0f64, |m, &r| m.max(r as f64));
     let behind = |j: Option<usize>| match j {
         None => false,
         Some(j) => {
@@ -316,7 +373,11 @@ fn try_object(line: &ScanLineRef<'_>, start: usize, end: usize, mount: &Isometry
     if sight.norm() < 1e-6 {
         return None;
     }
-    Some(TrunkHit { axis: centroid + sight.normalize() * TRUNK_RADIUS_M, origin, body: Vec3::zeros() })
+    Some(TrunkHit {
+        axis: centroid + sight.normalize() * TRUNK_RADIUS_M,
+        origin,
+        body: Vec3::zeros(),
+    })
 }
 
 #[cfg(test)]
@@ -345,7 +406,16 @@ mod tests {
     fn run(ranges: &[f32], intens: &[f32], lines: usize) -> Vec<Pass> {
         let mount = Isometry3::translation(0.0, 0.0, 0.25);
         let motor = AngleTrack::new([(Stamp(0), 0.0), (Stamp(100_000_000_000), 0.0)]);
-        let poses: Vec<PlanarPose> = [0u64, 100_000_000_000].iter().map(|&t| PlanarPose { stamp: Stamp(t), x: 0.0, y: 0.0, theta: 0.0, distance: 0.0 }).collect();
+        let poses: Vec<PlanarPose> = [0u64, 100_000_000_000]
+            .iter()
+            .map(|&t| PlanarPose {
+                stamp: Stamp(t),
+                x: 0.0,
+                y: 0.0,
+                theta: 0.0,
+                distance: 0.0,
+            })
+            .collect();
         let track = crate::registration::pose_track(&poses);
         let mut d = TrunkDetector::new();
         for k in 0..lines {
@@ -381,10 +451,24 @@ mod tests {
         // A vehicle crabbing down a slope: each sighting of the same trunk is placed 3 cm
         // further aside, 0.6 m over the pass, more than the gate about the track's mean.
         let mut d = TrunkDetector::new();
-        let pose = PlanarPose { stamp: Stamp(0), x: 0.0, y: 0.0, theta: 0.0, distance: 0.0 };
+        let pose = PlanarPose {
+            stamp: Stamp(0),
+            x: 0.0,
+            y: 0.0,
+            theta: 0.0,
+            distance: 0.0,
+        };
         for k in 0..20u64 {
             let at = Vec2::new(5.0, 2.0 + 0.03 * k as f64);
-            d.add(Sighting { stamp: Stamp(k * 25_000_000), pose, range: at.norm(), bearing: at.y.atan2(at.x) }, at);
+            d.add(
+                Sighting {
+                    stamp: Stamp(k * 25_000_000),
+                    pose,
+                    range: at.norm(),
+                    bearing: at.y.atan2(at.x),
+                },
+                at,
+            );
         }
         let passes = d.finish();
         assert_eq!(passes.len(), 1);
@@ -393,7 +477,15 @@ mod tests {
         let mut d = TrunkDetector::new();
         for k in 0..20u64 {
             let at = Vec2::new(5.0, 2.0 + 0.25 * (k % 2) as f64);
-            d.add(Sighting { stamp: Stamp(k * 25_000_000), pose, range: at.norm(), bearing: at.y.atan2(at.x) }, at);
+            d.add(
+                Sighting {
+                    stamp: Stamp(k * 25_000_000),
+                    pose,
+                    range: at.norm(),
+                    bearing: at.y.atan2(at.x),
+                },
+                at,
+            );
         }
         assert!(d.finish().is_empty());
     }
@@ -406,6 +498,10 @@ mod tests {
         // A trunk seen on fewer lines than a track needs.
         let (r, i) = scene_line(Vec2::new(5.0, 2.0), 0.05, f32::NAN);
         assert!(run(&r, &i, MIN_TRACK_SIGHTINGS - 1).is_empty());
-        assert_eq!(run(&r, &i, MIN_TRACK_SIGHTINGS).len(), 1, "no return behind counts as background");
+        assert_eq!(
+            run(&r, &i, MIN_TRACK_SIGHTINGS).len(),
+            1,
+            "no return behind counts as background"
+        );
     }
 }

@@ -25,7 +25,10 @@ const GRAPH_WORST_M: f64 = 0.04;
 fn world(seed: u64) -> orchard_world::World {
     let mut c = orchard_world::parse(SMALL, "small").unwrap();
     c.seed = seed;
-    c.noise = orchard_world::config::NoiseConfig { profile: "nominal".into(), ..Default::default() };
+    c.noise = orchard_world::config::NoiseConfig {
+        profile: "nominal".into(),
+        ..Default::default()
+    };
     orchard_world::World::build(c).unwrap()
 }
 
@@ -39,31 +42,90 @@ fn graph_error_is_below_the_paper_method_s() {
         let w = world(seed);
         let dir = tempfile::tempdir().unwrap();
         let bag = common::simulate(&w, dir.path(), "small.mcap", 2);
-        let out = map_bag(&bag, &MapOptions { method: Method::Graph, ..MapOptions::default() }).unwrap();
+        let out = map_bag(
+            &bag,
+            &MapOptions {
+                method: Method::Graph,
+                ..MapOptions::default()
+            },
+        )
+        .unwrap();
         // Trunks of the outer rows are tracked along both alleys on both laps.
-        assert!(out.trunk_tracks >= 2 * 2 * 20, "seed {seed}: {} trunk tracks", out.trunk_tracks);
+        assert!(
+            out.trunk_tracks >= 2 * 2 * 20,
+            "seed {seed}: {} trunk tracks",
+            out.trunk_tracks
+        );
         let graph = out.map;
-        let paper = map_bag(&bag, &MapOptions { method: Method::Paper, ..MapOptions::default() }).unwrap().map;
+        let paper = map_bag(
+            &bag,
+            &MapOptions {
+                method: Method::Paper,
+                ..MapOptions::default()
+            },
+        )
+        .unwrap()
+        .map;
         let (g, p) = (errors(&w, &graph), errors(&w, &paper));
-        eprintln!("seed {seed}: graph {} landmarks mean {:.3} max {:.3}; paper {} mean {:.3} max {:.3}", g.len(), mean(&g), g.iter().fold(0.0f64, |a, b| a.max(*b)), p.len(), mean(&p), p.iter().fold(0.0f64, |a, b| a.max(*b)));
+        eprintln!(
+            "seed {seed}: graph {} landmarks mean {:.3} max {:.3}; paper {} mean {:.3} max {:.3}",
+            g.len(),
+            mean(&g),
+            g.iter().fold(0.0f64, |a, b| a.max(*b)),
+            p.len(),
+            mean(&p),
+            p.iter().fold(0.0f64, |a, b| a.max(*b))
+        );
         assert_eq!(graph.provenance.method, "graph");
-        assert_eq!(graph.landmarks.len(), w.landmarks.len(), "seed {seed}: warnings {:?}", graph.warnings);
+        assert_eq!(
+            graph.landmarks.len(),
+            w.landmarks.len(),
+            "seed {seed}: warnings {:?}",
+            graph.warnings
+        );
         assert_eq!(graph.rows.len(), 3, "seed {seed}: {:?}", graph.rows);
         let worst = g.iter().fold(0.0f64, |a, b| a.max(*b));
-        assert!(worst < GRAPH_WORST_M, "seed {seed}: worst graph error {worst:.3} m");
-        assert!(graph.landmarks.iter().all(|l| l.sigma.major_m > 0.0 && l.sigma.major_m < 1.0), "seed {seed}: ellipses {:?}", graph.landmarks.iter().map(|l| l.sigma).collect::<Vec<_>>());
-        assert!(mean(&g) < mean(&p), "seed {seed}: graph mean {:.3} m, paper mean {:.3} m", mean(&g), mean(&p));
+        assert!(
+            worst < GRAPH_WORST_M,
+            "seed {seed}: worst graph error {worst:.3} m"
+        );
+        assert!(
+            graph
+                .landmarks
+                .iter()
+                .all(|l| l.sigma.major_m > 0.0 && l.sigma.major_m < 1.0),
+            "seed {seed}: ellipses {:?}",
+            graph.landmarks.iter().map(|l| l.sigma).collect::<Vec<_>>()
+        );
+        assert!(
+            mean(&g) < mean(&p),
+            "seed {seed}: graph mean {:.3} m, paper mean {:.3} m",
+            mean(&g),
+            mean(&p)
+        );
     }
 }
 
 /// A built-in world at `seed`, and the graph-method map of its two-lap mapping drive.
-fn graph_map_of_builtin(name: &str, seed: u64) -> (orchard_world::World, orchard_io::map::BlockMap) {
-    let mut c = orchard_world::parse(orchard_world::builtin::builtin_toml(name).unwrap(), name).unwrap();
+fn graph_map_of_builtin(
+    name: &str,
+    seed: u64,
+) -> (orchard_world::World, orchard_io::map::BlockMap) {
+    let mut c =
+        orchard_world::parse(orchard_world::builtin::builtin_toml(name).unwrap(), name).unwrap();
     c.seed = seed;
     let w = orchard_world::World::build(c).unwrap();
     let dir = tempfile::tempdir().unwrap();
     let bag = common::simulate(&w, dir.path(), &format!("{name}.mcap"), 2);
-    let map = map_bag(&bag, &MapOptions { method: Method::Graph, ..MapOptions::default() }).unwrap().map;
+    let map = map_bag(
+        &bag,
+        &MapOptions {
+            method: Method::Graph,
+            ..MapOptions::default()
+        },
+    )
+    .unwrap()
+    .map;
     (w, map)
 }
 
@@ -75,9 +137,18 @@ fn graph_map_of_builtin(name: &str, seed: u64) -> (orchard_world::World, orchard
 #[test]
 fn posts_glimpsed_once_on_a_lap_are_kept_and_rows_pair_correctly() {
     let (w, map) = graph_map_of_builtin("narrow", 10);
-    assert_eq!(map.landmarks.len(), w.landmarks.len(), "warnings {:?}", map.warnings);
+    assert_eq!(
+        map.landmarks.len(),
+        w.landmarks.len(),
+        "warnings {:?}",
+        map.warnings
+    );
     assert_eq!(map.rows.len(), 10, "{:?}", map.rows);
-    assert!(map.rows.iter().all(|r| r.direction_rad.abs() < 0.005), "{:?}", map.rows);
+    assert!(
+        map.rows.iter().all(|r| r.direction_rad.abs() < 0.005),
+        "{:?}",
+        map.rows
+    );
     let e = errors(&w, &map);
     assert!(mean(&e) < 0.05, "mean error {:.3} m", mean(&e));
 }
@@ -88,8 +159,17 @@ fn posts_glimpsed_once_on_a_lap_are_kept_and_rows_pair_correctly() {
 #[test]
 fn a_glimpse_does_not_confirm_a_sign() {
     let (w, map) = graph_map_of_builtin("flat", 19);
-    assert_eq!(map.landmarks.len(), w.landmarks.len(), "warnings {:?}", map.warnings);
-    let sign = w.reflectors.first().map(|r| r.world).expect("flat has a sign");
+    assert_eq!(
+        map.landmarks.len(),
+        w.landmarks.len(),
+        "warnings {:?}",
+        map.warnings
+    );
+    let sign = w
+        .reflectors
+        .first()
+        .map(|r| r.world)
+        .expect("flat has a sign");
     let e = errors(&w, &map);
     assert!(e.iter().all(|d| *d < 0.1), "{e:?} (sign at {sign:?})");
 }

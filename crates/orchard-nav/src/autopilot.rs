@@ -61,8 +61,8 @@ use orchard_io::ros::{JointState, LaserScan, TFMessage};
 
 pub use config::{AutopilotConfig, EncoderConfig, PerceptionConfig, SafetyConfig};
 pub use plan::{Leg, LegKind};
-pub use trunk_odometry::{ScaleEstimate, TrunkOdometryConfig};
 pub use report::{CycleTiming, PilotCommand, PilotEvent, PoseReport, RouteProgress, StageTiming};
+pub use trunk_odometry::{ScaleEstimate, TrunkOdometryConfig};
 
 use crate::coverage::{lanes_from_map, CoverageRoute, Lane};
 use crate::localization::{chi2_99, EkfLocalizer, Health, PoseEstimate, Sighting};
@@ -98,7 +98,10 @@ struct SlipGains {
 /// A slip gain: the configured one, else the map's provenance `key` (what the graph method
 /// estimated when it mapped the block) when it is in [0, 1], else 0.
 fn slip_gain(configured: Option<f64>, map: &BlockMap, key: &str) -> f64 {
-    configured.or_else(|| map.provenance.parameters.get(key).and_then(|v| v.as_f64())).filter(|k| k.is_finite() && (0.0..=1.0).contains(k)).unwrap_or(0.0)
+    configured
+        .or_else(|| map.provenance.parameters.get(key).and_then(|v| v.as_f64()))
+        .filter(|k| k.is_finite() && (0.0..=1.0).contains(k))
+        .unwrap_or(0.0)
 }
 
 /// Why an autopilot could not be made.
@@ -169,10 +172,15 @@ pub struct Autopilot {
 impl Autopilot {
     /// An autopilot on `map` starting from `start` (block frame, with its 1-σ covariance): the
     /// coverage route of the map's lanes is planned from there.
-    pub fn new(map: &BlockMap, config: AutopilotConfig, start: PoseEstimate) -> Result<Self, AutopilotError> {
+    pub fn new(
+        map: &BlockMap,
+        config: AutopilotConfig,
+        start: PoseEstimate,
+    ) -> Result<Self, AutopilotError> {
         config.validate().map_err(AutopilotError::Config)?;
         let lanes = lanes_from_map(map).map_err(|e| AutopilotError::Map(e.to_string()))?;
-        let loc = EkfLocalizer::new(map, config.localization.clone(), start).map_err(|e| AutopilotError::Map(e.to_string()))?;
+        let loc = EkfLocalizer::new(map, config.localization.clone(), start)
+            .map_err(|e| AutopilotError::Map(e.to_string()))?;
         let plan = Plan::new(&lanes, &config, &start).map_err(AutopilotError::Route)?;
         let rows = vec![RowState::default(); plan.legs.len()];
         Ok(Autopilot {
@@ -184,7 +192,10 @@ impl Autopilot {
             lines: LineProcessor::default(),
             trunks: TrunkOdometry::new(),
             tilt: OnlineTilt::default(),
-            slip: SlipGains { side: slip_gain(config.side_slip_gain, map, "side_slip_gain"), grade: slip_gain(config.grade_slip_gain, map, "grade_slip_gain") },
+            slip: SlipGains {
+                side: slip_gain(config.side_slip_gain, map, "side_slip_gain"),
+                grade: slip_gain(config.grade_slip_gain, map, "grade_slip_gain"),
+            },
             window: RowWindow::default(),
             obstacles: ObstacleMonitor::default(),
             posts: PostMonitor::default(),
@@ -257,7 +268,17 @@ impl Autopilot {
         let t = self.inputs.last_encoder_ns?;
         let e = self.loc.estimate();
         let c = e.covariance;
-        Some(PoseReport { stamp: Stamp(t), x: e.x, y: e.y, yaw: e.theta, covariance: [[c[(0, 0)], c[(0, 1)], c[(0, 2)]], [c[(1, 0)], c[(1, 1)], c[(1, 2)]], [c[(2, 0)], c[(2, 1)], c[(2, 2)]]] })
+        Some(PoseReport {
+            stamp: Stamp(t),
+            x: e.x,
+            y: e.y,
+            yaw: e.theta,
+            covariance: [
+                [c[(0, 0)], c[(0, 1)], c[(0, 2)]],
+                [c[(1, 0)], c[(1, 1)], c[(1, 2)]],
+                [c[(2, 0)], c[(2, 1)], c[(2, 2)]],
+            ],
+        })
     }
 
     fn bad(&mut self, what: String) {
@@ -281,7 +302,11 @@ impl Autopilot {
     pub fn on_static_tf(&mut self, msg: &TFMessage) {
         if let Some(m) = inputs::lidar_mount(msg) {
             self.inputs.mount = Some(m);
-        } else if msg.transforms.iter().any(|t| t.child_frame_id == orchard_core::frames::LIDAR_MOUNT) {
+        } else if msg
+            .transforms
+            .iter()
+            .any(|t| t.child_frame_id == orchard_core::frames::LIDAR_MOUNT)
+        {
             self.bad("the /tf_static base_link → lidar_mount transform is not finite or its quaternion is zero".into());
         }
     }
@@ -295,15 +320,26 @@ impl Autopilot {
 
     fn joint_states(&mut self, msg: &JointState) {
         let Some(t) = inputs::header_stamp(&msg.header) else {
-            return self.bad(format!("joint_states stamp out of range: {:?}", msg.header.stamp));
+            return self.bad(format!(
+                "joint_states stamp out of range: {:?}",
+                msg.header.stamp
+            ));
         };
         let e = &self.cfg.encoders;
-        let (wheel, steer) = match (joint_position(msg, &e.wheel_joint), joint_position(msg, &e.steer_joint)) {
+        let (wheel, steer) = match (
+            joint_position(msg, &e.wheel_joint),
+            joint_position(msg, &e.steer_joint),
+        ) {
             (Ok(w), Ok(s)) => (w, s),
-            (Err(why), _) | (_, Err(why)) => return self.bad(format!("joint_states at {} ns: {why}", t.0)),
+            (Err(why), _) | (_, Err(why)) => {
+                return self.bad(format!("joint_states at {} ns: {why}", t.0))
+            }
         };
         if steer.abs() >= std::f64::consts::FRAC_PI_2 {
-            return self.bad(format!("joint_states at {} ns: steering angle {steer:.3} rad is not below π/2", t.0));
+            return self.bad(format!(
+                "joint_states at {} ns: steering angle {steer:.3} rad is not below π/2",
+                t.0
+            ));
         }
         let (r, l) = (e.wheel_radius_m, self.cfg.vehicle.wheelbase_m);
         let inc = match self.odom.push(t.0, wheel, steer, r, l) {
@@ -312,7 +348,10 @@ impl Autopilot {
         };
         self.inputs.last_encoder_ns = Some(t.0);
         let Some(inc) = inc else { return };
-        if inc.distance_m.abs() > MAX_PLAUSIBLE_SPEED_MPS * inc.dt_s + std::f64::consts::TAU * r / e.wheel_ticks_per_rev as f64 {
+        if inc.distance_m.abs()
+            > MAX_PLAUSIBLE_SPEED_MPS * inc.dt_s
+                + std::f64::consts::TAU * r / e.wheel_ticks_per_rev as f64
+        {
             let why = format!("joint_states at {} ns: wheel moved {:.3} m in {:.3} s, faster than {MAX_PLAUSIBLE_SPEED_MPS} m/s; increment ignored", t.0, inc.distance_m, inc.dt_s);
             self.odom.undo_last();
             return self.bad(why);
@@ -320,29 +359,54 @@ impl Autopilot {
         // Grade slip: on a grade the wheel turns more than the ground passes,
         // ds = ds_enc·(1 − g·|tan pitch|), with the pitch the trunks show (module docs).
         let tilt = self.tilt.tilt();
-        let grade = tilt.map_or(1.0, |(_, pitch)| (1.0 - self.slip.grade * pitch.tan().abs()).max(MIN_GRADE_SCALE));
-        let inc = inputs::Increment { distance_m: inc.distance_m * grade, ..inc };
+        let grade = tilt.map_or(1.0, |(_, pitch)| {
+            (1.0 - self.slip.grade * pitch.tan().abs()).max(MIN_GRADE_SCALE)
+        });
+        let inc = inputs::Increment {
+            distance_m: inc.distance_m * grade,
+            ..inc
+        };
         let heading = self.loc.estimate().theta + 0.5 * inc.steer_rad * inc.distance_m / l;
         // The trunk odometry runs along the lanes only: in the headland the posts are in view,
         // and the trunks there are the rows' first trees, seen across the rows from humped
         // ground (on `steep` seed 7 they moved the estimate 0.27 m along the headland).
         let c = if self.on_row_leg() {
-            self.trunks.drive(inc.distance_m, heading, inc.steer_rad * inc.distance_m / l, inc.steer_rad, &self.cfg.trunk_odometry, self.cfg.localization.distance_var_per_m)
+            self.trunks.drive(
+                inc.distance_m,
+                heading,
+                inc.steer_rad * inc.distance_m / l,
+                inc.steer_rad,
+                &self.cfg.trunk_odometry,
+                self.cfg.localization.distance_var_per_m,
+            )
         } else {
             self.trunks.pause();
-            trunk_odometry::Correction::uncorrected(inc.distance_m, self.cfg.localization.distance_var_per_m)
+            trunk_odometry::Correction::uncorrected(
+                inc.distance_m,
+                self.cfg.localization.distance_var_per_m,
+            )
         };
         let ds = c.distance_m;
         // Side slip towards the low side of a cross slope: −k·ds·tan(roll) (module docs).
         let lateral = tilt.map_or(0.0, |(roll, _)| -self.slip.side * ds.abs() * roll.tan());
-        if let Err(err) = self.loc.predict_with_side_slip(ds, inc.steer_rad, c.distance_var_per_m, lateral) {
+        if let Err(err) =
+            self.loc
+                .predict_with_side_slip(ds, inc.steer_rad, c.distance_var_per_m, lateral)
+        {
             return self.bad(format!("joint_states at {} ns: {err}", t.0));
         }
         self.speed_mps = ds / inc.dt_s.max(1e-6);
         let est = self.loc.estimate();
         if self.cfg.use_map {
-            for (id, d) in self.posts.drive(est.position(), est.theta, ds, &self.geo, &self.cfg.safety) {
-                self.events.push(PilotEvent::PostMissing { stamp: t, landmark: id, expected_over_m: d });
+            for (id, d) in
+                self.posts
+                    .drive(est.position(), est.theta, ds, &self.geo, &self.cfg.safety)
+            {
+                self.events.push(PilotEvent::PostMissing {
+                    stamp: t,
+                    landmark: id,
+                    expected_over_m: d,
+                });
                 self.check_row_end_posts(id);
             }
         }
@@ -352,8 +416,12 @@ impl Autopilot {
     /// When post `id` is missing together with its partner at the same row end of the lane
     /// being entered or left, stops if the position along the lane is too uncertain.
     fn check_row_end_posts(&mut self, id: usize) {
-        let Some(lane) = self.current_lane() else { return };
-        let Some(pair) = self.row_end_pair(lane, id) else { return };
+        let Some(lane) = self.current_lane() else {
+            return;
+        };
+        let Some(pair) = self.row_end_pair(lane, id) else {
+            return;
+        };
         if !pair.iter().all(|&p| self.posts.missing(p)) {
             return;
         }
@@ -374,21 +442,28 @@ impl Autopilot {
     /// Whether the vehicle is on a row leg of the route.
     fn on_row_leg(&self) -> bool {
         let s = self.plan.samples.get(self.track_index).map_or(0.0, |p| p.s);
-        self.plan.legs.get(self.plan.leg_at(s)).is_some_and(|l| matches!(l.kind, LegKind::Row { .. }))
+        self.plan
+            .legs
+            .get(self.plan.leg_at(s))
+            .is_some_and(|l| matches!(l.kind, LegKind::Row { .. }))
     }
 
     /// The lane of the current row leg, or of the next one.
     fn current_lane(&self) -> Option<usize> {
         let s = self.plan.samples.get(self.track_index).map_or(0.0, |p| p.s);
         let k = self.plan.leg_at(s);
-        self.plan.legs[k..].iter().find_map(|l| match l.kind {
-            LegKind::Row { lane, .. } => Some(lane),
-            _ => None,
-        })
-        .or_else(|| self.plan.legs.iter().rev().find_map(|l| match l.kind {
-            LegKind::Row { lane, .. } => Some(lane),
-            _ => None,
-        }))
+        self.plan.legs[k..]
+            .iter()
+            .find_map(|l| match l.kind {
+                LegKind::Row { lane, .. } => Some(lane),
+                _ => None,
+            })
+            .or_else(|| {
+                self.plan.legs.iter().rev().find_map(|l| match l.kind {
+                    LegKind::Row { lane, .. } => Some(lane),
+                    _ => None,
+                })
+            })
     }
 
     /// The two posts at the row end of `lane` that includes post `id`.
@@ -406,7 +481,11 @@ impl Autopilot {
     fn lane_posts(&self, lane: usize) -> Option<([usize; 2], [usize; 2])> {
         let ends = self.lanes.get(lane)?;
         let nearest = |p: Vec2| {
-            let mut v: Vec<(usize, f64)> = self.geo.landmarks().map(|(id, q)| (id, (q - p).norm())).collect();
+            let mut v: Vec<(usize, f64)> = self
+                .geo
+                .landmarks()
+                .map(|(id, q)| (id, (q - p).norm()))
+                .collect();
             v.sort_by(|a, b| a.1.total_cmp(&b.1));
             (v.len() >= 2).then(|| [v[0].0, v[1].0])
         };
@@ -418,7 +497,17 @@ impl Autopilot {
         let Some(t) = inputs::header_stamp(&msg.header) else {
             return self.bad(format!("motor stamp out of range: {:?}", msg.header.stamp));
         };
-        let a = if msg.name.is_empty() && msg.position.len() == 1 { Ok(msg.position[0]).and_then(|v: f64| if v.is_finite() { Ok(v) } else { Err(format!("motor position is not finite: {v}")) }) } else { joint_position(msg, &self.cfg.encoders.motor_joint) };
+        let a = if msg.name.is_empty() && msg.position.len() == 1 {
+            Ok(msg.position[0]).and_then(|v: f64| {
+                if v.is_finite() {
+                    Ok(v)
+                } else {
+                    Err(format!("motor position is not finite: {v}"))
+                }
+            })
+        } else {
+            joint_position(msg, &self.cfg.encoders.motor_joint)
+        };
         match a.and_then(|a| self.motor.push(t.0, a)) {
             Ok(()) => {}
             Err(why) => self.bad(format!("motor at {} ns: {why}", t.0)),
@@ -431,24 +520,59 @@ impl Autopilot {
             Ok(s) => s,
             Err(why) => return self.bad(why),
         };
-        let Some(mount) = self.inputs.mount else { return };
+        let Some(mount) = self.inputs.mount else {
+            return;
+        };
         let t0 = Instant::now();
         let c0 = ThreadTime::try_now().ok();
         let line = scan::line_ref(msg, stamp);
-        let bands = Bands { row: self.cfg.perception.row_band_m, obstacle: self.cfg.safety.obstacle_band_m };
-        let tilt = if self.cfg.perception.level_returns { self.tilt.tilt() } else { None };
-        let Some(res) = self.lines.process(&line, &mount, &self.motor, &self.odom, bands, tilt) else { return };
-        let Some(now) = self.odom.latest() else { return };
-        self.tilt.push_line(Stamp(res.end_ns), now.theta, &res.trunks);
+        let bands = Bands {
+            row: self.cfg.perception.row_band_m,
+            obstacle: self.cfg.safety.obstacle_band_m,
+        };
+        let tilt = if self.cfg.perception.level_returns {
+            self.tilt.tilt()
+        } else {
+            None
+        };
+        let Some(res) = self
+            .lines
+            .process(&line, &mount, &self.motor, &self.odom, bands, tilt)
+        else {
+            return;
+        };
+        let Some(now) = self.odom.latest() else {
+            return;
+        };
+        self.tilt
+            .push_line(Stamp(res.end_ns), now.theta, &res.trunks);
         self.inputs.last_scan_ns = Some(res.end_ns);
         self.line_count += 1;
         let span = (self.cfg.perception.row_window_s * 1e9) as u64;
         self.window.push(res.end_ns, res.row_points, span);
-        let detection = if self.line_count.is_multiple_of(self.cfg.perception.row_every_lines as u64) { self.window.detect(&now, &self.cfg.perception.rows, self.cfg.perception.row_max_points).ok() } else { None };
+        let detection = if self
+            .line_count
+            .is_multiple_of(self.cfg.perception.row_every_lines as u64)
+        {
+            self.window
+                .detect(
+                    &now,
+                    &self.cfg.perception.rows,
+                    self.cfg.perception.row_max_points,
+                )
+                .ok()
+        } else {
+            None
+        };
         let perception = t0.elapsed();
         let t1 = Instant::now();
         let est = self.loc.estimate();
-        self.trunks.push_line(res.trunk_axes.iter().map(|(a, o)| (now.local(*a), now.local(*o))), est.heading_sigma_rad());
+        self.trunks.push_line(
+            res.trunk_axes
+                .iter()
+                .map(|(a, o)| (now.local(*a), now.local(*o))),
+            est.heading_sigma_rad(),
+        );
         if self.cfg.use_map && !res.trunk_axes.is_empty() {
             let axes: Vec<Vec2> = res.trunk_axes.iter().map(|(a, _)| now.local(*a)).collect();
             if let Err(e) = self.loc.update_trunks(&axes) {
@@ -456,7 +580,16 @@ impl Autopilot {
             }
         }
         if self.cfg.use_map {
-            let sightings: Vec<Sighting> = res.posts.iter().map(|q| scan::range_bearing(&now, *q)).map(|(r, b)| Sighting { range_m: r, bearing_rad: b }).filter(|s| s.range_m > 0.0).collect();
+            let sightings: Vec<Sighting> = res
+                .posts
+                .iter()
+                .map(|q| scan::range_bearing(&now, *q))
+                .map(|(r, b)| Sighting {
+                    range_m: r,
+                    bearing_rad: b,
+                })
+                .filter(|s| s.range_m > 0.0)
+                .collect();
             if !sightings.is_empty() {
                 match self.loc.update_landmarks(&sightings) {
                     Ok(u) => u.used.iter().for_each(|a| self.posts.seen(a.landmark)),
@@ -479,17 +612,29 @@ impl Autopilot {
         let t2 = Instant::now();
         let est = self.loc.estimate();
         let iso = orchard_core::Iso2::new(est.position(), est.theta);
-        let pts = res.obstacle_points.iter().map(|(q, z)| ((iso * nalgebra::Point2::from(now.local(*q))).coords, *z));
+        let pts = res
+            .obstacle_points
+            .iter()
+            .map(|(q, z)| ((iso * nalgebra::Point2::from(now.local(*q))).coords, *z));
         let half = 0.5 * self.cfg.vehicle.width_m + self.cfg.safety.corridor_margin_m;
         let s_now = self.plan.samples.get(self.track_index).map_or(0.0, |p| p.s);
         let from = self.track_index;
-        let blocked = self.obstacles.push_line(pts, &self.plan.samples[from..], s_now + self.cfg.vehicle.front_overhang_m, half, &self.geo, &self.cfg.safety);
+        let blocked = self.obstacles.push_line(
+            pts,
+            &self.plan.samples[from..],
+            s_now + self.cfg.vehicle.front_overhang_m,
+            half,
+            &self.geo,
+            &self.cfg.safety,
+        );
         match blocked {
             Some(b) => {
                 self.blocked = Some((res.end_ns, b));
                 self.clear_since_ns = None;
             }
-            None if self.blocked.is_some() && self.clear_since_ns.is_none() => self.clear_since_ns = Some(res.end_ns),
+            None if self.blocked.is_some() && self.clear_since_ns.is_none() => {
+                self.clear_since_ns = Some(res.end_ns)
+            }
             None => {}
         }
         let perception = perception + t2.elapsed();
@@ -504,7 +649,9 @@ impl Autopilot {
     /// Perception-only variant: a tape-like sighting at `l` (vehicle frame) near a row end of
     /// the current lane places that row-end line (module docs).
     fn row_end_fix(&mut self, l: Vec2, stamp: Stamp) {
-        let Some(lane) = self.current_lane() else { return };
+        let Some(lane) = self.current_lane() else {
+            return;
+        };
         let ln = self.lanes[lane];
         let est = self.loc.estimate();
         let (s, c) = est.theta.sin_cos();
@@ -513,7 +660,9 @@ impl Autopilot {
         let n = Vec2::new(-u.y, u.x);
         for e in [ln.start, ln.end] {
             let (along, across) = (u.dot(&(b - e)), n.dot(&(b - e)));
-            if along.abs() > ROW_END_GATE_M[0] || (across.abs() - 0.5 * ln.width_m).abs() > ROW_END_GATE_M[1] {
+            if along.abs() > ROW_END_GATE_M[0]
+                || (across.abs() - 0.5 * ln.width_m).abs() > ROW_END_GATE_M[1]
+            {
                 continue;
             }
             // h = u·(p + R(θ)·l − e), H = (u_x, u_y, u·R'(θ)·l).
@@ -530,11 +679,20 @@ impl Autopilot {
             let ikh = nalgebra::Matrix3::identity() - k * h;
             let pn = ikh * p * ikh.transpose() + k * k.transpose() * var;
             let dx = k * nu;
-            let fixed = PoseEstimate { x: est.x + dx[0], y: est.y + dx[1], theta: est.theta + dx[2], covariance: 0.5 * (pn + pn.transpose()) };
+            let fixed = PoseEstimate {
+                x: est.x + dx[0],
+                y: est.y + dx[1],
+                theta: est.theta + dx[2],
+                covariance: 0.5 * (pn + pn.transpose()),
+            };
             if self.loc.health().is_lost() || self.loc.reinitialize(fixed).is_err() {
                 return;
             }
-            self.events.push(PilotEvent::RowEndFix { stamp, lane, correction_m: u.dot(&Vec2::new(dx[0], dx[1])) });
+            self.events.push(PilotEvent::RowEndFix {
+                stamp,
+                lane,
+                correction_m: u.dot(&Vec2::new(dx[0], dx[1])),
+            });
             return;
         }
     }

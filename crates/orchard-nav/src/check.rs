@@ -122,37 +122,70 @@ impl PathCheck {
 
 /// Checks the sampled path `samples` for `vehicle` in `headland`, with `clearance_m` to the
 /// headland boundary and to the tree-row lines of `corridors`.
-pub fn check_path(samples: &[PathPoint], vehicle: &VehicleParams, headland: &Headland, corridors: &[Corridor], clearance_m: f64) -> PathCheck {
+pub fn check_path(
+    samples: &[PathPoint],
+    vehicle: &VehicleParams,
+    headland: &Headland,
+    corridors: &[Corridor],
+    clearance_m: f64,
+) -> PathCheck {
     let kappa_limit = vehicle.max_curvature();
     let sigma_limit = vehicle.max_sharpness();
     let depth_limit = headland.depth_m - clearance_m;
-    let mut out = PathCheck { max_curvature: 0.0, max_sharpness: 0.0, max_depth_m: f64::NEG_INFINITY, violations: Vec::new() };
+    let mut out = PathCheck {
+        max_curvature: 0.0,
+        max_sharpness: 0.0,
+        max_depth_m: f64::NEG_INFINITY,
+        violations: Vec::new(),
+    };
     for (i, p) in samples.iter().enumerate() {
         out.max_curvature = out.max_curvature.max(p.curvature.abs());
         if p.curvature.abs() > kappa_limit * (1.0 + LIMIT_TOLERANCE) {
-            out.violations.push(Violation::Curvature { s: p.s, kappa: p.curvature, limit: kappa_limit });
+            out.violations.push(Violation::Curvature {
+                s: p.s,
+                kappa: p.curvature,
+                limit: kappa_limit,
+            });
         }
         if i > 0 {
             let q = &samples[i - 1];
             let ds = p.s - q.s;
-            let jump = (p.position - q.position).norm() > ds + 1e-6 || (p.heading - q.heading).abs() > kappa_limit * ds * (1.0 + LIMIT_TOLERANCE) + 1e-9;
+            let jump = (p.position - q.position).norm() > ds + 1e-6
+                || (p.heading - q.heading).abs()
+                    > kappa_limit * ds * (1.0 + LIMIT_TOLERANCE) + 1e-9;
             if ds <= 0.0 || jump {
                 out.violations.push(Violation::Discontinuity { s: p.s });
             } else {
                 let sharp = (p.curvature - q.curvature).abs() / ds;
                 out.max_sharpness = out.max_sharpness.max(sharp);
                 if sharp > sigma_limit * (1.0 + LIMIT_TOLERANCE) + 1e-9 {
-                    out.violations.push(Violation::Sharpness { s: p.s, sharpness: sharp, limit: sigma_limit });
+                    out.violations.push(Violation::Sharpness {
+                        s: p.s,
+                        sharpness: sharp,
+                        limit: sigma_limit,
+                    });
                 }
             }
         }
         let corners = vehicle.footprint(&p.pose());
-        let deepest = corners.iter().map(|c| headland.depth_of(*c)).fold(f64::NEG_INFINITY, f64::max);
+        let deepest = corners
+            .iter()
+            .map(|c| headland.depth_of(*c))
+            .fold(f64::NEG_INFINITY, f64::max);
         out.max_depth_m = out.max_depth_m.max(deepest);
         if deepest > depth_limit {
-            out.violations.push(Violation::Headland { s: p.s, depth_m: deepest, limit_m: depth_limit });
+            out.violations.push(Violation::Headland {
+                s: p.s,
+                depth_m: deepest,
+                limit_m: depth_limit,
+            });
         }
-        let stray = corners.iter().find(|c| headland.depth_of(**c) < 0.0 && !corridors.iter().any(|k| k.lateral_of(**c) <= k.half_width_m - clearance_m));
+        let stray = corners.iter().find(|c| {
+            headland.depth_of(**c) < 0.0
+                && !corridors
+                    .iter()
+                    .any(|k| k.lateral_of(**c) <= k.half_width_m - clearance_m)
+        });
         if let Some(c) = stray {
             out.violations.push(Violation::Trees { s: p.s, corner: *c });
         }
@@ -168,8 +201,16 @@ mod tests {
 
     fn setup() -> (VehicleParams, Headland, Corridor) {
         let v = VehicleParams::orchard_default(SteeringModel::Paper);
-        let h = Headland { edge_point: Vec2::zeros(), outward: Vec2::new(1.0, 0.0), depth_m: 8.0 };
-        let c = Corridor { point: Vec2::zeros(), direction: Vec2::new(1.0, 0.0), half_width_m: 2.5 };
+        let h = Headland {
+            edge_point: Vec2::zeros(),
+            outward: Vec2::new(1.0, 0.0),
+            depth_m: 8.0,
+        };
+        let c = Corridor {
+            point: Vec2::zeros(),
+            direction: Vec2::new(1.0, 0.0),
+            half_width_m: 2.5,
+        };
         (v, h, c)
     }
 
@@ -180,8 +221,16 @@ mod tests {
         p.push(Piece::straight(3.0));
         p.push(Piece::arc(1.0, 0.2));
         let r = check_path(&p.sample(0.05), &v, &h, &[c], 0.3);
-        assert!(r.violations.iter().any(|x| matches!(x, Violation::Sharpness { .. })), "{r:?}");
-        assert!(!r.violations.iter().any(|x| matches!(x, Violation::Curvature { .. })));
+        assert!(
+            r.violations
+                .iter()
+                .any(|x| matches!(x, Violation::Sharpness { .. })),
+            "{r:?}"
+        );
+        assert!(!r
+            .violations
+            .iter()
+            .any(|x| matches!(x, Violation::Curvature { .. })));
     }
 
     #[test]
@@ -191,11 +240,17 @@ mod tests {
         p.push(Piece::straight(9.0));
         let r = check_path(&p.sample(0.05), &v, &h, &[c], 0.3);
         assert!(matches!(r.violations[0], Violation::Headland { .. }));
-        assert!((r.max_depth_m - 8.5).abs() < 1e-9, "front bumper 2.5 m ahead of the rear axle at x = 6");
+        assert!(
+            (r.max_depth_m - 8.5).abs() < 1e-9,
+            "front bumper 2.5 m ahead of the rear axle at x = 6"
+        );
         let mut q = Path::new(Vec2::zeros(), 0.0);
         q.push(Piece::clothoid(0.0, 0.4, 0.3));
         let r = check_path(&q.sample(0.05), &v, &h, &[c], 0.3);
-        assert!(r.violations.iter().any(|x| matches!(x, Violation::Curvature { .. })));
+        assert!(r
+            .violations
+            .iter()
+            .any(|x| matches!(x, Violation::Curvature { .. })));
     }
 
     #[test]
@@ -205,6 +260,11 @@ mod tests {
         p.push(Piece::clothoid(0.0, 0.2, 0.3));
         p.push(Piece::arc(3.0, 0.2));
         let r = check_path(&p.sample(0.05), &v, &h, &[c], 0.3);
-        assert!(r.violations.iter().any(|x| matches!(x, Violation::Trees { .. })), "{r:?}");
+        assert!(
+            r.violations
+                .iter()
+                .any(|x| matches!(x, Violation::Trees { .. })),
+            "{r:?}"
+        );
     }
 }

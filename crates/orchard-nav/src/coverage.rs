@@ -80,7 +80,12 @@ pub struct CoverageConfig {
 impl CoverageConfig {
     /// Both headlands of length `headland_m`, no offsets, default turn settings.
     pub fn new(headland_m: f64) -> Self {
-        CoverageConfig { headland_start_m: headland_m, headland_end_m: headland_m, lane_offsets_m: Vec::new(), turn: TurnConfig::default() }
+        CoverageConfig {
+            headland_start_m: headland_m,
+            headland_end_m: headland_m,
+            lane_offsets_m: Vec::new(),
+            turn: TurnConfig::default(),
+        }
     }
 }
 
@@ -141,11 +146,18 @@ impl CoverageRoute {
         for seg in &self.segments {
             let pts = seg.path().sample(step);
             let (s0, turns) = match out.last() {
-                Some(last) => (last.s, ((last.heading - pts[0].heading) / std::f64::consts::TAU).round()),
+                Some(last) => (
+                    last.s,
+                    ((last.heading - pts[0].heading) / std::f64::consts::TAU).round(),
+                ),
                 None => (0.0, 0.0),
             };
             let skip = usize::from(!out.is_empty());
-            out.extend(pts.into_iter().skip(skip).map(|p| PathPoint { s: p.s + s0, heading: p.heading + turns * std::f64::consts::TAU, ..p }));
+            out.extend(pts.into_iter().skip(skip).map(|p| PathPoint {
+                s: p.s + s0,
+                heading: p.heading + turns * std::f64::consts::TAU,
+                ..p
+            }));
         }
         out
     }
@@ -175,58 +187,105 @@ pub fn lanes_from_map(map: &BlockMap) -> Result<Vec<Lane>, CoverageError> {
     let mut rows: Vec<_> = map.rows.iter().collect();
     rows.sort_by_key(|r| r.index);
     if rows.len() < 2 {
-        return Err(CoverageError::Map(format!("{} rows mapped; lanes need at least 2 tree rows", rows.len())));
+        return Err(CoverageError::Map(format!(
+            "{} rows mapped; lanes need at least 2 tree rows",
+            rows.len()
+        )));
     }
     let post = |id: usize, row: usize| {
-        map.landmark(id).map(|l| Vec2::new(l.position_m[0], l.position_m[1])).ok_or_else(|| CoverageError::Map(format!("row {row}: no landmark with id {id}")))
+        map.landmark(id)
+            .map(|l| Vec2::new(l.position_m[0], l.position_m[1]))
+            .ok_or_else(|| CoverageError::Map(format!("row {row}: no landmark with id {id}")))
     };
     let mut ends = Vec::new();
     for (i, r) in rows.iter().enumerate() {
         if r.index != i {
-            return Err(CoverageError::Map(format!("row indices must run 0, 1, 2, … without gaps; found {} where {i} was expected", r.index)));
+            return Err(CoverageError::Map(format!(
+                "row indices must run 0, 1, 2, … without gaps; found {} where {i} was expected",
+                r.index
+            )));
         }
-        ends.push((post(r.start_landmark, r.index)?, post(r.end_landmark, r.index)?));
+        ends.push((
+            post(r.start_landmark, r.index)?,
+            post(r.end_landmark, r.index)?,
+        ));
     }
     let mut lanes = Vec::new();
     for i in 0..ends.len() - 1 {
         let ((s0, e0), (s1, e1)) = (ends[i], ends[i + 1]);
         let (start, end) = (0.5 * (s0 + s1), 0.5 * (e0 + e1));
-        let dir = (end - start).try_normalize(1e-9).ok_or_else(|| CoverageError::Map(format!("lane {i} has zero length")))?;
+        let dir = (end - start)
+            .try_normalize(1e-9)
+            .ok_or_else(|| CoverageError::Map(format!("lane {i} has zero length")))?;
         if (e0 - s0).dot(&dir) <= 0.0 || (e1 - s1).dot(&dir) <= 0.0 {
-            return Err(CoverageError::Map(format!("tree rows {i} and {} run in opposite directions", i + 1)));
+            return Err(CoverageError::Map(format!(
+                "tree rows {i} and {} run in opposite directions",
+                i + 1
+            )));
         }
         let across = 0.5 * ((s1 - s0) + (e1 - e0));
         let normal = Vec2::new(-dir.y, dir.x);
         let width = across.dot(&normal);
         let toward_next_row = normal * width.signum();
         if width.abs() < 1e-6 {
-            return Err(CoverageError::Map(format!("tree rows {i} and {} coincide", i + 1)));
+            return Err(CoverageError::Map(format!(
+                "tree rows {i} and {} coincide",
+                i + 1
+            )));
         }
-        lanes.push(Lane { index: i, start, end, width_m: width.abs(), toward_next_row });
+        lanes.push(Lane {
+            index: i,
+            start,
+            end,
+            width_m: width.abs(),
+            toward_next_row,
+        });
     }
     Ok(lanes)
 }
 
 /// Driving line of a lane: its end points moved by the lane offset.
 fn driving_line(lane: &Lane, offset: f64) -> (Vec2, Vec2) {
-    (lane.start + lane.toward_next_row * offset, lane.end + lane.toward_next_row * offset)
+    (
+        lane.start + lane.toward_next_row * offset,
+        lane.end + lane.toward_next_row * offset,
+    )
 }
 
 /// The turn request from lane `a` to lane `b` in headland `side`.
-fn turn_request(lanes: &[Lane], offsets: &[f64], a: usize, b: usize, side: HeadlandSide, cfg: &CoverageConfig) -> TurnRequest {
+fn turn_request(
+    lanes: &[Lane],
+    offsets: &[f64],
+    a: usize,
+    b: usize,
+    side: HeadlandSide,
+    cfg: &CoverageConfig,
+) -> TurnRequest {
     let (la, lb) = (&lanes[a], &lanes[b]);
     let ((sa, ea), (sb, eb)) = (driving_line(la, offsets[a]), driving_line(lb, offsets[b]));
     let heading = |d: Vec2| d.y.atan2(d.x);
     let (da, db) = (heading(la.direction()), heading(lb.direction()));
     let pi = std::f64::consts::PI;
     let (exit, entry, s) = match side {
-        HeadlandSide::End => (Iso2::new(ea, da), Iso2::new(eb, db + pi), cfg.headland_end_m),
-        HeadlandSide::Start => (Iso2::new(sa, da + pi), Iso2::new(sb, db), cfg.headland_start_m),
+        HeadlandSide::End => (
+            Iso2::new(ea, da),
+            Iso2::new(eb, db + pi),
+            cfg.headland_end_m,
+        ),
+        HeadlandSide::Start => (
+            Iso2::new(sa, da + pi),
+            Iso2::new(sb, db),
+            cfg.headland_start_m,
+        ),
     };
     let w = 0.5 * (la.width_m + lb.width_m);
     let mut req = TurnRequest::at_row_ends(exit, entry, w, s);
     // Corridors are the lanes themselves, whatever the driving offset.
-    let corridor = |l: &Lane, pose: &Iso2| Corridor { point: l.start, direction: pose.rotation * Vec2::x(), half_width_m: 0.5 * l.width_m };
+    let corridor = |l: &Lane, pose: &Iso2| Corridor {
+        point: l.start,
+        direction: pose.rotation * Vec2::x(),
+        half_width_m: 0.5 * l.width_m,
+    };
     req.corridors = [corridor(la, &exit), corridor(lb, &entry)];
     req
 }
@@ -234,8 +293,16 @@ fn turn_request(lanes: &[Lane], offsets: &[f64], a: usize, b: usize, side: Headl
 /// Depth-first search for an order of lanes `0..n`, each once, where consecutive lanes `a → b`
 /// at order position p are joined when `feasible(a, b, side)`; the turn after position p is in
 /// the end headland for even p. Nearest candidates first; start lanes tried from 0 up.
-pub fn order_lanes(n: usize, mut feasible: impl FnMut(usize, usize, HeadlandSide) -> bool) -> Option<Vec<usize>> {
-    fn dfs(order: &mut Vec<usize>, used: &mut [bool], budget: &mut usize, feasible: &mut dyn FnMut(usize, usize, HeadlandSide) -> bool) -> bool {
+pub fn order_lanes(
+    n: usize,
+    mut feasible: impl FnMut(usize, usize, HeadlandSide) -> bool,
+) -> Option<Vec<usize>> {
+    fn dfs(
+        order: &mut Vec<usize>,
+        used: &mut [bool],
+        budget: &mut usize,
+        feasible: &mut dyn FnMut(usize, usize, HeadlandSide) -> bool,
+    ) -> bool {
         let n = used.len();
         if order.len() == n {
             return true;
@@ -245,7 +312,11 @@ pub fn order_lanes(n: usize, mut feasible: impl FnMut(usize, usize, HeadlandSide
         }
         *budget -= 1;
         let a = *order.last().unwrap_or(&0);
-        let side = if order.len() % 2 == 1 { HeadlandSide::End } else { HeadlandSide::Start };
+        let side = if order.len() % 2 == 1 {
+            HeadlandSide::End
+        } else {
+            HeadlandSide::Start
+        };
         let mut cands: Vec<usize> = (0..n).filter(|&b| !used[b]).collect();
         cands.sort_by_key(|&b| (b.abs_diff(a), b));
         for b in cands {
@@ -275,14 +346,25 @@ pub fn order_lanes(n: usize, mut feasible: impl FnMut(usize, usize, HeadlandSide
 
 /// A coverage route over `lanes` for `vehicle` (module docs): every lane once, from the start
 /// headland, alternating directions, every turn planned and checked.
-pub fn plan_coverage(lanes: &[Lane], vehicle: &VehicleParams, cfg: &CoverageConfig) -> Result<CoverageRoute, CoverageError> {
+pub fn plan_coverage(
+    lanes: &[Lane],
+    vehicle: &VehicleParams,
+    cfg: &CoverageConfig,
+) -> Result<CoverageRoute, CoverageError> {
     let n = lanes.len();
     if n == 0 {
         return Err(CoverageError::Map("no lanes".into()));
     }
-    let offsets = if cfg.lane_offsets_m.is_empty() { vec![0.0; n] } else { cfg.lane_offsets_m.clone() };
+    let offsets = if cfg.lane_offsets_m.is_empty() {
+        vec![0.0; n]
+    } else {
+        cfg.lane_offsets_m.clone()
+    };
     if offsets.len() != n {
-        return Err(CoverageError::Offsets(format!("{} offsets given for {n} lanes", offsets.len())));
+        return Err(CoverageError::Offsets(format!(
+            "{} offsets given for {n} lanes",
+            offsets.len()
+        )));
     }
     for (l, off) in lanes.iter().zip(&offsets) {
         let room = 0.5 * l.width_m - 0.5 * vehicle.width_m - cfg.turn.clearance_m;
@@ -294,26 +376,49 @@ pub fn plan_coverage(lanes: &[Lane], vehicle: &VehicleParams, cfg: &CoverageConf
         }
     }
     let mut memo: HashMap<(usize, usize, HeadlandSide), Result<Turn, TurnError>> = HashMap::new();
-    let order = order_lanes(n, |a, b, side| memo.entry((a, b, side)).or_insert_with(|| plan_turn(&turn_request(lanes, &offsets, a, b, side, cfg), vehicle, &cfg.turn)).is_ok());
+    let order = order_lanes(n, |a, b, side| {
+        memo.entry((a, b, side))
+            .or_insert_with(|| {
+                plan_turn(
+                    &turn_request(lanes, &offsets, a, b, side, cfg),
+                    vehicle,
+                    &cfg.turn,
+                )
+            })
+            .is_ok()
+    });
     let Some(order) = order else {
         let mut reasons: Vec<String> = Vec::new();
         for side in [HeadlandSide::End, HeadlandSide::Start] {
             let (a, b) = (0, 1.min(n - 1));
             if a != b {
-                if let Err(e) = plan_turn(&turn_request(lanes, &offsets, a, b, side, cfg), vehicle, &cfg.turn) {
+                if let Err(e) = plan_turn(
+                    &turn_request(lanes, &offsets, a, b, side, cfg),
+                    vehicle,
+                    &cfg.turn,
+                ) {
                     reasons.push(format!("{side:?} headland, lane 0 → 1: {e}"));
                 }
             }
             if n > 2 {
-                if let Err(e) = plan_turn(&turn_request(lanes, &offsets, 0, 2, side, cfg), vehicle, &cfg.turn) {
+                if let Err(e) = plan_turn(
+                    &turn_request(lanes, &offsets, 0, 2, side, cfg),
+                    vehicle,
+                    &cfg.turn,
+                ) {
                     reasons.push(format!("{side:?} headland, lane 0 → 2: {e}"));
                 }
             }
         }
         if reasons.is_empty() {
-            reasons.push(format!("{n} lanes are too few to interleave the skip-row turns"));
+            reasons.push(format!(
+                "{n} lanes are too few to interleave the skip-row turns"
+            ));
         }
-        return Err(CoverageError::NoOrder { lanes: n, reason: reasons.join("; ") });
+        return Err(CoverageError::NoOrder {
+            lanes: n,
+            reason: reasons.join("; "),
+        });
     };
     let mut segments = Vec::new();
     for (p, &lane) in order.iter().enumerate() {
@@ -323,14 +428,32 @@ pub fn plan_coverage(lanes: &[Lane], vehicle: &VehicleParams, cfg: &CoverageConf
         let d = to - from;
         let mut path = Path::new(from, d.y.atan2(d.x));
         path.push(Piece::straight(d.norm()));
-        segments.push(RouteSegment::Row { lane, forward, path });
+        segments.push(RouteSegment::Row {
+            lane,
+            forward,
+            path,
+        });
         if let Some(&next) = order.get(p + 1) {
-            let side = if forward { HeadlandSide::End } else { HeadlandSide::Start };
+            let side = if forward {
+                HeadlandSide::End
+            } else {
+                HeadlandSide::Start
+            };
             let turn = match memo.remove(&(lane, next, side)) {
                 Some(Ok(t)) => t,
-                _ => return Err(CoverageError::NoOrder { lanes: n, reason: format!("turn {lane} → {next} was not planned") }),
+                _ => {
+                    return Err(CoverageError::NoOrder {
+                        lanes: n,
+                        reason: format!("turn {lane} → {next} was not planned"),
+                    })
+                }
             };
-            segments.push(RouteSegment::Turn { from: lane, to: next, side, turn: Box::new(turn) });
+            segments.push(RouteSegment::Turn {
+                from: lane,
+                to: next,
+                side,
+                turn: Box::new(turn),
+            });
         }
     }
     Ok(CoverageRoute { order, segments })

@@ -5,15 +5,26 @@ use super::*;
 use crate::check::check_path;
 use crate::turns::TurnKind;
 use crate::vehicle::SteeringModel;
-use orchard_io::map::{ellipse_of, BlockFrame, LandmarkRole, MapLandmark, MapRow, Provenance, Side};
+use orchard_io::map::{
+    ellipse_of, BlockFrame, LandmarkRole, MapLandmark, MapRow, Provenance, Side,
+};
 
 /// A block map like the simulator's worlds: tree row i at y = i·W, end posts 1 m beyond the
 /// first and last tree (x = −1 and x = L + 1); `jitter` moves every post by a fixed
 /// pseudo-random amount up to that size, like mapping error.
 fn block_map(rows: usize, w: f64, length: f64, jitter: f64) -> BlockMap {
     let mut m = BlockMap::new(
-        BlockFrame { origin_odom_m: [0.0, 0.0], heading_odom_rad: 0.0, origin_landmark: Some(0) },
-        Provenance { bag: "test".into(), method: "paper".into(), software: "test".into(), parameters: Default::default() },
+        BlockFrame {
+            origin_odom_m: [0.0, 0.0],
+            heading_odom_rad: 0.0,
+            origin_landmark: Some(0),
+        },
+        Provenance {
+            bag: "test".into(),
+            method: "paper".into(),
+            software: "test".into(),
+            parameters: Default::default(),
+        },
     );
     for i in 0..rows {
         for (k, x) in [(0usize, -1.0), (1, length + 1.0)] {
@@ -32,20 +43,34 @@ fn block_map(rows: usize, w: f64, length: f64, jitter: f64) -> BlockMap {
                 passes: 2,
             });
         }
-        m.rows.push(MapRow { index: i, start_landmark: 2 * i, end_landmark: 2 * i + 1, direction_rad: 0.0, length_m: length + 2.0 });
+        m.rows.push(MapRow {
+            index: i,
+            start_landmark: 2 * i,
+            end_landmark: 2 * i + 1,
+            direction_rad: 0.0,
+            length_m: length + 2.0,
+        });
     }
     m
 }
 
 /// Built-in worlds: name, tree rows, W, row length, S, vehicle width.
-const WORLDS: [(&str, usize, f64, f64, f64, f64); 3] = [("flat", 8, 5.0, 110.0, 8.0, 1.5), ("steep", 8, 5.0, 100.0, 9.0, 1.5), ("narrow", 10, 3.0, 80.0, 12.0, 1.3)];
+const WORLDS: [(&str, usize, f64, f64, f64, f64); 3] = [
+    ("flat", 8, 5.0, 110.0, 8.0, 1.5),
+    ("steep", 8, 5.0, 100.0, 9.0, 1.5),
+    ("narrow", 10, 3.0, 80.0, 12.0, 1.3),
+];
 
 /// Every lane once, turns alternating headlands and each re-checked, the whole route
 /// continuous.
 fn assert_route(route: &CoverageRoute, lanes: &[Lane], v: &VehicleParams, cfg: &CoverageConfig) {
     let mut seen = route.order.clone();
     seen.sort();
-    assert_eq!(seen, (0..lanes.len()).collect::<Vec<_>>(), "every lane exactly once");
+    assert_eq!(
+        seen,
+        (0..lanes.len()).collect::<Vec<_>>(),
+        "every lane exactly once"
+    );
     assert_eq!(route.segments.len(), 2 * lanes.len() - 1);
     for (i, seg) in route.segments.iter().enumerate() {
         match seg {
@@ -54,11 +79,40 @@ fn assert_route(route: &CoverageRoute, lanes: &[Lane], v: &VehicleParams, cfg: &
                 assert_eq!(*lane, route.order[i / 2]);
                 assert_eq!(*forward, (i / 2) % 2 == 0, "directions alternate");
             }
-            RouteSegment::Turn { from, to, side, turn } => {
+            RouteSegment::Turn {
+                from,
+                to,
+                side,
+                turn,
+            } => {
                 assert_eq!((*from, *to), (route.order[i / 2], route.order[i / 2 + 1]));
-                assert_eq!(*side, if (i / 2) % 2 == 0 { HeadlandSide::End } else { HeadlandSide::Start });
-                let req = turn_request(lanes, &if cfg.lane_offsets_m.is_empty() { vec![0.0; lanes.len()] } else { cfg.lane_offsets_m.clone() }, *from, *to, *side, cfg);
-                let c = check_path(&turn.samples(0.05), v, &req.headland, &req.corridors, cfg.turn.clearance_m);
+                assert_eq!(
+                    *side,
+                    if (i / 2) % 2 == 0 {
+                        HeadlandSide::End
+                    } else {
+                        HeadlandSide::Start
+                    }
+                );
+                let req = turn_request(
+                    lanes,
+                    &if cfg.lane_offsets_m.is_empty() {
+                        vec![0.0; lanes.len()]
+                    } else {
+                        cfg.lane_offsets_m.clone()
+                    },
+                    *from,
+                    *to,
+                    *side,
+                    cfg,
+                );
+                let c = check_path(
+                    &turn.samples(0.05),
+                    v,
+                    &req.headland,
+                    &req.corridors,
+                    cfg.turn.clearance_m,
+                );
                 assert!(c.ok(), "{:?}", c.violations.first());
             }
         }
@@ -67,8 +121,16 @@ fn assert_route(route: &CoverageRoute, lanes: &[Lane], v: &VehicleParams, cfg: &
     for w in pts.windows(2) {
         let ds = w[1].s - w[0].s;
         assert!(ds > 0.0 && ds <= 0.05 + 1e-9);
-        assert!((w[1].position - w[0].position).norm() <= ds + 1e-4, "position jump at s = {}", w[0].s);
-        assert!((w[1].heading - w[0].heading).abs() <= v.max_curvature() * ds + 1e-4, "heading jump at s = {}", w[0].s);
+        assert!(
+            (w[1].position - w[0].position).norm() <= ds + 1e-4,
+            "position jump at s = {}",
+            w[0].s
+        );
+        assert!(
+            (w[1].heading - w[0].heading).abs() <= v.max_curvature() * ds + 1e-4,
+            "heading jump at s = {}",
+            w[0].s
+        );
     }
     assert!((pts.last().unwrap().s - route.length()).abs() < 1e-6);
 }
@@ -78,19 +140,35 @@ fn lanes_lie_between_tree_rows_on_the_row_end_lines() {
     let lanes = lanes_from_map(&block_map(8, 5.0, 110.0, 0.0)).unwrap();
     assert_eq!(lanes.len(), 7);
     let l = lanes[2];
-    assert!((l.start - Vec2::new(-1.0, 12.5)).norm() < 1e-12 && (l.end - Vec2::new(111.0, 12.5)).norm() < 1e-12);
+    assert!(
+        (l.start - Vec2::new(-1.0, 12.5)).norm() < 1e-12
+            && (l.end - Vec2::new(111.0, 12.5)).norm() < 1e-12
+    );
     assert!((l.width_m - 5.0).abs() < 1e-12 && (l.toward_next_row - Vec2::y()).norm() < 1e-12);
 }
 
 #[test]
 fn built_in_worlds_are_covered_with_their_turns() {
     for (name, rows, w, length, s, width) in WORLDS {
-        let v = VehicleParams { width_m: width, ..VehicleParams::orchard_default(SteeringModel::Paper) };
+        let v = VehicleParams {
+            width_m: width,
+            ..VehicleParams::orchard_default(SteeringModel::Paper)
+        };
         let lanes = lanes_from_map(&block_map(rows, w, length, 0.0)).unwrap();
         let cfg = CoverageConfig::new(s);
         let route = plan_coverage(&lanes, &v, &cfg).unwrap_or_else(|e| panic!("{name}: {e}"));
         assert_route(&route, &lanes, &v, &cfg);
-        let kinds: Vec<TurnKind> = route.segments.iter().filter_map(|s| if let RouteSegment::Turn { turn, .. } = s { Some(turn.kind) } else { None }).collect();
+        let kinds: Vec<TurnKind> = route
+            .segments
+            .iter()
+            .filter_map(|s| {
+                if let RouteSegment::Turn { turn, .. } = s {
+                    Some(turn.kind)
+                } else {
+                    None
+                }
+            })
+            .collect();
         match name {
             "narrow" => {
                 assert_eq!(route.order, (0..9).collect::<Vec<_>>());
@@ -123,14 +201,22 @@ fn lane_offsets_move_the_driving_lines() {
     assert_route(&route, &lanes, &v, &cfg);
     for seg in &route.segments {
         if let RouteSegment::Row { lane, path, .. } = seg {
-            assert!((path.start.y - (lanes[*lane].start.y + cfg.lane_offsets_m[*lane])).abs() < 1e-12);
+            assert!(
+                (path.start.y - (lanes[*lane].start.y + cfg.lane_offsets_m[*lane])).abs() < 1e-12
+            );
         }
     }
     cfg.lane_offsets_m[3] = 2.0;
     let e = plan_coverage(&lanes, &v, &cfg).unwrap_err().to_string();
-    assert!(e.contains("lane 3 offset 2.00 m") && e.contains("at most ±1.45 m"), "{e}");
+    assert!(
+        e.contains("lane 3 offset 2.00 m") && e.contains("at most ±1.45 m"),
+        "{e}"
+    );
     cfg.lane_offsets_m.pop();
-    assert!(plan_coverage(&lanes, &v, &cfg).unwrap_err().to_string().contains("6 offsets given for 7 lanes"));
+    assert!(plan_coverage(&lanes, &v, &cfg)
+        .unwrap_err()
+        .to_string()
+        .contains("6 offsets given for 7 lanes"));
 }
 
 #[test]
@@ -143,15 +229,27 @@ fn skip_orders_drive_each_lane_once_with_big_enough_jumps() {
                 let mut s = order.clone();
                 s.sort();
                 assert_eq!(s, (0..n).collect::<Vec<_>>());
-                assert!(order.windows(2).all(|w| w[0].abs_diff(w[1]) >= k), "k = {k}: {order:?}");
+                assert!(
+                    order.windows(2).all(|w| w[0].abs_diff(w[1]) >= k),
+                    "k = {k}: {order:?}"
+                );
             } else {
                 assert!(order.is_none(), "k = {k}, n = {n}: {order:?}");
             }
         }
     }
     // Different headlands allow different turns: adjacent only at the end side.
-    let order = order_lanes(6, |a, b, side| side == HeadlandSide::End && a.abs_diff(b) == 1 || a.abs_diff(b) >= 2).unwrap();
-    assert!(order.windows(2).enumerate().all(|(p, w)| p % 2 == 0 || w[0].abs_diff(w[1]) >= 2), "{order:?}");
+    let order = order_lanes(6, |a, b, side| {
+        side == HeadlandSide::End && a.abs_diff(b) == 1 || a.abs_diff(b) >= 2
+    })
+    .unwrap();
+    assert!(
+        order
+            .windows(2)
+            .enumerate()
+            .all(|(p, w)| p % 2 == 0 || w[0].abs_diff(w[1]) >= 2),
+        "{order:?}"
+    );
 }
 
 #[test]
@@ -159,15 +257,22 @@ fn too_few_lanes_for_the_skip_fail() {
     // 3 tree rows = 2 lanes in the flat world: a skip-row turn needs a lane two away.
     let v = VehicleParams::orchard_default(SteeringModel::Paper);
     let lanes = lanes_from_map(&block_map(3, 5.0, 50.0, 0.0)).unwrap();
-    let e = plan_coverage(&lanes, &v, &CoverageConfig::new(8.0)).unwrap_err().to_string();
-    assert!(e.contains("all 2 lanes") && e.contains("bulb turn to the row 1 away does not fit"), "{e}");
+    let e = plan_coverage(&lanes, &v, &CoverageConfig::new(8.0))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("all 2 lanes") && e.contains("bulb turn to the row 1 away does not fit"),
+        "{e}"
+    );
 }
 
 #[test]
 fn short_headlands_fail_with_the_turn_planner_reason() {
     let v = VehicleParams::orchard_default(SteeringModel::Paper);
     let lanes = lanes_from_map(&block_map(8, 5.0, 110.0, 0.0)).unwrap();
-    let e = plan_coverage(&lanes, &v, &CoverageConfig::new(5.0)).unwrap_err().to_string();
+    let e = plan_coverage(&lanes, &v, &CoverageConfig::new(5.0))
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("S = 5.00 m") && e.contains("R = 3.63 m"), "{e}");
 }
 
@@ -175,7 +280,13 @@ fn short_headlands_fail_with_the_turn_planner_reason() {
 fn bad_maps_are_refused() {
     let mut m = block_map(4, 5.0, 50.0, 0.0);
     m.rows.remove(2);
-    assert!(lanes_from_map(&m).unwrap_err().to_string().contains("without gaps"));
+    assert!(lanes_from_map(&m)
+        .unwrap_err()
+        .to_string()
+        .contains("without gaps"));
     let m = block_map(1, 5.0, 50.0, 0.0);
-    assert!(lanes_from_map(&m).unwrap_err().to_string().contains("at least 2 tree rows"));
+    assert!(lanes_from_map(&m)
+        .unwrap_err()
+        .to_string()
+        .contains("at least 2 tree rows"));
 }

@@ -17,10 +17,19 @@ pub mod pure_pursuit;
 pub mod turns;
 pub mod vehicle;
 
-pub use autopilot::{Autopilot, AutopilotConfig, AutopilotError, PilotCommand, PilotEvent, PoseReport};
-pub use coverage::{lanes_from_map, order_lanes, plan_coverage, CoverageConfig, CoverageError, CoverageRoute, HeadlandSide, Lane, RouteSegment};
+pub use autopilot::{
+    Autopilot, AutopilotConfig, AutopilotError, PilotCommand, PilotEvent, PoseReport,
+};
 pub use check::{check_path, Corridor, Headland, PathCheck, Violation};
-pub use pure_pursuit::{CanopySide, PathTracker, PurePursuit, RowLine, SteerCommand, PAPER_LOOKAHEAD_M};
+pub use coverage::{
+    lanes_from_map, order_lanes, plan_coverage, CoverageConfig, CoverageError, CoverageRoute,
+    HeadlandSide, Lane, RouteSegment,
+};
 pub use path::{Path, PathPoint, Piece};
-pub use turns::{effective_radius, plan_turn, select_turn, Turn, TurnConfig, TurnError, TurnKind, TurnRequest};
+pub use pure_pursuit::{
+    CanopySide, PathTracker, PurePursuit, RowLine, SteerCommand, PAPER_LOOKAHEAD_M,
+};
+pub use turns::{
+    effective_radius, plan_turn, select_turn, Turn, TurnConfig, TurnError, TurnKind, TurnRequest,
+};
 pub use vehicle::{SteeringModel, VehicleParams};

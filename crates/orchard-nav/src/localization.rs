@@ -276,7 +276,9 @@ impl Default for LocalizerConfig {
 impl LocalizerConfig {
     /// Checks every field; the error names the first bad one.
     pub fn validate(&self) -> Result<(), LocalizationError> {
-        let bad = |key: &'static str, message: String| Err(LocalizationError::InvalidConfig { key, message });
+        let bad = |key: &'static str, message: String| {
+            Err(LocalizationError::InvalidConfig { key, message })
+        };
         let positive = [
             ("wheelbase_m", self.wheelbase_m),
             ("range_sigma_m", self.range_sigma_m),
@@ -317,19 +319,45 @@ impl LocalizerConfig {
             }
         }
         if self.sensor_pose.iter().any(|v| !v.is_finite()) {
-            return bad("sensor_pose", format!("must be finite, found {:?}", self.sensor_pose));
+            return bad(
+                "sensor_pose",
+                format!("must be finite, found {:?}", self.sensor_pose),
+            );
         }
         if !(0.0..=1.0).contains(&self.min_row_confidence) {
-            return bad("min_row_confidence", format!("must lie in [0, 1], found {}", self.min_row_confidence));
+            return bad(
+                "min_row_confidence",
+                format!("must lie in [0, 1], found {}", self.min_row_confidence),
+            );
         }
         if self.degraded_sigma_m > self.lost_sigma_m {
-            return bad("degraded_sigma_m", format!("{} exceeds lost_sigma_m {}", self.degraded_sigma_m, self.lost_sigma_m));
+            return bad(
+                "degraded_sigma_m",
+                format!(
+                    "{} exceeds lost_sigma_m {}",
+                    self.degraded_sigma_m, self.lost_sigma_m
+                ),
+            );
         }
-        if self.lost_after_rejections == 0 || self.degraded_after_rejections > self.lost_after_rejections {
-            return bad("lost_after_rejections", format!("must be ≥ 1 and ≥ degraded_after_rejections ({}), found {}", self.degraded_after_rejections, self.lost_after_rejections));
+        if self.lost_after_rejections == 0
+            || self.degraded_after_rejections > self.lost_after_rejections
+        {
+            return bad(
+                "lost_after_rejections",
+                format!(
+                    "must be ≥ 1 and ≥ degraded_after_rejections ({}), found {}",
+                    self.degraded_after_rejections, self.lost_after_rejections
+                ),
+            );
         }
         if !(self.ambiguity_ratio >= 1.0) {
-            return bad("ambiguity_ratio", format!("must be ≥ 1 (the nearest post at least as near as the next), found {}", self.ambiguity_ratio));
+            return bad(
+                "ambiguity_ratio",
+                format!(
+                    "must be ≥ 1 (the nearest post at least as near as the next), found {}",
+                    self.ambiguity_ratio
+                ),
+            );
         }
         if self.landmark_reset_after == 0 {
             return bad("landmark_reset_after", "must be ≥ 1, found 0".into());
@@ -361,7 +389,12 @@ impl PoseEstimate {
     /// A pose with a diagonal covariance of the given 1-σ values.
     pub fn new(x: f64, y: f64, theta: f64, sigma_xy_m: f64, sigma_theta_rad: f64) -> Self {
         let (a, b) = (sigma_xy_m * sigma_xy_m, sigma_theta_rad * sigma_theta_rad);
-        PoseEstimate { x, y, theta, covariance: Matrix3::from_diagonal(&Vector3::new(a, a, b)) }
+        PoseEstimate {
+            x,
+            y,
+            theta,
+            covariance: Matrix3::from_diagonal(&Vector3::new(a, a, b)),
+        }
     }
 
     /// Position (m).
@@ -373,7 +406,9 @@ impl PoseEstimate {
     pub fn position_sigma_m(&self) -> f64 {
         let c = &self.covariance;
         let (a, b, d) = (c[(0, 0)], c[(0, 1)], c[(1, 1)]);
-        (0.5 * (a + d) + (0.25 * (a - d) * (a - d) + b * b).sqrt()).max(0.0).sqrt()
+        (0.5 * (a + d) + (0.25 * (a - d) * (a - d) + b * b).sqrt())
+            .max(0.0)
+            .sqrt()
     }
 
     /// Heading 1-σ (rad).
@@ -386,7 +421,10 @@ impl PoseEstimate {
         let u = direction.normalize();
         let n = Vec2::new(-u.y, u.x);
         let c = self.covariance.fixed_view::<2, 2>(0, 0).into_owned();
-        AlongAcross { longitudinal_m: u.dot(&(c * u)).max(0.0).sqrt(), lateral_m: n.dot(&(c * n)).max(0.0).sqrt() }
+        AlongAcross {
+            longitudinal_m: u.dot(&(c * u)).max(0.0).sqrt(),
+            lateral_m: n.dot(&(c * n)).max(0.0).sqrt(),
+        }
     }
 }
 
@@ -411,7 +449,10 @@ pub struct AlongAcross {
 /// ```
 pub fn along_across(offset: Vec2, direction: Vec2) -> AlongAcross {
     let u = direction.normalize();
-    AlongAcross { longitudinal_m: u.dot(&offset), lateral_m: u.x * offset.y - u.y * offset.x }
+    AlongAcross {
+        longitudinal_m: u.dot(&offset),
+        lateral_m: u.x * offset.y - u.y * offset.x,
+    }
 }
 
 /// A range-bearing sighting of a landmark in the sensor frame.
@@ -439,7 +480,12 @@ pub struct RowObservation {
 
 impl From<&RowDetection> for RowObservation {
     fn from(d: &RowDetection) -> Self {
-        RowObservation { lateral_offset_m: d.lateral_offset_m, heading_error_rad: d.heading_error_rad, confidence: d.confidence, row_width_m: Some(d.row_width_m) }
+        RowObservation {
+            lateral_offset_m: d.lateral_offset_m,
+            heading_error_rad: d.heading_error_rad,
+            confidence: d.confidence,
+            row_width_m: Some(d.row_width_m),
+        }
     }
 }
 
@@ -510,18 +556,41 @@ pub enum Rejection {
 impl fmt::Display for Rejection {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            Rejection::NoLandmarkInGate { nearest: Some((id, d2)) } => write!(f, "no landmark in the gate (nearest {id} at d² {d2:.1})"),
+            Rejection::NoLandmarkInGate {
+                nearest: Some((id, d2)),
+            } => write!(f, "no landmark in the gate (nearest {id} at d² {d2:.1})"),
             Rejection::NoLandmarkInGate { nearest: None } => write!(f, "no landmark in the gate"),
-            Rejection::Ambiguous { ids, d2 } => write!(f, "ambiguous: landmarks {} and {} both in the gate (d² {:.1}, {:.1})", ids[0], ids[1], d2[0], d2[1]),
-            Rejection::Contested { landmark } => write!(f, "two sightings claim landmark {landmark}"),
-            Rejection::SingleDisabled => write!(f, "a single landmark while single-landmark updates are off"),
-            Rejection::SingleNotSeparated { landmark, next_d2 } => write!(f, "single landmark {landmark} not separated (next at d² {next_d2:.1})"),
-            Rejection::GroupInconsistent { nis, bound } => write!(f, "scan group inconsistent (NIS {nis:.1} > {bound:.1})"),
+            Rejection::Ambiguous { ids, d2 } => write!(
+                f,
+                "ambiguous: landmarks {} and {} both in the gate (d² {:.1}, {:.1})",
+                ids[0], ids[1], d2[0], d2[1]
+            ),
+            Rejection::Contested { landmark } => {
+                write!(f, "two sightings claim landmark {landmark}")
+            }
+            Rejection::SingleDisabled => {
+                write!(f, "a single landmark while single-landmark updates are off")
+            }
+            Rejection::SingleNotSeparated { landmark, next_d2 } => write!(
+                f,
+                "single landmark {landmark} not separated (next at d² {next_d2:.1})"
+            ),
+            Rejection::GroupInconsistent { nis, bound } => {
+                write!(f, "scan group inconsistent (NIS {nis:.1} > {bound:.1})")
+            }
             Rejection::Singular => write!(f, "innovation covariance not positive definite"),
             Rejection::NotInLane => write!(f, "predicted pose in no lane"),
-            Rejection::LowConfidence { confidence } => write!(f, "row confidence {confidence:.2} too low"),
-            Rejection::RowWidth { width, expected } => write!(f, "detected rows {width:.2} m apart, the lane's are {expected:.2} m"),
-            Rejection::RowGate { lane, d2, bound } => write!(f, "row detection inconsistent with lane {lane} (d² {d2:.1} > {bound:.1})"),
+            Rejection::LowConfidence { confidence } => {
+                write!(f, "row confidence {confidence:.2} too low")
+            }
+            Rejection::RowWidth { width, expected } => write!(
+                f,
+                "detected rows {width:.2} m apart, the lane's are {expected:.2} m"
+            ),
+            Rejection::RowGate { lane, d2, bound } => write!(
+                f,
+                "row detection inconsistent with lane {lane} (d² {d2:.1} > {bound:.1})"
+            ),
         }
     }
 }
@@ -647,7 +716,10 @@ fn finite(input: impl FnOnce() -> String, value: f64) -> Result<f64, Localizatio
     if value.is_finite() {
         Ok(value)
     } else {
-        Err(LocalizationError::NonFinite { input: input(), value })
+        Err(LocalizationError::NonFinite {
+            input: input(),
+            value,
+        })
     }
 }
 
@@ -693,28 +765,66 @@ pub struct EkfLocalizer {
 
 impl EkfLocalizer {
     /// A localizer on `map` starting from `initial` (the known start corner).
-    pub fn new(map: &BlockMap, cfg: LocalizerConfig, initial: PoseEstimate) -> Result<Self, LocalizationError> {
+    pub fn new(
+        map: &BlockMap,
+        cfg: LocalizerConfig,
+        initial: PoseEstimate,
+    ) -> Result<Self, LocalizationError> {
         cfg.validate()?;
         let mut landmarks = Vec::with_capacity(map.landmarks.len());
         for l in &map.landmarks {
             let [a, b, c] = l.covariance_m2;
-            if ![a, b, c, l.position_m[0], l.position_m[1]].iter().all(|v| v.is_finite()) || a < 0.0 || c < 0.0 || a * c - b * b < -1e-12 {
+            if ![a, b, c, l.position_m[0], l.position_m[1]]
+                .iter()
+                .all(|v| v.is_finite())
+                || a < 0.0
+                || c < 0.0
+                || a * c - b * b < -1e-12
+            {
                 return Err(LocalizationError::Map(format!("landmark {}: position or covariance not finite and positive semi-definite ({:?}, {:?})", l.id, l.position_m, l.covariance_m2)));
             }
-            landmarks.push(Landmark { id: l.id, position: Vector2::new(l.position_m[0], l.position_m[1]), covariance: Matrix2::new(a, b, b, c) });
+            landmarks.push(Landmark {
+                id: l.id,
+                position: Vector2::new(l.position_m[0], l.position_m[1]),
+                covariance: Matrix2::new(a, b, b, c),
+            });
         }
         let mut rows: Vec<_> = map.rows.iter().collect();
         rows.sort_by_key(|r| r.index);
-        let cov = |id: usize| landmarks.iter().find(|l| l.id == id).map(|l| l.covariance).unwrap_or_else(Matrix2::zeros);
+        let cov = |id: usize| {
+            landmarks
+                .iter()
+                .find(|l| l.id == id)
+                .map(|l| l.covariance)
+                .unwrap_or_else(Matrix2::zeros)
+        };
         let lanes = lanes_from_map(map)?
             .into_iter()
             .map(|lane| {
                 let (r0, r1) = (rows[lane.index], rows[lane.index + 1]);
-                LaneGeometry { lane, start_cov: (cov(r0.start_landmark) + cov(r1.start_landmark)) / 4.0, end_cov: (cov(r0.end_landmark) + cov(r1.end_landmark)) / 4.0 }
+                LaneGeometry {
+                    lane,
+                    start_cov: (cov(r0.start_landmark) + cov(r1.start_landmark)) / 4.0,
+                    end_cov: (cov(r0.end_landmark) + cov(r1.end_landmark)) / 4.0,
+                }
             })
             .collect();
         let trunks = trunk_fix::TrunkIndex::from_map(map)?;
-        let mut loc = EkfLocalizer { cfg, landmarks, lanes, x: Vector3::zeros(), p: Matrix3::zeros(), since_fix_m: 0.0, rejections: 0, last_rejection: None, lost: None, gated_rows: Vec::new(), near_misses: Vec::new(), trunks, since_trunks_m: f64::INFINITY };
+        let mut loc = EkfLocalizer {
+            cfg,
+            landmarks,
+            lanes,
+            x: Vector3::zeros(),
+            p: Matrix3::zeros(),
+            since_fix_m: 0.0,
+            rejections: 0,
+            last_rejection: None,
+            lost: None,
+            gated_rows: Vec::new(),
+            near_misses: Vec::new(),
+            trunks,
+            since_trunks_m: f64::INFINITY,
+        };
         loc.reinitialize(initial)?;
         Ok(loc)
     }
@@ -722,12 +832,28 @@ impl EkfLocalizer {
     /// Restarts from `pose` (e.g. after an operator placed the vehicle at a corner); clears a
     /// latched `Lost`.
     pub fn reinitialize(&mut self, pose: PoseEstimate) -> Result<(), LocalizationError> {
-        for (i, v) in [pose.x, pose.y, pose.theta].into_iter().chain(pose.covariance.iter().copied()).enumerate() {
-            finite(|| if i < 3 { ["pose.x", "pose.y", "pose.theta"][i].to_string() } else { format!("pose.covariance[{}]", i - 3) }, v)?;
+        for (i, v) in [pose.x, pose.y, pose.theta]
+            .into_iter()
+            .chain(pose.covariance.iter().copied())
+            .enumerate()
+        {
+            finite(
+                || {
+                    if i < 3 {
+                        ["pose.x", "pose.y", "pose.theta"][i].to_string()
+                    } else {
+                        format!("pose.covariance[{}]", i - 3)
+                    }
+                },
+                v,
+            )?;
         }
         let c = 0.5 * (pose.covariance + pose.covariance.transpose());
         if c.cholesky().is_none() {
-            return Err(LocalizationError::OutOfRange { input: "pose.covariance".into(), message: "not positive definite".into() });
+            return Err(LocalizationError::OutOfRange {
+                input: "pose.covariance".into(),
+                message: "not positive definite".into(),
+            });
         }
         self.x = Vector3::new(pose.x, pose.y, wrap_angle(pose.theta));
         self.p = c;
@@ -748,7 +874,12 @@ impl EkfLocalizer {
 
     /// The current pose and covariance.
     pub fn estimate(&self) -> PoseEstimate {
-        PoseEstimate { x: self.x[0], y: self.x[1], theta: self.x[2], covariance: self.p }
+        PoseEstimate {
+            x: self.x[0],
+            y: self.x[1],
+            theta: self.x[2],
+            covariance: self.p,
+        }
     }
 
     /// The lanes of the map.
@@ -781,14 +912,29 @@ impl EkfLocalizer {
     /// The health of the estimate (module docs).
     pub fn health(&self) -> Health {
         if let Some(reason) = &self.lost {
-            return Health::Lost { reason: reason.clone() };
+            return Health::Lost {
+                reason: reason.clone(),
+            };
         }
         let est = self.estimate();
         if est.position_sigma_m() > self.cfg.degraded_sigma_m {
-            return Health::Degraded { reason: format!("position 1-sigma {:.2} m exceeds {:.2} m, {:.1} m since the last fix", est.position_sigma_m(), self.cfg.degraded_sigma_m, self.since_fix_m) };
+            return Health::Degraded {
+                reason: format!(
+                    "position 1-sigma {:.2} m exceeds {:.2} m, {:.1} m since the last fix",
+                    est.position_sigma_m(),
+                    self.cfg.degraded_sigma_m,
+                    self.since_fix_m
+                ),
+            };
         }
         if self.rejections >= self.cfg.degraded_after_rejections {
-            return Health::Degraded { reason: format!("{} consecutive updates rejected, last: {}", self.rejections, self.last_rejection.as_deref().unwrap_or("?")) };
+            return Health::Degraded {
+                reason: format!(
+                    "{} consecutive updates rejected, last: {}",
+                    self.rejections,
+                    self.last_rejection.as_deref().unwrap_or("?")
+                ),
+            };
         }
         Health::Ok
     }
@@ -800,11 +946,23 @@ impl EkfLocalizer {
         let est = self.estimate();
         let (s, sh) = (est.position_sigma_m(), est.heading_sigma_rad());
         self.lost = if s > self.cfg.lost_sigma_m {
-            Some(format!("position 1-sigma {s:.2} m exceeds the {:.2} m limit, {:.1} m since the last fix", self.cfg.lost_sigma_m, self.since_fix_m))
+            Some(format!(
+                "position 1-sigma {s:.2} m exceeds the {:.2} m limit, {:.1} m since the last fix",
+                self.cfg.lost_sigma_m, self.since_fix_m
+            ))
         } else if sh > self.cfg.lost_heading_sigma_rad {
-            Some(format!("heading 1-sigma {:.1}° exceeds the {:.1}° limit, {:.1} m since the last fix", sh.to_degrees(), self.cfg.lost_heading_sigma_rad.to_degrees(), self.since_fix_m))
+            Some(format!(
+                "heading 1-sigma {:.1}° exceeds the {:.1}° limit, {:.1} m since the last fix",
+                sh.to_degrees(),
+                self.cfg.lost_heading_sigma_rad.to_degrees(),
+                self.since_fix_m
+            ))
         } else if self.rejections >= self.cfg.lost_after_rejections {
-            Some(format!("{} consecutive updates rejected, last: {}", self.rejections, self.last_rejection.as_deref().unwrap_or("?")))
+            Some(format!(
+                "{} consecutive updates rejected, last: {}",
+                self.rejections,
+                self.last_rejection.as_deref().unwrap_or("?")
+            ))
         } else {
             None
         };
@@ -830,36 +988,74 @@ impl EkfLocalizer {
     /// [`Self::predict`] with q_s = `distance_var_per_m` for this increment in place of
     /// [`LocalizerConfig::distance_var_per_m`] (e.g. while the encoder scale is estimated online
     /// and the distance known better than the default assumes).
-    pub fn predict_with_distance_var(&mut self, distance_m: f64, steer_rad: f64, distance_var_per_m: f64) -> Result<(), LocalizationError> {
+    pub fn predict_with_distance_var(
+        &mut self,
+        distance_m: f64,
+        steer_rad: f64,
+        distance_var_per_m: f64,
+    ) -> Result<(), LocalizationError> {
         self.predict_with_side_slip(distance_m, steer_rad, distance_var_per_m, 0.0)
     }
 
     /// [`Self::predict_with_distance_var`] with the vehicle also moved `lateral_m` sideways
     /// (positive to its left) over the increment: the side slip on a cross slope that the
     /// encoders do not see (`orchard_mapping::attitude`, "Side slip").
-    pub fn predict_with_side_slip(&mut self, distance_m: f64, steer_rad: f64, distance_var_per_m: f64, lateral_m: f64) -> Result<(), LocalizationError> {
+    pub fn predict_with_side_slip(
+        &mut self,
+        distance_m: f64,
+        steer_rad: f64,
+        distance_var_per_m: f64,
+        lateral_m: f64,
+    ) -> Result<(), LocalizationError> {
         let ds = finite(|| "distance_m".into(), distance_m)?;
         let lat = finite(|| "lateral_m".into(), lateral_m)?;
         let qs = finite(|| "distance_var_per_m".into(), distance_var_per_m)?;
         if qs < 0.0 {
-            return Err(LocalizationError::OutOfRange { input: "distance_var_per_m".into(), message: format!("{qs} < 0") });
+            return Err(LocalizationError::OutOfRange {
+                input: "distance_var_per_m".into(),
+                message: format!("{qs} < 0"),
+            });
         }
         let steer = finite(|| "steer_rad".into(), steer_rad)?;
         if steer.abs() >= std::f64::consts::FRAC_PI_2 {
-            return Err(LocalizationError::OutOfRange { input: "steer_rad".into(), message: format!("|{steer}| ≥ π/2") });
+            return Err(LocalizationError::OutOfRange {
+                input: "steer_rad".into(),
+                message: format!("|{steer}| ≥ π/2"),
+            });
         }
         let c = &self.cfg;
         let dth = steer * ds / c.wheelbase_m;
         let tm = self.x[2] + 0.5 * dth;
         let (co, si) = (tm.cos(), tm.sin());
-        let f = Matrix3::new(1.0, 0.0, -ds * si - lat * co, 0.0, 1.0, ds * co - lat * si, 0.0, 0.0, 1.0);
+        let f = Matrix3::new(
+            1.0,
+            0.0,
+            -ds * si - lat * co,
+            0.0,
+            1.0,
+            ds * co - lat * si,
+            0.0,
+            0.0,
+            1.0,
+        );
         let g = nalgebra::Matrix3x2::new(co, -0.5 * ds * si, si, 0.5 * ds * co, 0.0, 1.0);
         let a = ds.abs();
-        let qu = Matrix2::new(qs * a, 0.0, 0.0, c.heading_var_per_m * a + c.heading_var_per_rad * dth.abs());
+        let qu = Matrix2::new(
+            qs * a,
+            0.0,
+            0.0,
+            c.heading_var_per_m * a + c.heading_var_per_rad * dth.abs(),
+        );
         let n = Vector3::new(-si, co, 0.0);
-        self.p = f * self.p * f.transpose() + g * qu * g.transpose() + n * n.transpose() * (c.lateral_var_per_m * a);
+        self.p = f * self.p * f.transpose()
+            + g * qu * g.transpose()
+            + n * n.transpose() * (c.lateral_var_per_m * a);
         self.p = 0.5 * (self.p + self.p.transpose());
-        self.x = Vector3::new(self.x[0] + ds * co - lat * si, self.x[1] + ds * si + lat * co, wrap_angle(self.x[2] + dth));
+        self.x = Vector3::new(
+            self.x[0] + ds * co - lat * si,
+            self.x[1] + ds * si + lat * co,
+            wrap_angle(self.x[2] + dth),
+        );
         self.since_fix_m += a;
         self.since_trunks_m += a;
         self.refresh_health();
@@ -871,7 +1067,10 @@ impl EkfLocalizer {
     pub fn predicted_sighting(&self, id: usize) -> Option<Sighting> {
         let l = self.landmarks.iter().find(|l| l.id == id)?;
         let (h, _, _) = self.observe(&l.position)?;
-        Some(Sighting { range_m: h[0], bearing_rad: h[1] })
+        Some(Sighting {
+            range_m: h[0],
+            bearing_rad: h[1],
+        })
     }
 
     /// h(x, m) and its Jacobians in the state and in the landmark position.
@@ -890,14 +1089,26 @@ impl EkfLocalizer {
         // ∂r/∂d = dᵀ/r, ∂β/∂d = (−d_y, d_x)/r²; ∂d/∂p = −I, ∂d/∂θ = −∂p_s/∂θ.
         let dr = Vector2::new(d.x / r, d.y / r);
         let db = Vector2::new(-d.y / r2, d.x / r2);
-        let hx = Matrix2x3::new(-dr.x, -dr.y, -dr.dot(&dps_dth), -db.x, -db.y, -db.dot(&dps_dth) - 1.0);
+        let hx = Matrix2x3::new(
+            -dr.x,
+            -dr.y,
+            -dr.dot(&dps_dth),
+            -db.x,
+            -db.y,
+            -db.dot(&dps_dth) - 1.0,
+        );
         let hm = Matrix2::new(dr.x, dr.y, db.x, db.y);
         Some((h, hx, hm))
     }
 
     /// NIS, state correction and updated covariance of a measurement with Jacobian `h`,
     /// innovation `nu` and covariance `r` (Joseph form); `None` if S is not positive definite.
-    fn kalman(&self, h: &DMatrix<f64>, nu: &DVector<f64>, r: &DMatrix<f64>) -> Option<(f64, Vector3<f64>, Matrix3<f64>)> {
+    fn kalman(
+        &self,
+        h: &DMatrix<f64>,
+        nu: &DVector<f64>,
+        r: &DMatrix<f64>,
+    ) -> Option<(f64, Vector3<f64>, Matrix3<f64>)> {
         let p = DMatrix::from_column_slice(3, 3, self.p.as_slice());
         let s = h * &p * h.transpose() + r;
         let chol = s.clone().cholesky()?;
@@ -912,19 +1123,32 @@ impl EkfLocalizer {
     }
 
     fn apply(&mut self, dx: Vector3<f64>, p: Matrix3<f64>) {
-        self.x = Vector3::new(self.x[0] + dx[0], self.x[1] + dx[1], wrap_angle(self.x[2] + dx[2]));
+        self.x = Vector3::new(
+            self.x[0] + dx[0],
+            self.x[1] + dx[1],
+            wrap_angle(self.x[2] + dx[2]),
+        );
         self.p = p;
     }
 
     /// Corrects the pose with the landmark sightings of one scan group (module docs): each is
     /// associated by nearest neighbour within the gate, and the unambiguous ones are fused in
     /// one joint update. An empty group changes nothing.
-    pub fn update_landmarks(&mut self, sightings: &[Sighting]) -> Result<LandmarkUpdate, LocalizationError> {
+    pub fn update_landmarks(
+        &mut self,
+        sightings: &[Sighting],
+    ) -> Result<LandmarkUpdate, LocalizationError> {
         let out = self.associate_and_fuse(sightings)?;
-        let near: Vec<(usize, f64)> = out.rejected.iter().filter_map(|(_, r)| match r {
-            Rejection::NoLandmarkInGate { nearest: Some((id, d2)) } if *d2 <= self.cfg.landmark_reset_max_d2 => Some((*id, *d2)),
-            _ => None,
-        }).collect();
+        let near: Vec<(usize, f64)> = out
+            .rejected
+            .iter()
+            .filter_map(|(_, r)| match r {
+                Rejection::NoLandmarkInGate {
+                    nearest: Some((id, d2)),
+                } if *d2 <= self.cfg.landmark_reset_max_d2 => Some((*id, *d2)),
+                _ => None,
+            })
+            .collect();
         if out.applied() || near.len() < out.rejected.len() || near.is_empty() {
             self.near_misses.clear();
             return Ok(out);
@@ -933,7 +1157,10 @@ impl EkfLocalizer {
         if self.near_misses.len() == after {
             self.near_misses.remove(0);
         }
-        self.near_misses.push((near.iter().map(|n| n.0).collect(), near.iter().fold(0.0, |m, n| m.max(n.1))));
+        self.near_misses.push((
+            near.iter().map(|n| n.0).collect(),
+            near.iter().fold(0.0, |m, n| m.max(n.1)),
+        ));
         if self.near_misses.len() < after {
             return Ok(out);
         }
@@ -951,19 +1178,30 @@ impl EkfLocalizer {
     }
 
     /// The association and joint update of [`Self::update_landmarks`] (module docs).
-    fn associate_and_fuse(&mut self, sightings: &[Sighting]) -> Result<LandmarkUpdate, LocalizationError> {
+    fn associate_and_fuse(
+        &mut self,
+        sightings: &[Sighting],
+    ) -> Result<LandmarkUpdate, LocalizationError> {
         for (i, s) in sightings.iter().enumerate() {
             finite(|| format!("sighting[{i}].range_m"), s.range_m)?;
             finite(|| format!("sighting[{i}].bearing_rad"), s.bearing_rad)?;
             if s.range_m <= 0.0 {
-                return Err(LocalizationError::OutOfRange { input: format!("sighting[{i}].range_m"), message: format!("{} ≤ 0", s.range_m) });
+                return Err(LocalizationError::OutOfRange {
+                    input: format!("sighting[{i}].range_m"),
+                    message: format!("{} ≤ 0", s.range_m),
+                });
             }
         }
         let mut out = LandmarkUpdate::default();
         if sightings.is_empty() {
             return Ok(out);
         }
-        let rm = Matrix2::new(self.cfg.range_sigma_m.powi(2), 0.0, 0.0, self.cfg.bearing_sigma_rad.powi(2));
+        let rm = Matrix2::new(
+            self.cfg.range_sigma_m.powi(2),
+            0.0,
+            0.0,
+            self.cfg.bearing_sigma_rad.powi(2),
+        );
         let p = self.p;
         // Per sighting: (landmark index, d², next d², innovation, Hx, R_total).
         type Candidate = (usize, f64, f64, Vector2<f64>, Matrix2x3<f64>, Matrix2<f64>);
@@ -984,29 +1222,75 @@ impl EkfLocalizer {
                     Some((k, nu.dot(&(sinv * nu)), f64::INFINITY, nu, hx, r))
                 })
                 .collect();
-            cands.sort_by(|a, b| a.1.total_cmp(&b.1).then(self.landmarks[a.0].id.cmp(&self.landmarks[b.0].id)));
+            cands.sort_by(|a, b| {
+                a.1.total_cmp(&b.1)
+                    .then(self.landmarks[a.0].id.cmp(&self.landmarks[b.0].id))
+            });
             let gate = self.cfg.landmark_gate_chi2;
             match cands.as_slice() {
-                [] => out.rejected.push((i, Rejection::NoLandmarkInGate { nearest: None })),
-                [a, ..] if a.1 > gate => out.rejected.push((i, Rejection::NoLandmarkInGate { nearest: Some((self.landmarks[a.0].id, a.1)) })),
+                [] => out
+                    .rejected
+                    .push((i, Rejection::NoLandmarkInGate { nearest: None })),
+                [a, ..] if a.1 > gate => out.rejected.push((
+                    i,
+                    Rejection::NoLandmarkInGate {
+                        nearest: Some((self.landmarks[a.0].id, a.1)),
+                    },
+                )),
                 [a, b, ..] if b.1 <= gate && a.1 * self.cfg.ambiguity_ratio <= b.1 => {
-                    resolved.push((i, Rejection::Ambiguous { ids: [self.landmarks[a.0].id, self.landmarks[b.0].id], d2: [a.1, b.1] }));
+                    resolved.push((
+                        i,
+                        Rejection::Ambiguous {
+                            ids: [self.landmarks[a.0].id, self.landmarks[b.0].id],
+                            d2: [a.1, b.1],
+                        },
+                    ));
                     tentative.push((i, (a.0, a.1, b.1, a.3, a.4, a.5)));
                 }
-                [a, b, ..] if b.1 <= gate => out.rejected.push((i, Rejection::Ambiguous { ids: [self.landmarks[a.0].id, self.landmarks[b.0].id], d2: [a.1, b.1] })),
-                [a, rest @ ..] => tentative.push((i, (a.0, a.1, rest.first().map_or(f64::INFINITY, |b| b.1), a.3, a.4, a.5))),
+                [a, b, ..] if b.1 <= gate => out.rejected.push((
+                    i,
+                    Rejection::Ambiguous {
+                        ids: [self.landmarks[a.0].id, self.landmarks[b.0].id],
+                        d2: [a.1, b.1],
+                    },
+                )),
+                [a, rest @ ..] => tentative.push((
+                    i,
+                    (
+                        a.0,
+                        a.1,
+                        rest.first().map_or(f64::INFINITY, |b| b.1),
+                        a.3,
+                        a.4,
+                        a.5,
+                    ),
+                )),
             }
         }
         // Two sightings claiming one landmark: drop both.
-        let claims = |k: usize, t: &[(usize, Candidate)]| t.iter().filter(|(_, c)| c.0 == k).count();
-        let (keep, contested): (Vec<_>, Vec<_>) = tentative.iter().cloned().partition(|(_, c)| claims(c.0, &tentative) == 1);
+        let claims =
+            |k: usize, t: &[(usize, Candidate)]| t.iter().filter(|(_, c)| c.0 == k).count();
+        let (keep, contested): (Vec<_>, Vec<_>) = tentative
+            .iter()
+            .cloned()
+            .partition(|(_, c)| claims(c.0, &tentative) == 1);
         for (i, c) in contested {
-            out.rejected.push((i, Rejection::Contested { landmark: self.landmarks[c.0].id }));
+            out.rejected.push((
+                i,
+                Rejection::Contested {
+                    landmark: self.landmarks[c.0].id,
+                },
+            ));
         }
         let mut keep = keep;
         // A sighting placed by the ratio test needs another sighting on a different post.
         if keep.len() < 2 {
-            let placed = |i: &usize| resolved.iter().find(|(j, _)| j == i).map(|(_, r)| r.clone());
+            let placed = |i: &usize| {
+                resolved
+                    .iter()
+                    .find(|(j, _)| j == i)
+                    .map(|(_, r)| r.clone())
+            };
             for (i, _) in &keep {
                 if let Some(r) = placed(i) {
                     out.rejected.push((*i, r));
@@ -1018,7 +1302,10 @@ impl EkfLocalizer {
             let reason = if !self.cfg.allow_single_landmark {
                 Some(Rejection::SingleDisabled)
             } else if c.2 <= self.cfg.single_separation_chi2 {
-                Some(Rejection::SingleNotSeparated { landmark: self.landmarks[c.0].id, next_d2: c.2 })
+                Some(Rejection::SingleNotSeparated {
+                    landmark: self.landmarks[c.0].id,
+                    next_d2: c.2,
+                })
             } else {
                 None
             };
@@ -1039,15 +1326,27 @@ impl EkfLocalizer {
             }
             let bound = chi2_99(2 * k);
             match self.kalman(&h, &nu, &r) {
-                None => keep.iter().for_each(|(i, _)| out.rejected.push((*i, Rejection::Singular))),
+                None => keep
+                    .iter()
+                    .for_each(|(i, _)| out.rejected.push((*i, Rejection::Singular))),
                 Some((nis, _, _)) if nis > bound => {
                     out.nis = Some(nis);
-                    keep.iter().for_each(|(i, _)| out.rejected.push((*i, Rejection::GroupInconsistent { nis, bound })));
+                    keep.iter().for_each(|(i, _)| {
+                        out.rejected
+                            .push((*i, Rejection::GroupInconsistent { nis, bound }))
+                    });
                 }
                 Some((nis, dx, pn)) => {
                     out.nis = Some(nis);
                     self.apply(dx, pn);
-                    out.used = keep.iter().map(|(i, c)| Association { sighting: *i, landmark: self.landmarks[c.0].id, d2: c.1 }).collect();
+                    out.used = keep
+                        .iter()
+                        .map(|(i, c)| Association {
+                            sighting: *i,
+                            landmark: self.landmarks[c.0].id,
+                            d2: c.1,
+                        })
+                        .collect();
                 }
             }
         }
@@ -1075,27 +1374,57 @@ impl EkfLocalizer {
             finite(|| "row.row_width_m".into(), w)?;
         }
         if !(0.0..=1.0).contains(&obs.confidence) {
-            return Err(LocalizationError::OutOfRange { input: "row.confidence".into(), message: format!("{} outside [0, 1]", obs.confidence) });
+            return Err(LocalizationError::OutOfRange {
+                input: "row.confidence".into(),
+                message: format!("{} outside [0, 1]", obs.confidence),
+            });
         }
         if obs.confidence < self.cfg.min_row_confidence {
-            return Ok(RowUpdate { lane: None, d2: None, rejection: Some(Rejection::LowConfidence { confidence: obs.confidence }) });
+            return Ok(RowUpdate {
+                lane: None,
+                d2: None,
+                rejection: Some(Rejection::LowConfidence {
+                    confidence: obs.confidence,
+                }),
+            });
         }
         let Some(li) = self.lane_index_at(Vec2::new(self.x[0], self.x[1])) else {
-            return Ok(RowUpdate { lane: None, d2: None, rejection: Some(Rejection::NotInLane) });
+            return Ok(RowUpdate {
+                lane: None,
+                d2: None,
+                rejection: Some(Rejection::NotInLane),
+            });
         };
         let g = self.lanes[li];
         let lane = g.lane;
         // A detection of rows that are not the lane's (wrong width) says nothing about the pose:
         // like a low confidence, it is neither used nor counted as a rejection.
         if let Some(width) = obs.row_width_m {
-            if !(width - lane.width_m).abs().le(&self.cfg.row_width_tolerance_m) {
-                return Ok(RowUpdate { lane: Some(lane.index), d2: None, rejection: Some(Rejection::RowWidth { width, expected: lane.width_m }) });
+            if !(width - lane.width_m)
+                .abs()
+                .le(&self.cfg.row_width_tolerance_m)
+            {
+                return Ok(RowUpdate {
+                    lane: Some(lane.index),
+                    d2: None,
+                    rejection: Some(Rejection::RowWidth {
+                        width,
+                        expected: lane.width_m,
+                    }),
+                });
             }
         }
-        let (u, len) = ((lane.end - lane.start).normalize(), (lane.end - lane.start).norm());
+        let (u, len) = (
+            (lane.end - lane.start).normalize(),
+            (lane.end - lane.start).norm(),
+        );
         let nu_ = Vec2::new(-u.y, u.x);
         // Row direction as the detector reports it: the lane direction nearer the heading.
-        let sign = if (u.y.atan2(u.x) - self.x[2]).cos() >= 0.0 { 1.0 } else { -1.0 };
+        let sign = if (u.y.atan2(u.x) - self.x[2]).cos() >= 0.0 {
+            1.0
+        } else {
+            -1.0
+        };
         let d = u * sign;
         let nd = nu_ * sign;
         let q = Vec2::new(self.x[0], self.x[1]) - lane.start;
@@ -1107,8 +1436,16 @@ impl EkfLocalizer {
         let (vs, ve) = (nu_.dot(&(g.start_cov * nu_)), nu_.dot(&(g.end_cov * nu_)));
         let j = Matrix2::new(-sign * (1.0 - t), -sign * t, 1.0 / len, -1.0 / len);
         let c = obs.confidence;
-        let r = Matrix2::new(self.cfg.row_lateral_sigma_m.powi(2) / c, 0.0, 0.0, self.cfg.row_heading_sigma_rad.powi(2) / c) + j * Matrix2::new(vs, 0.0, 0.0, ve) * j.transpose();
-        let innov = Vector2::new(obs.lateral_offset_m - h[0], wrap_angle(obs.heading_error_rad - h[1]));
+        let r = Matrix2::new(
+            self.cfg.row_lateral_sigma_m.powi(2) / c,
+            0.0,
+            0.0,
+            self.cfg.row_heading_sigma_rad.powi(2) / c,
+        ) + j * Matrix2::new(vs, 0.0, 0.0, ve) * j.transpose();
+        let innov = Vector2::new(
+            obs.lateral_offset_m - h[0],
+            wrap_angle(obs.heading_error_rad - h[1]),
+        );
         let hd = DMatrix::from_column_slice(2, 3, hx.as_slice());
         let rd = DMatrix::from_column_slice(2, 2, r.as_slice());
         let nd_ = DVector::from_column_slice(innov.as_slice());
@@ -1124,10 +1461,17 @@ impl EkfLocalizer {
             if n >= self.cfg.row_reset_after {
                 let recent = &self.gated_rows[n - self.cfg.row_reset_after..];
                 let mean = recent.iter().sum::<Vector2<f64>>() / recent.len() as f64;
-                let agree = recent.iter().all(|v| (v[0] - mean[0]).abs() <= self.cfg.row_reset_spread_m && (v[1] - mean[1]).abs() <= ROW_RESET_HEADING_SPREAD_RAD);
-                if mean[0].abs() <= self.cfg.row_reset_max_m && mean[1].abs() <= ROW_RESET_MAX_HEADING_RAD && agree {
+                let agree = recent.iter().all(|v| {
+                    (v[0] - mean[0]).abs() <= self.cfg.row_reset_spread_m
+                        && (v[1] - mean[1]).abs() <= ROW_RESET_HEADING_SPREAD_RAD
+                });
+                if mean[0].abs() <= self.cfg.row_reset_max_m
+                    && mean[1].abs() <= ROW_RESET_MAX_HEADING_RAD
+                    && agree
+                {
                     let n3 = Vector3::new(nd.x, nd.y, 0.0);
-                    self.p += n3 * n3.transpose() * (2.0 * mean[0] * mean[0]) + Matrix3::from_diagonal(&Vector3::new(0.0, 0.0, 2.0 * mean[1] * mean[1]));
+                    self.p += n3 * n3.transpose() * (2.0 * mean[0] * mean[0])
+                        + Matrix3::from_diagonal(&Vector3::new(0.0, 0.0, 2.0 * mean[1] * mean[1]));
                     self.gated_rows.clear();
                     result = self.kalman(&hd, &nd_, &rd);
                 }
@@ -1136,26 +1480,55 @@ impl EkfLocalizer {
             self.gated_rows.clear();
         }
         let (update, rejection) = match result {
-            None => (RowUpdate { lane: Some(lane.index), d2: None, rejection: Some(Rejection::Singular) }, None),
+            None => (
+                RowUpdate {
+                    lane: Some(lane.index),
+                    d2: None,
+                    rejection: Some(Rejection::Singular),
+                },
+                None,
+            ),
             Some((d2, _, _)) if d2 > self.cfg.row_gate_chi2 => {
-                let rej = Rejection::RowGate { lane: lane.index, d2, bound: self.cfg.row_gate_chi2 };
-                (RowUpdate { lane: Some(lane.index), d2: Some(d2), rejection: Some(rej.clone()) }, Some(rej))
+                let rej = Rejection::RowGate {
+                    lane: lane.index,
+                    d2,
+                    bound: self.cfg.row_gate_chi2,
+                };
+                (
+                    RowUpdate {
+                        lane: Some(lane.index),
+                        d2: Some(d2),
+                        rejection: Some(rej.clone()),
+                    },
+                    Some(rej),
+                )
             }
             Some((d2, dx, pn)) => {
                 self.apply(dx, pn);
-                (RowUpdate { lane: Some(lane.index), d2: Some(d2), rejection: None }, None)
+                (
+                    RowUpdate {
+                        lane: Some(lane.index),
+                        d2: Some(d2),
+                        rejection: None,
+                    },
+                    None,
+                )
             }
         };
-        self.record(update.applied(), rejection.as_ref().or(update.rejection.as_ref()));
+        self.record(
+            update.applied(),
+            rejection.as_ref().or(update.rejection.as_ref()),
+        );
         Ok(update)
     }
 }
 
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use orchard_io::map::{ellipse_of, BlockFrame, LandmarkRole, MapLandmark, MapRow, Provenance, Side};
+    use orchard_io::map::{
+        ellipse_of, BlockFrame, LandmarkRole, MapLandmark, MapRow, Provenance, Side,
+    };
     use rand::{Rng, SeedableRng};
     use rand_distr::StandardNormal;
     use rand_pcg::Pcg64Mcg;
@@ -1185,8 +1558,17 @@ mod tests {
     fn block(seed: u64) -> (Vec<Vec2>, BlockMap) {
         let mut rng = Pcg64Mcg::seed_from_u64(seed);
         let mut m = BlockMap::new(
-            BlockFrame { origin_odom_m: [0.0, 0.0], heading_odom_rad: 0.0, origin_landmark: Some(0) },
-            Provenance { bag: "synthetic".into(), method: "paper".into(), software: "test".into(), parameters: Default::default() },
+            BlockFrame {
+                origin_odom_m: [0.0, 0.0],
+                heading_odom_rad: 0.0,
+                origin_landmark: Some(0),
+            },
+            Provenance {
+                bag: "synthetic".into(),
+                method: "paper".into(),
+                software: "test".into(),
+                parameters: Default::default(),
+            },
         );
         let cov = [MAP_SIGMA_M * MAP_SIGMA_M, 0.0, MAP_SIGMA_M * MAP_SIGMA_M];
         let mut truth = Vec::new();
@@ -1196,7 +1578,10 @@ mod tests {
                 truth.push(p);
                 m.landmarks.push(MapLandmark {
                     id: 2 * i + k,
-                    position_m: [p.x + gauss(&mut rng, MAP_SIGMA_M), p.y + gauss(&mut rng, MAP_SIGMA_M)],
+                    position_m: [
+                        p.x + gauss(&mut rng, MAP_SIGMA_M),
+                        p.y + gauss(&mut rng, MAP_SIGMA_M),
+                    ],
                     position_odom_m: [p.x, p.y],
                     covariance_m2: cov,
                     sigma: ellipse_of(cov),
@@ -1207,21 +1592,37 @@ mod tests {
                     passes: 2,
                 });
             }
-            m.rows.push(MapRow { index: i, start_landmark: 2 * i, end_landmark: 2 * i + 1, direction_rad: 0.0, length_m: POST_X[1] - POST_X[0] });
+            m.rows.push(MapRow {
+                index: i,
+                start_landmark: 2 * i,
+                end_landmark: 2 * i + 1,
+                direction_rad: 0.0,
+                length_m: POST_X[1] - POST_X[0],
+            });
         }
         (truth, m)
     }
 
     fn config() -> LocalizerConfig {
-        LocalizerConfig { wheelbase_m: L, sensor_pose: SENSOR, ..LocalizerConfig::default() }
+        LocalizerConfig {
+            wheelbase_m: L,
+            sensor_pose: SENSOR,
+            ..LocalizerConfig::default()
+        }
     }
 
     /// The sighting of `post` from the true pose (x, y, θ), noise-free.
     fn sight(pose: [f64; 3], post: Vec2) -> Sighting {
         let (c, s) = (pose[2].cos(), pose[2].sin());
-        let ps = Vec2::new(pose[0] + c * SENSOR[0] - s * SENSOR[1], pose[1] + s * SENSOR[0] + c * SENSOR[1]);
+        let ps = Vec2::new(
+            pose[0] + c * SENSOR[0] - s * SENSOR[1],
+            pose[1] + s * SENSOR[0] + c * SENSOR[1],
+        );
         let d = post - ps;
-        Sighting { range_m: d.norm(), bearing_rad: wrap_angle(d.y.atan2(d.x) - pose[2] - SENSOR[2]) }
+        Sighting {
+            range_m: d.norm(),
+            bearing_rad: wrap_angle(d.y.atan2(d.x) - pose[2] - SENSOR[2]),
+        }
     }
 
     /// Lane index of a y between the first and last tree row.
@@ -1240,7 +1641,11 @@ mod tests {
 
     impl Scenario {
         fn new(seed: u64) -> Self {
-            Scenario { cfg: config(), sensors_until_m: f64::INFINITY, seed }
+            Scenario {
+                cfg: config(),
+                sensors_until_m: f64::INFINITY,
+                seed,
+            }
         }
     }
 
@@ -1260,10 +1665,17 @@ mod tests {
 
     impl Sample {
         fn error(&self) -> AlongAcross {
-            along_across(self.est.position() - Vec2::new(self.truth[0], self.truth[1]), self.direction)
+            along_across(
+                self.est.position() - Vec2::new(self.truth[0], self.truth[1]),
+                self.direction,
+            )
         }
         fn nees(&self) -> f64 {
-            let e = Vector3::new(self.est.x - self.truth[0], self.est.y - self.truth[1], wrap_angle(self.est.theta - self.truth[2]));
+            let e = Vector3::new(
+                self.est.x - self.truth[0],
+                self.est.y - self.truth[1],
+                wrap_angle(self.est.theta - self.truth[2]),
+            );
             e.dot(&(self.est.covariance.try_inverse().unwrap() * e))
         }
     }
@@ -1294,7 +1706,15 @@ mod tests {
         let mut t = [-8.0, 2.5, 0.0];
         let init = PoseEstimate::new(t[0] + 0.15, t[1] - 0.1, t[2] + 0.01, 0.2, 0.02);
         let mut loc = EkfLocalizer::new(&map, sc.cfg.clone(), init).unwrap();
-        let mut run = Run { samples: Vec::new(), right: 0, wrong: 0, clutter_used: 0, clutter_seen: 0, landmark_fixes: 0, row_fixes: 0 };
+        let mut run = Run {
+            samples: Vec::new(),
+            right: 0,
+            wrong: 0,
+            clutter_used: 0,
+            clutter_seen: 0,
+            landmark_fixes: 0,
+            row_fixes: 0,
+        };
         // Phase 0: lane 0 forward; 1: turn; 2: lane 2 back.
         let (mut phase, mut s, mut since_post) = (0, 0.0f64, usize::MAX);
         for step in 0usize.. {
@@ -1317,26 +1737,50 @@ mod tests {
                 _ if t[0] <= -8.0 => break,
                 _ => pursuit(&t, 12.5, -1.0),
             };
-            let alpha = (alpha + if phase == 1 { 0.0 } else { 0.02 * (s / 6.0).sin() }).clamp(-0.5, 0.5);
+            let alpha = (alpha
+                + if phase == 1 {
+                    0.0
+                } else {
+                    0.02 * (s / 6.0).sin()
+                })
+            .clamp(-0.5, 0.5);
             // Truth: the paper's model, plus sideways slip.
             let dth = alpha * STEP_M / L;
             let tm = t[2] + 0.5 * dth;
             let slip = gauss(&mut rng, 3e-4);
-            t = [t[0] + STEP_M * tm.cos() - slip * tm.sin(), t[1] + STEP_M * tm.sin() + slip * tm.cos(), t[2] + dth];
+            t = [
+                t[0] + STEP_M * tm.cos() - slip * tm.sin(),
+                t[1] + STEP_M * tm.sin() + slip * tm.cos(),
+                t[2] + dth,
+            ];
             s += STEP_M;
-            loc.predict(STEP_M * 1.005 + gauss(&mut rng, 3e-4), alpha + 0.2f64.to_radians() + gauss(&mut rng, 0.1f64.to_radians())).unwrap();
+            loc.predict(
+                STEP_M * 1.005 + gauss(&mut rng, 3e-4),
+                alpha + 0.2f64.to_radians() + gauss(&mut rng, 0.1f64.to_radians()),
+            )
+            .unwrap();
 
             let in_rows = (0.0..=ROW_LEN).contains(&t[0]) && lane_of(t[1]).is_some();
             let sensing = s <= sc.sensors_until_m;
             if sensing && step % 4 == 0 {
-                let visible_rows = if in_rows { lane_of(t[1]).map(|l| [l, l + 1]) } else { None };
+                let visible_rows = if in_rows {
+                    lane_of(t[1]).map(|l| [l, l + 1])
+                } else {
+                    None
+                };
                 let mut group = Vec::new();
                 let mut ids = Vec::new();
                 for (id, p) in posts.iter().enumerate() {
                     let z = sight(t, *p);
                     let row = id / 2;
-                    if z.range_m <= RANGE_LIMIT_M && z.bearing_rad.abs() <= PI / 2.0 && visible_rows.is_none_or(|r| r.contains(&row)) {
-                        group.push(Sighting { range_m: z.range_m + gauss(&mut rng, 0.02), bearing_rad: z.bearing_rad + gauss(&mut rng, 0.003) });
+                    if z.range_m <= RANGE_LIMIT_M
+                        && z.bearing_rad.abs() <= PI / 2.0
+                        && visible_rows.is_none_or(|r| r.contains(&row))
+                    {
+                        group.push(Sighting {
+                            range_m: z.range_m + gauss(&mut rng, 0.02),
+                            bearing_rad: z.bearing_rad + gauss(&mut rng, 0.003),
+                        });
                         ids.push(Some(id));
                     }
                 }
@@ -1362,21 +1806,42 @@ mod tests {
                     since_post = 0;
                 }
             }
-            let dir = if t[2].cos() >= 0.0 { Vec2::x() } else { -Vec2::x() };
+            let dir = if t[2].cos() >= 0.0 {
+                Vec2::x()
+            } else {
+                -Vec2::x()
+            };
             if sensing && step % 4 == 2 && in_rows {
                 let psi = wrap_angle(t[2] - dir.y.atan2(dir.x));
                 if psi.abs() < 25f64.to_radians() {
                     let centre = W * lane_of(t[1]).unwrap() as f64 + 0.5 * W;
                     let lat = dir.x * (t[1] - centre);
-                    let obs = RowObservation { lateral_offset_m: lat + gauss(&mut rng, 0.04), heading_error_rad: psi + gauss(&mut rng, 0.015), confidence: 0.8, row_width_m: None };
+                    let obs = RowObservation {
+                        lateral_offset_m: lat + gauss(&mut rng, 0.04),
+                        heading_error_rad: psi + gauss(&mut rng, 0.015),
+                        confidence: 0.8,
+                        row_width_m: None,
+                    };
                     if loc.update_row(&obs).unwrap().applied() {
                         run.row_fixes += 1;
                     }
                 }
             }
             since_post = since_post.saturating_add(1);
-            let direction = if in_rows { dir } else { Vec2::new(t[2].cos(), t[2].sin()) };
-            run.samples.push(Sample { truth: [t[0], t[1], wrap_angle(t[2])], est: loc.estimate(), in_rows, post_fix: since_post <= 8, direction, health: loc.health(), distance_m: s });
+            let direction = if in_rows {
+                dir
+            } else {
+                Vec2::new(t[2].cos(), t[2].sin())
+            };
+            run.samples.push(Sample {
+                truth: [t[0], t[1], wrap_angle(t[2])],
+                est: loc.estimate(),
+                in_rows,
+                post_fix: since_post <= 8,
+                direction,
+                health: loc.health(),
+                distance_m: s,
+            });
         }
         run
     }
@@ -1403,7 +1868,14 @@ mod tests {
     fn figures(run: &Run) -> Figures {
         let e: Vec<AlongAcross> = run.samples.iter().map(Sample::error).collect();
         let nees: Vec<f64> = run.samples.iter().map(Sample::nees).collect();
-        let pick = |f: &dyn Fn(&Sample) -> bool, g: &dyn Fn(&AlongAcross) -> f64| run.samples.iter().zip(&e).filter(|(s, _)| f(s)).map(|(_, e)| g(e).abs()).collect::<Vec<_>>();
+        let pick = |f: &dyn Fn(&Sample) -> bool, g: &dyn Fn(&AlongAcross) -> f64| {
+            run.samples
+                .iter()
+                .zip(&e)
+                .filter(|(s, _)| f(s))
+                .map(|(_, e)| g(e).abs())
+                .collect::<Vec<_>>()
+        };
         Figures {
             lateral_median_rows: median(pick(&|s| s.in_rows, &|e| e.lateral_m)),
             lateral_max: max(pick(&|_| true, &|e| e.lateral_m)),
@@ -1443,26 +1915,63 @@ mod tests {
             let run = simulate(&Scenario::new(seed));
             let f = figures(&run);
             print(&format!("seed {seed}"), &run, &f);
-            assert!(f.lateral_median_rows < 0.05, "lateral median {}", f.lateral_median_rows);
-            assert!(f.longitudinal_median_posts < 0.10, "longitudinal median near the posts {}", f.longitudinal_median_posts);
-            assert!(f.longitudinal_median_all < 0.30 && f.longitudinal_max < 0.80, "longitudinal median {} max {}", f.longitudinal_median_all, f.longitudinal_max);
+            assert!(
+                f.lateral_median_rows < 0.05,
+                "lateral median {}",
+                f.lateral_median_rows
+            );
+            assert!(
+                f.longitudinal_median_posts < 0.10,
+                "longitudinal median near the posts {}",
+                f.longitudinal_median_posts
+            );
+            assert!(
+                f.longitudinal_median_all < 0.30 && f.longitudinal_max < 0.80,
+                "longitudinal median {} max {}",
+                f.longitudinal_median_all,
+                f.longitudinal_max
+            );
             assert!(f.lateral_max < 0.50, "lateral max {}", f.lateral_max);
-            assert!(f.nees_mean > 0.5 && f.nees_mean < 6.0, "NEES mean {}", f.nees_mean);
-            assert!(f.nees_over_99 < 0.05, "NEES above the 99 % bound {} of the time", f.nees_over_99);
-            assert_eq!((run.wrong, run.clutter_used), (0, 0), "every association with the post actually sighted");
+            assert!(
+                f.nees_mean > 0.5 && f.nees_mean < 6.0,
+                "NEES mean {}",
+                f.nees_mean
+            );
+            assert!(
+                f.nees_over_99 < 0.05,
+                "NEES above the 99 % bound {} of the time",
+                f.nees_over_99
+            );
+            assert_eq!(
+                (run.wrong, run.clutter_used),
+                (0, 0),
+                "every association with the post actually sighted"
+            );
             assert!(run.clutter_seen > 10 && run.right > 1000);
-            assert!(run.samples.iter().all(|s| !s.health.is_lost()), "never lost");
+            assert!(
+                run.samples.iter().all(|s| !s.health.is_lost()),
+                "never lost"
+            );
         }
     }
 
     #[test]
     fn the_papers_two_landmark_rule_also_localizes() {
-        let paper = simulate(&Scenario { cfg: LocalizerConfig { allow_single_landmark: false, ..config() }, ..Scenario::new(1) });
+        let paper = simulate(&Scenario {
+            cfg: LocalizerConfig {
+                allow_single_landmark: false,
+                ..config()
+            },
+            ..Scenario::new(1)
+        });
         let ours = simulate(&Scenario::new(1));
         let (fp, fo) = (figures(&paper), figures(&ours));
         print("two-landmark rule", &paper, &fp);
         assert!(fp.longitudinal_max < 0.80 && fp.lateral_median_rows < 0.05);
-        assert!(paper.landmark_fixes < ours.landmark_fixes, "single sightings add fixes");
+        assert!(
+            paper.landmark_fixes < ours.landmark_fixes,
+            "single sightings add fixes"
+        );
         assert!(fo.longitudinal_median_all <= fp.longitudinal_median_all + 0.01);
     }
 
@@ -1470,20 +1979,52 @@ mod tests {
     fn same_seed_gives_the_same_estimate() {
         let (a, b) = (simulate(&Scenario::new(4)), simulate(&Scenario::new(4)));
         assert_eq!(a.samples.len(), b.samples.len());
-        assert!(a.samples.iter().zip(&b.samples).all(|(x, y)| x.est == y.est));
+        assert!(a
+            .samples
+            .iter()
+            .zip(&b.samples)
+            .all(|(x, y)| x.est == y.est));
     }
 
     #[test]
     fn lost_when_measurements_stop() {
-        let run = simulate(&Scenario { sensors_until_m: 30.0, ..Scenario::new(5) });
-        assert!(run.samples.iter().filter(|s| s.distance_m <= 30.0).all(|s| s.health == Health::Ok));
-        let lost = run.samples.iter().find(|s| s.health.is_lost()).expect("raised Lost");
+        let run = simulate(&Scenario {
+            sensors_until_m: 30.0,
+            ..Scenario::new(5)
+        });
+        assert!(run
+            .samples
+            .iter()
+            .filter(|s| s.distance_m <= 30.0)
+            .all(|s| s.health == Health::Ok));
+        let lost = run
+            .samples
+            .iter()
+            .find(|s| s.health.is_lost())
+            .expect("raised Lost");
         let reason = lost.health.reason().unwrap();
-        println!("lost {:.1} m after the last measurement: {reason}", lost.distance_m - 30.0);
-        assert!(reason.contains("1-sigma") && reason.contains("since the last fix"), "{reason}");
-        assert!(lost.distance_m > 40.0 && lost.distance_m < 150.0, "lost at {} m", lost.distance_m);
-        let degraded = run.samples.iter().position(|s| matches!(s.health, Health::Degraded { .. })).unwrap();
-        assert!(run.samples[degraded].distance_m < lost.distance_m, "degraded before lost");
+        println!(
+            "lost {:.1} m after the last measurement: {reason}",
+            lost.distance_m - 30.0
+        );
+        assert!(
+            reason.contains("1-sigma") && reason.contains("since the last fix"),
+            "{reason}"
+        );
+        assert!(
+            lost.distance_m > 40.0 && lost.distance_m < 150.0,
+            "lost at {} m",
+            lost.distance_m
+        );
+        let degraded = run
+            .samples
+            .iter()
+            .position(|s| matches!(s.health, Health::Degraded { .. }))
+            .unwrap();
+        assert!(
+            run.samples[degraded].distance_m < lost.distance_m,
+            "degraded before lost"
+        );
         // Lost is latched.
         let i = run.samples.iter().position(|s| s.health.is_lost()).unwrap();
         assert!(run.samples[i..].iter().all(|s| s.health.is_lost()));
@@ -1492,7 +2033,8 @@ mod tests {
     /// A localizer in lane 1 (y = 7.5) at x = 95, heading +x, with a 1-σ of `sigma` m.
     fn at(x: f64, y: f64, theta: f64, sigma: f64) -> (Vec<Vec2>, EkfLocalizer) {
         let (posts, map) = block(9);
-        let loc = EkfLocalizer::new(&map, config(), PoseEstimate::new(x, y, theta, sigma, 0.01)).unwrap();
+        let loc =
+            EkfLocalizer::new(&map, config(), PoseEstimate::new(x, y, theta, sigma, 0.01)).unwrap();
         (posts, loc)
     }
 
@@ -1501,7 +2043,10 @@ mod tests {
         // A sign 8 m beside the headland seen on 40 scan lines in a row, no post in view: each
         // update is rejected, none counts towards Lost.
         let (_, mut loc) = at(50.0, 7.5, 0.0, 0.05);
-        let sign = Sighting { range_m: 8.0, bearing_rad: 1.2 };
+        let sign = Sighting {
+            range_m: 8.0,
+            bearing_rad: 1.2,
+        };
         for _ in 0..40 {
             let u = loc.update_landmarks(&[sign]).unwrap();
             assert!(!u.applied());
@@ -1514,7 +2059,12 @@ mod tests {
         // The estimate sits 0.35 m off the lane's centre line with σ 3 cm; every detection says
         // so. The first five are gated out, then the covariance is widened and they are fused.
         let (_, mut loc) = at(50.0, 7.5, 0.0, 0.03);
-        let truth = RowObservation { lateral_offset_m: -0.35, heading_error_rad: 0.0, confidence: 1.0, row_width_m: Some(5.0) };
+        let truth = RowObservation {
+            lateral_offset_m: -0.35,
+            heading_error_rad: 0.0,
+            confidence: 1.0,
+            row_width_m: Some(5.0),
+        };
         let mut applied = Vec::new();
         for _ in 0..10 {
             applied.push(loc.update_row(&truth).unwrap().applied());
@@ -1523,7 +2073,11 @@ mod tests {
         assert!(applied[5..].iter().all(|a| *a), "{applied:?}");
         assert_eq!(loc.health(), Health::Ok);
         let lane = loc.lane_at(loc.estimate().position()).unwrap();
-        let off = along_across(loc.estimate().position() - lane.start, lane.end - lane.start).lateral_m;
+        let off = along_across(
+            loc.estimate().position() - lane.start,
+            lane.end - lane.start,
+        )
+        .lateral_m;
         assert!((off + 0.35).abs() < 0.05, "offset {off:.3}");
     }
 
@@ -1534,7 +2088,11 @@ mod tests {
         // until six groups in a row have missed them and the covariance is widened.
         let (posts, mut loc) = at(95.0, 7.5, 0.0, 0.05);
         let truth = [95.0, 7.5, -2.5f64.to_radians()];
-        let far: Vec<Vec2> = posts.iter().copied().filter(|p| p.x > 100.0 && (p.y - 7.5).abs() < 6.0).collect();
+        let far: Vec<Vec2> = posts
+            .iter()
+            .copied()
+            .filter(|p| p.x > 100.0 && (p.y - 7.5).abs() < 6.0)
+            .collect();
         assert_eq!(far.len(), 2);
         let group: Vec<Sighting> = far.iter().map(|&p| sight(truth, p)).collect();
         let first = loc.update_landmarks(&group).unwrap();
@@ -1546,12 +2104,19 @@ mod tests {
         }
         assert_eq!(&applied[..5], &[false; 5], "{applied:?}");
         assert!(applied[6..].iter().all(|a| *a), "{applied:?}");
-        assert!((loc.estimate().theta - truth[2]).abs() < 0.5f64.to_radians(), "heading {}", loc.estimate().theta.to_degrees());
+        assert!(
+            (loc.estimate().theta - truth[2]).abs() < 0.5f64.to_radians(),
+            "heading {}",
+            loc.estimate().theta.to_degrees()
+        );
         // One post alone (a single reflector, always the same nearest post) never widens it.
         let (_, mut loc) = at(95.0, 7.5, 0.0, 0.05);
         for _ in 0..20 {
             assert!(!loc.update_landmarks(&group[..1]).unwrap().applied());
-            assert!(loc.near_misses.len() <= loc.cfg.landmark_reset_after, "only the last groups are kept");
+            assert!(
+                loc.near_misses.len() <= loc.cfg.landmark_reset_after,
+                "only the last groups are kept"
+            );
         }
     }
 
@@ -1560,10 +2125,18 @@ mod tests {
         // A detector locked onto a hump in the trunk band: rows 2 m apart in a 5 m lane.
         let (_, mut loc) = at(50.0, 7.5, 0.0, 0.05);
         let before = loc.estimate();
-        let narrow = RowObservation { lateral_offset_m: 0.9, heading_error_rad: 0.0, confidence: 1.0, row_width_m: Some(2.0) };
+        let narrow = RowObservation {
+            lateral_offset_m: 0.9,
+            heading_error_rad: 0.0,
+            confidence: 1.0,
+            row_width_m: Some(2.0),
+        };
         for _ in 0..40 {
             let u = loc.update_row(&narrow).unwrap();
-            assert!(matches!(u.rejection, Some(Rejection::RowWidth { .. })), "{u:?}");
+            assert!(
+                matches!(u.rejection, Some(Rejection::RowWidth { .. })),
+                "{u:?}"
+            );
         }
         assert_eq!(loc.health(), Health::Ok);
         assert_eq!(loc.estimate(), before);
@@ -1573,10 +2146,18 @@ mod tests {
     fn many_rejected_updates_are_lost() {
         let (_, mut loc) = at(50.0, 7.5, 0.0, 0.05);
         let before = loc.estimate();
-        let wrong = RowObservation { lateral_offset_m: 2.0, heading_error_rad: 0.0, confidence: 1.0, row_width_m: None };
+        let wrong = RowObservation {
+            lateral_offset_m: 2.0,
+            heading_error_rad: 0.0,
+            confidence: 1.0,
+            row_width_m: None,
+        };
         for k in 1..=25 {
             let u = loc.update_row(&wrong).unwrap();
-            assert!(matches!(u.rejection, Some(Rejection::RowGate { lane: 1, .. })), "{u:?}");
+            assert!(
+                matches!(u.rejection, Some(Rejection::RowGate { lane: 1, .. })),
+                "{u:?}"
+            );
             match k {
                 1..=4 => assert_eq!(loc.health(), Health::Ok),
                 5..=24 => assert!(matches!(loc.health(), Health::Degraded { .. })),
@@ -1584,9 +2165,19 @@ mod tests {
             }
         }
         let h = loc.health();
-        assert!(h.is_lost() && h.reason().unwrap().contains("25 consecutive updates rejected"), "{h:?}");
+        assert!(
+            h.is_lost()
+                && h.reason()
+                    .unwrap()
+                    .contains("25 consecutive updates rejected"),
+            "{h:?}"
+        );
         assert!(h.reason().unwrap().contains("lane 1"), "{h:?}");
-        assert_eq!(loc.estimate(), before, "rejected updates leave the pose alone");
+        assert_eq!(
+            loc.estimate(),
+            before,
+            "rejected updates leave the pose alone"
+        );
         loc.reinitialize(before).unwrap();
         assert_eq!(loc.health(), Health::Ok);
     }
@@ -1597,23 +2188,64 @@ mod tests {
         let truth = [95.0, 7.5, 0.0];
         let before = loc.estimate();
         // A reflector halfway between the end posts of rows 1 and 2, 2.5 m from each.
-        let u = loc.update_landmarks(&[sight(truth, Vec2::new(111.0, 7.5))]).unwrap();
-        assert!(!u.applied() && matches!(u.rejected[0].1, Rejection::NoLandmarkInGate { nearest: Some(_) }), "{u:?}");
+        let u = loc
+            .update_landmarks(&[sight(truth, Vec2::new(111.0, 7.5))])
+            .unwrap();
+        assert!(
+            !u.applied()
+                && matches!(
+                    u.rejected[0].1,
+                    Rejection::NoLandmarkInGate { nearest: Some(_) }
+                ),
+            "{u:?}"
+        );
         assert_eq!(loc.estimate(), before);
         // The post of row 2 seen from half a row (2.5 m) to the right of the estimate: it would
         // pull the estimate 2.5 m sideways, and matches no post.
-        let u = loc.update_landmarks(&[sight([95.0, 5.0, 0.0], posts[5])]).unwrap();
-        assert!(!u.applied() && matches!(u.rejected[0].1, Rejection::NoLandmarkInGate { .. }), "{u:?}");
+        let u = loc
+            .update_landmarks(&[sight([95.0, 5.0, 0.0], posts[5])])
+            .unwrap();
+        assert!(
+            !u.applied() && matches!(u.rejected[0].1, Rejection::NoLandmarkInGate { .. }),
+            "{u:?}"
+        );
         assert_eq!(loc.estimate(), before);
         // Truth in lane 2's centre, the estimate 1 m off lane 1's centre toward row 2: the
         // detection (0 m offset in its lane) is inconsistent with lane 1.
         let (_, mut loc) = at(50.0, 8.5, 0.0, 0.1);
-        let u = loc.update_row(&RowObservation { lateral_offset_m: 0.0, heading_error_rad: 0.0, confidence: 0.9, row_width_m: None }).unwrap();
-        assert!(matches!(u.rejection, Some(Rejection::RowGate { lane: 1, .. })), "{u:?}");
+        let u = loc
+            .update_row(&RowObservation {
+                lateral_offset_m: 0.0,
+                heading_error_rad: 0.0,
+                confidence: 0.9,
+                row_width_m: None,
+            })
+            .unwrap();
+        assert!(
+            matches!(u.rejection, Some(Rejection::RowGate { lane: 1, .. })),
+            "{u:?}"
+        );
         // In the headland no lane applies, and a low confidence is ignored.
         let (_, mut loc) = at(116.0, 7.5, PI / 2.0, 0.1);
-        assert_eq!(loc.update_row(&RowObservation { lateral_offset_m: 0.0, heading_error_rad: 0.0, confidence: 0.9, row_width_m: None }).unwrap().rejection, Some(Rejection::NotInLane));
-        let u = loc.update_row(&RowObservation { lateral_offset_m: 0.0, heading_error_rad: 0.0, confidence: 0.05, row_width_m: None }).unwrap();
+        assert_eq!(
+            loc.update_row(&RowObservation {
+                lateral_offset_m: 0.0,
+                heading_error_rad: 0.0,
+                confidence: 0.9,
+                row_width_m: None
+            })
+            .unwrap()
+            .rejection,
+            Some(Rejection::NotInLane)
+        );
+        let u = loc
+            .update_row(&RowObservation {
+                lateral_offset_m: 0.0,
+                heading_error_rad: 0.0,
+                confidence: 0.05,
+                row_width_m: None,
+            })
+            .unwrap();
         assert!(matches!(u.rejection, Some(Rejection::LowConfidence { .. })));
         assert_eq!(loc.health(), Health::Ok, "neither counts as a rejection");
     }
@@ -1625,16 +2257,40 @@ mod tests {
         let (posts, mut loc) = at(95.0, 7.5, 0.0, 4.0);
         let u = loc.update_landmarks(&[sight(truth, posts[5])]).unwrap();
         match &u.rejected[..] {
-            [(0, Rejection::Ambiguous { ids, .. })] => assert!(ids.contains(&5) && ids.iter().any(|&i| i == 3 || i == 7), "{ids:?}"),
+            [(0, Rejection::Ambiguous { ids, .. })] => assert!(
+                ids.contains(&5) && ids.iter().any(|&i| i == 3 || i == 7),
+                "{ids:?}"
+            ),
             r => panic!("{r:?}"),
         }
         // Two sightings claiming the same post are both dropped; the third is used.
         let (posts, mut loc) = at(95.0, 7.5, 0.0, 0.1);
         let z = sight(truth, posts[3]);
-        let u = loc.update_landmarks(&[z, Sighting { range_m: z.range_m + 0.05, ..z }, sight(truth, posts[5])]).unwrap();
-        assert_eq!(u.rejected.iter().map(|(i, _)| *i).collect::<Vec<_>>(), vec![0, 1]);
-        assert!(u.rejected.iter().all(|(_, r)| *r == Rejection::Contested { landmark: 3 }));
-        assert_eq!(u.used.iter().map(|a| (a.sighting, a.landmark)).collect::<Vec<_>>(), vec![(2, 5)]);
+        let u = loc
+            .update_landmarks(&[
+                z,
+                Sighting {
+                    range_m: z.range_m + 0.05,
+                    ..z
+                },
+                sight(truth, posts[5]),
+            ])
+            .unwrap();
+        assert_eq!(
+            u.rejected.iter().map(|(i, _)| *i).collect::<Vec<_>>(),
+            vec![0, 1]
+        );
+        assert!(u
+            .rejected
+            .iter()
+            .all(|(_, r)| *r == Rejection::Contested { landmark: 3 }));
+        assert_eq!(
+            u.used
+                .iter()
+                .map(|a| (a.sighting, a.landmark))
+                .collect::<Vec<_>>(),
+            vec![(2, 5)]
+        );
     }
 
     #[test]
@@ -1646,12 +2302,21 @@ mod tests {
         loc.p[(2, 2)] = 8f64.to_radians().powi(2);
         let pair = [sight(truth, posts[3]), sight(truth, posts[5])];
         let u = loc.update_landmarks(&pair).unwrap();
-        assert_eq!(u.used.iter().map(|a| a.landmark).collect::<Vec<_>>(), vec![3, 5], "{:?}", u.rejected);
+        assert_eq!(
+            u.used.iter().map(|a| a.landmark).collect::<Vec<_>>(),
+            vec![3, 5],
+            "{:?}",
+            u.rejected
+        );
         // Alone, the same sighting stays ambiguous.
         let (posts, mut loc) = at(95.0, 7.5, 0.0, 0.4);
         loc.p[(2, 2)] = 8f64.to_radians().powi(2);
         let u = loc.update_landmarks(&[sight(truth, posts[3])]).unwrap();
-        assert!(!u.applied() && matches!(u.rejected[..], [(0, Rejection::Ambiguous { .. })]), "{:?}", u.rejected);
+        assert!(
+            !u.applied() && matches!(u.rejected[..], [(0, Rejection::Ambiguous { .. })]),
+            "{:?}",
+            u.rejected
+        );
     }
 
     #[test]
@@ -1662,7 +2327,11 @@ mod tests {
         let u = loc.update_landmarks(&[sight(truth, posts[3])]).unwrap();
         assert_eq!(u.used.len(), 1);
         assert_eq!(u.used[0].landmark, 3);
-        assert!((loc.estimate().x - 95.0).abs() < 0.1, "{:?}", loc.estimate());
+        assert!(
+            (loc.estimate().x - 95.0).abs() < 0.1,
+            "{:?}",
+            loc.estimate()
+        );
         // The paper's rule: no single-landmark correction.
         let (posts, mut loc) = at(95.4, 7.5, 0.0, 0.3);
         loc.cfg.allow_single_landmark = false;
@@ -1672,7 +2341,10 @@ mod tests {
         // With a 1.2 m 1-σ the next post is outside the gate but not by enough.
         let (posts, mut loc) = at(95.0, 7.5, 0.0, 1.2);
         let u = loc.update_landmarks(&[sight(truth, posts[3])]).unwrap();
-        assert!(matches!(u.rejected[..], [(0, Rejection::SingleNotSeparated { landmark: 3, next_d2 })] if next_d2 > CHI2_2_99 && next_d2 < 50.0), "{u:?}");
+        assert!(
+            matches!(u.rejected[..], [(0, Rejection::SingleNotSeparated { landmark: 3, next_d2 })] if next_d2 > CHI2_2_99 && next_d2 < 50.0),
+            "{u:?}"
+        );
     }
 
     #[test]
@@ -1681,11 +2353,24 @@ mod tests {
         let (posts, mut one) = at(95.0, 7.5, 0.0, 0.3);
         let mut two = one.clone();
         one.update_landmarks(&[sight(truth, posts[3])]).unwrap();
-        let u = two.update_landmarks(&[sight(truth, posts[3]), sight(truth, posts[5])]).unwrap();
-        assert_eq!(u.used.iter().map(|a| a.landmark).collect::<Vec<_>>(), vec![3, 5]);
-        assert!(u.nis.unwrap() < chi2_99(4), "noise-free sightings, mapping error only");
+        let u = two
+            .update_landmarks(&[sight(truth, posts[3]), sight(truth, posts[5])])
+            .unwrap();
+        assert_eq!(
+            u.used.iter().map(|a| a.landmark).collect::<Vec<_>>(),
+            vec![3, 5]
+        );
+        assert!(
+            u.nis.unwrap() < chi2_99(4),
+            "noise-free sightings, mapping error only"
+        );
         let lat = |l: &EkfLocalizer| l.estimate().sigma_along_across(Vec2::x()).lateral_m;
-        assert!(lat(&two) < 0.9 * lat(&one), "two posts fix the lateral better: {} vs {}", lat(&two), lat(&one));
+        assert!(
+            lat(&two) < 0.9 * lat(&one),
+            "two posts fix the lateral better: {} vs {}",
+            lat(&two),
+            lat(&one)
+        );
         assert!(two.estimate().heading_sigma_rad() < one.estimate().heading_sigma_rad());
     }
 
@@ -1694,11 +2379,25 @@ mod tests {
         // Truth at lane 2's centre, the estimate at lane 1's: the detection (0 m offset) agrees
         // with the wrong lane and is accepted. Only the posts reveal the error.
         let (posts, mut loc) = at(60.0, 7.5, 0.0, 0.1);
-        let u = loc.update_row(&RowObservation { lateral_offset_m: 0.0, heading_error_rad: 0.0, confidence: 0.9, row_width_m: None }).unwrap();
+        let u = loc
+            .update_row(&RowObservation {
+                lateral_offset_m: 0.0,
+                heading_error_rad: 0.0,
+                confidence: 0.9,
+                row_width_m: None,
+            })
+            .unwrap();
         assert!(u.applied() && u.lane == Some(1));
-        assert!((loc.estimate().y - 7.5).abs() < 0.05, "{:?}", loc.estimate());
+        assert!(
+            (loc.estimate().y - 7.5).abs() < 0.05,
+            "{:?}",
+            loc.estimate()
+        );
         let z = sight([60.0, 12.5, 0.0], posts[5]);
-        assert!(z.range_m > RANGE_LIMIT_M, "the posts are out of reach mid-row");
+        assert!(
+            z.range_m > RANGE_LIMIT_M,
+            "the posts are out of reach mid-row"
+        );
     }
 
     #[test]
@@ -1712,7 +2411,11 @@ mod tests {
             let mut l2 = loc.clone();
             l2.x[k] += eps;
             let col = (l2.observe(&m).unwrap().0 - h0) / eps;
-            assert!((col - hx.column(k)).norm() < 1e-5, "state {k}: {col} vs {}", hx.column(k));
+            assert!(
+                (col - hx.column(k)).norm() < 1e-5,
+                "state {k}: {col} vs {}",
+                hx.column(k)
+            );
         }
         for k in 0..2 {
             let mut m2 = m;
@@ -1732,7 +2435,10 @@ mod tests {
             loc.predict(2.0 * PI * 5.0 / n as f64, alpha).unwrap();
         }
         let e = loc.estimate();
-        assert!((e.x + 8.0).abs() < 1e-3 && (e.y - 2.5).abs() < 1e-3 && e.theta.abs() < 1e-9, "{e:?}");
+        assert!(
+            (e.x + 8.0).abs() < 1e-3 && (e.y - 2.5).abs() < 1e-3 && e.theta.abs() < 1e-9,
+            "{e:?}"
+        );
         assert!(e.position_sigma_m() > 0.1);
         // Reversing undoes a straight move.
         let (_, mut loc) = at(10.0, 2.5, 0.0, 0.01);
@@ -1747,7 +2453,12 @@ mod tests {
         let (_, mut loc) = at(50.0, 7.5, PI / 2.0, 0.01);
         loc.predict_with_side_slip(1.0, 0.0, 1e-3, -0.03).unwrap();
         let e = loc.estimate();
-        assert!((e.x - 50.03).abs() < 1e-12 && (e.y - 8.5).abs() < 1e-12 && (e.theta - PI / 2.0).abs() < 1e-12, "{e:?}");
+        assert!(
+            (e.x - 50.03).abs() < 1e-12
+                && (e.y - 8.5).abs() < 1e-12
+                && (e.theta - PI / 2.0).abs() < 1e-12,
+            "{e:?}"
+        );
         // The heading's lever arm acts through the side step too: with heading variance σ²θ
         // the x–θ covariance gains −lat·σ²θ, the y–θ one is unchanged (heading +x).
         let (_, mut a) = at(50.0, 7.5, 0.0, 0.01);
@@ -1755,49 +2466,133 @@ mod tests {
         a.predict_with_side_slip(2.0, 0.0, 0.0, 0.5).unwrap();
         b.predict_with_side_slip(2.0, 0.0, 0.0, 0.0).unwrap();
         let (pa, pb) = (a.estimate().covariance, b.estimate().covariance);
-        assert!((pa[(0, 2)] - (pb[(0, 2)] - 0.5 * 1e-4)).abs() < 1e-9, "{pa} {pb}");
+        assert!(
+            (pa[(0, 2)] - (pb[(0, 2)] - 0.5 * 1e-4)).abs() < 1e-9,
+            "{pa} {pb}"
+        );
         assert!((pa[(1, 2)] - pb[(1, 2)]).abs() < 1e-12);
-        assert!(matches!(a.predict_with_side_slip(1.0, 0.0, 1e-3, f64::NAN), Err(LocalizationError::NonFinite { ref input, .. }) if input == "lateral_m"));
+        assert!(
+            matches!(a.predict_with_side_slip(1.0, 0.0, 1e-3, f64::NAN), Err(LocalizationError::NonFinite { ref input, .. }) if input == "lateral_m")
+        );
     }
 
     #[test]
     fn bad_inputs_are_errors_not_panics() {
         let (_, mut loc) = at(50.0, 7.5, 0.0, 0.1);
         let before = loc.estimate();
-        assert!(matches!(loc.predict(f64::NAN, 0.0), Err(LocalizationError::NonFinite { ref input, .. }) if input == "distance_m"));
-        assert!(matches!(loc.predict(0.1, f64::INFINITY), Err(LocalizationError::NonFinite { ref input, .. }) if input == "steer_rad"));
-        assert!(matches!(loc.predict(0.1, 2.0), Err(LocalizationError::OutOfRange { .. })));
-        let ok = Sighting { range_m: 10.0, bearing_rad: 0.0 };
-        let e = loc.update_landmarks(&[ok, Sighting { range_m: 10.0, bearing_rad: f64::NAN }]).unwrap_err();
+        assert!(
+            matches!(loc.predict(f64::NAN, 0.0), Err(LocalizationError::NonFinite { ref input, .. }) if input == "distance_m")
+        );
+        assert!(
+            matches!(loc.predict(0.1, f64::INFINITY), Err(LocalizationError::NonFinite { ref input, .. }) if input == "steer_rad")
+        );
+        assert!(matches!(
+            loc.predict(0.1, 2.0),
+            Err(LocalizationError::OutOfRange { .. })
+        ));
+        let ok = Sighting {
+            range_m: 10.0,
+            bearing_rad: 0.0,
+        };
+        let e = loc
+            .update_landmarks(&[
+                ok,
+                Sighting {
+                    range_m: 10.0,
+                    bearing_rad: f64::NAN,
+                },
+            ])
+            .unwrap_err();
         assert_eq!(e.to_string(), "sighting[1].bearing_rad is not finite: NaN");
-        assert!(matches!(loc.update_landmarks(&[Sighting { range_m: -1.0, bearing_rad: 0.0 }]), Err(LocalizationError::OutOfRange { .. })));
-        let row = RowObservation { lateral_offset_m: f64::NEG_INFINITY, heading_error_rad: 0.0, confidence: 1.0, row_width_m: None };
-        assert!(loc.update_row(&row).unwrap_err().to_string().contains("row.lateral_offset_m"));
-        assert!(loc.update_row(&RowObservation { lateral_offset_m: 0.0, confidence: 1.5, ..row }).is_err());
-        assert!(loc.update_row(&RowObservation { lateral_offset_m: 0.0, row_width_m: Some(f64::NAN), ..row }).unwrap_err().to_string().contains("row.row_width_m"));
+        assert!(matches!(
+            loc.update_landmarks(&[Sighting {
+                range_m: -1.0,
+                bearing_rad: 0.0
+            }]),
+            Err(LocalizationError::OutOfRange { .. })
+        ));
+        let row = RowObservation {
+            lateral_offset_m: f64::NEG_INFINITY,
+            heading_error_rad: 0.0,
+            confidence: 1.0,
+            row_width_m: None,
+        };
+        assert!(loc
+            .update_row(&row)
+            .unwrap_err()
+            .to_string()
+            .contains("row.lateral_offset_m"));
+        assert!(loc
+            .update_row(&RowObservation {
+                lateral_offset_m: 0.0,
+                confidence: 1.5,
+                ..row
+            })
+            .is_err());
+        assert!(loc
+            .update_row(&RowObservation {
+                lateral_offset_m: 0.0,
+                row_width_m: Some(f64::NAN),
+                ..row
+            })
+            .unwrap_err()
+            .to_string()
+            .contains("row.row_width_m"));
         assert_eq!(loc.estimate(), before, "nothing changed");
         assert_eq!(loc.health(), Health::Ok);
         let mut bad = before;
         bad.covariance[(1, 1)] = f64::NAN;
-        assert!(loc.reinitialize(bad).unwrap_err().to_string().contains("pose.covariance[4]"));
+        assert!(loc
+            .reinitialize(bad)
+            .unwrap_err()
+            .to_string()
+            .contains("pose.covariance[4]"));
         bad.covariance[(1, 1)] = -1.0;
-        assert!(matches!(loc.reinitialize(bad), Err(LocalizationError::OutOfRange { .. })));
+        assert!(matches!(
+            loc.reinitialize(bad),
+            Err(LocalizationError::OutOfRange { .. })
+        ));
         assert_eq!(loc.estimate(), before);
         // Config and map errors name what is wrong.
         let (_, mut map) = block(9);
-        let e = EkfLocalizer::new(&map, LocalizerConfig { wheelbase_m: 0.0, ..config() }, before).unwrap_err();
+        let e = EkfLocalizer::new(
+            &map,
+            LocalizerConfig {
+                wheelbase_m: 0.0,
+                ..config()
+            },
+            before,
+        )
+        .unwrap_err();
         assert!(e.to_string().contains("wheelbase_m"), "{e}");
-        let e = EkfLocalizer::new(&map, LocalizerConfig { ambiguity_ratio: 0.5, ..config() }, before).unwrap_err();
+        let e = EkfLocalizer::new(
+            &map,
+            LocalizerConfig {
+                ambiguity_ratio: 0.5,
+                ..config()
+            },
+            before,
+        )
+        .unwrap_err();
         assert!(e.to_string().contains("ambiguity_ratio"), "{e}");
         map.landmarks[3].covariance_m2[0] = f64::NAN;
-        assert!(EkfLocalizer::new(&map, config(), before).unwrap_err().to_string().contains("landmark 3"));
+        assert!(EkfLocalizer::new(&map, config(), before)
+            .unwrap_err()
+            .to_string()
+            .contains("landmark 3"));
         map.rows.truncate(1);
-        assert!(matches!(EkfLocalizer::new(&map, config(), before), Err(LocalizationError::Map(_))));
+        assert!(matches!(
+            EkfLocalizer::new(&map, config(), before),
+            Err(LocalizationError::Map(_))
+        ));
     }
 
     #[test]
     fn along_and_across_a_lane() {
-        let e = PoseEstimate { covariance: Matrix3::new(0.09, 0.0, 0.0, 0.0, 0.01, 0.0, 0.0, 0.0, 0.001), ..PoseEstimate::new(0.0, 0.0, 0.0, 1.0, 1.0) };
+        let e = PoseEstimate {
+            covariance: Matrix3::new(0.09, 0.0, 0.0, 0.0, 0.01, 0.0, 0.0, 0.0, 0.001),
+            ..PoseEstimate::new(0.0, 0.0, 0.0, 1.0, 1.0)
+        };
         let s = e.sigma_along_across(Vec2::new(-1.0, 0.0));
         assert!((s.longitudinal_m - 0.3).abs() < 1e-12 && (s.lateral_m - 0.1).abs() < 1e-12);
         assert!((e.position_sigma_m() - 0.3).abs() < 1e-12);

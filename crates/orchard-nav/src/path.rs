@@ -28,15 +28,27 @@ pub struct Piece {
 impl Piece {
     /// Straight line of length `l`.
     pub fn straight(l: f64) -> Self {
-        Piece { length_m: l, kappa_start: 0.0, kappa_end: 0.0 }
+        Piece {
+            length_m: l,
+            kappa_start: 0.0,
+            kappa_end: 0.0,
+        }
     }
     /// Circular arc of length `l` and curvature `kappa`.
     pub fn arc(l: f64, kappa: f64) -> Self {
-        Piece { length_m: l, kappa_start: kappa, kappa_end: kappa }
+        Piece {
+            length_m: l,
+            kappa_start: kappa,
+            kappa_end: kappa,
+        }
     }
     /// Clothoid from curvature `k0` to `k1` at sharpness `sigma` (> 0): ℓ = |k1 − k0|/σ.
     pub fn clothoid(k0: f64, k1: f64, sigma: f64) -> Self {
-        Piece { length_m: (k1 - k0).abs() / sigma, kappa_start: k0, kappa_end: k1 }
+        Piece {
+            length_m: (k1 - k0).abs() / sigma,
+            kappa_start: k0,
+            kappa_end: k1,
+        }
     }
     /// Curvature at arc length `t` into the piece.
     pub fn curvature_at(&self, t: f64) -> f64 {
@@ -103,8 +115,18 @@ pub struct Path {
 
 /// Advances `(p, θ)` by `t` along `piece` starting at arc length `t0` into it.
 fn advance(piece: &Piece, t0: f64, t: f64, p: Vec2, theta_piece_start: f64) -> Vec2 {
-    const GL_X: [f64; 4] = [-0.861_136_311_594_052_6, -0.339_981_043_584_856_3, 0.339_981_043_584_856_3, 0.861_136_311_594_052_6];
-    const GL_W: [f64; 4] = [0.347_854_845_137_453_9, 0.652_145_154_862_546_1, 0.652_145_154_862_546_1, 0.347_854_845_137_453_9];
+    const GL_X: [f64; 4] = [
+        -0.861_136_311_594_052_6,
+        -0.339_981_043_584_856_3,
+        0.339_981_043_584_856_3,
+        0.861_136_311_594_052_6,
+    ];
+    const GL_W: [f64; 4] = [
+        0.347_854_845_137_453_9,
+        0.652_145_154_862_546_1,
+        0.652_145_154_862_546_1,
+        0.347_854_845_137_453_9,
+    ];
     let n = ((t - t0) / QUAD_STEP_M).ceil().max(1.0) as usize;
     let h = (t - t0) / n as f64;
     let mut acc = p;
@@ -121,7 +143,11 @@ fn advance(piece: &Piece, t0: f64, t: f64, p: Vec2, theta_piece_start: f64) -> V
 impl Path {
     /// A path starting at `pose` (position and heading) with no pieces yet.
     pub fn new(start: Vec2, start_heading: f64) -> Self {
-        Path { start, start_heading, pieces: Vec::new() }
+        Path {
+            start,
+            start_heading,
+            pieces: Vec::new(),
+        }
     }
 
     /// Appends a piece, skipping zero-length ones.
@@ -157,7 +183,12 @@ impl Path {
             s += piece.length_m;
         }
         let curvature = self.pieces.last().map(|p| p.kappa_end).unwrap_or(0.0);
-        PathPoint { s, position: p, heading: th, curvature }
+        PathPoint {
+            s,
+            position: p,
+            heading: th,
+            curvature,
+        }
     }
 
     /// Samples every `step` metres of arc length, plus the exact end point.
@@ -173,7 +204,12 @@ impl Path {
                 let t = next - s0;
                 q = advance(piece, t_prev, t, q, th);
                 t_prev = t;
-                out.push(PathPoint { s: next, position: q, heading: th + piece.heading_change(t), curvature: piece.curvature_at(t) });
+                out.push(PathPoint {
+                    s: next,
+                    position: q,
+                    heading: th + piece.heading_change(t),
+                    curvature: piece.curvature_at(t),
+                });
                 next = (out.len()) as f64 * step;
             }
             p = advance(piece, t_prev, l, q, th);
@@ -182,7 +218,12 @@ impl Path {
         }
         let last_kappa = self.pieces.last().map(|p| p.kappa_end).unwrap_or(0.0);
         if out.last().is_none_or(|last| s0 - last.s > 1e-9) {
-            out.push(PathPoint { s: s0, position: p, heading: th, curvature: last_kappa });
+            out.push(PathPoint {
+                s: s0,
+                position: p,
+                heading: th,
+                curvature: last_kappa,
+            });
         }
         out
     }
@@ -190,13 +231,29 @@ impl Path {
     /// Mirrors the path about the line through its start along its start heading (left turns
     /// become right turns).
     pub fn mirrored(&self) -> Self {
-        let pieces = self.pieces.iter().map(|p| Piece { length_m: p.length_m, kappa_start: -p.kappa_start, kappa_end: -p.kappa_end }).collect();
-        Path { start: self.start, start_heading: self.start_heading, pieces }
+        let pieces = self
+            .pieces
+            .iter()
+            .map(|p| Piece {
+                length_m: p.length_m,
+                kappa_start: -p.kappa_start,
+                kappa_end: -p.kappa_end,
+            })
+            .collect();
+        Path {
+            start: self.start,
+            start_heading: self.start_heading,
+            pieces,
+        }
     }
 
     /// The same path moved rigidly by `tf` (applied after the path's own start pose).
     pub fn transformed(&self, tf: &Iso2) -> Self {
-        Path { start: (tf * nalgebra::Point2::from(self.start)).coords, start_heading: self.start_heading + tf.rotation.angle(), pieces: self.pieces.clone() }
+        Path {
+            start: (tf * nalgebra::Point2::from(self.start)).coords,
+            start_heading: self.start_heading + tf.rotation.angle(),
+            pieces: self.pieces.clone(),
+        }
     }
 }
 
@@ -224,7 +281,12 @@ mod tests {
                 th += k * dh;
             }
         }
-        assert!((end.position - p).norm() < 1e-7, "{} vs {}", end.position, p);
+        assert!(
+            (end.position - p).norm() < 1e-7,
+            "{} vs {}",
+            end.position,
+            p
+        );
         assert!((end.heading - th).abs() < 1e-7);
     }
 
@@ -244,7 +306,9 @@ mod tests {
         }
         let e = path.end();
         let last = s.last().unwrap();
-        assert!((last.position - e.position).norm() < 1e-9 && (last.s - path.length()).abs() < 1e-12);
+        assert!(
+            (last.position - e.position).norm() < 1e-9 && (last.s - path.length()).abs() < 1e-12
+        );
     }
 
     #[test]
@@ -253,6 +317,9 @@ mod tests {
         path.push(Piece::arc(1.0, 0.5));
         let a = path.end();
         let b = path.mirrored().end();
-        assert!((a.position.x - b.position.x).abs() < 1e-12 && (a.position.y + b.position.y).abs() < 1e-12);
+        assert!(
+            (a.position.x - b.position.x).abs() < 1e-12
+                && (a.position.y + b.position.y).abs() < 1e-12
+        );
     }
 }

@@ -68,7 +68,10 @@ pub struct RowLine {
 impl PurePursuit {
     /// The paper's controller: l_d = 1.5 m.
     pub fn paper(vehicle: VehicleParams) -> Self {
-        PurePursuit { lookahead_m: PAPER_LOOKAHEAD_M, vehicle }
+        PurePursuit {
+            lookahead_m: PAPER_LOOKAHEAD_M,
+            vehicle,
+        }
     }
 
     /// Steering toward `target` from rear-axle pose `pose`: δ = atan(2·L·sin α / l_d) (bicycle
@@ -86,18 +89,32 @@ impl PurePursuit {
     /// assert!(!c.saturated && c.steer_rad > 0.0);
     /// ```
     pub fn steer_to(&self, pose: &Iso2, target: Vec2) -> SteerCommand {
-        let local = pose.inverse_transform_point(&nalgebra::Point2::from(target)).coords;
+        let local = pose
+            .inverse_transform_point(&nalgebra::Point2::from(target))
+            .coords;
         let ld = local.norm().max(1e-6);
         let alpha = local.y.atan2(local.x);
         let raw = self.vehicle.steer_of_curvature(2.0 * alpha.sin() / ld);
         let max = self.vehicle.max_steer_rad;
         let steer_rad = raw.clamp(-max, max);
-        SteerCommand { steer_rad, curvature: self.vehicle.curvature_of_steer(steer_rad), saturated: raw.abs() > max, target, cross_track_m: 0.0 }
+        SteerCommand {
+            steer_rad,
+            curvature: self.vehicle.curvature_of_steer(steer_rad),
+            saturated: raw.abs() > max,
+            target,
+            cross_track_m: 0.0,
+        }
     }
 
     /// Fixed distance to a canopy or trunk row: follows the line `distance_m` from `row`, on
     /// the vehicle's side of it, in the direction of travel.
-    pub fn follow_row_line(&self, pose: &Iso2, row: &RowLine, side: CanopySide, distance_m: f64) -> SteerCommand {
+    pub fn follow_row_line(
+        &self,
+        pose: &Iso2,
+        row: &RowLine,
+        side: CanopySide,
+        distance_m: f64,
+    ) -> SteerCommand {
         let heading = pose.rotation * Vec2::x();
         let mut dir = row.direction.try_normalize(1e-12).unwrap_or(heading);
         if dir.dot(&heading) < 0.0 {
@@ -150,7 +167,11 @@ impl<'a> PathTracker<'a> {
         }
         let i = self.path.partition_point(|p| p.s <= s).saturating_sub(1);
         let (a, b) = (self.path[i], self.path[(i + 1).min(self.path.len() - 1)]);
-        let f = if b.s > a.s { (s - a.s) / (b.s - a.s) } else { 0.0 };
+        let f = if b.s > a.s {
+            (s - a.s) / (b.s - a.s)
+        } else {
+            0.0
+        };
         a.position + (b.position - a.position) * f
     }
 

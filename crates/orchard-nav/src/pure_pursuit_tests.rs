@@ -33,7 +33,10 @@ impl Bicycle {
 fn drive(v: &VehicleParams, samples: &[PathPoint], start: Iso2) -> (f64, f64, f64) {
     let pp = PurePursuit::paper(*v);
     let mut tracker = PathTracker::new(samples);
-    let mut car = Bicycle { pose: start, steer: 0.0 };
+    let mut car = Bicycle {
+        pose: start,
+        steer: 0.0,
+    };
     let mut max_err: f64 = 0.0;
     let mut last = tracker.command(&pp, &car.pose);
     for _ in 0..200_000 {
@@ -46,7 +49,11 @@ fn drive(v: &VehicleParams, samples: &[PathPoint], start: Iso2) -> (f64, f64, f6
     }
     assert!(tracker.finished(), "reached the end of the path");
     let end = samples.last().unwrap();
-    (max_err, last.cross_track_m.abs(), orchard_core::wrap_angle(car.pose.rotation.angle() - end.heading).abs())
+    (
+        max_err,
+        last.cross_track_m.abs(),
+        orchard_core::wrap_angle(car.pose.rotation.angle() - end.heading).abs(),
+    )
 }
 
 #[test]
@@ -56,9 +63,16 @@ fn converges_onto_a_line() {
         let mut line = Path::new(Vec2::zeros(), 0.0);
         line.push(Piece::straight(30.0));
         let samples = line.sample(0.05);
-        let (max_err, final_err, final_heading) = drive(&v, &samples, Iso2::new(Vec2::new(0.0, 1.0), 0.2));
-        assert!(max_err < 1.3, "the error never grows much beyond the initial 1 m: {max_err}");
-        assert!(final_err < 0.01 && final_heading < 0.01, "{final_err} {final_heading}");
+        let (max_err, final_err, final_heading) =
+            drive(&v, &samples, Iso2::new(Vec2::new(0.0, 1.0), 0.2));
+        assert!(
+            max_err < 1.3,
+            "the error never grows much beyond the initial 1 m: {max_err}"
+        );
+        assert!(
+            final_err < 0.01 && final_heading < 0.01,
+            "{final_err} {final_heading}"
+        );
     }
 }
 
@@ -68,16 +82,26 @@ fn tracks_a_planned_turn_closed_loop() {
     // (W, S, width): flat (skip-row) and narrow (bulb), each turn between 10 m of row.
     for model in [SteeringModel::Paper, SteeringModel::Bicycle] {
         for (w, s, width, k) in [(5.0, 8.0, 1.5, 2), (3.0, 12.0, 1.3, 1)] {
-            let v = VehicleParams { width_m: width, ..VehicleParams::orchard_default(model) };
+            let v = VehicleParams {
+                width_m: width,
+                ..VehicleParams::orchard_default(model)
+            };
             let turn = plan_turn(&TurnRequest::between_rows(w, s, k, true), &v, &cfg).unwrap();
             let mut path = Path::new(Vec2::new(-10.0, 0.0), 0.0);
             path.push(Piece::straight(10.0));
             path.pieces.extend(turn.path.pieces.iter().copied());
             path.push(Piece::straight(10.0));
             let samples = path.sample(0.05);
-            let (max_err, final_err, final_heading) = drive(&v, &samples, Iso2::new(Vec2::new(-10.0, 0.0), 0.0));
-            assert!(max_err < 0.25, "{model:?} W = {w}: max cross-track {max_err:.3} m");
-            assert!(final_err < 0.05 && final_heading < 0.02, "{model:?} W = {w}: settled {final_err:.3} m, {final_heading:.3} rad");
+            let (max_err, final_err, final_heading) =
+                drive(&v, &samples, Iso2::new(Vec2::new(-10.0, 0.0), 0.0));
+            assert!(
+                max_err < 0.25,
+                "{model:?} W = {w}: max cross-track {max_err:.3} m"
+            );
+            assert!(
+                final_err < 0.05 && final_heading < 0.02,
+                "{model:?} W = {w}: settled {final_err:.3} m, {final_heading:.3} rad"
+            );
         }
     }
 }
@@ -88,19 +112,35 @@ fn keeps_a_fixed_distance_to_the_canopy() {
     let pp = PurePursuit::paper(v);
     // Canopy row on the left at y = 2.5, measured with its direction pointing backwards; the
     // vehicle must settle 1.8 m from it, at y = 0.7.
-    let row = RowLine { point: Vec2::new(5.0, 2.5), direction: Vec2::new(-2.0, 0.0) };
-    let mut car = Bicycle { pose: Iso2::new(Vec2::new(0.0, -0.5), -0.1), steer: 0.0 };
+    let row = RowLine {
+        point: Vec2::new(5.0, 2.5),
+        direction: Vec2::new(-2.0, 0.0),
+    };
+    let mut car = Bicycle {
+        pose: Iso2::new(Vec2::new(0.0, -0.5), -0.1),
+        steer: 0.0,
+    };
     for _ in 0..3000 {
         let cmd = pp.follow_row_line(&car.pose, &row, CanopySide::Left, 1.8);
         car.step(&v, cmd.steer_rad, 1.0);
     }
-    assert!((car.pose.translation.vector.y - 0.7).abs() < 0.01, "{}", car.pose.translation.vector.y);
+    assert!(
+        (car.pose.translation.vector.y - 0.7).abs() < 0.01,
+        "{}",
+        car.pose.translation.vector.y
+    );
     let cmd = pp.follow_row_line(&car.pose, &row, CanopySide::Left, 1.8);
     assert!(cmd.cross_track_m.abs() < 0.01);
     // A row on the right, 1 m away in the vehicle frame, to be kept 1.5 m away.
-    let right = RowLine { point: Vec2::new(0.0, -1.0), direction: Vec2::new(1.0, 0.0) };
+    let right = RowLine {
+        point: Vec2::new(0.0, -1.0),
+        direction: Vec2::new(1.0, 0.0),
+    };
     let c = pp.follow_row_line(&Iso2::identity(), &right, CanopySide::Right, 1.5);
-    assert!(c.steer_rad > 0.0 && (c.cross_track_m + 0.5).abs() < 1e-12, "0.5 m too close to the row: steer away, left");
+    assert!(
+        c.steer_rad > 0.0 && (c.cross_track_m + 0.5).abs() < 1e-12,
+        "0.5 m too close to the row: steer away, left"
+    );
 }
 
 #[test]

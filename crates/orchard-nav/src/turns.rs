@@ -66,7 +66,13 @@ pub struct TurnConfig {
 
 impl Default for TurnConfig {
     fn default() -> Self {
-        TurnConfig { run_in_m: 1.5, clearance_m: 0.3, sample_step_m: 0.05, max_rows_apart: 6, max_misalignment_rad: 10f64.to_radians() }
+        TurnConfig {
+            run_in_m: 1.5,
+            clearance_m: 0.3,
+            sample_step_m: 0.05,
+            max_rows_apart: 6,
+            max_misalignment_rad: 10f64.to_radians(),
+        }
     }
 }
 
@@ -114,17 +120,45 @@ impl TurnRequest {
     pub fn at_row_ends(exit: Iso2, entry: Iso2, row_spacing_m: f64, headland_m: f64) -> Self {
         let outward = exit.rotation * Vec2::x();
         let (pe, pn) = (exit.translation.vector, entry.translation.vector);
-        let edge_point = if pe.dot(&outward) >= pn.dot(&outward) { pe } else { pn };
-        let corridor = |p: &Iso2| Corridor { point: p.translation.vector, direction: p.rotation * Vec2::x(), half_width_m: 0.5 * row_spacing_m };
+        let edge_point = if pe.dot(&outward) >= pn.dot(&outward) {
+            pe
+        } else {
+            pn
+        };
+        let corridor = |p: &Iso2| Corridor {
+            point: p.translation.vector,
+            direction: p.rotation * Vec2::x(),
+            half_width_m: 0.5 * row_spacing_m,
+        };
         let corridors = [corridor(&exit), corridor(&entry)];
-        TurnRequest { exit, entry, row_spacing_m, headland: Headland { edge_point, outward, depth_m: headland_m }, corridors }
+        TurnRequest {
+            exit,
+            entry,
+            row_spacing_m,
+            headland: Headland {
+                edge_point,
+                outward,
+                depth_m: headland_m,
+            },
+            corridors,
+        }
     }
 
     /// The canonical case: exit at the origin heading +x (the row-end line is x = 0), target
     /// `rows_apart` rows of spacing W to the left (`left`) or right, headland depth S.
-    pub fn between_rows(row_spacing_m: f64, headland_m: f64, rows_apart: usize, left: bool) -> Self {
+    pub fn between_rows(
+        row_spacing_m: f64,
+        headland_m: f64,
+        rows_apart: usize,
+        left: bool,
+    ) -> Self {
         let y = rows_apart as f64 * row_spacing_m * if left { 1.0 } else { -1.0 };
-        Self::at_row_ends(Iso2::identity(), Iso2::new(Vec2::new(0.0, y), PI), row_spacing_m, headland_m)
+        Self::at_row_ends(
+            Iso2::identity(),
+            Iso2::new(Vec2::new(0.0, y), PI),
+            row_spacing_m,
+            headland_m,
+        )
     }
 }
 
@@ -232,12 +266,26 @@ fn clothoid_turn(theta: f64, kappa: f64, sigma: f64) -> Vec<Piece> {
     let sign = theta.signum();
     let th = theta.abs();
     let pieces = if th >= kappa * kappa / sigma {
-        vec![Piece::clothoid(0.0, kappa, sigma), Piece::arc((th - kappa * kappa / sigma) / kappa, kappa), Piece::clothoid(kappa, 0.0, sigma)]
+        vec![
+            Piece::clothoid(0.0, kappa, sigma),
+            Piece::arc((th - kappa * kappa / sigma) / kappa, kappa),
+            Piece::clothoid(kappa, 0.0, sigma),
+        ]
     } else {
         let kp = (th * sigma).sqrt();
-        vec![Piece::clothoid(0.0, kp, sigma), Piece::clothoid(kp, 0.0, sigma)]
+        vec![
+            Piece::clothoid(0.0, kp, sigma),
+            Piece::clothoid(kp, 0.0, sigma),
+        ]
     };
-    pieces.into_iter().map(|p| Piece { length_m: p.length_m, kappa_start: sign * p.kappa_start, kappa_end: sign * p.kappa_end }).collect()
+    pieces
+        .into_iter()
+        .map(|p| Piece {
+            length_m: p.length_m,
+            kappa_start: sign * p.kappa_start,
+            kappa_end: sign * p.kappa_end,
+        })
+        .collect()
 }
 
 /// Effective turning radius R_eff: the lateral (and forward) offset of a 90° turn at the
@@ -297,8 +345,16 @@ fn bulb_pieces(u1: f64, u2: f64, deflection: f64, vehicle: &VehicleParams) -> Ve
     let (k, sigma) = (vehicle.max_curvature(), vehicle.max_sharpness());
     let lobe = |u: f64| (k * u.clamp(0.0, 1.0), (u - 1.0).max(0.0) / k);
     let ((k1, a1), (k2, a2)) = (lobe(u1), lobe(u2));
-    let mut v = vec![Piece::clothoid(0.0, -k1, sigma), Piece::arc(a1, -k), Piece::clothoid(-k1, k, sigma)];
-    let tail = [Piece::clothoid(k, -k2, sigma), Piece::arc(a2, -k), Piece::clothoid(-k2, 0.0, sigma)];
+    let mut v = vec![
+        Piece::clothoid(0.0, -k1, sigma),
+        Piece::arc(a1, -k),
+        Piece::clothoid(-k1, k, sigma),
+    ];
+    let tail = [
+        Piece::clothoid(k, -k2, sigma),
+        Piece::arc(a2, -k),
+        Piece::clothoid(-k2, 0.0, sigma),
+    ];
     let turned: f64 = v.iter().chain(tail.iter()).map(Piece::deflection).sum();
     v.push(Piece::arc(((deflection - turned) / k).max(0.0), k));
     v.extend(tail);
@@ -308,7 +364,12 @@ fn bulb_pieces(u1: f64, u2: f64, deflection: f64, vehicle: &VehicleParams) -> Ve
 /// The asymmetric bulb: no run-out, the run-in exactly `run_in`, the two away lobes solved
 /// for by damped Newton iteration from `(u, u)`. Shallower than the symmetric bulb, whose
 /// run-out equals its run-in.
-fn solve_asymmetric_bulb(entry: &Iso2, run_in: f64, u: f64, vehicle: &VehicleParams) -> Option<Solved> {
+fn solve_asymmetric_bulb(
+    entry: &Iso2,
+    run_in: f64,
+    u: f64,
+    vehicle: &VehicleParams,
+) -> Option<Solved> {
     let e = entry.translation.vector;
     let th_e = entry.rotation.angle();
     let deflection = PI + wrap_angle(th_e - PI);
@@ -319,7 +380,11 @@ fn solve_asymmetric_bulb(entry: &Iso2, run_in: f64, u: f64, vehicle: &VehiclePar
         let mut path = Path::new(Vec2::zeros(), 0.0);
         pieces.iter().for_each(|p| path.push(*p));
         let end = path.end();
-        ((end.position + t_e * run_in - e), (end.heading - deflection).abs(), pieces)
+        (
+            (end.position + t_e * run_in - e),
+            (end.heading - deflection).abs(),
+            pieces,
+        )
     };
     let mut x = nalgebra::Vector2::new(u, u);
     for _ in 0..40 {
@@ -346,7 +411,12 @@ fn solve_asymmetric_bulb(entry: &Iso2, run_in: f64, u: f64, vehicle: &VehiclePar
         }
     }
     let (r, heading_err, pieces) = residual(&x);
-    (r.norm() < 1e-6 && heading_err < 1e-9).then_some(Solved { pieces, param: x[0], run_out: 0.0, run_in })
+    (r.norm() < 1e-6 && heading_err < 1e-9).then_some(Solved {
+        pieces,
+        param: x[0],
+        run_out: 0.0,
+        run_in,
+    })
 }
 
 /// Solution of one shape in the canonical (left-turn, exit at origin) frame.
@@ -363,7 +433,10 @@ fn solve(shape: Shape, entry: &Iso2, run_in: f64, vehicle: &VehicleParams) -> Op
     let e = entry.translation.vector;
     let th_e = entry.rotation.angle();
     let deflection = PI + wrap_angle(th_e - PI);
-    let (t_e, n) = (Vec2::new(th_e.cos(), th_e.sin()), Vec2::new(-th_e.sin(), th_e.cos()));
+    let (t_e, n) = (
+        Vec2::new(th_e.cos(), th_e.sin()),
+        Vec2::new(-th_e.sin(), th_e.cos()),
+    );
     let u0 = Vec2::x();
     // For a parameter: the curved part, the run-out and run-in that close the along-line
     // condition, and the residual distance of the end from the entry line.
@@ -395,42 +468,89 @@ fn solve(shape: Shape, entry: &Iso2, run_in: f64, vehicle: &VehicleParams) -> Op
     }
     let param = 0.5 * (lo + hi);
     let (g, pieces, run_out, run_in) = eval(param);
-    (g.abs() < 1e-3).then_some(Solved { pieces, param, run_out, run_in })
+    (g.abs() < 1e-3).then_some(Solved {
+        pieces,
+        param,
+        run_out,
+        run_in,
+    })
 }
 
 /// Plans the turn `req` asks for, with the profile its geometry allows: a U-turn (simple or
 /// skip-row) when the target is at least 2·R_eff away, else a bulb to an adjacent row; then
 /// checks it ([`check_path`]).
-pub fn plan_turn(req: &TurnRequest, vehicle: &VehicleParams, cfg: &TurnConfig) -> Result<Turn, TurnError> {
+pub fn plan_turn(
+    req: &TurnRequest,
+    vehicle: &VehicleParams,
+    cfg: &TurnConfig,
+) -> Result<Turn, TurnError> {
     vehicle.validate().map_err(TurnError::Invalid)?;
-    let valid = req.row_spacing_m.is_finite() && req.row_spacing_m > 0.0 && req.headland.depth_m.is_finite() && req.headland.depth_m >= 0.0;
+    let valid = req.row_spacing_m.is_finite()
+        && req.row_spacing_m > 0.0
+        && req.headland.depth_m.is_finite()
+        && req.headland.depth_m >= 0.0;
     if !valid {
-        return Err(TurnError::Invalid(format!("row spacing W = {} m and headland S = {} m must be positive", req.row_spacing_m, req.headland.depth_m)));
+        return Err(TurnError::Invalid(format!(
+            "row spacing W = {} m and headland S = {} m must be positive",
+            req.row_spacing_m, req.headland.depth_m
+        )));
     }
     let local = req.exit.inv_mul(&req.entry);
     let mis = wrap_angle(local.rotation.angle() - PI);
     if mis.abs() > cfg.max_misalignment_rad {
-        return Err(TurnError::Misaligned { angle_deg: mis.abs().to_degrees(), limit_deg: cfg.max_misalignment_rad.to_degrees() });
+        return Err(TurnError::Misaligned {
+            angle_deg: mis.abs().to_degrees(),
+            limit_deg: cfg.max_misalignment_rad.to_degrees(),
+        });
     }
     let lateral = local.translation.vector.y;
     let rows_apart = (lateral.abs() / req.row_spacing_m).round() as usize;
     if rows_apart == 0 {
-        return Err(TurnError::SameRow { lateral_m: lateral.abs() });
+        return Err(TurnError::SameRow {
+            lateral_m: lateral.abs(),
+        });
     }
     let left = lateral > 0.0;
     // Canonical frame: mirror right turns into left turns.
-    let canon = if left { local } else { Iso2::new(Vec2::new(local.translation.vector.x, -lateral), -local.rotation.angle()) };
+    let canon = if left {
+        local
+    } else {
+        Iso2::new(
+            Vec2::new(local.translation.vector.x, -lateral),
+            -local.rotation.angle(),
+        )
+    };
     let (kind, candidates) = match solve(Shape::U, &canon, cfg.run_in_m, vehicle) {
-        Some(s) => (if rows_apart == 1 { TurnKind::SimpleU } else { TurnKind::SkipRow }, vec![s]),
+        Some(s) => (
+            if rows_apart == 1 {
+                TurnKind::SimpleU
+            } else {
+                TurnKind::SkipRow
+            },
+            vec![s],
+        ),
         None if rows_apart == 1 => match solve(Shape::Bulb, &canon, cfg.run_in_m, vehicle) {
             Some(s) => {
                 let asym = solve_asymmetric_bulb(&canon, cfg.run_in_m, s.param, vehicle);
-                (TurnKind::Bulb, asym.into_iter().chain(std::iter::once(s)).collect())
+                (
+                    TurnKind::Bulb,
+                    asym.into_iter().chain(std::iter::once(s)).collect(),
+                )
             }
-            None => return Err(TurnError::Invalid(format!("no bulb turn reaches a row {:.2} m away", lateral.abs()))),
+            None => {
+                return Err(TurnError::Invalid(format!(
+                    "no bulb turn reaches a row {:.2} m away",
+                    lateral.abs()
+                )))
+            }
         },
         None => {
-            return Err(TurnError::TooClose { rows_apart, lateral_m: lateral.abs(), min_lateral_m: 2.0 * effective_radius(vehicle), r_m: vehicle.min_turning_radius() })
+            return Err(TurnError::TooClose {
+                rows_apart,
+                lateral_m: lateral.abs(),
+                min_lateral_m: 2.0 * effective_radius(vehicle),
+                r_m: vehicle.min_turning_radius(),
+            })
         }
     };
     // Build and check every candidate; keep the passing one that uses the least headland, or
@@ -443,10 +563,20 @@ pub fn plan_turn(req: &TurnRequest, vehicle: &VehicleParams, cfg: &TurnConfig) -
         if !left {
             path = path.mirrored();
         }
-        let check = check_path(&path.sample(cfg.sample_step_m), vehicle, &req.headland, &req.corridors, cfg.clearance_m);
+        let check = check_path(
+            &path.sample(cfg.sample_step_m),
+            vehicle,
+            &req.headland,
+            &req.corridors,
+            cfg.clearance_m,
+        );
         (path, check, solved)
     });
-    let best = built.min_by(|a, b| (!a.1.ok(), a.1.max_depth_m).partial_cmp(&(!b.1.ok(), b.1.max_depth_m)).unwrap_or(std::cmp::Ordering::Equal));
+    let best = built.min_by(|a, b| {
+        (!a.1.ok(), a.1.max_depth_m)
+            .partial_cmp(&(!b.1.ok(), b.1.max_depth_m))
+            .unwrap_or(std::cmp::Ordering::Equal)
+    });
     let Some((path, check, solved)) = best else {
         return Err(TurnError::Invalid("no turn candidate".into()));
     };
@@ -461,13 +591,26 @@ pub fn plan_turn(req: &TurnRequest, vehicle: &VehicleParams, cfg: &TurnConfig) -
             reason: describe(&check, cfg),
         });
     }
-    Ok(Turn { kind, rows_apart, left, path, run_out_m: solved.run_out, run_in_m: solved.run_in, headland: req.headland, check })
+    Ok(Turn {
+        kind,
+        rows_apart,
+        left,
+        path,
+        run_out_m: solved.run_out,
+        run_in_m: solved.run_in,
+        headland: req.headland,
+        check,
+    })
 }
 
 /// One line about the first violation of each kind.
 fn describe(check: &PathCheck, cfg: &TurnConfig) -> String {
     let mut parts = Vec::new();
-    if let Some(Violation::Headland { limit_m, .. }) = check.violations.iter().find(|v| matches!(v, Violation::Headland { .. })) {
+    if let Some(Violation::Headland { limit_m, .. }) = check
+        .violations
+        .iter()
+        .find(|v| matches!(v, Violation::Headland { .. }))
+    {
         parts.push(format!(
             "the footprint reaches {:.2} m beyond the row ends, so it needs S ≥ {:.2} m ({:.2} m clearance) but the limit leaves {:.2} m",
             check.max_depth_m,
@@ -476,11 +619,25 @@ fn describe(check: &PathCheck, cfg: &TurnConfig) -> String {
             limit_m
         ));
     }
-    if let Some(Violation::Trees { s, corner }) = check.violations.iter().find(|v| matches!(v, Violation::Trees { .. })) {
+    if let Some(Violation::Trees { s, corner }) = check
+        .violations
+        .iter()
+        .find(|v| matches!(v, Violation::Trees { .. }))
+    {
         parts.push(format!("at {s:.2} m along the turn a corner of the footprint ({:.2}, {:.2}) is among the trees outside both lanes", corner.x, corner.y));
     }
-    if check.violations.iter().any(|v| matches!(v, Violation::Curvature { .. } | Violation::Sharpness { .. } | Violation::Discontinuity { .. })) {
-        parts.push(format!("curvature limits broken (max |κ| {:.4} 1/m, max |dκ/ds| {:.4} 1/m²)", check.max_curvature, check.max_sharpness));
+    if check.violations.iter().any(|v| {
+        matches!(
+            v,
+            Violation::Curvature { .. }
+                | Violation::Sharpness { .. }
+                | Violation::Discontinuity { .. }
+        )
+    }) {
+        parts.push(format!(
+            "curvature limits broken (max |κ| {:.4} 1/m, max |dκ/ds| {:.4} 1/m²)",
+            check.max_curvature, check.max_sharpness
+        ));
     }
     parts.join("; ")
 }
@@ -497,7 +654,12 @@ fn describe(check: &PathCheck, cfg: &TurnConfig) -> String {
 /// assert_eq!((t.kind, t.rows_apart), (TurnKind::SkipRow, 2));
 /// assert!(t.headland_used_m() <= 8.0 - 0.3);
 /// ```
-pub fn select_turn(row_spacing_m: f64, headland_m: f64, vehicle: &VehicleParams, cfg: &TurnConfig) -> Result<Turn, TurnError> {
+pub fn select_turn(
+    row_spacing_m: f64,
+    headland_m: f64,
+    vehicle: &VehicleParams,
+    cfg: &TurnConfig,
+) -> Result<Turn, TurnError> {
     let two_r_eff = 2.0 * effective_radius(vehicle);
     let mut tried = Vec::new();
     for k in 1..=cfg.max_rows_apart.max(1) {
@@ -506,11 +668,22 @@ pub fn select_turn(row_spacing_m: f64, headland_m: f64, vehicle: &VehicleParams,
             tried.push(format!("row {k} away is {lateral:.2} m < 2·R_eff"));
             continue;
         }
-        match plan_turn(&TurnRequest::between_rows(row_spacing_m, headland_m, k, true), vehicle, cfg) {
+        match plan_turn(
+            &TurnRequest::between_rows(row_spacing_m, headland_m, k, true),
+            vehicle,
+            cfg,
+        ) {
             Ok(t) => return Ok(t),
             Err(e @ TurnError::Invalid(_)) => return Err(e),
-            Err(TurnError::DoesNotFit { kind, needed_s_m, reason, .. }) => {
-                tried.push(format!("{kind} to row {k} away needs S ≥ {needed_s_m:.2} m ({reason})"));
+            Err(TurnError::DoesNotFit {
+                kind,
+                needed_s_m,
+                reason,
+                ..
+            }) => {
+                tried.push(format!(
+                    "{kind} to row {k} away needs S ≥ {needed_s_m:.2} m ({reason})"
+                ));
                 if kind != TurnKind::Bulb {
                     // Further rows need a longer straight across the headland, not more depth.
                     break;
@@ -519,7 +692,13 @@ pub fn select_turn(row_spacing_m: f64, headland_m: f64, vehicle: &VehicleParams,
             Err(e) => tried.push(format!("row {k} away: {e}")),
         }
     }
-    Err(TurnError::NoFeasibleTurn { w_m: row_spacing_m, s_m: headland_m, r_m: vehicle.min_turning_radius(), two_r_eff_m: two_r_eff, tried })
+    Err(TurnError::NoFeasibleTurn {
+        w_m: row_spacing_m,
+        s_m: headland_m,
+        r_m: vehicle.min_turning_radius(),
+        two_r_eff_m: two_r_eff,
+        tried,
+    })
 }
 
 #[cfg(test)]

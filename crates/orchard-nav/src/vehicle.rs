@@ -107,7 +107,8 @@ impl VehicleParams {
         let rear = self.front_overhang_m - self.length_m;
         let front = self.front_overhang_m;
         let h = 0.5 * self.width_m;
-        [(rear, h), (rear, -h), (front, -h), (front, h)].map(|(x, y)| (pose * nalgebra::Point2::new(x, y)).coords)
+        [(rear, h), (rear, -h), (front, -h), (front, h)]
+            .map(|(x, y)| (pose * nalgebra::Point2::new(x, y)).coords)
     }
 
     /// Checks the parameters are physical; names the first bad field.
@@ -122,14 +123,22 @@ impl VehicleParams {
         ];
         for (name, v) in positive {
             if !(v.is_finite() && v > 0.0) {
-                return Err(format!("vehicle {name} must be positive and finite, got {v}"));
+                return Err(format!(
+                    "vehicle {name} must be positive and finite, got {v}"
+                ));
             }
         }
         if self.max_steer_rad >= std::f64::consts::FRAC_PI_2 {
-            return Err(format!("vehicle max_steer_rad must be below π/2, got {}", self.max_steer_rad));
+            return Err(format!(
+                "vehicle max_steer_rad must be below π/2, got {}",
+                self.max_steer_rad
+            ));
         }
         if !(0.0..=self.length_m).contains(&self.front_overhang_m) {
-            return Err(format!("vehicle front_overhang_m must lie in [0, length_m], got {}", self.front_overhang_m));
+            return Err(format!(
+                "vehicle front_overhang_m must lie in [0, length_m], got {}",
+                self.front_overhang_m
+            ));
         }
         Ok(())
     }

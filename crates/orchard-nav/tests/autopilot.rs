@@ -3,8 +3,12 @@
 //! stops it with the numbers, and bad or missing inputs stop it with a reason.
 
 use orchard_core::{Stamp, Vec2};
-use orchard_io::map::{ellipse_of, BlockFrame, BlockMap, LandmarkRole, MapLandmark, MapRow, Provenance, Side};
-use orchard_io::ros::{Header, JointState, LaserScan, Quaternion, TFMessage, Transform, TransformStamped, Vector3};
+use orchard_io::map::{
+    ellipse_of, BlockFrame, BlockMap, LandmarkRole, MapLandmark, MapRow, Provenance, Side,
+};
+use orchard_io::ros::{
+    Header, JointState, LaserScan, Quaternion, TFMessage, Transform, TransformStamped, Vector3,
+};
 use orchard_nav::autopilot::{Autopilot, AutopilotConfig, PilotCommand, PilotEvent};
 use orchard_nav::localization::PoseEstimate;
 
@@ -24,14 +28,43 @@ fn post(id: usize) -> Vec2 {
 }
 
 fn map() -> BlockMap {
-    let mut m = BlockMap::new(BlockFrame { origin_odom_m: [0.0; 2], heading_odom_rad: 0.0, origin_landmark: Some(0) }, Provenance { bag: "synthetic".into(), method: "test".into(), software: "test".into(), parameters: Default::default() });
+    let mut m = BlockMap::new(
+        BlockFrame {
+            origin_odom_m: [0.0; 2],
+            heading_odom_rad: 0.0,
+            origin_landmark: Some(0),
+        },
+        Provenance {
+            bag: "synthetic".into(),
+            method: "test".into(),
+            software: "test".into(),
+            parameters: Default::default(),
+        },
+    );
     let cov = [4e-4, 0.0, 4e-4];
     for id in 0..2 * ROWS {
         let p = post(id);
-        m.landmarks.push(MapLandmark { id, position_m: [p.x, p.y], position_odom_m: [p.x, p.y], covariance_m2: cov, sigma: ellipse_of(cov), role: LandmarkRole::RowEnd, side: Some(if id % 2 == 0 { Side::Start } else { Side::End }), row: Some(id / 2), sightings: 5, passes: 2 });
+        m.landmarks.push(MapLandmark {
+            id,
+            position_m: [p.x, p.y],
+            position_odom_m: [p.x, p.y],
+            covariance_m2: cov,
+            sigma: ellipse_of(cov),
+            role: LandmarkRole::RowEnd,
+            side: Some(if id % 2 == 0 { Side::Start } else { Side::End }),
+            row: Some(id / 2),
+            sightings: 5,
+            passes: 2,
+        });
     }
     for i in 0..ROWS {
-        m.rows.push(MapRow { index: i, start_landmark: 2 * i, end_landmark: 2 * i + 1, direction_rad: 0.0, length_m: 32.0 });
+        m.rows.push(MapRow {
+            index: i,
+            start_landmark: 2 * i,
+            end_landmark: 2 * i + 1,
+            direction_rad: 0.0,
+            length_m: 32.0,
+        });
     }
     m
 }
@@ -44,12 +77,15 @@ fn config() -> AutopilotConfig {
 fn first_lane() -> usize {
     let cfg = config();
     let lanes = orchard_nav::lanes_from_map(&map()).unwrap();
-    orchard_nav::plan_coverage(&lanes, &cfg.vehicle, &cfg.coverage).unwrap().order[0]
+    orchard_nav::plan_coverage(&lanes, &cfg.vehicle, &cfg.coverage)
+        .unwrap()
+        .order[0]
 }
 
 /// An autopilot whose estimate starts at (x, y, θ) with the given 1-σ.
 fn pilot(x: f64, y: f64, sigma: f64) -> Autopilot {
-    let mut ap = Autopilot::new(&map(), config(), PoseEstimate::new(x, y, 0.0, sigma, 0.01)).unwrap();
+    let mut ap =
+        Autopilot::new(&map(), config(), PoseEstimate::new(x, y, 0.0, sigma, 0.01)).unwrap();
     ap.on_static_tf(&tf());
     ap
 }
@@ -63,17 +99,41 @@ fn tf() -> TFMessage {
         transforms: vec![TransformStamped {
             header: header(T0, "base_link"),
             child_frame_id: "lidar_mount".into(),
-            transform: Transform { translation: Vector3 { x: MOUNT[0], y: 0.0, z: MOUNT[1] }, rotation: Quaternion { x: 0.0, y: 0.0, z: 0.0, w: 1.0 } },
+            transform: Transform {
+                translation: Vector3 {
+                    x: MOUNT[0],
+                    y: 0.0,
+                    z: MOUNT[1],
+                },
+                rotation: Quaternion {
+                    x: 0.0,
+                    y: 0.0,
+                    z: 0.0,
+                    w: 1.0,
+                },
+            },
         }],
     }
 }
 
 fn joints(t: u64, wheel: f64, steer: f64) -> JointState {
-    JointState { header: header(t, "base_link"), name: vec!["rear_wheel_joint".into(), "steering_joint".into()], position: vec![wheel, steer], velocity: vec![0.0, 0.0], effort: vec![] }
+    JointState {
+        header: header(t, "base_link"),
+        name: vec!["rear_wheel_joint".into(), "steering_joint".into()],
+        position: vec![wheel, steer],
+        velocity: vec![0.0, 0.0],
+        effort: vec![],
+    }
 }
 
 fn motor(t: u64, angle: f64) -> JointState {
-    JointState { header: header(t, "lidar_mount"), name: vec!["lidar_motor_joint".into()], position: vec![angle], velocity: vec![0.0], effort: vec![] }
+    JointState {
+        header: header(t, "lidar_mount"),
+        name: vec!["lidar_motor_joint".into()],
+        position: vec![angle],
+        velocity: vec![0.0],
+        effort: vec![],
+    }
 }
 
 /// A circle in the scan plane: centre, radius, intensity.
@@ -145,10 +205,18 @@ fn tilted_scan(t: u64, x: f64, y: f64, phi: f64, circles: &[Circle], height: f64
                 }
             }
         }
-        ranges.push(if best.0 <= 30.0 { best.0 as f32 } else { f32::INFINITY });
+        ranges.push(if best.0 <= 30.0 {
+            best.0 as f32
+        } else {
+            f32::INFINITY
+        });
         intensities.push(best.1);
     }
-    LaserScan { ranges, intensities, ..scan(t, x, y, &[]) }
+    LaserScan {
+        ranges,
+        intensities,
+        ..scan(t, x, y, &[])
+    }
 }
 
 /// Standing still at the start: encoders at 0, 20, 40 ms, motor pulses at 0.5 and 25.5 ms.
@@ -169,7 +237,10 @@ fn stand_still_at(ap: &mut Autopilot, phi: f64) {
 fn encoder_increments_move_the_estimate_by_the_papers_model() {
     let y0 = (first_lane() as f64 + 0.5) * W;
     let mut ap = pilot(-6.0, y0, 0.05);
-    assert!(ap.estimate().is_none(), "no estimate before the first encoder reading");
+    assert!(
+        ap.estimate().is_none(),
+        "no estimate before the first encoder reading"
+    );
     let r = 0.3;
     // 1 m straight, then 1 m at α = 0.1 rad, in 50 readings each.
     let mut wheel = 0.0;
@@ -187,9 +258,16 @@ fn encoder_increments_move_the_estimate_by_the_papers_model() {
     let rad = l / 0.1;
     // Position: within a millimetre of a full 1 m arc after the straight metre.
     let arc = 1.0 / rad;
-    assert!((e.x - (-5.0 + rad * arc.sin())).abs() < 2e-3 && (e.y - y0 - rad * (1.0 - arc.cos())).abs() < 2e-3, "{e:?}");
+    assert!(
+        (e.x - (-5.0 + rad * arc.sin())).abs() < 2e-3
+            && (e.y - y0 - rad * (1.0 - arc.cos())).abs() < 2e-3,
+        "{e:?}"
+    );
     assert_eq!(e.stamp, Stamp(T0 + 100 * 20 * MS));
-    assert!(e.covariance[0][0] > 0.05 * 0.05, "the covariance grows with the distance driven");
+    assert!(
+        e.covariance[0][0] > 0.05 * 0.05,
+        "the covariance grows with the distance driven"
+    );
 }
 
 #[test]
@@ -204,8 +282,14 @@ fn a_scan_line_over_two_posts_corrects_the_estimate() {
     let before = ap.estimate().unwrap();
     ap.on_scan(&scan(T0 + 25 * MS + MS / 2, -6.0, y, &circles));
     let after = ap.estimate().unwrap();
-    assert!((after.x + 6.0).abs() < 0.05 && (after.y - y).abs() < 0.05, "corrected to the truth: {after:?}");
-    assert!(after.covariance[0][0] < 0.1 * before.covariance[0][0] && after.covariance[1][1] < 0.1 * before.covariance[1][1]);
+    assert!(
+        (after.x + 6.0).abs() < 0.05 && (after.y - y).abs() < 0.05,
+        "corrected to the truth: {after:?}"
+    );
+    assert!(
+        after.covariance[0][0] < 0.1 * before.covariance[0][0]
+            && after.covariance[1][1] < 0.1 * before.covariance[1][1]
+    );
     // A dim scan line of the same posts (no tape) does nothing.
     let mut ap = pilot(-5.6, y + 0.2, 0.3);
     stand_still(&mut ap);
@@ -220,47 +304,101 @@ fn a_person_in_the_corridor_stops_the_vehicle() {
     let y = (lane as f64 + 0.5) * W;
     let mut ap = pilot(-6.0, y, 0.05);
     stand_still_at(&mut ap, 60f64.to_radians());
-    assert!(matches!(ap.control(Stamp(T0 + 40 * MS)), PilotCommand::Drive { .. }));
+    assert!(matches!(
+        ap.control(Stamp(T0 + 40 * MS)),
+        PilotCommand::Drive { .. }
+    ));
     // A person (radius 0.25 m, 1.7 m tall) 3 m ahead of the front bumper (at x = −3.5), on
     // the route, seen by a scan line tilted by 60° (obstacles need a steep face on the line;
     // half of every motor half-turn has one).
     let person = (Vec2::new(-0.5 + 0.25, y + 0.1), 0.25, 300.0);
-    ap.on_scan(&tilted_scan(T0 + 25 * MS + MS / 2, -6.0, y, 60f64.to_radians(), &[person], 1.7));
+    ap.on_scan(&tilted_scan(
+        T0 + 25 * MS + MS / 2,
+        -6.0,
+        y,
+        60f64.to_radians(),
+        &[person],
+        1.7,
+    ));
     match ap.control(Stamp(T0 + 40 * MS)) {
         PilotCommand::Stop { reason } => {
             println!("{reason}");
-            assert!(reason.starts_with("obstacle in the driving corridor 3.0 m ahead of the front bumper"), "{reason}");
-            assert!(reason.contains("not explained by a mapped tree row or post"), "{reason}");
+            assert!(
+                reason.starts_with(
+                    "obstacle in the driving corridor 3.0 m ahead of the front bumper"
+                ),
+                "{reason}"
+            );
+            assert!(
+                reason.contains("not explained by a mapped tree row or post"),
+                "{reason}"
+            );
         }
         c => panic!("{c:?}"),
     }
-    assert!(ap.events().iter().any(|e| matches!(e, PilotEvent::Stopped { .. })));
+    assert!(ap
+        .events()
+        .iter()
+        .any(|e| matches!(e, PilotEvent::Stopped { .. })));
     // The flat ground that the same tilted line sweeps is no obstacle.
     let mut ap = pilot(-6.0, y, 0.05);
     stand_still_at(&mut ap, 60f64.to_radians());
-    ap.on_scan(&tilted_scan(T0 + 25 * MS + MS / 2, -6.0, y, 60f64.to_radians(), &[], 1.7));
-    assert!(matches!(ap.control(Stamp(T0 + 40 * MS)), PilotCommand::Drive { .. }));
+    ap.on_scan(&tilted_scan(
+        T0 + 25 * MS + MS / 2,
+        -6.0,
+        y,
+        60f64.to_radians(),
+        &[],
+        1.7,
+    ));
+    assert!(matches!(
+        ap.control(Stamp(T0 + 40 * MS)),
+        PilotCommand::Drive { .. }
+    ));
     // The row-end posts themselves, beside the corridor, are explained by the map.
     let mut ap = pilot(-6.0, y, 0.05);
     stand_still(&mut ap);
-    let posts: Vec<Circle> = [post(2 * lane), post(2 * (lane + 1))].iter().map(|p| (*p, 0.05, 300.0)).collect();
+    let posts: Vec<Circle> = [post(2 * lane), post(2 * (lane + 1))]
+        .iter()
+        .map(|p| (*p, 0.05, 300.0))
+        .collect();
     ap.on_scan(&scan(T0 + 25 * MS + MS / 2, -6.0, y, &posts));
-    assert!(matches!(ap.control(Stamp(T0 + 40 * MS)), PilotCommand::Drive { .. }));
+    assert!(matches!(
+        ap.control(Stamp(T0 + 40 * MS)),
+        PilotCommand::Drive { .. }
+    ));
 }
 
 #[test]
 fn missing_and_bad_inputs_stop_with_a_reason() {
     let y = (first_lane() as f64 + 0.5) * W;
     // No /tf_static: held still during the start-up grace, then stopped.
-    let mut ap = Autopilot::new(&map(), config(), PoseEstimate::new(-6.0, y, 0.0, 0.05, 0.01)).unwrap();
-    assert_eq!(ap.control(Stamp(T0)), PilotCommand::Drive { speed_m_s: 0.0, steer_rad: 0.0 });
+    let mut ap = Autopilot::new(
+        &map(),
+        config(),
+        PoseEstimate::new(-6.0, y, 0.0, 0.05, 0.01),
+    )
+    .unwrap();
+    assert_eq!(
+        ap.control(Stamp(T0)),
+        PilotCommand::Drive {
+            speed_m_s: 0.0,
+            steer_rad: 0.0
+        }
+    );
     match ap.control(Stamp(T0 + 1_100 * MS)) {
-        PilotCommand::Stop { reason } => assert!(reason.contains("no base_link → lidar_mount transform on /tf_static"), "{reason}"),
+        PilotCommand::Stop { reason } => assert!(
+            reason.contains("no base_link → lidar_mount transform on /tf_static"),
+            "{reason}"
+        ),
         c => panic!("{c:?}"),
     }
     // Encoder messages without the steering joint, then silence: the reason names both.
     let mut ap = pilot(-6.0, y, 0.05);
-    assert!(matches!(ap.control(Stamp(T0)), PilotCommand::Drive { speed_m_s: 0.0, .. }));
+    assert!(matches!(
+        ap.control(Stamp(T0)),
+        PilotCommand::Drive { speed_m_s: 0.0, .. }
+    ));
     stand_still(&mut ap);
     ap.on_scan(&scan(T0 + 25 * MS + MS / 2, -6.0, y, &[]));
     let mut bad = joints(T0 + 60 * MS, 0.0, 0.0);
@@ -272,8 +410,16 @@ fn missing_and_bad_inputs_stop_with_a_reason() {
     match ap.control(Stamp(T0 + 1_100 * MS)) {
         PilotCommand::Stop { reason } => {
             println!("{reason}");
-            assert!(reason.contains("no valid encoder reading for 1.06 s (limit 0.25 s)"), "{reason}");
-            assert!(reason.contains("2 bad messages") && reason.contains("rear_wheel_joint") && reason.contains("not finite"), "{reason}");
+            assert!(
+                reason.contains("no valid encoder reading for 1.06 s (limit 0.25 s)"),
+                "{reason}"
+            );
+            assert!(
+                reason.contains("2 bad messages")
+                    && reason.contains("rear_wheel_joint")
+                    && reason.contains("not finite"),
+                "{reason}"
+            );
         }
         c => panic!("{c:?}"),
     }
@@ -286,7 +432,11 @@ fn missing_and_bad_inputs_stop_with_a_reason() {
     ap.on_scan(&s);
     ap.on_joint_states(&joints(T0 + 1_100 * MS, 0.0, 0.0));
     match ap.control(Stamp(T0 + 1_100 * MS)) {
-        PilotCommand::Stop { reason } => assert!(reason.contains("no usable scan line") && reason.contains("720 intensities for 721 ranges"), "{reason}"),
+        PilotCommand::Stop { reason } => assert!(
+            reason.contains("no usable scan line")
+                && reason.contains("720 intensities for 721 ranges"),
+            "{reason}"
+        ),
         c => panic!("{c:?}"),
     }
 }
@@ -295,9 +445,22 @@ fn missing_and_bad_inputs_stop_with_a_reason() {
 fn config_and_start_errors_name_the_field() {
     let y = (first_lane() as f64 + 0.5) * W;
     let start = PoseEstimate::new(-6.0, y, 0.0, 0.05, 0.01);
-    let e = Autopilot::new(&map(), AutopilotConfig { turn_speed_mps: 2.0, ..config() }, start).unwrap_err();
+    let e = Autopilot::new(
+        &map(),
+        AutopilotConfig {
+            turn_speed_mps: 2.0,
+            ..config()
+        },
+        start,
+    )
+    .unwrap_err();
     assert!(e.to_string().contains("turn_speed_mps"), "{e}");
-    let e = Autopilot::new(&map(), config(), PoseEstimate::new(-6.0, y, std::f64::consts::PI, 0.05, 0.01)).unwrap_err();
+    let e = Autopilot::new(
+        &map(),
+        config(),
+        PoseEstimate::new(-6.0, y, std::f64::consts::PI, 0.05, 0.01),
+    )
+    .unwrap_err();
     assert!(e.to_string().contains("start heading"), "{e}");
     let mut m = map();
     m.rows.truncate(1);

@@ -6,7 +6,9 @@
 //! frame.
 
 use orchard_core::{Stamp, Vec2};
-use orchard_io::map::{ellipse_of, BlockFrame, BlockMap, LandmarkRole, MapLandmark, MapRow, Provenance, Side};
+use orchard_io::map::{
+    ellipse_of, BlockFrame, BlockMap, LandmarkRole, MapLandmark, MapRow, Provenance, Side,
+};
 use orchard_io::ros::{JointState, LaserScan, TFMessage};
 use orchard_nav::autopilot::{Autopilot, AutopilotConfig, PilotCommand, PilotEvent};
 use orchard_nav::localization::PoseEstimate;
@@ -37,13 +39,25 @@ fn world(text: &str) -> World {
 /// The block map of the world's row-end posts, in the world frame.
 fn truth_map(w: &World) -> BlockMap {
     let mut m = BlockMap::new(
-        BlockFrame { origin_odom_m: [0.0, 0.0], heading_odom_rad: 0.0, origin_landmark: None },
-        Provenance { bag: "truth".into(), method: "truth".into(), software: "test".into(), parameters: Default::default() },
+        BlockFrame {
+            origin_odom_m: [0.0, 0.0],
+            heading_odom_rad: 0.0,
+            origin_landmark: None,
+        },
+        Provenance {
+            bag: "truth".into(),
+            method: "truth".into(),
+            software: "test".into(),
+            parameters: Default::default(),
+        },
     );
     let cov = [MAP_SIGMA_M * MAP_SIGMA_M, 0.0, MAP_SIGMA_M * MAP_SIGMA_M];
-    let mut ends: Vec<(usize, Option<usize>, Option<usize>)> = (0..w.config.block.rows).map(|r| (r, None, None)).collect();
+    let mut ends: Vec<(usize, Option<usize>, Option<usize>)> =
+        (0..w.config.block.rows).map(|r| (r, None, None)).collect();
     for l in &w.landmarks {
-        let LandmarkKind::RowEnd { row, end } = l.kind else { continue };
+        let LandmarkKind::RowEnd { row, end } = l.kind else {
+            continue;
+        };
         let side = match end {
             RowEnd::Start => {
                 ends[row].1 = Some(l.id);
@@ -71,7 +85,13 @@ fn truth_map(w: &World) -> BlockMap {
     for (index, s, e) in ends {
         let (s, e) = (s.unwrap(), e.unwrap());
         let length_m = (Vec2::from(w.landmarks[e].world) - Vec2::from(w.landmarks[s].world)).norm();
-        m.rows.push(MapRow { index, start_landmark: s, end_landmark: e, direction_rad: heading, length_m });
+        m.rows.push(MapRow {
+            index,
+            start_landmark: s,
+            end_landmark: e,
+            direction_rad: heading,
+            length_m,
+        });
     }
     m
 }
@@ -94,7 +114,13 @@ impl orchard_sim::Autopilot for Adapter {
     }
     fn control(&mut self, stamp: Stamp) -> Control {
         match self.0.control(stamp) {
-            PilotCommand::Drive { speed_m_s, steer_rad } => Control::Drive { speed_m_s, steer_rad },
+            PilotCommand::Drive {
+                speed_m_s,
+                steer_rad,
+            } => Control::Drive {
+                speed_m_s,
+                steer_rad,
+            },
             PilotCommand::Stop { reason } => Control::Stop { reason },
             PilotCommand::Done => Control::Done,
         }
@@ -102,7 +128,15 @@ impl orchard_sim::Autopilot for Adapter {
     fn estimate(&self) -> Option<EstimatedPose> {
         self.0.estimate().map(|e| {
             let c = e.covariance;
-            EstimatedPose { stamp: e.stamp, x: e.x, y: e.y, yaw: e.yaw, covariance: [c[0][0], c[0][1], c[0][2], c[1][0], c[1][1], c[1][2], c[2][0], c[2][1], c[2][2]] }
+            EstimatedPose {
+                stamp: e.stamp,
+                x: e.x,
+                y: e.y,
+                yaw: e.yaw,
+                covariance: [
+                    c[0][0], c[0][1], c[0][2], c[1][0], c[1][1], c[1][2], c[2][0], c[2][1], c[2][2],
+                ],
+            }
         })
     }
 }
@@ -114,13 +148,21 @@ fn start(w: &World, cfg: &AutopilotConfig) -> [f64; 3] {
     let route = orchard_nav::plan_coverage(&lanes, &cfg.vehicle, &cfg.coverage).unwrap();
     let b = &w.config.block;
     let first = route.order[0] as f64;
-    let p = w.to_world(Vec2::new(-b.post_offset_m - 5.0, (first + 0.5) * b.row_spacing_m));
+    let p = w.to_world(Vec2::new(
+        -b.post_offset_m - 5.0,
+        (first + 0.5) * b.row_spacing_m,
+    ));
     [p.x, p.y, b.heading_deg.to_radians()]
 }
 
 fn pilot(w: &World, cfg: AutopilotConfig) -> Autopilot {
     let [x, y, yaw] = start(w, &cfg);
-    Autopilot::new(&truth_map(w), cfg, PoseEstimate::new(x + 0.05, y - 0.05, yaw + 0.005, 0.1, 0.01)).unwrap()
+    Autopilot::new(
+        &truth_map(w),
+        cfg,
+        PoseEstimate::new(x + 0.05, y - 0.05, yaw + 0.005, 0.1, 0.01),
+    )
+    .unwrap()
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -133,7 +175,8 @@ fn lane_of(w: &World, p: Vec2) -> Option<usize> {
     let b = &w.config.block;
     let q = w.to_block(p);
     let i = ((q.y - 0.5 * b.row_spacing_m) / b.row_spacing_m).round();
-    let in_lane = i >= 0.0 && (i as usize) + 1 < b.rows && (q.y - (i + 0.5) * b.row_spacing_m).abs() < 1.0;
+    let in_lane =
+        i >= 0.0 && (i as usize) + 1 < b.rows && (q.y - (i + 0.5) * b.row_spacing_m).abs() < 1.0;
     in_lane.then_some(i as usize)
 }
 
@@ -141,30 +184,59 @@ fn lane_of(w: &World, p: Vec2) -> Option<usize> {
 fn drives_every_lane_of_a_small_block() {
     let w = world(WORLD);
     let cfg = AutopilotConfig::new(w.config.block.headland_m);
-    let opts = ClosedLoopOptions { max_sim_s: 400.0, ..ClosedLoopOptions::new(&w, start(&w, &cfg)) };
+    let opts = ClosedLoopOptions {
+        max_sim_s: 400.0,
+        ..ClosedLoopOptions::new(&w, start(&w, &cfg))
+    };
     let mut ad = Adapter(pilot(&w, cfg));
     let report = run_closed_loop(&w, &opts, &mut ad, &mut |_| {}).unwrap();
     let ap = &ad.0;
     for e in ap.events() {
         println!("{e:?}");
     }
-    println!("end {:?}, {:.1} s simulated, {:.1} m, {} collisions, min clearance {:.2} m", report.end, report.sim_seconds, report.distance_m, report.collisions, report.min_clearance_m);
+    println!(
+        "end {:?}, {:.1} s simulated, {:.1} m, {} collisions, min clearance {:.2} m",
+        report.end,
+        report.sim_seconds,
+        report.distance_m,
+        report.collisions,
+        report.min_clearance_m
+    );
     println!("timing: {}", ap.timing());
     assert_eq!(report.end, EndReason::Done, "{:?}", report.end);
     assert_eq!(report.collisions, 0, "{:?}", report.collision_events);
     // Every lane entered, by the autopilot's account and by the truth.
     let lanes = w.config.block.rows - 1;
-    let entered: Vec<usize> = ap.events().iter().filter_map(|e| if let PilotEvent::RowEntered { lane, .. } = e { Some(*lane) } else { None }).collect();
+    let entered: Vec<usize> = ap
+        .events()
+        .iter()
+        .filter_map(|e| {
+            if let PilotEvent::RowEntered { lane, .. } = e {
+                Some(*lane)
+            } else {
+                None
+            }
+        })
+        .collect();
     let mut sorted = entered.clone();
     sorted.sort();
-    assert_eq!(sorted, (0..lanes).collect::<Vec<_>>(), "entered {entered:?}");
-    let completed = ap.events().iter().filter(|e| matches!(e, PilotEvent::RowCompleted { .. })).count();
+    assert_eq!(
+        sorted,
+        (0..lanes).collect::<Vec<_>>(),
+        "entered {entered:?}"
+    );
+    let completed = ap
+        .events()
+        .iter()
+        .filter(|e| matches!(e, PilotEvent::RowCompleted { .. }))
+        .count();
     assert_eq!(completed, lanes);
     let b = &w.config.block;
     for lane in 0..lanes {
         let mid = report.truth.iter().any(|t| {
             let q = w.to_block(Vec2::new(t.x, t.y));
-            lane_of(&w, Vec2::new(t.x, t.y)) == Some(lane) && (q.x - 0.5 * b.row_length_m).abs() < 1.0
+            lane_of(&w, Vec2::new(t.x, t.y)) == Some(lane)
+                && (q.x - 0.5 * b.row_length_m).abs() < 1.0
         });
         assert!(mid, "the truth never passed the middle of lane {lane}");
     }
@@ -173,13 +245,18 @@ fn drives_every_lane_of_a_small_block() {
     let mut along = Vec::new();
     for e in &report.estimates {
         let k = report.truth.partition_point(|t| t.stamp.0 <= e.stamp.0);
-        let Some(t) = report.truth.get(k.saturating_sub(1)) else { continue };
+        let Some(t) = report.truth.get(k.saturating_sub(1)) else {
+            continue;
+        };
         if e.stamp.0.abs_diff(t.stamp.0) > 10_000_000 {
             continue;
         }
         // Truth moved on by at most 10 ms; project it to the estimate's instant.
         let dt = (e.stamp.0 as f64 - t.stamp.0 as f64) * 1e-9;
-        let tp = Vec2::new(t.x + t.speed * dt * t.yaw.cos(), t.y + t.speed * dt * t.yaw.sin());
+        let tp = Vec2::new(
+            t.x + t.speed * dt * t.yaw.cos(),
+            t.y + t.speed * dt * t.yaw.sin(),
+        );
         let q = w.to_block(tp);
         if lane_of(&w, tp).is_none() || q.x < 0.0 || q.x > b.row_length_m {
             continue;
@@ -198,9 +275,17 @@ fn drives_every_lane_of_a_small_block() {
 /// Runs the default autopilot on `w` with the map of `mapped` (the block as it was mapped).
 fn run(w: &World, mapped: &World) -> (orchard_sim::ClosedLoopReport, Autopilot) {
     let cfg = AutopilotConfig::new(w.config.block.headland_m);
-    let opts = ClosedLoopOptions { max_sim_s: 400.0, ..ClosedLoopOptions::new(w, start(mapped, &cfg)) };
+    let opts = ClosedLoopOptions {
+        max_sim_s: 400.0,
+        ..ClosedLoopOptions::new(w, start(mapped, &cfg))
+    };
     let [x, y, yaw] = start(mapped, &cfg);
-    let ap = Autopilot::new(&truth_map(mapped), cfg, PoseEstimate::new(x, y, yaw, 0.1, 0.01)).unwrap();
+    let ap = Autopilot::new(
+        &truth_map(mapped),
+        cfg,
+        PoseEstimate::new(x, y, yaw, 0.1, 0.01),
+    )
+    .unwrap();
     let mut ad = Adapter(ap);
     let report = run_closed_loop(w, &opts, &mut ad, &mut |_| {}).unwrap();
     (report, ad.0)
@@ -213,27 +298,76 @@ fn stops_for_a_person_in_the_second_lane() {
     let text = format!("{WORLD}\n[[obstacles]]\nkind = \"person\"\nposition_m = [15.0, 17.6]\n");
     let (w, mapped) = (world(&text), world(WORLD));
     let (report, ap) = run(&w, &mapped);
-    println!("end {:?}, min clearance {:.2} m, stopped at x = {:.2}", report.end, report.min_clearance_m, report.truth.last().unwrap().x);
-    let EndReason::Stopped { reason } = &report.end else { panic!("{:?}", report.end) };
-    assert!(reason.starts_with("obstacle in the driving corridor"), "{reason}");
+    println!(
+        "end {:?}, min clearance {:.2} m, stopped at x = {:.2}",
+        report.end,
+        report.min_clearance_m,
+        report.truth.last().unwrap().x
+    );
+    let EndReason::Stopped { reason } = &report.end else {
+        panic!("{:?}", report.end)
+    };
+    assert!(
+        reason.starts_with("obstacle in the driving corridor"),
+        "{reason}"
+    );
     assert_eq!(report.collisions, 0);
     let last = report.truth.last().unwrap();
     let gap = (last.x - 15.0) - 0.25 - ap.config().vehicle.front_overhang_m;
-    assert!(gap > 0.5 && (last.y - 17.5).abs() < 0.5, "stopped {gap:.2} m short of the person, at y {:.2}", last.y);
-    assert!(ap.events().iter().any(|e| matches!(e, PilotEvent::RowEntered { lane: 3, .. })));
-    assert!(!ap.events().iter().any(|e| matches!(e, PilotEvent::RowCompleted { lane: 3, .. })));
+    assert!(
+        gap > 0.5 && (last.y - 17.5).abs() < 0.5,
+        "stopped {gap:.2} m short of the person, at y {:.2}",
+        last.y
+    );
+    assert!(ap
+        .events()
+        .iter()
+        .any(|e| matches!(e, PilotEvent::RowEntered { lane: 3, .. })));
+    assert!(!ap
+        .events()
+        .iter()
+        .any(|e| matches!(e, PilotEvent::RowCompleted { lane: 3, .. })));
 }
 
 #[test]
 fn a_fallen_post_is_reported_and_the_block_still_driven() {
     // The end-side post of tree row 2 (between lanes 1 and 2) is gone since the block was mapped.
-    let text = WORLD.replace("[noise]", "[landmarks]\nmissing = [{ row = 2, end = \"end\" }]\n[noise]");
+    let text = WORLD.replace(
+        "[noise]",
+        "[landmarks]\nmissing = [{ row = 2, end = \"end\" }]\n[noise]",
+    );
     let (w, mapped) = (world(&text), world(WORLD));
     let (report, ap) = run(&w, &mapped);
-    let gone = mapped.landmarks.iter().find(|l| matches!(l.kind, LandmarkKind::RowEnd { row: 2, end: RowEnd::End })).unwrap().id;
-    let missing: Vec<usize> = ap.events().iter().filter_map(|e| if let PilotEvent::PostMissing { landmark, .. } = e { Some(*landmark) } else { None }).collect();
+    let gone = mapped
+        .landmarks
+        .iter()
+        .find(|l| {
+            matches!(
+                l.kind,
+                LandmarkKind::RowEnd {
+                    row: 2,
+                    end: RowEnd::End
+                }
+            )
+        })
+        .unwrap()
+        .id;
+    let missing: Vec<usize> = ap
+        .events()
+        .iter()
+        .filter_map(|e| {
+            if let PilotEvent::PostMissing { landmark, .. } = e {
+                Some(*landmark)
+            } else {
+                None
+            }
+        })
+        .collect();
     println!("end {:?}, missing posts reported {missing:?}", report.end);
     assert_eq!(report.end, EndReason::Done);
     assert_eq!(report.collisions, 0);
-    assert!(missing.contains(&gone), "post {gone} reported missing: {missing:?}");
+    assert!(
+        missing.contains(&gone),
+        "post {gone} reported missing: {missing:?}"
+    );
 }

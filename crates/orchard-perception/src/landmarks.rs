@@ -71,12 +71,16 @@ pub fn bright_runs(line: &ScanLineRef<'_>, threshold: f32) -> Vec<(usize, usize)
     let n = line.ranges.len().min(line.intensities.len());
     let valid = |i: usize| {
         let r = line.ranges[i] as f64;
-        r.is_finite() && r >= line.range_min && r <= line.range_max && line.intensities[i] >= threshold
+        r.is_finite()
+            && r >= line.range_min
+            && r <= line.range_max
+            && line.intensities[i] >= threshold
     };
     for i in 0..n {
         let ok = valid(i);
         if let Some(s) = start {
-            let jump = ok && (line.ranges[i] as f64 - line.ranges[i - 1] as f64).abs() > RUN_RANGE_JUMP_M;
+            let jump =
+                ok && (line.ranges[i] as f64 - line.ranges[i - 1] as f64).abs() > RUN_RANGE_JUMP_M;
             if !ok || jump {
                 runs.push((s, i));
                 start = ok.then_some(i);
@@ -136,10 +140,26 @@ impl Blob {
         let t = points.iter().map(|p| p.stamp.0 as f64).sum::<f64>() * inv;
         let (first, last) = (points[0].p, points[n - 1].p);
         let width_m = (last.xy() - first.xy()).norm();
-        let (zmin, zmax) = points.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| (lo.min(p.p.z), hi.max(p.p.z)));
+        let (zmin, zmax) = points
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+                (lo.min(p.p.z), hi.max(p.p.z))
+            });
         let sight = centroid.xy() - sensor.xy();
-        let dir = if sight.norm() > 1e-9 { sight.normalize() } else { Vec2::zeros() };
-        Some(Blob { stamp: Stamp(t.round() as u64), centroid, sensor, axis: centroid.xy() + dir * post_radius, width_m, z_span_m: zmax - zmin, points: n })
+        let dir = if sight.norm() > 1e-9 {
+            sight.normalize()
+        } else {
+            Vec2::zeros()
+        };
+        Some(Blob {
+            stamp: Stamp(t.round() as u64),
+            centroid,
+            sensor,
+            axis: centroid.xy() + dir * post_radius,
+            width_m,
+            z_span_m: zmax - zmin,
+            points: n,
+        })
     }
 
     /// Whether the blob alone has the shape of taped post: narrow, short band, at tape height
@@ -147,8 +167,11 @@ impl Blob {
     /// of an unmodelled tilt of up to [`MAX_UNMODELLED_TILT_DEG`] at the blob's range.
     pub fn looks_like_tape(&self, ground_z: f64) -> bool {
         let range = (self.centroid.xy() - self.sensor.xy()).norm();
-        let tolerance = TAPE_HEIGHT_TOLERANCE_M + range * MAX_UNMODELLED_TILT_DEG.to_radians().tan();
-        self.width_m <= MAX_POST_WIDTH_M && self.z_span_m <= MAX_TAPE_SPAN_M && (self.centroid.z - ground_z - TAPE_HEIGHT_M).abs() <= tolerance
+        let tolerance =
+            TAPE_HEIGHT_TOLERANCE_M + range * MAX_UNMODELLED_TILT_DEG.to_radians().tan();
+        self.width_m <= MAX_POST_WIDTH_M
+            && self.z_span_m <= MAX_TAPE_SPAN_M
+            && (self.centroid.z - ground_z - TAPE_HEIGHT_M).abs() <= tolerance
     }
 }
 
@@ -235,7 +258,10 @@ impl Tracker {
                 self.open[i].blobs.push(blob);
                 self.open[i].tape_like.push(tape_like);
             }
-            None => self.open.push(Track { blobs: vec![blob], tape_like: vec![tape_like] }),
+            None => self.open.push(Track {
+                blobs: vec![blob],
+                tape_like: vec![tape_like],
+            }),
         }
     }
 
@@ -266,9 +292,23 @@ mod tests {
     #[test]
     fn runs_split_at_dim_beams_and_range_jumps() {
         let ranges = [5.0, 5.0, 5.0, 5.0, 9.0, 9.0, f32::NAN, 4.0];
-        let intens = [5000.0, 5000.0, 100.0, 5000.0, 5000.0, 5000.0, 5000.0, 5000.0];
-        let line = ScanLineRef { stamp: Stamp(0), angle_min: 0.0, angle_increment: 0.01, time_increment: 1e-5, range_min: 0.1, range_max: 30.0, ranges: &ranges, intensities: &intens };
-        assert_eq!(bright_runs(&line, RETRO_INTENSITY_MIN), vec![(0, 2), (3, 4), (4, 6), (7, 8)]);
+        let intens = [
+            5000.0, 5000.0, 100.0, 5000.0, 5000.0, 5000.0, 5000.0, 5000.0,
+        ];
+        let line = ScanLineRef {
+            stamp: Stamp(0),
+            angle_min: 0.0,
+            angle_increment: 0.01,
+            time_increment: 1e-5,
+            range_min: 0.1,
+            range_max: 30.0,
+            ranges: &ranges,
+            intensities: &intens,
+        };
+        assert_eq!(
+            bright_runs(&line, RETRO_INTENSITY_MIN),
+            vec![(0, 2), (3, 4), (4, 6), (7, 8)]
+        );
         let s = sub_line(&line, 3, 4);
         assert_eq!(s.stamp, Stamp(30_000));
         assert!((s.angle_min - 0.03).abs() < 1e-12);
@@ -277,10 +317,22 @@ mod tests {
     #[test]
     fn a_post_passes_and_a_sign_fails_the_shape_check() {
         assert!(blob(0, 5.0, 0.08, 0.05, 0.5).looks_like_tape(0.0));
-        assert!(!blob(0, 5.0, 0.6, 0.05, 0.9).looks_like_tape(0.0), "a sign is wider than a post");
-        assert!(!blob(0, 5.0, 0.08, 0.6, 0.5).looks_like_tape(0.0), "a vest's band is taller than tape");
-        assert!(!blob(0, 5.0, 0.08, 0.05, 2.5).looks_like_tape(0.0), "above the tape height");
-        assert!(blob(0, 5.0, 0.08, 0.05, -0.5).looks_like_tape(0.0), "a tilted vehicle sees the tape low");
+        assert!(
+            !blob(0, 5.0, 0.6, 0.05, 0.9).looks_like_tape(0.0),
+            "a sign is wider than a post"
+        );
+        assert!(
+            !blob(0, 5.0, 0.08, 0.6, 0.5).looks_like_tape(0.0),
+            "a vest's band is taller than tape"
+        );
+        assert!(
+            !blob(0, 5.0, 0.08, 0.05, 2.5).looks_like_tape(0.0),
+            "above the tape height"
+        );
+        assert!(
+            blob(0, 5.0, 0.08, 0.05, -0.5).looks_like_tape(0.0),
+            "a tilted vehicle sees the tape low"
+        );
     }
 
     #[test]
@@ -300,21 +352,32 @@ mod tests {
 
     #[test]
     fn single_blob_tracks_are_rejected() {
-        let t = Track { blobs: vec![blob(0, 5.0, 0.08, 0.05, 0.5)], tape_like: vec![true] };
+        let t = Track {
+            blobs: vec![blob(0, 5.0, 0.08, 0.05, 0.5)],
+            tape_like: vec![true],
+        };
         assert_eq!(judge_track(&t), Err(Rejection::TooShort));
     }
 
     #[test]
     fn narrow_false_reflector_passes_the_shape_check() {
         // A reflective strip on a thin pole at tape height is indistinguishable by shape.
-        let t = Track { blobs: vec![blob(0, 5.0, 0.06, 0.1, 0.6), blob(1, 5.0, 0.06, 0.1, 0.6)], tape_like: vec![true, true] };
+        let t = Track {
+            blobs: vec![blob(0, 5.0, 0.06, 0.1, 0.6), blob(1, 5.0, 0.06, 0.1, 0.6)],
+            tape_like: vec![true, true],
+        };
         assert!(judge_track(&t).is_ok());
     }
 
     #[test]
     fn mostly_wide_tracks_are_rejected() {
-        let blobs: Vec<Blob> = (0..4).map(|k| blob(k, 5.0, if k == 0 { 0.1 } else { 0.5 }, 0.1, 0.9)).collect();
+        let blobs: Vec<Blob> = (0..4)
+            .map(|k| blob(k, 5.0, if k == 0 { 0.1 } else { 0.5 }, 0.1, 0.9))
+            .collect();
         let tape_like = blobs.iter().map(|b| b.looks_like_tape(0.0)).collect();
-        assert_eq!(judge_track(&Track { blobs, tape_like }), Err(Rejection::Shape));
+        assert_eq!(
+            judge_track(&Track { blobs, tape_like }),
+            Err(Rejection::Shape)
+        );
     }
 }

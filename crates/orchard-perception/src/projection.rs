@@ -121,7 +121,10 @@ impl PoseTrack {
         let u = (t.0 as f64 - t0) / (t1 - t0);
         let (a, b) = (&self.pose[k - 1], &self.pose[k]);
         let tr = a.translation.vector.lerp(&b.translation.vector, u);
-        let rot = a.rotation.try_slerp(&b.rotation, u, 1e-12).unwrap_or(a.rotation);
+        let rot = a
+            .rotation
+            .try_slerp(&b.rotation, u, 1e-12)
+            .unwrap_or(a.rotation);
         Some(Isometry3::from_parts(Translation3::from(tr), rot))
     }
 }
@@ -129,7 +132,13 @@ impl PoseTrack {
 /// Projects every valid return of `line` into the fixed frame of `poses`; `mount` is
 /// base_link → motor mount, `motor` the motor angle track. Invalid ranges (NaN, ±∞, outside
 /// [range_min, range_max]) and beams outside the tracks are skipped.
-pub fn project_line(line: &ScanLineRef<'_>, mount: &Isometry3<f64>, motor: &AngleTrack, poses: &PoseTrack, out: &mut Vec<LidarPoint>) {
+pub fn project_line(
+    line: &ScanLineRef<'_>,
+    mount: &Isometry3<f64>,
+    motor: &AngleTrack,
+    poses: &PoseTrack,
+    out: &mut Vec<LidarPoint>,
+) {
     for (i, &r) in line.ranges.iter().enumerate() {
         let r = r as f64;
         if !r.is_finite() || r < line.range_min || r > line.range_max {
@@ -140,7 +149,10 @@ pub fn project_line(line: &ScanLineRef<'_>, mount: &Isometry3<f64>, motor: &Angl
             continue;
         };
         let a = line.angle_min + i as f64 * line.angle_increment;
-        let laser = Isometry3::from_parts(Translation3::identity(), UnitQuaternion::from_rotation_matrix(&Rotation3::from_axis_angle(&Vec3::x_axis(), phi)));
+        let laser = Isometry3::from_parts(
+            Translation3::identity(),
+            UnitQuaternion::from_rotation_matrix(&Rotation3::from_axis_angle(&Vec3::x_axis(), phi)),
+        );
         let sensor = body * mount * laser;
         let p = sensor * nalgebra::Point3::new(r * a.cos(), r * a.sin(), 0.0);
         out.push(LidarPoint {
@@ -174,9 +186,18 @@ mod tests {
     #[test]
     fn horizontal_scan_from_identity_pose_lands_on_the_axes() {
         let motor = AngleTrack::new([(Stamp(0), 0.0), (Stamp(1_000_000), 0.0)]);
-        let poses = PoseTrack::new([(Stamp(0), Isometry3::identity()), (Stamp(1_000_000), Isometry3::identity())]);
+        let poses = PoseTrack::new([
+            (Stamp(0), Isometry3::identity()),
+            (Stamp(1_000_000), Isometry3::identity()),
+        ]);
         let mut out = Vec::new();
-        project_line(&line(&[2.0, 3.0, 4.0]), &Isometry3::identity(), &motor, &poses, &mut out);
+        project_line(
+            &line(&[2.0, 3.0, 4.0]),
+            &Isometry3::identity(),
+            &motor,
+            &poses,
+            &mut out,
+        );
         assert_eq!(out.len(), 3);
         assert!((out[0].p - Vec3::new(0.0, -2.0, 0.0)).norm() < 1e-9);
         assert!((out[1].p - Vec3::new(3.0, 0.0, 0.0)).norm() < 1e-9);
@@ -187,9 +208,18 @@ mod tests {
     fn motor_at_ninety_degrees_turns_the_left_beam_upwards() {
         let q = std::f64::consts::FRAC_PI_2;
         let motor = AngleTrack::new([(Stamp(0), q), (Stamp(1_000_000), q)]);
-        let poses = PoseTrack::new([(Stamp(0), Isometry3::identity()), (Stamp(1_000_000), Isometry3::identity())]);
+        let poses = PoseTrack::new([
+            (Stamp(0), Isometry3::identity()),
+            (Stamp(1_000_000), Isometry3::identity()),
+        ]);
         let mut out = Vec::new();
-        project_line(&line(&[f32::NAN, f32::INFINITY, 4.0]), &Isometry3::identity(), &motor, &poses, &mut out);
+        project_line(
+            &line(&[f32::NAN, f32::INFINITY, 4.0]),
+            &Isometry3::identity(),
+            &motor,
+            &poses,
+            &mut out,
+        );
         assert_eq!(out.len(), 1);
         assert!((out[0].p - Vec3::new(0.0, 0.0, 4.0)).norm() < 1e-9);
     }
@@ -203,10 +233,19 @@ mod tests {
     #[test]
     fn beams_outside_tracks_are_dropped() {
         let motor = AngleTrack::new([(Stamp(0), 0.0), (Stamp(1_001), 0.0)]);
-        let poses = PoseTrack::new([(Stamp(0), Isometry3::identity()), (Stamp(1_001), Isometry3::identity())]);
+        let poses = PoseTrack::new([
+            (Stamp(0), Isometry3::identity()),
+            (Stamp(1_001), Isometry3::identity()),
+        ]);
         let mut out = Vec::new();
         // Beams at 1000, 2000 and 3000 ns: only the first is covered by the tracks.
-        project_line(&line(&[1.0, 1.0, 1.0]), &Isometry3::identity(), &motor, &poses, &mut out);
+        project_line(
+            &line(&[1.0, 1.0, 1.0]),
+            &Isometry3::identity(),
+            &motor,
+            &poses,
+            &mut out,
+        );
         assert_eq!(out.len(), 1);
     }
 }

@@ -93,7 +93,10 @@ impl Line2 {
     /// The line n·p = c for direction angle φ (n = (−sin φ, cos φ)).
     fn from_angle_offset(phi: f64, c: f64) -> Line2 {
         let n = Vec2::new(-phi.sin(), phi.cos());
-        Line2 { point: n * c, direction: Vec2::new(phi.cos(), phi.sin()) }
+        Line2 {
+            point: n * c,
+            direction: Vec2::new(phi.cos(), phi.sin()),
+        }
     }
 
     /// Signed distance of `p` from the line, positive to its left: n·(p − point).
@@ -104,7 +107,8 @@ impl Line2 {
 
     /// The line's y at a given x (vehicle frame); `None` for a line parallel to the y axis.
     pub fn y_at(&self, x: f64) -> Option<f64> {
-        (self.direction.x.abs() > 1e-12).then(|| self.point.y + (x - self.point.x) * self.direction.y / self.direction.x)
+        (self.direction.x.abs() > 1e-12)
+            .then(|| self.point.y + (x - self.point.x) * self.direction.y / self.direction.x)
     }
 }
 
@@ -186,19 +190,73 @@ impl RowConfig {
     /// Checks the parameters; the error names the field.
     pub fn validate(&self) -> Result<(), RowError> {
         // Each check is written so that NaN fails it.
-        let check = |ok: bool, key: &'static str, reason: &'static str| if ok { Ok(()) } else { Err(RowError::InvalidConfig { key, reason }) };
-        check(self.window_x_m[0] < self.window_x_m[1], "window_x_m", "needs min < max")?;
-        check(self.max_lateral_m > 0.0, "max_lateral_m", "must be positive")?;
-        check(self.inlier_threshold_m > 0.0, "inlier_threshold_m", "must be positive")?;
-        check(self.max_gate_m >= self.inlier_threshold_m, "max_gate_m", "must be at least inlier_threshold_m")?;
-        check(0.0 < self.row_width_m[0] && self.row_width_m[0] < self.row_width_m[1], "row_width_m", "needs 0 < min < max")?;
-        check(self.max_heading_rad > 0.0 && self.max_heading_rad < std::f64::consts::FRAC_PI_2, "max_heading_rad", "must be in (0, π/2)")?;
-        check(self.min_pair_separation_m > 0.0, "min_pair_separation_m", "must be positive")?;
-        check(self.success_probability > 0.0 && self.success_probability < 1.0, "success_probability", "must be in (0, 1)")?;
-        check(self.max_iterations > 0 && self.min_iterations <= self.max_iterations, "max_iterations", "must be positive and at least min_iterations")?;
-        check(self.min_points_per_side >= 2, "min_points_per_side", "needs at least 2")?;
-        check(self.min_inliers_per_side >= 2, "min_inliers_per_side", "needs at least 2")?;
-        check(self.full_support_inliers > 0, "full_support_inliers", "must be positive")?;
+        let check = |ok: bool, key: &'static str, reason: &'static str| {
+            if ok {
+                Ok(())
+            } else {
+                Err(RowError::InvalidConfig { key, reason })
+            }
+        };
+        check(
+            self.window_x_m[0] < self.window_x_m[1],
+            "window_x_m",
+            "needs min < max",
+        )?;
+        check(
+            self.max_lateral_m > 0.0,
+            "max_lateral_m",
+            "must be positive",
+        )?;
+        check(
+            self.inlier_threshold_m > 0.0,
+            "inlier_threshold_m",
+            "must be positive",
+        )?;
+        check(
+            self.max_gate_m >= self.inlier_threshold_m,
+            "max_gate_m",
+            "must be at least inlier_threshold_m",
+        )?;
+        check(
+            0.0 < self.row_width_m[0] && self.row_width_m[0] < self.row_width_m[1],
+            "row_width_m",
+            "needs 0 < min < max",
+        )?;
+        check(
+            self.max_heading_rad > 0.0 && self.max_heading_rad < std::f64::consts::FRAC_PI_2,
+            "max_heading_rad",
+            "must be in (0, π/2)",
+        )?;
+        check(
+            self.min_pair_separation_m > 0.0,
+            "min_pair_separation_m",
+            "must be positive",
+        )?;
+        check(
+            self.success_probability > 0.0 && self.success_probability < 1.0,
+            "success_probability",
+            "must be in (0, 1)",
+        )?;
+        check(
+            self.max_iterations > 0 && self.min_iterations <= self.max_iterations,
+            "max_iterations",
+            "must be positive and at least min_iterations",
+        )?;
+        check(
+            self.min_points_per_side >= 2,
+            "min_points_per_side",
+            "needs at least 2",
+        )?;
+        check(
+            self.min_inliers_per_side >= 2,
+            "min_inliers_per_side",
+            "needs at least 2",
+        )?;
+        check(
+            self.full_support_inliers > 0,
+            "full_support_inliers",
+            "must be positive",
+        )?;
         Ok(())
     }
 }
@@ -290,7 +348,8 @@ impl Score {
         self.left + self.right
     }
     fn better_than(&self, other: &Score) -> bool {
-        self.total() > other.total() || (self.total() == other.total() && self.sq_sum < other.sq_sum)
+        self.total() > other.total()
+            || (self.total() == other.total() && self.sq_sum < other.sq_sum)
     }
 }
 
@@ -338,18 +397,35 @@ fn model_from_sample(p1: &Vec2, p2: &Vec2, p3: &Vec2, cfg: &RowConfig) -> Option
     let n = Vec2::new(-phi.sin(), phi.cos());
     let (c1, c3) = (n.dot(p1), n.dot(p3));
     let (c_left, c_right) = if c1 > c3 { (c1, c3) } else { (c3, c1) };
-    plausible(&Model { phi, c_left, c_right }, cfg)
+    plausible(
+        &Model {
+            phi,
+            c_left,
+            c_right,
+        },
+        cfg,
+    )
 }
 
 fn plausible(m: &Model, cfg: &RowConfig) -> Option<Model> {
     let width = m.c_left - m.c_right;
-    (m.c_left > 0.0 && m.c_right < 0.0 && width >= cfg.row_width_m[0] && width <= cfg.row_width_m[1] && m.phi.abs() <= cfg.max_heading_rad).then_some(*m)
+    (m.c_left > 0.0
+        && m.c_right < 0.0
+        && width >= cfg.row_width_m[0]
+        && width <= cfg.row_width_m[1]
+        && m.phi.abs() <= cfg.max_heading_rad)
+        .then_some(*m)
 }
 
 /// Weighted least-squares refit of two parallel lines on the inliers of `m` within `gates`
 /// (point weights from `weight`); also returns each side's weighted RMS residual about the
 /// refitted lines.
-fn refine(m: &Model, pts: &[Vec2], gates: [f64; 2], weight: impl Fn(&Vec2) -> f64) -> Option<(Model, [f64; 2])> {
+fn refine(
+    m: &Model,
+    pts: &[Vec2],
+    gates: [f64; 2],
+    weight: impl Fn(&Vec2) -> f64,
+) -> Option<(Model, [f64; 2])> {
     // Per side: Σw, Σw·p, count.
     let mut acc = [(0.0, Vec2::zeros(), 0usize); 2];
     let side: Vec<Option<usize>> = pts
@@ -389,7 +465,16 @@ fn refine(m: &Model, pts: &[Vec2], gates: [f64; 2], weight: impl Fn(&Vec2) -> f6
             ss[k] += weight(p) * (n.dot(p) - c[k]).powi(2);
         }
     }
-    (c[0] > c[1]).then(|| (Model { phi, c_left: c[0], c_right: c[1] }, [(ss[0] / acc[0].0).sqrt(), (ss[1] / acc[1].0).sqrt()]))
+    (c[0] > c[1]).then(|| {
+        (
+            Model {
+                phi,
+                c_left: c[0],
+                c_right: c[1],
+            },
+            [(ss[0] / acc[0].0).sqrt(), (ss[1] / acc[1].0).sqrt()],
+        )
+    })
 }
 
 /// Iterations needed so that a draw of all inliers has happened with probability `p`, given the
@@ -429,14 +514,33 @@ pub fn detect_rows(points: &[Vec2], cfg: &RowConfig) -> Result<RowDetection, Row
     cfg.validate()?;
     let window: Vec<Vec2> = points
         .iter()
-        .filter(|p| p.x.is_finite() && p.y.is_finite() && p.x >= cfg.window_x_m[0] && p.x <= cfg.window_x_m[1] && p.y.abs() <= cfg.max_lateral_m && p.y != 0.0)
+        .filter(|p| {
+            p.x.is_finite()
+                && p.y.is_finite()
+                && p.x >= cfg.window_x_m[0]
+                && p.x <= cfg.window_x_m[1]
+                && p.y.abs() <= cfg.max_lateral_m
+                && p.y != 0.0
+        })
         .copied()
         .collect();
-    let left: Vec<Vec2> = window.iter().filter(|p| Side::Left.contains(p)).copied().collect();
-    let right: Vec<Vec2> = window.iter().filter(|p| Side::Right.contains(p)).copied().collect();
+    let left: Vec<Vec2> = window
+        .iter()
+        .filter(|p| Side::Left.contains(p))
+        .copied()
+        .collect();
+    let right: Vec<Vec2> = window
+        .iter()
+        .filter(|p| Side::Right.contains(p))
+        .copied()
+        .collect();
     for (side, pts) in [(Side::Left, &left), (Side::Right, &right)] {
         if pts.len() < cfg.min_points_per_side {
-            return Err(RowError::TooFewPoints { side, actual: pts.len(), required: cfg.min_points_per_side });
+            return Err(RowError::TooFewPoints {
+                side,
+                actual: pts.len(),
+                required: cfg.min_points_per_side,
+            });
         }
     }
 
@@ -445,23 +549,40 @@ pub fn detect_rows(points: &[Vec2], cfg: &RowConfig) -> Result<RowDetection, Row
     let mut best: Option<(Model, Score)> = None;
     let mut needed = cfg.max_iterations as f64;
     let mut iterations = 0;
-    while iterations < cfg.max_iterations && (iterations < cfg.min_iterations || (iterations as f64) < needed) {
+    while iterations < cfg.max_iterations
+        && (iterations < cfg.min_iterations || (iterations as f64) < needed)
+    {
         iterations += 1;
-        let (pair, other) = if rng.random::<bool>() { (&left, &right) } else { (&right, &left) };
+        let (pair, other) = if rng.random::<bool>() {
+            (&left, &right)
+        } else {
+            (&right, &left)
+        };
         let i = rng.random_range(0..pair.len());
         let mut j = rng.random_range(0..pair.len() - 1);
         if j >= i {
             j += 1;
         }
         let k = rng.random_range(0..other.len());
-        let Some(m) = model_from_sample(&pair[i], &pair[j], &other[k], cfg) else { continue };
+        let Some(m) = model_from_sample(&pair[i], &pair[j], &other[k], cfg) else {
+            continue;
+        };
         let s = score(&m, &window, [t, t]);
         if best.as_ref().is_none_or(|(_, b)| s.better_than(b)) {
-            needed = needed_iterations(s.left as f64 / left.len() as f64, s.right as f64 / right.len() as f64, cfg.success_probability);
+            needed = needed_iterations(
+                s.left as f64 / left.len() as f64,
+                s.right as f64 / right.len() as f64,
+                cfg.success_probability,
+            );
             best = Some((m, s));
         }
     }
-    let fail = |s: Score| RowError::NoConsensus { required: cfg.min_inliers_per_side, left: s.left, right: s.right, iterations };
+    let fail = |s: Score| RowError::NoConsensus {
+        required: cfg.min_inliers_per_side,
+        left: s.left,
+        right: s.right,
+        iterations,
+    };
     let Some((mut model, mut sc)) = best else {
         return Err(fail(Score::default()));
     };
@@ -471,9 +592,17 @@ pub fn detect_rows(points: &[Vec2], cfg: &RowConfig) -> Result<RowDetection, Row
     // Refinement: least squares on the inliers, each side's gate growing from the inlier
     // threshold to 3σ of its residuals (capped), so a deep foliage band is fitted whole.
     let mut gates = [t, t];
-    let weight = |p: &Vec2| if cfg.range_weighted { p.norm().max(1.0) } else { 1.0 };
+    let weight = |p: &Vec2| {
+        if cfg.range_weighted {
+            p.norm().max(1.0)
+        } else {
+            1.0
+        }
+    };
     for _ in 0..cfg.refine_rounds {
-        let Some((r, rms)) = refine(&model, &window, gates, weight) else { break };
+        let Some((r, rms)) = refine(&model, &window, gates, weight) else {
+            break;
+        };
         if plausible(&r, cfg).is_none() {
             break;
         }
@@ -482,7 +611,10 @@ pub fn detect_rows(points: &[Vec2], cfg: &RowConfig) -> Result<RowDetection, Row
         if s.left < cfg.min_inliers_per_side || s.right < cfg.min_inliers_per_side {
             break;
         }
-        let settled = (r.phi - model.phi).abs() < 1e-9 && (r.c_left - model.c_left).abs() < 1e-9 && (r.c_right - model.c_right).abs() < 1e-9 && next == gates;
+        let settled = (r.phi - model.phi).abs() < 1e-9
+            && (r.c_left - model.c_left).abs() < 1e-9
+            && (r.c_right - model.c_right).abs() < 1e-9
+            && next == gates;
         (model, sc, gates) = (r, s, next);
         if settled {
             break;
@@ -494,7 +626,9 @@ pub fn detect_rows(points: &[Vec2], cfg: &RowConfig) -> Result<RowDetection, Row
 
     let c_centre = 0.5 * (model.c_left + model.c_right);
     let support = |n: usize| (n as f64 / cfg.full_support_inliers as f64).min(1.0);
-    let confidence = (support(sc.left) * support(sc.right) * sc.total() as f64 / window.len() as f64).clamp(0.0, 1.0);
+    let confidence = (support(sc.left) * support(sc.right) * sc.total() as f64
+        / window.len() as f64)
+        .clamp(0.0, 1.0);
     Ok(RowDetection {
         left: Line2::from_angle_offset(model.phi, model.c_left),
         right: Line2::from_angle_offset(model.phi, model.c_right),
@@ -524,7 +658,10 @@ mod tests {
         let mut out = Vec::new();
         for k in -4..30 {
             for &side in sides {
-                let p = Vec2::new(0.5 * k as f64 + sigma * rng.sample::<f64, _>(StandardNormal), side * w / 2.0 + sigma * rng.sample::<f64, _>(StandardNormal));
+                let p = Vec2::new(
+                    0.5 * k as f64 + sigma * rng.sample::<f64, _>(StandardNormal),
+                    side * w / 2.0 + sigma * rng.sample::<f64, _>(StandardNormal),
+                );
                 let q = p - Vec2::new(0.0, off);
                 out.push(Vec2::new(c * q.x + s * q.y, -s * q.x + c * q.y));
             }
@@ -542,26 +679,51 @@ mod tests {
         assert!((r.centre.signed_distance(&Vec2::zeros()) - r.lateral_offset_m).abs() < 1e-12);
         assert!(r.left.y_at(0.0).unwrap() > 0.0 && r.right.y_at(0.0).unwrap() < 0.0);
         // 24 inliers a side of a full support of 40, no outliers.
-        assert_eq!((r.inliers_left, r.inliers_right, r.window_points), (24, 24, 48));
+        assert_eq!(
+            (r.inliers_left, r.inliers_right, r.window_points),
+            (24, 24, 48)
+        );
         assert!((r.confidence - 0.36).abs() < 1e-12);
     }
 
     #[test]
     fn one_sided_rows_are_not_detected() {
         let pts = rows(5.0, 0.0, 0.0, 0.03, 2, &[1.0]);
-        assert!(matches!(detect_rows(&pts, &RowConfig::default()), Err(RowError::TooFewPoints { side: Side::Right, actual: 0, .. })));
+        assert!(matches!(
+            detect_rows(&pts, &RowConfig::default()),
+            Err(RowError::TooFewPoints {
+                side: Side::Right,
+                actual: 0,
+                ..
+            })
+        ));
     }
 
     #[test]
     fn no_points_are_no_rows() {
-        assert!(matches!(detect_rows(&[], &RowConfig::default()), Err(RowError::TooFewPoints { side: Side::Left, .. })));
+        assert!(matches!(
+            detect_rows(&[], &RowConfig::default()),
+            Err(RowError::TooFewPoints {
+                side: Side::Left,
+                ..
+            })
+        ));
     }
 
     #[test]
     fn scattered_clutter_is_no_consensus() {
         let mut rng = Pcg64Mcg::seed_from_u64(3);
-        let pts: Vec<Vec2> = (0..200).map(|_| Vec2::new(rng.random_range(0.0..10.0), rng.random_range(-4.0..4.0))).collect();
-        let err = detect_rows(&pts, &RowConfig { min_inliers_per_side: 30, ..RowConfig::default() }).unwrap_err();
+        let pts: Vec<Vec2> = (0..200)
+            .map(|_| Vec2::new(rng.random_range(0.0..10.0), rng.random_range(-4.0..4.0)))
+            .collect();
+        let err = detect_rows(
+            &pts,
+            &RowConfig {
+                min_inliers_per_side: 30,
+                ..RowConfig::default()
+            },
+        )
+        .unwrap_err();
         assert!(matches!(err, RowError::NoConsensus { .. }), "{err}");
     }
 
@@ -570,8 +732,17 @@ mod tests {
         // Both rows on the left of the vehicle (it drives beside the block, heading along it):
         // the right side of the window is empty.
         let pts = rows(3.0, -2.0, 0.0, 0.02, 4, &[1.0, -1.0]);
-        assert!(pts.iter().filter(|p| p.x >= 0.0 && p.x <= 10.0).all(|p| p.y > 0.0));
-        assert!(matches!(detect_rows(&pts, &RowConfig::default()), Err(RowError::TooFewPoints { side: Side::Right, .. })));
+        assert!(pts
+            .iter()
+            .filter(|p| p.x >= 0.0 && p.x <= 10.0)
+            .all(|p| p.y > 0.0));
+        assert!(matches!(
+            detect_rows(&pts, &RowConfig::default()),
+            Err(RowError::TooFewPoints {
+                side: Side::Right,
+                ..
+            })
+        ));
     }
 
     #[test]
@@ -590,16 +761,40 @@ mod tests {
     fn same_points_and_seed_give_the_same_rows() {
         let mut pts = rows(5.0, 0.3, -0.1, 0.05, 6, &[1.0, -1.0]);
         let mut rng = Pcg64Mcg::seed_from_u64(7);
-        pts.extend((0..60).map(|_| Vec2::new(rng.random_range(0.0..10.0), rng.random_range(-4.0..4.0))));
-        let cfg = RowConfig { seed: 42, ..RowConfig::default() };
-        assert_eq!(detect_rows(&pts, &cfg).unwrap(), detect_rows(&pts, &cfg).unwrap());
+        pts.extend(
+            (0..60).map(|_| Vec2::new(rng.random_range(0.0..10.0), rng.random_range(-4.0..4.0))),
+        );
+        let cfg = RowConfig {
+            seed: 42,
+            ..RowConfig::default()
+        };
+        assert_eq!(
+            detect_rows(&pts, &cfg).unwrap(),
+            detect_rows(&pts, &cfg).unwrap()
+        );
     }
 
     #[test]
     fn bad_config_names_the_field() {
-        let cfg = RowConfig { row_width_m: [3.0, 2.0], ..RowConfig::default() };
-        assert!(matches!(cfg.validate(), Err(RowError::InvalidConfig { key: "row_width_m", .. })));
-        let err = detect_rows(&[], &RowConfig { max_iterations: 0, ..RowConfig::default() }).unwrap_err();
+        let cfg = RowConfig {
+            row_width_m: [3.0, 2.0],
+            ..RowConfig::default()
+        };
+        assert!(matches!(
+            cfg.validate(),
+            Err(RowError::InvalidConfig {
+                key: "row_width_m",
+                ..
+            })
+        ));
+        let err = detect_rows(
+            &[],
+            &RowConfig {
+                max_iterations: 0,
+                ..RowConfig::default()
+            },
+        )
+        .unwrap_err();
         assert!(err.to_string().contains("max_iterations"));
     }
 
@@ -607,8 +802,18 @@ mod tests {
     fn band_keeps_points_at_trunk_height_in_the_vehicle_frame() {
         use nalgebra::{Translation3, UnitQuaternion};
         use orchard_core::{Stamp, Vec3};
-        let vehicle = Iso3::from_parts(Translation3::new(10.0, 5.0, 1.0), UnitQuaternion::from_euler_angles(0.0, 0.0, std::f64::consts::FRAC_PI_2));
-        let lp = |p: Vec3| LidarPoint { p, origin: Vec3::zeros(), range: 1.0, intensity: 0.0, stamp: Stamp(0), beam: 0 };
+        let vehicle = Iso3::from_parts(
+            Translation3::new(10.0, 5.0, 1.0),
+            UnitQuaternion::from_euler_angles(0.0, 0.0, std::f64::consts::FRAC_PI_2),
+        );
+        let lp = |p: Vec3| LidarPoint {
+            p,
+            origin: Vec3::zeros(),
+            range: 1.0,
+            intensity: 0.0,
+            stamp: Stamp(0),
+            beam: 0,
+        };
         // 2 m ahead of the vehicle (world +y) at 0.3 m, and the same spot at 2 m height.
         let pts = [lp(Vec3::new(10.0, 7.0, 1.3)), lp(Vec3::new(10.0, 7.0, 3.0))];
         let q = points_in_band(&pts, &vehicle, [0.1, 0.6]);

@@ -160,22 +160,76 @@ pub struct TrunkConfigError {
 impl TrunkConfig {
     /// Checks the parameters; the error names the field.
     pub fn validate(&self) -> Result<(), TrunkConfigError> {
-        let check = |ok: bool, key: &'static str, reason: &'static str| if ok { Ok(()) } else { Err(TrunkConfigError { key, reason }) };
+        let check = |ok: bool, key: &'static str, reason: &'static str| {
+            if ok {
+                Ok(())
+            } else {
+                Err(TrunkConfigError { key, reason })
+            }
+        };
         check(self.particles >= 2, "particles", "needs at least 2")?;
-        check(self.point_sigma_m > 0.0, "point_sigma_m", "must be positive")?;
-        check(self.trunk_radius_m >= 0.0, "trunk_radius_m", "must not be negative")?;
-        check(self.background_weight > 0.0, "background_weight", "must be positive")?;
+        check(
+            self.point_sigma_m > 0.0,
+            "point_sigma_m",
+            "must be positive",
+        )?;
+        check(
+            self.trunk_radius_m >= 0.0,
+            "trunk_radius_m",
+            "must not be negative",
+        )?;
+        check(
+            self.background_weight > 0.0,
+            "background_weight",
+            "must be positive",
+        )?;
         check(self.gate_m > 0.0, "gate_m", "must be positive")?;
-        check(self.window_x_m[0] < self.window_x_m[1], "window_x_m", "needs min < max")?;
-        check(0.0 <= self.lateral_m[0] && self.lateral_m[0] < self.lateral_m[1], "lateral_m", "needs 0 ≤ min < max")?;
-        check(self.tree_spacing_m.is_none_or(|s| s > 0.0), "tree_spacing_m", "must be positive")?;
-        check(self.jump_lateral_gate_m > 0.0, "jump_lateral_gate_m", "must be positive")?;
-        check(self.cluster_radius_m > 0.0, "cluster_radius_m", "must be positive")?;
-        check(self.min_cluster_points >= 1, "min_cluster_points", "needs at least 1")?;
+        check(
+            self.window_x_m[0] < self.window_x_m[1],
+            "window_x_m",
+            "needs min < max",
+        )?;
+        check(
+            0.0 <= self.lateral_m[0] && self.lateral_m[0] < self.lateral_m[1],
+            "lateral_m",
+            "needs 0 ≤ min < max",
+        )?;
+        check(
+            self.tree_spacing_m.is_none_or(|s| s > 0.0),
+            "tree_spacing_m",
+            "must be positive",
+        )?;
+        check(
+            self.jump_lateral_gate_m > 0.0,
+            "jump_lateral_gate_m",
+            "must be positive",
+        )?;
+        check(
+            self.cluster_radius_m > 0.0,
+            "cluster_radius_m",
+            "must be positive",
+        )?;
+        check(
+            self.min_cluster_points >= 1,
+            "min_cluster_points",
+            "needs at least 1",
+        )?;
         check(self.init_sigma_m > 0.0, "init_sigma_m", "must be positive")?;
-        check(self.odom_trans_noise_per_m >= 0.0 && self.odom_trans_noise_min_m >= 0.0, "odom_trans_noise_per_m", "must not be negative")?;
-        check(self.odom_rot_noise_per_m >= 0.0 && self.odom_rot_noise_min_rad >= 0.0, "odom_rot_noise_per_m", "must not be negative")?;
-        check((0.0..=1.0).contains(&self.resample_ess_fraction), "resample_ess_fraction", "must be in [0, 1]")?;
+        check(
+            self.odom_trans_noise_per_m >= 0.0 && self.odom_trans_noise_min_m >= 0.0,
+            "odom_trans_noise_per_m",
+            "must not be negative",
+        )?;
+        check(
+            self.odom_rot_noise_per_m >= 0.0 && self.odom_rot_noise_min_rad >= 0.0,
+            "odom_rot_noise_per_m",
+            "must not be negative",
+        )?;
+        check(
+            (0.0..=1.0).contains(&self.resample_ess_fraction),
+            "resample_ess_fraction",
+            "must be in [0, 1]",
+        )?;
         Ok(())
     }
 
@@ -200,7 +254,13 @@ pub struct TrunkCandidate {
 pub fn trunk_candidates(points: &[Vec2], cfg: &TrunkConfig) -> Vec<TrunkCandidate> {
     let mut pts: Vec<Vec2> = points
         .iter()
-        .filter(|p| p.x >= cfg.window_x_m[0] && p.x <= cfg.window_x_m[1] && cfg.side.contains(p) && p.y.abs() >= cfg.lateral_m[0] && p.y.abs() <= cfg.lateral_m[1])
+        .filter(|p| {
+            p.x >= cfg.window_x_m[0]
+                && p.x <= cfg.window_x_m[1]
+                && cfg.side.contains(p)
+                && p.y.abs() >= cfg.lateral_m[0]
+                && p.y.abs() <= cfg.lateral_m[1]
+        })
         .copied()
         .collect();
     pts.sort_by(|a, b| a.x.total_cmp(&b.x));
@@ -242,8 +302,15 @@ pub fn trunk_candidates(points: &[Vec2], cfg: &TrunkConfig) -> Vec<TrunkCandidat
             let c = g.iter().sum::<Vec2>() / g.len() as f64;
             let extent = g.iter().map(|p| (p - c).norm()).fold(0.0, f64::max) * 2.0;
             let sight = c - sensor;
-            let dir = if sight.norm() > 1e-9 { sight / sight.norm() } else { Vec2::zeros() };
-            (extent <= cfg.max_cluster_extent_m).then_some(TrunkCandidate { position: c + dir * cfg.trunk_radius_m, points: g.len() })
+            let dir = if sight.norm() > 1e-9 {
+                sight / sight.norm()
+            } else {
+                Vec2::zeros()
+            };
+            (extent <= cfg.max_cluster_extent_m).then_some(TrunkCandidate {
+                position: c + dir * cfg.trunk_radius_m,
+                points: g.len(),
+            })
         })
         .collect();
     out.sort_by(|a, b| a.position.x.total_cmp(&b.position.x));
@@ -322,7 +389,15 @@ impl TrunkTracker {
     pub fn new(cfg: TrunkConfig) -> Result<Self, TrunkConfigError> {
         cfg.validate()?;
         let rng = Pcg64Mcg::seed_from_u64(cfg.seed);
-        Ok(TrunkTracker { cfg, rng, particles: Vec::new(), weights: Vec::new(), passed: VecDeque::new(), trunk_index: None, last: None })
+        Ok(TrunkTracker {
+            cfg,
+            rng,
+            particles: Vec::new(),
+            weights: Vec::new(),
+            passed: VecDeque::new(),
+            trunk_index: None,
+            last: None,
+        })
     }
 
     /// The configuration.
@@ -358,7 +433,9 @@ impl TrunkTracker {
         let mut jumped = false;
         let mut missing = self.last.as_ref().map_or(0, |e| e.missing_trees);
         if self.particles.is_empty() {
-            let first = trunk_candidates(points, &self.cfg).into_iter().find(|c| c.position.x > self.cfg.jump_x_m);
+            let first = trunk_candidates(points, &self.cfg)
+                .into_iter()
+                .find(|c| c.position.x > self.cfg.jump_x_m);
             let Some(c) = first else {
                 self.last = None;
                 return None;
@@ -402,7 +479,11 @@ impl TrunkTracker {
             missing_trees: missing,
             gated_points: gated,
             effective_sample_size: ess,
-            status: if gated > 0 { TrackStatus::Tracking } else { TrackStatus::Coasting },
+            status: if gated > 0 {
+                TrackStatus::Tracking
+            } else {
+                TrackStatus::Coasting
+            },
         });
         self.last.as_ref()
     }
@@ -410,7 +491,9 @@ impl TrunkTracker {
     fn init_around(&mut self, c: Vec2) {
         let n = self.cfg.particles;
         let s = self.cfg.init_sigma_m;
-        self.particles = (0..n).map(|_| c + Vec2::new(s * self.normal(), s * self.normal())).collect();
+        self.particles = (0..n)
+            .map(|_| c + Vec2::new(s * self.normal(), s * self.normal()))
+            .collect();
         self.weights = vec![1.0 / n as f64; n];
     }
 
@@ -438,8 +521,14 @@ impl TrunkTracker {
         let d = motion.translation.vector;
         let dth = motion.rotation.angle();
         let dist = d.norm();
-        let st = self.cfg.odom_trans_noise_min_m.max(self.cfg.odom_trans_noise_per_m * dist);
-        let sr = self.cfg.odom_rot_noise_min_rad.max(self.cfg.odom_rot_noise_per_m * dist);
+        let st = self
+            .cfg
+            .odom_trans_noise_min_m
+            .max(self.cfg.odom_trans_noise_per_m * dist);
+        let sr = self
+            .cfg
+            .odom_rot_noise_min_rad
+            .max(self.cfg.odom_rot_noise_per_m * dist);
         for k in 0..self.particles.len() {
             let (ex, ey, er) = (st * self.normal(), st * self.normal(), sr * self.normal());
             let th = dth + er;
@@ -464,7 +553,12 @@ impl TrunkTracker {
                 let rel = c.position - old;
                 (c, rel.dot(&dir), (rel.x * dir.y - rel.y * dir.x).abs())
             })
-            .filter(|(c, along, across)| *along >= min_step && *along <= max_step && *across <= self.cfg.jump_lateral_gate_m && c.position.x > self.cfg.jump_x_m)
+            .filter(|(c, along, across)| {
+                *along >= min_step
+                    && *along <= max_step
+                    && *across <= self.cfg.jump_lateral_gate_m
+                    && c.position.x > self.cfg.jump_x_m
+            })
             .map(|(c, along, _)| (c, along))
             .min_by(|a, b| a.1.total_cmp(&b.1))?;
         self.push_passed(old);
@@ -475,7 +569,9 @@ impl TrunkTracker {
         let jump_x = self.cfg.jump_x_m;
         Some(self.cfg.tree_spacing_m.map_or(0, |s| {
             let n = (next.1 / s).round() as usize;
-            (1..n).filter(|&k| (old + dir * (k as f64 * s)).x > jump_x).count()
+            (1..n)
+                .filter(|&k| (old + dir * (k as f64 * s)).x > jump_x)
+                .count()
         }))
     }
 
@@ -483,7 +579,11 @@ impl TrunkTracker {
     fn correct(&mut self, points: &[Vec2]) -> (usize, f64) {
         let centre = self.mean();
         let gate2 = self.cfg.gate_m * self.cfg.gate_m;
-        let gated: Vec<Vec2> = points.iter().filter(|p| (*p - centre).norm_squared() <= gate2).copied().collect();
+        let gated: Vec<Vec2> = points
+            .iter()
+            .filter(|p| (*p - centre).norm_squared() <= gate2)
+            .copied()
+            .collect();
         if !gated.is_empty() {
             let (r, beta) = (self.cfg.trunk_radius_m, self.cfg.background_weight);
             let inv2s2 = 0.5 / (self.cfg.point_sigma_m * self.cfg.point_sigma_m);
@@ -493,8 +593,15 @@ impl TrunkTracker {
                 .iter()
                 .map(|t| {
                     let sight = t - sensor;
-                    let face = if sight.norm() > 1e-9 { t - sight * (r / sight.norm()) } else { *t };
-                    gated.iter().map(|p| (beta + (-(p - face).norm_squared() * inv2s2).exp()).ln()).sum()
+                    let face = if sight.norm() > 1e-9 {
+                        t - sight * (r / sight.norm())
+                    } else {
+                        *t
+                    };
+                    gated
+                        .iter()
+                        .map(|p| (beta + (-(p - face).norm_squared() * inv2s2).exp()).ln())
+                        .sum()
                 })
                 .collect();
             let max = ll.iter().copied().fold(f64::NEG_INFINITY, f64::max);
@@ -534,19 +641,33 @@ impl TrunkTracker {
     }
 
     fn mean(&self) -> Vec2 {
-        self.particles.iter().zip(&self.weights).map(|(p, w)| p * *w).sum::<Vec2>()
+        self.particles
+            .iter()
+            .zip(&self.weights)
+            .map(|(p, w)| p * *w)
+            .sum::<Vec2>()
     }
 
     fn mean_cov(&self) -> (Vec2, Matrix2<f64>) {
         let m = self.mean();
-        let cov = self.particles.iter().zip(&self.weights).map(|(p, w)| (p - m) * (p - m).transpose() * *w).sum::<Matrix2<f64>>();
+        let cov = self
+            .particles
+            .iter()
+            .zip(&self.weights)
+            .map(|(p, w)| (p - m) * (p - m).transpose() * *w)
+            .sum::<Matrix2<f64>>();
         (m, cov)
     }
 
     /// Direction of the trunk line through `t` and the passed trunks (total least squares), and
     /// the vehicle origin's distance from it: |t × d| = |t_x·d_y − t_y·d_x|.
     fn trunk_line(&self, t: Vec2) -> (Vec2, f64) {
-        let pts: Vec<Vec2> = self.passed.iter().copied().chain(std::iter::once(t)).collect();
+        let pts: Vec<Vec2> = self
+            .passed
+            .iter()
+            .copied()
+            .chain(std::iter::once(t))
+            .collect();
         let span = pts.iter().map(|p| (p - t).norm()).fold(0.0, f64::max);
         let (dir, through) = if pts.len() >= 2 && span >= self.cfg.min_line_span_m {
             let c = pts.iter().sum::<Vec2>() / pts.len() as f64;
@@ -583,7 +704,9 @@ mod tests {
     }
 
     fn row(xs: &[f64], y: f64) -> Vec<Vec2> {
-        xs.iter().flat_map(|&x| face(Vec2::new(x, y), 0.06, 8)).collect()
+        xs.iter()
+            .flat_map(|&x| face(Vec2::new(x, y), 0.06, 8))
+            .collect()
     }
 
     #[test]
@@ -617,7 +740,9 @@ mod tests {
         let mut tr = TrunkTracker::new(TrunkConfig::default()).unwrap();
         tr.update(&Iso2::identity(), &row(&[6.0], 2.5));
         let before = tr.estimate().unwrap().clone();
-        let e = tr.update(&Iso2::new(Vec2::new(0.5, 0.0), 0.0), &[]).unwrap();
+        let e = tr
+            .update(&Iso2::new(Vec2::new(0.5, 0.0), 0.0), &[])
+            .unwrap();
         assert_eq!(e.status, TrackStatus::Coasting);
         assert!((e.position - (before.position - Vec2::new(0.5, 0.0))).norm() < 0.02);
         assert!(e.covariance.trace() > before.covariance.trace());
@@ -629,7 +754,10 @@ mod tests {
         tr.update(&Iso2::identity(), &row(&[3.0, 5.4], 2.5)); // the tree at 4.2 is missing
         let step = Iso2::new(Vec2::new(0.8, 0.0), 0.0);
         let e = tr.update(&step, &row(&[2.2, 4.6], 2.5)).unwrap();
-        assert!(e.jumped && e.trunk_index == 1 && e.missing_trees == 1, "{e:?}");
+        assert!(
+            e.jumped && e.trunk_index == 1 && e.missing_trees == 1,
+            "{e:?}"
+        );
         assert!((e.position - Vec2::new(4.6, 2.5)).norm() < 0.03);
     }
 
@@ -638,8 +766,16 @@ mod tests {
         let mut tr = TrunkTracker::new(TrunkConfig::default()).unwrap();
         tr.update(&Iso2::identity(), &row(&[3.0, 4.2, 5.4, 6.6], 2.5));
         // 2 m in one step: the trunk at 4.2 is now at 2.2, behind the jump line, never tracked.
-        let e = tr.update(&Iso2::new(Vec2::new(2.0, 0.0), 0.0), &row(&[1.0, 2.2, 3.4, 4.6], 2.5)).unwrap();
-        assert!(e.jumped && e.trunk_index == 1 && e.missing_trees == 0, "{e:?}");
+        let e = tr
+            .update(
+                &Iso2::new(Vec2::new(2.0, 0.0), 0.0),
+                &row(&[1.0, 2.2, 3.4, 4.6], 2.5),
+            )
+            .unwrap();
+        assert!(
+            e.jumped && e.trunk_index == 1 && e.missing_trees == 0,
+            "{e:?}"
+        );
         assert!((e.position - Vec2::new(3.4, 2.5)).norm() < 0.03);
     }
 
@@ -647,7 +783,9 @@ mod tests {
     fn the_end_of_the_row_drops_to_searching() {
         let mut tr = TrunkTracker::new(TrunkConfig::default()).unwrap();
         tr.update(&Iso2::identity(), &row(&[3.0], 2.5));
-        assert!(tr.update(&Iso2::new(Vec2::new(1.0, 0.0), 0.0), &row(&[2.0], 2.5)).is_none());
+        assert!(tr
+            .update(&Iso2::new(Vec2::new(1.0, 0.0), 0.0), &row(&[2.0], 2.5))
+            .is_none());
         // A trunk far ahead (a new row after a gap) is picked up again as the next trunk.
         let e = tr.update(&Iso2::identity(), &row(&[8.0], 2.5)).unwrap();
         assert_eq!(e.trunk_index, 1);
@@ -655,7 +793,10 @@ mod tests {
 
     #[test]
     fn the_right_side_tracks_the_right_row() {
-        let cfg = TrunkConfig { side: Side::Right, ..TrunkConfig::default() };
+        let cfg = TrunkConfig {
+            side: Side::Right,
+            ..TrunkConfig::default()
+        };
         let mut tr = TrunkTracker::new(cfg).unwrap();
         let mut pts = row(&[3.0], 2.5);
         pts.extend(row(&[3.5], -2.0));
@@ -665,8 +806,17 @@ mod tests {
 
     #[test]
     fn systematic_resampling_keeps_heavy_particles() {
-        let mut tr = TrunkTracker::new(TrunkConfig { particles: 4, ..TrunkConfig::default() }).unwrap();
-        tr.particles = vec![Vec2::new(0.0, 0.0), Vec2::new(1.0, 0.0), Vec2::new(2.0, 0.0), Vec2::new(3.0, 0.0)];
+        let mut tr = TrunkTracker::new(TrunkConfig {
+            particles: 4,
+            ..TrunkConfig::default()
+        })
+        .unwrap();
+        tr.particles = vec![
+            Vec2::new(0.0, 0.0),
+            Vec2::new(1.0, 0.0),
+            Vec2::new(2.0, 0.0),
+            Vec2::new(3.0, 0.0),
+        ];
         tr.weights = vec![0.0, 0.75, 0.25, 0.0];
         tr.resample();
         let xs: Vec<f64> = tr.particles.iter().map(|p| p.x).collect();
@@ -676,7 +826,11 @@ mod tests {
 
     #[test]
     fn bad_config_names_the_field() {
-        let err = TrunkTracker::new(TrunkConfig { gate_m: 0.0, ..TrunkConfig::default() }).unwrap_err();
+        let err = TrunkTracker::new(TrunkConfig {
+            gate_m: 0.0,
+            ..TrunkConfig::default()
+        })
+        .unwrap_err();
         assert_eq!(err.key, "gate_m");
     }
 }

@@ -137,7 +137,12 @@ impl ClosedLoopOptions {
     /// Options starting at `start_xy_yaw` with the world's seed, the default time budget and no
     /// recording.
     pub fn new(world: &World, start_xy_yaw: [f64; 3]) -> Self {
-        ClosedLoopOptions { start_xy_yaw, max_sim_s: DEFAULT_MAX_SIM_S, record: None, seed: world.config.seed }
+        ClosedLoopOptions {
+            start_xy_yaw,
+            max_sim_s: DEFAULT_MAX_SIM_S,
+            record: None,
+            seed: world.config.seed,
+        }
     }
 }
 
@@ -257,12 +262,24 @@ impl Recorder {
         meta.insert("world".to_string(), world.config.name.clone());
         meta.insert("seed".to_string(), opts.seed.to_string());
         meta.insert("route".to_string(), "closed_loop".to_string());
-        meta.insert("start_xy_yaw".to_string(), format!("{x:.3},{y:.3},{yaw:.6}"));
+        meta.insert(
+            "start_xy_yaw".to_string(),
+            format!("{x:.3},{y:.3},{yaw:.6}"),
+        );
         meta.insert("max_sim_s".to_string(), opts.max_sim_s.to_string());
-        meta.insert("software".to_string(), format!("orchard-sim {}", env!("CARGO_PKG_VERSION")));
+        meta.insert(
+            "software".to_string(),
+            format!("orchard-sim {}", env!("CARGO_PKG_VERSION")),
+        );
         bag.metadata("orchard", &meta)?;
         write_vehicle_metadata(&mut bag, world)?;
-        Ok(Recorder { bag, topics, estimate, cmd, last_estimate: None })
+        Ok(Recorder {
+            bag,
+            topics,
+            estimate,
+            cmd,
+            last_estimate: None,
+        })
     }
 }
 
@@ -275,10 +292,18 @@ fn timed(f: impl FnOnce()) -> f64 {
 
 fn check_options(opts: &ClosedLoopOptions) -> Result<(), SimError> {
     if !opts.start_xy_yaw.iter().all(|v| v.is_finite()) {
-        return Err(SimError::InvalidOption { name: "start_xy_yaw", expected: "finite numbers", got: format!("{:?}", opts.start_xy_yaw) });
+        return Err(SimError::InvalidOption {
+            name: "start_xy_yaw",
+            expected: "finite numbers",
+            got: format!("{:?}", opts.start_xy_yaw),
+        });
     }
     if !(opts.max_sim_s.is_finite() && opts.max_sim_s > 0.0) {
-        return Err(SimError::InvalidOption { name: "max_sim_s", expected: "a finite number of seconds > 0", got: opts.max_sim_s.to_string() });
+        return Err(SimError::InvalidOption {
+            name: "max_sim_s",
+            expected: "a finite number of seconds > 0",
+            got: opts.max_sim_s.to_string(),
+        });
     }
     Ok(())
 }
@@ -286,7 +311,12 @@ fn check_options(opts: &ClosedLoopOptions) -> Result<(), SimError> {
 /// Runs `pilot` in closed loop on `world` from `opts.start_xy_yaw` until it is done, stops or
 /// the time budget runs out; `progress(fraction)` is called now and then with the fraction of
 /// the time budget used.
-pub fn run_closed_loop(world: &World, opts: &ClosedLoopOptions, pilot: &mut dyn Autopilot, progress: &mut dyn FnMut(f64)) -> Result<ClosedLoopReport, SimError> {
+pub fn run_closed_loop(
+    world: &World,
+    opts: &ClosedLoopOptions,
+    pilot: &mut dyn Autopilot,
+    progress: &mut dyn FnMut(f64),
+) -> Result<ClosedLoopReport, SimError> {
     check_options(opts)?;
     let wall = Instant::now();
     let [x0, y0, yaw0] = opts.start_xy_yaw;
@@ -301,7 +331,8 @@ pub fn run_closed_loop(world: &World, opts: &ClosedLoopOptions, pilot: &mut dyn 
     let mount_msg = record::static_tf_msg(Stamp(START_NS), &core.lidar.mount);
     pilot_wall += timed(|| pilot.on_static_tf(&mount_msg));
     if let Some(r) = rec.as_mut() {
-        r.bag.write(r.topics.tf_static, Stamp(START_NS), &mount_msg)?;
+        r.bag
+            .write(r.topics.tf_static, Stamp(START_NS), &mount_msg)?;
     }
 
     let max_ns = (opts.max_sim_s * 1e9).round() as u64;
@@ -322,7 +353,14 @@ pub fn run_closed_loop(world: &World, opts: &ClosedLoopOptions, pilot: &mut dyn 
         let mut deliver = |ev: Sensed| -> Result<(), SimError> {
             match ev {
                 Sensed::Truth(t, s) => {
-                    truth.push(TruthSample { stamp: t, x: s.x, y: s.y, yaw: s.yaw, speed: s.ground_speed, steer: s.steer });
+                    truth.push(TruthSample {
+                        stamp: t,
+                        x: s.x,
+                        y: s.y,
+                        yaw: s.yaw,
+                        speed: s.ground_speed,
+                        steer: s.steer,
+                    });
                     if let Some(r) = rec.as_mut() {
                         r.topics.write_truth(&mut r.bag, t, &s)?;
                     }
@@ -342,7 +380,9 @@ pub fn run_closed_loop(world: &World, opts: &ClosedLoopOptions, pilot: &mut dyn 
                         r.topics.write_laser_tf(&mut r.bag, sync, sync, reading)?;
                     }
                 }
-                Sensed::Scan { log, sync, line, .. } => {
+                Sensed::Scan {
+                    log, sync, line, ..
+                } => {
                     let msg = record::scan_msg(sync, line);
                     let mut est = None;
                     pilot_wall += timed(|| {
@@ -356,7 +396,11 @@ pub fn run_closed_loop(world: &World, opts: &ClosedLoopOptions, pilot: &mut dyn 
                         estimates.push(e);
                         if let Some(r) = rec.as_mut().filter(|r| r.last_estimate != Some(e.stamp)) {
                             r.last_estimate = Some(e.stamp);
-                            r.bag.write(r.estimate, log, &record::estimate_msg(e.stamp, e.x, e.y, e.yaw, &e.covariance))?;
+                            r.bag.write(
+                                r.estimate,
+                                log,
+                                &record::estimate_msg(e.stamp, e.x, e.y, e.yaw, &e.covariance),
+                            )?;
                         }
                     }
                 }
@@ -367,12 +411,21 @@ pub fn run_closed_loop(world: &World, opts: &ClosedLoopOptions, pilot: &mut dyn 
 
         if t_ns.is_multiple_of(TRUTH_PERIOD_NS) {
             touching.clear();
-            min_clearance = min_clearance.min(obstacles.check(&core.vehicle.footprint(), &mut touching));
+            min_clearance =
+                min_clearance.min(obstacles.check(&core.vehicle.footprint(), &mut touching));
             touching.sort_unstable();
             touching.dedup();
             let s = &core.vehicle.state;
-            for what in touching.iter().filter(|w| touching_before.binary_search(w).is_err()) {
-                events.push(CollisionEvent { stamp: core.stamp(), struck: *what, x: s.x, y: s.y });
+            for what in touching
+                .iter()
+                .filter(|w| touching_before.binary_search(w).is_err())
+            {
+                events.push(CollisionEvent {
+                    stamp: core.stamp(),
+                    struck: *what,
+                    x: s.x,
+                    y: s.y,
+                });
             }
             std::mem::swap(&mut touching, &mut touching_before);
         }
@@ -390,8 +443,14 @@ pub fn run_closed_loop(world: &World, opts: &ClosedLoopOptions, pilot: &mut dyn 
             pilot_wall += timed(|| control = pilot.control(stamp));
             let held = core.vehicle.state.steer;
             set_point = match control {
-                Control::Drive { speed_m_s, steer_rad } if speed_m_s.is_finite() && steer_rad.is_finite() => (speed_m_s, steer_rad),
-                Control::Drive { speed_m_s, steer_rad } => {
+                Control::Drive {
+                    speed_m_s,
+                    steer_rad,
+                } if speed_m_s.is_finite() && steer_rad.is_finite() => (speed_m_s, steer_rad),
+                Control::Drive {
+                    speed_m_s,
+                    steer_rad,
+                } => {
                     let reason = format!("invalid command from the autopilot: speed {speed_m_s} m/s, steer {steer_rad} rad");
                     ending = Some(EndReason::Stopped { reason });
                     (0.0, held)
@@ -405,13 +464,24 @@ pub fn run_closed_loop(world: &World, opts: &ClosedLoopOptions, pilot: &mut dyn 
                     (0.0, held)
                 }
             };
-            commands.push(CommandSample { stamp, speed_m_s: set_point.0, steer_rad: set_point.1 });
+            commands.push(CommandSample {
+                stamp,
+                speed_m_s: set_point.0,
+                steer_rad: set_point.1,
+            });
             if let Some(r) = rec.as_mut() {
-                r.bag.write(r.cmd, stamp, &record::command_msg(stamp, set_point.0, set_point.1))?;
+                r.bag.write(
+                    r.cmd,
+                    stamp,
+                    &record::command_msg(stamp, set_point.0, set_point.1),
+                )?;
             }
         }
         core.step(set_point.0, set_point.1);
-        if ending.is_some() && stopped_at.is_none() && core.vehicle.state.wheel_speed < STOPPED_SPEED_M_S {
+        if ending.is_some()
+            && stopped_at.is_none()
+            && core.vehicle.state.wheel_speed < STOPPED_SPEED_M_S
+        {
             stopped_at = Some(core.t_ns);
         }
         let frac = core.t_ns as f64 / max_ns as f64;

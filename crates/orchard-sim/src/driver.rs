@@ -48,8 +48,23 @@ pub struct HumanDriver {
 
 impl HumanDriver {
     /// A driver for `route` at `cruise` m/s with the given lateral wander (m, 1σ).
-    pub fn new(route: Route, cruise: f64, lateral_std: f64, wheelbase: f64, max_steer: f64) -> Self {
-        HumanDriver { route, cruise, lateral_std, wander: 0.0, speed_wander: 0.0, progress: 0.0, wheelbase, max_steer }
+    pub fn new(
+        route: Route,
+        cruise: f64,
+        lateral_std: f64,
+        wheelbase: f64,
+        max_steer: f64,
+    ) -> Self {
+        HumanDriver {
+            route,
+            cruise,
+            lateral_std,
+            wander: 0.0,
+            speed_wander: 0.0,
+            progress: 0.0,
+            wheelbase,
+            max_steer,
+        }
     }
 
     /// The route being followed.
@@ -77,7 +92,9 @@ impl HumanDriver {
         self.speed_wander = b * self.speed_wander + (1.0 - b * b).sqrt() * SPEED_WANDER * z2;
 
         let p = s.xy();
-        self.progress = self.route.project(p, self.progress - 0.5, self.progress + 3.0);
+        self.progress = self
+            .route
+            .project(p, self.progress - 0.5, self.progress + 3.0);
         let remaining = self.route.length() - self.progress;
         let v = s.ground_speed.max(0.3);
         let lookahead = (1.5 + 0.6 * v).min(remaining.max(0.5) + 1.0);
@@ -97,9 +114,19 @@ impl HumanDriver {
         let steer = (self.wheelbase * curvature).clamp(-self.max_steer, self.max_steer);
 
         let k_ahead = self.route.max_curvature_ahead(self.progress, 2.0 * v + 3.0);
-        let v_turn = if k_ahead > 0.0 { (TURN_LAT_ACCEL / k_ahead).sqrt() } else { f64::INFINITY };
+        let v_turn = if k_ahead > 0.0 {
+            (TURN_LAT_ACCEL / k_ahead).sqrt()
+        } else {
+            f64::INFINITY
+        };
         let v_stop = (2.0 * STOP_DECEL * (remaining - 0.1).max(0.0)).sqrt();
-        let speed = if remaining < 0.15 { 0.0 } else { (self.cruise * (1.0 + self.speed_wander)).min(v_turn).min(v_stop) };
+        let speed = if remaining < 0.15 {
+            0.0
+        } else {
+            (self.cruise * (1.0 + self.speed_wander))
+                .min(v_turn)
+                .min(v_stop)
+        };
         Command { speed, steer }
     }
 }

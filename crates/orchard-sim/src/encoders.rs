@@ -43,15 +43,30 @@ impl Encoders {
     }
 
     /// Reads both encoders at time `t` (s) given the true wheel angle and steering angle.
-    pub fn read(&mut self, t: f64, wheel_angle: f64, steer: f64, rng: &mut Pcg64Mcg) -> EncoderReading {
+    pub fn read(
+        &mut self,
+        t: f64,
+        wheel_angle: f64,
+        steer: f64,
+        rng: &mut Pcg64Mcg,
+    ) -> EncoderReading {
         let wheel = (wheel_angle / self.tick).floor() * self.tick;
         let z: f64 = rng.sample(StandardNormal);
-        let s = ((steer + self.steer_offset + self.steer_noise * z) / self.steer_step).round() * self.steer_step;
+        let s = ((steer + self.steer_offset + self.steer_noise * z) / self.steer_step).round()
+            * self.steer_step;
         let (wv, sr) = match self.last {
-            Some((t_prev, prev)) if t > t_prev => ((wheel - prev.wheel_angle) / (t - t_prev), (s - prev.steer) / (t - t_prev)),
+            Some((t_prev, prev)) if t > t_prev => (
+                (wheel - prev.wheel_angle) / (t - t_prev),
+                (s - prev.steer) / (t - t_prev),
+            ),
             _ => (0.0, 0.0),
         };
-        let r = EncoderReading { wheel_angle: wheel, wheel_velocity: wv, steer: s, steer_rate: sr };
+        let r = EncoderReading {
+            wheel_angle: wheel,
+            wheel_velocity: wv,
+            steer: s,
+            steer_rate: sr,
+        };
         self.last = Some((t, r));
         r
     }

@@ -20,7 +20,10 @@ pub mod run;
 mod stepper;
 pub mod vehicle;
 
-pub use closed_loop::{run_closed_loop, Autopilot, ClosedLoopOptions, ClosedLoopReport, Control, EndReason, EstimatedPose};
+pub use closed_loop::{
+    run_closed_loop, Autopilot, ClosedLoopOptions, ClosedLoopReport, Control, EndReason,
+    EstimatedPose,
+};
 pub use error::SimError;
 pub use run::{simulate, RouteKind, SimOptions, SimReport};
 

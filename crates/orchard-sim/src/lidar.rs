@@ -51,7 +51,9 @@ impl Motor {
     /// From the noise profile's relative speed ripple.
     pub fn new(noise: &NoiseParams) -> Self {
         let period = std::f64::consts::TAU / MOTOR_RATE;
-        Motor { ripple: noise.motor_speed_ripple * MOTOR_RATE * period / std::f64::consts::TAU }
+        Motor {
+            ripple: noise.motor_speed_ripple * MOTOR_RATE * period / std::f64::consts::TAU,
+        }
     }
     /// True cumulative motor angle at `t` seconds.
     pub fn angle(&self, t: f64) -> f64 {
@@ -88,7 +90,10 @@ pub struct ScanLine {
 /// Isometry from a mount config (xyz, roll/pitch/yaw in degrees).
 pub fn mount_isometry(m: &MountConfig) -> Isometry3<f64> {
     let [r, p, y] = m.rpy_deg.map(f64::to_radians);
-    Isometry3::from_parts(Translation3::new(m.xyz_m[0], m.xyz_m[1], m.xyz_m[2]), UnitQuaternion::from_euler_angles(r, p, y))
+    Isometry3::from_parts(
+        Translation3::new(m.xyz_m[0], m.xyz_m[1], m.xyz_m[2]),
+        UnitQuaternion::from_euler_angles(r, p, y),
+    )
 }
 
 fn gaussian(h: u64) -> f64 {
@@ -106,12 +111,28 @@ impl RotatingLidar {
                 Vec3::new(a.cos(), a.sin(), 0.0)
             })
             .collect();
-        RotatingLidar { mount: mount_isometry(mount), motor: Motor::new(noise), noise: noise.clone(), seed, dirs }
+        RotatingLidar {
+            mount: mount_isometry(mount),
+            motor: Motor::new(noise),
+            noise: noise.clone(),
+            seed,
+            dirs,
+        }
     }
 
     /// Scans line `k` starting at `t0` (s); `body_at(t)` gives the world pose of `base_link`.
-    pub fn scan(&self, k: u64, t0: f64, body_at: &dyn Fn(f64) -> Isometry3<f64>, scene: &Scene, scratch: &mut CastScratch) -> ScanLine {
-        let mut out = ScanLine { ranges: Vec::with_capacity(BEAMS), intensities: Vec::with_capacity(BEAMS) };
+    pub fn scan(
+        &self,
+        k: u64,
+        t0: f64,
+        body_at: &dyn Fn(f64) -> Isometry3<f64>,
+        scene: &Scene,
+        scratch: &mut CastScratch,
+    ) -> ScanLine {
+        let mut out = ScanLine {
+            ranges: Vec::with_capacity(BEAMS),
+            intensities: Vec::with_capacity(BEAMS),
+        };
         let scan_key = mix64(self.seed ^ mix64(k.wrapping_add(0x1D4B)));
         let n = &self.noise;
         for (i, d_laser) in self.dirs.iter().enumerate() {
@@ -138,7 +159,8 @@ impl RotatingLidar {
                     let mut intensity = if h.material.is_retro() {
                         RETRO_INTENSITY * (1.0 - 0.4 * h.range / RANGE_MAX)
                     } else {
-                        DIFFUSE_INTENSITY * h.material.reflectivity() * h.cos_incidence.max(0.05) / (1.0 + 0.1 * h.range)
+                        DIFFUSE_INTENSITY * h.material.reflectivity() * h.cos_incidence.max(0.05)
+                            / (1.0 + 0.1 * h.range)
                     };
                     intensity *= 1.0 + 0.05 * gaussian(mix64(key ^ 4));
                     if u_spur < n.lidar_spurious {
@@ -150,7 +172,8 @@ impl RotatingLidar {
                         out.ranges.push(f32::NEG_INFINITY);
                         out.intensities.push(0.0);
                     } else {
-                        out.ranges.push(((r / RANGE_QUANTUM).round() * RANGE_QUANTUM) as f32);
+                        out.ranges
+                            .push(((r / RANGE_QUANTUM).round() * RANGE_QUANTUM) as f32);
                         out.intensities.push(intensity.max(0.0).round() as f32);
                     }
                 }

@@ -80,8 +80,14 @@ fn quad_distance(a: &[Vec2; 4], b: &[Vec2; 4]) -> f64 {
     if quads_overlap(a, b) {
         return 0.0;
     }
-    let ab = b.iter().map(|p| footprint_distance(a, *p)).fold(f64::INFINITY, f64::min);
-    let ba = a.iter().map(|p| footprint_distance(b, *p)).fold(f64::INFINITY, f64::min);
+    let ab = b
+        .iter()
+        .map(|p| footprint_distance(a, *p))
+        .fold(f64::INFINITY, f64::min);
+    let ba = a
+        .iter()
+        .map(|p| footprint_distance(b, *p))
+        .fold(f64::INFINITY, f64::min);
     ab.min(ba)
 }
 
@@ -90,30 +96,57 @@ impl Obstacles {
     pub fn new(world: &World) -> Self {
         let mut items = Vec::new();
         for (i, t) in world.trees.iter().enumerate() {
-            items.push((Struck::Trunk(i), Footprint::Circle { center: Vec2::from(t.world), radius: t.trunk_radius }));
+            items.push((
+                Struck::Trunk(i),
+                Footprint::Circle {
+                    center: Vec2::from(t.world),
+                    radius: t.trunk_radius,
+                },
+            ));
         }
         for (i, l) in world.landmarks.iter().enumerate() {
-            items.push((Struck::Post(i), Footprint::Circle { center: Vec2::from(l.world), radius: world.config.landmarks.post_radius_m }));
+            items.push((
+                Struck::Post(i),
+                Footprint::Circle {
+                    center: Vec2::from(l.world),
+                    radius: world.config.landmarks.post_radius_m,
+                },
+            ));
         }
         for (i, r) in world.reflectors.iter().enumerate() {
             let radius = world.config.landmarks.extra_reflectors[i].radius_m;
-            items.push((Struck::Reflector(i), Footprint::Circle { center: Vec2::from(r.world), radius }));
+            items.push((
+                Struck::Reflector(i),
+                Footprint::Circle {
+                    center: Vec2::from(r.world),
+                    radius,
+                },
+            ));
         }
         for (i, o) in world.obstacles.iter().enumerate() {
             let shape = match o.footprint {
-                orchard_world::ObstacleFootprint::Circle { center, radius } => Footprint::Circle { center: Vec2::from(center), radius },
-                orchard_world::ObstacleFootprint::Box { corners } => Footprint::Quad(corners.map(Vec2::from)),
+                orchard_world::ObstacleFootprint::Circle { center, radius } => Footprint::Circle {
+                    center: Vec2::from(center),
+                    radius,
+                },
+                orchard_world::ObstacleFootprint::Box { corners } => {
+                    Footprint::Quad(corners.map(Vec2::from))
+                }
             };
             items.push((Struck::Obstacle(i), shape));
         }
         let mut buckets: BTreeMap<(i64, i64), Vec<usize>> = BTreeMap::new();
         for (k, (_, shape)) in items.iter().enumerate() {
             match shape {
-                Footprint::Circle { center, .. } => buckets.entry(cell_of(*center)).or_default().push(k),
+                Footprint::Circle { center, .. } => {
+                    buckets.entry(cell_of(*center)).or_default().push(k)
+                }
                 // A box goes into every cell its bounding rectangle touches, so a large one is
                 // found wherever the footprint meets it.
                 Footprint::Quad(q) => {
-                    let (lo, hi) = q.iter().fold((q[0], q[0]), |(lo, hi), p| (lo.inf(p), hi.sup(p)));
+                    let (lo, hi) = q
+                        .iter()
+                        .fold((q[0], q[0]), |(lo, hi), p| (lo.inf(p), hi.sup(p)));
                     let ((i0, j0), (i1, j1)) = (cell_of(lo), cell_of(hi));
                     for i in i0..=i1 {
                         for j in j0..=j1 {
@@ -134,7 +167,9 @@ impl Obstacles {
         let mut best = f64::INFINITY;
         for di in -1..=1 {
             for dj in -1..=1 {
-                let Some(b) = self.buckets.get(&(ci + di, cj + dj)) else { continue };
+                let Some(b) = self.buckets.get(&(ci + di, cj + dj)) else {
+                    continue;
+                };
                 for &k in b {
                     let (what, shape) = &self.items[k];
                     let (d, overlap) = match shape {
@@ -168,7 +203,12 @@ mod tests {
     use super::*;
 
     fn square(c: Vec2, h: f64) -> [Vec2; 4] {
-        [c + Vec2::new(-h, h), c + Vec2::new(-h, -h), c + Vec2::new(h, -h), c + Vec2::new(h, h)]
+        [
+            c + Vec2::new(-h, h),
+            c + Vec2::new(-h, -h),
+            c + Vec2::new(h, -h),
+            c + Vec2::new(h, h),
+        ]
     }
 
     #[test]
@@ -179,7 +219,12 @@ mod tests {
         assert!((quad_distance(&a, &square(Vec2::new(3.0, 0.0), 0.5)) - 1.5).abs() < 1e-12);
         // Rotated by 45°, corner first: separated along the diagonal.
         let d = std::f64::consts::FRAC_1_SQRT_2;
-        let diamond = [Vec2::new(3.0, 0.0), Vec2::new(3.0 + d, -d), Vec2::new(3.0 + 2.0 * d, 0.0), Vec2::new(3.0 + d, d)];
+        let diamond = [
+            Vec2::new(3.0, 0.0),
+            Vec2::new(3.0 + d, -d),
+            Vec2::new(3.0 + 2.0 * d, 0.0),
+            Vec2::new(3.0 + d, d),
+        ];
         assert!((quad_distance(&a, &diamond) - 2.0).abs() < 1e-12);
     }
 }

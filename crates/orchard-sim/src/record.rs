@@ -4,8 +4,8 @@
 use nalgebra::{Isometry3, UnitQuaternion};
 use orchard_core::{frames, Stamp};
 use orchard_io::ros::{
-    Header, JointState, LaserScan, Odometry, Point, Pose, PoseWithCovariance, Quaternion, TFMessage, Transform, TransformStamped, Twist,
-    TwistWithCovariance, Vector3,
+    Header, JointState, LaserScan, Odometry, Point, Pose, PoseWithCovariance, Quaternion,
+    TFMessage, Transform, TransformStamped, Twist, TwistWithCovariance, Vector3,
 };
 use orchard_io::{BagWriter, IoError, TopicId};
 
@@ -58,12 +58,24 @@ pub struct Topics {
 }
 
 fn quat(q: &UnitQuaternion<f64>) -> Quaternion {
-    Quaternion { x: q.i, y: q.j, z: q.k, w: q.w }
+    Quaternion {
+        x: q.i,
+        y: q.j,
+        z: q.k,
+        w: q.w,
+    }
 }
 
 fn transform(iso: &Isometry3<f64>) -> Transform {
     let t = iso.translation.vector;
-    Transform { translation: Vector3 { x: t.x, y: t.y, z: t.z }, rotation: quat(&iso.rotation) }
+    Transform {
+        translation: Vector3 {
+            x: t.x,
+            y: t.y,
+            z: t.z,
+        },
+        rotation: quat(&iso.rotation),
+    }
 }
 
 /// `/tf_static`: base_link → lidar_mount.
@@ -90,11 +102,29 @@ pub fn truth_msg(t: Stamp, s: &VehicleState) -> Odometry {
     Odometry {
         header: Header::new(t, frames::MAP),
         child_frame_id: frames::BASE_LINK.into(),
-        pose: PoseWithCovariance { pose: Pose { position: Point { x: p.x, y: p.y, z: p.z }, orientation: quat(&pose.rotation) }, covariance: pc },
+        pose: PoseWithCovariance {
+            pose: Pose {
+                position: Point {
+                    x: p.x,
+                    y: p.y,
+                    z: p.z,
+                },
+                orientation: quat(&pose.rotation),
+            },
+            covariance: pc,
+        },
         twist: TwistWithCovariance {
             twist: Twist {
-                linear: Vector3 { x: s.ground_speed, y: s.lateral_speed, z: 0.0 },
-                angular: Vector3 { x: 0.0, y: 0.0, z: s.yaw_rate },
+                linear: Vector3 {
+                    x: s.ground_speed,
+                    y: s.lateral_speed,
+                    z: 0.0,
+                },
+                angular: Vector3 {
+                    x: 0.0,
+                    y: 0.0,
+                    z: s.yaw_rate,
+                },
             },
             covariance: tc,
         },
@@ -131,7 +161,14 @@ pub fn laser_tf_msg(t: Stamp, angle: f64) -> TFMessage {
         transforms: vec![TransformStamped {
             header: Header::new(t, frames::LIDAR_MOUNT),
             child_frame_id: frames::LASER.into(),
-            transform: Transform { translation: Vector3 { x: 0.0, y: 0.0, z: 0.0 }, rotation: quat(&rot) },
+            transform: Transform {
+                translation: Vector3 {
+                    x: 0.0,
+                    y: 0.0,
+                    z: 0.0,
+                },
+                rotation: quat(&rot),
+            },
         }],
     }
 }
@@ -167,8 +204,17 @@ pub fn estimate_msg(t: Stamp, x: f64, y: f64, yaw: f64, cov: &[f64; 9]) -> Odome
     Odometry {
         header: Header::new(t, frames::MAP),
         child_frame_id: frames::BASE_LINK.into(),
-        pose: PoseWithCovariance { pose: Pose { position: Point { x, y, z: 0.0 }, orientation: quat(&q) }, covariance: pc },
-        twist: TwistWithCovariance { twist: Twist::default(), covariance: [0.0; 36] },
+        pose: PoseWithCovariance {
+            pose: Pose {
+                position: Point { x, y, z: 0.0 },
+                orientation: quat(&q),
+            },
+            covariance: pc,
+        },
+        twist: TwistWithCovariance {
+            twist: Twist::default(),
+            covariance: [0.0; 36],
+        },
     }
 }
 
@@ -198,32 +244,66 @@ impl Topics {
     }
 
     /// Writes [`static_tf_msg`].
-    pub fn write_static(&self, bag: &mut BagWriter, t: Stamp, lidar_mount: &Isometry3<f64>) -> Result<(), IoError> {
+    pub fn write_static(
+        &self,
+        bag: &mut BagWriter,
+        t: Stamp,
+        lidar_mount: &Isometry3<f64>,
+    ) -> Result<(), IoError> {
         bag.write(self.tf_static, t, &static_tf_msg(t, lidar_mount))
     }
 
     /// Writes [`truth_msg`].
-    pub fn write_truth(&self, bag: &mut BagWriter, t: Stamp, s: &VehicleState) -> Result<(), IoError> {
+    pub fn write_truth(
+        &self,
+        bag: &mut BagWriter,
+        t: Stamp,
+        s: &VehicleState,
+    ) -> Result<(), IoError> {
         bag.write(self.truth, t, &truth_msg(t, s))
     }
 
     /// Writes [`encoders_msg`].
-    pub fn write_encoders(&self, bag: &mut BagWriter, t: Stamp, e: &EncoderReading) -> Result<(), IoError> {
+    pub fn write_encoders(
+        &self,
+        bag: &mut BagWriter,
+        t: Stamp,
+        e: &EncoderReading,
+    ) -> Result<(), IoError> {
         bag.write(self.joints, t, &encoders_msg(t, e))
     }
 
     /// Writes [`motor_msg`] at log time `log`.
-    pub fn write_motor(&self, bag: &mut BagWriter, log: Stamp, t: Stamp, angle: f64, rate: f64) -> Result<(), IoError> {
+    pub fn write_motor(
+        &self,
+        bag: &mut BagWriter,
+        log: Stamp,
+        t: Stamp,
+        angle: f64,
+        rate: f64,
+    ) -> Result<(), IoError> {
         bag.write(self.motor, log, &motor_msg(t, angle, rate))
     }
 
     /// Writes [`laser_tf_msg`] at log time `log`.
-    pub fn write_laser_tf(&self, bag: &mut BagWriter, log: Stamp, t: Stamp, angle: f64) -> Result<(), IoError> {
+    pub fn write_laser_tf(
+        &self,
+        bag: &mut BagWriter,
+        log: Stamp,
+        t: Stamp,
+        angle: f64,
+    ) -> Result<(), IoError> {
         bag.write(self.tf, log, &laser_tf_msg(t, angle))
     }
 
     /// Writes [`scan_msg`] at log time `log`.
-    pub fn write_scan(&self, bag: &mut BagWriter, log: Stamp, t: Stamp, line: ScanLine) -> Result<(), IoError> {
+    pub fn write_scan(
+        &self,
+        bag: &mut BagWriter,
+        log: Stamp,
+        t: Stamp,
+        line: ScanLine,
+    ) -> Result<(), IoError> {
         bag.write(self.scan, log, &scan_msg(t, line))
     }
 }

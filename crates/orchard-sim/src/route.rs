@@ -55,7 +55,12 @@ impl Segment {
                 let len = d.norm().max(1e-12);
                 (a + d * (s / len), d.y.atan2(d.x), 0.0)
             }
-            Segment::Arc { center, radius, start, sweep } => {
+            Segment::Arc {
+                center,
+                radius,
+                start,
+                sweep,
+            } => {
                 let ang = start + sweep.signum() * s / radius;
                 let p = center + Vec2::new(ang.cos(), ang.sin()) * radius;
                 let heading = ang + sweep.signum() * std::f64::consts::FRAC_PI_2;
@@ -102,7 +107,10 @@ impl Route {
             acc += s.length();
             cumulative.push(acc);
         }
-        Route { segments, cumulative }
+        Route {
+            segments,
+            cumulative,
+        }
     }
     /// Total length (m).
     pub fn length(&self) -> f64 {
@@ -111,7 +119,10 @@ impl Route {
     /// Point, heading and curvature at arc length `s` (clamped to the route).
     pub fn at(&self, s: f64) -> (Vec2, f64, f64) {
         let s = s.clamp(0.0, self.length());
-        let k = match self.cumulative.binary_search_by(|c| c.partial_cmp(&s).unwrap_or(std::cmp::Ordering::Less)) {
+        let k = match self
+            .cumulative
+            .binary_search_by(|c| c.partial_cmp(&s).unwrap_or(std::cmp::Ordering::Less))
+        {
             Ok(i) => i.min(self.segments.len() - 1),
             Err(i) => (i - 1).min(self.segments.len() - 1),
         };
@@ -163,7 +174,10 @@ pub fn mapping_route(world: &World, laps: u32) -> Result<Route, RouteError> {
     let y_1 = width + 0.5 * b.row_spacing_m;
     let r_min = world.min_turning_radius();
     let r = CORNER_RADIUS_FACTOR * r_min;
-    let infeasible = |reason: String| RouteError::Infeasible { route: "mapping".into(), reason };
+    let infeasible = |reason: String| RouteError::Infeasible {
+        route: "mapping".into(),
+        reason,
+    };
     let need = v.width_m + 2.0 * SAFETY_MARGIN_M;
     if b.headland_m < need {
         return Err(infeasible(format!(
@@ -172,13 +186,25 @@ pub fn mapping_route(world: &World, laps: u32) -> Result<Route, RouteError> {
         )));
     }
     if 2.0 * r > (x_e - x_s) || 2.0 * r > (y_1 - y_0) {
-        return Err(infeasible(format!("block too small for corner turns of radius {r:.2} m")));
+        return Err(infeasible(format!(
+            "block too small for corner turns of radius {r:.2} m"
+        )));
     }
     use std::f64::consts::{FRAC_PI_2, PI};
     // Corners in block frame, driving clockwise: (x_s, y_0) → up the start headland → (x_s, y_1)
     // → along the far side → (x_e, y_1) → down the end headland → (x_e, y_0) → back.
-    let corners = [Vec2::new(x_s, y_1), Vec2::new(x_e, y_1), Vec2::new(x_e, y_0), Vec2::new(x_s, y_0)];
-    let dirs = [Vec2::new(0.0, 1.0), Vec2::new(1.0, 0.0), Vec2::new(0.0, -1.0), Vec2::new(-1.0, 0.0)];
+    let corners = [
+        Vec2::new(x_s, y_1),
+        Vec2::new(x_e, y_1),
+        Vec2::new(x_e, y_0),
+        Vec2::new(x_s, y_0),
+    ];
+    let dirs = [
+        Vec2::new(0.0, 1.0),
+        Vec2::new(1.0, 0.0),
+        Vec2::new(0.0, -1.0),
+        Vec2::new(-1.0, 0.0),
+    ];
     let start = Vec2::new(x_s, y_0 + r);
     let mut segs_block = Vec::new();
     let mut pos = start;
@@ -188,12 +214,20 @@ pub fn mapping_route(world: &World, laps: u32) -> Result<Route, RouteError> {
             let d_in = dirs[k];
             let d_out = dirs[(k + 1) % 4];
             let arc_start = c - d_in * r;
-            segs_block.push(Segment::Line { a: pos, b: arc_start });
+            segs_block.push(Segment::Line {
+                a: pos,
+                b: arc_start,
+            });
             // Right turn: centre lies to the right of the incoming direction.
             let right = Vec2::new(d_in.y, -d_in.x);
             let center = arc_start + right * r;
             let start_ang = (arc_start - center).y.atan2((arc_start - center).x);
-            segs_block.push(Segment::Arc { center, radius: r, start: start_ang, sweep: -FRAC_PI_2 });
+            segs_block.push(Segment::Arc {
+                center,
+                radius: r,
+                start: start_ang,
+                sweep: -FRAC_PI_2,
+            });
             pos = c + d_out * r;
         }
     }
@@ -202,13 +236,26 @@ pub fn mapping_route(world: &World, laps: u32) -> Result<Route, RouteError> {
     let segments: Vec<Segment> = segs_block
         .into_iter()
         .map(|s| match s {
-            Segment::Line { a, b } => Segment::Line { a: world.to_world(a), b: world.to_world(b) },
-            Segment::Arc { center, radius, start, sweep } => {
+            Segment::Line { a, b } => Segment::Line {
+                a: world.to_world(a),
+                b: world.to_world(b),
+            },
+            Segment::Arc {
+                center,
+                radius,
+                start,
+                sweep,
+            } => {
                 let mut st = start + heading;
                 if st > PI {
                     st -= 2.0 * PI;
                 }
-                Segment::Arc { center: world.to_world(center), radius, start: st, sweep }
+                Segment::Arc {
+                    center: world.to_world(center),
+                    radius,
+                    start: st,
+                    sweep,
+                }
             }
         })
         .collect();
@@ -233,26 +280,47 @@ pub fn check_drivable(world: &World, route: &Route, name: &str) -> Result<(), Ro
     let b = &world.config.block;
     let v = &world.config.vehicle;
     let width = (b.rows as f64 - 1.0) * b.row_spacing_m;
-    let (x_lo, x_hi) = (-b.post_offset_m - b.headland_m, b.row_length_m + b.post_offset_m + b.headland_m);
+    let (x_lo, x_hi) = (
+        -b.post_offset_m - b.headland_m,
+        b.row_length_m + b.post_offset_m + b.headland_m,
+    );
     let (y_lo, y_hi) = (-b.side_margin_m, width + b.side_margin_m);
     let rear = v.length_m - v.front_overhang_m;
     let mut obstacles: Vec<(Vec2, f64, String)> = Vec::new();
     for l in &world.landmarks {
-        obstacles.push((Vec2::new(l.world[0], l.world[1]), world.config.landmarks.post_radius_m, format!("landmark post {}", l.id)));
+        obstacles.push((
+            Vec2::new(l.world[0], l.world[1]),
+            world.config.landmarks.post_radius_m,
+            format!("landmark post {}", l.id),
+        ));
     }
     for (i, r) in world.config.landmarks.extra_reflectors.iter().enumerate() {
-        obstacles.push((Vec2::from(world.reflectors[i].world), r.radius_m, format!("reflector {i} ({})", r.kind)));
+        obstacles.push((
+            Vec2::from(world.reflectors[i].world),
+            r.radius_m,
+            format!("reflector {i} ({})", r.kind),
+        ));
     }
     for (i, t) in world.trees.iter().enumerate() {
-        obstacles.push((Vec2::from(t.world), t.trunk_radius, format!("tree {i} of row {}", t.row)));
+        obstacles.push((
+            Vec2::from(t.world),
+            t.trunk_radius,
+            format!("tree {i} of row {}", t.row),
+        ));
     }
     for (i, o) in world.obstacles.iter().enumerate() {
         // Boxes as their circumscribed circle: conservative.
         let r = match o.footprint {
             orchard_world::ObstacleFootprint::Circle { radius, .. } => radius,
-            orchard_world::ObstacleFootprint::Box { corners } => (Vec2::from(corners[0]) - Vec2::from(o.world)).norm(),
+            orchard_world::ObstacleFootprint::Box { corners } => {
+                (Vec2::from(corners[0]) - Vec2::from(o.world)).norm()
+            }
         };
-        obstacles.push((Vec2::from(o.world), r, format!("obstacle {i} ({:?})", o.kind).to_lowercase()));
+        obstacles.push((
+            Vec2::from(o.world),
+            r,
+            format!("obstacle {i} ({:?})", o.kind).to_lowercase(),
+        ));
     }
     let mut s = 0.0;
     while s <= route.length() {
@@ -260,7 +328,12 @@ pub fn check_drivable(world: &World, route: &Route, name: &str) -> Result<(), Ro
         let fwd = Vec2::new(h.cos(), h.sin());
         let left = Vec2::new(-fwd.y, fwd.x);
         let hw = 0.5 * v.width_m;
-        let corners = [p - fwd * rear + left * hw, p - fwd * rear - left * hw, p + fwd * v.front_overhang_m - left * hw, p + fwd * v.front_overhang_m + left * hw];
+        let corners = [
+            p - fwd * rear + left * hw,
+            p - fwd * rear - left * hw,
+            p + fwd * v.front_overhang_m - left * hw,
+            p + fwd * v.front_overhang_m + left * hw,
+        ];
         for c in corners {
             let cb = world.to_block(c);
             if cb.x < x_lo || cb.x > x_hi || cb.y < y_lo || cb.y > y_hi {
@@ -304,7 +377,10 @@ mod tests {
             let r = mapping_route(&w, 2).unwrap_or_else(|e| panic!("{name}: {e}"));
             let (a, ha, _) = r.at(0.0);
             let (b, hb, _) = r.at(r.length());
-            assert!((a - b).norm() < 1e-9 && orchard_core::wrap_angle(ha - hb).abs() < 1e-9, "{name}: route must end where it starts");
+            assert!(
+                (a - b).norm() < 1e-9 && orchard_core::wrap_angle(ha - hb).abs() < 1e-9,
+                "{name}: route must end where it starts"
+            );
         }
     }
 
@@ -316,7 +392,10 @@ mod tests {
         c.landmarks.extra_reflectors.clear();
         let w = orchard_world::World::build(c).unwrap();
         let e = mapping_route(&w, 2).unwrap_err().to_string();
-        assert!(e.contains("headland S = 1.50 m") && e.contains("width 1.50 m"), "{e}");
+        assert!(
+            e.contains("headland S = 1.50 m") && e.contains("width 1.50 m"),
+            "{e}"
+        );
     }
 
     #[test]
@@ -338,7 +417,12 @@ mod tests {
 
     #[test]
     fn arc_points_have_the_arc_radius_and_tangent_heading() {
-        let seg = Segment::Arc { center: Vec2::new(1.0, 2.0), radius: 3.0, start: 0.0, sweep: -1.0 };
+        let seg = Segment::Arc {
+            center: Vec2::new(1.0, 2.0),
+            radius: 3.0,
+            start: 0.0,
+            sweep: -1.0,
+        };
         let (p, h, k) = seg.at(1.5);
         assert!(((p - Vec2::new(1.0, 2.0)).norm() - 3.0).abs() < 1e-12);
         assert!((k + 1.0 / 3.0).abs() < 1e-12);

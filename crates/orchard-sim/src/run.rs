@@ -17,8 +17,8 @@ use crate::lidar::{MOTOR_RATE, SCAN_RATE_HZ};
 use crate::obstacles::Obstacles;
 use crate::record::Topics;
 use crate::route::{mapping_route, Route};
-use crate::stepper::{Sensed, SimCore};
 pub use crate::stepper::START_NS;
+use crate::stepper::{Sensed, SimCore};
 
 /// Driver (human or controller) update period (ns): 100 Hz.
 const DRIVER_PERIOD_NS: u64 = 10_000_000;
@@ -58,7 +58,11 @@ pub struct SimOptions {
 
 impl Default for SimOptions {
     fn default() -> Self {
-        SimOptions { route: RouteKind::Mapping, laps: 2, cruise_mps: 1.8 }
+        SimOptions {
+            route: RouteKind::Mapping,
+            laps: 2,
+            cruise_mps: 1.8,
+        }
     }
 }
 
@@ -101,7 +105,12 @@ pub fn build_route(world: &World, opts: &SimOptions) -> Result<Route, SimError> 
 
 /// Simulates the drive of `opts` in `world` and records it to `out`; `progress(fraction)` is
 /// called now and then with the fraction of the route driven.
-pub fn simulate(world: &World, opts: &SimOptions, out: &Path, progress: &mut dyn FnMut(f64)) -> Result<SimReport, SimError> {
+pub fn simulate(
+    world: &World,
+    opts: &SimOptions,
+    out: &Path,
+    progress: &mut dyn FnMut(f64),
+) -> Result<SimReport, SimError> {
     let wall = Instant::now();
     let route = build_route(world, opts)?;
     let noise = &world.noise;
@@ -110,7 +119,13 @@ pub fn simulate(world: &World, opts: &SimOptions, out: &Path, progress: &mut dyn
     let mut core = SimCore::new(world, p0.x, p0.y, h0, seed);
     let params = core.vehicle.params.clone();
     let cruise = opts.cruise_mps.min(params.max_speed);
-    let mut driver = HumanDriver::new(route.clone(), cruise, noise.driver_lateral_std_m, params.wheelbase, params.max_steer);
+    let mut driver = HumanDriver::new(
+        route.clone(),
+        cruise,
+        noise.driver_lateral_std_m,
+        params.wheelbase,
+        params.max_steer,
+    );
     let obstacles = Obstacles::new(world);
 
     let mut bag = BagWriter::create(out)?;
@@ -119,17 +134,29 @@ pub fn simulate(world: &World, opts: &SimOptions, out: &Path, progress: &mut dyn
     let mut meta = BTreeMap::new();
     meta.insert("world".to_string(), world.config.name.clone());
     meta.insert("seed".to_string(), seed.to_string());
-    meta.insert("route".to_string(), format!("{:?}", opts.route).to_lowercase());
+    meta.insert(
+        "route".to_string(),
+        format!("{:?}", opts.route).to_lowercase(),
+    );
     meta.insert("laps".to_string(), opts.laps.to_string());
-    meta.insert("route_length_m".to_string(), format!("{:.3}", route.length()));
-    meta.insert("software".to_string(), format!("orchard-sim {}", env!("CARGO_PKG_VERSION")));
+    meta.insert(
+        "route_length_m".to_string(),
+        format!("{:.3}", route.length()),
+    );
+    meta.insert(
+        "software".to_string(),
+        format!("orchard-sim {}", env!("CARGO_PKG_VERSION")),
+    );
     bag.metadata("orchard", &meta)?;
     write_vehicle_metadata(&mut bag, world)?;
     topics.write_static(&mut bag, Stamp(START_NS), &core.lidar.mount)?;
 
     let max_sim_s = STANDSTILL_S * 2.0 + 3.0 * route.length() / cruise.max(0.1) + 120.0;
     let standstill_ns = (STANDSTILL_S * 1e9) as u64;
-    let mut cmd = crate::driver::Command { speed: 0.0, steer: 0.0 };
+    let mut cmd = crate::driver::Command {
+        speed: 0.0,
+        steer: 0.0,
+    };
     let mut stopped_at: Option<u64> = None;
     let mut min_clearance = f64::INFINITY;
     let mut last_progress = 0.0;
@@ -140,7 +167,12 @@ pub fn simulate(world: &World, opts: &SimOptions, out: &Path, progress: &mut dyn
                 Sensed::Truth(t, s) => topics.write_truth(&mut bag, t, &s)?,
                 Sensed::Encoders(t, e) => topics.write_encoders(&mut bag, t, &e)?,
                 Sensed::SyncPulse { .. } => {}
-                Sensed::Scan { log, sync, reading, line } => {
+                Sensed::Scan {
+                    log,
+                    sync,
+                    reading,
+                    line,
+                } => {
                     topics.write_motor(&mut bag, sync, sync, reading, MOTOR_RATE)?;
                     topics.write_laser_tf(&mut bag, sync, sync, reading)?;
                     topics.write_scan(&mut bag, log, sync, line)?;
@@ -158,18 +190,30 @@ pub fn simulate(world: &World, opts: &SimOptions, out: &Path, progress: &mut dyn
             }
         }
         if t_ns as f64 * 1e-9 > max_sim_s {
-            return Err(SimError::DidNotFinish { seconds: max_sim_s, progress_m: driver.progress(), route_m: route.length() });
+            return Err(SimError::DidNotFinish {
+                seconds: max_sim_s,
+                progress_m: driver.progress(),
+                route_m: route.length(),
+            });
         }
 
         if t_ns.is_multiple_of(DRIVER_PERIOD_NS) {
             cmd = if t_ns < standstill_ns || stopped_at.is_some() {
-                crate::driver::Command { speed: 0.0, steer: core.vehicle.state.steer }
+                crate::driver::Command {
+                    speed: 0.0,
+                    steer: core.vehicle.state.steer,
+                }
             } else {
-                driver.command(&core.vehicle.state, DRIVER_PERIOD_NS as f64 * 1e-9, &mut core.rng)
+                driver.command(
+                    &core.vehicle.state,
+                    DRIVER_PERIOD_NS as f64 * 1e-9,
+                    &mut core.rng,
+                )
             };
         }
         core.step(cmd.speed, cmd.steer);
-        if stopped_at.is_none() && core.t_ns > standstill_ns && driver.finished(&core.vehicle.state) {
+        if stopped_at.is_none() && core.t_ns > standstill_ns && driver.finished(&core.vehicle.state)
+        {
             stopped_at = Some(core.t_ns);
         }
         let frac = driver.progress() / route.length();
@@ -201,9 +245,16 @@ pub fn simulate(world: &World, opts: &SimOptions, out: &Path, progress: &mut dyn
 /// Attaches the world file and its ground truth (`world.toml`, `truth.json`) to `bag`.
 pub(crate) fn write_world_attachments(bag: &mut BagWriter, world: &World) -> Result<(), SimError> {
     let t = Stamp(START_NS);
-    let world_toml = toml::to_string(&world.config).map_err(|e| SimError::Serialize(e.to_string()))?;
-    bag.attach(crate::ATTACHMENT_WORLD, "application/toml", world_toml.as_bytes(), t)?;
-    let truth = serde_json::to_vec_pretty(&world.truth()).map_err(|e| SimError::Serialize(e.to_string()))?;
+    let world_toml =
+        toml::to_string(&world.config).map_err(|e| SimError::Serialize(e.to_string()))?;
+    bag.attach(
+        crate::ATTACHMENT_WORLD,
+        "application/toml",
+        world_toml.as_bytes(),
+        t,
+    )?;
+    let truth = serde_json::to_vec_pretty(&world.truth())
+        .map_err(|e| SimError::Serialize(e.to_string()))?;
     bag.attach(crate::ATTACHMENT_TRUTH, "application/json", &truth, t)?;
     Ok(())
 }
@@ -215,10 +266,16 @@ pub(crate) fn write_vehicle_metadata(bag: &mut BagWriter, world: &World) -> Resu
     veh.insert("wheelbase_m".to_string(), v.wheelbase_m.to_string());
     veh.insert("wheel_radius_m".to_string(), v.wheel_radius_m.to_string());
     veh.insert("track_m".to_string(), v.track_m().to_string());
-    veh.insert("wheel_ticks_per_rev".to_string(), world.noise.wheel_ticks_per_rev.to_string());
+    veh.insert(
+        "wheel_ticks_per_rev".to_string(),
+        world.noise.wheel_ticks_per_rev.to_string(),
+    );
     veh.insert("max_steer_deg".to_string(), v.max_steer_deg.to_string());
     veh.insert("lidar_scan_rate_hz".to_string(), SCAN_RATE_HZ.to_string());
-    veh.insert("lidar_motor_rate_deg_s".to_string(), MOTOR_RATE.to_degrees().to_string());
+    veh.insert(
+        "lidar_motor_rate_deg_s".to_string(),
+        MOTOR_RATE.to_degrees().to_string(),
+    );
     veh.insert("lidar_motor_axis".to_string(), "x".to_string());
     bag.metadata("vehicle", &veh)?;
     Ok(())

@@ -47,7 +47,11 @@ impl History {
         let i = (idx.floor() as usize).min(self.poses.len().saturating_sub(2));
         let (ta, a) = &self.poses[i];
         let (tb, b) = &self.poses[(i + 1).min(self.poses.len() - 1)];
-        let u = if tb > ta { ((t_ns - *ta as f64) / (*tb - *ta) as f64).clamp(0.0, 1.0) } else { 0.0 };
+        let u = if tb > ta {
+            ((t_ns - *ta as f64) / (*tb - *ta) as f64).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
         let tr = a.translation.vector.lerp(&b.translation.vector, u);
         let rot = a.rotation.nlerp(&b.rotation, u);
         Isometry3::from_parts(Translation3::from(tr), rot)
@@ -110,7 +114,9 @@ impl<'w> SimCore<'w> {
         let params = VehicleParams::new(&world.config.vehicle, noise);
         let vehicle = Vehicle::new(params, noise.clone(), x, y, yaw, world.scene.terrain());
         let lidar = RotatingLidar::new(&world.config.vehicle.lidar_mount, noise, seed);
-        let mut history = History { poses: VecDeque::with_capacity(64) };
+        let mut history = History {
+            poses: VecDeque::with_capacity(64),
+        };
         history.poses.push_back((0, body_pose(&vehicle.state)));
         SimCore {
             world,
@@ -135,7 +141,10 @@ impl<'w> SimCore<'w> {
 
     /// Reports what the sensors produce at the current tick to `sink`, in this order: ground
     /// truth, encoders, sync pulses passed, completed scan lines.
-    pub fn sense(&mut self, sink: &mut dyn FnMut(Sensed) -> Result<(), SimError>) -> Result<(), SimError> {
+    pub fn sense(
+        &mut self,
+        sink: &mut dyn FnMut(Sensed) -> Result<(), SimError>,
+    ) -> Result<(), SimError> {
         let t_ns = self.t_ns;
         let stamp = self.stamp();
         if t_ns.is_multiple_of(TRUTH_PERIOD_NS) {
@@ -143,21 +152,37 @@ impl<'w> SimCore<'w> {
         }
         if t_ns.is_multiple_of(ENCODER_PERIOD_NS) {
             let s = &self.vehicle.state;
-            let e = self.encoders.read(t_ns as f64 * 1e-9, s.wheel_angle, s.steer, &mut self.rng);
+            let e = self
+                .encoders
+                .read(t_ns as f64 * 1e-9, s.wheel_angle, s.steer, &mut self.rng);
             sink(Sensed::Encoders(stamp, e))?;
         }
         while self.next_pulse <= t_ns {
             let reading = self.lidar.motor.encoder(self.next_pulse as f64 * 1e-9);
-            sink(Sensed::SyncPulse { sync: Stamp(START_NS + self.next_pulse), reading })?;
+            sink(Sensed::SyncPulse {
+                sync: Stamp(START_NS + self.next_pulse),
+                reading,
+            })?;
             self.next_pulse += SCAN_PERIOD_NS;
         }
         while self.next_scan + self.scan_span_ns <= t_ns {
             let t0 = self.next_scan as f64 * 1e-9;
             let history = &self.history;
             let body_at = |t: f64| history.pose_at(t * 1e9);
-            let line = self.lidar.scan(self.scan_index, t0, &body_at, &self.world.scene, &mut self.scratch);
+            let line = self.lidar.scan(
+                self.scan_index,
+                t0,
+                &body_at,
+                &self.world.scene,
+                &mut self.scratch,
+            );
             let reading = self.lidar.motor.encoder(t0);
-            sink(Sensed::Scan { log: stamp, sync: Stamp(START_NS + self.next_scan), reading, line })?;
+            sink(Sensed::Scan {
+                log: stamp,
+                sync: Stamp(START_NS + self.next_scan),
+                reading,
+                line,
+            })?;
             self.scan_index += 1;
             self.next_scan += SCAN_PERIOD_NS;
         }
@@ -167,10 +192,15 @@ impl<'w> SimCore<'w> {
     /// Advances the vehicle by one physics step under a speed and steering set-point.
     pub fn step(&mut self, speed: f64, steer: f64) {
         let dt = PHYSICS_DT_NS as f64 * 1e-9;
-        self.vehicle.step(dt, speed, steer, self.world.scene.terrain(), &mut self.rng);
+        self.vehicle
+            .step(dt, speed, steer, self.world.scene.terrain(), &mut self.rng);
         self.t_ns += PHYSICS_DT_NS;
-        self.history.poses.push_back((self.t_ns, body_pose(&self.vehicle.state)));
-        while self.history.poses.len() > 2 && self.history.poses[1].0 + 2 * PHYSICS_DT_NS < self.next_scan {
+        self.history
+            .poses
+            .push_back((self.t_ns, body_pose(&self.vehicle.state)));
+        while self.history.poses.len() > 2
+            && self.history.poses[1].0 + 2 * PHYSICS_DT_NS < self.next_scan
+        {
             self.history.poses.pop_front();
         }
     }

@@ -124,10 +124,22 @@ pub struct Vehicle {
 
 impl Vehicle {
     /// A vehicle at rest at (x, y) with heading `yaw`, settled on the terrain.
-    pub fn new(params: VehicleParams, noise: NoiseParams, x: f64, y: f64, yaw: f64, terrain: &Terrain) -> Self {
+    pub fn new(
+        params: VehicleParams,
+        noise: NoiseParams,
+        x: f64,
+        y: f64,
+        yaw: f64,
+        terrain: &Terrain,
+    ) -> Self {
         let mut v = Vehicle {
             params,
-            state: VehicleState { x, y, yaw, ..Default::default() },
+            state: VehicleState {
+                x,
+                y,
+                yaw,
+                ..Default::default()
+            },
             noise,
             slip_random: 0.0,
             speed_integral: 0.0,
@@ -158,7 +170,14 @@ impl Vehicle {
     }
 
     /// Advances by `dt` seconds under speed and steering commands, drawing slip noise from `rng`.
-    pub fn step(&mut self, dt: f64, speed_cmd: f64, steer_cmd: f64, terrain: &Terrain, rng: &mut Pcg64Mcg) {
+    pub fn step(
+        &mut self,
+        dt: f64,
+        speed_cmd: f64,
+        steer_cmd: f64,
+        terrain: &Terrain,
+        rng: &mut Pcg64Mcg,
+    ) {
         let p = &self.params;
         let speed_cmd = speed_cmd.clamp(0.0, p.max_speed);
         let steer_cmd = steer_cmd.clamp(-p.max_steer, p.max_steer);
@@ -166,7 +185,8 @@ impl Vehicle {
         // PI speed loop on the wheel speed the drive encoder measures.
         let e_v = speed_cmd - self.state.wheel_speed;
         self.speed_integral = (self.speed_integral + e_v * dt).clamp(-1.0, 1.0);
-        let accel = (SPEED_KP * e_v + SPEED_KI * self.speed_integral).clamp(-p.max_accel, p.max_accel);
+        let accel =
+            (SPEED_KP * e_v + SPEED_KI * self.speed_integral).clamp(-p.max_accel, p.max_accel);
         let mut wheel_speed = self.state.wheel_speed + accel * dt;
         if speed_cmd <= 0.0 && wheel_speed < 0.01 {
             wheel_speed = 0.0;
@@ -177,7 +197,8 @@ impl Vehicle {
         // PI steering loop with a rate limit.
         let e_s = steer_cmd - self.state.steer;
         self.steer_integral = (self.steer_integral + e_s * dt).clamp(-0.2, 0.2);
-        let rate = (STEER_KP * e_s + STEER_KI * self.steer_integral).clamp(-p.max_steer_rate, p.max_steer_rate);
+        let rate = (STEER_KP * e_s + STEER_KI * self.steer_integral)
+            .clamp(-p.max_steer_rate, p.max_steer_rate);
         let steer = (self.state.steer + rate * dt).clamp(-p.max_steer, p.max_steer);
 
         // Slip.
@@ -186,11 +207,13 @@ impl Vehicle {
         let z: f64 = rng.sample(StandardNormal);
         self.slip_random = a * self.slip_random + (1.0 - a * a).sqrt() * n.slip_noise * z;
         let grade_along = self.state.pitch.tan().abs();
-        let slip = (n.slip_long_base + n.slip_long_per_grade * grade_along + self.slip_random).clamp(-0.3, 0.45);
+        let slip = (n.slip_long_base + n.slip_long_per_grade * grade_along + self.slip_random)
+            .clamp(-0.3, 0.45);
         let ground_speed = wheel_speed * (1.0 - slip);
         let lateral_speed = -n.slip_lat_per_grade * ground_speed * self.state.roll.tan();
         let lat_accel = ground_speed * ground_speed * steer / p.wheelbase;
-        let yaw_rate = steer * ground_speed / p.wheelbase * (1.0 - n.slip_yaw_per_lat_accel * lat_accel.abs()).max(0.0);
+        let yaw_rate = steer * ground_speed / p.wheelbase
+            * (1.0 - n.slip_yaw_per_lat_accel * lat_accel.abs()).max(0.0);
 
         let s = &mut self.state;
         let horiz = ground_speed * s.pitch.cos();
@@ -230,7 +253,10 @@ pub fn body_rotation(yaw: f64, pitch: f64, roll: f64) -> nalgebra::Rotation3<f64
 /// Pose of the body in the world as an isometry.
 pub fn body_pose(s: &VehicleState) -> nalgebra::Isometry3<f64> {
     let r = body_rotation(s.yaw, s.pitch, s.roll);
-    nalgebra::Isometry3::from_parts(nalgebra::Translation3::from(Vec3::new(s.x, s.y, s.z)), nalgebra::UnitQuaternion::from_rotation_matrix(&r))
+    nalgebra::Isometry3::from_parts(
+        nalgebra::Translation3::from(Vec3::new(s.x, s.y, s.z)),
+        nalgebra::UnitQuaternion::from_rotation_matrix(&r),
+    )
 }
 
 /// Minimum distance from a point to a convex quadrilateral footprint (0 when inside).
@@ -262,9 +288,18 @@ mod tests {
     use rand::SeedableRng;
 
     fn flat_terrain() -> Terrain {
-        let c = TerrainConfig { roughness_m: 0.0, ..Default::default() };
+        let c = TerrainConfig {
+            roughness_m: 0.0,
+            ..Default::default()
+        };
         let mut rng = Pcg64Mcg::seed_from_u64(1);
-        Terrain::new(&c, Vec2::zeros(), 0.0, (Vec2::new(-60.0, -60.0), Vec2::new(60.0, 60.0)), &mut rng)
+        Terrain::new(
+            &c,
+            Vec2::zeros(),
+            0.0,
+            (Vec2::new(-60.0, -60.0), Vec2::new(60.0, 60.0)),
+            &mut rng,
+        )
     }
 
     fn vehicle(noise: NoiseParams) -> (Vehicle, Terrain) {
@@ -285,7 +320,11 @@ mod tests {
         let s = v.state;
         assert!((s.steer - alpha).abs() < 1e-6, "steer {}", s.steer);
         assert!((s.yaw_rate - alpha * s.ground_speed / v.params.wheelbase).abs() < 1e-9);
-        assert!((s.wheel_speed - 1.0).abs() < 0.02, "PI speed loop reaches the set-point: {}", s.wheel_speed);
+        assert!(
+            (s.wheel_speed - 1.0).abs() < 0.02,
+            "PI speed loop reaches the set-point: {}",
+            s.wheel_speed
+        );
     }
 
     #[test]
@@ -298,7 +337,10 @@ mod tests {
             let s = v.state;
             assert!((s.steer - prev.steer).abs() <= v.params.max_steer_rate * 1e-3 + 1e-12);
             assert!(s.wheel_speed - prev.wheel_speed <= v.params.max_accel * 1e-3 + 1e-12);
-            assert!(s.steer <= v.params.max_steer + 1e-12 && s.wheel_speed <= v.params.max_speed + 1e-12);
+            assert!(
+                s.steer <= v.params.max_steer + 1e-12
+                    && s.wheel_speed <= v.params.max_speed + 1e-12
+            );
             prev = s;
         }
     }
@@ -314,12 +356,21 @@ mod tests {
         }
         let s = v.state;
         let wheel_distance = s.wheel_angle * v.params.wheel_radius_true;
-        assert!((s.odometer / wheel_distance - 0.95).abs() < 1e-3, "ground/wheel = {}", s.odometer / wheel_distance);
+        assert!(
+            (s.odometer / wheel_distance - 0.95).abs() < 1e-3,
+            "ground/wheel = {}",
+            s.odometer / wheel_distance
+        );
     }
 
     #[test]
     fn footprint_distance_is_zero_inside_and_euclidean_outside() {
-        let fp = [Vec2::new(-1.0, 1.0), Vec2::new(-1.0, -1.0), Vec2::new(1.0, -1.0), Vec2::new(1.0, 1.0)];
+        let fp = [
+            Vec2::new(-1.0, 1.0),
+            Vec2::new(-1.0, -1.0),
+            Vec2::new(1.0, -1.0),
+            Vec2::new(1.0, 1.0),
+        ];
         assert_eq!(footprint_distance(&fp, Vec2::new(0.2, 0.3)), 0.0);
         assert!((footprint_distance(&fp, Vec2::new(3.0, 0.0)) - 2.0).abs() < 1e-12);
     }

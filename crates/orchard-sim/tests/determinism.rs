@@ -20,7 +20,11 @@ fn same_seed_gives_byte_identical_bag_and_another_seed_does_not() {
     let ra = common::simulate(&world, &a, 1);
     let rb = common::simulate(&common::tiny_world(None), &b, 1);
     assert_eq!(ra.messages, rb.messages);
-    assert_eq!(digest(&a), digest(&b), "same world + seed must give the same bytes");
+    assert_eq!(
+        digest(&a),
+        digest(&b),
+        "same world + seed must give the same bytes"
+    );
     common::simulate(&common::tiny_world(Some(12)), &c, 1);
     assert_ne!(digest(&a), digest(&c), "another seed must give another bag");
 }

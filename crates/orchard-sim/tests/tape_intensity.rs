@@ -56,21 +56,42 @@ fn only_tape_and_false_reflectors_return_high_intensity() {
     let mut reflector_hits = vec![0usize; world.reflectors.len()];
     for p in &pts {
         let xy = p.p.xy();
-        let post = world.landmarks.iter().position(|l| (nalgebra::Vector2::from(l.world) - xy).norm() < lm.post_radius_m + 0.1);
-        let refl = world.reflectors.iter().position(|r| (nalgebra::Vector2::from(r.world) - xy).norm() < 0.25 + 0.1);
+        let post = world
+            .landmarks
+            .iter()
+            .position(|l| (nalgebra::Vector2::from(l.world) - xy).norm() < lm.post_radius_m + 0.1);
+        let refl = world
+            .reflectors
+            .iter()
+            .position(|r| (nalgebra::Vector2::from(r.world) - xy).norm() < 0.25 + 0.1);
         match (post, refl) {
             (Some(i), _) => {
                 let l = &world.landmarks[i];
-                assert!((p.p.z - l.tape_z).abs() < 0.5 * lm.tape_band_m + 0.08, "bright point at z {:.2} outside the tape band of post {i} ({:.2})", p.p.z, l.tape_z);
+                assert!(
+                    (p.p.z - l.tape_z).abs() < 0.5 * lm.tape_band_m + 0.08,
+                    "bright point at z {:.2} outside the tape band of post {i} ({:.2})",
+                    p.p.z,
+                    l.tape_z
+                );
                 post_hits[i] += 1;
             }
             (None, Some(i)) => reflector_hits[i] += 1,
-            (None, None) => panic!("bright point at {:?} (intensity {}) is on no post or reflector", p.p, p.intensity),
+            (None, None) => panic!(
+                "bright point at {:?} (intensity {}) is on no post or reflector",
+                p.p, p.intensity
+            ),
         }
     }
     for (i, n) in post_hits.iter().enumerate() {
         assert!(*n >= 5, "post {i} gave only {n} bright returns");
     }
-    assert!(reflector_hits[0] >= 5, "the vest gave {} bright returns", reflector_hits[0]);
-    assert!(diffuse_max < RETRO_THRESHOLD * 0.5, "a diffuse surface returned {diffuse_max}");
+    assert!(
+        reflector_hits[0] >= 5,
+        "the vest gave {} bright returns",
+        reflector_hits[0]
+    );
+    assert!(
+        diffuse_max < RETRO_THRESHOLD * 0.5,
+        "a diffuse surface returned {diffuse_max}"
+    );
 }

@@ -408,7 +408,10 @@ impl Default for VehicleConfig {
             width_m: 1.5,
             length_m: 3.0,
             front_overhang_m: 2.5,
-            lidar_mount: MountConfig { xyz_m: [2.3, 0.0, 0.5], rpy_deg: [0.0, 0.0, 0.0] },
+            lidar_mount: MountConfig {
+                xyz_m: [2.3, 0.0, 0.5],
+                rpy_deg: [0.0, 0.0, 0.0],
+            },
         }
     }
 }

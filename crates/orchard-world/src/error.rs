@@ -43,7 +43,15 @@ pub enum WorldError {
 
 impl WorldError {
     /// An [`WorldError::Invalid`] from its parts.
-    pub fn invalid(key: impl Into<String>, expected: impl Into<String>, got: impl Into<String>) -> Self {
-        WorldError::Invalid { key: key.into(), expected: expected.into(), got: got.into() }
+    pub fn invalid(
+        key: impl Into<String>,
+        expected: impl Into<String>,
+        got: impl Into<String>,
+    ) -> Self {
+        WorldError::Invalid {
+            key: key.into(),
+            expected: expected.into(),
+            got: got.into(),
+        }
     }
 }

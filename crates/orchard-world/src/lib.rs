@@ -26,7 +26,10 @@ use std::path::Path;
 
 /// Parses a world from TOML text; `origin` (a path or built-in name) labels errors.
 pub fn parse(text: &str, origin: &str) -> Result<WorldConfig, WorldError> {
-    toml::from_str(text).map_err(|e| WorldError::Parse { origin: origin.to_string(), message: e.to_string() })
+    toml::from_str(text).map_err(|e| WorldError::Parse {
+        origin: origin.to_string(),
+        message: e.to_string(),
+    })
 }
 
 /// Reads a world's TOML text: a built-in name, or else a file path. Returns (text, origin label).
@@ -36,9 +39,15 @@ pub fn read_source(name_or_path: &str) -> Result<(String, String), WorldError> {
     }
     let path = Path::new(name_or_path);
     if !path.exists() {
-        return Err(WorldError::Unknown { name: name_or_path.to_string(), builtins: builtin::builtin_names().join(", ") });
+        return Err(WorldError::Unknown {
+            name: name_or_path.to_string(),
+            builtins: builtin::builtin_names().join(", "),
+        });
     }
-    let text = std::fs::read_to_string(path).map_err(|source| WorldError::Read { path: path.to_path_buf(), source })?;
+    let text = std::fs::read_to_string(path).map_err(|source| WorldError::Read {
+        path: path.to_path_buf(),
+        source,
+    })?;
     Ok((text, path.display().to_string()))
 }
 

@@ -148,10 +148,17 @@ impl NoiseParams {
     }
 
     fn check(&self) -> Result<(), WorldError> {
-        let probs = [("noise.lidar_dropout", self.lidar_dropout), ("noise.lidar_spurious", self.lidar_spurious)];
+        let probs = [
+            ("noise.lidar_dropout", self.lidar_dropout),
+            ("noise.lidar_spurious", self.lidar_spurious),
+        ];
         for (k, v) in probs {
             if !(0.0..=0.5).contains(&v) {
-                return Err(WorldError::invalid(k, "a probability in [0, 0.5]", v.to_string()));
+                return Err(WorldError::invalid(
+                    k,
+                    "a probability in [0, 0.5]",
+                    v.to_string(),
+                ));
             }
         }
         let nonneg = [
@@ -168,10 +175,15 @@ impl NoiseParams {
         ];
         for (k, v) in nonneg {
             if !v.is_finite() || v < 0.0 {
-                return Err(WorldError::invalid(k, "a finite number >= 0", v.to_string()));
+                return Err(WorldError::invalid(
+                    k,
+                    "a finite number >= 0",
+                    v.to_string(),
+                ));
             }
         }
-        if !self.wheel_radius_scale_error.is_finite() || self.wheel_radius_scale_error.abs() >= 0.2 {
+        if !self.wheel_radius_scale_error.is_finite() || self.wheel_radius_scale_error.abs() >= 0.2
+        {
             return Err(WorldError::invalid(
                 "noise.wheel_radius_scale_error",
                 "a relative error with |e| < 0.2",
@@ -179,13 +191,25 @@ impl NoiseParams {
             ));
         }
         if !self.steer_offset_deg.is_finite() || self.steer_offset_deg.abs() > 5.0 {
-            return Err(WorldError::invalid("noise.steer_offset_deg", "an offset within ±5°", self.steer_offset_deg.to_string()));
+            return Err(WorldError::invalid(
+                "noise.steer_offset_deg",
+                "an offset within ±5°",
+                self.steer_offset_deg.to_string(),
+            ));
         }
         if self.wheel_ticks_per_rev == 0 {
-            return Err(WorldError::invalid("noise.wheel_ticks_per_rev", "a positive tick count", "0"));
+            return Err(WorldError::invalid(
+                "noise.wheel_ticks_per_rev",
+                "a positive tick count",
+                "0",
+            ));
         }
         if self.slip_long_base + self.slip_noise * 3.0 >= 0.5 {
-            return Err(WorldError::invalid("noise.slip_long_base", "slip well below 50 %", self.slip_long_base.to_string()));
+            return Err(WorldError::invalid(
+                "noise.slip_long_base",
+                "slip well below 50 %",
+                self.slip_long_base.to_string(),
+            ));
         }
         Ok(())
     }

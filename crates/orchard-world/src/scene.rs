@@ -216,7 +216,16 @@ impl Scene {
             cell_items.extend_from_slice(b);
             cell_start.push(cell_items.len() as u32);
         }
-        Scene { objects, terrain, x0, y0, nx, ny, cell_start, cell_items }
+        Scene {
+            objects,
+            terrain,
+            x0,
+            y0,
+            nx,
+            ny,
+            cell_start,
+            cell_items,
+        }
     }
 
     /// The objects.
@@ -231,17 +240,31 @@ impl Scene {
 
     /// A fresh scratch buffer for [`Scene::cast`].
     pub fn scratch(&self) -> CastScratch {
-        CastScratch { stamp: vec![0; self.objects.len()], counter: 0 }
+        CastScratch {
+            stamp: vec![0; self.objects.len()],
+            counter: 0,
+        }
     }
 
     /// Casts a ray from `origin` along unit `dir` up to `max_range`; `key` seeds the porous
     /// canopy draws. Returns the nearest hit, if any.
-    pub fn cast(&self, origin: Vec3, dir: Vec3, max_range: f64, key: u64, scratch: &mut CastScratch) -> Option<Hit> {
+    pub fn cast(
+        &self,
+        origin: Vec3,
+        dir: Vec3,
+        max_range: f64,
+        key: u64,
+        scratch: &mut CastScratch,
+    ) -> Option<Hit> {
         // Steep rays find the ground quickly: search it first to bound the object search.
         // Shallow rays cross the ground band over a long stretch: find objects first instead.
         let band = self.ground_interval(origin, dir, max_range);
         let ground_first = band.is_some_and(|(a, b)| b - a <= SHALLOW_RAY_BAND_M);
-        let mut best: Option<Hit> = if ground_first { self.cast_ground(origin, dir, max_range) } else { None };
+        let mut best: Option<Hit> = if ground_first {
+            self.cast_ground(origin, dir, max_range)
+        } else {
+            None
+        };
         let mut limit = best.map_or(max_range, |h| h.range);
         if scratch.stamp.len() != self.objects.len() {
             *scratch = self.scratch();
@@ -261,8 +284,16 @@ impl Scene {
         let mut j = fy.floor() as i64;
         let step_i: i64 = if dx > 0.0 { 1 } else { -1 };
         let step_j: i64 = if dy > 0.0 { 1 } else { -1 };
-        let t_delta_x = if dx.abs() > 1e-12 { GRID_CELL_M / dx.abs() } else { f64::INFINITY };
-        let t_delta_y = if dy.abs() > 1e-12 { GRID_CELL_M / dy.abs() } else { f64::INFINITY };
+        let t_delta_x = if dx.abs() > 1e-12 {
+            GRID_CELL_M / dx.abs()
+        } else {
+            f64::INFINITY
+        };
+        let t_delta_y = if dy.abs() > 1e-12 {
+            GRID_CELL_M / dy.abs()
+        } else {
+            f64::INFINITY
+        };
         let mut t_max_x = if dx.abs() > 1e-12 {
             let next = if dx > 0.0 { (i + 1) as f64 } else { i as f64 };
             (next - fx) * GRID_CELL_M / dx
@@ -282,7 +313,10 @@ impl Scene {
             }
             if i >= 0 && j >= 0 && (i as usize) < self.nx && (j as usize) < self.ny {
                 let cell = j as usize * self.nx + i as usize;
-                let (s, e) = (self.cell_start[cell] as usize, self.cell_start[cell + 1] as usize);
+                let (s, e) = (
+                    self.cell_start[cell] as usize,
+                    self.cell_start[cell + 1] as usize,
+                );
                 for &k in &self.cell_items[s..e] {
                     let k = k as usize;
                     if scratch.stamp[k] == stamp {
@@ -291,12 +325,18 @@ impl Scene {
                     scratch.stamp[k] = stamp;
                     if let Some(h) = intersect(&self.objects[k].shape, origin, dir, limit, key, k) {
                         limit = h.range;
-                        best = Some(Hit { object: Some(k), ..h });
+                        best = Some(Hit {
+                            object: Some(k),
+                            ..h
+                        });
                     }
                 }
             } else {
                 // Outside the grid and moving away from it: nothing more to find.
-                let leaving = (i < 0 && step_i < 0) || (j < 0 && step_j < 0) || (i >= self.nx as i64 && step_i > 0) || (j >= self.ny as i64 && step_j > 0);
+                let leaving = (i < 0 && step_i < 0)
+                    || (j < 0 && step_j < 0)
+                    || (i >= self.nx as i64 && step_i > 0)
+                    || (j >= self.ny as i64 && step_j > 0);
                 if leaving {
                     break;
                 }
@@ -330,7 +370,11 @@ impl Scene {
         // f(t) = z(t) − plane(p(t)) is linear in t; the ground lies where f ∈ band.
         let f0 = o.z - t.plane(o.xy());
         let s = d.z - (g.x * d.x + g.y * d.y);
-        let (lo, hi) = if t.in_sampled_area(o.xy()) { t.band() } else { (-1e3, 1e3) };
+        let (lo, hi) = if t.in_sampled_area(o.xy()) {
+            t.band()
+        } else {
+            (-1e3, 1e3)
+        };
         let (mut ta, mut tb) = (0.0f64, max_range);
         if s.abs() < 1e-12 {
             if f0 < lo || f0 > hi {
@@ -339,7 +383,11 @@ impl Scene {
         } else {
             let t_lo = (lo - f0) / s;
             let t_hi = (hi - f0) / s;
-            let (a, b) = if t_lo < t_hi { (t_lo, t_hi) } else { (t_hi, t_lo) };
+            let (a, b) = if t_lo < t_hi {
+                (t_lo, t_hi)
+            } else {
+                (t_hi, t_lo)
+            };
             ta = ta.max(a);
             tb = tb.min(b);
         }
@@ -374,8 +422,16 @@ impl Scene {
         };
         let mut t_max_x = ta + next_boundary(start.x, b0.x, i, d.x);
         let mut t_max_y = ta + next_boundary(start.y, b0.y, j, d.y);
-        let t_delta_x = if d.x.abs() > 1e-12 { BLOCK_M / d.x.abs() } else { f64::INFINITY };
-        let t_delta_y = if d.y.abs() > 1e-12 { BLOCK_M / d.y.abs() } else { f64::INFINITY };
+        let t_delta_x = if d.x.abs() > 1e-12 {
+            BLOCK_M / d.x.abs()
+        } else {
+            f64::INFINITY
+        };
+        let t_delta_y = if d.y.abs() > 1e-12 {
+            BLOCK_M / d.y.abs()
+        } else {
+            f64::INFINITY
+        };
         let mut t_in = ta;
         while t_in < tb {
             let t_out = t_max_x.min(t_max_y).min(tb);
@@ -403,7 +459,15 @@ impl Scene {
 
     /// Sphere tracing of the gap over [t_in, t_out] with the rate bound `rate`, then bisection
     /// of the first sign change.
-    fn trace_segment(&self, _o: Vec3, _d: Vec3, t_in: f64, t_out: f64, rate: f64, gap: &dyn Fn(f64) -> f64) -> Option<f64> {
+    fn trace_segment(
+        &self,
+        _o: Vec3,
+        _d: Vec3,
+        t_in: f64,
+        t_out: f64,
+        rate: f64,
+        gap: &dyn Fn(f64) -> f64,
+    ) -> Option<f64> {
         let mut prev_t = t_in;
         let mut g = gap(t_in);
         let mut g_prev = g;
@@ -438,14 +502,26 @@ impl Scene {
         let p = Vec2::new(o.x + tt * d.x, o.y + tt * d.y);
         let g = self.terrain.gradient(p);
         let n = Vec3::new(-g.x, -g.y, 1.0).normalize();
-        Some(Hit { range: tt, material: Material::Ground, cos_incidence: n.dot(&d).abs(), object: None })
+        Some(Hit {
+            range: tt,
+            material: Material::Ground,
+            cos_incidence: n.dot(&d).abs(),
+            object: None,
+        })
     }
 }
 
 /// Nearest intersection of a ray with one shape closer than `limit`.
 fn intersect(shape: &Shape, o: Vec3, d: Vec3, limit: f64, key: u64, id: usize) -> Option<Hit> {
     match *shape {
-        Shape::Cylinder { center, radius, z0, z1, material, band } => {
+        Shape::Cylinder {
+            center,
+            radius,
+            z0,
+            z1,
+            material,
+            band,
+        } => {
             let px = o.x - center.x;
             let py = o.y - center.y;
             let a = d.x * d.x + d.y * d.y;
@@ -476,9 +552,21 @@ fn intersect(shape: &Shape, o: Vec3, d: Vec3, limit: f64, key: u64, id: usize) -
                 Some((lo, hi, m)) if z >= lo && z <= hi => m,
                 _ => material,
             };
-            Some(Hit { range: t, material: mat, cos_incidence: cos, object: None })
+            Some(Hit {
+                range: t,
+                material: mat,
+                cos_incidence: cos,
+                object: None,
+            })
         }
-        Shape::Box { center, half, heading, z0, z1, material } => {
+        Shape::Box {
+            center,
+            half,
+            heading,
+            z0,
+            z1,
+            material,
+        } => {
             // Slabs in the box frame: x along the heading, y across, z up.
             let (sn, cs) = heading.sin_cos();
             let (px, py) = (o.x - center.x, o.y - center.y);
@@ -507,9 +595,19 @@ fn intersect(shape: &Shape, o: Vec3, d: Vec3, limit: f64, key: u64, id: usize) -
                 return None; // missed, origin inside, or beyond the limit
             }
             let cos = local_d[axis].abs();
-            Some(Hit { range: t_in, material, cos_incidence: cos, object: None })
+            Some(Hit {
+                range: t_in,
+                material,
+                cos_incidence: cos,
+                object: None,
+            })
         }
-        Shape::Spheroid { center, a, b, density } => {
+        Shape::Spheroid {
+            center,
+            a,
+            b,
+            density,
+        } => {
             let k = a / b;
             let q = Vec3::new(o.x - center.x, o.y - center.y, (o.z - center.z) * k);
             let dd = Vec3::new(d.x, d.y, d.z * k);
@@ -538,7 +636,12 @@ fn intersect(shape: &Shape, o: Vec3, d: Vec3, limit: f64, key: u64, id: usize) -
             }
             // Leaves face every way: incidence drawn from the same hash.
             let cos = 0.2 + 0.8 * unit_from_hash(mix64(h));
-            Some(Hit { range: t, material: Material::Foliage, cos_incidence: cos, object: None })
+            Some(Hit {
+                range: t,
+                material: Material::Foliage,
+                cos_incidence: cos,
+                object: None,
+            })
         }
     }
 }

@@ -68,14 +68,28 @@ pub struct BlockBound {
 impl Terrain {
     /// Builds the terrain from its config; `heading` (rad) and `origin` place the block frame in
     /// the world; `bounds` (world min/max corners) is the area to sample onto the heightfield.
-    pub fn new(c: &TerrainConfig, origin: Vec2, heading: f64, bounds: (Vec2, Vec2), rng: &mut Pcg64Mcg) -> Self {
-        let amp = if c.roughness_m > 0.0 { c.roughness_m * (2.0 / ROUGHNESS_WAVES as f64).sqrt() } else { 0.0 };
+    pub fn new(
+        c: &TerrainConfig,
+        origin: Vec2,
+        heading: f64,
+        bounds: (Vec2, Vec2),
+        rng: &mut Pcg64Mcg,
+    ) -> Self {
+        let amp = if c.roughness_m > 0.0 {
+            c.roughness_m * (2.0 / ROUGHNESS_WAVES as f64).sqrt()
+        } else {
+            0.0
+        };
         let waves = (0..ROUGHNESS_WAVES)
             .map(|_| {
                 let dir: f64 = rng.random_range(0.0..std::f64::consts::TAU);
                 let lambda = c.roughness_wavelength_m * rng.random_range(0.6..1.6);
                 let kk = std::f64::consts::TAU / lambda;
-                Wave { k: Vec2::new(kk * dir.cos(), kk * dir.sin()), phase: rng.random_range(0.0..std::f64::consts::TAU), amp }
+                Wave {
+                    k: Vec2::new(kk * dir.cos(), kk * dir.sin()),
+                    phase: rng.random_range(0.0..std::f64::consts::TAU),
+                    amp,
+                }
             })
             .collect();
         let mut t = Terrain {
@@ -84,7 +98,17 @@ impl Terrain {
             sin_h: heading.sin(),
             grade_along: c.slope_along_deg.to_radians().tan(),
             grade_across: c.slope_across_deg.to_radians().tan(),
-            hills: c.hills.iter().map(|h| (Vec2::new(h.center_m[0], h.center_m[1]), h.radius_m, h.height_m)).collect(),
+            hills: c
+                .hills
+                .iter()
+                .map(|h| {
+                    (
+                        Vec2::new(h.center_m[0], h.center_m[1]),
+                        h.radius_m,
+                        h.height_m,
+                    )
+                })
+                .collect(),
             waves,
             x0: bounds.0.x,
             y0: bounds.0.y,
@@ -103,7 +127,10 @@ impl Terrain {
         let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
         for j in 0..ny {
             for i in 0..nx {
-                let p = Vec2::new(t.x0 + i as f64 * TERRAIN_CELL_M, t.y0 + j as f64 * TERRAIN_CELL_M);
+                let p = Vec2::new(
+                    t.x0 + i as f64 * TERRAIN_CELL_M,
+                    t.y0 + j as f64 * TERRAIN_CELL_M,
+                );
                 let h = t.analytic(p);
                 let d = h - t.plane(p);
                 lo = lo.min(d);
@@ -119,10 +146,12 @@ impl Terrain {
             for i in 0..nx {
                 let h = heights[j * nx + i];
                 if i + 1 < nx {
-                    max_slope = max_slope.max(((heights[j * nx + i + 1] - h) as f64).abs() / TERRAIN_CELL_M);
+                    max_slope = max_slope
+                        .max(((heights[j * nx + i + 1] - h) as f64).abs() / TERRAIN_CELL_M);
                 }
                 if j + 1 < ny {
-                    max_slope = max_slope.max(((heights[(j + 1) * nx + i] - h) as f64).abs() / TERRAIN_CELL_M);
+                    max_slope = max_slope
+                        .max(((heights[(j + 1) * nx + i] - h) as f64).abs() / TERRAIN_CELL_M);
                 }
             }
         }
@@ -134,17 +163,23 @@ impl Terrain {
         for bj in 0..nby {
             for bi in 0..nbx {
                 let (i0, j0) = (bi * BLOCK_CELLS, bj * BLOCK_CELLS);
-                let (i1, j1) = ((i0 + BLOCK_CELLS).min(nx - 1), (j0 + BLOCK_CELLS).min(ny - 1));
+                let (i1, j1) = (
+                    (i0 + BLOCK_CELLS).min(nx - 1),
+                    (j0 + BLOCK_CELLS).min(ny - 1),
+                );
                 let (mut hmax, mut smax) = (f32::NEG_INFINITY, 0.0f64);
                 for j in j0..=j1 {
                     for i in i0..=i1 {
                         let h = heights[j * nx + i];
                         hmax = hmax.max(h);
                         if i < i1 {
-                            smax = smax.max(((heights[j * nx + i + 1] - h) as f64).abs() / TERRAIN_CELL_M);
+                            smax = smax
+                                .max(((heights[j * nx + i + 1] - h) as f64).abs() / TERRAIN_CELL_M);
                         }
                         if j < j1 {
-                            smax = smax.max(((heights[(j + 1) * nx + i] - h) as f64).abs() / TERRAIN_CELL_M);
+                            smax = smax.max(
+                                ((heights[(j + 1) * nx + i] - h) as f64).abs() / TERRAIN_CELL_M,
+                            );
                         }
                     }
                 }
@@ -163,7 +198,10 @@ impl Terrain {
 
     /// Coarse block index (i, j) of a world position, which may lie outside the sampled area.
     pub fn block_index(&self, p: Vec2) -> (i64, i64) {
-        (((p.x - self.x0) / BLOCK_M).floor() as i64, ((p.y - self.y0) / BLOCK_M).floor() as i64)
+        (
+            ((p.x - self.x0) / BLOCK_M).floor() as i64,
+            ((p.y - self.y0) / BLOCK_M).floor() as i64,
+        )
     }
 
     /// World position of the lower corner of block (0, 0).
@@ -177,7 +215,10 @@ impl Terrain {
             return None;
         }
         let (h, s) = self.blocks[j as usize * self.nbx + i as usize];
-        Some(BlockBound { max_height: h as f64, max_slope: s as f64 })
+        Some(BlockBound {
+            max_height: h as f64,
+            max_slope: s as f64,
+        })
     }
 
     /// Upper bound of the ground's slope |∇h| over the sampled area.
@@ -188,7 +229,10 @@ impl Terrain {
     /// World → block frame.
     pub fn to_block(&self, p: Vec2) -> Vec2 {
         let d = p - self.origin;
-        Vec2::new(self.cos_h * d.x + self.sin_h * d.y, -self.sin_h * d.x + self.cos_h * d.y)
+        Vec2::new(
+            self.cos_h * d.x + self.sin_h * d.y,
+            -self.sin_h * d.x + self.cos_h * d.y,
+        )
     }
 
     /// The tilted plane alone, at a world position.
@@ -233,14 +277,25 @@ impl Terrain {
         }
         let (i, j) = (fx as usize, fy as usize);
         let idx = j * self.nx + i;
-        let h = [self.heights[idx], self.heights[idx + 1], self.heights[idx + self.nx], self.heights[idx + self.nx + 1]].map(f64::from);
+        let h = [
+            self.heights[idx],
+            self.heights[idx + 1],
+            self.heights[idx + self.nx],
+            self.heights[idx + self.nx + 1],
+        ]
+        .map(f64::from);
         Some((h, fx - i as f64, fy - j as f64))
     }
 
     /// Ground height at a world position (m).
     pub fn height(&self, p: Vec2) -> f64 {
         match self.cell(p) {
-            Some(([h00, h10, h01, h11], u, v)) => h00 * (1.0 - u) * (1.0 - v) + h10 * u * (1.0 - v) + h01 * (1.0 - u) * v + h11 * u * v,
+            Some(([h00, h10, h01, h11], u, v)) => {
+                h00 * (1.0 - u) * (1.0 - v)
+                    + h10 * u * (1.0 - v)
+                    + h01 * (1.0 - u) * v
+                    + h11 * u * v
+            }
             None => self.analytic(p),
         }
     }
@@ -254,8 +309,12 @@ impl Terrain {
             ),
             None => {
                 let e = 0.05;
-                let hx = (self.analytic(p + Vec2::new(e, 0.0)) - self.analytic(p - Vec2::new(e, 0.0))) / (2.0 * e);
-                let hy = (self.analytic(p + Vec2::new(0.0, e)) - self.analytic(p - Vec2::new(0.0, e))) / (2.0 * e);
+                let hx = (self.analytic(p + Vec2::new(e, 0.0))
+                    - self.analytic(p - Vec2::new(e, 0.0)))
+                    / (2.0 * e);
+                let hy = (self.analytic(p + Vec2::new(0.0, e))
+                    - self.analytic(p - Vec2::new(0.0, e)))
+                    / (2.0 * e);
                 Vec2::new(hx, hy)
             }
         }
@@ -276,9 +335,20 @@ mod tests {
     use rand::SeedableRng;
 
     fn flat_tilted(along: f64, across: f64, heading: f64) -> Terrain {
-        let c = TerrainConfig { slope_along_deg: along, slope_across_deg: across, roughness_m: 0.0, ..Default::default() };
+        let c = TerrainConfig {
+            slope_along_deg: along,
+            slope_across_deg: across,
+            roughness_m: 0.0,
+            ..Default::default()
+        };
         let mut rng = Pcg64Mcg::seed_from_u64(1);
-        Terrain::new(&c, Vec2::new(3.0, -2.0), heading, (Vec2::new(-50.0, -50.0), Vec2::new(50.0, 50.0)), &mut rng)
+        Terrain::new(
+            &c,
+            Vec2::new(3.0, -2.0),
+            heading,
+            (Vec2::new(-50.0, -50.0), Vec2::new(50.0, 50.0)),
+            &mut rng,
+        )
     }
 
     #[test]
@@ -287,7 +357,10 @@ mod tests {
         let p0 = Vec2::new(3.0, -2.0);
         let p1 = p0 + Vec2::new(0.5f64.cos(), 0.5f64.sin()) * 10.0;
         let dh = t.height(p1) - t.height(p0);
-        assert!((dh - 10.0 * 10f64.to_radians().tan()).abs() < 1e-4, "dh = {dh}");
+        assert!(
+            (dh - 10.0 * 10f64.to_radians().tan()).abs() < 1e-4,
+            "dh = {dh}"
+        );
     }
 
     #[test]
@@ -303,25 +376,50 @@ mod tests {
 
     #[test]
     fn gradient_matches_finite_difference_of_height() {
-        let c = TerrainConfig { slope_along_deg: 3.0, roughness_m: 0.03, ..Default::default() };
+        let c = TerrainConfig {
+            slope_along_deg: 3.0,
+            roughness_m: 0.03,
+            ..Default::default()
+        };
         let mut rng = Pcg64Mcg::seed_from_u64(9);
-        let t = Terrain::new(&c, Vec2::zeros(), 0.3, (Vec2::new(0.0, 0.0), Vec2::new(20.0, 20.0)), &mut rng);
+        let t = Terrain::new(
+            &c,
+            Vec2::zeros(),
+            0.3,
+            (Vec2::new(0.0, 0.0), Vec2::new(20.0, 20.0)),
+            &mut rng,
+        );
         let e = 1e-5;
         for k in 0..50 {
             // Points off the 0.25 m grid lines, where the bilinear gradient is continuous.
             let p = Vec2::new(0.6131 + k as f64 * 0.3719, 0.1377 + k as f64 * 0.2917);
             let g = t.gradient(p);
-            let gx = (t.height(p + Vec2::new(e, 0.0)) - t.height(p - Vec2::new(e, 0.0))) / (2.0 * e);
-            let gy = (t.height(p + Vec2::new(0.0, e)) - t.height(p - Vec2::new(0.0, e))) / (2.0 * e);
-            assert!((g.x - gx).abs() < 1e-6 && (g.y - gy).abs() < 1e-6, "at {p:?}: {g:?} vs ({gx}, {gy})");
+            let gx =
+                (t.height(p + Vec2::new(e, 0.0)) - t.height(p - Vec2::new(e, 0.0))) / (2.0 * e);
+            let gy =
+                (t.height(p + Vec2::new(0.0, e)) - t.height(p - Vec2::new(0.0, e))) / (2.0 * e);
+            assert!(
+                (g.x - gx).abs() < 1e-6 && (g.y - gy).abs() < 1e-6,
+                "at {p:?}: {g:?} vs ({gx}, {gy})"
+            );
         }
     }
 
     #[test]
     fn heightfield_matches_analytic_surface_between_samples() {
-        let c = TerrainConfig { roughness_m: 0.03, roughness_wavelength_m: 3.0, ..Default::default() };
+        let c = TerrainConfig {
+            roughness_m: 0.03,
+            roughness_wavelength_m: 3.0,
+            ..Default::default()
+        };
         let mut rng = Pcg64Mcg::seed_from_u64(7);
-        let t = Terrain::new(&c, Vec2::zeros(), 0.0, (Vec2::new(0.0, 0.0), Vec2::new(20.0, 20.0)), &mut rng);
+        let t = Terrain::new(
+            &c,
+            Vec2::zeros(),
+            0.0,
+            (Vec2::new(0.0, 0.0), Vec2::new(20.0, 20.0)),
+            &mut rng,
+        );
         for k in 0..200 {
             let p = Vec2::new(0.37 + k as f64 * 0.093, 1.3 + k as f64 * 0.071);
             assert!((t.height(p) - t.analytic(p)).abs() < 3e-3);

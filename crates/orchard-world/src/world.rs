@@ -199,7 +199,13 @@ impl World {
         let x_hi = b.row_length_m + b.post_offset_m + b.headland_m;
         let y_lo = -b.side_margin_m;
         let y_hi = width + b.side_margin_m;
-        let corners = [Vec2::new(x_lo, y_lo), Vec2::new(x_hi, y_lo), Vec2::new(x_lo, y_hi), Vec2::new(x_hi, y_hi)].map(to_world);
+        let corners = [
+            Vec2::new(x_lo, y_lo),
+            Vec2::new(x_hi, y_lo),
+            Vec2::new(x_lo, y_hi),
+            Vec2::new(x_hi, y_hi),
+        ]
+        .map(to_world);
         let mut min = corners[0];
         let mut max = corners[0];
         for c in &corners {
@@ -208,12 +214,24 @@ impl World {
         }
         let margin = Vec2::new(TERRAIN_MARGIN_M, TERRAIN_MARGIN_M);
         let mut rng = Pcg64Mcg::seed_from_u64(config.seed ^ 0x0_5C3E_E000);
-        let terrain = Terrain::new(&config.terrain, origin, heading, (min - margin, max + margin), &mut rng);
+        let terrain = Terrain::new(
+            &config.terrain,
+            origin,
+            heading,
+            (min - margin, max + margin),
+            &mut rng,
+        );
 
         let mut objects = Vec::new();
         let mut trees = Vec::new();
         let tc = &config.trees;
-        let jitter = Normal::new(0.0, tc.position_jitter_m.max(1e-12)).map_err(|e| WorldError::invalid("trees.position_jitter_m", "a valid deviation", e.to_string()))?;
+        let jitter = Normal::new(0.0, tc.position_jitter_m.max(1e-12)).map_err(|e| {
+            WorldError::invalid(
+                "trees.position_jitter_m",
+                "a valid deviation",
+                e.to_string(),
+            )
+        })?;
         let sites = (b.row_length_m / b.tree_spacing_m).floor() as usize + 1;
         for row in 0..b.rows {
             for s in 0..sites {
@@ -227,7 +245,10 @@ impl World {
                 if missing {
                     continue;
                 }
-                let p_block = Vec2::new(s as f64 * b.tree_spacing_m + jx, row as f64 * b.row_spacing_m + jy);
+                let p_block = Vec2::new(
+                    s as f64 * b.tree_spacing_m + jx,
+                    row as f64 * b.row_spacing_m + jy,
+                );
                 let p = to_world(p_block);
                 let ground = terrain.height(p);
                 let idx = trees.len();
@@ -252,7 +273,14 @@ impl World {
                         density: tc.canopy_density_per_m,
                     },
                 });
-                trees.push(Tree { row, world: [p.x, p.y], trunk_radius, canopy_radius, lowest_branch, canopy_top });
+                trees.push(Tree {
+                    row,
+                    world: [p.x, p.y],
+                    trunk_radius,
+                    canopy_radius,
+                    lowest_branch,
+                    canopy_top,
+                });
             }
         }
 
@@ -264,7 +292,11 @@ impl World {
             lc.missing.iter().any(|m| match (*m, kind) {
                 (MissingLandmark::Id(i), _) => i == id,
                 (MissingLandmark::RowEnd { row, end }, LandmarkKind::RowEnd { row: r, end: e }) => {
-                    row == r && matches!((end, e), (PostEnd::Start, RowEnd::Start) | (PostEnd::End, RowEnd::End))
+                    row == r
+                        && matches!(
+                            (end, e),
+                            (PostEnd::Start, RowEnd::Start) | (PostEnd::End, RowEnd::End)
+                        )
                 }
                 _ => false,
             })
@@ -275,7 +307,13 @@ impl World {
             let id = next_id;
             next_id += 1;
             let tape_z = ground + lc.tape_height_m;
-            let landmark = Landmark { id, kind, world: [p.x, p.y], block: [p_block.x, p_block.y], tape_z };
+            let landmark = Landmark {
+                id,
+                kind,
+                world: [p.x, p.y],
+                block: [p_block.x, p_block.y],
+                tape_z,
+            };
             if is_missing(id, kind) {
                 missing_landmarks.push(landmark);
                 return;
@@ -288,7 +326,11 @@ impl World {
                     z0: ground - 0.2,
                     z1: ground + lc.post_height_m,
                     material: Material::Post,
-                    band: Some((tape_z - 0.5 * lc.tape_band_m, tape_z + 0.5 * lc.tape_band_m, Material::Tape)),
+                    band: Some((
+                        tape_z - 0.5 * lc.tape_band_m,
+                        tape_z + 0.5 * lc.tape_band_m,
+                        Material::Tape,
+                    )),
                 },
             });
             landmarks.push(landmark);
@@ -297,14 +339,42 @@ impl World {
         let x_end = b.row_length_m + b.post_offset_m;
         for row in 0..b.rows {
             let y = row as f64 * b.row_spacing_m;
-            add_post(LandmarkKind::RowEnd { row, end: RowEnd::Start }, Vec2::new(x_start, y), &mut objects);
-            add_post(LandmarkKind::RowEnd { row, end: RowEnd::End }, Vec2::new(x_end, y), &mut objects);
+            add_post(
+                LandmarkKind::RowEnd {
+                    row,
+                    end: RowEnd::Start,
+                },
+                Vec2::new(x_start, y),
+                &mut objects,
+            );
+            add_post(
+                LandmarkKind::RowEnd {
+                    row,
+                    end: RowEnd::End,
+                },
+                Vec2::new(x_end, y),
+                &mut objects,
+            );
         }
         if lc.corner_landmarks {
             let last = b.rows - 1;
             for (row, y) in [(0, -lc.corner_offset_m), (last, width + lc.corner_offset_m)] {
-                add_post(LandmarkKind::Corner { row, end: RowEnd::Start }, Vec2::new(x_start, y), &mut objects);
-                add_post(LandmarkKind::Corner { row, end: RowEnd::End }, Vec2::new(x_end, y), &mut objects);
+                add_post(
+                    LandmarkKind::Corner {
+                        row,
+                        end: RowEnd::Start,
+                    },
+                    Vec2::new(x_start, y),
+                    &mut objects,
+                );
+                add_post(
+                    LandmarkKind::Corner {
+                        row,
+                        end: RowEnd::End,
+                    },
+                    Vec2::new(x_end, y),
+                    &mut objects,
+                );
             }
         }
 
@@ -321,10 +391,18 @@ impl World {
                     z0: ground - 0.2,
                     z1: ground + r.height_m[1],
                     material: Material::Post,
-                    band: Some((ground + r.height_m[0], ground + r.height_m[1], Material::FalseReflector)),
+                    band: Some((
+                        ground + r.height_m[0],
+                        ground + r.height_m[1],
+                        Material::FalseReflector,
+                    )),
                 },
             });
-            reflectors.push(Reflector { kind: r.kind.clone(), world: [p.x, p.y], block: [pb.x, pb.y] });
+            reflectors.push(Reflector {
+                kind: r.kind.clone(),
+                world: [p.x, p.y],
+                block: [pb.x, pb.y],
+            });
         }
 
         let mut obstacles = Vec::new();
@@ -334,29 +412,82 @@ impl World {
             let ground = terrain.height(p);
             let heading = orchard_core::wrap_angle(heading + o.heading_deg.to_radians());
             let height = o.height_m.unwrap_or(o.kind.default_height_m());
-            let (shape, footprint) = match (o.radius_m.or(o.kind.default_radius_m()), o.size_m.or(o.kind.default_size_m())) {
+            let (shape, footprint) = match (
+                o.radius_m.or(o.kind.default_radius_m()),
+                o.size_m.or(o.kind.default_size_m()),
+            ) {
                 (Some(radius), _) => (
-                    Shape::Cylinder { center: p, radius, z0: ground - 0.2, z1: ground + height, material: Material::Clothing, band: None },
-                    ObstacleFootprint::Circle { center: [p.x, p.y], radius },
+                    Shape::Cylinder {
+                        center: p,
+                        radius,
+                        z0: ground - 0.2,
+                        z1: ground + height,
+                        material: Material::Clothing,
+                        band: None,
+                    },
+                    ObstacleFootprint::Circle {
+                        center: [p.x, p.y],
+                        radius,
+                    },
                 ),
                 (None, size) => {
                     let [len, wid] = size.unwrap_or([1.0, 1.0]);
-                    let material = if o.kind == ObstacleKind::Bin { Material::Plastic } else { Material::Post };
-                    let (along, across) = (Vec2::new(heading.cos(), heading.sin()) * (0.5 * len), Vec2::new(-heading.sin(), heading.cos()) * (0.5 * wid));
-                    let corners = [p - along - across, p + along - across, p + along + across, p - along + across].map(|c| [c.x, c.y]);
+                    let material = if o.kind == ObstacleKind::Bin {
+                        Material::Plastic
+                    } else {
+                        Material::Post
+                    };
+                    let (along, across) = (
+                        Vec2::new(heading.cos(), heading.sin()) * (0.5 * len),
+                        Vec2::new(-heading.sin(), heading.cos()) * (0.5 * wid),
+                    );
+                    let corners = [
+                        p - along - across,
+                        p + along - across,
+                        p + along + across,
+                        p - along + across,
+                    ]
+                    .map(|c| [c.x, c.y]);
                     (
-                        Shape::Box { center: p, half: [0.5 * len, 0.5 * wid], heading, z0: ground - 0.2, z1: ground + height, material },
+                        Shape::Box {
+                            center: p,
+                            half: [0.5 * len, 0.5 * wid],
+                            heading,
+                            z0: ground - 0.2,
+                            z1: ground + height,
+                            material,
+                        },
                         ObstacleFootprint::Box { corners },
                     )
                 }
             };
-            objects.push(Object { kind: ObjectKind::Obstacle(i), shape });
-            obstacles.push(Obstacle { kind: o.kind, world: [p.x, p.y], block: [pb.x, pb.y], heading, height, footprint });
+            objects.push(Object {
+                kind: ObjectKind::Obstacle(i),
+                shape,
+            });
+            obstacles.push(Obstacle {
+                kind: o.kind,
+                world: [p.x, p.y],
+                block: [pb.x, pb.y],
+                heading,
+                height,
+                footprint,
+            });
         }
 
         let one = Vec2::new(1.0, 1.0);
         let scene = Scene::new(objects, terrain, (min - one, max + one));
-        Ok(World { config, noise, block_to_world, trees, landmarks, missing_landmarks, obstacles, reflectors, scene })
+        Ok(World {
+            config,
+            noise,
+            block_to_world,
+            trees,
+            landmarks,
+            missing_landmarks,
+            obstacles,
+            reflectors,
+            scene,
+        })
     }
 
     /// Minimum turning radius R = L / α_max (the paper's θ̇ = α·v/L model) (m).
@@ -379,7 +510,10 @@ impl World {
         Truth {
             version: 1,
             world: &self.config.name,
-            block_frame: BlockFrame { origin_m: self.config.block.origin_m, heading_deg: self.config.block.heading_deg },
+            block_frame: BlockFrame {
+                origin_m: self.config.block.origin_m,
+                heading_deg: self.config.block.heading_deg,
+            },
             landmarks: &self.landmarks,
             reflectors: &self.reflectors,
             trees: &self.trees,

@@ -13,7 +13,10 @@ fn error_of(text: &str) -> String {
 #[test]
 fn unknown_key_is_rejected_with_its_name() {
     let e = error_of("[block]\nrow_spaceing_m = 5.0\n");
-    assert!(e.contains("row_spaceing_m") && e.contains("test.toml"), "{e}");
+    assert!(
+        e.contains("row_spaceing_m") && e.contains("test.toml"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -31,7 +34,10 @@ fn wrong_type_names_key_and_line() {
 #[test]
 fn negative_spacing_names_the_key() {
     let e = error_of("[block]\nrow_spacing_m = -5.0\n");
-    assert!(e.contains("block.row_spacing_m") && e.contains("> 0"), "{e}");
+    assert!(
+        e.contains("block.row_spacing_m") && e.contains("> 0"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -43,7 +49,10 @@ fn branches_above_canopy_top_are_contradictory() {
 #[test]
 fn reversed_range_is_rejected() {
     let e = error_of("[trees]\ntrunk_radius_m = [0.08, 0.04]\n");
-    assert!(e.contains("trees.trunk_radius_m") && e.contains("low <= high"), "{e}");
+    assert!(
+        e.contains("trees.trunk_radius_m") && e.contains("low <= high"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -55,13 +64,19 @@ fn tape_above_post_top_is_rejected() {
 #[test]
 fn rows_narrower_than_vehicle_are_rejected() {
     let e = error_of("[block]\nrow_spacing_m = 1.2\n[vehicle]\nwidth_m = 1.5\n");
-    assert!(e.contains("block.row_spacing_m") && e.contains("vehicle.width_m"), "{e}");
+    assert!(
+        e.contains("block.row_spacing_m") && e.contains("vehicle.width_m"),
+        "{e}"
+    );
 }
 
 #[test]
 fn unknown_noise_profile_lists_the_known_ones() {
     let e = error_of("[noise]\nprofile = \"icy\"\n");
-    assert!(e.contains("noise.profile") && e.contains("nominal") && e.contains("icy"), "{e}");
+    assert!(
+        e.contains("noise.profile") && e.contains("nominal") && e.contains("icy"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -78,7 +93,9 @@ fn corner_landmarks_outside_margin_are_rejected() {
 
 #[test]
 fn too_steep_hill_is_rejected() {
-    let e = error_of("[terrain]\nhills = [{ center_m = [0.0, 0.0], radius_m = 1.0, height_m = 5.0 }]\n");
+    let e = error_of(
+        "[terrain]\nhills = [{ center_m = [0.0, 0.0], radius_m = 1.0, height_m = 5.0 }]\n",
+    );
     assert!(e.contains("terrain.hills[0]"), "{e}");
 }
 
@@ -87,7 +104,11 @@ fn missing_file_and_unknown_name_are_explained() {
     match load("no-such-world", None) {
         Err(WorldError::Unknown { name, builtins }) => {
             assert_eq!(name, "no-such-world");
-            assert!(builtins.contains("flat") && builtins.contains("steep") && builtins.contains("narrow"));
+            assert!(
+                builtins.contains("flat")
+                    && builtins.contains("steep")
+                    && builtins.contains("narrow")
+            );
         }
         other => panic!("unexpected {other:?}"),
     }
@@ -97,14 +118,25 @@ fn missing_file_and_unknown_name_are_explained() {
 fn every_builtin_builds_with_posts_at_both_row_ends() {
     for name in builtin::builtin_names() {
         let w = load(name, None).unwrap_or_else(|e| panic!("{name}: {e}"));
-        let corners = if w.config.landmarks.corner_landmarks { 4 } else { 0 };
-        assert_eq!(w.landmarks.len(), 2 * w.config.block.rows + corners, "{name}");
+        let corners = if w.config.landmarks.corner_landmarks {
+            4
+        } else {
+            0
+        };
+        assert_eq!(
+            w.landmarks.len(),
+            2 * w.config.block.rows + corners,
+            "{name}"
+        );
         assert!(!w.trees.is_empty());
     }
     let steep = load("steep", None).unwrap();
     assert!(steep.config.landmarks.corner_landmarks);
     let narrow = load("narrow", None).unwrap();
-    assert!(narrow.config.block.row_spacing_m < narrow.min_turning_radius(), "narrow rows must be narrower than R");
+    assert!(
+        narrow.config.block.row_spacing_m < narrow.min_turning_radius(),
+        "narrow rows must be narrower than R"
+    );
 }
 
 #[test]

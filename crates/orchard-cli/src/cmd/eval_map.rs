@@ -70,9 +70,15 @@ struct TruthKind {
 /// The truth's block frame → world transform, as documented in the module header.
 fn truth_block_frame(t: &[TruthLandmark], start: Vector2<f64>) -> anyhow::Result<Isometry2<f64>> {
     let pos = |l: &TruthLandmark| Vector2::new(l.world[0], l.world[1]);
-    let row_end = |row: usize, end: &str| t.iter().find(|l| l.kind.kind == "row_end" && l.kind.row == row && l.kind.end == end);
+    let row_end = |row: usize, end: &str| {
+        t.iter()
+            .find(|l| l.kind.kind == "row_end" && l.kind.row == row && l.kind.end == end)
+    };
     let mut dir = Vector2::zeros();
-    for l in t.iter().filter(|l| l.kind.kind == "row_end" && l.kind.end == "start") {
+    for l in t
+        .iter()
+        .filter(|l| l.kind.kind == "row_end" && l.kind.end == "start")
+    {
         if let Some(e) = row_end(l.kind.row, "end") {
             dir += (pos(e) - pos(l)).normalize();
         }
@@ -83,10 +89,26 @@ fn truth_block_frame(t: &[TruthLandmark], start: Vector2<f64>) -> anyhow::Result
     // The start corner: of the two outermost start-side row-end posts (across the rows), the
     // one nearer the start pose.
     let across = Vector2::new(-dir.y, dir.x);
-    let starts: Vec<Vector2<f64>> = t.iter().filter(|l| l.kind.kind == "row_end" && l.kind.end == "start").map(pos).collect();
-    let lo = starts.iter().copied().min_by(|a, b| across.dot(a).total_cmp(&across.dot(b))).context("truth has no start-side row-end post")?;
-    let hi = starts.iter().copied().max_by(|a, b| across.dot(a).total_cmp(&across.dot(b))).context("truth has no start-side row-end post")?;
-    let origin = if (hi - start).norm() < (lo - start).norm() { hi } else { lo };
+    let starts: Vec<Vector2<f64>> = t
+        .iter()
+        .filter(|l| l.kind.kind == "row_end" && l.kind.end == "start")
+        .map(pos)
+        .collect();
+    let lo = starts
+        .iter()
+        .copied()
+        .min_by(|a, b| across.dot(a).total_cmp(&across.dot(b)))
+        .context("truth has no start-side row-end post")?;
+    let hi = starts
+        .iter()
+        .copied()
+        .max_by(|a, b| across.dot(a).total_cmp(&across.dot(b)))
+        .context("truth has no start-side row-end post")?;
+    let origin = if (hi - start).norm() < (lo - start).norm() {
+        hi
+    } else {
+        lo
+    };
     Ok(Isometry2::new(origin, dir.y.atan2(dir.x)))
 }
 
@@ -108,50 +130,125 @@ pub struct Outcome {
 
 /// Compares `map` with the truth stored in the bag at `truth_bag`; writes the paper's Figures 4
 /// and 8 into `plots` when given.
-pub fn evaluate_against_bag(map: &BlockMap, truth_bag: &Path, gate: f64, truth_topic: &str, plots: Option<&Path>) -> anyhow::Result<Outcome> {
+pub fn evaluate_against_bag(
+    map: &BlockMap,
+    truth_bag: &Path,
+    gate: f64,
+    truth_topic: &str,
+    plots: Option<&Path>,
+) -> anyhow::Result<Outcome> {
     if !(gate.is_finite() && gate > 0.0) {
         bail!("--gate expects a positive distance in metres, got {gate}");
     }
     let bag = BagReader::open(truth_bag)?;
-    let raw = bag.attachment("truth.json")?.with_context(|| format!("{}: no truth.json attachment (not a simulated bag?)", truth_bag.display()))?;
-    let truth: Truth = serde_json::from_slice(&raw).with_context(|| format!("{}: truth.json attachment", truth_bag.display()))?;
+    let raw = bag.attachment("truth.json")?.with_context(|| {
+        format!(
+            "{}: no truth.json attachment (not a simulated bag?)",
+            truth_bag.display()
+        )
+    })?;
+    let truth: Truth = serde_json::from_slice(&raw)
+        .with_context(|| format!("{}: truth.json attachment", truth_bag.display()))?;
     let first = bag.messages::<Odometry>(truth_topic)?;
-    let start = first.first().map(|(_, m)| Vector2::new(m.pose.pose.position.x, m.pose.pose.position.y)).with_context(|| format!("{}: {} is empty", truth_bag.display(), truth_topic))?;
+    let start = first
+        .first()
+        .map(|(_, m)| Vector2::new(m.pose.pose.position.x, m.pose.pose.position.y))
+        .with_context(|| format!("{}: {} is empty", truth_bag.display(), truth_topic))?;
     let frame = truth_block_frame(&truth.landmarks, start)?.inverse();
-    let truth_pts: Vec<Vector2<f64>> = truth.landmarks.iter().map(|l| (frame * Point2::new(l.world[0], l.world[1])).coords).collect();
-    let map_pts: Vec<Vector2<f64>> = map.landmarks.iter().map(|l| Vector2::new(l.position_m[0], l.position_m[1])).collect();
+    let truth_pts: Vec<Vector2<f64>> = truth
+        .landmarks
+        .iter()
+        .map(|l| (frame * Point2::new(l.world[0], l.world[1])).coords)
+        .collect();
+    let map_pts: Vec<Vector2<f64>> = map
+        .landmarks
+        .iter()
+        .map(|l| Vector2::new(l.position_m[0], l.position_m[1]))
+        .collect();
     let ev = evaluate(&map_pts, &truth_pts, gate);
     // Scored only when both sides have trees: a truth without them would count every mapped
     // trunk as unmatched.
     let trunks = (!map.trunks.is_empty() && !truth.trees.is_empty()).then(|| {
-        let mapped: Vec<Vector2<f64>> = map.trunks.iter().map(|t| Vector2::new(t.position_m[0], t.position_m[1])).collect();
-        let trees: Vec<Vector2<f64>> = truth.trees.iter().map(|t| (frame * Point2::new(t.world[0], t.world[1])).coords).collect();
-        orchard_eval::trunks::compare_trunks(&mapped, &trees, orchard_eval::trunks::DEFAULT_TRUNK_GATE_M)
+        let mapped: Vec<Vector2<f64>> = map
+            .trunks
+            .iter()
+            .map(|t| Vector2::new(t.position_m[0], t.position_m[1]))
+            .collect();
+        let trees: Vec<Vector2<f64>> = truth
+            .trees
+            .iter()
+            .map(|t| (frame * Point2::new(t.world[0], t.world[1])).coords)
+            .collect();
+        orchard_eval::trunks::compare_trunks(
+            &mapped,
+            &trees,
+            orchard_eval::trunks::DEFAULT_TRUNK_GATE_M,
+        )
     });
     let mut figures = Vec::new();
     if let Some(dir) = plots {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-        let corners = map.provenance.parameters.get("corner_landmarks").and_then(|v| v.as_bool()).unwrap_or(false);
-        let opts = orchard_mapping::MapOptions { corner_landmarks: corners, ..Default::default() };
-        let out = orchard_mapping::map_bag(truth_bag, &opts).with_context(|| format!("mapping {} again for Figure 4", truth_bag.display()))?;
+        let corners = map
+            .provenance
+            .parameters
+            .get("corner_landmarks")
+            .and_then(|v| v.as_bool())
+            .unwrap_or(false);
+        let opts = orchard_mapping::MapOptions {
+            corner_landmarks: corners,
+            ..Default::default()
+        };
+        let out = orchard_mapping::map_bag(truth_bag, &opts)
+            .with_context(|| format!("mapping {} again for Figure 4", truth_bag.display()))?;
         let odo: Vec<(f64, f64)> = out.odometry.iter().map(|p| (p.x, p.y)).collect();
         let passes: Vec<(f64, f64)> = out.raw_passes.iter().map(|p| (p.x, p.y)).collect();
         let f4 = dir.join("figure4_odometry_drift.png");
         crate::cmd::map_plots::figure4(&f4, &odo, &passes)?;
         let pt = |v: &Vector2<f64>| (v.x, v.y);
-        let rows: Vec<((f64, f64), (f64, f64))> = map.rows.iter().filter_map(|r| Some((pt(map_pts.get(r.start_landmark)?), pt(map_pts.get(r.end_landmark)?)))).collect();
+        let rows: Vec<((f64, f64), (f64, f64))> = map
+            .rows
+            .iter()
+            .filter_map(|r| {
+                Some((
+                    pt(map_pts.get(r.start_landmark)?),
+                    pt(map_pts.get(r.end_landmark)?),
+                ))
+            })
+            .collect();
         let f8 = dir.join("figure8_map_over_truth.png");
-        let title = format!("Map over truth, block frame: mean {:.2} m, max {:.2} m ({} of {} matched)", ev.block.mean_m, ev.block.max_m, ev.block.matched, truth_pts.len());
-        crate::cmd::map_plots::figure8(&f8, &title, &map_pts.iter().map(pt).collect::<Vec<_>>(), &truth_pts.iter().map(pt).collect::<Vec<_>>(), &rows)?;
+        let title = format!(
+            "Map over truth, block frame: mean {:.2} m, max {:.2} m ({} of {} matched)",
+            ev.block.mean_m,
+            ev.block.max_m,
+            ev.block.matched,
+            truth_pts.len()
+        );
+        crate::cmd::map_plots::figure8(
+            &f8,
+            &title,
+            &map_pts.iter().map(pt).collect::<Vec<_>>(),
+            &truth_pts.iter().map(pt).collect::<Vec<_>>(),
+            &rows,
+        )?;
         figures = vec![f4, f8];
     }
-    Ok(Outcome { ev, figures, truth_ids: truth.landmarks.iter().map(|l| l.id).collect(), trunks })
+    Ok(Outcome {
+        ev,
+        figures,
+        truth_ids: truth.landmarks.iter().map(|l| l.id).collect(),
+        trunks,
+    })
 }
 
 /// Runs `orchard eval map`.
 pub fn run(a: Args) -> anyhow::Result<()> {
     let map = BlockMap::read(&a.map)?;
-    let Outcome { ev, figures, truth_ids, trunks } = evaluate_against_bag(&map, &a.truth, a.gate, &a.truth_topic, a.plots.as_deref())?;
+    let Outcome {
+        ev,
+        figures,
+        truth_ids,
+        trunks,
+    } = evaluate_against_bag(&map, &a.truth, a.gate, &a.truth_topic, a.plots.as_deref())?;
     if a.json {
         let mut v = serde_json::to_value(&ev)?;
         v["map"] = serde_json::json!(a.map);
@@ -163,8 +260,16 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         v["per_landmark"] = serde_json::json!(ev.block.pairs.iter().map(|&(i, j, d)| serde_json::json!({"map_id": map.landmarks[i].id, "truth_id": truth_ids[j], "error_m": d})).collect::<Vec<_>>());
         println!("{v}");
     } else {
-        println!("map          {} (method {})", a.map.display(), map.provenance.method);
-        println!("truth        {} ({} landmarks)", a.truth.display(), truth_ids.len());
+        println!(
+            "map          {} (method {})",
+            a.map.display(),
+            map.provenance.method
+        );
+        println!(
+            "truth        {} ({} landmarks)",
+            a.truth.display(),
+            truth_ids.len()
+        );
         print_errors("block frame", &ev.block);
         print_errors("aligned", &ev.aligned);
         if let Some(t) = &trunks {
@@ -173,7 +278,12 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         for f in &figures {
             println!("figure       {}", f.display());
         }
-        println!("alignment    rotation {:.3}°, translation ({:.3}, {:.3}) m", ev.alignment[0].to_degrees(), ev.alignment[1], ev.alignment[2]);
+        println!(
+            "alignment    rotation {:.3}°, translation ({:.3}, {:.3}) m",
+            ev.alignment[0].to_degrees(),
+            ev.alignment[1],
+            ev.alignment[2]
+        );
     }
     Ok(())
 }

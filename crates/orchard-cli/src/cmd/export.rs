@@ -61,12 +61,22 @@ pub fn run(c: Command) -> anyhow::Result<()> {
 
 fn geojson(a: GeojsonArgs) -> anyhow::Result<()> {
     let map = orchard_io::map::BlockMap::read(&a.map)?;
-    let origin = orchard_io::geojson::GeodeticOrigin { lat_deg: a.lat, lon_deg: a.lon, heading_deg: a.heading_deg };
+    let origin = orchard_io::geojson::GeodeticOrigin {
+        lat_deg: a.lat,
+        lon_deg: a.lon,
+        heading_deg: a.heading_deg,
+    };
     let doc = orchard_io::geojson::to_geojson(&map, &origin)?;
     let tmp = a.out.with_extension("geojson.partial");
-    std::fs::write(&tmp, serde_json::to_string_pretty(&doc)?).with_context(|| format!("writing {}", tmp.display()))?;
+    std::fs::write(&tmp, serde_json::to_string_pretty(&doc)?)
+        .with_context(|| format!("writing {}", tmp.display()))?;
     std::fs::rename(&tmp, &a.out).with_context(|| format!("renaming into {}", a.out.display()))?;
-    eprintln!("wrote {} landmarks and {} rows to {}", map.landmarks.len(), map.rows.len(), a.out.display());
+    eprintln!(
+        "wrote {} landmarks and {} rows to {}",
+        map.landmarks.len(),
+        map.rows.len(),
+        a.out.display()
+    );
     Ok(())
 }
 
@@ -91,10 +101,20 @@ fn traj(a: TrajArgs) -> anyhow::Result<()> {
         .map(|(h, p)| TumPose {
             t: h.stamp.sec as f64 + h.stamp.nanosec as f64 * 1e-9,
             xyz: [p.position.x, p.position.y, p.position.z],
-            q: [p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w],
+            q: [
+                p.orientation.x,
+                p.orientation.y,
+                p.orientation.z,
+                p.orientation.w,
+            ],
         })
         .collect();
     write_tum(&a.out, &rows)?;
-    eprintln!("wrote {} poses of {} to {}", rows.len(), a.topic, a.out.display());
+    eprintln!(
+        "wrote {} poses of {} to {}",
+        rows.len(),
+        a.topic,
+        a.out.display()
+    );
     Ok(())
 }

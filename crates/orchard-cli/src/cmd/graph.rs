@@ -87,7 +87,8 @@ pub struct OptimizeArgs {
 }
 
 fn parse_kernel(s: &str) -> Result<RobustKernel, String> {
-    RobustKernel::parse(s).ok_or_else(|| format!("expected huber:K or cauchy:K with K > 0, got '{s}'"))
+    RobustKernel::parse(s)
+        .ok_or_else(|| format!("expected huber:K or cauchy:K with K > 0, got '{s}'"))
 }
 
 /// Runs an `orchard graph` subcommand.
@@ -110,7 +111,8 @@ fn run_optimize(a: OptimizeArgs) -> anyhow::Result<()> {
             NonPdArg::Gtsam => g2o::NonPdPolicy::Gtsam,
         },
     };
-    let mut file = g2o::read_g2o_with(&a.input, opts).with_context(|| format!("reading {}", a.input.display()))?;
+    let mut file = g2o::read_g2o_with(&a.input, opts)
+        .with_context(|| format!("reading {}", a.input.display()))?;
     let parse_seconds = t_parse.elapsed().as_secs_f64();
     let chordal = matches!(a.init, Some(InitArg::Chordal));
     let init_used = if chordal {
@@ -130,14 +132,20 @@ fn run_optimize(a: OptimizeArgs) -> anyhow::Result<()> {
             .iter()
             .map(|f| match f.kind.vars() {
                 (i, Some(j)) => {
-                    let pose_pair = !matches!(f.kind, FactorKind::PointSe2 { .. } | FactorKind::PointSe3 { .. } | FactorKind::RangeBearing2 { .. });
+                    let pose_pair = !matches!(
+                        f.kind,
+                        FactorKind::PointSe2 { .. }
+                            | FactorKind::PointSe3 { .. }
+                            | FactorKind::RangeBearing2 { .. }
+                    );
                     pose_pair && g.id(i).abs_diff(g.id(j)) != 1
                 }
                 _ => false,
             })
             .collect();
         let mut it = loops.into_iter();
-        file.graph.set_kernel(Some(k), |_| it.next().unwrap_or(false));
+        file.graph
+            .set_kernel(Some(k), |_| it.next().unwrap_or(false));
     }
     let anchored = file.graph.anchor_if_needed();
     let t_init = Instant::now();
@@ -162,12 +170,15 @@ fn run_optimize(a: OptimizeArgs) -> anyhow::Result<()> {
     let marginals = if a.marginals.is_empty() {
         Vec::new()
     } else {
-        let covs = marginal_covariances(&file.graph, &a.marginals).context("marginal covariances")?;
+        let covs =
+            marginal_covariances(&file.graph, &a.marginals).context("marginal covariances")?;
         a.marginals
             .iter()
             .zip(covs)
             .map(|(id, c)| {
-                let rows: Vec<Vec<f64>> = (0..c.nrows()).map(|r| (0..c.ncols()).map(|k| c[(r, k)]).collect()).collect();
+                let rows: Vec<Vec<f64>> = (0..c.nrows())
+                    .map(|r| (0..c.ncols()).map(|k| c[(r, k)]).collect())
+                    .collect();
                 (*id, rows)
             })
             .collect()
@@ -212,11 +223,30 @@ fn run_optimize(a: OptimizeArgs) -> anyhow::Result<()> {
         if let Some(id) = anchored {
             println!("anchored       vertex {id} (held fixed)");
         }
-        println!("initial chi2   {:.10e}  (GTSAM error {:.10e})", report.initial_chi2, 0.5 * report.initial_chi2);
-        println!("final chi2     {:.10e}  (GTSAM error {:.10e})", report.final_chi2, 0.5 * report.final_chi2);
+        println!(
+            "initial chi2   {:.10e}  (GTSAM error {:.10e})",
+            report.initial_chi2,
+            0.5 * report.initial_chi2
+        );
+        println!(
+            "final chi2     {:.10e}  (GTSAM error {:.10e})",
+            report.final_chi2,
+            0.5 * report.final_chi2
+        );
         println!("iterations     {}", report.iterations);
-        println!("stop reason    {}{}", report.stop_reason.as_str(), if report.converged() { " (converged)" } else { " (not converged)" });
-        println!("time           {:.4} s (solve), {:.4} s (parse)", report.seconds, parse_seconds);
+        println!(
+            "stop reason    {}{}",
+            report.stop_reason.as_str(),
+            if report.converged() {
+                " (converged)"
+            } else {
+                " (not converged)"
+            }
+        );
+        println!(
+            "time           {:.4} s (solve), {:.4} s (parse)",
+            report.seconds, parse_seconds
+        );
         for (id, m) in &marginals {
             println!("marginal {id}:");
             for row in m {

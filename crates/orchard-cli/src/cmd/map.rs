@@ -81,11 +81,19 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         MethodArg::Paper => Method::Paper,
         MethodArg::Graph => Method::Graph,
     };
-    let opts = MapOptions { method, topics, corner_landmarks: a.corner_landmarks, ground_attitude: !a.no_ground_attitude, straight_rows: !a.no_straight_rows };
+    let opts = MapOptions {
+        method,
+        topics,
+        corner_landmarks: a.corner_landmarks,
+        ground_attitude: !a.no_ground_attitude,
+        straight_rows: !a.no_straight_rows,
+    };
     let t0 = Instant::now();
     let out = map_bag(&a.bag, &opts).with_context(|| format!("mapping {}", a.bag.display()))?;
     let wall = t0.elapsed().as_secs_f64();
-    out.map.write(&a.out).with_context(|| format!("writing the map to {}", a.out.display()))?;
+    out.map
+        .write(&a.out)
+        .with_context(|| format!("writing the map to {}", a.out.display()))?;
     let duration = match (out.odometry.first(), out.odometry.last()) {
         (Some(f), Some(l)) => (l.stamp.0.saturating_sub(f.stamp.0)) as f64 * 1e-9,
         _ => 0.0,
@@ -113,12 +121,18 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         println!("landmarks    {} ({} rows)", m.landmarks.len(), m.rows.len());
         println!("laps         {}", out.laps);
         if method == Method::Graph {
-            println!("trunks       {} tracks (lidar-aided odometry)", out.trunk_tracks);
+            println!(
+                "trunks       {} tracks (lidar-aided odometry)",
+                out.trunk_tracks
+            );
         }
         if let Some(g) = out.loop_gap_m {
             println!("loop gap     {g:.2} m before correction");
         }
-        println!("wall time    {wall:.2} s ({:.0}x real time)", duration / wall.max(1e-9));
+        println!(
+            "wall time    {wall:.2} s ({:.0}x real time)",
+            duration / wall.max(1e-9)
+        );
         for w in &m.warnings {
             println!("warning      {w}");
         }

@@ -20,7 +20,12 @@ type Pt = (f64, f64);
 
 /// Equal-scale axis ranges holding every point, with a 5 % margin.
 fn ranges<'a>(pts: impl Iterator<Item = &'a Pt>) -> (std::ops::Range<f64>, std::ops::Range<f64>) {
-    let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    let (mut x0, mut x1, mut y0, mut y1) = (
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    );
     for &(x, y) in pts.filter(|p| p.0.is_finite() && p.1.is_finite()) {
         (x0, x1, y0, y1) = (x0.min(x), x1.max(x), y0.min(y), y1.max(y));
     }
@@ -34,7 +39,23 @@ fn ranges<'a>(pts: impl Iterator<Item = &'a Pt>) -> (std::ops::Range<f64>, std::
     (cx - half_w..cx + half_w, cy - half_h..cy + half_h)
 }
 
-fn draw(path: &Path, title: &str, text: bool, legend: SeriesLabelPosition, all: &[Pt], body: impl Fn(&mut ChartContext<'_, BitMapBackend<'_>, Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>>) -> anyhow::Result<()>) -> anyhow::Result<()> {
+fn draw(
+    path: &Path,
+    title: &str,
+    text: bool,
+    legend: SeriesLabelPosition,
+    all: &[Pt],
+    body: impl Fn(
+        &mut ChartContext<
+            '_,
+            BitMapBackend<'_>,
+            Cartesian2d<
+                plotters::coord::types::RangedCoordf64,
+                plotters::coord::types::RangedCoordf64,
+            >,
+        >,
+    ) -> anyhow::Result<()>,
+) -> anyhow::Result<()> {
     let e = |err: &dyn std::fmt::Display| anyhow!("{}: {err}", path.display());
     let root = BitMapBackend::new(path, SIZE).into_drawing_area();
     root.fill(&WHITE).map_err(|x| e(&x))?;
@@ -42,15 +63,28 @@ fn draw(path: &Path, title: &str, text: bool, legend: SeriesLabelPosition, all: 
     let mut b = ChartBuilder::on(&root);
     b.margin(15);
     if text {
-        b.caption(title, ("sans-serif", 22)).x_label_area_size(40).y_label_area_size(60);
+        b.caption(title, ("sans-serif", 22))
+            .x_label_area_size(40)
+            .y_label_area_size(60);
     }
     let mut chart = b.build_cartesian_2d(xr, yr).map_err(|x| e(&x))?;
     if text {
-        chart.configure_mesh().x_desc("x (m)").y_desc("y (m)").draw().map_err(|x| e(&x))?;
+        chart
+            .configure_mesh()
+            .x_desc("x (m)")
+            .y_desc("y (m)")
+            .draw()
+            .map_err(|x| e(&x))?;
     }
     body(&mut chart)?;
     if text {
-        chart.configure_series_labels().position(legend).background_style(WHITE.mix(0.8)).border_style(BLACK).draw().map_err(|x| e(&x))?;
+        chart
+            .configure_series_labels()
+            .position(legend)
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(|x| e(&x))?;
     }
     root.present().map_err(|x| e(&x))?;
     Ok(())
@@ -64,27 +98,81 @@ fn with_fallback(f: impl Fn(bool) -> anyhow::Result<()>) -> anyhow::Result<()> {
 pub fn figure4(path: &Path, odometry: &[Pt], passes: &[Pt]) -> anyhow::Result<()> {
     let all: Vec<Pt> = odometry.iter().chain(passes).copied().collect();
     with_fallback(|text| {
-        draw(path, "Encoder odometry of the mapping drive and raw landmark positions per pass", text, SeriesLabelPosition::LowerLeft, &all, |c| {
-            let e = |err: &dyn std::fmt::Display| anyhow!("{}: {err}", path.display());
-            c.draw_series(LineSeries::new(odometry.iter().copied(), BLUE.stroke_width(2))).map_err(|x| e(&x))?.label("odometry path").legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE.stroke_width(2)));
-            c.draw_series(passes.iter().map(|&p| Circle::new(p, MARKER_PX, RED.stroke_width(2)))).map_err(|x| e(&x))?.label("landmark, one per pass").legend(|(x, y)| Circle::new((x + 10, y), MARKER_PX, RED.stroke_width(2)));
-            Ok(())
-        })
+        draw(
+            path,
+            "Encoder odometry of the mapping drive and raw landmark positions per pass",
+            text,
+            SeriesLabelPosition::LowerLeft,
+            &all,
+            |c| {
+                let e = |err: &dyn std::fmt::Display| anyhow!("{}: {err}", path.display());
+                c.draw_series(LineSeries::new(
+                    odometry.iter().copied(),
+                    BLUE.stroke_width(2),
+                ))
+                .map_err(|x| e(&x))?
+                .label("odometry path")
+                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE.stroke_width(2)));
+                c.draw_series(
+                    passes
+                        .iter()
+                        .map(|&p| Circle::new(p, MARKER_PX, RED.stroke_width(2))),
+                )
+                .map_err(|x| e(&x))?
+                .label("landmark, one per pass")
+                .legend(|(x, y)| Circle::new((x + 10, y), MARKER_PX, RED.stroke_width(2)));
+                Ok(())
+            },
+        )
     })
 }
 
 /// Figure 8: mapped landmarks (red circles) over the true ones (blue crosses), rows in grey.
-pub fn figure8(path: &Path, title: &str, map: &[Pt], truth: &[Pt], rows: &[(Pt, Pt)]) -> anyhow::Result<()> {
+pub fn figure8(
+    path: &Path,
+    title: &str,
+    map: &[Pt],
+    truth: &[Pt],
+    rows: &[(Pt, Pt)],
+) -> anyhow::Result<()> {
     let all: Vec<Pt> = map.iter().chain(truth).copied().collect();
     with_fallback(|text| {
-        draw(path, title, text, SeriesLabelPosition::UpperMiddle, &all, |c| {
-            let e = |err: &dyn std::fmt::Display| anyhow!("{}: {err}", path.display());
-            let grey = RGBColor(150, 150, 150);
-            c.draw_series(rows.iter().map(|&(a, b)| PathElement::new(vec![a, b], grey.stroke_width(2)))).map_err(|x| e(&x))?.label("row").legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], grey.stroke_width(2)));
-            c.draw_series(truth.iter().map(|&p| Cross::new(p, MARKER_PX + 1, BLUE.stroke_width(2)))).map_err(|x| e(&x))?.label("true landmark").legend(|(x, y)| Cross::new((x + 10, y), MARKER_PX + 1, BLUE.stroke_width(2)));
-            c.draw_series(map.iter().map(|&p| Circle::new(p, MARKER_PX + 2, RED.stroke_width(2)))).map_err(|x| e(&x))?.label("mapped landmark").legend(|(x, y)| Circle::new((x + 10, y), MARKER_PX + 2, RED.stroke_width(2)));
-            Ok(())
-        })
+        draw(
+            path,
+            title,
+            text,
+            SeriesLabelPosition::UpperMiddle,
+            &all,
+            |c| {
+                let e = |err: &dyn std::fmt::Display| anyhow!("{}: {err}", path.display());
+                let grey = RGBColor(150, 150, 150);
+                c.draw_series(
+                    rows.iter()
+                        .map(|&(a, b)| PathElement::new(vec![a, b], grey.stroke_width(2))),
+                )
+                .map_err(|x| e(&x))?
+                .label("row")
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], grey.stroke_width(2))
+                });
+                c.draw_series(
+                    truth
+                        .iter()
+                        .map(|&p| Cross::new(p, MARKER_PX + 1, BLUE.stroke_width(2))),
+                )
+                .map_err(|x| e(&x))?
+                .label("true landmark")
+                .legend(|(x, y)| Cross::new((x + 10, y), MARKER_PX + 1, BLUE.stroke_width(2)));
+                c.draw_series(
+                    map.iter()
+                        .map(|&p| Circle::new(p, MARKER_PX + 2, RED.stroke_width(2))),
+                )
+                .map_err(|x| e(&x))?
+                .label("mapped landmark")
+                .legend(|(x, y)| Circle::new((x + 10, y), MARKER_PX + 2, RED.stroke_width(2)));
+                Ok(())
+            },
+        )
     })
 }
 
@@ -96,9 +184,21 @@ mod tests {
     fn both_figures_are_written() {
         let dir = tempfile::tempdir().unwrap();
         let (p4, p8) = (dir.path().join("f4.png"), dir.path().join("f8.png"));
-        let odo: Vec<Pt> = (0..100).map(|k| (k as f64, (k as f64 * 0.1).sin())).collect();
+        let odo: Vec<Pt> = (0..100)
+            .map(|k| (k as f64, (k as f64 * 0.1).sin()))
+            .collect();
         figure4(&p4, &odo, &[(10.0, 1.0), (11.0, 1.5)]).unwrap();
-        figure8(&p8, "map", &[(0.0, 0.0), (110.0, 0.2)], &[(0.1, 0.0), (110.0, 0.0)], &[((0.0, 0.0), (110.0, 0.2))]).unwrap();
-        assert!(std::fs::metadata(&p4).unwrap().len() > 1000 && std::fs::metadata(&p8).unwrap().len() > 1000);
+        figure8(
+            &p8,
+            "map",
+            &[(0.0, 0.0), (110.0, 0.2)],
+            &[(0.1, 0.0), (110.0, 0.0)],
+            &[((0.0, 0.0), (110.0, 0.2))],
+        )
+        .unwrap();
+        assert!(
+            std::fs::metadata(&p4).unwrap().len() > 1000
+                && std::fs::metadata(&p8).unwrap().len() > 1000
+        );
     }
 }

@@ -20,7 +20,9 @@ use orchard_nav::autopilot::{Autopilot, AutopilotConfig, PilotCommand, PilotEven
 use orchard_nav::localization::PoseEstimate;
 use orchard_nav::{lanes_from_map, Lane};
 use orchard_sim::obstacles::Struck;
-use orchard_sim::{run_closed_loop, ClosedLoopOptions, ClosedLoopReport, Control, EndReason, EstimatedPose};
+use orchard_sim::{
+    run_closed_loop, ClosedLoopOptions, ClosedLoopReport, Control, EndReason, EstimatedPose,
+};
 use orchard_world::world::{LandmarkKind, RowEnd};
 use orchard_world::World;
 use serde::Serialize;
@@ -106,7 +108,13 @@ impl orchard_sim::Autopilot for Adapter {
     }
     fn control(&mut self, stamp: orchard_core::Stamp) -> Control {
         match self.0.control(stamp) {
-            PilotCommand::Drive { speed_m_s, steer_rad } => Control::Drive { speed_m_s, steer_rad },
+            PilotCommand::Drive {
+                speed_m_s,
+                steer_rad,
+            } => Control::Drive {
+                speed_m_s,
+                steer_rad,
+            },
             PilotCommand::Stop { reason } => Control::Stop { reason },
             PilotCommand::Done => Control::Done,
         }
@@ -114,7 +122,15 @@ impl orchard_sim::Autopilot for Adapter {
     fn estimate(&self) -> Option<EstimatedPose> {
         self.0.estimate().map(|e| {
             let c = e.covariance;
-            EstimatedPose { stamp: e.stamp, x: e.x, y: e.y, yaw: e.yaw, covariance: [c[0][0], c[0][1], c[0][2], c[1][0], c[1][1], c[1][2], c[2][0], c[2][1], c[2][2]] }
+            EstimatedPose {
+                stamp: e.stamp,
+                x: e.x,
+                y: e.y,
+                yaw: e.yaw,
+                covariance: [
+                    c[0][0], c[0][1], c[0][2], c[1][0], c[1][1], c[1][2], c[2][0], c[2][1], c[2][2],
+                ],
+            }
         })
     }
 }
@@ -140,7 +156,13 @@ fn spread(mut v: Vec<f64>) -> Spread {
     }
     v.sort_by(|a, b| a.total_cmp(b));
     let q = |p: f64| orchard_eval::stats::nearest_rank(&v, p);
-    Spread { n: v.len(), median_m: q(0.5), p95_m: q(0.95), p99_m: q(0.99), max_m: v[v.len() - 1] }
+    Spread {
+        n: v.len(),
+        median_m: q(0.5),
+        p95_m: q(0.95),
+        p99_m: q(0.99),
+        max_m: v[v.len() - 1],
+    }
 }
 
 /// The run's figures.
@@ -222,8 +244,15 @@ pub struct RunReport {
 /// World frame from the truth block frame of the map: origin at the start-side post of row 0,
 /// x along the mean row direction (how `orchard map` sets its frame).
 fn truth_block_frame(w: &World) -> anyhow::Result<Isometry2<f64>> {
-    let all: Vec<&orchard_world::world::Landmark> = w.landmarks.iter().chain(&w.missing_landmarks).collect();
-    let end = |row: usize, e: RowEnd| all.iter().find(|l| matches!(l.kind, LandmarkKind::RowEnd { row: r, end } if r == row && end == e)).map(|l| Vector2::from(l.world));
+    let all: Vec<&orchard_world::world::Landmark> =
+        w.landmarks.iter().chain(&w.missing_landmarks).collect();
+    let end = |row: usize, e: RowEnd| {
+        all.iter()
+            .find(
+                |l| matches!(l.kind, LandmarkKind::RowEnd { row: r, end } if r == row && end == e),
+            )
+            .map(|l| Vector2::from(l.world))
+    };
     let mut dir = Vector2::zeros();
     for row in 0..w.config.block.rows {
         if let (Some(a), Some(b)) = (end(row, RowEnd::Start), end(row, RowEnd::End)) {
@@ -242,11 +271,24 @@ fn truth_block_frame(w: &World) -> anyhow::Result<Isometry2<f64>> {
 fn world_from_map(w: &World, map: &BlockMap) -> anyhow::Result<(Isometry2<f64>, usize, f64)> {
     let frame = truth_block_frame(w)?;
     let inv = frame.inverse();
-    let truth: Vec<Vector2<f64>> = w.landmarks.iter().chain(&w.missing_landmarks).map(|l| (inv * Point2::from(Vector2::from(l.world))).coords).collect();
-    let mapped: Vec<Vector2<f64>> = map.landmarks.iter().map(|l| Vector2::from(l.position_m)).collect();
+    let truth: Vec<Vector2<f64>> = w
+        .landmarks
+        .iter()
+        .chain(&w.missing_landmarks)
+        .map(|l| (inv * Point2::from(Vector2::from(l.world))).coords)
+        .collect();
+    let mapped: Vec<Vector2<f64>> = map
+        .landmarks
+        .iter()
+        .map(|l| Vector2::from(l.position_m))
+        .collect();
     let ev = orchard_eval::map::evaluate(&mapped, &truth, 2.5);
     let [theta, tx, ty] = ev.alignment;
-    Ok((frame * Isometry2::new(Vector2::new(tx, ty), theta), ev.aligned.matched, ev.aligned.mean_m))
+    Ok((
+        frame * Isometry2::new(Vector2::new(tx, ty), theta),
+        ev.aligned.matched,
+        ev.aligned.mean_m,
+    ))
 }
 
 /// Where lane `lane` is in map coordinates: along (0 at the start line) and across (0 on the
@@ -262,16 +304,19 @@ fn lane_at(lanes: &[Lane], p: Vector2<f64>) -> Option<(usize, f64, f64)> {
     lanes.iter().enumerate().find_map(|(i, l)| {
         let (along, across) = lane_coords(l, p);
         let length = (l.end - l.start).norm();
-        (along >= 0.0 && along <= length && across.abs() <= 0.5 * l.width_m).then_some((i, along, across))
+        (along >= 0.0 && along <= length && across.abs() <= 0.5 * l.width_m)
+            .then_some((i, along, across))
     })
 }
 
 /// Runs the command.
 pub fn run(a: Args) -> anyhow::Result<()> {
-    let w = orchard_world::load(&a.world, a.seed).with_context(|| format!("loading world {:?}", a.world))?;
+    let w = orchard_world::load(&a.world, a.seed)
+        .with_context(|| format!("loading world {:?}", a.world))?;
     let map = BlockMap::read(&a.map)?;
     let Task::Coverage = a.task;
-    let lanes = lanes_from_map(&map).with_context(|| format!("{}: the map does not describe lanes", a.map.display()))?;
+    let lanes = lanes_from_map(&map)
+        .with_context(|| format!("{}: the map does not describe lanes", a.map.display()))?;
     let (world_from_map, matched, fit_mean_m) = world_from_map(&w, &map)?;
     let most = matched as f64 >= MOST_MATCHED_FRACTION * map.landmarks.len() as f64;
     if matched < 3 || (fit_mean_m > MAX_FIT_MEAN_M && !most) {
@@ -295,7 +340,10 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     cfg.use_map = !a.no_map;
     cfg.perception.level_returns = !a.no_level;
     cfg.localization.use_trunks = !a.no_trunks;
-    for (flag, gain) in [("--side-slip-gain", a.side_slip_gain), ("--grade-slip-gain", a.grade_slip_gain)] {
+    for (flag, gain) in [
+        ("--side-slip-gain", a.side_slip_gain),
+        ("--grade-slip-gain", a.grade_slip_gain),
+    ] {
         if let Some(k) = gain.filter(|k| !(k.is_finite() && (0.0..=1.0).contains(k))) {
             bail!("{flag} {k}: expected a slip gain in [0, 1]");
         }
@@ -304,19 +352,37 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     cfg.grade_slip_gain = a.grade_slip_gain;
 
     // Start: rear axle 5 m before the first lane's row-end line, on its centre line.
-    let route = orchard_nav::plan_coverage(&lanes, &cfg.vehicle, &cfg.coverage).with_context(|| format!("{}: no coverage route", a.map.display()))?;
+    let route = orchard_nav::plan_coverage(&lanes, &cfg.vehicle, &cfg.coverage)
+        .with_context(|| format!("{}: no coverage route", a.map.display()))?;
     let first = &lanes[route.order[0]];
     let start_map = first.start - first.direction() * 5.0;
     let heading_map = first.direction().y.atan2(first.direction().x);
     let start_world = world_from_map * Point2::from(start_map);
     let yaw_world = heading_map + world_from_map.rotation.angle();
-    let pilot = Autopilot::new(&map, cfg, PoseEstimate::new(start_map.x, start_map.y, heading_map, 0.1, 0.01)).with_context(|| format!("{}: the autopilot refused the map", a.map.display()))?;
+    let pilot = Autopilot::new(
+        &map,
+        cfg,
+        PoseEstimate::new(start_map.x, start_map.y, heading_map, 0.1, 0.01),
+    )
+    .with_context(|| format!("{}: the autopilot refused the map", a.map.display()))?;
     let mut adapter = Adapter(pilot);
-    let opts = ClosedLoopOptions { max_sim_s: a.max_sim_s, record: a.out.clone(), ..ClosedLoopOptions::new(&w, [start_world.x, start_world.y, yaw_world]) };
+    let opts = ClosedLoopOptions {
+        max_sim_s: a.max_sim_s,
+        record: a.out.clone(),
+        ..ClosedLoopOptions::new(&w, [start_world.x, start_world.y, yaw_world])
+    };
 
-    let bar = if a.json { ProgressBar::hidden() } else { ProgressBar::new_spinner() };
-    bar.set_style(ProgressStyle::with_template("{spinner} driving the block {elapsed}").unwrap_or_else(|_| ProgressStyle::default_spinner()));
-    let report = run_closed_loop(&w, &opts, &mut adapter, &mut |_| bar.tick()).with_context(|| format!("closed-loop run on world {:?}", a.world))?;
+    let bar = if a.json {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new_spinner()
+    };
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} driving the block {elapsed}")
+            .unwrap_or_else(|_| ProgressStyle::default_spinner()),
+    );
+    let report = run_closed_loop(&w, &opts, &mut adapter, &mut |_| bar.tick())
+        .with_context(|| format!("closed-loop run on world {:?}", a.world))?;
     bar.finish_and_clear();
 
     let out = score(&w, &lanes, &adapter.0, &report, &map_from_world, &a)?;
@@ -331,9 +397,18 @@ pub fn run(a: Args) -> anyhow::Result<()> {
 /// The block's true lanes (between adjacent tree rows of the world, missing posts included),
 /// in map coordinates: coverage is scored against these, not against the lanes the map found.
 fn true_lanes(w: &World, map_from_world: &Isometry2<f64>) -> Vec<Lane> {
-    let all: Vec<&orchard_world::world::Landmark> = w.landmarks.iter().chain(&w.missing_landmarks).collect();
-    let end = |row: usize, e: RowEnd| all.iter().find(|l| matches!(l.kind, LandmarkKind::RowEnd { row: r, end } if r == row && end == e)).map(|l| (map_from_world * Point2::from(Vector2::from(l.world))).coords);
-    let ends: Vec<(Vector2<f64>, Vector2<f64>)> = (0..w.config.block.rows).map_while(|row| end(row, RowEnd::Start).zip(end(row, RowEnd::End))).collect();
+    let all: Vec<&orchard_world::world::Landmark> =
+        w.landmarks.iter().chain(&w.missing_landmarks).collect();
+    let end = |row: usize, e: RowEnd| {
+        all.iter()
+            .find(
+                |l| matches!(l.kind, LandmarkKind::RowEnd { row: r, end } if r == row && end == e),
+            )
+            .map(|l| (map_from_world * Point2::from(Vector2::from(l.world))).coords)
+    };
+    let ends: Vec<(Vector2<f64>, Vector2<f64>)> = (0..w.config.block.rows)
+        .map_while(|row| end(row, RowEnd::Start).zip(end(row, RowEnd::End)))
+        .collect();
     ends.windows(2)
         .enumerate()
         .filter_map(|(index, p)| {
@@ -342,25 +417,50 @@ fn true_lanes(w: &World, map_from_world: &Isometry2<f64>) -> Vec<Lane> {
             let dir = (end - start).try_normalize(1e-9)?;
             let normal = Vector2::new(-dir.y, dir.x);
             let across = 0.5 * ((s1 - s0) + (e1 - e0));
-            let toward_next_row = if across.dot(&normal) >= 0.0 { normal } else { -normal };
-            Some(Lane { index, start, end, width_m: across.dot(&toward_next_row).abs(), toward_next_row })
+            let toward_next_row = if across.dot(&normal) >= 0.0 {
+                normal
+            } else {
+                -normal
+            };
+            Some(Lane {
+                index,
+                start,
+                end,
+                width_m: across.dot(&toward_next_row).abs(),
+                toward_next_row,
+            })
         })
         .collect()
 }
 
 /// Along-lane extent the truth drove inside each of `lanes` (map coordinates), and whether it
 /// covers at least 90 % of each lane's length.
-fn coverage(lanes: &[Lane], r: &ClosedLoopReport, to_map: &dyn Fn(f64, f64) -> Vector2<f64>) -> Vec<bool> {
+fn coverage(
+    lanes: &[Lane],
+    r: &ClosedLoopReport,
+    to_map: &dyn Fn(f64, f64) -> Vector2<f64>,
+) -> Vec<bool> {
     let mut extent = vec![(f64::INFINITY, f64::NEG_INFINITY); lanes.len()];
     for t in &r.truth {
         if let Some((i, along, _)) = lane_at(lanes, to_map(t.x, t.y)) {
             extent[i] = (extent[i].0.min(along), extent[i].1.max(along));
         }
     }
-    lanes.iter().zip(&extent).map(|(l, e)| e.1 - e.0 >= 0.9 * (l.end - l.start).norm()).collect()
+    lanes
+        .iter()
+        .zip(&extent)
+        .map(|(l, e)| e.1 - e.0 >= 0.9 * (l.end - l.start).norm())
+        .collect()
 }
 
-fn score(w: &World, lanes: &[Lane], pilot: &Autopilot, r: &ClosedLoopReport, map_from_world: &Isometry2<f64>, a: &Args) -> anyhow::Result<RunReport> {
+fn score(
+    w: &World,
+    lanes: &[Lane],
+    pilot: &Autopilot,
+    r: &ClosedLoopReport,
+    map_from_world: &Isometry2<f64>,
+    a: &Args,
+) -> anyhow::Result<RunReport> {
     let to_map = |x: f64, y: f64| (map_from_world * Point2::new(x, y)).coords;
     // Coverage of the block's true lanes; entries are judged in the map's lanes, the ones the
     // autopilot entered.
@@ -368,20 +468,31 @@ fn score(w: &World, lanes: &[Lane], pilot: &Autopilot, r: &ClosedLoopReport, map
     let block_covered = coverage(&block_lanes, r, &to_map);
     let covered = coverage(lanes, r, &to_map);
     let events = pilot.events();
-    let entries_attempted = events.iter().filter(|e| matches!(e, PilotEvent::RowEntryAttempted { .. })).count();
+    let entries_attempted = events
+        .iter()
+        .filter(|e| matches!(e, PilotEvent::RowEntryAttempted { .. }))
+        .count();
     let entries_succeeded = events.iter().filter(|e| matches!(e, PilotEvent::RowEntered { lane, .. } if covered.get(*lane).copied().unwrap_or(false))).count();
-    let posts_missing = events.iter().filter(|e| matches!(e, PilotEvent::PostMissing { .. })).count();
+    let posts_missing = events
+        .iter()
+        .filter(|e| matches!(e, PilotEvent::PostMissing { .. }))
+        .count();
 
     // Localization error at each estimate, against the truth at the same instant.
     let (mut lateral, mut longitudinal, mut all) = (Vec::new(), Vec::new(), Vec::new());
     for e in &r.estimates {
         let k = r.truth.partition_point(|t| t.stamp.0 <= e.stamp.0);
-        let Some(t) = r.truth.get(k.saturating_sub(1)) else { continue };
+        let Some(t) = r.truth.get(k.saturating_sub(1)) else {
+            continue;
+        };
         if e.stamp.0.abs_diff(t.stamp.0) > 10_000_000 {
             continue;
         }
         let dt = (e.stamp.0 as f64 - t.stamp.0 as f64) * 1e-9;
-        let truth = to_map(t.x + t.speed * dt * t.yaw.cos(), t.y + t.speed * dt * t.yaw.sin());
+        let truth = to_map(
+            t.x + t.speed * dt * t.yaw.cos(),
+            t.y + t.speed * dt * t.yaw.sin(),
+        );
         let est = Vector2::new(e.x, e.y);
         all.push((est - truth).norm());
         if let Some((i, _, _)) = lane_at(lanes, truth) {
@@ -403,7 +514,10 @@ fn score(w: &World, lanes: &[Lane], pilot: &Autopilot, r: &ClosedLoopReport, map
         let p = to_map(t.x, t.y);
         let lo = cursor.saturating_sub(200);
         let hi = (cursor + 400).min(route.len());
-        if let Some((j, d)) = (lo..hi).map(|j| (j, (route[j] - p).norm())).min_by(|x, y| x.1.total_cmp(&y.1)) {
+        if let Some((j, d)) = (lo..hi)
+            .map(|j| (j, (route[j] - p).norm()))
+            .min_by(|x, y| x.1.total_cmp(&y.1))
+        {
             cursor = j;
             tracking.push(d);
         }
@@ -449,7 +563,11 @@ fn score(w: &World, lanes: &[Lane], pilot: &Autopilot, r: &ClosedLoopReport, map
         sim_seconds: r.sim_seconds,
         wall_seconds: r.wall_seconds,
         autopilot_seconds: r.autopilot_wall_seconds,
-        cycle_mean_us: (timing.perception.total_ns + timing.localization.total_ns + timing.control.total_ns) as f64 / cycles * 1e-3,
+        cycle_mean_us: (timing.perception.total_ns
+            + timing.localization.total_ns
+            + timing.control.total_ns) as f64
+            / cycles
+            * 1e-3,
         perception_max_us: timing.perception.max_ns as f64 * 1e-3,
         cycle_max_us: (timing.scan_line.max_ns + timing.control.max_ns) as f64 * 1e-3,
         cycle_max_cpu_us: timing.cycle_max_cpu_us(),
@@ -473,7 +591,10 @@ pub struct CollisionAt {
     pub position_m: [f64; 2],
 }
 
-fn collisions_at(r: &ClosedLoopReport, to_map: &impl Fn(f64, f64) -> Vector2<f64>) -> Vec<CollisionAt> {
+fn collisions_at(
+    r: &ClosedLoopReport,
+    to_map: &impl Fn(f64, f64) -> Vector2<f64>,
+) -> Vec<CollisionAt> {
     let t0 = r.truth.first().map_or(0, |t| t.stamp.0);
     r.collision_events
         .iter()
@@ -485,22 +606,61 @@ fn collisions_at(r: &ClosedLoopReport, to_map: &impl Fn(f64, f64) -> Vector2<f64
                 Struck::Obstacle(i) => format!("obstacle {i}"),
             };
             let p = to_map(e.x, e.y);
-            CollisionAt { t_s: e.stamp.0.saturating_sub(t0) as f64 * 1e-9, struck, position_m: [p.x, p.y] }
+            CollisionAt {
+                t_s: e.stamp.0.saturating_sub(t0) as f64 * 1e-9,
+                struck,
+                position_m: [p.x, p.y],
+            }
         })
         .collect()
 }
 
 fn print_report(o: &RunReport) {
-    println!("world           {} (seed {}){}", o.world, o.seed, if o.use_map { "" } else { ", perception only (no map posts)" });
-    println!("end             {}{}", o.end, if o.stop_reason.is_empty() { String::new() } else { format!(": {}", o.stop_reason) });
-    println!("rows            {} of {} covered ({} mapped); entries {} attempted, {} succeeded", o.rows_covered, o.rows_total, o.rows_mapped, o.entries_attempted, o.entries_succeeded);
-    println!("collisions      {} (min clearance {:.2} m)", o.collisions, o.min_clearance_m);
+    println!(
+        "world           {} (seed {}){}",
+        o.world,
+        o.seed,
+        if o.use_map {
+            ""
+        } else {
+            ", perception only (no map posts)"
+        }
+    );
+    println!(
+        "end             {}{}",
+        o.end,
+        if o.stop_reason.is_empty() {
+            String::new()
+        } else {
+            format!(": {}", o.stop_reason)
+        }
+    );
+    println!(
+        "rows            {} of {} covered ({} mapped); entries {} attempted, {} succeeded",
+        o.rows_covered, o.rows_total, o.rows_mapped, o.entries_attempted, o.entries_succeeded
+    );
+    println!(
+        "collisions      {} (min clearance {:.2} m)",
+        o.collisions, o.min_clearance_m
+    );
     for c in &o.collisions_at {
-        println!("                {} at ({:.2}, {:.2}) m in the block frame, {:.1} s in", c.struck, c.position_m[0], c.position_m[1], c.t_s);
+        println!(
+            "                {} at ({:.2}, {:.2}) m in the block frame, {:.1} s in",
+            c.struck, c.position_m[0], c.position_m[1], c.t_s
+        );
     }
-    println!("lateral error   median {:.3} m, p99 {:.3} m, max {:.3} m (in rows; paper: 0.15 m median)", o.lateral.median_m, o.lateral.p99_m, o.lateral.max_m);
-    println!("longit. error   median {:.3} m, p99 {:.3} m, max {:.3} m (in rows; paper: 0.30 m median)", o.longitudinal.median_m, o.longitudinal.p99_m, o.longitudinal.max_m);
-    println!("path tracking   median {:.3} m, p99 {:.3} m", o.tracking.median_m, o.tracking.p99_m);
+    println!(
+        "lateral error   median {:.3} m, p99 {:.3} m, max {:.3} m (in rows; paper: 0.15 m median)",
+        o.lateral.median_m, o.lateral.p99_m, o.lateral.max_m
+    );
+    println!(
+        "longit. error   median {:.3} m, p99 {:.3} m, max {:.3} m (in rows; paper: 0.30 m median)",
+        o.longitudinal.median_m, o.longitudinal.p99_m, o.longitudinal.max_m
+    );
+    println!(
+        "path tracking   median {:.3} m, p99 {:.3} m",
+        o.tracking.median_m, o.tracking.p99_m
+    );
     println!("time            {:.0} s simulated in {:.1} s ({:.0}x real time); autopilot {:.1} µs per scan line, longest cycle {:.0} µs{}", o.sim_seconds, o.wall_seconds, o.sim_seconds / o.wall_seconds.max(1e-9), o.cycle_mean_us, o.cycle_max_us, o.cycle_max_cpu_us.map_or(String::new(), |c| format!(" ({c:.0} µs of CPU time)")));
     if let Some(b) = &o.bag {
         println!("bag             {}", b.display());
@@ -516,7 +676,10 @@ fn figure10(path: &Path, lateral: &[f64], longitudinal: &[f64]) -> anyhow::Resul
     let root = BitMapBackend::new(path, (1000, 420)).into_drawing_area();
     root.fill(&WHITE)?;
     let halves = root.split_evenly((1, 2));
-    for (area, (name, data)) in halves.iter().zip([("lateral", lateral), ("longitudinal", longitudinal)]) {
+    for (area, (name, data)) in halves
+        .iter()
+        .zip([("lateral", lateral), ("longitudinal", longitudinal)])
+    {
         let top = data.iter().cloned().fold(0.05f64, f64::max).min(1.0);
         let bins = 30usize;
         let width = top / bins as f64;
@@ -526,14 +689,27 @@ fn figure10(path: &Path, lateral: &[f64], longitudinal: &[f64]) -> anyhow::Resul
         }
         let peak = counts.iter().copied().max().unwrap_or(1).max(1);
         let mut chart = ChartBuilder::on(area)
-            .caption(format!("{name} error in rows ({} samples)", data.len()), ("sans-serif", 18))
+            .caption(
+                format!("{name} error in rows ({} samples)", data.len()),
+                ("sans-serif", 18),
+            )
             .margin(10)
             .x_label_area_size(35)
             .y_label_area_size(50)
             .build_cartesian_2d(0.0..top, 0usize..peak + peak / 10 + 1)?;
-        chart.configure_mesh().x_desc("error (m)").y_desc("samples").draw()?;
-        chart.draw_series(counts.iter().enumerate().map(|(i, &c)| Rectangle::new([(i as f64 * width, 0), ((i + 1) as f64 * width, c)], BLUE.mix(0.6).filled())))?;
+        chart
+            .configure_mesh()
+            .x_desc("error (m)")
+            .y_desc("samples")
+            .draw()?;
+        chart.draw_series(counts.iter().enumerate().map(|(i, &c)| {
+            Rectangle::new(
+                [(i as f64 * width, 0), ((i + 1) as f64 * width, c)],
+                BLUE.mix(0.6).filled(),
+            )
+        }))?;
     }
-    root.present().with_context(|| format!("writing {}", path.display()))?;
+    root.present()
+        .with_context(|| format!("writing {}", path.display()))?;
     Ok(())
 }

@@ -37,24 +37,50 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     if !(a.speed.is_finite() && a.speed > 0.0) {
         anyhow::bail!("--speed expects a positive number of m/s, got {}", a.speed);
     }
-    let world = orchard_world::load(&a.world, a.seed).with_context(|| format!("loading world {:?}", a.world))?;
-    let opts = SimOptions { route: a.route, laps: a.laps, cruise_mps: a.speed };
-    let bar = if a.json { ProgressBar::hidden() } else { ProgressBar::new(1000) };
-    bar.set_style(ProgressStyle::with_template("{spinner} simulating [{bar:40}] {percent}% {elapsed}").unwrap_or_else(|_| ProgressStyle::default_bar()));
-    let report = orchard_sim::simulate(&world, &opts, &a.out, &mut |f| bar.set_position((f * 1000.0) as u64))
-        .with_context(|| format!("simulating world {:?} into {}", a.world, a.out.display()))?;
+    let world = orchard_world::load(&a.world, a.seed)
+        .with_context(|| format!("loading world {:?}", a.world))?;
+    let opts = SimOptions {
+        route: a.route,
+        laps: a.laps,
+        cruise_mps: a.speed,
+    };
+    let bar = if a.json {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(1000)
+    };
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} simulating [{bar:40}] {percent}% {elapsed}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let report = orchard_sim::simulate(&world, &opts, &a.out, &mut |f| {
+        bar.set_position((f * 1000.0) as u64)
+    })
+    .with_context(|| format!("simulating world {:?} into {}", a.world, a.out.display()))?;
     bar.finish_and_clear();
     if a.json {
         println!("{}", serde_json::to_string(&report)?);
     } else {
         println!("bag           {}", report.bag.display());
         println!("world         {} (seed {})", report.world, report.seed);
-        println!("route         {:.1} m planned, {:.1} m driven", report.route_length_m, report.distance_m);
+        println!(
+            "route         {:.1} m planned, {:.1} m driven",
+            report.route_length_m, report.distance_m
+        );
         println!("sim time      {:.1} s", report.sim_seconds);
-        println!("wall time     {:.2} s ({:.0}x real time)", report.wall_seconds, report.real_time_factor);
-        println!("messages      {} ({} scan lines)", report.messages, report.scans);
+        println!(
+            "wall time     {:.2} s ({:.0}x real time)",
+            report.wall_seconds, report.real_time_factor
+        );
+        println!(
+            "messages      {} ({} scan lines)",
+            report.messages, report.scans
+        );
         println!("min clearance {:.2} m", report.min_clearance_m);
-        println!("size          {:.1} MiB", report.bytes as f64 / (1024.0 * 1024.0));
+        println!(
+            "size          {:.1} MiB",
+            report.bytes as f64 / (1024.0 * 1024.0)
+        );
     }
     Ok(())
 }

@@ -17,7 +17,8 @@ pub struct Args {
 
 /// Runs `orchard world`.
 pub fn run(a: Args) -> anyhow::Result<()> {
-    let world = orchard_world::load(&a.world, None).with_context(|| format!("loading world {:?}", a.world))?;
+    let world = orchard_world::load(&a.world, None)
+        .with_context(|| format!("loading world {:?}", a.world))?;
     let c = &world.config;
     if a.toml {
         print!("{}", toml_text(&world)?);
@@ -35,9 +36,24 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         return Ok(());
     }
     println!("world      {} (seed {})", c.name, c.seed);
-    println!("block      {} rows × {:.1} m, W = {:.2} m, S = {:.2} m, heading {:.1}°", c.block.rows, c.block.row_length_m, c.block.row_spacing_m, c.block.headland_m, c.block.heading_deg);
-    println!("vehicle    L = {:.2} m, α_max = {:.1}°, R = {:.2} m", c.vehicle.wheelbase_m, c.vehicle.max_steer_deg, r);
-    println!("scene      {} trees, {} landmarks, {} false reflectors", world.trees.len(), world.landmarks.len(), world.reflectors.len());
+    println!(
+        "block      {} rows × {:.1} m, W = {:.2} m, S = {:.2} m, heading {:.1}°",
+        c.block.rows,
+        c.block.row_length_m,
+        c.block.row_spacing_m,
+        c.block.headland_m,
+        c.block.heading_deg
+    );
+    println!(
+        "vehicle    L = {:.2} m, α_max = {:.1}°, R = {:.2} m",
+        c.vehicle.wheelbase_m, c.vehicle.max_steer_deg, r
+    );
+    println!(
+        "scene      {} trees, {} landmarks, {} false reflectors",
+        world.trees.len(),
+        world.landmarks.len(),
+        world.reflectors.len()
+    );
     println!("noise      profile {:?}", c.noise.profile);
     Ok(())
 }

@@ -17,7 +17,10 @@ const SPEC: RowSpec<'static> = RowSpec {
 
 /// Stamp (s) and pose of one row.
 fn row(v: &[f64]) -> (f64, Pose) {
-    (v[0] / 1e9, Pose::from_quat_wxyz([v[1], v[2], v[3]], [v[4], v[5], v[6], v[7]]))
+    (
+        v[0] / 1e9,
+        Pose::from_quat_wxyz([v[1], v[2], v[3]], [v[4], v[5], v[6], v[7]]),
+    )
 }
 
 /// Reads a EuRoC ground-truth CSV file.

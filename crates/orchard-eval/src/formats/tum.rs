@@ -16,7 +16,10 @@ const SPEC: RowSpec<'static> = RowSpec {
 
 /// Stamp (s) and pose of one row.
 fn row(v: &[f64]) -> (f64, Pose) {
-    (v[0], Pose::from_quat_wxyz([v[1], v[2], v[3]], [v[7], v[4], v[5], v[6]]))
+    (
+        v[0],
+        Pose::from_quat_wxyz([v[1], v[2], v[3]], [v[7], v[4], v[5], v[6]]),
+    )
 }
 
 /// Reads a TUM trajectory file.

@@ -53,15 +53,33 @@ pub(crate) fn squared_error(kind: &FactorKind, v: &[Variable]) -> Option<f64> {
             V::Pose3(a) => quad(&se3::prior_residual(a, z), info),
             _ => return None,
         },
-        K::PointSe2 { pose, point, z, info } => match (v.get(*pose)?, v.get(*point)?) {
+        K::PointSe2 {
+            pose,
+            point,
+            z,
+            info,
+        } => match (v.get(*pose)?, v.get(*point)?) {
             (V::Pose2(a), V::Point2(p)) => quad(&se2::point_residual(a, p, z), info),
             _ => return None,
         },
-        K::RangeBearing2 { pose, point, bearing, range, info } => match (v.get(*pose)?, v.get(*point)?) {
-            (V::Pose2(a), V::Point2(p)) => quad(&se2::range_bearing_residual(a, p, *bearing, *range), info),
+        K::RangeBearing2 {
+            pose,
+            point,
+            bearing,
+            range,
+            info,
+        } => match (v.get(*pose)?, v.get(*point)?) {
+            (V::Pose2(a), V::Point2(p)) => {
+                quad(&se2::range_bearing_residual(a, p, *bearing, *range), info)
+            }
             _ => return None,
         },
-        K::PointSe3 { pose, point, z, info } => match (v.get(*pose)?, v.get(*point)?) {
+        K::PointSe3 {
+            pose,
+            point,
+            z,
+            info,
+        } => match (v.get(*pose)?, v.get(*point)?) {
             (V::Pose3(a), V::Point3(p)) => quad(&se3::point_residual(a, p, z), info),
             _ => return None,
         },
@@ -102,21 +120,37 @@ pub(crate) fn linearize(kind: &FactorKind, v: &[Variable], sink: &mut impl Sink)
             }
             _ => return false,
         },
-        K::PointSe2 { pose, point, z, info } => match (get(*pose), get(*point)) {
+        K::PointSe2 {
+            pose,
+            point,
+            z,
+            info,
+        } => match (get(*pose), get(*point)) {
             (Some(V::Pose2(a)), Some(V::Point2(p))) => {
                 let (e, ja, jb) = se2::point(a, p, z);
                 sink.binary(&e, &ja, &jb, info);
             }
             _ => return false,
         },
-        K::RangeBearing2 { pose, point, bearing, range, info } => match (get(*pose), get(*point)) {
+        K::RangeBearing2 {
+            pose,
+            point,
+            bearing,
+            range,
+            info,
+        } => match (get(*pose), get(*point)) {
             (Some(V::Pose2(a)), Some(V::Point2(p))) => {
                 let (e, ja, jb) = se2::range_bearing(a, p, *bearing, *range);
                 sink.binary(&e, &ja, &jb, info);
             }
             _ => return false,
         },
-        K::PointSe3 { pose, point, z, info } => match (get(*pose), get(*point)) {
+        K::PointSe3 {
+            pose,
+            point,
+            z,
+            info,
+        } => match (get(*pose), get(*point)) {
             (Some(V::Pose3(a)), Some(V::Point3(p))) => {
                 let (e, ja, jb) = se3::point(a, p, z);
                 sink.binary(&e, &ja, &jb, info);
@@ -161,7 +195,11 @@ pub(crate) mod fd {
             let minus = f(&d);
             let num = (plus - minus) / (2.0 * h);
             let err = (num - j.column(k)).norm();
-            assert!(err < 1e-6, "column {k}: numeric {num:?} analytic {:?}", j.column(k));
+            assert!(
+                err < 1e-6,
+                "column {k}: numeric {num:?} analytic {:?}",
+                j.column(k)
+            );
         }
     }
 }

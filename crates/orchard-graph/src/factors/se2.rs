@@ -52,14 +52,23 @@ pub fn point_residual(x: &Iso2, p: &Vector2<f64>, z: &Vector2<f64>) -> Vector2<f
 }
 
 /// Point-observation residual and Jacobians with respect to the pose and the point.
-pub fn point(x: &Iso2, p: &Vector2<f64>, z: &Vector2<f64>) -> (Vector2<f64>, Matrix2x3<f64>, Matrix2<f64>) {
+pub fn point(
+    x: &Iso2,
+    p: &Vector2<f64>,
+    z: &Vector2<f64>,
+) -> (Vector2<f64>, Matrix2x3<f64>, Matrix2<f64>) {
     let q = to_local(x, p);
     let (jx, jp) = to_local_jac(x, &q);
     (q - z, jx, jp)
 }
 
 /// Residual `(wrap(bearing − b), range − r)` of a range-bearing observation.
-pub fn range_bearing_residual(x: &Iso2, p: &Vector2<f64>, bearing: f64, range: f64) -> Vector2<f64> {
+pub fn range_bearing_residual(
+    x: &Iso2,
+    p: &Vector2<f64>,
+    bearing: f64,
+    range: f64,
+) -> Vector2<f64> {
     let q = to_local(x, p);
     Vector2::new(wrap_angle(q.y.atan2(q.x) - bearing), q.norm() - range)
 }
@@ -91,17 +100,37 @@ mod tests {
         let xj = se2::from_xytheta(2.0, 0.3, -2.5);
         let z = se2::from_xytheta(1.1, 0.9, 2.9);
         let (_, ji, jj) = between(&xi, &xj, &z);
-        check_jac(&ji, |d| between_residual(&perturb_pose2(&xi, d), &xj, &z), 3);
-        check_jac(&jj, |d| between_residual(&xi, &perturb_pose2(&xj, d), &z), 3);
+        check_jac(
+            &ji,
+            |d| between_residual(&perturb_pose2(&xi, d), &xj, &z),
+            3,
+        );
+        check_jac(
+            &jj,
+            |d| between_residual(&xi, &perturb_pose2(&xj, d), &z),
+            3,
+        );
         let (_, jp) = prior(&xj, &z);
         check_jac(&jp, |d| prior_residual(&perturb_pose2(&xj, d), &z), 3);
         let p = Vector2::new(3.0, -2.0);
         let zp = Vector2::new(0.4, 0.1);
         let (_, jx, jpt) = point(&xi, &p, &zp);
         check_jac(&jx, |d| point_residual(&perturb_pose2(&xi, d), &p, &zp), 3);
-        check_jac(&jpt, |d| point_residual(&xi, &perturb_point2(&p, d), &zp), 2);
+        check_jac(
+            &jpt,
+            |d| point_residual(&xi, &perturb_point2(&p, d), &zp),
+            2,
+        );
         let (_, jx, jpt) = range_bearing(&xi, &p, 0.3, 2.0);
-        check_jac(&jx, |d| range_bearing_residual(&perturb_pose2(&xi, d), &p, 0.3, 2.0), 3);
-        check_jac(&jpt, |d| range_bearing_residual(&xi, &perturb_point2(&p, d), 0.3, 2.0), 2);
+        check_jac(
+            &jx,
+            |d| range_bearing_residual(&perturb_pose2(&xi, d), &p, 0.3, 2.0),
+            3,
+        );
+        check_jac(
+            &jpt,
+            |d| range_bearing_residual(&xi, &perturb_point2(&p, d), 0.3, 2.0),
+            2,
+        );
     }
 }

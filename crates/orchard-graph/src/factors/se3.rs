@@ -39,12 +39,17 @@ pub fn point_residual(x: &Iso3, p: &Vector3<f64>, z: &Vector3<f64>) -> Vector3<f
 }
 
 /// Point-observation residual and Jacobians with respect to the pose and the point.
-pub fn point(x: &Iso3, p: &Vector3<f64>, z: &Vector3<f64>) -> (Vector3<f64>, Matrix3x6<f64>, Matrix3<f64>) {
+pub fn point(
+    x: &Iso3,
+    p: &Vector3<f64>,
+    z: &Vector3<f64>,
+) -> (Vector3<f64>, Matrix3x6<f64>, Matrix3<f64>) {
     let rt = x.rotation.inverse();
     let q = rt * (p - x.translation.vector);
     let mut jx = Matrix3x6::zeros();
     jx.fixed_view_mut::<3, 3>(0, 0).copy_from(&se3::hat(&q));
-    jx.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-Matrix3::identity()));
+    jx.fixed_view_mut::<3, 3>(0, 3)
+        .copy_from(&(-Matrix3::identity()));
     (q - z, jx, rt.to_rotation_matrix().into_inner())
 }
 
@@ -59,14 +64,26 @@ mod tests {
         let xj = se3::exp(&Vector6::new(-1.5, 0.5, 2.0, -0.3, 0.1, 4.0));
         let z = se3::exp(&Vector6::new(0.2, 0.1, -0.4, 0.5, 0.5, 1.0));
         let (_, ji, jj) = between(&xi, &xj, &z);
-        check_jac(&ji, |d| between_residual(&perturb_pose3(&xi, d), &xj, &z), 6);
-        check_jac(&jj, |d| between_residual(&xi, &perturb_pose3(&xj, d), &z), 6);
+        check_jac(
+            &ji,
+            |d| between_residual(&perturb_pose3(&xi, d), &xj, &z),
+            6,
+        );
+        check_jac(
+            &jj,
+            |d| between_residual(&xi, &perturb_pose3(&xj, d), &z),
+            6,
+        );
         let (_, jp) = prior(&xj, &z);
         check_jac(&jp, |d| prior_residual(&perturb_pose3(&xj, d), &z), 6);
         let p = Vector3::new(3.0, -2.0, 1.0);
         let zp = Vector3::new(0.4, 0.1, 0.2);
         let (_, jx, jpt) = point(&xi, &p, &zp);
         check_jac(&jx, |d| point_residual(&perturb_pose3(&xi, d), &p, &zp), 6);
-        check_jac(&jpt, |d| point_residual(&xi, &perturb_point3(&p, d), &zp), 3);
+        check_jac(
+            &jpt,
+            |d| point_residual(&xi, &perturb_point3(&p, d), &zp),
+            3,
+        );
     }
 }

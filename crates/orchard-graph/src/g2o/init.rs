@@ -65,10 +65,22 @@ fn origin(kind: VertexKind) -> Variable {
 /// Predicts the value of the `to` (`forward`) or `from` end of an edge from the other end.
 fn propagate(m: &Meas, known: &Variable, forward: bool) -> Option<Variable> {
     match (m, known) {
-        (Meas::Se2(z, _), Variable::Pose2(x)) => Some(Variable::Pose2(if forward { x * z } else { x * z.inverse() })),
-        (Meas::Se3(z, _), Variable::Pose3(x)) => Some(Variable::Pose3(if forward { x * z } else { x * z.inverse() })),
-        (Meas::Xy(z, _), Variable::Pose2(x)) if forward => Some(Variable::Point2((x * nalgebra::Point2::from(*z)).coords)),
-        (Meas::Xyz(z, _), Variable::Pose3(x)) if forward => Some(Variable::Point3((x * nalgebra::Point3::from(*z)).coords)),
+        (Meas::Se2(z, _), Variable::Pose2(x)) => Some(Variable::Pose2(if forward {
+            x * z
+        } else {
+            x * z.inverse()
+        })),
+        (Meas::Se3(z, _), Variable::Pose3(x)) => Some(Variable::Pose3(if forward {
+            x * z
+        } else {
+            x * z.inverse()
+        })),
+        (Meas::Xy(z, _), Variable::Pose2(x)) if forward => {
+            Some(Variable::Point2((x * nalgebra::Point2::from(*z)).coords))
+        }
+        (Meas::Xyz(z, _), Variable::Pose3(x)) if forward => {
+            Some(Variable::Point3((x * nalgebra::Point3::from(*z)).coords))
+        }
         _ => None,
     }
 }
@@ -81,7 +93,14 @@ pub(super) fn initialise(
 ) -> Result<(Vec<(u64, Variable)>, usize)> {
     let is_pose = |k: VertexKind| matches!(k, VertexKind::Pose2 | VertexKind::Pose3);
     // Without any pose value in the file, the odometry chain is the only sensible start.
-    let mode = if vertices.values().any(|(_, k, v)| is_pose(*k) && v.is_some()) { mode } else { InitMode::Odometry };
+    let mode = if vertices
+        .values()
+        .any(|(_, k, v)| is_pose(*k) && v.is_some())
+    {
+        mode
+    } else {
+        InitMode::Odometry
+    };
     let mut known: HashMap<u64, Variable> = HashMap::with_capacity(vertices.len());
     let mut from_file = 0;
     for (&id, (_, kind, v)) in vertices {
@@ -99,7 +118,9 @@ pub(super) fn initialise(
         }
         let mut chain: Vec<&Edge> = edges
             .iter()
-            .filter(|e| matches!(e.meas, Meas::Se2(..) | Meas::Se3(..)) && e.to == e.from.wrapping_add(1))
+            .filter(|e| {
+                matches!(e.meas, Meas::Se2(..) | Meas::Se3(..)) && e.to == e.from.wrapping_add(1)
+            })
             .collect();
         chain.sort_by_key(|e| e.from);
         for e in chain {
@@ -119,13 +140,20 @@ pub(super) fn initialise(
             adj.entry(e.to).or_default().push(k);
         }
         let mut queue: VecDeque<u64> = known.keys().copied().collect();
-        let mut seeds = vertices.iter().filter(|(_, (_, k, _))| is_pose(*k)).map(|(id, (_, k, _))| (*id, *k));
+        let mut seeds = vertices
+            .iter()
+            .filter(|(_, (_, k, _))| is_pose(*k))
+            .map(|(id, (_, k, _))| (*id, *k));
         loop {
             while let Some(id) = queue.pop_front() {
                 let Some(list) = adj.get(&id) else { continue };
                 for &k in list {
                     let e = &edges[k];
-                    let (other, forward) = if e.from == id { (e.to, true) } else { (e.from, false) };
+                    let (other, forward) = if e.from == id {
+                        (e.to, true)
+                    } else {
+                        (e.from, false)
+                    };
                     if known.contains_key(&other) {
                         continue;
                     }

@@ -13,7 +13,9 @@
 use super::init::{initialise, InitMode, Meas, VertexKind};
 use crate::error::{GraphError, Result};
 use crate::graph::{Factor, FactorKind, Graph, Variable};
-use nalgebra::{Matrix2, Matrix3, Matrix6, Quaternion, SMatrix, Translation3, UnitQuaternion, Vector2, Vector3};
+use nalgebra::{
+    Matrix2, Matrix3, Matrix6, Quaternion, SMatrix, Translation3, UnitQuaternion, Vector2, Vector3,
+};
 use orchard_core::{se2, Iso3};
 use std::collections::BTreeMap;
 
@@ -40,7 +42,10 @@ pub(super) struct Edge {
 }
 
 fn perr(line: usize, msg: impl Into<String>) -> GraphError {
-    GraphError::Parse { line, msg: msg.into() }
+    GraphError::Parse {
+        line,
+        msg: msg.into(),
+    }
 }
 
 struct Tokens<'a> {
@@ -52,23 +57,31 @@ struct Tokens<'a> {
 impl Tokens<'_> {
     fn expect(&self, n: usize) -> Result<()> {
         if self.rest.len() != n {
-            return Err(perr(self.line, format!("{} expects {n} fields, found {}", self.tag, self.rest.len())));
+            return Err(perr(
+                self.line,
+                format!("{} expects {n} fields, found {}", self.tag, self.rest.len()),
+            ));
         }
         Ok(())
     }
     fn id(&self, k: usize) -> Result<u64> {
         let t = self.rest[k];
-        t.parse::<u64>().map_err(|_| perr(self.line, format!("{}: invalid vertex id '{t}'", self.tag)))
+        t.parse::<u64>()
+            .map_err(|_| perr(self.line, format!("{}: invalid vertex id '{t}'", self.tag)))
     }
     fn nums(&self, from: usize) -> Result<Vec<f64>> {
         self.rest[from..]
             .iter()
             .map(|t| {
-                let v: f64 = t.parse().map_err(|_| perr(self.line, format!("{}: invalid number '{t}'", self.tag)))?;
+                let v: f64 = t
+                    .parse()
+                    .map_err(|_| perr(self.line, format!("{}: invalid number '{t}'", self.tag)))?;
                 if v.is_finite() {
                     Ok(v)
                 } else {
-                    Err(GraphError::NonFinite { context: format!("line {}", self.line) })
+                    Err(GraphError::NonFinite {
+                        context: format!("line {}", self.line),
+                    })
                 }
             })
             .collect()
@@ -152,7 +165,12 @@ fn gtsam_partial_cholesky<const D: usize>(m: &SMatrix<f64, D, D>) -> SMatrix<f64
 }
 
 /// Applies the non-PD policy to one information matrix.
-fn repair<const D: usize>(m: SMatrix<f64, D, D>, policy: NonPdPolicy, repaired: &mut Vec<usize>, line: usize) -> SMatrix<f64, D, D> {
+fn repair<const D: usize>(
+    m: SMatrix<f64, D, D>,
+    policy: NonPdPolicy,
+    repaired: &mut Vec<usize>,
+    line: usize,
+) -> SMatrix<f64, D, D> {
     if policy == NonPdPolicy::Gtsam && m.cholesky().is_none() {
         repaired.push(line);
         gtsam_partial_cholesky(&m)
@@ -164,7 +182,13 @@ fn repair<const D: usize>(m: SMatrix<f64, D, D>, policy: NonPdPolicy, repaired: 
 /// Parses g2o text. `mode` chooses between the file's vertex values and the odometry chain;
 /// non-positive-definite information matrices are errors.
 pub fn parse_g2o(text: &str, mode: InitMode) -> Result<G2oFile> {
-    parse_g2o_with(text, ReadOptions { init: mode, non_pd: NonPdPolicy::Error })
+    parse_g2o_with(
+        text,
+        ReadOptions {
+            init: mode,
+            non_pd: NonPdPolicy::Error,
+        },
+    )
 }
 
 /// Parses g2o text with explicit [`ReadOptions`].
@@ -186,11 +210,18 @@ pub fn parse_g2o_with(text: &str, opts: ReadOptions) -> Result<G2oFile> {
         }
         let mut it = body.split_whitespace();
         let Some(tag) = it.next() else { continue };
-        let t = Tokens { line, tag, rest: it.collect() };
+        let t = Tokens {
+            line,
+            tag,
+            rest: it.collect(),
+        };
         let mut vertex = |id: u64, kind: VertexKind, v: Variable| -> Result<()> {
             vertex_lines += 1;
             if let Some((l0, _, _)) = vertices.get(&id) {
-                return Err(perr(line, format!("duplicate vertex {id} (first defined on line {l0})")));
+                return Err(perr(
+                    line,
+                    format!("duplicate vertex {id} (first defined on line {l0})"),
+                ));
             }
             vertices.insert(id, (line, kind, Some(v)));
             Ok(())
@@ -199,43 +230,77 @@ pub fn parse_g2o_with(text: &str, opts: ReadOptions) -> Result<G2oFile> {
             "VERTEX_SE2" => {
                 t.expect(4)?;
                 let v = t.nums(1)?;
-                vertex(t.id(0)?, VertexKind::Pose2, Variable::Pose2(se2::from_xytheta(v[0], v[1], v[2])))?;
+                vertex(
+                    t.id(0)?,
+                    VertexKind::Pose2,
+                    Variable::Pose2(se2::from_xytheta(v[0], v[1], v[2])),
+                )?;
             }
             "VERTEX_SE3:QUAT" => {
                 t.expect(8)?;
                 let v = t.nums(1)?;
-                let p = Iso3::from_parts(Translation3::new(v[0], v[1], v[2]), quat(line, &v[3..7])?);
+                let p =
+                    Iso3::from_parts(Translation3::new(v[0], v[1], v[2]), quat(line, &v[3..7])?);
                 vertex(t.id(0)?, VertexKind::Pose3, Variable::Pose3(p))?;
             }
             "VERTEX_XY" => {
                 t.expect(3)?;
                 let v = t.nums(1)?;
-                vertex(t.id(0)?, VertexKind::Point2, Variable::Point2(Vector2::new(v[0], v[1])))?;
+                vertex(
+                    t.id(0)?,
+                    VertexKind::Point2,
+                    Variable::Point2(Vector2::new(v[0], v[1])),
+                )?;
             }
             "VERTEX_TRACKXYZ" => {
                 t.expect(4)?;
                 let v = t.nums(1)?;
-                vertex(t.id(0)?, VertexKind::Point3, Variable::Point3(Vector3::new(v[0], v[1], v[2])))?;
+                vertex(
+                    t.id(0)?,
+                    VertexKind::Point3,
+                    Variable::Point3(Vector3::new(v[0], v[1], v[2])),
+                )?;
             }
             "EDGE_SE2" => {
                 t.expect(11)?;
                 let v = t.nums(2)?;
                 let z = se2::from_xytheta(v[0], v[1], v[2]);
                 let info: Matrix3<f64> = repair(upper(&v[3..9]), opts.non_pd, &mut repaired, line);
-                edges.push(Edge { line, from: t.id(0)?, to: t.id(1)?, meas: Meas::Se2(z, info) });
+                edges.push(Edge {
+                    line,
+                    from: t.id(0)?,
+                    to: t.id(1)?,
+                    meas: Meas::Se2(z, info),
+                });
             }
             "EDGE_SE3:QUAT" => {
                 t.expect(30)?;
                 let v = t.nums(2)?;
-                let z = Iso3::from_parts(Translation3::new(v[0], v[1], v[2]), quat(line, &v[3..7])?);
-                let info = repair(swap_blocks(&upper::<6>(&v[7..28])), opts.non_pd, &mut repaired, line);
-                edges.push(Edge { line, from: t.id(0)?, to: t.id(1)?, meas: Meas::Se3(z, info) });
+                let z =
+                    Iso3::from_parts(Translation3::new(v[0], v[1], v[2]), quat(line, &v[3..7])?);
+                let info = repair(
+                    swap_blocks(&upper::<6>(&v[7..28])),
+                    opts.non_pd,
+                    &mut repaired,
+                    line,
+                );
+                edges.push(Edge {
+                    line,
+                    from: t.id(0)?,
+                    to: t.id(1)?,
+                    meas: Meas::Se3(z, info),
+                });
             }
             "EDGE_SE2_XY" => {
                 t.expect(7)?;
                 let v = t.nums(2)?;
                 let info: Matrix2<f64> = repair(upper(&v[2..5]), opts.non_pd, &mut repaired, line);
-                edges.push(Edge { line, from: t.id(0)?, to: t.id(1)?, meas: Meas::Xy(Vector2::new(v[0], v[1]), info) });
+                edges.push(Edge {
+                    line,
+                    from: t.id(0)?,
+                    to: t.id(1)?,
+                    meas: Meas::Xy(Vector2::new(v[0], v[1]), info),
+                });
             }
             "EDGE_SE3_TRACKXYZ" => {
                 // g2o writes `from to offset_param x y z info(6)`; the short form without the
@@ -253,11 +318,21 @@ pub fn parse_g2o_with(text: &str, opts: ReadOptions) -> Result<G2oFile> {
                         }
                         3
                     }
-                    n => return Err(perr(line, format!("EDGE_SE3_TRACKXYZ expects 11 or 12 fields, found {n}"))),
+                    n => {
+                        return Err(perr(
+                            line,
+                            format!("EDGE_SE3_TRACKXYZ expects 11 or 12 fields, found {n}"),
+                        ))
+                    }
                 };
                 let v = t.nums(skip)?;
                 let info: Matrix3<f64> = repair(upper(&v[3..9]), opts.non_pd, &mut repaired, line);
-                edges.push(Edge { line, from: t.id(0)?, to: t.id(1)?, meas: Meas::Xyz(Vector3::new(v[0], v[1], v[2]), info) });
+                edges.push(Edge {
+                    line,
+                    from: t.id(0)?,
+                    to: t.id(1)?,
+                    meas: Meas::Xyz(Vector3::new(v[0], v[1], v[2]), info),
+                });
             }
             "PARAMS_SE3OFFSET" => {
                 t.expect(8)?;
@@ -288,7 +363,9 @@ pub fn parse_g2o_with(text: &str, opts: ReadOptions) -> Result<G2oFile> {
         ));
     }
     for (tag, (line, count)) in unknown {
-        warnings.push(format!("line {line}: unknown tag {tag} skipped ({count} line(s))"));
+        warnings.push(format!(
+            "line {line}: unknown tag {tag} skipped ({count} line(s))"
+        ));
     }
     // Vertex types implied by the edges, checked against declared ones.
     for e in &edges {
@@ -296,7 +373,10 @@ pub fn parse_g2o_with(text: &str, opts: ReadOptions) -> Result<G2oFile> {
         for (id, kind) in [(e.from, ka), (e.to, kb)] {
             match vertices.get(&id) {
                 Some((_, k, _)) if *k != kind => {
-                    return Err(perr(e.line, format!("vertex {id} has type {k:?} but the edge needs {kind:?}")));
+                    return Err(perr(
+                        e.line,
+                        format!("vertex {id} has type {k:?} but the edge needs {kind:?}"),
+                    ));
                 }
                 Some(_) => {}
                 None => {
@@ -305,34 +385,66 @@ pub fn parse_g2o_with(text: &str, opts: ReadOptions) -> Result<G2oFile> {
             }
         }
         if e.from == e.to {
-            return Err(perr(e.line, format!("edge connects vertex {} to itself", e.from)));
+            return Err(perr(
+                e.line,
+                format!("edge connects vertex {} to itself", e.from),
+            ));
         }
     }
     let (values, n_init) = initialise(&vertices, &edges, mode)?;
     if n_init > 0 && vertex_lines > 0 {
-        warnings.push(format!("{n_init} vertex value(s) initialised from the edges"));
+        warnings.push(format!(
+            "{n_init} vertex value(s) initialised from the edges"
+        ));
     }
     let mut graph = Graph::new();
     for (id, v) in values {
         graph.add_variable(id, v)?;
     }
     let idx = |g: &Graph, id: u64, line: usize| {
-        g.index_of(id).ok_or_else(|| perr(line, format!("unknown vertex {id}")))
+        g.index_of(id)
+            .ok_or_else(|| perr(line, format!("unknown vertex {id}")))
     };
     for e in &edges {
         let a = idx(&graph, e.from, e.line)?;
         let b = idx(&graph, e.to, e.line)?;
         let kind = match &e.meas {
-            Meas::Se2(z, info) => FactorKind::BetweenSe2 { from: a, to: b, z: *z, info: *info },
-            Meas::Se3(z, info) => FactorKind::BetweenSe3 { from: a, to: b, z: *z, info: *info },
-            Meas::Xy(z, info) => FactorKind::PointSe2 { pose: a, point: b, z: *z, info: *info },
-            Meas::Xyz(z, info) => FactorKind::PointSe3 { pose: a, point: b, z: *z, info: *info },
+            Meas::Se2(z, info) => FactorKind::BetweenSe2 {
+                from: a,
+                to: b,
+                z: *z,
+                info: *info,
+            },
+            Meas::Se3(z, info) => FactorKind::BetweenSe3 {
+                from: a,
+                to: b,
+                z: *z,
+                info: *info,
+            },
+            Meas::Xy(z, info) => FactorKind::PointSe2 {
+                pose: a,
+                point: b,
+                z: *z,
+                info: *info,
+            },
+            Meas::Xyz(z, info) => FactorKind::PointSe3 {
+                pose: a,
+                point: b,
+                z: *z,
+                info: *info,
+            },
         };
-        graph.add_factor(Factor { kind, kernel: None }).map_err(|err| match err {
-            GraphError::NotPositiveDefinite { .. } => GraphError::NotPositiveDefinite { context: format!("line {}", e.line) },
-            GraphError::NonFinite { .. } => GraphError::NonFinite { context: format!("line {}", e.line) },
-            other => perr(e.line, other.to_string()),
-        })?;
+        graph
+            .add_factor(Factor { kind, kernel: None })
+            .map_err(|err| match err {
+                GraphError::NotPositiveDefinite { .. } => GraphError::NotPositiveDefinite {
+                    context: format!("line {}", e.line),
+                },
+                GraphError::NonFinite { .. } => GraphError::NonFinite {
+                    context: format!("line {}", e.line),
+                },
+                other => perr(e.line, other.to_string()),
+            })?;
     }
     for (line, id) in fixed {
         if graph.index_of(id).is_none() {
@@ -340,18 +452,32 @@ pub fn parse_g2o_with(text: &str, opts: ReadOptions) -> Result<G2oFile> {
         }
         graph.fix(id)?;
     }
-    Ok(G2oFile { graph, vertex_lines, edges: edges.len(), initialised_from_edges: n_init, warnings })
+    Ok(G2oFile {
+        graph,
+        vertex_lines,
+        edges: edges.len(),
+        initialised_from_edges: n_init,
+        warnings,
+    })
 }
 
 /// Reads and parses a g2o file (non-positive-definite information matrices are errors).
 pub fn read_g2o(path: &std::path::Path, mode: InitMode) -> Result<G2oFile> {
-    read_g2o_with(path, ReadOptions { init: mode, non_pd: NonPdPolicy::Error })
+    read_g2o_with(
+        path,
+        ReadOptions {
+            init: mode,
+            non_pd: NonPdPolicy::Error,
+        },
+    )
 }
 
 /// Reads and parses a g2o file with explicit [`ReadOptions`].
 pub fn read_g2o_with(path: &std::path::Path, opts: ReadOptions) -> Result<G2oFile> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|source| GraphError::Io { path: path.display().to_string(), source })?;
+    let text = std::fs::read_to_string(path).map_err(|source| GraphError::Io {
+        path: path.display().to_string(),
+        source,
+    })?;
     parse_g2o_with(&text, opts)
 }
 
@@ -377,7 +503,18 @@ mod tests {
     fn gtsam_policy_accepts_and_warns() {
         let text = "VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\nEDGE_SE2 0 1 1 0 0 1 5 0 1 0 1\n";
         assert!(parse_g2o(text, InitMode::File).is_err());
-        let f = parse_g2o_with(text, ReadOptions { init: InitMode::File, non_pd: NonPdPolicy::Gtsam }).unwrap();
-        assert!(f.warnings.iter().any(|w| w.starts_with("line 3:")), "{:?}", f.warnings);
+        let f = parse_g2o_with(
+            text,
+            ReadOptions {
+                init: InitMode::File,
+                non_pd: NonPdPolicy::Gtsam,
+            },
+        )
+        .unwrap();
+        assert!(
+            f.warnings.iter().any(|w| w.starts_with("line 3:")),
+            "{:?}",
+            f.warnings
+        );
     }
 }

@@ -37,18 +37,29 @@ impl SparseCholesky {
         let symbolic = factorize_symbolic_cholesky(
             pattern.as_ref(),
             Side::Upper,
-            if reorder { SymmetricOrdering::Amd } else { SymmetricOrdering::Identity },
+            if reorder {
+                SymmetricOrdering::Amd
+            } else {
+                SymmetricOrdering::Identity
+            },
             Default::default(),
         )
         .map_err(|e| GraphError::Linear(format!("symbolic factorisation failed: {e:?}")))?;
         let l_values = vec![0.0; symbolic.len_val()];
         let req = StackReq::any_of(&[
-            symbolic.factorize_numeric_llt_scratch::<f64>(Par::Seq, Spec::<LltParams, f64>::default()),
+            symbolic
+                .factorize_numeric_llt_scratch::<f64>(Par::Seq, Spec::<LltParams, f64>::default()),
             symbolic.solve_in_place_scratch::<f64>(1, Par::Seq),
         ]);
         let mem = MemBuffer::try_new(req)
             .map_err(|_| GraphError::Linear("out of memory for factorisation workspace".into()))?;
-        Ok(Self { pattern, symbolic, l_values, mem, factored: false })
+        Ok(Self {
+            pattern,
+            symbolic,
+            l_values,
+            mem,
+            factored: false,
+        })
     }
 
     /// Number of stored entries in the Cholesky factor (a measure of fill-in).
@@ -61,7 +72,9 @@ impl SparseCholesky {
     pub fn factor(&mut self, values: &[f64]) -> Result<()> {
         self.factored = false;
         if values.len() != self.pattern.row_idx().len() {
-            return Err(GraphError::Linear("value array does not match the pattern".into()));
+            return Err(GraphError::Linear(
+                "value array does not match the pattern".into(),
+            ));
         }
         let a = SparseColMatRef::new(self.pattern.as_ref(), values);
         let stack = MemStack::new(&mut self.mem);
@@ -83,15 +96,24 @@ impl SparseCholesky {
     /// Solves `H x = rhs` in place using the last successful factorisation.
     pub fn solve_in_place(&mut self, rhs: &mut [f64]) -> Result<()> {
         if !self.factored {
-            return Err(GraphError::Linear("solve before a successful factorisation".into()));
+            return Err(GraphError::Linear(
+                "solve before a successful factorisation".into(),
+            ));
         }
         let n = rhs.len();
         if n != self.symbolic.nrows() {
-            return Err(GraphError::Linear("right-hand side has the wrong size".into()));
+            return Err(GraphError::Linear(
+                "right-hand side has the wrong size".into(),
+            ));
         }
         let llt = LltRef::new(&self.symbolic, &self.l_values);
         let stack = MemStack::new(&mut self.mem);
-        llt.solve_in_place_with_conj(Conj::No, MatMut::from_column_major_slice_mut(rhs, n, 1), Par::Seq, stack);
+        llt.solve_in_place_with_conj(
+            Conj::No,
+            MatMut::from_column_major_slice_mut(rhs, n, 1),
+            Par::Seq,
+            stack,
+        );
         Ok(())
     }
 }

@@ -89,7 +89,10 @@ pub enum StopReason {
 impl StopReason {
     /// Whether this reason counts as convergence.
     pub fn converged(self) -> bool {
-        matches!(self, Self::RelativeDecrease | Self::AbsoluteDecrease | Self::ErrorThreshold)
+        matches!(
+            self,
+            Self::RelativeDecrease | Self::AbsoluteDecrease | Self::ErrorThreshold
+        )
     }
 
     /// Short snake-case name.
@@ -165,7 +168,9 @@ pub fn optimize(graph: &mut Graph, params: &Params) -> Result<Report> {
     let mut chol = SparseCholesky::new(sys.n, sys.col_ptr.clone(), sys.row_idx.clone(), false)?;
     let initial = cost(graph);
     if !initial.is_finite() {
-        return Err(GraphError::NonFinite { context: "initial error".into() });
+        return Err(GraphError::NonFinite {
+            context: "initial error".into(),
+        });
     }
     let mut current = initial;
     let mut lambda = params.lambda_initial;

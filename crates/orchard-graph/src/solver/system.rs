@@ -125,14 +125,24 @@ impl System {
         let mut slots = Vec::with_capacity(graph.factors().len());
         for f in graph.factors() {
             let (a, b) = f.kind.vars();
-            let a_diag = if offset[a] != FIXED { diag_base(a) } else { FIXED };
+            let a_diag = if offset[a] != FIXED {
+                diag_base(a)
+            } else {
+                FIXED
+            };
             let (b_diag, off) = match b {
                 Some(b) if offset[b] != FIXED => {
                     let off = if offset[a] != FIXED {
-                        let (lo, hi) = if rank[a] < rank[b] { (rank[a], rank[b]) } else { (rank[b], rank[a]) };
+                        let (lo, hi) = if rank[a] < rank[b] {
+                            (rank[a], rank[b])
+                        } else {
+                            (rank[b], rank[a])
+                        };
                         match nbrs[hi].binary_search(&lo) {
                             Ok(k) => prefix[hi][k],
-                            Err(_) => return Err(GraphError::Linear("internal pattern error".into())),
+                            Err(_) => {
+                                return Err(GraphError::Linear("internal pattern error".into()))
+                            }
                         }
                     } else {
                         FIXED
@@ -141,10 +151,25 @@ impl System {
                 }
                 _ => (FIXED, FIXED),
             };
-            slots.push(Slots { a_diag, b_diag, off });
+            slots.push(Slots {
+                a_diag,
+                b_diag,
+                off,
+            });
         }
         let nnz = row_idx.len();
-        Ok(Self { n, offset, rank, dims, col_ptr, row_idx, diag_pos, slots, h: vec![0.0; nnz], b: vec![0.0; n] })
+        Ok(Self {
+            n,
+            offset,
+            rank,
+            dims,
+            col_ptr,
+            row_idx,
+            diag_pos,
+            slots,
+            h: vec![0.0; nnz],
+            b: vec![0.0; n],
+        })
     }
 
     /// Re-assembles `H` and `b` at the graph's current estimate; returns the cost of the
@@ -167,12 +192,17 @@ impl System {
                 lin_cost: 0.0,
             };
             if !linearize(&f.kind, graph.values(), &mut sink) {
-                return Err(GraphError::BadVariable { context: format!("factor {k}"), msg: "variable types changed".into() });
+                return Err(GraphError::BadVariable {
+                    context: format!("factor {k}"),
+                    msg: "variable types changed".into(),
+                });
             }
             lin_cost += sink.lin_cost;
         }
         if !lin_cost.is_finite() || self.h.iter().any(|v| !v.is_finite()) {
-            return Err(GraphError::NonFinite { context: "linearisation".into() });
+            return Err(GraphError::NonFinite {
+                context: "linearisation".into(),
+            });
         }
         Ok(lin_cost)
     }
@@ -222,7 +252,13 @@ fn block_amd(nb: usize, pairs: &[(usize, usize)]) -> Result<Vec<usize>> {
     // faer 0.22.6's AMD can panic (index out of bounds in its supervariable detection) on some
     // landmark-graph patterns; fall back to the natural order rather than abort.
     let ordered = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-        amd::order(&mut fwd, &mut inv, pattern.as_ref(), amd::Control::default(), MemStack::new(&mut mem))
+        amd::order(
+            &mut fwd,
+            &mut inv,
+            pattern.as_ref(),
+            amd::Control::default(),
+            MemStack::new(&mut mem),
+        )
     }));
     match ordered {
         Ok(r) => {
@@ -235,7 +271,11 @@ fn block_amd(nb: usize, pairs: &[(usize, usize)]) -> Result<Vec<usize>> {
 
 /// Nonlinear cost `½·Σ ρ(eᵀΩe)` (GTSAM's `graph.error`) of the graph at its current estimate.
 pub fn cost(graph: &Graph) -> f64 {
-    graph.factors().iter().map(|f| 0.5 * factor_chi2(f, graph)).sum()
+    graph
+        .factors()
+        .iter()
+        .map(|f| 0.5 * factor_chi2(f, graph))
+        .sum()
 }
 
 /// Robustified squared error `ρ(eᵀΩe)` of one factor (`eᵀΩe` without a kernel); NaN on a type
@@ -268,7 +308,13 @@ impl Assembler<'_> {
         w
     }
 
-    fn add_diag<const D: usize>(&mut self, off: usize, base: usize, m: &SMatrix<f64, D, D>, g: &SVector<f64, D>) {
+    fn add_diag<const D: usize>(
+        &mut self,
+        off: usize,
+        base: usize,
+        m: &SMatrix<f64, D, D>,
+        g: &SVector<f64, D>,
+    ) {
         for c in 0..D {
             let p = self.col_ptr[off + c] + base;
             for r in 0..=c {

@@ -15,10 +15,18 @@ pub fn noisy_loop_se2(n: usize, sigma_t: f64, sigma_r: f64, seed: u64) -> (Graph
     let truth: Vec<Iso2> = (0..n)
         .map(|i| {
             let a = step * i as f64;
-            se2::from_xytheta(10.0 * a.cos(), 10.0 * a.sin(), a + std::f64::consts::FRAC_PI_2)
+            se2::from_xytheta(
+                10.0 * a.cos(),
+                10.0 * a.sin(),
+                a + std::f64::consts::FRAC_PI_2,
+            )
         })
         .collect();
-    let info = Matrix3::from_diagonal(&Vector3::new(1.0 / (sigma_t * sigma_t), 1.0 / (sigma_t * sigma_t), 1.0 / (sigma_r * sigma_r)));
+    let info = Matrix3::from_diagonal(&Vector3::new(
+        1.0 / (sigma_t * sigma_t),
+        1.0 / (sigma_t * sigma_t),
+        1.0 / (sigma_r * sigma_r),
+    ));
     let noisy = |z: Iso2, rng: &mut rand_pcg::Pcg64| {
         let d = Vector3::new(
             sigma_t * rng.sample::<f64, _>(StandardNormal),
@@ -45,7 +53,16 @@ pub fn noisy_loop_se2(n: usize, sigma_t: f64, sigma_r: f64, seed: u64) -> (Graph
         g.add_variable(i as u64, Variable::Pose2(x)).unwrap();
     }
     for (i, j, z) in meas {
-        g.add_factor(Factor { kind: FactorKind::BetweenSe2 { from: i, to: j, z, info }, kernel: None }).unwrap();
+        g.add_factor(Factor {
+            kind: FactorKind::BetweenSe2 {
+                from: i,
+                to: j,
+                z,
+                info,
+            },
+            kernel: None,
+        })
+        .unwrap();
     }
     g.fix(0).unwrap();
     (g, truth)
@@ -93,7 +110,16 @@ pub fn noisy_loop_se3(n: usize, sigma_t: f64, sigma_r: f64, seed: u64) -> (Graph
         g.add_variable(i as u64, Variable::Pose3(x)).unwrap();
     }
     for (i, j, z) in meas {
-        g.add_factor(Factor { kind: FactorKind::BetweenSe3 { from: i, to: j, z, info }, kernel: None }).unwrap();
+        g.add_factor(Factor {
+            kind: FactorKind::BetweenSe3 {
+                from: i,
+                to: j,
+                z,
+                info,
+            },
+            kernel: None,
+        })
+        .unwrap();
     }
     g.fix(0).unwrap();
     (g, truth)

@@ -147,11 +147,18 @@ impl BagWriter {
     /// the way late subscribers expect.
     pub fn add_latched_topic<M: RosMessage>(&mut self, topic: &str) -> Result<TopicId, IoError> {
         let mut meta = BTreeMap::new();
-        meta.insert("offered_qos_profiles".to_string(), TRANSIENT_LOCAL_QOS.to_string());
+        meta.insert(
+            "offered_qos_profiles".to_string(),
+            TRANSIENT_LOCAL_QOS.to_string(),
+        );
         self.add_topic_with_metadata::<M>(topic, meta)
     }
 
-    fn add_topic_with_metadata<M: RosMessage>(&mut self, topic: &str, metadata: BTreeMap<String, String>) -> Result<TopicId, IoError> {
+    fn add_topic_with_metadata<M: RosMessage>(
+        &mut self,
+        topic: &str,
+        metadata: BTreeMap<String, String>,
+    ) -> Result<TopicId, IoError> {
         if topic.is_empty() {
             return Err(IoError::Invalid {
                 path: self.path.clone(),

@@ -210,18 +210,37 @@ pub fn add_line(
         m += d * d.transpose();
     }
     let eig = m.symmetric_eigen();
-    let k = if eig.eigenvalues[0] >= eig.eigenvalues[1] { 0 } else { 1 };
+    let k = if eig.eigenvalues[0] >= eig.eigenvalues[1] {
+        0
+    } else {
+        1
+    };
     let u: Vector2<f64> = eig.eigenvectors.column(k).into();
     let pose = Iso2::new(c, u.y.atan2(u.x));
     let line = graph.add_variable(LINE_ID_BASE + i as u64, Variable::Pose2(pose))?;
-    let info = nalgebra::Matrix2::new(1.0 / (LINE_ALONG_SIGMA_M * LINE_ALONG_SIGMA_M), 0.0, 0.0, 1.0 / (sigma * sigma));
+    let info = nalgebra::Matrix2::new(
+        1.0 / (LINE_ALONG_SIGMA_M * LINE_ALONG_SIGMA_M),
+        0.0,
+        0.0,
+        1.0 / (sigma * sigma),
+    );
     for (j, p) in members {
-        let point = graph.index_of(landmark_id(*j)).ok_or_else(|| GraphError::BadVariable {
-            context: format!("landmark {j}"),
-            msg: "missing".into(),
-        })?;
+        let point = graph
+            .index_of(landmark_id(*j))
+            .ok_or_else(|| GraphError::BadVariable {
+                context: format!("landmark {j}"),
+                msg: "missing".into(),
+            })?;
         let z = Vector2::new(u.dot(&(p - c)), 0.0);
-        graph.add_factor(Factor { kind: FactorKind::PointSe2 { pose: line, point, z, info }, kernel })?;
+        graph.add_factor(Factor {
+            kind: FactorKind::PointSe2 {
+                pose: line,
+                point,
+                z,
+                info,
+            },
+            kernel,
+        })?;
     }
     Ok(())
 }

@@ -110,7 +110,8 @@ pub fn run(
         ..
     } = state;
     if !all_labelled {
-        report.landmarks_merged = merge_duplicates(&mut landmarks, &seen_at, config.association_gate);
+        report.landmarks_merged =
+            merge_duplicates(&mut landmarks, &seen_at, config.association_gate);
     }
     let assoc = reassociate(&poses, &landmarks, &prepared, config);
     let mut counts = vec![0usize; landmarks.len()];
@@ -173,11 +174,13 @@ pub fn run(
 
     // Marginals of the landmarks the configuration asks for (zero for the others).
     let wanted: Vec<usize> = (0..kept.len())
-        .filter(|&n| match (&config.marginal_labels, landmarks[kept[n]].label) {
-            (None, _) => true,
-            (Some(r), Some(l)) => r.contains(&l),
-            (Some(_), None) => false,
-        })
+        .filter(
+            |&n| match (&config.marginal_labels, landmarks[kept[n]].label) {
+                (None, _) => true,
+                (Some(r), Some(l)) => r.contains(&l),
+                (Some(_), None) => false,
+            },
+        )
         .collect();
     let ids: Vec<u64> = wanted.iter().map(|&n| landmark_id(n)).collect();
     let wanted_covs = marginal_covariances(&graph, &ids)?;
@@ -247,8 +250,7 @@ fn check_config(c: &SlamConfig) -> Result<(), SlamError> {
     if c.reoptimize_every == 0 {
         return bad("reoptimize_every must be at least 1");
     }
-    if c
-        .line_priors
+    if c.line_priors
         .iter()
         .any(|l| !(l.sigma_m.is_finite() && l.sigma_m > 0.0))
     {

@@ -55,7 +55,10 @@ fn simulate_rows(seed: u64, laps: usize, heading_bias_per_m: f64, across_sd: f64
     for y in ROW_Y {
         for i in 0..7 {
             let x = -2.0 + 5.0 * i as f64;
-            landmarks.push(Vector2::new(x + 0.3 * n(&mut rng), y + across_sd * n(&mut rng)));
+            landmarks.push(Vector2::new(
+                x + 0.3 * n(&mut rng),
+                y + across_sd * n(&mut rng),
+            ));
         }
     }
     let (mut x, mut y, mut th) = (0.0f64, 0.0f64, 0.0f64);

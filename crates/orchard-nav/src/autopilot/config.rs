@@ -62,7 +62,17 @@ pub struct PerceptionConfig {
 
 impl Default for PerceptionConfig {
     fn default() -> Self {
-        PerceptionConfig { row_band_m: [0.3, 2.2], row_window_s: 1.0, row_every_lines: 4, row_max_points: 600, level_returns: true, rows: RowConfig { max_iterations: 200, ..RowConfig::default() } }
+        PerceptionConfig {
+            row_band_m: [0.3, 2.2],
+            row_window_s: 1.0,
+            row_every_lines: 4,
+            row_max_points: 600,
+            level_returns: true,
+            rows: RowConfig {
+                max_iterations: 200,
+                ..RowConfig::default()
+            },
+        }
     }
 }
 
@@ -201,7 +211,10 @@ impl AutopilotConfig {
             arrive_tolerance_m: 0.3,
             lookahead_m: crate::pure_pursuit::PAPER_LOOKAHEAD_M,
             coverage: CoverageConfig::new(headland_m),
-            localization: LocalizerConfig { wheelbase_m: vehicle.wheelbase_m, ..LocalizerConfig::default() },
+            localization: LocalizerConfig {
+                wheelbase_m: vehicle.wheelbase_m,
+                ..LocalizerConfig::default()
+            },
             trunk_odometry: TrunkOdometryConfig::default(),
             perception: PerceptionConfig::default(),
             use_map: true,
@@ -222,32 +235,51 @@ impl AutopilotConfig {
             ("lookahead_m", self.lookahead_m),
             ("encoders.wheel_radius_m", self.encoders.wheel_radius_m),
             ("perception.row_window_s", self.perception.row_window_s),
-            ("safety.obstacle_distance_m", self.safety.obstacle_distance_m),
+            (
+                "safety.obstacle_distance_m",
+                self.safety.obstacle_distance_m,
+            ),
             ("safety.decel_mps2", self.safety.decel_mps2),
             ("safety.encoder_timeout_s", self.safety.encoder_timeout_s),
             ("safety.scan_timeout_s", self.safety.scan_timeout_s),
             ("safety.post_view_range_m", self.safety.post_view_range_m),
-            ("safety.missing_post_after_m", self.safety.missing_post_after_m),
-            ("safety.max_sigma_without_posts_m", self.safety.max_sigma_without_posts_m),
+            (
+                "safety.missing_post_after_m",
+                self.safety.missing_post_after_m,
+            ),
+            (
+                "safety.max_sigma_without_posts_m",
+                self.safety.max_sigma_without_posts_m,
+            ),
             ("safety.max_entry_offset_m", self.safety.max_entry_offset_m),
         ];
         for (key, v) in positive {
             if !(v.is_finite() && v > 0.0) {
-                return Err(format!("autopilot config {key} must be finite and > 0, found {v}"));
+                return Err(format!(
+                    "autopilot config {key} must be finite and > 0, found {v}"
+                ));
             }
         }
         let non_negative = [
             ("run_out_m", self.run_out_m),
             ("safety.corridor_margin_m", self.safety.corridor_margin_m),
-            ("safety.row_band_half_width_m", self.safety.row_band_half_width_m),
-            ("safety.row_band_per_height", self.safety.row_band_per_height),
+            (
+                "safety.row_band_half_width_m",
+                self.safety.row_band_half_width_m,
+            ),
+            (
+                "safety.row_band_per_height",
+                self.safety.row_band_per_height,
+            ),
             ("safety.landmark_radius_m", self.safety.landmark_radius_m),
             ("safety.obstacle_clear_s", self.safety.obstacle_clear_s),
             ("safety.startup_grace_s", self.safety.startup_grace_s),
         ];
         for (key, v) in non_negative {
             if !(v.is_finite() && v >= 0.0) {
-                return Err(format!("autopilot config {key} must be finite and ≥ 0, found {v}"));
+                return Err(format!(
+                    "autopilot config {key} must be finite and ≥ 0, found {v}"
+                ));
             }
         }
         if self.turn_speed_mps > self.vehicle.turn_speed_mps + 1e-9 {
@@ -256,30 +288,48 @@ impl AutopilotConfig {
                 self.turn_speed_mps, self.vehicle.turn_speed_mps
             ));
         }
-        for (key, gain) in [("side_slip_gain", self.side_slip_gain), ("grade_slip_gain", self.grade_slip_gain)] {
+        for (key, gain) in [
+            ("side_slip_gain", self.side_slip_gain),
+            ("grade_slip_gain", self.grade_slip_gain),
+        ] {
             if let Some(k) = gain {
                 if !(k.is_finite() && (0.0..=1.0).contains(&k)) {
-                    return Err(format!("autopilot config {key} must be finite and in [0, 1], found {k}"));
+                    return Err(format!(
+                        "autopilot config {key} must be finite and in [0, 1], found {k}"
+                    ));
                 }
             }
         }
         if self.encoders.wheel_ticks_per_rev == 0 {
             return Err("autopilot config encoders.wheel_ticks_per_rev must be ≥ 1".into());
         }
-        let bands = [("perception.row_band_m", self.perception.row_band_m), ("safety.obstacle_band_m", self.safety.obstacle_band_m)];
+        let bands = [
+            ("perception.row_band_m", self.perception.row_band_m),
+            ("safety.obstacle_band_m", self.safety.obstacle_band_m),
+        ];
         for (key, b) in bands {
             if !(b[0].is_finite() && b[1].is_finite() && b[0] < b[1]) {
-                return Err(format!("autopilot config {key} needs finite low < high, found {b:?}"));
+                return Err(format!(
+                    "autopilot config {key} needs finite low < high, found {b:?}"
+                ));
             }
         }
         if self.perception.row_every_lines == 0 || self.perception.row_max_points < 10 {
-            return Err("autopilot config perception.row_every_lines must be ≥ 1 and row_max_points ≥ 10".into());
+            return Err(
+                "autopilot config perception.row_every_lines must be ≥ 1 and row_max_points ≥ 10"
+                    .into(),
+            );
         }
         if self.safety.obstacle_min_points == 0 || self.safety.obstacle_lines == 0 {
-            return Err("autopilot config safety.obstacle_min_points and obstacle_lines must be ≥ 1".into());
+            return Err(
+                "autopilot config safety.obstacle_min_points and obstacle_lines must be ≥ 1".into(),
+            );
         }
         if (self.localization.wheelbase_m - self.vehicle.wheelbase_m).abs() > 1e-9 {
-            return Err(format!("autopilot config localization.wheelbase_m {} differs from vehicle.wheelbase_m {}", self.localization.wheelbase_m, self.vehicle.wheelbase_m));
+            return Err(format!(
+                "autopilot config localization.wheelbase_m {} differs from vehicle.wheelbase_m {}",
+                self.localization.wheelbase_m, self.vehicle.wheelbase_m
+            ));
         }
         self.perception.rows.validate().map_err(|e| e.to_string())?;
         self.trunk_odometry.validate()?;

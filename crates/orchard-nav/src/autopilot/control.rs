@@ -29,7 +29,10 @@ impl Autopilot {
         match &cmd {
             PilotCommand::Stop { reason } => {
                 if self.stopped_reason.as_deref() != Some(reason.as_str()) {
-                    self.events.push(PilotEvent::Stopped { stamp, reason: reason.clone() });
+                    self.events.push(PilotEvent::Stopped {
+                        stamp,
+                        reason: reason.clone(),
+                    });
                     self.stopped_reason = Some(reason.clone());
                 }
             }
@@ -48,7 +51,10 @@ impl Autopilot {
     }
 
     fn hold(&self, steer: f64) -> PilotCommand {
-        PilotCommand::Drive { speed_m_s: 0.0, steer_rad: steer }
+        PilotCommand::Drive {
+            speed_m_s: 0.0,
+            steer_rad: steer,
+        }
     }
 
     fn control_inner(&mut self, stamp: Stamp) -> PilotCommand {
@@ -56,7 +62,9 @@ impl Autopilot {
             return PilotCommand::Done;
         }
         if let Some(reason) = &self.latched {
-            return PilotCommand::Stop { reason: reason.clone() };
+            return PilotCommand::Stop {
+                reason: reason.clone(),
+            };
         }
         let t = stamp.0;
         let first = *self.inputs.first_control_ns.get_or_insert(t);
@@ -71,10 +79,21 @@ impl Autopilot {
         } else {
             match self.inputs.last_encoder_ns {
                 None => Some("no valid encoder reading on /vehicle/joint_states".to_string()),
-                Some(e) if t > e && (t - e) as f64 * 1e-9 > s.encoder_timeout_s => Some(format!("no valid encoder reading for {:.2} s (limit {:.2} s)", (t - e) as f64 * 1e-9, s.encoder_timeout_s)),
+                Some(e) if t > e && (t - e) as f64 * 1e-9 > s.encoder_timeout_s => Some(format!(
+                    "no valid encoder reading for {:.2} s (limit {:.2} s)",
+                    (t - e) as f64 * 1e-9,
+                    s.encoder_timeout_s
+                )),
                 _ => match self.inputs.last_scan_ns {
-                    None => Some("no usable scan line on /lidar/scan (with /lidar/motor readings around it)".to_string()),
-                    Some(l) if t > l && (t - l) as f64 * 1e-9 > s.scan_timeout_s => Some(format!("no usable scan line for {:.2} s (limit {:.2} s)", (t - l) as f64 * 1e-9, s.scan_timeout_s)),
+                    None => Some(
+                        "no usable scan line on /lidar/scan (with /lidar/motor readings around it)"
+                            .to_string(),
+                    ),
+                    Some(l) if t > l && (t - l) as f64 * 1e-9 > s.scan_timeout_s => Some(format!(
+                        "no usable scan line for {:.2} s (limit {:.2} s)",
+                        (t - l) as f64 * 1e-9,
+                        s.scan_timeout_s
+                    )),
                     _ => None,
                 },
             }
@@ -83,16 +102,25 @@ impl Autopilot {
             if in_grace {
                 return self.hold(0.0);
             }
-            return PilotCommand::Stop { reason: format!("inputs: {why}{}", bad()) };
+            return PilotCommand::Stop {
+                reason: format!("inputs: {why}{}", bad()),
+            };
         }
         let est = self.loc.estimate();
         let pose = Iso2::new(est.position(), est.theta);
-        self.judge_rows(Stamp(self.inputs.last_encoder_ns.unwrap_or(t)), est.position());
+        self.judge_rows(
+            Stamp(self.inputs.last_encoder_ns.unwrap_or(t)),
+            est.position(),
+        );
         if let Some(reason) = &self.latched {
-            return PilotCommand::Stop { reason: reason.clone() };
+            return PilotCommand::Stop {
+                reason: reason.clone(),
+            };
         }
         if let Some((_, b)) = self.blocked {
-            let cleared = self.clear_since_ns.is_some_and(|c| t.saturating_sub(c) as f64 * 1e-9 >= s.obstacle_clear_s);
+            let cleared = self
+                .clear_since_ns
+                .is_some_and(|c| t.saturating_sub(c) as f64 * 1e-9 >= s.obstacle_clear_s);
             if !cleared {
                 return PilotCommand::Stop {
                     reason: format!(
@@ -109,7 +137,10 @@ impl Autopilot {
             self.blocked = None;
             self.clear_since_ns = None;
         }
-        let pp = PurePursuit { lookahead_m: self.cfg.lookahead_m, vehicle: self.cfg.vehicle };
+        let pp = PurePursuit {
+            lookahead_m: self.cfg.lookahead_m,
+            vehicle: self.cfg.vehicle,
+        };
         let from = self.track_index;
         let mut tracker = PathTracker::new(&self.plan.samples[from..]);
         let cmd = tracker.command(&pp, &pose);
@@ -117,8 +148,11 @@ impl Autopilot {
         self.track_index = self.plan.index_at(s_now).max(from);
         let last = self.plan.samples[self.plan.samples.len() - 1];
         let remaining = self.plan.length() - s_now;
-        let past_end = last.tangent().dot(&(est.position() - last.position)) >= -self.cfg.arrive_tolerance_m;
-        if remaining <= self.cfg.arrive_tolerance_m || (remaining < 2.0 * self.cfg.lookahead_m && past_end) {
+        let past_end =
+            last.tangent().dot(&(est.position() - last.position)) >= -self.cfg.arrive_tolerance_m;
+        if remaining <= self.cfg.arrive_tolerance_m
+            || (remaining < 2.0 * self.cfg.lookahead_m && past_end)
+        {
             self.done = true;
             self.events.push(PilotEvent::Finished { stamp });
             return PilotCommand::Done;
@@ -127,7 +161,10 @@ impl Autopilot {
         if matches!(self.loc.health(), Health::Degraded { .. }) {
             v = v.min(self.cfg.turn_speed_mps);
         }
-        PilotCommand::Drive { speed_m_s: v, steer_rad: cmd.steer_rad }
+        PilotCommand::Drive {
+            speed_m_s: v,
+            steer_rad: cmd.steer_rad,
+        }
     }
 
     /// Row entry and completion events from the EKF position `p`.
@@ -135,25 +172,38 @@ impl Autopilot {
         let s_now = self.plan.samples.get(self.track_index).map_or(0.0, |q| q.s);
         for k in 0..self.plan.legs.len() {
             let leg = self.plan.legs[k];
-            let LegKind::Row { lane, .. } = leg.kind else { continue };
+            let LegKind::Row { lane, .. } = leg.kind else {
+                continue;
+            };
             if s_now < leg.s_start - ATTEMPT_DISTANCE_M - 2.0 || s_now > leg.s_end + 2.0 {
                 continue;
             }
-            let u = (leg.end - leg.start).try_normalize(1e-9).unwrap_or(Vec2::x());
+            let u = (leg.end - leg.start)
+                .try_normalize(1e-9)
+                .unwrap_or(Vec2::x());
             let n = Vec2::new(-u.y, u.x);
             let st = &mut self.rows[k];
             if !st.attempted && s_now >= leg.s_start - ATTEMPT_DISTANCE_M {
                 st.attempted = true;
-                self.events.push(PilotEvent::RowEntryAttempted { stamp, lane });
+                self.events
+                    .push(PilotEvent::RowEntryAttempted { stamp, lane });
             }
             if st.attempted && !st.entered && !st.failed && u.dot(&(p - leg.start)) >= 0.0 {
                 let offset = n.dot(&(p - leg.start));
                 if offset.abs() <= self.cfg.safety.max_entry_offset_m {
                     st.entered = true;
-                    self.events.push(PilotEvent::RowEntered { stamp, lane, offset_m: offset });
+                    self.events.push(PilotEvent::RowEntered {
+                        stamp,
+                        lane,
+                        offset_m: offset,
+                    });
                 } else {
                     st.failed = true;
-                    self.events.push(PilotEvent::RowEntryFailed { stamp, lane, offset_m: offset });
+                    self.events.push(PilotEvent::RowEntryFailed {
+                        stamp,
+                        lane,
+                        offset_m: offset,
+                    });
                     let reason = format!(
                         "entry into lane {lane} failed: the rear axle crossed the row-end line {:.2} m from the lane's driving line (limit {:.2} m)",
                         offset.abs(),
@@ -174,7 +224,12 @@ impl Autopilot {
     pub fn progress(&self) -> RouteProgress {
         let s = self.plan.samples.get(self.track_index).map_or(0.0, |q| q.s);
         let leg = self.plan.leg_at(s);
-        let lanes_total = self.plan.legs.iter().filter(|l| matches!(l.kind, LegKind::Row { .. })).count();
+        let lanes_total = self
+            .plan
+            .legs
+            .iter()
+            .filter(|l| matches!(l.kind, LegKind::Row { .. }))
+            .count();
         RouteProgress {
             s_m: s,
             length_m: self.plan.length(),

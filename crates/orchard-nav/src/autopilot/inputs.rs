@@ -25,8 +25,18 @@ pub fn header_stamp(h: &orchard_io::ros::Header) -> Option<Stamp> {
 
 /// Position of `joint` in `msg`, or why not.
 pub fn joint_position(msg: &JointState, joint: &str) -> Result<f64, String> {
-    let k = msg.name.iter().position(|n| n == joint).ok_or_else(|| format!("no joint {joint:?} (joints: {:?})", msg.name))?;
-    let v = *msg.position.get(k).ok_or_else(|| format!("joint {joint:?} has no position ({} positions for {} names)", msg.position.len(), msg.name.len()))?;
+    let k = msg
+        .name
+        .iter()
+        .position(|n| n == joint)
+        .ok_or_else(|| format!("no joint {joint:?} (joints: {:?})", msg.name))?;
+    let v = *msg.position.get(k).ok_or_else(|| {
+        format!(
+            "joint {joint:?} has no position ({} positions for {} names)",
+            msg.position.len(),
+            msg.name.len()
+        )
+    })?;
     if v.is_finite() {
         Ok(v)
     } else {
@@ -37,13 +47,22 @@ pub fn joint_position(msg: &JointState, joint: &str) -> Result<f64, String> {
 /// base_link → lidar_mount from a `/tf_static` message, if it holds a usable transform with
 /// child frame `lidar_mount`.
 pub fn lidar_mount(msg: &TFMessage) -> Option<Isometry3<f64>> {
-    let t = msg.transforms.iter().find(|t| t.child_frame_id == orchard_core::frames::LIDAR_MOUNT)?;
+    let t = msg
+        .transforms
+        .iter()
+        .find(|t| t.child_frame_id == orchard_core::frames::LIDAR_MOUNT)?;
     let (tr, q) = (t.transform.translation, t.transform.rotation);
-    if ![tr.x, tr.y, tr.z, q.x, q.y, q.z, q.w].iter().all(|v| v.is_finite()) {
+    if ![tr.x, tr.y, tr.z, q.x, q.y, q.z, q.w]
+        .iter()
+        .all(|v| v.is_finite())
+    {
         return None;
     }
     let rot = UnitQuaternion::try_new(Quaternion::new(q.w, q.x, q.y, q.z), 1e-9)?;
-    Some(Isometry3::from_parts(Translation3::new(tr.x, tr.y, tr.z), rot))
+    Some(Isometry3::from_parts(
+        Translation3::new(tr.x, tr.y, tr.z),
+        rot,
+    ))
 }
 
 /// A planar pose at a time, in the odometry frame.
@@ -60,7 +79,10 @@ pub struct OdomPose {
 impl OdomPose {
     /// The pose as a planar-z 3D isometry.
     pub fn iso3(&self) -> Isometry3<f64> {
-        Isometry3::from_parts(Translation3::new(self.p.x, self.p.y, 0.0), UnitQuaternion::from_axis_angle(&Vec3::z_axis(), self.theta))
+        Isometry3::from_parts(
+            Translation3::new(self.p.x, self.p.y, 0.0),
+            UnitQuaternion::from_axis_angle(&Vec3::z_axis(), self.theta),
+        )
     }
 
     /// `q` (odometry frame) in this pose's vehicle frame.
@@ -72,7 +94,11 @@ impl OdomPose {
 }
 
 /// Linear interpolation (or extrapolation from the last two samples) in a time-ordered deque.
-fn interpolate<T: Copy>(buf: &VecDeque<(u64, T)>, t: u64, lerp: impl Fn(&T, &T, f64) -> T) -> Option<T> {
+fn interpolate<T: Copy>(
+    buf: &VecDeque<(u64, T)>,
+    t: u64,
+    lerp: impl Fn(&T, &T, f64) -> T,
+) -> Option<T> {
     let n = buf.len();
     let (first, last) = (buf.front()?, buf.back()?);
     if t < first.0 {
@@ -116,14 +142,23 @@ pub struct Increment {
 impl OdomTrack {
     /// Adds a reading (wheel angle, steering angle) at `t`; returns the increment since the last
     /// reading (`None` for the first) or why the reading was refused (time not increasing).
-    pub fn push(&mut self, t: u64, wheel_rad: f64, steer_rad: f64, radius_m: f64, wheelbase_m: f64) -> Result<Option<Increment>, String> {
+    pub fn push(
+        &mut self,
+        t: u64,
+        wheel_rad: f64,
+        steer_rad: f64,
+        radius_m: f64,
+        wheelbase_m: f64,
+    ) -> Result<Option<Increment>, String> {
         let Some((t0, w0, a0)) = self.last_reading else {
             self.last_reading = Some((t, wheel_rad, steer_rad));
             self.poses.push_back((t, (Vec2::zeros(), 0.0)));
             return Ok(None);
         };
         if t <= t0 {
-            return Err(format!("encoder stamp {t} ns is not after the previous {t0} ns"));
+            return Err(format!(
+                "encoder stamp {t} ns is not after the previous {t0} ns"
+            ));
         }
         let ds = (wheel_rad - w0) * radius_m;
         let alpha = 0.5 * (a0 + steer_rad);
@@ -136,7 +171,11 @@ impl OdomTrack {
             self.poses.pop_front();
         }
         self.last_reading = Some((t, wheel_rad, steer_rad));
-        Ok(Some(Increment { distance_m: ds, steer_rad: alpha, dt_s: (t - t0) as f64 * 1e-9 }))
+        Ok(Some(Increment {
+            distance_m: ds,
+            steer_rad: alpha,
+            dt_s: (t - t0) as f64 * 1e-9,
+        }))
     }
 
     /// Keeps the newest reading as the new base but undoes its motion (a glitch).
@@ -151,12 +190,17 @@ impl OdomTrack {
 
     /// The newest pose.
     pub fn latest(&self) -> Option<OdomPose> {
-        self.poses.back().map(|&(t, (p, theta))| OdomPose { t, p, theta })
+        self.poses
+            .back()
+            .map(|&(t, (p, theta))| OdomPose { t, p, theta })
     }
 
     /// Pose at `t`, interpolated or extrapolated for at most [`MAX_EXTRAPOLATION_NS`].
     pub fn at(&self, t: u64) -> Option<OdomPose> {
-        interpolate(&self.poses, t, |a, b, u| (a.0 + (b.0 - a.0) * u, a.1 + (b.1 - a.1) * u)).map(|(p, theta)| OdomPose { t, p, theta })
+        interpolate(&self.poses, t, |a, b, u| {
+            (a.0 + (b.0 - a.0) * u, a.1 + (b.1 - a.1) * u)
+        })
+        .map(|(p, theta)| OdomPose { t, p, theta })
     }
 }
 
@@ -171,7 +215,9 @@ impl MotorTrack {
     pub fn push(&mut self, t: u64, angle_rad: f64) -> Result<(), String> {
         if let Some(&(t0, _)) = self.readings.back() {
             if t <= t0 {
-                return Err(format!("motor stamp {t} ns is not after the previous {t0} ns"));
+                return Err(format!(
+                    "motor stamp {t} ns is not after the previous {t0} ns"
+                ));
             }
         }
         self.readings.push_back((t, angle_rad));

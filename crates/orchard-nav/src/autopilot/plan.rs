@@ -84,7 +84,11 @@ fn straight(from: Vec2, to: Vec2) -> Path {
 
 impl Plan {
     /// Plans the route over `lanes` from `start`.
-    pub fn new(lanes: &[Lane], cfg: &AutopilotConfig, start: &PoseEstimate) -> Result<Plan, String> {
+    pub fn new(
+        lanes: &[Lane],
+        cfg: &AutopilotConfig,
+        start: &PoseEstimate,
+    ) -> Result<Plan, String> {
         let route = plan_coverage(lanes, &cfg.vehicle, &cfg.coverage).map_err(|e| e.to_string())?;
         let first = route.segments.first().ok_or("empty coverage route")?.path();
         let entry = first.start;
@@ -109,12 +113,23 @@ impl Plan {
         }
         for seg in &route.segments {
             let kind = match seg {
-                RouteSegment::Row { lane, forward, .. } => LegKind::Row { lane: *lane, forward: *forward },
-                RouteSegment::Turn { from, to, .. } => LegKind::Turn { from: *from, to: *to },
+                RouteSegment::Row { lane, forward, .. } => LegKind::Row {
+                    lane: *lane,
+                    forward: *forward,
+                },
+                RouteSegment::Turn { from, to, .. } => LegKind::Turn {
+                    from: *from,
+                    to: *to,
+                },
             };
             paths.push((kind, seg.path().clone()));
         }
-        let last = route.segments.last().ok_or("empty coverage route")?.path().end();
+        let last = route
+            .segments
+            .last()
+            .ok_or("empty coverage route")?
+            .path()
+            .end();
         if cfg.run_out_m > 0.0 {
             let mut p = Path::new(last.position, last.heading);
             p.push(Piece::straight(cfg.run_out_m));
@@ -126,7 +141,10 @@ impl Plan {
         for (kind, path) in &paths {
             let pts = path.sample(STEP_M);
             let (s0, turns) = match samples.last() {
-                Some(l) => (l.s, ((l.heading - pts[0].heading) / std::f64::consts::TAU).round()),
+                Some(l) => (
+                    l.s,
+                    ((l.heading - pts[0].heading) / std::f64::consts::TAU).round(),
+                ),
                 None => (0.0, 0.0),
             };
             let v = match kind {
@@ -135,11 +153,21 @@ impl Plan {
             };
             let skip = usize::from(!samples.is_empty());
             for p in pts.iter().skip(skip) {
-                samples.push(PathPoint { s: p.s + s0, heading: p.heading + turns * std::f64::consts::TAU, ..*p });
+                samples.push(PathPoint {
+                    s: p.s + s0,
+                    heading: p.heading + turns * std::f64::consts::TAU,
+                    ..*p
+                });
                 speed.push(v);
             }
             let end = samples.last().map_or(s0, |p| p.s);
-            legs.push(Leg { kind: *kind, s_start: s0, s_end: end, start: pts[0].position, end: pts[pts.len() - 1].position });
+            legs.push(Leg {
+                kind: *kind,
+                s_start: s0,
+                s_end: end,
+                start: pts[0].position,
+                end: pts[pts.len() - 1].position,
+            });
         }
         // Backward pass: v_i ≤ √(v_{i+1}² + 2·a·Δs), at rest at the end.
         let a = cfg.safety.decel_mps2;
@@ -150,7 +178,12 @@ impl Plan {
             let ds = samples[i + 1].s - samples[i].s;
             speed[i] = speed[i].min((speed[i + 1] * speed[i + 1] + 2.0 * a * ds).sqrt());
         }
-        Ok(Plan { route, samples, speed, legs })
+        Ok(Plan {
+            route,
+            samples,
+            speed,
+            legs,
+        })
     }
 
     /// Total length (m).
@@ -160,7 +193,10 @@ impl Plan {
 
     /// Index of the leg containing arc length `s`.
     pub fn leg_at(&self, s: f64) -> usize {
-        self.legs.iter().position(|l| s < l.s_end).unwrap_or(self.legs.len().saturating_sub(1))
+        self.legs
+            .iter()
+            .position(|l| s < l.s_end)
+            .unwrap_or(self.legs.len().saturating_sub(1))
     }
 
     /// Index of the sample at or before `s`.
@@ -173,7 +209,11 @@ impl Plan {
         let i = self.index_at(s);
         let j = (i + 1).min(self.samples.len() - 1);
         let (a, b) = (&self.samples[i], &self.samples[j]);
-        let u = if b.s > a.s { ((s - a.s) / (b.s - a.s)).clamp(0.0, 1.0) } else { 0.0 };
+        let u = if b.s > a.s {
+            ((s - a.s) / (b.s - a.s)).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
         self.speed[i] + (self.speed[j] - self.speed[i]) * u
     }
 }

@@ -198,7 +198,15 @@ pub const SCAN_LINE_BUCKETS: usize = 51;
 
 impl Default for CycleTiming {
     fn default() -> Self {
-        CycleTiming { perception: StageTiming::default(), localization: StageTiming::default(), control: StageTiming::default(), scan_line: StageTiming::default(), scan_line_histogram: [0; SCAN_LINE_BUCKETS], scan_line_cpu: StageTiming::default(), control_cpu: StageTiming::default() }
+        CycleTiming {
+            perception: StageTiming::default(),
+            localization: StageTiming::default(),
+            control: StageTiming::default(),
+            scan_line: StageTiming::default(),
+            scan_line_histogram: [0; SCAN_LINE_BUCKETS],
+            scan_line_cpu: StageTiming::default(),
+            control_cpu: StageTiming::default(),
+        }
     }
 }
 
@@ -213,7 +221,8 @@ impl CycleTiming {
     /// The longest cycle as CPU time (µs): the longest scan line's plus the longest control
     /// step's; `None` where the platform has no thread clock.
     pub fn cycle_max_cpu_us(&self) -> Option<f64> {
-        (self.scan_line_cpu.count > 0).then(|| (self.scan_line_cpu.max_ns + self.control_cpu.max_ns) as f64 * 1e-3)
+        (self.scan_line_cpu.count > 0)
+            .then(|| (self.scan_line_cpu.max_ns + self.control_cpu.max_ns) as f64 * 1e-3)
     }
 
     /// The `q` quantile (0-1) of the scan-line time, as the upper edge of its bucket (µs);
@@ -228,7 +237,8 @@ impl CycleTiming {
         for (k, c) in self.scan_line_histogram.iter().enumerate() {
             seen += c;
             if seen >= rank {
-                return (k + 1 < SCAN_LINE_BUCKETS).then(|| ((k as u64 + 1) * SCAN_LINE_BUCKET_US) as f64);
+                return (k + 1 < SCAN_LINE_BUCKETS)
+                    .then(|| ((k as u64 + 1) * SCAN_LINE_BUCKET_US) as f64);
             }
         }
         None
@@ -237,8 +247,22 @@ impl CycleTiming {
 
 impl fmt::Display for CycleTiming {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let s = |t: &StageTiming| format!("{:.1} µs mean, {:.1} µs max over {}", t.mean_us(), t.max_ns as f64 * 1e-3, t.count);
-        write!(f, "perception {}; localization {}; control {}; scan line {}", s(&self.perception), s(&self.localization), s(&self.control), s(&self.scan_line))
+        let s = |t: &StageTiming| {
+            format!(
+                "{:.1} µs mean, {:.1} µs max over {}",
+                t.mean_us(),
+                t.max_ns as f64 * 1e-3,
+                t.count
+            )
+        };
+        write!(
+            f,
+            "perception {}; localization {}; control {}; scan line {}",
+            s(&self.perception),
+            s(&self.localization),
+            s(&self.control),
+            s(&self.scan_line)
+        )
     }
 }
 

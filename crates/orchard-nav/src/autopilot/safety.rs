@@ -56,14 +56,21 @@ pub struct MapGeometry {
 fn segment_distance(p: Vec2, a: Vec2, b: Vec2) -> f64 {
     let d = b - a;
     let l2 = d.norm_squared();
-    let t = if l2 > 0.0 { ((p - a).dot(&d) / l2).clamp(0.0, 1.0) } else { 0.0 };
+    let t = if l2 > 0.0 {
+        ((p - a).dot(&d) / l2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
     (p - (a + d * t)).norm()
 }
 
 impl MapGeometry {
     /// From the map's rows and landmarks.
     pub fn new(map: &BlockMap) -> Self {
-        let pos = |id: usize| map.landmark(id).map(|l| Vec2::new(l.position_m[0], l.position_m[1]));
+        let pos = |id: usize| {
+            map.landmark(id)
+                .map(|l| Vec2::new(l.position_m[0], l.position_m[1]))
+        };
         let rows = map
             .rows
             .iter()
@@ -73,7 +80,11 @@ impl MapGeometry {
                 Some((a - u * ROW_LINE_EXTENSION_M, b + u * ROW_LINE_EXTENSION_M))
             })
             .collect();
-        let landmarks = map.landmarks.iter().map(|l| (l.id, Vec2::new(l.position_m[0], l.position_m[1]))).collect();
+        let landmarks = map
+            .landmarks
+            .iter()
+            .map(|l| (l.id, Vec2::new(l.position_m[0], l.position_m[1])))
+            .collect();
         MapGeometry { rows, landmarks }
     }
 
@@ -81,7 +92,13 @@ impl MapGeometry {
     /// landmark.
     pub fn explains(&self, p: Vec2, z: f64, cfg: &SafetyConfig) -> bool {
         let band = cfg.row_band_half_width_m + cfg.row_band_per_height * z.max(0.0);
-        self.landmarks.iter().any(|(_, q)| (p - q).norm() <= cfg.landmark_radius_m) || self.rows.iter().any(|(a, b)| segment_distance(p, *a, *b) <= band)
+        self.landmarks
+            .iter()
+            .any(|(_, q)| (p - q).norm() <= cfg.landmark_radius_m)
+            || self
+                .rows
+                .iter()
+                .any(|(a, b)| segment_distance(p, *a, *b) <= band)
     }
 
     /// Every landmark: (id, position).
@@ -91,7 +108,10 @@ impl MapGeometry {
 
     /// Position of landmark `id`.
     pub fn landmark(&self, id: usize) -> Option<Vec2> {
-        self.landmarks.iter().find(|(i, _)| *i == id).map(|(_, p)| *p)
+        self.landmarks
+            .iter()
+            .find(|(i, _)| *i == id)
+            .map(|(_, p)| *p)
     }
 }
 
@@ -119,9 +139,22 @@ impl ObstacleMonitor {
     /// plane); `samples` is the route ahead of the
     /// vehicle (starting at the closest sample) and `s_bumper` the arc length of the front
     /// bumper. Returns the blockage over the last lines, if any.
-    pub fn push_line(&mut self, points: impl Iterator<Item = (Vec2, f64)>, samples: &[PathPoint], s_bumper: f64, half_width_m: f64, geo: &MapGeometry, cfg: &SafetyConfig) -> Option<Blocked> {
+    pub fn push_line(
+        &mut self,
+        points: impl Iterator<Item = (Vec2, f64)>,
+        samples: &[PathPoint],
+        s_bumper: f64,
+        half_width_m: f64,
+        geo: &MapGeometry,
+        cfg: &SafetyConfig,
+    ) -> Option<Blocked> {
         let s_max = s_bumper + cfg.obstacle_distance_m;
-        let ahead: Vec<&PathPoint> = samples.iter().filter(|q| q.s >= s_bumper - 0.5 * super::plan::STEP_M).take_while(|q| q.s <= s_max).step_by(SAMPLE_STRIDE).collect();
+        let ahead: Vec<&PathPoint> = samples
+            .iter()
+            .filter(|q| q.s >= s_bumper - 0.5 * super::plan::STEP_M)
+            .take_while(|q| q.s <= s_max)
+            .step_by(SAMPLE_STRIDE)
+            .collect();
         let (mut count, mut nearest, mut off) = (0usize, f64::INFINITY, 0.0);
         if let Some(first) = ahead.first() {
             let reach = cfg.obstacle_distance_m + half_width_m + 1.0;
@@ -129,12 +162,19 @@ impl ObstacleMonitor {
                 if (p - first.position).norm() > reach {
                     continue;
                 }
-                let Some((q, _)) = ahead.iter().map(|q| (q, (p - q.position).norm_squared())).min_by(|a, b| a.1.total_cmp(&b.1)) else { continue };
+                let Some((q, _)) = ahead
+                    .iter()
+                    .map(|q| (q, (p - q.position).norm_squared()))
+                    .min_by(|a, b| a.1.total_cmp(&b.1))
+                else {
+                    continue;
+                };
                 // Beyond either end of the corridor the nearest sample is an end sample, and the
                 // point lies more than half a sample spacing along it.
                 let (t, r) = (q.tangent(), p - q.position);
                 let d = (t.x * r.y - t.y * r.x).abs();
-                if t.dot(&r).abs() > SAMPLE_SPACING_M || d > half_width_m || geo.explains(p, z, cfg) {
+                if t.dot(&r).abs() > SAMPLE_SPACING_M || d > half_width_m || geo.explains(p, z, cfg)
+                {
                     continue;
                 }
                 count += 1;
@@ -153,8 +193,18 @@ impl ObstacleMonitor {
         if total < cfg.obstacle_min_points {
             return None;
         }
-        let (_, d, o) = self.recent.iter().copied().filter(|r| r.0 > 0).min_by(|a, b| a.1.total_cmp(&b.1))?;
-        Some(Blocked { points: total, lines: self.recent.len(), distance_m: d, off_route_m: o })
+        let (_, d, o) = self
+            .recent
+            .iter()
+            .copied()
+            .filter(|r| r.0 > 0)
+            .min_by(|a, b| a.1.total_cmp(&b.1))?;
+        Some(Blocked {
+            points: total,
+            lines: self.recent.len(),
+            distance_m: d,
+            off_route_m: o,
+        })
     }
 }
 
@@ -179,7 +229,14 @@ pub struct PostMonitor {
 impl PostMonitor {
     /// Accounts `ds` of driving from pose (p, θ) for every map post; returns the posts newly
     /// found missing with the distance driven while they were expected.
-    pub fn drive(&mut self, p: Vec2, theta: f64, ds: f64, geo: &MapGeometry, cfg: &SafetyConfig) -> Vec<(usize, f64)> {
+    pub fn drive(
+        &mut self,
+        p: Vec2,
+        theta: f64,
+        ds: f64,
+        geo: &MapGeometry,
+        cfg: &SafetyConfig,
+    ) -> Vec<(usize, f64)> {
         let mut out = Vec::new();
         for &(id, q) in &geo.landmarks {
             let d = q - p;
@@ -218,20 +275,58 @@ impl PostMonitor {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use orchard_io::map::{ellipse_of, BlockFrame, LandmarkRole, MapLandmark, MapRow, Provenance, Side};
+    use orchard_io::map::{
+        ellipse_of, BlockFrame, LandmarkRole, MapLandmark, MapRow, Provenance, Side,
+    };
 
     /// Two rows 5 m apart along x from 0 to 50 m (posts at the ends), the lane between them
     /// along y = 2.5.
     fn lane() -> (MapGeometry, Vec<PathPoint>) {
-        let mut m = BlockMap::new(BlockFrame { origin_odom_m: [0.0, 0.0], heading_odom_rad: 0.0, origin_landmark: Some(0) }, Provenance { bag: "synthetic".into(), method: "graph".into(), software: "test".into(), parameters: Default::default() });
+        let mut m = BlockMap::new(
+            BlockFrame {
+                origin_odom_m: [0.0, 0.0],
+                heading_odom_rad: 0.0,
+                origin_landmark: Some(0),
+            },
+            Provenance {
+                bag: "synthetic".into(),
+                method: "graph".into(),
+                software: "test".into(),
+                parameters: Default::default(),
+            },
+        );
         let cov = [1e-4, 0.0, 1e-4];
         for row in 0..2 {
             for (k, x) in [0.0, 50.0].into_iter().enumerate() {
-                m.landmarks.push(MapLandmark { id: 2 * row + k, position_m: [x, 5.0 * row as f64], position_odom_m: [x, 5.0 * row as f64], covariance_m2: cov, sigma: ellipse_of(cov), role: LandmarkRole::RowEnd, side: Some(if k == 0 { Side::Start } else { Side::End }), row: Some(row), sightings: 8, passes: 2 });
+                m.landmarks.push(MapLandmark {
+                    id: 2 * row + k,
+                    position_m: [x, 5.0 * row as f64],
+                    position_odom_m: [x, 5.0 * row as f64],
+                    covariance_m2: cov,
+                    sigma: ellipse_of(cov),
+                    role: LandmarkRole::RowEnd,
+                    side: Some(if k == 0 { Side::Start } else { Side::End }),
+                    row: Some(row),
+                    sightings: 8,
+                    passes: 2,
+                });
             }
-            m.rows.push(MapRow { index: row, start_landmark: 2 * row, end_landmark: 2 * row + 1, direction_rad: 0.0, length_m: 50.0 });
+            m.rows.push(MapRow {
+                index: row,
+                start_landmark: 2 * row,
+                end_landmark: 2 * row + 1,
+                direction_rad: 0.0,
+                length_m: 50.0,
+            });
         }
-        let samples = (0..200).map(|i| PathPoint { s: 0.1 * i as f64, position: Vec2::new(10.0 + 0.1 * i as f64, 2.5), heading: 0.0, curvature: 0.0 }).collect();
+        let samples = (0..200)
+            .map(|i| PathPoint {
+                s: 0.1 * i as f64,
+                position: Vec2::new(10.0 + 0.1 * i as f64, 2.5),
+                heading: 0.0,
+                curvature: 0.0,
+            })
+            .collect();
         (MapGeometry::new(&m), samples)
     }
 
@@ -245,7 +340,10 @@ mod tests {
         assert!(geo.explains(p, 2.0, &cfg));
         assert!(!geo.explains(p, 0.5, &cfg));
         // Without the widening, neither is.
-        let flat = SafetyConfig { row_band_per_height: 0.0, ..cfg.clone() };
+        let flat = SafetyConfig {
+            row_band_per_height: 0.0,
+            ..cfg.clone()
+        };
         assert!(!geo.explains(p, 2.0, &flat));
     }
 
@@ -256,16 +354,28 @@ mod tests {
         let half = 1.05;
         // The bumper at x = 12. A person 1.5 m ahead of it, 0.9 m off the route towards the row
         // (1.6 m from the row line): returns from the shins to the head, a few per line.
-        let person: Vec<(Vec2, f64)> = (0..8).map(|k| (Vec2::new(13.5 + 0.02 * k as f64, 1.6), 0.3 + 0.2 * k as f64)).collect();
+        let person: Vec<(Vec2, f64)> = (0..8)
+            .map(|k| (Vec2::new(13.5 + 0.02 * k as f64, 1.6), 0.3 + 0.2 * k as f64))
+            .collect();
         let mut mon = ObstacleMonitor::default();
         let mut blocked = None;
         for _ in 0..cfg.obstacle_lines {
             blocked = mon.push_line(person.iter().copied(), &samples, 2.0, half, &geo, &cfg);
         }
         let b = blocked.expect("the person blocks the corridor");
-        assert!(b.points >= cfg.obstacle_min_points && (b.distance_m - 1.5).abs() < 0.2, "{b:?}");
+        assert!(
+            b.points >= cfg.obstacle_min_points && (b.distance_m - 1.5).abs() < 0.2,
+            "{b:?}"
+        );
         // Canopy hanging 1.9-2 m up 1.0 m off the route (inside the corridor) does not.
-        let canopy: Vec<(Vec2, f64)> = (0..8).map(|k| (Vec2::new(13.5 + 0.05 * k as f64, 1.5), 1.9 + 0.01 * k as f64)).collect();
+        let canopy: Vec<(Vec2, f64)> = (0..8)
+            .map(|k| {
+                (
+                    Vec2::new(13.5 + 0.05 * k as f64, 1.5),
+                    1.9 + 0.01 * k as f64,
+                )
+            })
+            .collect();
         let mut mon = ObstacleMonitor::default();
         let mut blocked = None;
         for _ in 0..cfg.obstacle_lines {

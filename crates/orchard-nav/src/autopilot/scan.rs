@@ -32,7 +32,9 @@
 use orchard_core::{Stamp, Vec2};
 use orchard_io::ros::LaserScan;
 use orchard_mapping::trunks::{detect_line, LineScratch, TrunkHit};
-use orchard_perception::landmarks::{bright_runs, sub_line, Blob, POST_RADIUS_M, RETRO_INTENSITY_MIN};
+use orchard_perception::landmarks::{
+    bright_runs, sub_line, Blob, POST_RADIUS_M, RETRO_INTENSITY_MIN,
+};
 use orchard_perception::projection::{project_line, LidarPoint};
 use orchard_perception::{AngleTrack, PoseTrack, ScanLineRef};
 
@@ -72,7 +74,10 @@ struct GroundGrid {
 
 impl GroundGrid {
     fn key(q: Vec2) -> (i64, i64) {
-        ((q.x / GROUND_CELL_M).floor() as i64, (q.y / GROUND_CELL_M).floor() as i64)
+        (
+            (q.x / GROUND_CELL_M).floor() as i64,
+            (q.y / GROUND_CELL_M).floor() as i64,
+        )
     }
     fn add(&mut self, q: Vec2, z: f64, t: u64) {
         let memory = (GROUND_MEMORY_S * 1e9) as u64;
@@ -129,8 +134,18 @@ pub struct LineResult {
 
 /// Checks a scan message; the error says what is wrong.
 pub fn check_scan(msg: &LaserScan) -> Result<Stamp, String> {
-    let stamp = msg.header.stamp.to_stamp().ok_or_else(|| format!("scan stamp out of range: {:?}", msg.header.stamp))?;
-    let fields = [("angle_min", msg.angle_min), ("angle_increment", msg.angle_increment), ("time_increment", msg.time_increment), ("range_min", msg.range_min), ("range_max", msg.range_max)];
+    let stamp = msg
+        .header
+        .stamp
+        .to_stamp()
+        .ok_or_else(|| format!("scan stamp out of range: {:?}", msg.header.stamp))?;
+    let fields = [
+        ("angle_min", msg.angle_min),
+        ("angle_increment", msg.angle_increment),
+        ("time_increment", msg.time_increment),
+        ("range_min", msg.range_min),
+        ("range_max", msg.range_max),
+    ];
     for (k, v) in fields {
         if !v.is_finite() {
             return Err(format!("scan {k} is not finite: {v}"));
@@ -140,14 +155,21 @@ pub fn check_scan(msg: &LaserScan) -> Result<Stamp, String> {
         return Err("scan has no ranges".into());
     }
     if !msg.intensities.is_empty() && msg.intensities.len() != msg.ranges.len() {
-        return Err(format!("scan has {} intensities for {} ranges", msg.intensities.len(), msg.ranges.len()));
+        return Err(format!(
+            "scan has {} intensities for {} ranges",
+            msg.intensities.len(),
+            msg.ranges.len()
+        ));
     }
     let span = msg.time_increment as f64 * (msg.ranges.len() - 1) as f64;
     if !(0.0..=MAX_LINE_SPAN_S).contains(&span) {
         return Err(format!("scan spans {span:.4} s (time_increment {} s × {} beams), outside [0, {MAX_LINE_SPAN_S}] s", msg.time_increment, msg.ranges.len()));
     }
     if !(msg.range_min >= 0.0 && msg.range_max > msg.range_min) {
-        return Err(format!("scan range limits [{}, {}] m are not 0 ≤ min < max", msg.range_min, msg.range_max));
+        return Err(format!(
+            "scan range limits [{}, {}] m are not 0 ≤ min < max",
+            msg.range_min, msg.range_max
+        ));
     }
     Ok(stamp)
 }
@@ -178,9 +200,19 @@ impl LineProcessor {
     /// Projects `line`, levelled with `tilt` (roll, pitch) when there is one, and sorts its
     /// points; `None` when the tracks do not cover the line (no motor reading or encoder pose
     /// near it).
-    pub fn process(&mut self, line: &ScanLineRef<'_>, mount: &nalgebra::Isometry3<f64>, motor: &MotorTrack, odom: &OdomTrack, bands: Bands, tilt: Option<(f64, f64)>) -> Option<LineResult> {
+    pub fn process(
+        &mut self,
+        line: &ScanLineRef<'_>,
+        mount: &nalgebra::Isometry3<f64>,
+        motor: &MotorTrack,
+        odom: &OdomTrack,
+        bands: Bands,
+        tilt: Option<(f64, f64)>,
+    ) -> Option<LineResult> {
         let t0 = line.stamp.0;
-        let span_ns = (line.time_increment * (line.ranges.len().saturating_sub(1)) as f64 * 1e9).ceil() as u64 + 1;
+        let span_ns = (line.time_increment * (line.ranges.len().saturating_sub(1)) as f64 * 1e9)
+            .ceil() as u64
+            + 1;
         let t1 = t0 + span_ns;
         let (m0, m1) = (motor.at(t0)?, motor.at(t1)?);
         let (p0, p1) = (odom.at(t0)?, odom.at(t1)?);
@@ -188,7 +220,10 @@ impl LineProcessor {
         let pose_track = PoseTrack::new([(Stamp(t0), p0.iso3()), (Stamp(t1), p1.iso3())]);
         self.points.clear();
         project_line(line, mount, &motor_track, &pose_track, &mut self.points);
-        let mut out = LineResult { end_ns: t1, ..LineResult::default() };
+        let mut out = LineResult {
+            end_ns: t1,
+            ..LineResult::default()
+        };
         let level = tilt.map(|t| Leveller::new(&p0, &p1, t));
         let centre = p1.p;
         let pts = &self.points;
@@ -196,7 +231,9 @@ impl LineProcessor {
         for lp in pts.iter() {
             let q = lp.p.xy();
             let d = lp.p - lp.origin;
-            if (q - centre).norm_squared() <= KEEP_RANGE_M * KEEP_RANGE_M && d.z < -descent * d.xy().norm() {
+            if (q - centre).norm_squared() <= KEEP_RANGE_M * KEEP_RANGE_M
+                && d.z < -descent * d.xy().norm()
+            {
                 self.ground.add(q, lp.p.z, lp.stamp.0);
             }
         }
@@ -214,20 +251,35 @@ impl LineProcessor {
             // vehicle's plane (a hump ahead, the uphill side of a cross slope), else above the
             // vehicle's plane: the grid only ever removes candidates, it never adds one. Both
             // bands use it, so rising ground is neither an obstacle nor a row.
-            let h = z - self.ground.ground(q, lp.stamp.0).unwrap_or(0.0).clamp(0.0, z.max(0.0));
+            let h = z - self
+                .ground
+                .ground(q, lp.stamp.0)
+                .unwrap_or(0.0)
+                .clamp(0.0, z.max(0.0));
             if h >= bands.row[0] && z <= bands.row[1] {
-                out.row_points.push(level.as_ref().map_or(q, |l| l.apply(lp)));
+                out.row_points
+                    .push(level.as_ref().map_or(q, |l| l.apply(lp)));
             }
             // The vehicle pitches and rolls on bumps and humps and the planar frame does not
             // follow, so ground ahead can appear well inside the band; an obstacle also has a
             // face steeper than any drivable ground where the scan line crosses it.
-            if h >= bands.obstacle[0] && z <= bands.obstacle[1] && has_neighbour(pts, k) && rises_steeply(pts, k) {
+            if h >= bands.obstacle[0]
+                && z <= bands.obstacle[1]
+                && has_neighbour(pts, k)
+                && rises_steeply(pts, k)
+            {
                 out.obstacle_points.push((q, z));
             }
         }
         for (a, b) in bright_runs(line, RETRO_INTENSITY_MIN) {
             self.bright.clear();
-            project_line(&sub_line(line, a, b), mount, &motor_track, &pose_track, &mut self.bright);
+            project_line(
+                &sub_line(line, a, b),
+                mount,
+                &motor_track,
+                &pose_track,
+                &mut self.bright,
+            );
             if let Some(l) = level.as_ref() {
                 for lp in self.bright.iter_mut() {
                     let q = l.apply(lp);
@@ -241,14 +293,26 @@ impl LineProcessor {
                 }
             }
         }
-        detect_line(line, mount, &motor_track, &pose_track, &mut self.trunk, &mut out.trunks);
+        detect_line(
+            line,
+            mount,
+            &motor_track,
+            &pose_track,
+            &mut self.trunk,
+            &mut out.trunks,
+        );
         let (s, c) = p1.theta.sin_cos();
         out.trunk_axes = out
             .trunks
             .iter()
             .map(|h| {
-                let d = level.as_ref().map_or(Vec2::zeros(), |l| l.tilt.offset(h.body));
-                (h.axis + Vec2::new(c * d.x - s * d.y, s * d.x + c * d.y), h.origin)
+                let d = level
+                    .as_ref()
+                    .map_or(Vec2::zeros(), |l| l.tilt.offset(h.body));
+                (
+                    h.axis + Vec2::new(c * d.x - s * d.y, s * d.x + c * d.y),
+                    h.origin,
+                )
             })
             .collect();
         Some(out)
@@ -269,7 +333,14 @@ struct Leveller {
 
 impl Leveller {
     fn new(p0: &OdomPose, p1: &OdomPose, tilt: (f64, f64)) -> Self {
-        Leveller { p0: p0.p, dp: p1.p - p0.p, t0: p0.t, span: p1.t.saturating_sub(p0.t).max(1) as f64, sin_cos: (0.5 * (p0.theta + p1.theta)).sin_cos(), tilt: TiltTrig::new(tilt) }
+        Leveller {
+            p0: p0.p,
+            dp: p1.p - p0.p,
+            t0: p0.t,
+            span: p1.t.saturating_sub(p0.t).max(1) as f64,
+            sin_cos: (0.5 * (p0.theta + p1.theta)).sin_cos(),
+            tilt: TiltTrig::new(tilt),
+        }
     }
 
     /// Where `lp` lies horizontally under the tilt.
@@ -277,7 +348,11 @@ impl Leveller {
         let u = (lp.stamp.0.saturating_sub(self.t0) as f64 / self.span).clamp(0.0, 1.0);
         let (s, c) = self.sin_cos;
         let q = lp.p.xy() - (self.p0 + self.dp * u);
-        let d = self.tilt.offset(orchard_core::Vec3::new(c * q.x + s * q.y, -s * q.x + c * q.y, lp.p.z));
+        let d = self.tilt.offset(orchard_core::Vec3::new(
+            c * q.x + s * q.y,
+            -s * q.x + c * q.y,
+            lp.p.z,
+        ));
         lp.p.xy() + Vec2::new(c * d.x - s * d.y, s * d.x + c * d.y)
     }
 }
@@ -289,7 +364,10 @@ impl Leveller {
 fn has_neighbour(pts: &[LidarPoint], k: usize) -> bool {
     let p = &pts[k];
     let tol = NEIGHBOUR_RANGE_TOLERANCE_M + NEIGHBOUR_RANGE_FRACTION * p.range;
-    [k.wrapping_sub(1), k + 1].into_iter().filter_map(|j| pts.get(j)).any(|q| q.beam.abs_diff(p.beam) == 1 && (q.range - p.range).abs() <= tol)
+    [k.wrapping_sub(1), k + 1]
+        .into_iter()
+        .filter_map(|j| pts.get(j))
+        .any(|q| q.beam.abs_diff(p.beam) == 1 && (q.range - p.range).abs() <= tol)
 }
 
 /// Whether a return within [`STEEP_SEARCH_BEAMS`] beams and [`STEEP_SEARCH_M`] of `pts[k]` on
@@ -302,7 +380,10 @@ fn rises_steeply(pts: &[LidarPoint], k: usize) -> bool {
     pts[lo..hi].iter().any(|q| {
         let run = (q.p.xy() - p.p.xy()).norm();
         let rise = (q.p.z - p.p.z).abs();
-        q.beam.abs_diff(p.beam) <= STEEP_SEARCH_BEAMS && run <= STEEP_SEARCH_M && rise >= STEEP_MIN_RISE_M && rise >= OBSTACLE_MIN_STEEPNESS * run
+        q.beam.abs_diff(p.beam) <= STEEP_SEARCH_BEAMS
+            && run <= STEEP_SEARCH_M
+            && rise >= STEEP_MIN_RISE_M
+            && rise >= OBSTACLE_MIN_STEEPNESS * run
     })
 }
 
@@ -324,7 +405,11 @@ mod ground_tests {
         g.add(Vec2::new(5.2, 0.3), 0.28, s);
         g.add(Vec2::new(5.6, 0.2), 0.25, s); // the neighbouring cell
         assert_eq!(g.ground(Vec2::new(5.3, 0.1), s), Some(0.25));
-        assert_eq!(g.ground(Vec2::new(9.0, 0.1), s), None, "nothing known two cells away");
+        assert_eq!(
+            g.ground(Vec2::new(9.0, 0.1), s),
+            None,
+            "nothing known two cells away"
+        );
         // Forgotten after the memory; a newer, higher return replaces a stale low one.
         let later = s + (GROUND_MEMORY_S * 1e9) as u64 + 1;
         assert_eq!(g.ground(Vec2::new(5.3, 0.1), later), None);

@@ -50,11 +50,17 @@ impl OnlineTilt {
         self.pairs.extend(self.fresh.drain(..));
         let window = (WINDOW_S * 1e9) as u64;
         let before = self.pairs.len();
-        while self.pairs.front().is_some_and(|p| stamp.0.saturating_sub(p.stamp.0) > window) {
+        while self
+            .pairs
+            .front()
+            .is_some_and(|p| stamp.0.saturating_sub(p.stamp.0) > window)
+        {
             self.pairs.pop_front();
         }
         if changed || self.pairs.len() != before {
-            self.tilt = slope(self.pairs.make_contiguous()).map(tilt_of_slope).filter(|(r, p)| r.abs() <= MAX_TILT_RAD && p.abs() <= MAX_TILT_RAD);
+            self.tilt = slope(self.pairs.make_contiguous())
+                .map(tilt_of_slope)
+                .filter(|(r, p)| r.abs() <= MAX_TILT_RAD && p.abs() <= MAX_TILT_RAD);
         }
     }
 
@@ -101,13 +107,27 @@ mod tests {
     fn the_offset_is_the_rotation_into_the_horizontal() {
         let (roll, pitch) = (8f64.to_radians(), -4f64.to_radians());
         let r = Rotation3::from_euler_angles(roll, pitch, 0.0);
-        for b in [Vector3::new(2.0, 2.5, 1.2), Vector3::new(-1.0, -2.5, 0.4), Vector3::new(5.0, 0.0, 0.0)] {
+        for b in [
+            Vector3::new(2.0, 2.5, 1.2),
+            Vector3::new(-1.0, -2.5, 0.4),
+            Vector3::new(5.0, 0.0, 0.0),
+        ] {
             let w = r * b;
             let d = TiltTrig::new((roll, pitch)).offset(b);
-            assert!((b.x + d.x - w.x).abs() < 1e-12 && (b.y + d.y - w.y).abs() < 1e-12, "{b:?}");
+            assert!(
+                (b.x + d.x - w.x).abs() < 1e-12 && (b.y + d.y - w.y).abs() < 1e-12,
+                "{b:?}"
+            );
         }
         // Canopy 1.2 m up on an 8° cross slope: 0.167 m towards the low side.
-        assert!((TiltTrig::new((roll, 0.0)).offset(Vector3::new(0.0, 0.0, 1.2)).y + 1.2 * roll.sin()).abs() < 1e-12);
+        assert!(
+            (TiltTrig::new((roll, 0.0))
+                .offset(Vector3::new(0.0, 0.0, 1.2))
+                .y
+                + 1.2 * roll.sin())
+            .abs()
+                < 1e-12
+        );
     }
 
     /// Cuts of trunks beside a vehicle driving along +x at 1.25 m/s, rolled and pitched: each
@@ -115,7 +135,14 @@ mod tests {
     /// at (X − z·tan p, Y + z·tan φ) relative to the vehicle.
     fn drive(roll: f64, pitch: f64, seconds: f64) -> OnlineTilt {
         let mut t = OnlineTilt::default();
-        let trunks: Vec<Vec2> = (0..60).flat_map(|k| [Vec2::new(1.2 * k as f64, 2.5), Vec2::new(1.2 * k as f64 + 0.6, -2.5)]).collect();
+        let trunks: Vec<Vec2> = (0..60)
+            .flat_map(|k| {
+                [
+                    Vec2::new(1.2 * k as f64, 2.5),
+                    Vec2::new(1.2 * k as f64 + 0.6, -2.5),
+                ]
+            })
+            .collect();
         let lines = (seconds * 40.0) as usize;
         for k in 0..lines {
             let s = k as f64 / 40.0;
@@ -127,7 +154,11 @@ mod tests {
                 .filter(|p| (p.x - x - 4.0).abs() < 3.0)
                 .map(|p| {
                     let body = Vector3::new(p.x - x - z * pitch.tan(), p.y + z * roll.tan(), z);
-                    TrunkHit { axis: Vec2::new(body.x + x, body.y), origin: Vec2::new(x, 0.0), body }
+                    TrunkHit {
+                        axis: Vec2::new(body.x + x, body.y),
+                        origin: Vec2::new(x, 0.0),
+                        body,
+                    }
                 })
                 .collect();
             t.push_line(Stamp((s * 1e9) as u64), 0.0, &hits);
@@ -139,7 +170,12 @@ mod tests {
     fn the_trunks_give_the_tilt() {
         let (roll, pitch) = (8f64.to_radians(), -4f64.to_radians());
         let (r, p) = drive(roll, pitch, 5.0).tilt().expect("a tilt");
-        assert!((r - roll).abs() < 1e-3 && (p - pitch).abs() < 1e-3, "{} {}", r.to_degrees(), p.to_degrees());
+        assert!(
+            (r - roll).abs() < 1e-3 && (p - pitch).abs() < 1e-3,
+            "{} {}",
+            r.to_degrees(),
+            p.to_degrees()
+        );
     }
 
     #[test]

@@ -145,7 +145,13 @@ pub struct TrunkOdometryConfig {
 
 impl Default for TrunkOdometryConfig {
     fn default() -> Self {
-        TrunkOdometryConfig { enabled: true, slip_rate_var_per_m: 1e-5, max_sigma: 1.5e-3, gap_m: 60.0, tracked_distance_var_per_m: 2e-4 }
+        TrunkOdometryConfig {
+            enabled: true,
+            slip_rate_var_per_m: 1e-5,
+            max_sigma: 1.5e-3,
+            gap_m: 60.0,
+            tracked_distance_var_per_m: 2e-4,
+        }
     }
 }
 
@@ -154,12 +160,22 @@ impl TrunkOdometryConfig {
     pub fn validate(&self) -> Result<(), String> {
         for (key, v) in [("max_sigma", self.max_sigma), ("gap_m", self.gap_m)] {
             if !(v.is_finite() && v > 0.0) {
-                return Err(format!("autopilot config trunk_odometry.{key} must be finite and > 0, found {v}"));
+                return Err(format!(
+                    "autopilot config trunk_odometry.{key} must be finite and > 0, found {v}"
+                ));
             }
         }
-        for (key, v) in [("tracked_distance_var_per_m", self.tracked_distance_var_per_m), ("slip_rate_var_per_m", self.slip_rate_var_per_m)] {
+        for (key, v) in [
+            (
+                "tracked_distance_var_per_m",
+                self.tracked_distance_var_per_m,
+            ),
+            ("slip_rate_var_per_m", self.slip_rate_var_per_m),
+        ] {
             if !(v.is_finite() && v >= 0.0) {
-                return Err(format!("autopilot config trunk_odometry.{key} must be finite and ≥ 0, found {v}"));
+                return Err(format!(
+                    "autopilot config trunk_odometry.{key} must be finite and ≥ 0, found {v}"
+                ));
             }
         }
         Ok(())
@@ -189,7 +205,10 @@ pub struct Correction {
 impl Correction {
     /// The encoder's distance as it is, with the localizer's own q_s `default_q`.
     pub fn uncorrected(distance_m: f64, default_q: f64) -> Self {
-        Correction { distance_m, distance_var_per_m: default_q }
+        Correction {
+            distance_m,
+            distance_var_per_m: default_q,
+        }
     }
 }
 
@@ -242,7 +261,19 @@ impl Default for TrunkOdometry {
 impl TrunkOdometry {
     /// An estimator with no lane frame yet (the first [`TrunkOdometry::drive`] sets one).
     pub fn new() -> Self {
-        let mut t = TrunkOdometry { theta_ref: None, theta: 0.0, pq: Vec2::zeros(), steering: false, tracks: Vec::new(), lines: 0, z: DVector::zeros(FIXED), p: DMatrix::zeros(FIXED, FIXED), pending: 0.0, measured_at: None, used: 0 };
+        let mut t = TrunkOdometry {
+            theta_ref: None,
+            theta: 0.0,
+            pq: Vec2::zeros(),
+            steering: false,
+            tracks: Vec::new(),
+            lines: 0,
+            z: DVector::zeros(FIXED),
+            p: DMatrix::zeros(FIXED, FIXED),
+            pending: 0.0,
+            measured_at: None,
+            used: 0,
+        };
         t.reset_state();
         t
     }
@@ -277,7 +308,8 @@ impl TrunkOdometry {
     /// The slip rate b and its σ, once it is known well enough to hand on.
     fn slip_rate(&self, max_sigma: f64) -> Option<(f64, f64)> {
         let (b, s) = (self.z[B], self.p[(B, B)].max(0.0).sqrt());
-        (self.used >= MIN_LINE_TRACKS && s <= max_sigma && b.abs() <= MAX_SCALE_ERROR).then_some((b, s))
+        (self.used >= MIN_LINE_TRACKS && s <= max_sigma && b.abs() <= MAX_SCALE_ERROR)
+            .then_some((b, s))
     }
 
     /// One encoder increment: `distance_m` as the encoder reports it, `heading_rad` the
@@ -285,8 +317,19 @@ impl TrunkOdometry {
     /// the sightings are placed with it), `heading_change_rad` the encoder's heading change over it, `steer_rad` the steering
     /// angle; returns what the localizer should predict with (`default_q` its q_s without
     /// trunks).
-    pub fn drive(&mut self, distance_m: f64, heading_rad: f64, heading_change_rad: f64, steer_rad: f64, cfg: &TrunkOdometryConfig, default_q: f64) -> Correction {
-        let Some(r) = self.theta_ref.filter(|r| wrap_angle(heading_rad - r).abs() <= RESET_HEADING_RAD) else {
+    pub fn drive(
+        &mut self,
+        distance_m: f64,
+        heading_rad: f64,
+        heading_change_rad: f64,
+        steer_rad: f64,
+        cfg: &TrunkOdometryConfig,
+        default_q: f64,
+    ) -> Correction {
+        let Some(r) = self
+            .theta_ref
+            .filter(|r| wrap_angle(heading_rad - r).abs() <= RESET_HEADING_RAD)
+        else {
             self.reset(heading_rad - 0.5 * heading_change_rad);
             self.theta += heading_change_rad;
             return Correction::uncorrected(distance_m, default_q);
@@ -317,14 +360,19 @@ impl TrunkOdometry {
         if !cfg.enabled {
             return Correction::uncorrected(distance_m, default_q);
         }
-        let tracked = self.measured_at.is_some_and(|p| (self.pq.x - p).abs() <= TRACKED_FOR_M);
+        let tracked = self
+            .measured_at
+            .is_some_and(|p| (self.pq.x - p).abs() <= TRACKED_FOR_M);
         let sb2 = self.p[(B, B)].max(0.0);
         let q = match self.slip_rate(cfg.max_sigma) {
             _ if tracked => cfg.tracked_distance_var_per_m + sb2 * TRACKED_FOR_M,
             Some((_, sb)) => cfg.tracked_distance_var_per_m + sb * sb * cfg.gap_m,
             None => default_q,
         };
-        Correction { distance_m: distance_m - handed, distance_var_per_m: q }
+        Correction {
+            distance_m: distance_m - handed,
+            distance_var_per_m: q,
+        }
     }
 
     /// Turns the heading the sightings are placed with to `heading` (the localizer's before
@@ -368,7 +416,9 @@ impl TrunkOdometry {
     /// Adds a track at X* = X − e − c·ℓ.
     fn add_track(&mut self, x: f64, ell: f64, y: f64, var_x: f64, p: f64, line: u64) {
         if self.tracks.len() >= MAX_TRACKS {
-            let oldest = (0..self.tracks.len()).min_by(|&a, &b| self.tracks[a].line.cmp(&self.tracks[b].line)).unwrap_or(0);
+            let oldest = (0..self.tracks.len())
+                .min_by(|&a, &b| self.tracks[a].line.cmp(&self.tracks[b].line))
+                .unwrap_or(0);
             self.drop_track(oldest);
         }
         let n = self.z.len();
@@ -385,7 +435,11 @@ impl TrunkOdometry {
         self.p = pn;
         let x_star = x - self.z[E] - self.z[C] * ell;
         self.z = std::mem::take(&mut self.z).insert_row(n, x_star);
-        self.tracks.push(Track { last_y: y, last_p: p, line });
+        self.tracks.push(Track {
+            last_y: y,
+            last_p: p,
+            line,
+        });
     }
 
     fn drop_track(&mut self, j: usize) {
@@ -404,7 +458,11 @@ impl TrunkOdometry {
     /// newest encoder pose, placed with the heading of the last increment (module docs,
     /// "Frame"); `heading_sigma_rad` is the localizer's heading 1-σ (a heading error δ moves a
     /// trunk y to the side by −y·δ along, which enters each sighting's variance).
-    pub fn push_line(&mut self, hits: impl IntoIterator<Item = (Vec2, Vec2)>, heading_sigma_rad: f64) {
+    pub fn push_line(
+        &mut self,
+        hits: impl IntoIterator<Item = (Vec2, Vec2)>,
+        heading_sigma_rad: f64,
+    ) {
         let Some(r) = self.theta_ref else { return };
         let heading_rad = self.theta;
         if self.steering || wrap_angle(heading_rad - r).abs() > RESET_HEADING_RAD {
@@ -425,10 +483,17 @@ impl TrunkOdometry {
                 (range > 1e-6 && range.is_finite()).then(|| {
                     let a = rot(axis);
                     let q = a + self.pq;
-                    (q.x, q.y, rot(sight).x / range, SIGHTING_SIGMA_M * SIGHTING_SIGMA_M + (a.y * heading_sigma_rad).powi(2))
+                    (
+                        q.x,
+                        q.y,
+                        rot(sight).x / range,
+                        SIGHTING_SIGMA_M * SIGHTING_SIGMA_M + (a.y * heading_sigma_rad).powi(2),
+                    )
                 })
             })
-            .filter(|(x, y, ell, var)| x.is_finite() && y.is_finite() && ell.is_finite() && var.is_finite())
+            .filter(|(x, y, ell, var)| {
+                x.is_finite() && y.is_finite() && ell.is_finite() && var.is_finite()
+            })
             .collect();
         let shift = self.line_shift(&sightings, line, p);
         // Associate against the predicted positions (shifted by the line's common drift).
@@ -437,7 +502,16 @@ impl TrunkOdometry {
         for &(x, y, ell, var) in &sightings {
             let best = (0..self.tracks.len())
                 .filter(|&j| self.tracks[j].line != line)
-                .map(|j| (j, Vec2::new(x - shift - self.predicted_x(j, ell), y - self.tracks[j].last_y).norm()))
+                .map(|j| {
+                    (
+                        j,
+                        Vec2::new(
+                            x - shift - self.predicted_x(j, ell),
+                            y - self.tracks[j].last_y,
+                        )
+                        .norm(),
+                    )
+                })
                 .filter(|(_, d)| *d <= TRACK_GATE_M)
                 .min_by(|a, b| a.1.total_cmp(&b.1));
             match best {
@@ -495,9 +569,15 @@ impl TrunkOdometry {
         // (offset, sighting index, track index).
         let mut offsets: Vec<(f64, usize, usize)> = Vec::new();
         for (i, &(x, y, ell, _)) in sightings.iter().enumerate() {
-            for (j, t) in self.tracks.iter().enumerate().filter(|(_, t)| t.line != line) {
+            for (j, t) in self
+                .tracks
+                .iter()
+                .enumerate()
+                .filter(|(_, t)| t.line != line)
+            {
                 let dx = x - self.predicted_x(j, ell);
-                let reach = (TRACK_GATE_M + MAX_SCALE_ERROR * (p - t.last_p).abs()).min(MAX_SHIFT_M);
+                let reach =
+                    (TRACK_GATE_M + MAX_SCALE_ERROR * (p - t.last_p).abs()).min(MAX_SHIFT_M);
                 if (y - t.last_y).abs() <= TRACK_GATE_M && dx.abs() <= reach {
                     offsets.push((dx, i, j));
                 }
@@ -508,7 +588,11 @@ impl TrunkOdometry {
         // distinct sightings and distinct tracks in it: one trunk cut twice in a line, or
         // one sighting within reach of two tracks, is one piece of evidence, not two.
         // The windows hold a few offsets each, so the distinct ones are counted in place.
-        let distinct = |w: &[(f64, usize, usize)], key: fn(&(f64, usize, usize)) -> usize| (0..w.len()).filter(|&k| !w[..k].iter().any(|o| key(o) == key(&w[k]))).count();
+        let distinct = |w: &[(f64, usize, usize)], key: fn(&(f64, usize, usize)) -> usize| {
+            (0..w.len())
+                .filter(|&k| !w[..k].iter().any(|o| key(o) == key(&w[k])))
+                .count()
+        };
         let (mut best, mut support, mut lo) = ((0usize, 0usize), 0usize, 0usize);
         for hi in 0..offsets.len() {
             while offsets[hi].0 - offsets[lo].0 > 2.0 * SHIFT_AGREEMENT_M {
@@ -532,7 +616,11 @@ impl TrunkOdometry {
 
     /// The scale estimate, when the slip rate is known to 1 % and its |1 − s| is plausible.
     pub fn estimate(&self) -> Option<ScaleEstimate> {
-        self.slip_rate(0.01).map(|(b, sigma)| ScaleEstimate { scale: 1.0 - b, sigma, radius_error_m: self.z[C] })
+        self.slip_rate(0.01).map(|(b, sigma)| ScaleEstimate {
+            scale: 1.0 - b,
+            sigma,
+            radius_error_m: self.z[C],
+        })
     }
 
     /// ê, the encoder's along error accumulated since the lane frame was set (m), and its 1-σ.

@@ -43,7 +43,15 @@ struct Outcome {
 
 impl Drive {
     fn new(scale: f64, radius_error_m: f64) -> Self {
-        Drive { scale, radius_error_m, slip_sigma: 0.0, steer: 0.0, entry_slip: 0.0, slice_s: 0.9, heading_step: 0.0 }
+        Drive {
+            scale,
+            radius_error_m,
+            slip_sigma: 0.0,
+            steer: 0.0,
+            entry_slip: 0.0,
+            slice_s: 0.9,
+            heading_step: 0.0,
+        }
     }
 
     /// Drives `metres` (true).
@@ -54,7 +62,9 @@ impl Drive {
         let (s, c) = HEADING.sin_cos();
         let u = Vec2::new(c, s);
         let n = Vec2::new(-s, c);
-        let trunks: Vec<Vec2> = (-20..((metres / 1.2) as i32 + 20)).flat_map(|k| [-2.5, 2.5].map(|y| u * (k as f64 * 1.2) + n * y)).collect();
+        let trunks: Vec<Vec2> = (-20..((metres / 1.2) as i32 + 20))
+            .flat_map(|k| [-2.5, 2.5].map(|y| u * (k as f64 * 1.2) + n * y))
+            .collect();
         let steps = (metres / (SPEED * DT_S)) as usize;
         let per_slice = (self.slice_s / DT_S) as usize;
         let a = (-DT_S / 3.0f64).exp();
@@ -63,14 +73,33 @@ impl Drive {
         // moves with the predicted yaw between its updates, not by a fresh error every step).
         let ah = (-DT_S / 1.0f64).exp();
         let mut heading_noise = 0.0f64;
-        let mut out = Outcome { odo: TrunkOdometry::default(), true_m: 0.0, corrected_m: 0.0, encoder_m: 0.0, last_q: 0.0 };
+        let mut out = Outcome {
+            odo: TrunkOdometry::default(),
+            true_m: 0.0,
+            corrected_m: 0.0,
+            encoder_m: 0.0,
+            last_q: 0.0,
+        };
         for k in 1..=steps {
             let ds = SPEED * DT_S;
-            slip = a * slip + (1.0 - a * a).sqrt() * self.slip_sigma * rng.sample::<f64, _>(StandardNormal);
+            slip = a * slip
+                + (1.0 - a * a).sqrt() * self.slip_sigma * rng.sample::<f64, _>(StandardNormal);
             let enc = ds / self.scale * (1.0 + slip + self.entry_slip * (-out.true_m / 10.0).exp());
-            heading_noise = ah * heading_noise + (1.0 - ah * ah).sqrt() * 1e-3 * rng.sample::<f64, _>(StandardNormal);
-            let step = if k > steps / 2 { self.heading_step } else { 0.0 };
-            let corr = odo.drive(enc, HEADING + heading_noise + step, 0.0, self.steer, &cfg, DEFAULT_Q);
+            heading_noise = ah * heading_noise
+                + (1.0 - ah * ah).sqrt() * 1e-3 * rng.sample::<f64, _>(StandardNormal);
+            let step = if k > steps / 2 {
+                self.heading_step
+            } else {
+                0.0
+            };
+            let corr = odo.drive(
+                enc,
+                HEADING + heading_noise + step,
+                0.0,
+                self.steer,
+                &cfg,
+                DEFAULT_Q,
+            );
             out.true_m += ds;
             out.encoder_m += enc;
             out.corrected_m += corr.distance_m;
@@ -89,7 +118,8 @@ impl Drive {
                 .filter(|l| l.y * side > 0.0 && (l - SENSOR).norm() <= 15.0)
                 .map(|l| {
                     let los = (l - SENSOR).normalize();
-                    let noise = Vec2::new(rng.sample(StandardNormal), rng.sample(StandardNormal)) * 0.01;
+                    let noise =
+                        Vec2::new(rng.sample(StandardNormal), rng.sample(StandardNormal)) * 0.01;
                     (l + los * self.radius_error_m + noise, SENSOR)
                 })
                 .collect();
@@ -112,15 +142,26 @@ fn a_known_scale_error_is_recovered_from_trunk_sightings() {
         let e = out.odo.estimate().expect("an estimate after 80 m");
         println!("seed {seed}: {e:?}");
         mean += (e.scale - truth) / 10.0;
-        assert!((e.scale - truth).abs() < 1.5e-3, "seed {seed}: scale {} vs {truth}", e.scale);
+        assert!(
+            (e.scale - truth).abs() < 1.5e-3,
+            "seed {seed}: scale {} vs {truth}",
+            e.scale
+        );
         // b is a random walk (the slip changes along a lane), so its σ stays at the level its
         // walk allows over the metres the trunks are seen, well above the error of a constant fit.
         assert!(e.sigma < 0.01 && e.sigma > 1e-4, "sigma {}", e.sigma);
-        assert!((e.radius_error_m + 0.015).abs() < 0.005, "seed {seed}: radius error {}", e.radius_error_m);
+        assert!(
+            (e.radius_error_m + 0.015).abs() < 0.005,
+            "seed {seed}: radius error {}",
+            e.radius_error_m
+        );
         assert!((e.scale - truth).abs() < 3.0 * e.sigma.max(1e-4));
         // The distance handed on is near the true one: 32 cm of encoder error cut to a few
         // centimetres (the rest is the drift of the trunk chain).
-        println!("encoder {:.3} m, corrected {:.3} m, true {:.3} m", out.encoder_m, out.corrected_m, out.true_m);
+        println!(
+            "encoder {:.3} m, corrected {:.3} m, true {:.3} m",
+            out.encoder_m, out.corrected_m, out.true_m
+        );
         assert!((out.encoder_m - out.true_m - 0.32).abs() < 0.01);
         assert!((out.corrected_m - out.true_m).abs() < 0.05, "seed {seed}");
     }
@@ -134,8 +175,18 @@ fn the_scale_is_recovered_for_every_seed_and_a_slower_encoder() {
     for (seed, truth) in [(2, 1.0 / 1.0024), (3, 1.0 / 1.0044), (4, 1.002), (5, 1.0)] {
         let out = Drive::new(truth, 0.01).run(60.0, seed);
         let e = out.odo.estimate().expect("an estimate");
-        assert!((e.scale - truth).abs() < 1e-3, "seed {seed}: scale {} vs {truth} (σ {})", e.scale, e.sigma);
-        assert!((out.corrected_m - out.true_m).abs() < 0.03, "seed {seed}: corrected {} vs true {}", out.corrected_m, out.true_m);
+        assert!(
+            (e.scale - truth).abs() < 1e-3,
+            "seed {seed}: scale {} vs {truth} (σ {})",
+            e.scale,
+            e.sigma
+        );
+        assert!(
+            (out.corrected_m - out.true_m).abs() < 0.03,
+            "seed {seed}: corrected {} vs true {}",
+            out.corrected_m,
+            out.true_m
+        );
     }
 }
 
@@ -144,10 +195,23 @@ fn random_slip_is_followed_along_the_lane() {
     // An OU slip of 0.4 % over 3 s: a random walk of about 10 cm over 100 m that no scale can
     // follow; the trunk chain does.
     for seed in 10..14 {
-        let out = Drive { slip_sigma: 0.004, ..Drive::new(1.0 / 1.003, -0.01) }.run(100.0, seed);
-        let (raw, corrected) = (out.encoder_m / 1.003 - out.true_m, out.corrected_m - out.true_m);
-        println!("seed {seed}: slip alone {raw:.3} m, after correction {corrected:.3} m, ê σ {:.3}", out.odo.along_error().1);
-        assert!(corrected.abs() < 0.06 && corrected.abs() < 0.5 * raw.abs(), "seed {seed}: {corrected} (slip alone {raw})");
+        let out = Drive {
+            slip_sigma: 0.004,
+            ..Drive::new(1.0 / 1.003, -0.01)
+        }
+        .run(100.0, seed);
+        let (raw, corrected) = (
+            out.encoder_m / 1.003 - out.true_m,
+            out.corrected_m - out.true_m,
+        );
+        println!(
+            "seed {seed}: slip alone {raw:.3} m, after correction {corrected:.3} m, ê σ {:.3}",
+            out.odo.along_error().1
+        );
+        assert!(
+            corrected.abs() < 0.06 && corrected.abs() < 0.5 * raw.abs(),
+            "seed {seed}: {corrected} (slip alone {raw})"
+        );
     }
 }
 
@@ -159,13 +223,28 @@ fn a_radius_error_is_estimated_and_does_not_bias_the_scale() {
     for c in [0.0, -0.02, 0.02] {
         let mut mean = 0.0;
         for seed in 6..16 {
-            let e = Drive::new(truth, c).run(80.0, seed).odo.estimate().expect("an estimate after 80 m");
+            let e = Drive::new(truth, c)
+                .run(80.0, seed)
+                .odo
+                .estimate()
+                .expect("an estimate after 80 m");
             println!("radius error {c}, seed {seed}: {e:?}");
             mean += (e.scale - truth) / 10.0;
-            assert!((e.scale - truth).abs() < 1.5e-3, "radius error {c}, seed {seed}: scale {} vs {truth}", e.scale);
-            assert!((e.radius_error_m - c).abs() < 0.005, "radius error {c}, seed {seed}: estimated {}", e.radius_error_m);
+            assert!(
+                (e.scale - truth).abs() < 1.5e-3,
+                "radius error {c}, seed {seed}: scale {} vs {truth}",
+                e.scale
+            );
+            assert!(
+                (e.radius_error_m - c).abs() < 0.005,
+                "radius error {c}, seed {seed}: estimated {}",
+                e.radius_error_m
+            );
         }
-        assert!(mean.abs() < 3e-4, "radius error {c}: mean scale error {mean}");
+        assert!(
+            mean.abs() < 3e-4,
+            "radius error {c}: mean scale error {mean}"
+        );
     }
 }
 
@@ -173,8 +252,21 @@ fn a_radius_error_is_estimated_and_does_not_bias_the_scale() {
 fn no_estimate_from_too_few_sightings() {
     let mut odo = Drive::new(1.0 / 1.004, 0.0).run(1.0, 7).odo;
     assert!(odo.estimate().is_none());
-    let c = odo.drive(0.03, HEADING, 0.0, 0.0, &TrunkOdometryConfig::default(), DEFAULT_Q);
-    assert_eq!(c, Correction { distance_m: 0.03, distance_var_per_m: DEFAULT_Q });
+    let c = odo.drive(
+        0.03,
+        HEADING,
+        0.0,
+        0.0,
+        &TrunkOdometryConfig::default(),
+        DEFAULT_Q,
+    );
+    assert_eq!(
+        c,
+        Correction {
+            distance_m: 0.03,
+            distance_var_per_m: DEFAULT_Q
+        }
+    );
 }
 
 #[test]
@@ -183,17 +275,40 @@ fn a_turn_resets_and_steering_stops_the_sightings() {
     let mut odo = Drive::new(1.0 / 1.004, 0.0).run(60.0, 8).odo;
     assert!(odo.estimate().is_some());
     let c = odo.drive(0.03, HEADING + 0.3, 0.0, 0.2, &cfg, DEFAULT_Q);
-    assert!(odo.estimate().is_none(), "a new lane frame after a 17° heading change");
-    assert_eq!(c, Correction { distance_m: 0.03, distance_var_per_m: DEFAULT_Q });
-    let steering = Drive { steer: 0.2, ..Drive::new(1.0 / 1.004, 0.0) }.run(60.0, 8).odo;
+    assert!(
+        odo.estimate().is_none(),
+        "a new lane frame after a 17° heading change"
+    );
+    assert_eq!(
+        c,
+        Correction {
+            distance_m: 0.03,
+            distance_var_per_m: DEFAULT_Q
+        }
+    );
+    let steering = Drive {
+        steer: 0.2,
+        ..Drive::new(1.0 / 1.004, 0.0)
+    }
+    .run(60.0, 8)
+    .odo;
     assert!(steering.estimate().is_none() && steering.tracks.is_empty());
 }
 
 #[test]
 fn disabled_hands_on_the_encoder_distance() {
     let mut odo = Drive::new(1.0 / 1.004, 0.0).run(60.0, 9).odo;
-    let cfg = TrunkOdometryConfig { enabled: false, ..TrunkOdometryConfig::default() };
-    assert_eq!(odo.drive(0.03, HEADING, 0.0, 0.0, &cfg, DEFAULT_Q), Correction { distance_m: 0.03, distance_var_per_m: DEFAULT_Q });
+    let cfg = TrunkOdometryConfig {
+        enabled: false,
+        ..TrunkOdometryConfig::default()
+    };
+    assert_eq!(
+        odo.drive(0.03, HEADING, 0.0, 0.0, &cfg, DEFAULT_Q),
+        Correction {
+            distance_m: 0.03,
+            distance_var_per_m: DEFAULT_Q
+        }
+    );
 }
 
 #[test]
@@ -204,11 +319,23 @@ fn the_slip_of_a_wet_grade_is_recovered() {
     let truth = 1.0 / 1.04;
     let out = Drive::new(truth, 0.0).run(100.0, 21);
     let e = out.odo.estimate().expect("an estimate after 100 m");
-    println!("{e:?}; encoder {:.3} m, corrected {:.3} m, true {:.3} m", out.encoder_m, out.corrected_m, out.true_m);
-    assert!((e.scale - truth).abs() < 1e-3, "scale {} vs {truth}", e.scale);
+    println!(
+        "{e:?}; encoder {:.3} m, corrected {:.3} m, true {:.3} m",
+        out.encoder_m, out.corrected_m, out.true_m
+    );
+    assert!(
+        (e.scale - truth).abs() < 1e-3,
+        "scale {} vs {truth}",
+        e.scale
+    );
     assert!((out.encoder_m - out.true_m - 4.0).abs() < 0.05);
     // The first metres, before the fit is usable, keep their slip: 4 m cut to under 0.2 m.
-    assert!((out.corrected_m - out.true_m).abs() < 0.2, "corrected {} vs true {}", out.corrected_m, out.true_m);
+    assert!(
+        (out.corrected_m - out.true_m).abs() < 0.2,
+        "corrected {} vs true {}",
+        out.corrected_m,
+        out.true_m
+    );
 }
 
 #[test]
@@ -217,11 +344,19 @@ fn the_slip_just_after_a_turn_is_followed() {
     // and the scanner slices the two rows in bursts 2.7 m apart: the drift between bursts is
     // larger than the track gate unless the line's common shift is found.
     for seed in 30..34 {
-        let out = Drive { entry_slip: 0.04, slice_s: 1.8, ..Drive::new(1.0 / 1.03, 0.0) }.run(40.0, seed);
+        let out = Drive {
+            entry_slip: 0.04,
+            slice_s: 1.8,
+            ..Drive::new(1.0 / 1.03, 0.0)
+        }
+        .run(40.0, seed);
         let (raw, corrected) = (out.encoder_m - out.true_m, out.corrected_m - out.true_m);
         println!("seed {seed}: encoder {raw:.3} m ahead, after correction {corrected:.3} m");
         assert!(raw > 1.5, "seed {seed}: {raw}");
-        assert!(corrected.abs() < 0.15, "seed {seed}: {corrected} (encoder alone {raw})");
+        assert!(
+            corrected.abs() < 0.15,
+            "seed {seed}: {corrected} (encoder alone {raw})"
+        );
     }
 }
 
@@ -236,7 +371,13 @@ fn a_pause_drops_the_lane_and_the_next_drive_starts_a_new_one() {
     // on the encoder distance.
     odo.push_line([(Vec2::new(3.0, 2.5), SENSOR)], 1e-3);
     assert!(odo.tracks.is_empty());
-    assert_eq!(odo.drive(0.03, HEADING, 0.0, 0.0, &cfg, DEFAULT_Q), Correction { distance_m: 0.03, distance_var_per_m: DEFAULT_Q });
+    assert_eq!(
+        odo.drive(0.03, HEADING, 0.0, 0.0, &cfg, DEFAULT_Q),
+        Correction {
+            distance_m: 0.03,
+            distance_var_per_m: DEFAULT_Q
+        }
+    );
 }
 
 #[test]
@@ -244,7 +385,13 @@ fn non_finite_sightings_are_skipped() {
     let cfg = TrunkOdometryConfig::default();
     let mut odo = Drive::new(1.0 / 1.004, 0.0).run(30.0, 13).odo;
     let before = odo.along_error();
-    odo.push_line([(Vec2::new(f64::NAN, 2.5), SENSOR), (Vec2::new(3.0, f64::INFINITY), SENSOR)], 1e-3);
+    odo.push_line(
+        [
+            (Vec2::new(f64::NAN, 2.5), SENSOR),
+            (Vec2::new(3.0, f64::INFINITY), SENSOR),
+        ],
+        1e-3,
+    );
     odo.push_line([(Vec2::new(3.0, 2.5), SENSOR)], f64::NAN);
     assert_eq!(odo.along_error(), before);
     let c = odo.drive(0.03, HEADING, 0.0, 0.0, &cfg, DEFAULT_Q);
@@ -258,11 +405,28 @@ fn a_step_in_the_localizers_heading_does_not_move_the_trunks() {
     // with the open tracks turned along, the distance handed on moves by under a centimetre
     // (the rest of the lane is driven 1.5° off the placement's axis in this drive, whose true
     // heading does not change).
-    let base = Drive { slip_sigma: 0.01, ..Drive::new(1.0 / 1.02, 0.0) };
+    let base = Drive {
+        slip_sigma: 0.01,
+        ..Drive::new(1.0 / 1.02, 0.0)
+    };
     let a = base.run(60.0, 21);
-    let b = Drive { heading_step: 1.5f64.to_radians(), ..base }.run(60.0, 21);
-    assert!((a.corrected_m - b.corrected_m).abs() < 0.01, "{} vs {}", a.corrected_m, b.corrected_m);
-    assert!((a.corrected_m - a.true_m).abs() < 0.05, "corrected {} true {}", a.corrected_m, a.true_m);
+    let b = Drive {
+        heading_step: 1.5f64.to_radians(),
+        ..base
+    }
+    .run(60.0, 21);
+    assert!(
+        (a.corrected_m - b.corrected_m).abs() < 0.01,
+        "{} vs {}",
+        a.corrected_m,
+        b.corrected_m
+    );
+    assert!(
+        (a.corrected_m - a.true_m).abs() < 0.05,
+        "corrected {} true {}",
+        a.corrected_m,
+        a.true_m
+    );
 }
 
 #[test]
@@ -271,7 +435,13 @@ fn nothing_on_the_driving_line_is_taken_for_a_trunk() {
     let cfg = TrunkOdometryConfig::default();
     odo.drive(0.03, HEADING, 0.0, 0.0, &cfg, DEFAULT_Q);
     // Ground rising into the band 5 m ahead, 0.3 m off the line of travel.
-    odo.push_line([(Vec2::new(5.0, 0.3), SENSOR), (Vec2::new(5.0, -0.9), SENSOR)], 1e-3);
+    odo.push_line(
+        [
+            (Vec2::new(5.0, 0.3), SENSOR),
+            (Vec2::new(5.0, -0.9), SENSOR),
+        ],
+        1e-3,
+    );
     assert!(odo.tracks.is_empty());
     odo.push_line([(Vec2::new(5.0, 2.5), SENSOR)], 1e-3);
     assert_eq!(odo.tracks.len(), 1);
@@ -307,7 +477,10 @@ fn the_localizer_is_told_how_well_the_slip_rate_is_known() {
     // still near its 4 % prior, tighter as the trunks pin it down (to the level its random
     // walk allows).
     let cfg = TrunkOdometryConfig::default();
-    let q: Vec<f64> = [8.0, 20.0, 80.0].iter().map(|&m| Drive::new(1.0 / 1.004, 0.0).run(m, 3).last_q).collect();
+    let q: Vec<f64> = [8.0, 20.0, 80.0]
+        .iter()
+        .map(|&m| Drive::new(1.0 / 1.004, 0.0).run(m, 3).last_q)
+        .collect();
     println!("q after 8, 20, 80 m: {q:?}");
     let sb2 = |q: f64| (q - cfg.tracked_distance_var_per_m) / TRACKED_FOR_M;
     assert!(q[0] < DEFAULT_Q, "tracked after 8 m: {}", q[0]);

@@ -56,14 +56,25 @@ impl TrunkIndex {
         let mut idx = TrunkIndex::default();
         for (i, t) in map.trunks.iter().enumerate() {
             if !t.position_m.iter().all(|v| v.is_finite()) {
-                return Err(LocalizationError::Map(format!("trunks[{i}]: position not finite ({:?})", t.position_m)));
+                return Err(LocalizationError::Map(format!(
+                    "trunks[{i}]: position not finite ({:?})",
+                    t.position_m
+                )));
             }
             let p = Vector2::new(t.position_m[0], t.position_m[1]);
-            idx.cells.entry(cell(&p)).or_default().push(idx.points.len());
+            idx.cells
+                .entry(cell(&p))
+                .or_default()
+                .push(idx.points.len());
             idx.points.push(p);
         }
         let mut nearest: Vec<f64> = (0..idx.points.len())
-            .filter_map(|i| idx.near(&idx.points[i]).filter(|&k| k != i).map(|k| (idx.points[k] - idx.points[i]).norm()).min_by(f64::total_cmp))
+            .filter_map(|i| {
+                idx.near(&idx.points[i])
+                    .filter(|&k| k != i)
+                    .map(|k| (idx.points[k] - idx.points[i]).norm())
+                    .min_by(f64::total_cmp)
+            })
             .collect();
         nearest.sort_by(f64::total_cmp);
         idx.spacing_m = nearest.get(nearest.len() / 2).copied().unwrap_or(0.0);
@@ -78,7 +89,11 @@ impl TrunkIndex {
     /// Trunks within one cell of `p`'s cell (every trunk within `CELL_M` of `p`).
     fn near(&self, p: &Vector2<f64>) -> impl Iterator<Item = usize> + '_ {
         let (cx, cy) = cell(p);
-        (-1..=1).flat_map(move |dx| (-1..=1).map(move |dy| (cx + dx, cy + dy))).filter_map(|c| self.cells.get(&c)).flatten().copied()
+        (-1..=1)
+            .flat_map(move |dx| (-1..=1).map(move |dy| (cx + dx, cy + dy)))
+            .filter_map(|c| self.cells.get(&c))
+            .flatten()
+            .copied()
     }
 }
 
@@ -108,7 +123,11 @@ impl EkfLocalizer {
             finite(|| format!("trunk[{i}].y"), a.y)?;
         }
         let mut out = TrunkUpdate::default();
-        if !self.cfg.use_trunks || self.trunks.len() == 0 || axes.is_empty() || self.since_trunks_m < self.cfg.trunk_every_m {
+        if !self.cfg.use_trunks
+            || self.trunks.len() == 0
+            || axes.is_empty()
+            || self.since_trunks_m < self.cfg.trunk_every_m
+        {
             return Ok(out);
         }
         // The trees repeat every spacing along a row, and a pose off by most of a spacing fits
@@ -126,13 +145,20 @@ impl EkfLocalizer {
         for l in axes {
             let q = p + Vector2::new(c * l.x - s * l.y, s * l.x + c * l.y);
             // h = R(θ)ᵀ·(m − p); ∂h/∂p = −R(θ)ᵀ, ∂h/∂θ = ∂R(θ)ᵀ/∂θ·(m − p).
-            let mut best: [(usize, f64, Vector2<f64>, Matrix2x3<f64>); 2] = [(usize::MAX, f64::INFINITY, Vector2::zeros(), Matrix2x3::zeros()); 2];
+            let mut best: [(usize, f64, Vector2<f64>, Matrix2x3<f64>); 2] = [(
+                usize::MAX,
+                f64::INFINITY,
+                Vector2::zeros(),
+                Matrix2x3::zeros(),
+            ); 2];
             for k in self.trunks.near(&q) {
                 let d = self.trunks.points[k] - p;
                 let h = Vector2::new(c * d.x + s * d.y, -s * d.x + c * d.y);
                 let hx = Matrix2x3::new(-c, -s, -s * d.x + c * d.y, s, -c, -c * d.x - s * d.y);
                 let nu = Vector2::new(l.x, l.y) - h;
-                let Some(sinv) = (hx * self.p * hx.transpose() + r + rm).try_inverse() else { continue };
+                let Some(sinv) = (hx * self.p * hx.transpose() + r + rm).try_inverse() else {
+                    continue;
+                };
                 let d2 = nu.dot(&(sinv * nu));
                 if d2 < best[0].1 {
                     best[1] = best[0];
@@ -146,7 +172,9 @@ impl EkfLocalizer {
                 kept.push((a.0, a.2, a.3));
             }
         }
-        let claims = |k: usize, v: &[(usize, Vector2<f64>, Matrix2x3<f64>)]| v.iter().filter(|e| e.0 == k).count();
+        let claims = |k: usize, v: &[(usize, Vector2<f64>, Matrix2x3<f64>)]| {
+            v.iter().filter(|e| e.0 == k).count()
+        };
         let all = kept.clone();
         kept.retain(|e| claims(e.0, &all) == 1);
         out.associated = kept.len();
@@ -168,7 +196,9 @@ impl EkfLocalizer {
             let block = rr.view((2 * i, 2 * i), (2, 2)) + r;
             rr.view_mut((2 * i, 2 * i), (2, 2)).copy_from(&block);
         }
-        let Some((nis, dx, pn)) = self.kalman(&h, &nu, &rr) else { return Ok(out) };
+        let Some((nis, dx, pn)) = self.kalman(&h, &nu, &rr) else {
+            return Ok(out);
+        };
         out.nis = Some(nis);
         if nis > chi2_99(2 * n) {
             return Ok(out);
@@ -186,7 +216,9 @@ impl EkfLocalizer {
 mod tests {
     use super::*;
     use crate::localization::{LocalizerConfig, PoseEstimate};
-    use orchard_io::map::{ellipse_of, BlockFrame, LandmarkRole, MapLandmark, MapRow, MapTrunk, Provenance, Side};
+    use orchard_io::map::{
+        ellipse_of, BlockFrame, LandmarkRole, MapLandmark, MapRow, MapTrunk, Provenance, Side,
+    };
 
     const SPACING_M: f64 = 1.2;
 
@@ -194,23 +226,52 @@ mod tests {
     /// x = 0 (the posts are never sighted here).
     fn map() -> (BlockMap, Vec<Vec2>) {
         let mut m = BlockMap::new(
-            BlockFrame { origin_odom_m: [0.0, 0.0], heading_odom_rad: 0.0, origin_landmark: Some(0) },
-            Provenance { bag: "synthetic".into(), method: "graph".into(), software: "test".into(), parameters: Default::default() },
+            BlockFrame {
+                origin_odom_m: [0.0, 0.0],
+                heading_odom_rad: 0.0,
+                origin_landmark: Some(0),
+            },
+            Provenance {
+                bag: "synthetic".into(),
+                method: "graph".into(),
+                software: "test".into(),
+                parameters: Default::default(),
+            },
         );
         let cov = [1e-4, 0.0, 1e-4];
         for (row, y) in [-2.5, 2.5].into_iter().enumerate() {
             for (k, x) in [-1.0, 60.0].into_iter().enumerate() {
                 let side = if k == 0 { Side::Start } else { Side::End };
-                m.landmarks.push(MapLandmark { id: 2 * row + k, position_m: [x, y], position_odom_m: [x, y], covariance_m2: cov, sigma: ellipse_of(cov), role: LandmarkRole::RowEnd, side: Some(side), row: Some(row), sightings: 8, passes: 2 });
+                m.landmarks.push(MapLandmark {
+                    id: 2 * row + k,
+                    position_m: [x, y],
+                    position_odom_m: [x, y],
+                    covariance_m2: cov,
+                    sigma: ellipse_of(cov),
+                    role: LandmarkRole::RowEnd,
+                    side: Some(side),
+                    row: Some(row),
+                    sightings: 8,
+                    passes: 2,
+                });
             }
-            m.rows.push(MapRow { index: row, start_landmark: 2 * row, end_landmark: 2 * row + 1, direction_rad: 0.0, length_m: 61.0 });
+            m.rows.push(MapRow {
+                index: row,
+                start_landmark: 2 * row,
+                end_landmark: 2 * row + 1,
+                direction_rad: 0.0,
+                length_m: 61.0,
+            });
         }
         let mut truth = Vec::new();
         for y in [-2.5, 2.5] {
             for k in 0..50 {
                 let p = Vec2::new(k as f64 * SPACING_M, y);
                 truth.push(p);
-                m.trunks.push(MapTrunk { position_m: [p.x, p.y], row: None });
+                m.trunks.push(MapTrunk {
+                    position_m: [p.x, p.y],
+                    row: None,
+                });
             }
         }
         (m, truth)
@@ -228,7 +289,10 @@ mod tests {
     }
 
     fn localizer(m: &BlockMap, x0: f64, sigma: f64) -> EkfLocalizer {
-        let cfg = LocalizerConfig { distance_var_per_m: 1e-4, ..LocalizerConfig::default() };
+        let cfg = LocalizerConfig {
+            distance_var_per_m: 1e-4,
+            ..LocalizerConfig::default()
+        };
         EkfLocalizer::new(m, cfg, PoseEstimate::new(x0, 0.0, 0.0, sigma, 0.01)).unwrap()
     }
 
@@ -243,7 +307,11 @@ mod tests {
         for k in 1..=240 {
             loc.predict(0.125, 0.0).unwrap();
             let x = 10.0 + 0.125 * k as f64;
-            applied += usize::from(loc.update_trunks(&seen(&truth, [x, 0.0, 0.0])).unwrap().applied);
+            applied += usize::from(
+                loc.update_trunks(&seen(&truth, [x, 0.0, 0.0]))
+                    .unwrap()
+                    .applied,
+            );
         }
         let err = loc.estimate().x - 40.0;
         assert!(err.abs() < 0.02, "along error {err}");
@@ -260,20 +328,34 @@ mod tests {
         let mut applied = 0;
         for k in 1..=50 {
             loc.predict(0.1, 0.0).unwrap();
-            applied += usize::from(loc.update_trunks(&seen(&truth, [20.0 + 0.1 * k as f64, 0.0, 0.0])).unwrap().applied);
+            applied += usize::from(
+                loc.update_trunks(&seen(&truth, [20.0 + 0.1 * k as f64, 0.0, 0.0]))
+                    .unwrap()
+                    .applied,
+            );
         }
-        assert_eq!(applied, 0, "updates while 3 sigma exceeded half the spacing");
+        assert_eq!(
+            applied, 0,
+            "updates while 3 sigma exceeded half the spacing"
+        );
         let err = loc.estimate().x - 25.0;
-        assert!(err.abs() < 0.7, "along error {err}: the estimate was pulled a whole tree off");
+        assert!(
+            err.abs() < 0.7,
+            "along error {err}: the estimate was pulled a whole tree off"
+        );
         // Told it is within 0.1 m while 0.6 m off (overconfident), it must still not settle on
         // the neighbouring tree: the gate rejects sightings that fit no tree well.
         let mut loc = localizer(&m, 20.6, 0.1);
         for k in 1..=50 {
             loc.predict(0.1, 0.0).unwrap();
-            loc.update_trunks(&seen(&truth, [20.0 + 0.1 * k as f64, 0.0, 0.0])).unwrap();
+            loc.update_trunks(&seen(&truth, [20.0 + 0.1 * k as f64, 0.0, 0.0]))
+                .unwrap();
         }
         let err = loc.estimate().x - 25.0;
-        assert!(err.abs() < 0.7, "along error {err}: the overconfident estimate was pulled a whole tree off");
+        assert!(
+            err.abs() < 0.7,
+            "along error {err}: the overconfident estimate was pulled a whole tree off"
+        );
     }
 
     #[test]
@@ -281,15 +363,29 @@ mod tests {
         let (mut m, truth) = map();
         let mut loc = localizer(&m, 10.3, 0.15);
         loc.predict(1.0, 0.0).unwrap();
-        assert!(loc.update_trunks(&seen(&truth, [11.0, 0.0, 0.0])).unwrap().applied);
+        assert!(
+            loc.update_trunks(&seen(&truth, [11.0, 0.0, 0.0]))
+                .unwrap()
+                .applied
+        );
         let before = loc.estimate();
-        assert!(!loc.update_trunks(&seen(&truth, [11.0, 0.0, 0.0])).unwrap().applied, "a second update without driving");
+        assert!(
+            !loc.update_trunks(&seen(&truth, [11.0, 0.0, 0.0]))
+                .unwrap()
+                .applied,
+            "a second update without driving"
+        );
         assert_eq!(loc.estimate(), before);
         m.trunks.clear();
         let mut plain = localizer(&m, 10.3, 0.15);
         plain.predict(1.0, 0.0).unwrap();
         let before = plain.estimate();
-        assert!(!plain.update_trunks(&seen(&truth, [11.0, 0.0, 0.0])).unwrap().applied);
+        assert!(
+            !plain
+                .update_trunks(&seen(&truth, [11.0, 0.0, 0.0]))
+                .unwrap()
+                .applied
+        );
         assert_eq!(plain.estimate(), before);
     }
 
@@ -297,11 +393,16 @@ mod tests {
     fn bad_input_names_the_sighting_and_the_map_trunk() {
         let (mut m, _) = map();
         let mut loc = localizer(&m, 0.0, 0.2);
-        let e = loc.update_trunks(&[Vec2::new(1.0, 2.0), Vec2::new(f64::NAN, 0.0)]).unwrap_err().to_string();
+        let e = loc
+            .update_trunks(&[Vec2::new(1.0, 2.0), Vec2::new(f64::NAN, 0.0)])
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("trunk[1].x"), "{e}");
         m.trunks[3].position_m[1] = f64::INFINITY;
         let cfg = LocalizerConfig::default();
-        let e = EkfLocalizer::new(&m, cfg, PoseEstimate::new(0.0, 0.0, 0.0, 0.1, 0.01)).unwrap_err().to_string();
+        let e = EkfLocalizer::new(&m, cfg, PoseEstimate::new(0.0, 0.0, 0.0, 0.1, 0.01))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("trunks[3]"), "{e}");
     }
 }

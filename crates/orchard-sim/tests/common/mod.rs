@@ -34,33 +34,53 @@ pub fn tiny_world(seed: Option<u64>) -> orchard_world::World {
 
 /// Simulates one mapping lap of `world` into `path`.
 pub fn simulate(world: &orchard_world::World, path: &Path, laps: u32) -> orchard_sim::SimReport {
-    let opts = orchard_sim::SimOptions { laps, ..Default::default() };
+    let opts = orchard_sim::SimOptions {
+        laps,
+        ..Default::default()
+    };
     orchard_sim::simulate(world, &opts, path, &mut |_| {}).expect("simulation runs")
 }
 
 /// Ground-truth poses of base_link from the bag.
 pub fn truth_track(bag: &BagReader) -> PoseTrack {
-    let msgs = bag.messages::<Odometry>(TOPIC_GROUND_TRUTH).expect("truth topic");
+    let msgs = bag
+        .messages::<Odometry>(TOPIC_GROUND_TRUTH)
+        .expect("truth topic");
     PoseTrack::new(msgs.into_iter().map(|(_, m)| {
         let p = m.pose.pose.position;
         let q = m.pose.pose.orientation;
         let rot = UnitQuaternion::from_quaternion(Quaternion::new(q.w, q.x, q.y, q.z));
-        (m.header.stamp.to_stamp().expect("valid stamp"), Isometry3::from_parts(Translation3::new(p.x, p.y, p.z), rot))
+        (
+            m.header.stamp.to_stamp().expect("valid stamp"),
+            Isometry3::from_parts(Translation3::new(p.x, p.y, p.z), rot),
+        )
     }))
 }
 
 /// Motor-encoder readings from the bag.
 pub fn motor_track(bag: &BagReader) -> AngleTrack {
-    let msgs = bag.messages::<JointState>(TOPIC_LIDAR_MOTOR).expect("motor topic");
-    AngleTrack::new(msgs.into_iter().map(|(_, m)| (m.header.stamp.to_stamp().expect("valid stamp"), m.position[0])))
+    let msgs = bag
+        .messages::<JointState>(TOPIC_LIDAR_MOTOR)
+        .expect("motor topic");
+    AngleTrack::new(msgs.into_iter().map(|(_, m)| {
+        (
+            m.header.stamp.to_stamp().expect("valid stamp"),
+            m.position[0],
+        )
+    }))
 }
 
 /// base_link → lidar_mount from /tf_static.
 pub fn lidar_mount(bag: &BagReader) -> Isometry3<f64> {
-    let msgs = bag.messages::<TFMessage>(TOPIC_TF_STATIC).expect("tf_static");
+    let msgs = bag
+        .messages::<TFMessage>(TOPIC_TF_STATIC)
+        .expect("tf_static");
     let t = &msgs[0].1.transforms[0];
     let (tr, q) = (t.transform.translation, t.transform.rotation);
-    Isometry3::from_parts(Translation3::new(tr.x, tr.y, tr.z), UnitQuaternion::from_quaternion(Quaternion::new(q.w, q.x, q.y, q.z)))
+    Isometry3::from_parts(
+        Translation3::new(tr.x, tr.y, tr.z),
+        UnitQuaternion::from_quaternion(Quaternion::new(q.w, q.x, q.y, q.z)),
+    )
 }
 
 /// Stamp helper.
