@@ -572,7 +572,7 @@ fn build_map(
             });
         }
     }
-    for t in merge_trunks(trunks) {
+    for t in trunks_off_posts(merge_trunks(trunks), &pts) {
         let p = to_block * nalgebra::Point2::from(t);
         map.trunks.push(MapTrunk {
             position_m: [p.x, p.y],
@@ -606,6 +606,24 @@ fn merge_trunks(trunks: &[Vec2]) -> Vec<Vec2> {
         }
     }
     groups.into_iter().map(|(sum, n)| sum / n as f64).collect()
+}
+
+/// A trunk nearer than this to a mapped end-of-row post is that post (m). The trunk detector
+/// takes any upright cylinder, and a row-end post is one; a map holding it as a trunk too would
+/// let the localizer use one sighting twice. Posts stand a metre or so before a row's first tree
+/// (the `post_offset_m` of the world files), so a real tree is never this close.
+pub const TRUNK_POST_CLEARANCE_M: f64 = 0.3;
+
+/// The trunks farther than [`TRUNK_POST_CLEARANCE_M`] from every post in `posts` (same frame).
+fn trunks_off_posts(trunks: Vec<Vec2>, posts: &[Vec2]) -> Vec<Vec2> {
+    trunks
+        .into_iter()
+        .filter(|t| {
+            posts
+                .iter()
+                .all(|p| (p - t).norm() >= TRUNK_POST_CLEARANCE_M)
+        })
+        .collect()
 }
 
 /// The row a trunk at `p` (block frame) stands in: the row whose segment between its end posts
@@ -652,6 +670,27 @@ mod tests {
         assert_eq!(merged.len(), 3, "{merged:?}");
         assert!((merged[0] - Vec2::new(0.02, 0.01)).norm() < 1e-12);
         assert!((merged[1] - Vec2::new(1.225, -0.01)).norm() < 1e-12);
+    }
+
+    #[test]
+    fn a_trunk_on_a_post_is_dropped_and_the_first_tree_kept() {
+        let posts = [Vec2::new(-1.0, 0.0), Vec2::new(101.0, 0.0)];
+        let trunks = vec![
+            Vec2::new(-0.97, 0.04),
+            Vec2::new(0.0, 0.02),
+            Vec2::new(1.2, 0.0),
+            Vec2::new(100.6, -0.1),
+            Vec2::new(101.1, 0.0),
+        ];
+        let kept = trunks_off_posts(trunks, &posts);
+        assert_eq!(
+            kept,
+            vec![
+                Vec2::new(0.0, 0.02),
+                Vec2::new(1.2, 0.0),
+                Vec2::new(100.6, -0.1)
+            ]
+        );
     }
 
     #[test]
