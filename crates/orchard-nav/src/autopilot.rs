@@ -17,8 +17,10 @@
 //!    `/lidar/motor` readings and the pose at each beam's instant, and levelled with the tilt
 //!    (`scan`); tape-like bright blobs → range-bearing sightings →
 //!    [`EkfLocalizer::update_landmarks`], one group per line; trunks in the low band (the
-//!    mapping's per-line detector) → the tilt (`tilt`: pairs of cuts of one trunk), the
-//!    trunk odometry, and [`EkfLocalizer::update_trunks`] against the map's trunks;
+//!    mapping's per-line detector) → the tilt (`tilt`: pairs of cuts of one trunk), then,
+//!    screened against the lane's row lines (`trunk_screen`: off-row cuts of canopy or ground
+//!    dropped, a line mostly made of them dropped whole), the trunk odometry and
+//!    [`EkfLocalizer::update_trunks`] against the map's trunks and those learned on the drive;
 //! 3. the row band points of the last second (`row_window`) → `detect_rows` every few lines
 //!    → [`EkfLocalizer::update_row`] inside the lanes;
 //! 4. the coverage route with its speed profile (`plan`), followed by pure pursuit on the
@@ -50,6 +52,7 @@ mod safety;
 mod scan;
 mod tilt;
 mod trunk_odometry;
+mod trunk_screen;
 
 use std::time::Instant;
 
@@ -567,14 +570,31 @@ impl Autopilot {
         let perception = t0.elapsed();
         let t1 = Instant::now();
         let est = self.loc.estimate();
-        self.trunks.push_line(
-            res.trunk_axes
+        // The sightings beside the lane off its row lines (canopy, ground) are dropped, and a
+        // line mostly made of them is dropped whole (module `trunk_screen`).
+        let local: Vec<(Vec2, Vec2)> = res
+            .trunk_axes
+            .iter()
+            .map(|(a, o)| (now.local(*a), now.local(*o)))
+            .collect();
+        let axes: Vec<Vec2> = local.iter().map(|(a, _)| *a).collect();
+        let keep = match self.loc.row_line_offsets(&axes) {
+            Some(offsets) => trunk_screen::screen(&offsets),
+            None => Some(vec![true; axes.len()]),
+        };
+        let kept = |k: &[bool]| -> Vec<(Vec2, Vec2)> {
+            local
                 .iter()
-                .map(|(a, o)| (now.local(*a), now.local(*o))),
-            est.heading_sigma_rad(),
-        );
-        if self.cfg.use_map && !res.trunk_axes.is_empty() {
-            let axes: Vec<Vec2> = res.trunk_axes.iter().map(|(a, _)| now.local(*a)).collect();
+                .zip(k)
+                .filter(|(_, &k)| k)
+                .map(|(a, _)| *a)
+                .collect()
+        };
+        let screened = keep.as_deref().map(kept).unwrap_or_default();
+        self.trunks
+            .push_line(screened.iter().copied(), est.heading_sigma_rad());
+        if self.cfg.use_map && !screened.is_empty() {
+            let axes: Vec<Vec2> = screened.iter().map(|(a, _)| *a).collect();
             if let Err(e) = self.loc.update_trunks(&axes) {
                 self.bad(format!("trunks at {} ns: {e}", stamp.0));
             }

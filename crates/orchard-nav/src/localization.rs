@@ -58,7 +58,10 @@
 //! with the map error shared by all of them, once per metre driven ([`EkfLocalizer::update_trunks`],
 //! module `trunk_fix`). Between the row ends this is the only absolute measurement along the
 //! lane: the rows give the lateral offset and heading, the encoder (corrected by the trunk
-//! odometry) the motion, and the trunks where along the row the vehicle is.
+//! odometry) the motion, and the trunks where along the row the vehicle is. The inner rows,
+//! which the mapping drive round the block sees only near the headlands, are learned on the
+//! drive: their trunks placed from one lane's sightings with that lane's pose covariance, and
+//! used from the other lanes (module `trunk_learning`).
 //!
 //! Why an EKF and not a particle filter: the vehicle starts at a known corner, so the posterior
 //! is unimodal from the first step and stays so while the gates hold; the EKF costs a few
@@ -75,7 +78,8 @@
 //!   invisible to row detections, which look the same in every lane; only the posts can fix it
 //!   (`tests::a_whole_lane_error_is_invisible_to_rows`);
 //! - between the row ends, in a lane whose neighbouring rows the map holds no trunks of (a map
-//!   made by the paper method, or rows out of the mapping drive's trunk range), only the rows
+//!   made by the paper method, or the first lane driven between two inner rows, before either
+//!   row has been learned from its other lane), only the rows
 //!   are seen, so the longitudinal error grows with the encoder scale error until the far
 //!   posts come into view (the autopilot corrects the distance it predicts with from the
 //!   trunks beside the lane)
@@ -98,7 +102,9 @@ use orchard_perception::rows::RowDetection;
 use crate::coverage::{lanes_from_map, CoverageError, Lane};
 
 mod trunk_fix;
+mod trunk_learning;
 pub use trunk_fix::TrunkUpdate;
+pub use trunk_learning::{BESIDE_LANE_MAX_M, BESIDE_LANE_MIN_M};
 
 /// χ²₂(0.99) = −2·ln 0.01, the 99 % gate of a 2-dof innovation.
 pub const CHI2_2_99: f64 = 9.210_340_371_976_184;
@@ -230,6 +236,10 @@ pub struct LocalizerConfig {
     pub trunk_every_m: f64,
     /// Fewest associated trunks in a line for an update. Default 2.
     pub min_trunks: usize,
+    /// Learn the trunks the map does not hold from the drive's own sightings in one lane and
+    /// use them from the others (module `trunk_learning`). Default true; needs `use_trunks`
+    /// and a map with trunks.
+    pub learn_trunks: bool,
 }
 
 impl Default for LocalizerConfig {
@@ -269,6 +279,7 @@ impl Default for LocalizerConfig {
             trunk_gate_chi2: CHI2_2_99,
             trunk_every_m: 1.0,
             min_trunks: 2,
+            learn_trunks: true,
         }
     }
 }
@@ -759,6 +770,8 @@ pub struct EkfLocalizer {
     near_misses: Vec<(Vec<usize>, f64)>,
     /// The map's trunks ([`EkfLocalizer::update_trunks`]).
     trunks: trunk_fix::TrunkIndex,
+    /// The trunks learned on the drive ([`EkfLocalizer::learned_trunks`]).
+    learned: trunk_learning::LearnedTrunks,
     /// Driving since the last trunk update (m).
     since_trunks_m: f64,
 }
@@ -823,6 +836,7 @@ impl EkfLocalizer {
             gated_rows: Vec::new(),
             near_misses: Vec::new(),
             trunks,
+            learned: Default::default(),
             since_trunks_m: f64::INFINITY,
         };
         loc.reinitialize(initial)?;

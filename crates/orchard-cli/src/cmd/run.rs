@@ -71,6 +71,10 @@ pub struct Args {
     /// only; a map without trunks is the same).
     #[arg(long)]
     pub no_trunks: bool,
+    /// Do not learn the trunks the map lacks from the drive's own sightings (the variant with
+    /// the map's trunks only).
+    #[arg(long)]
+    pub no_learned_trunks: bool,
     /// Side-slip gain of the predict; default: the one the map was made with (its
     /// provenance's `side_slip_gain`), or 0. `--side-slip-gain 0` is the variant without it.
     #[arg(long)]
@@ -340,6 +344,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     cfg.use_map = !a.no_map;
     cfg.perception.level_returns = !a.no_level;
     cfg.localization.use_trunks = !a.no_trunks;
+    cfg.localization.learn_trunks = !a.no_learned_trunks;
     for (flag, gain) in [
         ("--side-slip-gain", a.side_slip_gain),
         ("--grade-slip-gain", a.grade_slip_gain),

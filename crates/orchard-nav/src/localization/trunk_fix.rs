@@ -32,7 +32,7 @@ use nalgebra::{DMatrix, DVector, Matrix2, Matrix2x3, Vector2};
 use orchard_core::Vec2;
 use orchard_io::map::BlockMap;
 
-use super::{chi2_99, finite, EkfLocalizer, LocalizationError};
+use super::{chi2_99, finite, trunk_learning, EkfLocalizer, LocalizationError};
 
 /// Cell size of the trunk index (m).
 const CELL_M: f64 = 2.0;
@@ -106,6 +106,9 @@ pub struct TrunkUpdate {
     pub applied: bool,
     /// NIS of the joint update, when one was computed.
     pub nis: Option<f64>,
+    /// Whether the sightings were associated with trunks learned on the drive (module
+    /// `trunk_learning`) rather than the map's.
+    pub learned: bool,
 }
 
 impl EkfLocalizer {
@@ -123,75 +126,60 @@ impl EkfLocalizer {
             finite(|| format!("trunk[{i}].y"), a.y)?;
         }
         let mut out = TrunkUpdate::default();
-        if !self.cfg.use_trunks
-            || self.trunks.len() == 0
-            || axes.is_empty()
-            || self.since_trunks_m < self.cfg.trunk_every_m
-        {
+        if !self.cfg.use_trunks || self.trunks.len() == 0 || axes.is_empty() {
             return Ok(out);
         }
         // The trees repeat every spacing along a row, and a pose off by most of a spacing fits
-        // the next tree as well as its own: the update is only tried while three σ of the
-        // position stay within half a spacing.
+        // the next tree as well as its own: the update (and the learning) is only tried while
+        // three σ of the position stay within half a spacing.
         if 6.0 * self.estimate().position_sigma_m() > self.trunks.spacing_m {
             return Ok(out);
         }
         let (c, s) = (self.x[2].cos(), self.x[2].sin());
         let p = Vector2::new(self.x[0], self.x[1]);
         let r = Matrix2::identity() * self.cfg.trunk_sigma_m.powi(2);
-        let rm = Matrix2::identity() * self.cfg.trunk_map_sigma_m.powi(2);
-        // Per kept sighting: (trunk, innovation, H).
-        let mut kept: Vec<(usize, Vector2<f64>, Matrix2x3<f64>)> = Vec::new();
-        for l in axes {
-            let q = p + Vector2::new(c * l.x - s * l.y, s * l.x + c * l.y);
-            // h = R(θ)ᵀ·(m − p); ∂h/∂p = −R(θ)ᵀ, ∂h/∂θ = ∂R(θ)ᵀ/∂θ·(m − p).
-            let mut best: [(usize, f64, Vector2<f64>, Matrix2x3<f64>); 2] = [(
-                usize::MAX,
-                f64::INFINITY,
-                Vector2::zeros(),
-                Matrix2x3::zeros(),
-            ); 2];
-            for k in self.trunks.near(&q) {
-                let d = self.trunks.points[k] - p;
-                let h = Vector2::new(c * d.x + s * d.y, -s * d.x + c * d.y);
-                let hx = Matrix2x3::new(-c, -s, -s * d.x + c * d.y, s, -c, -c * d.x - s * d.y);
-                let nu = Vector2::new(l.x, l.y) - h;
-                let Some(sinv) = (hx * self.p * hx.transpose() + r + rm).try_inverse() else {
-                    continue;
-                };
-                let d2 = nu.dot(&(sinv * nu));
-                if d2 < best[0].1 {
-                    best[1] = best[0];
-                    best[0] = (k, d2, nu, hx);
-                } else if d2 < best[1].1 {
-                    best[1] = (k, d2, nu, hx);
-                }
-            }
-            let [a, b] = best;
-            if a.1 <= self.cfg.trunk_gate_chi2 && b.1 >= self.cfg.ambiguity_ratio * a.1 {
-                kept.push((a.0, a.2, a.3));
+        let lane = self.lane_index_at(p);
+        if self.cfg.learn_trunks {
+            if let Some(lane) = lane {
+                self.learn(axes, lane);
             }
         }
-        let claims = |k: usize, v: &[(usize, Vector2<f64>, Matrix2x3<f64>)]| {
-            v.iter().filter(|e| e.0 == k).count()
+        if self.since_trunks_m < self.cfg.trunk_every_m {
+            return Ok(out);
+        }
+        let rm = Matrix2::identity() * self.cfg.trunk_map_sigma_m.powi(2);
+        let mapped = self.associate(axes, |q| {
+            self.trunks
+                .near(q)
+                .map(|k| (self.trunks.points[k], rm))
+                .collect()
+        });
+        let (kept, common) = if mapped.len() >= self.cfg.min_trunks || !self.cfg.learn_trunks {
+            (mapped, rm)
+        } else {
+            let learned = self.associate(axes, |q| self.learned.candidates(q, lane, r).collect());
+            // The learned trunks of one line share their lanes' pose errors: their mean
+            // covariance, turned into the vehicle frame, is common to all of them.
+            let rot = Matrix2::new(c, s, -s, c);
+            let mean =
+                learned.iter().fold(Matrix2::zeros(), |a, e| a + e.2) / learned.len().max(1) as f64;
+            out.learned = true;
+            (learned, rot * mean * rot.transpose())
         };
-        let all = kept.clone();
-        kept.retain(|e| claims(e.0, &all) == 1);
         out.associated = kept.len();
         if kept.len() < self.cfg.min_trunks {
+            out.learned = false;
             return Ok(out);
         }
         let n = kept.len();
         let mut h = DMatrix::zeros(2 * n, 3);
         let mut nu = DVector::zeros(2 * n);
         let mut rr = DMatrix::zeros(2 * n, 2 * n);
-        // The map error is common to the line's trunks and expressed in the vehicle frame; it
-        // is isotropic, so it is the same in either.
-        for (i, (_, v, hx)) in kept.iter().enumerate() {
+        for (i, (v, hx, _)) in kept.iter().enumerate() {
             h.view_mut((2 * i, 0), (2, 3)).copy_from(hx);
             nu.rows_mut(2 * i, 2).copy_from(v);
             for j in 0..n {
-                rr.view_mut((2 * i, 2 * j), (2, 2)).copy_from(&rm);
+                rr.view_mut((2 * i, 2 * j), (2, 2)).copy_from(&common);
             }
             let block = rr.view((2 * i, 2 * i), (2, 2)) + r;
             rr.view_mut((2 * i, 2 * i), (2, 2)).copy_from(&block);
@@ -210,7 +198,122 @@ impl EkfLocalizer {
         self.refresh_health();
         Ok(out)
     }
+
+    /// How far each trunk sighting (vehicle frame) lies from the nearer of the current lane's
+    /// two tree-row lines, in the map frame with the current pose: `None` for a sighting not
+    /// beside the lane ([`BESIDE_LANE_MIN_M`](trunk_learning::BESIDE_LANE_MIN_M) to
+    /// [`BESIDE_LANE_MAX_M`](trunk_learning::BESIDE_LANE_MAX_M) to the side), and `None`
+    /// altogether outside the lanes.
+    pub fn row_line_offsets(&self, axes: &[Vec2]) -> Option<Vec<Option<f64>>> {
+        let p = Vector2::new(self.x[0], self.x[1]);
+        let lane = &self.lanes[self.lane_index_at(p)?].lane;
+        let u = lane.direction();
+        let (c, s) = (self.x[2].cos(), self.x[2].sin());
+        let band = trunk_learning::BESIDE_LANE_MIN_M..=trunk_learning::BESIDE_LANE_MAX_M;
+        Some(
+            axes.iter()
+                .map(|l| {
+                    band.contains(&l.y.abs()).then(|| {
+                        let d = p + Vector2::new(c * l.x - s * l.y, s * l.x + c * l.y) - lane.start;
+                        ((u.x * d.y - u.y * d.x).abs() - 0.5 * lane.width_m).abs()
+                    })
+                })
+                .collect(),
+        )
+    }
+
+    /// Number of trunks learned on the drive so far and usable from another lane (module
+    /// `trunk_learning`).
+    pub fn learned_trunks(&self) -> usize {
+        self.learned.usable()
+    }
+
+    /// The sightings of one line associated with the trunks `near` returns for a point (each
+    /// with its position's covariance, map frame): the nearest in d² = νᵀS⁻¹ν, S = H·P·Hᵀ +
+    /// σ_s²·I + C, kept when within the gate, the next nearest at least `ambiguity_ratio`
+    /// times farther, and no other sighting of the line on the same trunk. Per kept sighting:
+    /// (innovation, H, C).
+    fn associate<F>(&self, axes: &[Vec2], near: F) -> Vec<Kept>
+    where
+        F: Fn(&Vector2<f64>) -> Vec<(Vector2<f64>, Matrix2<f64>)>,
+    {
+        let (c, s) = (self.x[2].cos(), self.x[2].sin());
+        let p = Vector2::new(self.x[0], self.x[1]);
+        let r = Matrix2::identity() * self.cfg.trunk_sigma_m.powi(2);
+        // Per kept sighting: (trunk position, innovation, H, C).
+        let mut kept: Vec<(Vector2<f64>, Kept)> = Vec::new();
+        for l in axes {
+            let q = p + Vector2::new(c * l.x - s * l.y, s * l.x + c * l.y);
+            // h = R(θ)ᵀ·(m − p); ∂h/∂p = −R(θ)ᵀ, ∂h/∂θ = ∂R(θ)ᵀ/∂θ·(m − p).
+            let none = (
+                Vector2::zeros(),
+                f64::INFINITY,
+                Vector2::zeros(),
+                Matrix2x3::zeros(),
+                Matrix2::zeros(),
+            );
+            let mut best = [none; 2];
+            for (m, cm) in near(&q) {
+                let d = m - p;
+                let h = Vector2::new(c * d.x + s * d.y, -s * d.x + c * d.y);
+                let hx = Matrix2x3::new(-c, -s, -s * d.x + c * d.y, s, -c, -c * d.x - s * d.y);
+                let nu = Vector2::new(l.x, l.y) - h;
+                let rot = Matrix2::new(c, s, -s, c);
+                let Some(sinv) =
+                    (hx * self.p * hx.transpose() + r + rot * cm * rot.transpose()).try_inverse()
+                else {
+                    continue;
+                };
+                let d2 = nu.dot(&(sinv * nu));
+                if d2 < best[0].1 {
+                    best[1] = best[0];
+                    best[0] = (m, d2, nu, hx, cm);
+                } else if d2 < best[1].1 {
+                    best[1] = (m, d2, nu, hx, cm);
+                }
+            }
+            let [a, b] = best;
+            if a.1 <= self.cfg.trunk_gate_chi2 && b.1 >= self.cfg.ambiguity_ratio * a.1 {
+                kept.push((a.0, (a.2, a.3, a.4)));
+            }
+        }
+        let claims = |m: &Vector2<f64>| kept.iter().filter(|e| e.0 == *m).count();
+        kept.iter()
+            .filter(|e| claims(&e.0) == 1)
+            .map(|e| e.1)
+            .collect()
+    }
+
+    /// Learns the sightings of one line beside the lane that no mapped trunk explains (module
+    /// `trunk_learning`).
+    fn learn(&mut self, axes: &[Vec2], lane: usize) {
+        let (c, s) = (self.x[2].cos(), self.x[2].sin());
+        let p = Vector2::new(self.x[0], self.x[1]);
+        let half = 0.5 * self.trunks.spacing_m;
+        for l in axes {
+            if !(trunk_learning::BESIDE_LANE_MIN_M..=trunk_learning::BESIDE_LANE_MAX_M)
+                .contains(&l.y.abs())
+            {
+                continue;
+            }
+            let rl = Vector2::new(c * l.x - s * l.y, s * l.x + c * l.y);
+            let q = p + rl;
+            if self
+                .trunks
+                .near(&q)
+                .any(|k| (self.trunks.points[k] - q).norm() < half)
+            {
+                continue;
+            }
+            // q = p + R(θ)·l: J = [I₂ | ∂R/∂θ·l], ∂R/∂θ·l = (−rl.y, rl.x).
+            let j = Matrix2x3::new(1.0, 0.0, -rl.y, 0.0, 1.0, rl.x);
+            self.learned.observe(q, j * self.p * j.transpose(), lane);
+        }
+    }
 }
+
+/// One kept sighting: (innovation, H, covariance of the trunk's position in the map frame).
+type Kept = (Vector2<f64>, Matrix2x3<f64>, Matrix2<f64>);
 
 #[cfg(test)]
 mod tests {
@@ -317,6 +420,163 @@ mod tests {
         assert!(err.abs() < 0.02, "along error {err}");
         // Once per metre driven.
         assert!((29..=31).contains(&applied), "{applied} updates");
+    }
+
+    /// Three tree rows at y = −2.5, 2.5 and 7.5 m (lanes 0 and 1 between them) between posts
+    /// at x = −1 and 60 m; the map holds the trunks of row 0 only. Returns the map and the true
+    /// trunks of every row.
+    fn map_with_inner_rows_unmapped() -> (BlockMap, Vec<Vec2>) {
+        let (mut m, _) = map();
+        let cov = [1e-4, 0.0, 1e-4];
+        for (k, x) in [-1.0, 60.0].into_iter().enumerate() {
+            m.landmarks.push(MapLandmark {
+                id: 4 + k,
+                position_m: [x, 7.5],
+                position_odom_m: [x, 7.5],
+                covariance_m2: cov,
+                sigma: ellipse_of(cov),
+                role: LandmarkRole::RowEnd,
+                side: Some(if k == 0 { Side::Start } else { Side::End }),
+                row: Some(2),
+                sightings: 8,
+                passes: 2,
+            });
+        }
+        m.rows.push(MapRow {
+            index: 2,
+            start_landmark: 4,
+            end_landmark: 5,
+            direction_rad: 0.0,
+            length_m: 61.0,
+        });
+        m.trunks.retain(|t| t.position_m[1] < 0.0);
+        let truth = [-2.5, 2.5, 7.5]
+            .into_iter()
+            .flat_map(|y| (0..50).map(move |k| Vec2::new(k as f64 * SPACING_M, y)))
+            .collect();
+        (m, truth)
+    }
+
+    #[test]
+    fn trunks_learned_from_one_lane_fix_the_along_error_in_the_next() {
+        let (m, truth) = map_with_inner_rows_unmapped();
+        // Only the lane's own two rows are seen (the mapped row 0 is out of view from lane 1).
+        let beside = |pose: [f64; 3]| -> Vec<Vec2> {
+            seen(&truth, pose)
+                .into_iter()
+                .filter(|l| l.y.abs() < 3.0)
+                .collect()
+        };
+        let drive_lane_1 = |loc: &mut EkfLocalizer| {
+            loc.reinitialize(PoseEstimate::new(10.3, 5.0, 0.0, 0.1, 0.01))
+                .unwrap();
+            for k in 1..=240 {
+                loc.predict(0.125, 0.0).unwrap();
+                loc.update_trunks(&beside([10.0 + 0.125 * k as f64, 5.0, 0.0]))
+                    .unwrap();
+            }
+            loc.estimate().x - 40.0
+        };
+        for learn in [true, false] {
+            let cfg = LocalizerConfig {
+                distance_var_per_m: 1e-4,
+                learn_trunks: learn,
+                ..LocalizerConfig::default()
+            };
+            // Lane 0, well localized: row 0 is mapped, row 1 is learned.
+            let mut loc =
+                EkfLocalizer::new(&m, cfg, PoseEstimate::new(5.0, 0.0, 0.0, 0.02, 0.005)).unwrap();
+            for k in 1..=280 {
+                loc.predict(0.125, 0.0).unwrap();
+                loc.update_trunks(&beside([5.0 + 0.125 * k as f64, 0.0, 0.0]))
+                    .unwrap();
+            }
+            if learn {
+                // Row 1's trees from x = 0 to about 47 m (seen up to 8 m ahead).
+                assert!(
+                    (38..=41).contains(&loc.learned_trunks()),
+                    "{} learned",
+                    loc.learned_trunks()
+                );
+            } else {
+                assert_eq!(loc.learned_trunks(), 0);
+            }
+            // Lane 1, 0.3 m ahead: only row 1's learned trunks can take the error out.
+            let err = drive_lane_1(&mut loc);
+            if learn {
+                assert!(
+                    err.abs() < 0.05,
+                    "along error {err} with the learned trunks"
+                );
+            } else {
+                assert!((err - 0.3).abs() < 0.01, "along error {err} without");
+            }
+        }
+    }
+
+    #[test]
+    fn a_learned_trunk_is_not_used_in_the_lane_it_was_learned_in() {
+        let (m, truth) = map_with_inner_rows_unmapped();
+        let cfg = LocalizerConfig {
+            distance_var_per_m: 1e-4,
+            // Nothing corrects the pose here: keep it certain enough to learn the whole lane.
+            lateral_var_per_m: 1e-7,
+            heading_var_per_m: 1e-8,
+            ..LocalizerConfig::default()
+        };
+        let beside = |pose: [f64; 3]| -> Vec<Vec2> {
+            seen(&truth, pose)
+                .into_iter()
+                .filter(|l| l.y.abs() < 3.0)
+                .collect()
+        };
+        // Lane 1's rows are both unmapped: the drive learns them and uses none of them.
+        let mut loc =
+            EkfLocalizer::new(&m, cfg, PoseEstimate::new(10.3, 5.0, 0.0, 0.1, 0.001)).unwrap();
+        let mut applied = 0;
+        for k in 1..=240 {
+            loc.predict(0.125, 0.0).unwrap();
+            applied += usize::from(
+                loc.update_trunks(&beside([10.0 + 0.125 * k as f64, 5.0, 0.0]))
+                    .unwrap()
+                    .applied,
+            );
+        }
+        assert_eq!(applied, 0);
+        assert!(
+            loc.learned_trunks() > 60,
+            "{} learned",
+            loc.learned_trunks()
+        );
+    }
+
+    #[test]
+    fn the_row_line_offsets_measure_sightings_beside_the_lane_from_their_row() {
+        let (m, _) = map();
+        let loc = localizer(&m, 10.0, 0.05);
+        let off = loc
+            .row_line_offsets(&[
+                Vec2::new(3.0, 2.6),
+                Vec2::new(1.0, -2.1),
+                Vec2::new(2.0, 0.5),
+                Vec2::new(2.0, 6.0),
+            ])
+            .unwrap();
+        assert!(
+            (off[0].unwrap() - 0.1).abs() < 1e-9 && (off[1].unwrap() - 0.4).abs() < 1e-9,
+            "{off:?}"
+        );
+        assert_eq!(
+            (off[2], off[3]),
+            (None, None),
+            "on the driving line, beyond the lane's rows"
+        );
+        let outside = localizer(&m, -5.0, 0.05);
+        assert_eq!(
+            outside.row_line_offsets(&[Vec2::new(3.0, 2.5)]),
+            None,
+            "in the headland"
+        );
     }
 
     #[test]
