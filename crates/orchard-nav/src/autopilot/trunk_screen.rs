@@ -8,7 +8,8 @@
 //! sightings' along error was three times that of the clean lines, 0.27 m against 0.06 m mean).
 //! A tree stands within about 0.15 m of its row's line (planting jitter of σ 5 cm), so a
 //! sighting beside the lane farther than [`ROW_LINE_GATE_M`] from the nearer row line (placed
-//! with the current pose) is dropped, and a line with more than [`MAX_OFF_ROW_FRACTION`] of
+//! with the current pose, and beyond three σ of that placement, so that a heading a degree or
+//! two off after a turn does not throw out the trunks ahead) is dropped, and a line with more than [`MAX_OFF_ROW_FRACTION`] of
 //! its sightings so dropped is dropped whole. Outside the lanes, and for sightings farther to
 //! the side than the lane's own rows, nothing is checked.
 

@@ -28,7 +28,7 @@
 
 use std::collections::HashMap;
 
-use nalgebra::{DMatrix, DVector, Matrix2, Matrix2x3, Vector2};
+use nalgebra::{DMatrix, DVector, Matrix2, Matrix2x3, Vector2, Vector3};
 use orchard_core::Vec2;
 use orchard_io::map::BlockMap;
 
@@ -200,7 +200,9 @@ impl EkfLocalizer {
     }
 
     /// How far each trunk sighting (vehicle frame) lies from the nearer of the current lane's
-    /// two tree-row lines, in the map frame with the current pose: `None` for a sighting not
+    /// two tree-row lines, in the map frame with the current pose, beyond three σ of where the
+    /// pose's covariance places it across the lane (after a turn the heading is a degree or
+    /// two off, which moves a trunk 14 m ahead 0.25-0.5 m across): `None` for a sighting not
     /// beside the lane ([`BESIDE_LANE_MIN_M`](trunk_learning::BESIDE_LANE_MIN_M) to
     /// [`BESIDE_LANE_MAX_M`](trunk_learning::BESIDE_LANE_MAX_M) to the side), and `None`
     /// altogether outside the lanes.
@@ -214,8 +216,12 @@ impl EkfLocalizer {
             axes.iter()
                 .map(|l| {
                     band.contains(&l.y.abs()).then(|| {
-                        let d = p + Vector2::new(c * l.x - s * l.y, s * l.x + c * l.y) - lane.start;
-                        ((u.x * d.y - u.y * d.x).abs() - 0.5 * lane.width_m).abs()
+                        let rl = Vector2::new(c * l.x - s * l.y, s * l.x + c * l.y);
+                        let d = p + rl - lane.start;
+                        let off = ((u.x * d.y - u.y * d.x).abs() - 0.5 * lane.width_m).abs();
+                        // across = n·(p + R(θ)·l), n = (−u.y, u.x): J = [nᵀ | n·(−rl.y, rl.x)].
+                        let j = Vector3::new(-u.y, u.x, u.y * rl.y + u.x * rl.x);
+                        (off - 3.0 * j.dot(&(self.p * j)).max(0.0).sqrt()).max(0.0)
                     })
                 })
                 .collect(),
@@ -556,15 +562,27 @@ mod tests {
         let loc = localizer(&m, 10.0, 0.05);
         let off = loc
             .row_line_offsets(&[
-                Vec2::new(3.0, 2.6),
+                Vec2::new(3.0, 3.1),
                 Vec2::new(1.0, -2.1),
                 Vec2::new(2.0, 0.5),
                 Vec2::new(2.0, 6.0),
             ])
             .unwrap();
+        // σ 0.05 m across and 0.01 rad: 3·√(0.05² + (0.01·x)²) comes off each offset.
+        let three_sigma = |x: f64| 3.0 * (0.05f64.powi(2) + (0.01 * x).powi(2)).sqrt();
         assert!(
-            (off[0].unwrap() - 0.1).abs() < 1e-9 && (off[1].unwrap() - 0.4).abs() < 1e-9,
+            (off[0].unwrap() - (0.6 - three_sigma(3.0))).abs() < 1e-9,
             "{off:?}"
+        );
+        assert!(
+            (off[1].unwrap() - (0.4 - three_sigma(1.0))).abs() < 1e-9,
+            "{off:?}"
+        );
+        let near_line = loc.row_line_offsets(&[Vec2::new(3.0, 2.6)]).unwrap();
+        assert_eq!(
+            near_line,
+            vec![Some(0.0)],
+            "within what the pose's covariance explains"
         );
         assert_eq!(
             (off[2], off[3]),
