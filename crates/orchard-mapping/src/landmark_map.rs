@@ -18,6 +18,10 @@
 //!   the start corner is the outermost regular post of that side nearer the start pose (a drive
 //!   that starts beside the second row still numbers the rows from the block's edge); rows pair
 //!   the posts of the two sides by the row vector most of them share ([`ROW_PAIR_TOLERANCE`]).
+//!   With corner landmarks, the corners are told from the row ends by that pairing too, one
+//!   end of the block at a time ([`corner_landmarks`]): a corner post seen on one lap only and
+//!   dropped leaves its side's last row end a row end, where taking the outermost landmark of
+//!   each side for a corner paired every row with its neighbour's end and lost a row.
 //!
 //! Known failure cases: a block wider than its rows are long has its long axis across the rows
 //! and gets sides and rows swapped (`landmark_map::tests::wide_blocks_swap_rows_and_sides`).
@@ -140,10 +144,14 @@ pub struct Structure {
     pub rows: Vec<(usize, usize)>,
     /// Index of the start-corner landmark.
     pub origin: usize,
+    /// The extra corner landmarks found (with `corners`): at most one at each end of each
+    /// side, none where a side lacks its own ([`corner_landmarks`]).
+    pub corners: Vec<usize>,
 }
 
-/// Finds sides, rows and the start corner; `corners` says the outermost landmark of each side
-/// is an extra corner landmark. `None` when the landmarks do not form two sides.
+/// Finds sides, rows and the start corner; `corners` says the block has the extra corner
+/// landmarks beside its outermost row ends ([`corner_landmarks`] tells which they are). `None`
+/// when the landmarks do not form two sides.
 pub fn structure(points: &[Vec2], start_pose: Vec2, corners: bool) -> Option<Structure> {
     if points.len() < 2 {
         return None;
@@ -183,12 +191,15 @@ pub fn structure(points: &[Vec2], start_pose: Vec2, corners: bool) -> Option<Str
         along = -along;
     }
     let across = Vec2::new(-along.y, along.x);
-    let is_regular = |side: &[usize], i: usize| {
-        !(corners && side.len() >= 4 && (side.first() == Some(&i) || side.last() == Some(&i)))
-    };
     for side in [&mut a, &mut b] {
         side.sort_by(|&p, &q| across.dot(&points[p]).total_cmp(&across.dot(&points[q])));
     }
+    let corner_ids = if corners {
+        corner_landmarks(points, &a, &b, across)
+    } else {
+        Vec::new()
+    };
+    let is_regular = |_: &[usize], i: usize| !corner_ids.contains(&i);
     // The start corner: of the two outermost row-end posts of the start side, the one nearer
     // the start pose (the vehicle may start beside any row; the corner is the block's).
     let regular: Vec<usize> = a.iter().copied().filter(|&i| is_regular(&a, i)).collect();
@@ -206,14 +217,58 @@ pub fn structure(points: &[Vec2], start_pose: Vec2, corners: bool) -> Option<Str
     let ra: Vec<usize> = a.iter().copied().filter(|&i| is_regular(&a, i)).collect();
     let rb: Vec<usize> = b.iter().copied().filter(|&i| is_regular(&b, i)).collect();
     let start_idx = ra.iter().position(|&i| i == origin)?;
-    let rows = pair_rows(points, &ra[start_idx..], &rb, across);
+    let rows = pair_rows(points, &ra[start_idx..], &rb, across, corners);
     Some(Structure {
         start: a,
         end: b,
         along,
         rows,
         origin,
+        corners: corner_ids,
     })
+}
+
+/// The extra corner landmarks among the two sides `a` and `b` (each ordered along `across`).
+/// The corner landmarks pair across the block like the row ends (the segment from each to its
+/// row end is perpendicular to the rows), so both sides' landmarks are paired with one row
+/// vector ([`pair_rows`]) and each end of the block is judged on its own: the two outermost
+/// landmarks paired with each other are both corners; when one side's outermost landmark has
+/// no partner and the other's is paired further in, only the unpaired one is a corner, and the
+/// other side lacks its own there (a corner post seen on one lap only and dropped as
+/// inconsistent: taking that side's last row end for its corner would pair every row with its
+/// neighbour's end and turn the block frame by the post spacing over the row length). A side
+/// of fewer than 4 landmarks has none.
+pub fn corner_landmarks(points: &[Vec2], a: &[usize], b: &[usize], across: Vec2) -> Vec<usize> {
+    if a.len() < 4 && b.len() < 4 {
+        return Vec::new();
+    }
+    let pairs = pair_rows(points, a, b, across, true);
+    let partner = |i: usize| {
+        pairs
+            .iter()
+            .find(|&&(p, q)| p == i || q == i)
+            .map(|&(p, q)| if p == i { q } else { p })
+    };
+    let mut out = Vec::new();
+    for (ea, eb) in [(a.first(), b.first()), (a.last(), b.last())] {
+        let (Some(&ea), Some(&eb)) = (ea, eb) else {
+            continue;
+        };
+        let (pa, pb) = (partner(ea), partner(eb));
+        let (ca, cb) = match (pa, pb) {
+            (Some(q), _) if q == eb => (true, true),
+            (None, Some(_)) => (true, false),
+            (Some(_), None) => (false, true),
+            _ => (true, true),
+        };
+        if ca && a.len() >= 4 {
+            out.push(ea);
+        }
+        if cb && b.len() >= 4 {
+            out.push(eb);
+        }
+    }
+    out
 }
 
 /// Share of the post spacing within which a row's end post must lie from where the row vector
@@ -228,7 +283,18 @@ pub const ROW_PAIR_TOLERANCE: f64 = 0.35;
 /// puts it. Missing posts on either side cost only their own rows: pairing by order, or by the
 /// nearest post across the long axis of the cloud (which tilts when one side misses posts)
 /// shifts every row after the gap.
-fn pair_rows(points: &[Vec2], ra: &[usize], rb: &[usize], across: Vec2) -> Vec<(usize, usize)> {
+///
+/// With `perpendicular` (the corner-landmark blocks, whose rows the paper takes perpendicular
+/// to the row-end lines) a tie in the count goes to the vector nearer perpendicular to the
+/// sides (their chords) instead: with one post missing at an end, the true vector and the one shifted by a
+/// post agree with the same number of posts.
+fn pair_rows(
+    points: &[Vec2],
+    ra: &[usize],
+    rb: &[usize],
+    across: Vec2,
+    perpendicular: bool,
+) -> Vec<(usize, usize)> {
     let mut gaps: Vec<f64> = [ra, rb]
         .iter()
         .flat_map(|side| {
@@ -258,16 +324,32 @@ fn pair_rows(points: &[Vec2], ra: &[usize], rb: &[usize], across: Vec2) -> Vec<(
             })
             .collect()
     };
+    // The row-end lines' direction: the two sides' chords (the cloud's own axis tilts when a
+    // side misses a post).
+    let chord = |side: &[usize]| match (side.first(), side.last()) {
+        (Some(&f), Some(&l)) => (points[l] - points[f])
+            .try_normalize(1e-9)
+            .unwrap_or(across),
+        _ => across,
+    };
+    let side_dir = (chord(ra) + chord(rb))
+        .try_normalize(1e-9)
+        .unwrap_or(across);
     let mut best: Option<(usize, f64, Vec2)> = None;
     for &p in ra {
         for &q in rb {
             let m = agreeing(points[q] - points[p]);
-            let residual: f64 = m.iter().map(|x| x.2).sum();
+            let d = m
+                .iter()
+                .fold(Vec2::zeros(), |a, &(p, q, _)| a + (points[q] - points[p]))
+                / m.len().max(1) as f64;
+            let residual: f64 = if perpendicular {
+                d.try_normalize(1e-12)
+                    .map_or(1.0, |u| u.dot(&side_dir).abs())
+            } else {
+                m.iter().map(|x| x.2).sum()
+            };
             if best.is_none_or(|(n, r, _)| m.len() > n || (m.len() == n && residual < r)) {
-                let d = m
-                    .iter()
-                    .fold(Vec2::zeros(), |a, &(p, q, _)| a + (points[q] - points[p]))
-                    / m.len().max(1) as f64;
                 best = Some((m.len(), residual, d));
             }
         }
@@ -286,11 +368,10 @@ fn pair_rows(points: &[Vec2], ra: &[usize], rb: &[usize], across: Vec2) -> Vec<(
 /// Writes roles, sides and rows from `s` into `landmarks`.
 pub fn label(landmarks: &mut [Merged], s: &Structure, corners: bool) {
     for (side_ids, side) in [(&s.start, Side::Start), (&s.end, Side::End)] {
-        for (k, &i) in side_ids.iter().enumerate() {
+        for &i in side_ids.iter() {
             let l = &mut landmarks[i];
             l.side = Some(side);
-            let outer = k == 0 || k + 1 == side_ids.len();
-            l.role = if corners && side_ids.len() >= 4 && outer {
+            l.role = if corners && s.corners.contains(&i) {
                 LandmarkRole::Corner
             } else {
                 LandmarkRole::RowEnd
@@ -365,6 +446,33 @@ mod tests {
         assert_eq!(merged[16].role, LandmarkRole::Corner);
         assert_eq!(merged[0].role, LandmarkRole::RowEnd);
         assert_eq!(merged[0].row, Some(0));
+    }
+
+    #[test]
+    fn a_side_missing_one_corner_landmark_keeps_its_last_row_end_and_every_row() {
+        // The start side's far corner was dropped. Its last post is row 7's start, not a
+        // corner: every row keeps its own end post, and the pairing is not shifted by a post.
+        // The block is skewed by 0.5° (odometry), so the shifted pairing is not exactly as
+        // perpendicular as the true one either way.
+        let skew = 0.5f64.to_radians();
+        let mut pts: Vec<Vec2> = block(8, 100.0, 5.0)
+            .into_iter()
+            .map(|p| Vec2::new(p.x + p.y * skew, p.y))
+            .collect();
+        pts.extend([
+            Vec2::new(-4.5 * skew, -4.5),
+            Vec2::new(100.0 - 4.5 * skew, -4.5),
+            Vec2::new(100.0 + 39.5 * skew, 39.5),
+        ]);
+        let s = structure(&pts, Vec2::new(-4.0, 0.5), true).unwrap();
+        assert_eq!(s.rows.len(), 8, "{:?}", s.rows);
+        for (r, &(p, q)) in s.rows.iter().enumerate() {
+            assert_eq!((p, q), (2 * r, 2 * r + 1), "row {r}");
+        }
+        let mut corners = s.corners.clone();
+        corners.sort();
+        assert_eq!(corners, vec![16, 17, 18]);
+        assert_eq!(s.origin, 0);
     }
 
     #[test]

@@ -449,11 +449,24 @@ fn apply_corner_constraints(m: &mut [Merged], warnings: &mut Vec<String>) {
         );
         return;
     }
-    let start: Vec<Vec2> = straighten_side(&s.start.iter().map(|&i| pts[i]).collect::<Vec<_>>());
-    let end = place_sides(
-        &start,
-        &straighten_side(&s.end.iter().map(|&i| pts[i]).collect::<Vec<_>>()),
-    );
+    // Each side is straightened between its own two corner landmarks; a side that lacks one
+    // (seen on one lap only and dropped) keeps its loop-closed shape.
+    let side = |ids: &[usize], name: &str, warnings: &mut Vec<String>| -> Vec<Vec2> {
+        let p: Vec<Vec2> = ids.iter().map(|&i| pts[i]).collect();
+        let both = ids
+            .first()
+            .zip(ids.last())
+            .is_some_and(|(f, l)| s.corners.contains(f) && s.corners.contains(l));
+        if both {
+            straighten_side(&p)
+        } else {
+            warnings.push(format!("corner landmarks: the {name} side lacks a corner landmark; that side is not straightened"));
+            p
+        }
+    };
+    let start = side(&s.start, "start", warnings);
+    let end = side(&s.end, "end", warnings);
+    let end = place_sides(&start, &end);
     for (ids, new) in [(&s.start, start), (&s.end, end)] {
         for (&i, p) in ids.iter().zip(new) {
             m[i].position = p;
