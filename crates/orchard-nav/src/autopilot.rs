@@ -5,9 +5,9 @@
 //!
 //! Pipeline, per input:
 //! 1. `/vehicle/joint_states` (drive-wheel angle, steering angle): Δs = Δφ·r and the mean α of
-//!    the period; on a grade scaled by 1 − g·|tan(pitch)| (grade slip), then corrected by the
-//!    trunk odometry (`trunk_odometry`: the encoder scale and along error estimated from the
-//!    trunks beside the lane) → [`EkfLocalizer::predict_with_side_slip`] with the along-track
+//!    the period; on a grade scaled by 1 − g·|tan(pitch)| (grade slip), then, with a map
+//!    without trunks, corrected by the trunk odometry (`trunk_odometry`: the encoder scale and
+//!    along error estimated from the trunks beside the lane) → [`EkfLocalizer::predict_with_side_slip`] with the along-track
 //!    noise of that estimate and the side slip −k·Δs·tan(roll) towards the low side of a
 //!    cross slope (`inputs`). The gains g and k are the ones the graph method estimated when
 //!    it mapped the block (the map's provenance; `orchard_mapping::attitude` has the models),
@@ -181,6 +181,16 @@ impl Autopilot {
         start: PoseEstimate,
     ) -> Result<Self, AutopilotError> {
         config.validate().map_err(AutopilotError::Config)?;
+        let mut config = config;
+        // With the map's trunks in use the trunk odometry only adds its per-burst errors
+        // (`TrunkOdometryConfig::with_map_trunks`).
+        if config.use_map
+            && config.localization.use_trunks
+            && !map.trunks.is_empty()
+            && !config.trunk_odometry.with_map_trunks
+        {
+            config.trunk_odometry.enabled = false;
+        }
         let lanes = lanes_from_map(map).map_err(|e| AutopilotError::Map(e.to_string()))?;
         let loc = EkfLocalizer::new(map, config.localization.clone(), start)
             .map_err(|e| AutopilotError::Map(e.to_string()))?;

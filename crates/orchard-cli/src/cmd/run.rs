@@ -75,6 +75,11 @@ pub struct Args {
     /// the map's trunks only).
     #[arg(long)]
     pub no_learned_trunks: bool,
+    /// Correct the predict with the trunk odometry even where the map's trunks (and those
+    /// learned on the drive) are in use (the variant before; by default it runs only without
+    /// map trunks).
+    #[arg(long)]
+    pub trunk_odometry: bool,
     /// Side-slip gain of the predict; default: the one the map was made with (its
     /// provenance's `side_slip_gain`), or 0. `--side-slip-gain 0` is the variant without it.
     #[arg(long)]
@@ -345,6 +350,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     cfg.perception.level_returns = !a.no_level;
     cfg.localization.use_trunks = !a.no_trunks;
     cfg.localization.learn_trunks = !a.no_learned_trunks;
+    cfg.trunk_odometry.with_map_trunks = a.trunk_odometry;
     for (flag, gain) in [
         ("--side-slip-gain", a.side_slip_gain),
         ("--grade-slip-gain", a.grade_slip_gain),

@@ -48,7 +48,10 @@
 //! direction and on its own grade, gets its own slip. Sightings are only used while the
 //! steering angle is below [`MAX_STEER_RAD`] (row following on a cross slope steers a few
 //! degrees; the lane frame's along axis must stay the direction of travel). The autopilot runs
-//! it on the row legs only ([`TrunkOdometry::pause`] elsewhere).
+//! it on the row legs only ([`TrunkOdometry::pause`] elsewhere), and corrects the predict with
+//! it only when the localizer has no map trunks to use
+//! ([`TrunkOdometryConfig::with_map_trunks`]): with them the along position is measured at
+//! every burst of trunk cuts, and this chain's per-burst steps only add their errors.
 //!
 //! Sightings nearer than [`MIN_LATERAL_M`] to the line of travel are not used: trunks stand
 //! beside the lane, and what the low band finds on the driving line is ground rising into it
@@ -124,6 +127,13 @@ pub struct TrunkOdometryConfig {
     /// Correct the localizer's predict (true), or predict with the raw encoder distance.
     /// Default true.
     pub enabled: bool,
+    /// Correct it also while the localizer uses the map's trunks. Default false: those (with
+    /// the inner rows' trunks learned on the drive) fix the position along the lane directly
+    /// at every burst of trunk cuts, and the trunk chain's own per-burst steps (a few per cent
+    /// of slip rate, up to 0.2 m of along error between bursts on `steep`) then only add their
+    /// errors (docs/BENCHMARKS.md, "Learned trunks, row-line screen, trunk odometry only
+    /// without map trunks"). The autopilot turns `enabled` off for such a map.
+    pub with_map_trunks: bool,
     /// Random walk of the slip rate b (1/m): its variance grows by this per metre. Default
     /// 10⁻⁵ (b may move by 1 % over 10 m, as it does in the first metres after a turn on wet
     /// grass).
@@ -147,6 +157,7 @@ impl Default for TrunkOdometryConfig {
     fn default() -> Self {
         TrunkOdometryConfig {
             enabled: true,
+            with_map_trunks: false,
             slip_rate_var_per_m: 1e-5,
             max_sigma: 1.5e-3,
             gap_m: 60.0,

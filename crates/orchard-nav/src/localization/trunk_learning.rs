@@ -4,8 +4,8 @@
 //!
 //! The map holds the trunks of the outer rows along their whole length but those of the inner
 //! rows only near the headlands (`trunk_fix`). In a lane between two inner rows nothing then
-//! measures the position along the lane between the row ends but the trunk odometry, whose
-//! error grows with the distance from the last post. Each inner row is seen from both its
+//! measures the position along the lane between the row ends, and its error grows with the
+//! distance from the last post (the encoder's slip, less the grade-slip model). Each inner row is seen from both its
 //! lanes, though, and the coverage route drives them at different times (one after the other,
 //! or with a skip-row turn two or three lanes apart). So, while the pose is certain enough for
 //! trunk updates (three σ within half the tree spacing), each trunk sighting beside the lane
