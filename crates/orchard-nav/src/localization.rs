@@ -81,8 +81,9 @@
 //!   made by the paper method, or the first lane driven between two inner rows, before either
 //!   row has been learned from its other lane), only the rows
 //!   are seen, so the longitudinal error grows with the encoder scale error until the far
-//!   posts come into view (the autopilot corrects the distance it predicts with from the
-//!   trunks beside the lane)
+//!   posts come into view (over a map without trunks the autopilot corrects the distance it
+//!   predicts with from the trunks beside the lane; over one with trunks, the grade-slip
+//!   model is all there is until a learned row is seen)
 //!   (`tests::drives_a_lane_and_a_headland_turn_within_the_paper_errors`, bounded there);
 //! - a row detector biased consistently by less than `row_reset_max_m` (a tree row leaning
 //!   into the lane, a canopy cut back on one side only) is followed once the covariance is
