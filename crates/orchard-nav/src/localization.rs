@@ -102,6 +102,7 @@ use orchard_perception::rows::RowDetection;
 
 use crate::coverage::{lanes_from_map, CoverageError, Lane};
 
+mod cell_grid;
 mod trunk_fix;
 mod trunk_learning;
 pub use trunk_fix::TrunkUpdate;

@@ -26,28 +26,20 @@
 //! not see) find no trunk in the gate and are simply not used; they neither count as rejected
 //! updates nor move the health.
 
-use std::collections::HashMap;
-
 use nalgebra::{DMatrix, DVector, Matrix2, Matrix2x3, Vector2, Vector3};
 use orchard_core::Vec2;
 use orchard_io::map::BlockMap;
 
+use super::cell_grid::CellGrid;
 use super::{chi2_99, finite, trunk_learning, EkfLocalizer, LocalizationError};
-
-/// Cell size of the trunk index (m).
-const CELL_M: f64 = 2.0;
 
 /// The mapped trunks, indexed by grid cell for nearest-neighbour queries.
 #[derive(Debug, Clone, Default)]
 pub(super) struct TrunkIndex {
     points: Vec<Vector2<f64>>,
-    cells: HashMap<(i64, i64), Vec<usize>>,
+    cells: CellGrid,
     /// The tree spacing: the median distance from a mapped trunk to its nearest neighbour (m).
     spacing_m: f64,
-}
-
-fn cell(p: &Vector2<f64>) -> (i64, i64) {
-    ((p.x / CELL_M).floor() as i64, (p.y / CELL_M).floor() as i64)
 }
 
 impl TrunkIndex {
@@ -62,10 +54,7 @@ impl TrunkIndex {
                 )));
             }
             let p = Vector2::new(t.position_m[0], t.position_m[1]);
-            idx.cells
-                .entry(cell(&p))
-                .or_default()
-                .push(idx.points.len());
+            idx.cells.insert(&p, idx.points.len());
             idx.points.push(p);
         }
         let mut nearest: Vec<f64> = (0..idx.points.len())
@@ -86,14 +75,9 @@ impl TrunkIndex {
         self.points.len()
     }
 
-    /// Trunks within one cell of `p`'s cell (every trunk within `CELL_M` of `p`).
+    /// Trunks within one cell of `p`'s cell (every trunk within the cell size of `p`).
     fn near(&self, p: &Vector2<f64>) -> impl Iterator<Item = usize> + '_ {
-        let (cx, cy) = cell(p);
-        (-1..=1)
-            .flat_map(move |dx| (-1..=1).map(move |dy| (cx + dx, cy + dy)))
-            .filter_map(|c| self.cells.get(&c))
-            .flatten()
-            .copied()
+        self.cells.near(p)
     }
 }
 

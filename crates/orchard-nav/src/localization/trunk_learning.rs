@@ -27,9 +27,9 @@
 //! overconfident. With no trunks in the map (a paper-method map) nothing is learned: the tree
 //! spacing that guards the association comes from the mapped trunks.
 
-use std::collections::HashMap;
-
 use nalgebra::{Matrix2, Vector2};
+
+use super::cell_grid::CellGrid;
 
 /// Sightings farther than this to the side of the vehicle are not of the lane's own two rows
 /// (m): those stand at 2.5 m either side of a 5 m lane; the ones beyond are seen at a longer
@@ -47,13 +47,6 @@ pub const LEARN_MIN_SIGHTINGS: usize = 3;
 /// 2 000: each inner-row tree once from each of its two lanes).
 pub const LEARN_MAX_TRUNKS: usize = 20_000;
 
-/// Cell size of the index (m).
-const CELL_M: f64 = 2.0;
-
-fn cell(p: &Vector2<f64>) -> (i64, i64) {
-    ((p.x / CELL_M).floor() as i64, (p.y / CELL_M).floor() as i64)
-}
-
 /// One learned trunk: its sightings from one lane.
 #[derive(Debug, Clone)]
 struct Learned {
@@ -67,7 +60,7 @@ struct Learned {
 #[derive(Debug, Clone, Default)]
 pub(super) struct LearnedTrunks {
     items: Vec<Learned>,
-    cells: HashMap<(i64, i64), Vec<usize>>,
+    cells: CellGrid,
 }
 
 impl LearnedTrunks {
@@ -80,12 +73,7 @@ impl LearnedTrunks {
     }
 
     fn near(&self, p: &Vector2<f64>) -> impl Iterator<Item = usize> + '_ {
-        let (cx, cy) = cell(p);
-        (-1..=1)
-            .flat_map(move |dx| (-1..=1).map(move |dy| (cx + dx, cy + dy)))
-            .filter_map(|c| self.cells.get(&c))
-            .flatten()
-            .copied()
+        self.cells.near(p)
     }
 
     /// Adds a sighting at `q` (map frame) with pose-derived covariance `cov`, seen from
@@ -105,10 +93,7 @@ impl LearnedTrunks {
                 t.n += 1;
             }
             None if self.items.len() < LEARN_MAX_TRUNKS => {
-                self.cells
-                    .entry(cell(&q))
-                    .or_default()
-                    .push(self.items.len());
+                self.cells.insert(&q, self.items.len());
                 self.items.push(Learned {
                     sum: q,
                     cov_sum: cov,
