@@ -50,11 +50,12 @@ def test_the_autopilot_covers_the_block(orchard_bin, mapped):
         assert topic in info, info
 
 
-def test_a_person_in_a_lane_stops_the_vehicle_with_the_reason(orchard_bin, mapped, tmp_path):
+@pytest.mark.parametrize("kind", ["person", "bin"])
+def test_a_person_or_a_bin_in_a_lane_stops_the_vehicle_with_the_reason(orchard_bin, mapped, tmp_path, kind):
     _, _, m = mapped
-    world = tmp_path / "person.toml"
-    # The person stands in lane 0 (between rows 0 and 1), 15 m into the block.
-    world.write_text(BLOCK + '\n[[obstacles]]\nkind = "person"\nposition_m = [15.0, 2.5]\n')
+    world = tmp_path / f"{kind}.toml"
+    # The person or the fruit bin stands in lane 0 (between rows 0 and 1), 15 m into the block.
+    world.write_text(BLOCK + f'\n[[obstacles]]\nkind = "{kind}"\nposition_m = [15.0, 2.5]\n')
     r = json.loads(run_orchard(orchard_bin, "run", "--world", world, "--map", m, "--seed", "3", "--json").stdout)
     assert r["end"] == "stopped", r
     assert "obstacle" in r["stop_reason"], r["stop_reason"]
