@@ -318,6 +318,13 @@ mod tests {
     /// Two tree rows at y = ±2.5 m between posts at x = −1 and 60 m, trunks every 1.2 m from
     /// x = 0 (the posts are never sighted here).
     fn map() -> (BlockMap, Vec<Vec2>) {
+        rows_map(&[-2.5, 2.5], &[true, true])
+    }
+
+    /// Tree rows at `ys` between posts at x = −1 and 60 m, 50 trunks every 1.2 m from x = 0 in
+    /// each; the map holds the trunks of the rows `mapped` marks. Returns the map and the true
+    /// trunks of every row.
+    fn rows_map(ys: &[f64], mapped: &[bool]) -> (BlockMap, Vec<Vec2>) {
         let mut m = BlockMap::new(
             BlockFrame {
                 origin_odom_m: [0.0, 0.0],
@@ -332,7 +339,7 @@ mod tests {
             },
         );
         let cov = [1e-4, 0.0, 1e-4];
-        for (row, y) in [-2.5, 2.5].into_iter().enumerate() {
+        for (row, &y) in ys.iter().enumerate() {
             for (k, x) in [-1.0, 60.0].into_iter().enumerate() {
                 let side = if k == 0 { Side::Start } else { Side::End };
                 m.landmarks.push(MapLandmark {
@@ -357,14 +364,16 @@ mod tests {
             });
         }
         let mut truth = Vec::new();
-        for y in [-2.5, 2.5] {
+        for (&y, &in_map) in ys.iter().zip(mapped) {
             for k in 0..50 {
                 let p = Vec2::new(k as f64 * SPACING_M, y);
                 truth.push(p);
-                m.trunks.push(MapTrunk {
-                    position_m: [p.x, p.y],
-                    row: None,
-                });
+                if in_map {
+                    m.trunks.push(MapTrunk {
+                        position_m: [p.x, p.y],
+                        row: None,
+                    });
+                }
             }
         }
         (m, truth)
@@ -412,39 +421,10 @@ mod tests {
         assert!((29..=31).contains(&applied), "{applied} updates");
     }
 
-    /// Three tree rows at y = −2.5, 2.5 and 7.5 m (lanes 0 and 1 between them) between posts
-    /// at x = −1 and 60 m; the map holds the trunks of row 0 only. Returns the map and the true
-    /// trunks of every row.
+    /// Three tree rows at y = −2.5, 2.5 and 7.5 m (lanes 0 and 1 between them); the map holds
+    /// the trunks of row 0 only.
     fn map_with_inner_rows_unmapped() -> (BlockMap, Vec<Vec2>) {
-        let (mut m, _) = map();
-        let cov = [1e-4, 0.0, 1e-4];
-        for (k, x) in [-1.0, 60.0].into_iter().enumerate() {
-            m.landmarks.push(MapLandmark {
-                id: 4 + k,
-                position_m: [x, 7.5],
-                position_odom_m: [x, 7.5],
-                covariance_m2: cov,
-                sigma: ellipse_of(cov),
-                role: LandmarkRole::RowEnd,
-                side: Some(if k == 0 { Side::Start } else { Side::End }),
-                row: Some(2),
-                sightings: 8,
-                passes: 2,
-            });
-        }
-        m.rows.push(MapRow {
-            index: 2,
-            start_landmark: 4,
-            end_landmark: 5,
-            direction_rad: 0.0,
-            length_m: 61.0,
-        });
-        m.trunks.retain(|t| t.position_m[1] < 0.0);
-        let truth = [-2.5, 2.5, 7.5]
-            .into_iter()
-            .flat_map(|y| (0..50).map(move |k| Vec2::new(k as f64 * SPACING_M, y)))
-            .collect();
-        (m, truth)
+        rows_map(&[-2.5, 2.5, 7.5], &[true, false, false])
     }
 
     #[test]
