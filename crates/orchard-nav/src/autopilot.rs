@@ -7,10 +7,11 @@
 //! 1. `/vehicle/joint_states` (drive-wheel angle, steering angle): Δs = Δφ·r and the mean α of
 //!    the period; on a grade scaled by 1 − g·|tan(pitch)| (grade slip), then, with a map
 //!    without trunks, corrected by the trunk odometry (`trunk_odometry`: the encoder scale and
-//!    along error estimated from the trunks beside the lane) → [`EkfLocalizer::predict_with_side_slip`] with the along-track
-//!    noise of that estimate and the side slip −k·Δs·tan(roll) towards the low side of a
-//!    cross slope (`inputs`). The gains g and k are the ones the graph method estimated when
-//!    it mapped the block (the map's provenance; `orchard_mapping::attitude` has the models),
+//!    along error estimated from the trunks beside the lane) →
+//!    [`EkfLocalizer::predict_with_side_slip`] with the along-track noise of that estimate
+//!    and the side slip −k·Δs·tan(roll) towards the low side of a cross slope (`inputs`).
+//!    The gains g and k are the ones the graph method estimated when it mapped the block (the
+//!    map's provenance; `orchard_mapping::attitude` has the models),
 //!    the roll and pitch the trunks show (`tilt`). The raw increments dead-reckon a short
 //!    odometry track that scan lines are projected in;
 //! 2. `/lidar/scan`, each line: projected with the motor angle interpolated between
