@@ -19,6 +19,13 @@
 //!   extrapolated (the heading drift is dominated by steady causes: steering-encoder offset,
 //!   understeer), so the anchor is looked for where it is expected; the final correction over
 //!   each loop is still one linear ramp in distance.
+//! - **The anchor is recognised by the posts around it** ([`find_anchor`]): the paper knows
+//!   that its first and last landmark are one post because the drive starts and stops beside
+//!   it. The drift of one lap on a slope is more than half the post spacing, so the anchor's
+//!   later sighting is not simply the nearest one: it is the candidate, up to
+//!   [`LOOP_SEARCH_RADIUS_M`] from the first sighting, around which the posts seen at the start
+//!   of the drive (each within [`LOOP_GATE_M`], after fitting their rotation) match best. The
+//!   end of the row of posts tells a one-post shift apart.
 //! - **γ_θ from the landmarks seen at both ends of the loop**: one landmark has no orientation;
 //!   the landmarks seen at the start of the drive and again at the end of the loop form a
 //!   constellation whose rotation about the anchor is the heading gap (least squares over all
@@ -34,9 +41,10 @@
 //! placed on the map parallel to each other ([`place_sides`]).
 //!
 //! Known failure cases, as in the paper:
-//! - the anchor's later sighting is found by nearest odometry position; when the drift over
-//!   one lap exceeds half the landmark spacing another post is taken and the whole map is
-//!   bent (`paper::tests::loop_closure_takes_the_wrong_post_when_drift_exceeds_half_spacing`);
+//! - without posts seen around the anchor at the start, its later sighting is found by
+//!   nearest odometry position; when the drift over one lap exceeds half the landmark spacing
+//!   another post is taken and the whole map is bent
+//!   (`paper::tests::a_lone_anchor_is_mistaken_when_drift_exceeds_half_spacing`);
 //! - the correction is linear in distance, so drift concentrated in one place (slip on a steep
 //!   headland, understeer in the corners) is spread over the whole loop and landmarks between
 //!   are misplaced (`paper::tests::concentrated_drift_is_only_partly_corrected`);
@@ -48,9 +56,13 @@ use orchard_core::{wrap_angle, Vec2};
 use crate::odometry::PlanarPose;
 use crate::registration::{pose_at, Pass, Sighting};
 
-/// Gate for recognising the anchor at the end of a lap (m): half the usual 5 m distance
-/// between row-end posts, beyond which the nearest post is as likely another one.
+/// Gate for recognising the anchor at the end of a lap by its position alone (m): half the
+/// usual 5 m distance between row-end posts, beyond which the nearest post is as likely
+/// another one. Also the gate of each constellation point's match.
 pub const LOOP_GATE_M: f64 = 2.5;
+/// How far from its first sighting the anchor is looked for at the end of a lap (m) when the
+/// landmarks around it identify it: the drift of one lap on a slippery slope.
+pub const LOOP_SEARCH_RADIUS_M: f64 = 10.0;
 /// Smallest distance from the anchor of a landmark used for the rotation gap (m): below it the
 /// ~2 cm landmark noise makes the pair's direction uncertain by more than half a degree.
 pub const MIN_PAIR_DISTANCE_M: f64 = 3.0;
@@ -268,20 +280,19 @@ pub fn close_loops(
         let trial = corrected_path(odometry, &provisional, &sx, &sy);
         let means: Vec<Vec2> = passes.iter().map(|p| pass_mean(&trial, p)).collect();
         let expected = s_start + k as f64 * lap_len;
-        let best = (1..passes.len())
+        let window = CONSTELLATION_FRACTION * lap_len;
+        let candidates: Vec<usize> = (1..passes.len())
             .filter(|&i| {
                 (sbar[i] - expected).abs() <= LOOP_SEARCH_FRACTION * lap_len && sbar[i] > prev_end
             })
-            .map(|i| (i, (means[i] - means[0]).norm()))
-            .filter(|&(_, d)| d <= LOOP_GATE_M)
-            .min_by(|a, b| a.1.total_cmp(&b.1));
-        let Some((j, gap_m)) = best else {
+            .collect();
+        let Some((j, gap_m)) = find_anchor(&means, &sbar, s_start, window, &candidates) else {
             if k == 1 {
                 let p0 = first.mean();
                 return Err(PaperError::NoLoop {
                     first_x: p0.x,
                     first_y: p0.y,
-                    gate: LOOP_GATE_M,
+                    gate: LOOP_SEARCH_RADIUS_M,
                     fraction: 100.0 * LOOP_SEARCH_FRACTION,
                 });
             }
@@ -290,7 +301,6 @@ pub fn close_loops(
         let s_end = sbar[j];
         // γ_θ: rotation about the anchor taking the constellation seen at the loop's end onto
         // the one seen at the start of the drive.
-        let window = CONSTELLATION_FRACTION * lap_len;
         let (mut num, mut den, mut pairs) = (0.0, 0.0, 0usize);
         for i in (1..passes.len()).filter(|&i| sbar[i] < s_start + window) {
             let v0 = means[i] - means[0];
@@ -341,6 +351,95 @@ pub fn close_loops(
         heading,
         shift: [sx, sy],
     })
+}
+
+/// The anchor's later sighting among `candidates` (pass indices near the expected end of a
+/// lap), with its distance from the anchor's first sighting: the candidate whose surroundings
+/// match the constellation seen at the start of the drive best (module header), within
+/// [`LOOP_SEARCH_RADIUS_M`]; with no constellation, the nearest candidate within
+/// [`LOOP_GATE_M`].
+fn find_anchor(
+    means: &[Vec2],
+    sbar: &[f64],
+    s_start: f64,
+    window: f64,
+    candidates: &[usize],
+) -> Option<(usize, f64)> {
+    let start: Vec<Vec2> = (1..means.len())
+        .filter(|&i| sbar[i] < s_start + window)
+        .map(|i| means[i] - means[0])
+        .filter(|v| v.norm() >= 1.0)
+        .collect();
+    let nearest = || {
+        candidates
+            .iter()
+            .map(|&i| (i, (means[i] - means[0]).norm()))
+            .filter(|&(_, d)| d <= LOOP_GATE_M)
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+    };
+    if start.is_empty() {
+        return nearest();
+    }
+    let gate2 = LOOP_GATE_M * LOOP_GATE_M;
+    let reach = start.iter().map(|v| v.norm()).fold(0.0, f64::max) + LOOP_GATE_M;
+    let score = |j: usize| -> f64 {
+        let around: Vec<Vec2> = (0..means.len())
+            .filter(|&q| q != j && (sbar[q] - sbar[j]).abs() < window)
+            .map(|q| means[q] - means[j])
+            .collect();
+        let residual2 = |rot: f64| -> Vec<(f64, Vec2, Vec2)> {
+            let r = nalgebra::Rotation2::new(rot);
+            start
+                .iter()
+                .map(|v0| {
+                    let v = r * v0;
+                    around
+                        .iter()
+                        .map(|v1| ((v1 - v).norm_squared(), *v0, *v1))
+                        .min_by(|a, b| a.0.total_cmp(&b.0))
+                        .unwrap_or((f64::INFINITY, *v0, *v0))
+                })
+                .collect()
+        };
+        // Match without rotation, fit the rotation on the pairs within the gate, match again.
+        let first = residual2(0.0);
+        let (num, den) = first
+            .iter()
+            .filter(|m| m.0 <= gate2)
+            .fold((0.0, 0.0), |(n, d), (_, v0, v1)| {
+                (n + v0.x * v1.y - v0.y * v1.x, d + v0.dot(v1))
+            });
+        let rot = if den > 0.0 { num.atan2(den) } else { 0.0 };
+        let seen: f64 = residual2(rot).iter().map(|m| m.0.min(gate2)).sum();
+        // Both ways: a post around the candidate, within the constellation's reach, that the
+        // start did not see counts against it (a candidate one post along the row matches
+        // every post seen at the start, but has the anchor itself beside it unmatched).
+        let r = nalgebra::Rotation2::new(rot);
+        let moved: Vec<Vec2> = start.iter().map(|v0| r * v0).collect();
+        let unseen: f64 = around
+            .iter()
+            .filter(|v1| v1.norm() >= 1.0 && v1.norm() <= reach)
+            .map(|v1| {
+                moved
+                    .iter()
+                    .map(|v| (v1 - v).norm_squared())
+                    .fold(f64::INFINITY, f64::min)
+                    .min(gate2)
+            })
+            .sum();
+        seen + unseen
+    };
+    let best = candidates
+        .iter()
+        .map(|&j| (j, (means[j] - means[0]).norm()))
+        .filter(|&(_, d)| d <= LOOP_SEARCH_RADIUS_M)
+        .map(|(j, d)| (j, d, score(j)))
+        .min_by(|a, b| a.2.total_cmp(&b.2).then(a.1.total_cmp(&b.1)))?;
+    // A constellation that matches nowhere (every point off by the gate) identifies nothing.
+    if best.2 >= gate2 * start.len() as f64 {
+        return nearest();
+    }
+    Some((best.0, best.1))
 }
 
 /// Straightens one side's landmarks (ordered along the side, extra landmarks first and last):
@@ -584,11 +683,29 @@ mod tests {
     }
 
     #[test]
-    fn loop_closure_takes_the_wrong_post_when_drift_exceeds_half_spacing() {
-        // 9° of heading drift per lap: the anchor has moved ~5 m, onto its neighbour.
+    fn the_anchor_is_found_by_its_neighbours_when_drift_exceeds_half_spacing() {
+        // 9° of heading drift per lap: the anchor has moved ~5 m, onto its neighbour's place;
+        // the posts around it still tell which one it is.
         let rate = 9f64.to_radians() / 159.0;
         let (truth, odo) = drive(1, |s| -rate * s);
         let posts = posts();
+        let ps = passes(&truth, &odo, &posts);
+        let lc = close_loops(&ps, &odo, 1).unwrap();
+        assert!(lc.closures[0].gap_m > LOOP_GATE_M, "{:?}", lc.closures[0]);
+        let w = worst(&ps, &posts, |s| lc.corrected(s));
+        assert!(w < 0.3, "worst landmark after closing on the right post: {w} m");
+    }
+
+    #[test]
+    fn a_lone_anchor_is_mistaken_when_drift_exceeds_half_spacing() {
+        // The same drift with only the far leg's posts and the anchor: nothing is seen around
+        // the anchor at the start, so its later sighting is the nearest post.
+        let rate = 9f64.to_radians() / 159.0;
+        let (truth, odo) = drive(1, |s| -rate * s);
+        let posts: Vec<Vec2> = posts()
+            .into_iter()
+            .filter(|p| p.x > 20.0 || p.y < 6.0)
+            .collect();
         let ps = passes(&truth, &odo, &posts);
         match close_loops(&ps, &odo, 1) {
             Err(e) => assert!(matches!(e, PaperError::NoLoop { .. })),
