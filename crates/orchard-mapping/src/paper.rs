@@ -21,11 +21,12 @@
 //!   each loop is still one linear ramp in distance.
 //! - **The anchor is recognised by the posts around it** ([`find_anchor`]): the paper knows
 //!   that its first and last landmark are one post because the drive starts and stops beside
-//!   it. The drift of one lap on a slope is more than half the post spacing, so the anchor's
-//!   later sighting is not simply the nearest one: it is the candidate, up to
-//!   [`LOOP_SEARCH_RADIUS_M`] from the first sighting, around which the posts seen at the start
-//!   of the drive (each within [`LOOP_GATE_M`], after fitting their rotation) match best. The
-//!   end of the row of posts tells a one-post shift apart.
+//!   it. The heading drift of one lap (a 0.03° steering-encoder offset alone turns the
+//!   odometry 1.6° per 100 m) moves the anchor's later sighting by more than half the post
+//!   spacing, so it is not simply the nearest post: it is the candidate, up to
+//!   [`LOOP_SEARCH_RADIUS_M`] away, around which the posts seen at the start of the drive fit
+//!   best, counting a post as missing only where the lidar had it in view. A shift of one post
+//!   fits the row seen at the start as well, but leaves the end of the row unmatched.
 //! - **γ_θ from the landmarks seen at both ends of the loop**: one landmark has no orientation;
 //!   the landmarks seen at the start of the drive and again at the end of the loop form a
 //!   constellation whose rotation about the anchor is the heading gap (least squares over all
@@ -63,6 +64,10 @@ pub const LOOP_GATE_M: f64 = 2.5;
 /// How far from its first sighting the anchor is looked for at the end of a lap (m) when the
 /// landmarks around it identify it: the drift of one lap on a slippery slope.
 pub const LOOP_SEARCH_RADIUS_M: f64 = 10.0;
+/// Distance ahead of the vehicle within which a taped post is taken to be in the lidar's view
+/// (m): the scan sweeps the half-space ahead, and posts beside a lane or headland, 2-4 m off
+/// the path, are seen on every pass.
+pub const VIEW_RANGE_M: f64 = 6.0;
 /// Smallest distance from the anchor of a landmark used for the rotation gap (m): below it the
 /// ~2 cm landmark noise makes the pair's direction uncertain by more than half a degree.
 pub const MIN_PAIR_DISTANCE_M: f64 = 3.0;
@@ -286,7 +291,8 @@ pub fn close_loops(
                 (sbar[i] - expected).abs() <= LOOP_SEARCH_FRACTION * lap_len && sbar[i] > prev_end
             })
             .collect();
-        let Some((j, gap_m)) = find_anchor(&means, &sbar, s_start, window, &candidates) else {
+        let Some((j, gap_m)) = find_anchor(&means, &sbar, &trial, s_start, window, &candidates)
+        else {
             if k == 1 {
                 let p0 = first.mean();
                 return Err(PaperError::NoLoop {
@@ -354,13 +360,20 @@ pub fn close_loops(
 }
 
 /// The anchor's later sighting among `candidates` (pass indices near the expected end of a
-/// lap), with its distance from the anchor's first sighting: the candidate whose surroundings
-/// match the constellation seen at the start of the drive best (module header), within
-/// [`LOOP_SEARCH_RADIUS_M`]; with no constellation, the nearest candidate within
-/// [`LOOP_GATE_M`].
+/// lap), with its distance from the anchor's first sighting (module header). `means` are the
+/// passes' positions and `path` the vehicle's poses, both on the provisional path.
+///
+/// Each candidate up to [`LOOP_SEARCH_RADIUS_M`] away is scored by how well the posts seen
+/// around it fit those seen around the anchor at the start of the drive, with their rotation
+/// fitted: a post that one visit saw and the other did not, though it was in the lidar's view
+/// then (within [`VIEW_RANGE_M`] ahead of the vehicle), costs the squared gate, and so does a
+/// candidate at the search radius. A candidate one post along the row fits every post seen at
+/// the start but leaves a post at the end of the row unmatched; between fits alike, the nearer
+/// wins. With no other post seen at the start, the nearest candidate within [`LOOP_GATE_M`].
 fn find_anchor(
     means: &[Vec2],
     sbar: &[f64],
+    path: &[PlanarPose],
     s_start: f64,
     window: f64,
     candidates: &[usize],
@@ -370,76 +383,77 @@ fn find_anchor(
         .map(|i| means[i] - means[0])
         .filter(|v| v.norm() >= 1.0)
         .collect();
-    let nearest = || {
-        candidates
+    if start.is_empty() {
+        return candidates
             .iter()
             .map(|&i| (i, (means[i] - means[0]).norm()))
             .filter(|&(_, d)| d <= LOOP_GATE_M)
-            .min_by(|a, b| a.1.total_cmp(&b.1))
-    };
-    if start.is_empty() {
-        return nearest();
+            .min_by(|a, b| a.1.total_cmp(&b.1));
     }
     let gate2 = LOOP_GATE_M * LOOP_GATE_M;
-    let reach = start.iter().map(|v| v.norm()).fold(0.0, f64::max) + LOOP_GATE_M;
+    // The vehicle's poses (position and heading) over a visit, relative to a point.
+    let poses_near = |s: f64, origin: Vec2| -> Vec<(Vec2, Vec2)> {
+        path.iter()
+            .filter(|p| (p.distance - s).abs() < window)
+            .step_by(5)
+            .map(|p| {
+                (
+                    Vec2::new(p.x, p.y) - origin,
+                    Vec2::new(p.theta.cos(), p.theta.sin()),
+                )
+            })
+            .collect()
+    };
+    let in_view = |poses: &[(Vec2, Vec2)], v: &Vec2| {
+        poses.iter().any(|(p, h)| {
+            let d = v - p;
+            d.norm() <= VIEW_RANGE_M && d.dot(h) > 0.0
+        })
+    };
+    let start_poses = poses_near(s_start, means[0]);
     let score = |j: usize| -> f64 {
         let around: Vec<Vec2> = (0..means.len())
             .filter(|&q| q != j && (sbar[q] - sbar[j]).abs() < window)
             .map(|q| means[q] - means[j])
+            .filter(|v| v.norm() >= 1.0)
             .collect();
-        let residual2 = |rot: f64| -> Vec<(f64, Vec2, Vec2)> {
-            let r = nalgebra::Rotation2::new(rot);
-            start
-                .iter()
-                .map(|v0| {
-                    let v = r * v0;
-                    around
-                        .iter()
-                        .map(|v1| ((v1 - v).norm_squared(), *v0, *v1))
-                        .min_by(|a, b| a.0.total_cmp(&b.0))
-                        .unwrap_or((f64::INFINITY, *v0, *v0))
-                })
-                .collect()
-        };
-        // Match without rotation, fit the rotation on the pairs within the gate, match again.
-        let first = residual2(0.0);
-        let (num, den) = first
-            .iter()
-            .filter(|m| m.0 <= gate2)
-            .fold((0.0, 0.0), |(n, d), (_, v0, v1)| {
-                (n + v0.x * v1.y - v0.y * v1.x, d + v0.dot(v1))
-            });
-        let rot = if den > 0.0 { num.atan2(den) } else { 0.0 };
-        let seen: f64 = residual2(rot).iter().map(|m| m.0.min(gate2)).sum();
-        // Both ways: a post around the candidate, within the constellation's reach, that the
-        // start did not see counts against it (a candidate one post along the row matches
-        // every post seen at the start, but has the anchor itself beside it unmatched).
-        let r = nalgebra::Rotation2::new(rot);
+        // Match without rotation, fit the rotation on the pairs within the gate.
+        let (num, den) = start.iter().fold((0.0, 0.0), |(n, d), v0| {
+            match nearest_to(&around, v0).filter(|(_, d2)| *d2 <= gate2) {
+                Some((v1, _)) => (n + v0.x * v1.y - v0.y * v1.x, d + v0.dot(&v1)),
+                None => (n, d),
+            }
+        });
+        let r = nalgebra::Rotation2::new(if den > 0.0 { num.atan2(den) } else { 0.0 });
         let moved: Vec<Vec2> = start.iter().map(|v0| r * v0).collect();
-        let unseen: f64 = around
-            .iter()
-            .filter(|v1| v1.norm() >= 1.0 && v1.norm() <= reach)
-            .map(|v1| {
-                moved
-                    .iter()
-                    .map(|v| (v1 - v).norm_squared())
-                    .fold(f64::INFINITY, f64::min)
-                    .min(gate2)
-            })
-            .sum();
-        seen + unseen
+        let moved_poses: Vec<(Vec2, Vec2)> =
+            start_poses.iter().map(|(p, h)| (r * p, r * h)).collect();
+        let end_poses = poses_near(sbar[j], means[j]);
+        // Posts of `a` that were in view of `b_poses` but have no post of `b` near them.
+        let unmatched = |a: &[Vec2], b: &[Vec2], b_poses: &[(Vec2, Vec2)]| -> f64 {
+            a.iter()
+                .filter(|v| in_view(b_poses, v))
+                .map(|v| nearest_to(b, v).map_or(gate2, |(_, d2)| d2.min(gate2)))
+                .sum()
+        };
+        unmatched(&moved, &around, &end_poses) + unmatched(&around, &moved, &moved_poses)
     };
+    let prior = gate2 / (LOOP_SEARCH_RADIUS_M * LOOP_SEARCH_RADIUS_M);
     let best = candidates
         .iter()
         .map(|&j| (j, (means[j] - means[0]).norm()))
         .filter(|&(_, d)| d <= LOOP_SEARCH_RADIUS_M)
-        .map(|(j, d)| (j, d, score(j)))
-        .min_by(|a, b| a.2.total_cmp(&b.2).then(a.1.total_cmp(&b.1)))?;
-    // A constellation that matches nowhere (every point off by the gate) identifies nothing.
-    if best.2 >= gate2 * start.len() as f64 {
-        return nearest();
-    }
+        .map(|(j, d)| (j, d, score(j) + prior * d * d))
+        .min_by(|a, b| a.2.total_cmp(&b.2))?;
     Some((best.0, best.1))
+}
+
+/// The point of `points` nearest to `v`, with its squared distance.
+fn nearest_to(points: &[Vec2], v: &Vec2) -> Option<(Vec2, f64)> {
+    points
+        .iter()
+        .map(|p| (*p, (p - v).norm_squared()))
+        .min_by(|a, b| a.1.total_cmp(&b.1))
 }
 
 /// Straightens one side's landmarks (ordered along the side, extra landmarks first and last):
@@ -693,7 +707,48 @@ mod tests {
         let lc = close_loops(&ps, &odo, 1).unwrap();
         assert!(lc.closures[0].gap_m > LOOP_GATE_M, "{:?}", lc.closures[0]);
         let w = worst(&ps, &posts, |s| lc.corrected(s));
-        assert!(w < 0.3, "worst landmark after closing on the right post: {w} m");
+        assert!(
+            w < 0.3,
+            "worst landmark after closing on the right post: {w} m"
+        );
+    }
+
+    #[test]
+    fn the_anchor_is_told_from_its_neighbour_by_the_posts_in_view() {
+        // Posts 5 m apart along y = −4. The drive starts at x = −2 heading +x, so the post at
+        // x = −5 is behind it and unseen; the anchor is the post at 0. At the lap's end the
+        // drift has moved everything by 2.8 m, so the anchor's neighbour (x = 5) is nearer to
+        // where the anchor was than the anchor is. A shift of one post still fits every post
+        // seen at the start, but then the end of the row, in view at the lap's end, is
+        // missing one post.
+        let posts = [-5.0, 0.0, 5.0, 10.0, 15.0, 20.0];
+        let drift = Vec2::new(-2.8, 0.0);
+        let pose = |x: f64, distance: f64| PlanarPose {
+            stamp: Stamp(0),
+            x,
+            y: 0.0,
+            theta: 0.0,
+            distance,
+        };
+        let mut path: Vec<PlanarPose> = (0..=320)
+            .map(|k| pose(-2.0 + 0.1 * k as f64, 0.1 * k as f64))
+            .collect();
+        path.extend(
+            (0..=500).map(|k| pose(-20.0 + 0.1 * k as f64 + drift.x, 100.0 + 0.1 * k as f64)),
+        );
+        let (mut means, mut sbar) = (Vec::new(), Vec::new());
+        for &x in &posts[1..] {
+            means.push(Vec2::new(x, -4.0));
+            sbar.push(x + 2.0);
+        }
+        for &x in &posts {
+            means.push(Vec2::new(x, -4.0) + drift);
+            sbar.push(100.0 + x + 20.0);
+        }
+        let candidates: Vec<usize> = (posts.len() - 1..means.len()).collect();
+        let (j, gap) = find_anchor(&means, &sbar, &path, 0.0, 40.0, &candidates).unwrap();
+        assert_eq!(means[j], Vec2::new(0.0, -4.0) + drift, "gap {gap}");
+        assert!((gap - 2.8).abs() < 1e-9);
     }
 
     #[test]
