@@ -196,6 +196,54 @@ impl BlockMap {
         }
     }
 
+    /// A synthetic block of straight rows along x, for tests and examples: row i's end posts at
+    /// (`x_start`, `ys[i]`) (landmark 2i, start side) and (`x_end`, `ys[i]`) (landmark 2i + 1,
+    /// end side), each with an isotropic 1σ of `sigma_m`, seen twice; the block frame is the
+    /// odometry frame, with its origin at landmark 0's odometry position.
+    pub fn straight_rows(ys: &[f64], x_start: f64, x_end: f64, sigma_m: f64) -> Self {
+        let mut m = BlockMap::new(
+            BlockFrame {
+                origin_odom_m: [0.0, 0.0],
+                heading_odom_rad: 0.0,
+                origin_landmark: Some(0),
+            },
+            Provenance {
+                bag: "synthetic".into(),
+                method: "synthetic".into(),
+                software: format!("orchard-io {}", env!("CARGO_PKG_VERSION")),
+                parameters: Default::default(),
+            },
+        );
+        let cov = [sigma_m * sigma_m, 0.0, sigma_m * sigma_m];
+        for (row, &y) in ys.iter().enumerate() {
+            for (k, (x, side)) in [(x_start, Side::Start), (x_end, Side::End)]
+                .into_iter()
+                .enumerate()
+            {
+                m.landmarks.push(MapLandmark {
+                    id: 2 * row + k,
+                    position_m: [x, y],
+                    position_odom_m: [x, y],
+                    covariance_m2: cov,
+                    sigma: ellipse_of(cov),
+                    role: LandmarkRole::RowEnd,
+                    side: Some(side),
+                    row: Some(row),
+                    sightings: 8,
+                    passes: 2,
+                });
+            }
+            m.rows.push(MapRow {
+                index: row,
+                start_landmark: 2 * row,
+                end_landmark: 2 * row + 1,
+                direction_rad: 0.0,
+                length_m: (x_end - x_start).abs(),
+            });
+        }
+        m
+    }
+
     /// Writes the map as pretty JSON, atomically (temporary file + rename).
     pub fn write(&self, path: &Path) -> Result<(), MapFileError> {
         let io = |op: &'static str| {
@@ -396,6 +444,22 @@ mod tests {
             length_m: 110.0,
         });
         m
+    }
+
+    #[test]
+    fn straight_rows_pairs_each_row_with_its_two_end_posts() {
+        let m = BlockMap::straight_rows(&[0.0, 5.0], -1.0, 111.0, 0.1);
+        assert_eq!(m.landmarks.len(), 4);
+        assert_eq!(m.rows[1].start_landmark, 2);
+        assert_eq!(m.rows[1].end_landmark, 3);
+        assert_eq!(m.landmarks[3].position_m, [111.0, 5.0]);
+        assert_eq!(m.landmarks[3].side, Some(Side::End));
+        assert!((m.rows[0].length_m - 112.0).abs() < 1e-12);
+        assert!((m.landmarks[0].sigma.major_m - 0.1).abs() < 1e-12);
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("s.map.json");
+        m.write(&p).unwrap();
+        assert_eq!(BlockMap::read(&p).unwrap(), m);
     }
 
     #[test]

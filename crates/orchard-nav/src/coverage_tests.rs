@@ -5,51 +5,16 @@ use super::*;
 use crate::check::check_path;
 use crate::turns::TurnKind;
 use crate::vehicle::SteeringModel;
-use orchard_io::map::{
-    ellipse_of, BlockFrame, LandmarkRole, MapLandmark, MapRow, Provenance, Side,
-};
 
 /// A block map like the simulator's worlds: tree row i at y = i·W, end posts 1 m beyond the
 /// first and last tree (x = −1 and x = L + 1); `jitter` moves every post by a fixed
 /// pseudo-random amount up to that size, like mapping error.
 fn block_map(rows: usize, w: f64, length: f64, jitter: f64) -> BlockMap {
-    let mut m = BlockMap::new(
-        BlockFrame {
-            origin_odom_m: [0.0, 0.0],
-            heading_odom_rad: 0.0,
-            origin_landmark: Some(0),
-        },
-        Provenance {
-            bag: "test".into(),
-            method: "paper".into(),
-            software: "test".into(),
-            parameters: Default::default(),
-        },
-    );
-    for i in 0..rows {
-        for (k, x) in [(0usize, -1.0), (1, length + 1.0)] {
-            let id = 2 * i + k;
-            let j = |a: f64| jitter * (a * (id as f64 + 1.0)).sin();
-            m.landmarks.push(MapLandmark {
-                id,
-                position_m: [x + j(1.7), i as f64 * w + j(2.3)],
-                position_odom_m: [x, i as f64 * w],
-                covariance_m2: [0.01, 0.0, 0.01],
-                sigma: ellipse_of([0.01, 0.0, 0.01]),
-                role: LandmarkRole::RowEnd,
-                side: Some(if k == 0 { Side::Start } else { Side::End }),
-                row: Some(i),
-                sightings: 4,
-                passes: 2,
-            });
-        }
-        m.rows.push(MapRow {
-            index: i,
-            start_landmark: 2 * i,
-            end_landmark: 2 * i + 1,
-            direction_rad: 0.0,
-            length_m: length + 2.0,
-        });
+    let ys: Vec<f64> = (0..rows).map(|i| i as f64 * w).collect();
+    let mut m = BlockMap::straight_rows(&ys, -1.0, length + 1.0, 0.1);
+    for l in &mut m.landmarks {
+        let j = |a: f64| jitter * (a * (l.id as f64 + 1.0)).sin();
+        l.position_m = [l.position_m[0] + j(1.7), l.position_m[1] + j(2.3)];
     }
     m
 }

@@ -1542,9 +1542,6 @@ impl EkfLocalizer {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use orchard_io::map::{
-        ellipse_of, BlockFrame, LandmarkRole, MapLandmark, MapRow, Provenance, Side,
-    };
     use rand::{Rng, SeedableRng};
     use rand_distr::StandardNormal;
     use rand_pcg::Pcg64Mcg;
@@ -1573,48 +1570,16 @@ mod tests {
     /// of them with a mapping error of `MAP_SIGMA_M`.
     fn block(seed: u64) -> (Vec<Vec2>, BlockMap) {
         let mut rng = Pcg64Mcg::seed_from_u64(seed);
-        let mut m = BlockMap::new(
-            BlockFrame {
-                origin_odom_m: [0.0, 0.0],
-                heading_odom_rad: 0.0,
-                origin_landmark: Some(0),
-            },
-            Provenance {
-                bag: "synthetic".into(),
-                method: "paper".into(),
-                software: "test".into(),
-                parameters: Default::default(),
-            },
-        );
-        let cov = [MAP_SIGMA_M * MAP_SIGMA_M, 0.0, MAP_SIGMA_M * MAP_SIGMA_M];
+        let ys: Vec<f64> = (0..ROWS).map(|i| i as f64 * W).collect();
+        let mut m = BlockMap::straight_rows(&ys, POST_X[0], POST_X[1], MAP_SIGMA_M);
         let mut truth = Vec::new();
-        for i in 0..ROWS {
-            for (k, x) in POST_X.into_iter().enumerate() {
-                let p = Vec2::new(x, i as f64 * W);
-                truth.push(p);
-                m.landmarks.push(MapLandmark {
-                    id: 2 * i + k,
-                    position_m: [
-                        p.x + gauss(&mut rng, MAP_SIGMA_M),
-                        p.y + gauss(&mut rng, MAP_SIGMA_M),
-                    ],
-                    position_odom_m: [p.x, p.y],
-                    covariance_m2: cov,
-                    sigma: ellipse_of(cov),
-                    role: LandmarkRole::RowEnd,
-                    side: Some(if k == 0 { Side::Start } else { Side::End }),
-                    row: Some(i),
-                    sightings: 8,
-                    passes: 2,
-                });
-            }
-            m.rows.push(MapRow {
-                index: i,
-                start_landmark: 2 * i,
-                end_landmark: 2 * i + 1,
-                direction_rad: 0.0,
-                length_m: POST_X[1] - POST_X[0],
-            });
+        for l in &mut m.landmarks {
+            let p = Vec2::new(l.position_m[0], l.position_m[1]);
+            truth.push(p);
+            l.position_m = [
+                p.x + gauss(&mut rng, MAP_SIGMA_M),
+                p.y + gauss(&mut rng, MAP_SIGMA_M),
+            ];
         }
         (truth, m)
     }

@@ -3,9 +3,7 @@
 //! stops it with the numbers, and bad or missing inputs stop it with a reason.
 
 use orchard_core::{Stamp, Vec2};
-use orchard_io::map::{
-    ellipse_of, BlockFrame, BlockMap, LandmarkRole, MapLandmark, MapRow, Provenance, Side,
-};
+use orchard_io::map::BlockMap;
 use orchard_io::ros::{
     Header, JointState, LaserScan, Quaternion, TFMessage, Transform, TransformStamped, Vector3,
 };
@@ -28,45 +26,8 @@ fn post(id: usize) -> Vec2 {
 }
 
 fn map() -> BlockMap {
-    let mut m = BlockMap::new(
-        BlockFrame {
-            origin_odom_m: [0.0; 2],
-            heading_odom_rad: 0.0,
-            origin_landmark: Some(0),
-        },
-        Provenance {
-            bag: "synthetic".into(),
-            method: "test".into(),
-            software: "test".into(),
-            parameters: Default::default(),
-        },
-    );
-    let cov = [4e-4, 0.0, 4e-4];
-    for id in 0..2 * ROWS {
-        let p = post(id);
-        m.landmarks.push(MapLandmark {
-            id,
-            position_m: [p.x, p.y],
-            position_odom_m: [p.x, p.y],
-            covariance_m2: cov,
-            sigma: ellipse_of(cov),
-            role: LandmarkRole::RowEnd,
-            side: Some(if id % 2 == 0 { Side::Start } else { Side::End }),
-            row: Some(id / 2),
-            sightings: 5,
-            passes: 2,
-        });
-    }
-    for i in 0..ROWS {
-        m.rows.push(MapRow {
-            index: i,
-            start_landmark: 2 * i,
-            end_landmark: 2 * i + 1,
-            direction_rad: 0.0,
-            length_m: 32.0,
-        });
-    }
-    m
+    let ys: Vec<f64> = (0..ROWS).map(|i| i as f64 * W).collect();
+    BlockMap::straight_rows(&ys, POST_X[0], POST_X[1], 0.02)
 }
 
 fn config() -> AutopilotConfig {

@@ -275,50 +275,11 @@ impl PostMonitor {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use orchard_io::map::{
-        ellipse_of, BlockFrame, LandmarkRole, MapLandmark, MapRow, Provenance, Side,
-    };
 
     /// Two rows 5 m apart along x from 0 to 50 m (posts at the ends), the lane between them
     /// along y = 2.5.
     fn lane() -> (MapGeometry, Vec<PathPoint>) {
-        let mut m = BlockMap::new(
-            BlockFrame {
-                origin_odom_m: [0.0, 0.0],
-                heading_odom_rad: 0.0,
-                origin_landmark: Some(0),
-            },
-            Provenance {
-                bag: "synthetic".into(),
-                method: "graph".into(),
-                software: "test".into(),
-                parameters: Default::default(),
-            },
-        );
-        let cov = [1e-4, 0.0, 1e-4];
-        for row in 0..2 {
-            for (k, x) in [0.0, 50.0].into_iter().enumerate() {
-                m.landmarks.push(MapLandmark {
-                    id: 2 * row + k,
-                    position_m: [x, 5.0 * row as f64],
-                    position_odom_m: [x, 5.0 * row as f64],
-                    covariance_m2: cov,
-                    sigma: ellipse_of(cov),
-                    role: LandmarkRole::RowEnd,
-                    side: Some(if k == 0 { Side::Start } else { Side::End }),
-                    row: Some(row),
-                    sightings: 8,
-                    passes: 2,
-                });
-            }
-            m.rows.push(MapRow {
-                index: row,
-                start_landmark: 2 * row,
-                end_landmark: 2 * row + 1,
-                direction_rad: 0.0,
-                length_m: 50.0,
-            });
-        }
+        let m = BlockMap::straight_rows(&[0.0, 5.0], 0.0, 50.0, 0.01);
         let samples = (0..200)
             .map(|i| PathPoint {
                 s: 0.1 * i as f64,

@@ -309,9 +309,7 @@ type Kept = (Vector2<f64>, Matrix2x3<f64>, Matrix2<f64>);
 mod tests {
     use super::*;
     use crate::localization::{LocalizerConfig, PoseEstimate};
-    use orchard_io::map::{
-        ellipse_of, BlockFrame, LandmarkRole, MapLandmark, MapRow, MapTrunk, Provenance, Side,
-    };
+    use orchard_io::map::MapTrunk;
 
     const SPACING_M: f64 = 1.2;
 
@@ -325,44 +323,7 @@ mod tests {
     /// each; the map holds the trunks of the rows `mapped` marks. Returns the map and the true
     /// trunks of every row.
     fn rows_map(ys: &[f64], mapped: &[bool]) -> (BlockMap, Vec<Vec2>) {
-        let mut m = BlockMap::new(
-            BlockFrame {
-                origin_odom_m: [0.0, 0.0],
-                heading_odom_rad: 0.0,
-                origin_landmark: Some(0),
-            },
-            Provenance {
-                bag: "synthetic".into(),
-                method: "graph".into(),
-                software: "test".into(),
-                parameters: Default::default(),
-            },
-        );
-        let cov = [1e-4, 0.0, 1e-4];
-        for (row, &y) in ys.iter().enumerate() {
-            for (k, x) in [-1.0, 60.0].into_iter().enumerate() {
-                let side = if k == 0 { Side::Start } else { Side::End };
-                m.landmarks.push(MapLandmark {
-                    id: 2 * row + k,
-                    position_m: [x, y],
-                    position_odom_m: [x, y],
-                    covariance_m2: cov,
-                    sigma: ellipse_of(cov),
-                    role: LandmarkRole::RowEnd,
-                    side: Some(side),
-                    row: Some(row),
-                    sightings: 8,
-                    passes: 2,
-                });
-            }
-            m.rows.push(MapRow {
-                index: row,
-                start_landmark: 2 * row,
-                end_landmark: 2 * row + 1,
-                direction_rad: 0.0,
-                length_m: 61.0,
-            });
-        }
+        let mut m = BlockMap::straight_rows(ys, -1.0, 60.0, 0.01);
         let mut truth = Vec::new();
         for (&y, &in_map) in ys.iter().zip(mapped) {
             for k in 0..50 {
