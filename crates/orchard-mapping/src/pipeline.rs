@@ -708,45 +708,7 @@ mod tests {
 
     #[test]
     fn a_trunk_is_given_the_row_whose_line_it_stands_on() {
-        let mut map = BlockMap::new(
-            BlockFrame {
-                origin_odom_m: [0.0, 0.0],
-                heading_odom_rad: 0.0,
-                origin_landmark: Some(0),
-            },
-            Provenance {
-                bag: "b".into(),
-                method: "graph".into(),
-                software: "t".into(),
-                parameters: Default::default(),
-            },
-        );
-        for (id, (x, y)) in [(0.0, 0.0), (100.0, 0.0), (0.0, 5.0), (100.0, 5.0)]
-            .into_iter()
-            .enumerate()
-        {
-            map.landmarks.push(MapLandmark {
-                id,
-                position_m: [x, y],
-                position_odom_m: [x, y],
-                covariance_m2: [0.0; 3],
-                sigma: ellipse_of([0.0; 3]),
-                role: orchard_io::map::LandmarkRole::RowEnd,
-                side: None,
-                row: Some(id / 2),
-                sightings: 1,
-                passes: 1,
-            });
-        }
-        for i in 0..2 {
-            map.rows.push(MapRow {
-                index: i,
-                start_landmark: 2 * i,
-                end_landmark: 2 * i + 1,
-                direction_rad: 0.0,
-                length_m: 100.0,
-            });
-        }
+        let map = BlockMap::straight_rows(&[0.0, 5.0], 0.0, 100.0, 0.0);
         assert_eq!(row_of_trunk(&map, Vec2::new(50.0, 0.3)), Some(0));
         assert_eq!(row_of_trunk(&map, Vec2::new(1.0, 4.8)), Some(1));
         assert_eq!(
