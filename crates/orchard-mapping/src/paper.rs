@@ -13,9 +13,8 @@
 //!   heading error has already integrated into the path (metres after one lap of a 110 m
 //!   block, `tests::path_correction_removes_a_steady_heading_bias`).
 //! - **One loop per lap**, each closed in turn on the anchor's first sighting ([`close_loops`]):
-//!   the drive returns to the start corner after every lap, and the gap over one lap stays well
-//!   under half the post spacing, while over two laps it does not and the nearest post is then
-//!   another one. Before a later loop is closed the previous loop's heading-correction rate is
+//!   the drive returns to the start corner after every lap, so the drift to bridge is one
+//!   lap's (1.3-3.1 m on `flat`), not the whole drive's. Before a later loop is closed the previous loop's heading-correction rate is
 //!   extrapolated (the heading drift is dominated by steady causes: steering-encoder offset,
 //!   understeer), so the anchor is looked for where it is expected; the final correction over
 //!   each loop is still one linear ramp in distance.
