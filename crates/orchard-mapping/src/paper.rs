@@ -63,6 +63,12 @@ pub const LOOP_GATE_M: f64 = 2.5;
 /// How far from its first sighting the anchor is looked for at the end of a lap (m) when the
 /// landmarks around it identify it: the drift of one lap on a slippery slope.
 pub const LOOP_SEARCH_RADIUS_M: f64 = 10.0;
+/// Fewest posts seen around the anchor at the start that a candidate further than
+/// [`LOOP_GATE_M`] must match: one neighbour fits a post one along as well as the anchor.
+pub const MIN_MATCHED_NEIGHBOURS: usize = 2;
+/// Passes of one visit whose positions are closer than this (m) are of one post: well under
+/// the row spacing.
+pub const SAME_POST_M: f64 = 1.0;
 /// Distance ahead of the vehicle within which a taped post is taken to be in the lidar's view
 /// (m): the scan sweeps the half-space ahead, and posts beside a lane or headland, 2-4 m off
 /// the path, are seen on every pass.
@@ -290,8 +296,15 @@ pub fn close_loops(
                 (sbar[i] - expected).abs() <= LOOP_SEARCH_FRACTION * lap_len && sbar[i] > prev_end
             })
             .collect();
-        let Some((j, gap_m)) = find_anchor(&means, &sbar, &trial, s_start, window, &candidates)
-        else {
+        let Some((j, gap_m)) = find_anchor(
+            &means,
+            &sbar,
+            &trial,
+            s_start,
+            expected,
+            window,
+            &candidates,
+        ) else {
             if k == 1 {
                 let p0 = first.mean();
                 return Err(PaperError::NoLoop {
@@ -368,12 +381,16 @@ pub fn close_loops(
 /// then (within [`VIEW_RANGE_M`] ahead of the vehicle), costs the squared gate, and so does a
 /// candidate at the search radius. A candidate one post along the row fits every post seen at
 /// the start but leaves a post at the end of the row unmatched; between fits alike, the nearer
-/// wins. With no other post seen at the start, the nearest candidate within [`LOOP_GATE_M`].
+/// wins. A candidate beyond [`LOOP_GATE_M`] must match at least [`MIN_MATCHED_NEIGHBOURS`] of
+/// the posts seen at the start. With no other post seen at the start, the nearest candidate
+/// within [`LOOP_GATE_M`]. Of the chosen post's passes, the one nearest the lap's `expected`
+/// end closes the loop.
 fn find_anchor(
     means: &[Vec2],
     sbar: &[f64],
     path: &[PlanarPose],
     s_start: f64,
+    expected: f64,
     window: f64,
     candidates: &[usize],
 ) -> Option<(usize, f64)> {
@@ -382,13 +399,41 @@ fn find_anchor(
         .map(|i| means[i] - means[0])
         .filter(|v| v.norm() >= 1.0)
         .collect();
-    if start.is_empty() {
-        return candidates
+    let best = if start.is_empty() {
+        candidates
             .iter()
             .map(|&i| (i, (means[i] - means[0]).norm()))
             .filter(|&(_, d)| d <= LOOP_GATE_M)
-            .min_by(|a, b| a.1.total_cmp(&b.1));
-    }
+            .min_by(|a, b| a.1.total_cmp(&b.1))?
+            .0
+    } else {
+        best_fit(means, sbar, path, s_start, window, candidates, &start)?
+    };
+    // The post may have been seen in more than one pass of the visit (the scan plane loses
+    // its tape in a turn and finds it again): the loop ends at the pass nearest the lap's
+    // expected end.
+    candidates
+        .iter()
+        .filter(|&&c| (means[c] - means[best]).norm() < SAME_POST_M)
+        .min_by(|&&a, &&b| {
+            (sbar[a] - expected)
+                .abs()
+                .total_cmp(&(sbar[b] - expected).abs())
+        })
+        .map(|&c| (c, (means[c] - means[0]).norm()))
+}
+
+/// The candidate around which the posts fit those seen at the start best ([`find_anchor`]);
+/// `start` holds the posts seen at the start, relative to the anchor.
+fn best_fit(
+    means: &[Vec2],
+    sbar: &[f64],
+    path: &[PlanarPose],
+    s_start: f64,
+    window: f64,
+    candidates: &[usize],
+    start: &[Vec2],
+) -> Option<usize> {
     let gate2 = LOOP_GATE_M * LOOP_GATE_M;
     // The vehicle's poses (position and heading) over a visit, relative to a point.
     let poses_near = |s: f64, origin: Vec2| -> Vec<(Vec2, Vec2)> {
@@ -410,7 +455,8 @@ fn find_anchor(
         })
     };
     let start_poses = poses_near(s_start, means[0]);
-    let score = |j: usize| -> f64 {
+    // The fit's cost and how many posts seen at the start it matches within the gate.
+    let score = |j: usize| -> (f64, usize) {
         let around: Vec<Vec2> = (0..means.len())
             .filter(|&q| q != j && (sbar[q] - sbar[j]).abs() < window)
             .map(|q| means[q] - means[j])
@@ -435,16 +481,28 @@ fn find_anchor(
                 .map(|v| nearest_to(b, v).map_or(gate2, |(_, d2)| d2.min(gate2)))
                 .sum()
         };
-        unmatched(&moved, &around, &end_poses) + unmatched(&around, &moved, &moved_poses)
+        let matched = moved
+            .iter()
+            .filter(|v| nearest_to(&around, v).is_some_and(|(_, d2)| d2 <= gate2))
+            .count();
+        (
+            unmatched(&moved, &around, &end_poses) + unmatched(&around, &moved, &moved_poses),
+            matched,
+        )
     };
     let prior = gate2 / (LOOP_SEARCH_RADIUS_M * LOOP_SEARCH_RADIUS_M);
-    let best = candidates
+    candidates
         .iter()
         .map(|&j| (j, (means[j] - means[0]).norm()))
         .filter(|&(_, d)| d <= LOOP_SEARCH_RADIUS_M)
-        .map(|(j, d)| (j, d, score(j) + prior * d * d))
-        .min_by(|a, b| a.2.total_cmp(&b.2))?;
-    Some((best.0, best.1))
+        .filter_map(|(j, d)| {
+            let (cost, matched) = score(j);
+            // Beyond the gate the position alone is ambiguous: the posts around must say so.
+            (d <= LOOP_GATE_M || matched >= MIN_MATCHED_NEIGHBOURS)
+                .then_some((j, cost + prior * d * d))
+        })
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .map(|b| b.0)
 }
 
 /// The point of `points` nearest to `v`, with its squared distance.
@@ -745,9 +803,62 @@ mod tests {
             sbar.push(100.0 + x + 20.0);
         }
         let candidates: Vec<usize> = (posts.len() - 1..means.len()).collect();
-        let (j, gap) = find_anchor(&means, &sbar, &path, 0.0, 40.0, &candidates).unwrap();
+        let (j, gap) = find_anchor(&means, &sbar, &path, 0.0, 100.0, 40.0, &candidates).unwrap();
         assert_eq!(means[j], Vec2::new(0.0, -4.0) + drift, "gap {gap}");
         assert!((gap - 2.8).abs() < 1e-9);
+    }
+
+    /// Poses along y = 0 heading +x: x from `x0` for `n` steps of 0.1 m, distances from `s0`.
+    fn straight_path(x0: f64, s0: f64, n: usize) -> Vec<PlanarPose> {
+        (0..=n)
+            .map(|k| PlanarPose {
+                stamp: Stamp(0),
+                x: x0 + 0.1 * k as f64,
+                y: 0.0,
+                theta: 0.0,
+                distance: s0 + 0.1 * k as f64,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn one_neighbour_does_not_identify_a_post_beyond_the_gate() {
+        // The start saw the anchor (x = 0) and one neighbour (x = 5); at the lap's end the
+        // anchor itself is missed and only its neighbours are seen, 5 m from where the anchor
+        // was: nothing says which post one of them is, so no loop is closed.
+        let mut path = straight_path(-2.0, 0.0, 100);
+        path.extend(straight_path(-20.0, 100.0, 500));
+        let means = vec![
+            Vec2::new(0.0, -4.0),
+            Vec2::new(5.0, -4.0),
+            Vec2::new(-5.0, -4.0),
+            Vec2::new(5.0, -4.0),
+        ];
+        let sbar = vec![0.0, 7.0, 115.0, 125.0];
+        assert_eq!(
+            find_anchor(&means, &sbar, &path, 0.0, 120.0, 40.0, &[2, 3]),
+            None
+        );
+    }
+
+    #[test]
+    fn the_loop_ends_at_the_post_s_pass_nearest_the_lap_s_end() {
+        // The anchor is seen in two passes of one visit (its tape lost in a turn and found
+        // again), 16 m apart in distance; the one nearer the lap's expected end closes it.
+        let mut path = straight_path(-2.0, 0.0, 300);
+        path.extend(straight_path(-20.0, 70.0, 500));
+        let means = vec![
+            Vec2::new(0.0, -4.0),
+            Vec2::new(5.0, -4.0),
+            Vec2::new(10.0, -4.0),
+            Vec2::new(0.01, -4.0),
+            Vec2::new(5.0, -4.0),
+            Vec2::new(10.0, -4.0),
+            Vec2::new(0.02, -4.0),
+        ];
+        let sbar = vec![0.0, 7.0, 12.0, 72.0, 95.0, 100.0, 88.0];
+        let (j, _) = find_anchor(&means, &sbar, &path, 0.0, 90.0, 20.0, &[3, 4, 5, 6]).unwrap();
+        assert_eq!(j, 6);
     }
 
     #[test]
