@@ -780,19 +780,8 @@ mod tests {
         // missing one post.
         let posts = [-5.0, 0.0, 5.0, 10.0, 15.0, 20.0];
         let drift = Vec2::new(-2.8, 0.0);
-        let pose = |x: f64, distance: f64| PlanarPose {
-            stamp: Stamp(0),
-            x,
-            y: 0.0,
-            theta: 0.0,
-            distance,
-        };
-        let mut path: Vec<PlanarPose> = (0..=320)
-            .map(|k| pose(-2.0 + 0.1 * k as f64, 0.1 * k as f64))
-            .collect();
-        path.extend(
-            (0..=500).map(|k| pose(-20.0 + 0.1 * k as f64 + drift.x, 100.0 + 0.1 * k as f64)),
-        );
+        let mut path = straight_path(-2.0, 0.0, 320);
+        path.extend(straight_path(-20.0 + drift.x, 100.0, 500));
         let (mut means, mut sbar) = (Vec::new(), Vec::new());
         for &x in &posts[1..] {
             means.push(Vec2::new(x, -4.0));
@@ -821,6 +810,11 @@ mod tests {
             .collect()
     }
 
+    /// Pass positions at `xs` on the line y = −4, beside [`straight_path`].
+    fn beside_path(xs: &[f64]) -> Vec<Vec2> {
+        xs.iter().map(|&x| Vec2::new(x, -4.0)).collect()
+    }
+
     #[test]
     fn one_neighbour_does_not_identify_a_post_beyond_the_gate() {
         // The start saw the anchor (x = 0) and one neighbour (x = 5); at the lap's end the
@@ -828,12 +822,7 @@ mod tests {
         // was: nothing says which post one of them is, so no loop is closed.
         let mut path = straight_path(-2.0, 0.0, 100);
         path.extend(straight_path(-20.0, 100.0, 500));
-        let means = vec![
-            Vec2::new(0.0, -4.0),
-            Vec2::new(5.0, -4.0),
-            Vec2::new(-5.0, -4.0),
-            Vec2::new(5.0, -4.0),
-        ];
+        let means = beside_path(&[0.0, 5.0, -5.0, 5.0]);
         let sbar = vec![0.0, 7.0, 115.0, 125.0];
         assert_eq!(
             find_anchor(&means, &sbar, &path, 0.0, 120.0, 40.0, &[2, 3]),
@@ -847,15 +836,7 @@ mod tests {
         // again), 16 m apart in distance; the one nearer the lap's expected end closes it.
         let mut path = straight_path(-2.0, 0.0, 300);
         path.extend(straight_path(-20.0, 70.0, 500));
-        let means = vec![
-            Vec2::new(0.0, -4.0),
-            Vec2::new(5.0, -4.0),
-            Vec2::new(10.0, -4.0),
-            Vec2::new(0.01, -4.0),
-            Vec2::new(5.0, -4.0),
-            Vec2::new(10.0, -4.0),
-            Vec2::new(0.02, -4.0),
-        ];
+        let means = beside_path(&[0.0, 5.0, 10.0, 0.01, 5.0, 10.0, 0.02]);
         let sbar = vec![0.0, 7.0, 12.0, 72.0, 95.0, 100.0, 88.0];
         let (j, _) = find_anchor(&means, &sbar, &path, 0.0, 90.0, 20.0, &[3, 4, 5, 6]).unwrap();
         assert_eq!(j, 6);
