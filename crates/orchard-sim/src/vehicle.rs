@@ -10,6 +10,11 @@
 //!
 //! Together these make encoder odometry drift more on steep, slippery ground than on flat
 //! ground, as in the paper's Figure 4.
+//!
+//! Known limit: the grade slip grows with |tan pitch| downhill as uphill. A drive wheel
+//! holding the vehicle back downhill skids instead, so its encoder under-counts there;
+//! docs/BENCHMARKS.md ("A grade-slip model that follows the traction force") measures what
+//! that signed model changes.
 
 use orchard_core::{Vec2, Vec3};
 use orchard_world::{config::VehicleConfig, terrain::Terrain, NoiseParams};
