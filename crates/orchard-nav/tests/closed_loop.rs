@@ -126,17 +126,12 @@ impl orchard_sim::Autopilot for Adapter {
         }
     }
     fn estimate(&self) -> Option<EstimatedPose> {
-        self.0.estimate().map(|e| {
-            let c = e.covariance;
-            EstimatedPose {
-                stamp: e.stamp,
-                x: e.x,
-                y: e.y,
-                yaw: e.yaw,
-                covariance: [
-                    c[0][0], c[0][1], c[0][2], c[1][0], c[1][1], c[1][2], c[2][0], c[2][1], c[2][2],
-                ],
-            }
+        self.0.estimate().map(|e| EstimatedPose {
+            stamp: e.stamp,
+            x: e.x,
+            y: e.y,
+            yaw: e.yaw,
+            covariance: e.covariance_row_major(),
         })
     }
 }

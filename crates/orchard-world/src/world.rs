@@ -495,6 +495,16 @@ impl World {
         self.config.vehicle.wheelbase_m / self.config.vehicle.max_steer_deg.to_radians()
     }
 
+    /// World position of the taped post at end `end` of row `row`, the posts left out of the
+    /// block (`missing_landmarks`) included; `None` if the row has no such post.
+    pub fn row_end_post(&self, row: usize, end: RowEnd) -> Option<Vec2> {
+        self.landmarks
+            .iter()
+            .chain(&self.missing_landmarks)
+            .find(|l| matches!(l.kind, LandmarkKind::RowEnd { row: r, end: e } if r == row && e == end))
+            .map(|l| Vec2::from(l.world))
+    }
+
     /// Block-frame point → world frame.
     pub fn to_world(&self, p_block: Vec2) -> Vec2 {
         (self.block_to_world * nalgebra::Point2::from(p_block)).coords

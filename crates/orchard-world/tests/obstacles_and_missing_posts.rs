@@ -209,6 +209,16 @@ fn missing_posts_leave_the_scene_and_keep_the_other_ids() {
     assert_eq!(seen(&w), None, "nothing within 3 m where the post stood");
     let truth = serde_json::to_value(w.truth()).unwrap();
     assert_eq!(truth["missing_landmarks"][0]["id"], 3);
+    // A missing post is still where the row ends.
+    assert_eq!(
+        w.row_end_post(2, RowEnd::Start),
+        full.row_end_post(2, RowEnd::Start)
+    );
+    assert_eq!(
+        w.row_end_post(2, RowEnd::Start),
+        Some(Vec2::from(w.missing_landmarks[1].world))
+    );
+    assert_eq!(w.row_end_post(3, RowEnd::Start), None, "no fourth row");
 }
 
 #[test]

@@ -23,7 +23,7 @@ use orchard_sim::obstacles::Struck;
 use orchard_sim::{
     run_closed_loop, ClosedLoopOptions, ClosedLoopReport, Control, EndReason, EstimatedPose,
 };
-use orchard_world::world::{LandmarkKind, RowEnd};
+use orchard_world::world::RowEnd;
 use orchard_world::World;
 use serde::Serialize;
 
@@ -129,17 +129,12 @@ impl orchard_sim::Autopilot for Adapter {
         }
     }
     fn estimate(&self) -> Option<EstimatedPose> {
-        self.0.estimate().map(|e| {
-            let c = e.covariance;
-            EstimatedPose {
-                stamp: e.stamp,
-                x: e.x,
-                y: e.y,
-                yaw: e.yaw,
-                covariance: [
-                    c[0][0], c[0][1], c[0][2], c[1][0], c[1][1], c[1][2], c[2][0], c[2][1], c[2][2],
-                ],
-            }
+        self.0.estimate().map(|e| EstimatedPose {
+            stamp: e.stamp,
+            x: e.x,
+            y: e.y,
+            yaw: e.yaw,
+            covariance: e.covariance_row_major(),
         })
     }
 }
@@ -253,22 +248,18 @@ pub struct RunReport {
 /// World frame from the truth block frame of the map: origin at the start-side post of row 0,
 /// x along the mean row direction (how `orchard map` sets its frame).
 fn truth_block_frame(w: &World) -> anyhow::Result<Isometry2<f64>> {
-    let all: Vec<&orchard_world::world::Landmark> =
-        w.landmarks.iter().chain(&w.missing_landmarks).collect();
-    let end = |row: usize, e: RowEnd| {
-        all.iter()
-            .find(
-                |l| matches!(l.kind, LandmarkKind::RowEnd { row: r, end } if r == row && end == e),
-            )
-            .map(|l| Vector2::from(l.world))
-    };
     let mut dir = Vector2::zeros();
     for row in 0..w.config.block.rows {
-        if let (Some(a), Some(b)) = (end(row, RowEnd::Start), end(row, RowEnd::End)) {
+        if let (Some(a), Some(b)) = (
+            w.row_end_post(row, RowEnd::Start),
+            w.row_end_post(row, RowEnd::End),
+        ) {
             dir += (b - a).normalize();
         }
     }
-    let origin = end(0, RowEnd::Start).context("the world has no start post on row 0")?;
+    let origin = w
+        .row_end_post(0, RowEnd::Start)
+        .context("the world has no start post on row 0")?;
     if dir.norm() < 1e-9 {
         bail!("the world has no complete row");
     }
@@ -408,14 +399,9 @@ pub fn run(a: Args) -> anyhow::Result<()> {
 /// The block's true lanes (between adjacent tree rows of the world, missing posts included),
 /// in map coordinates: coverage is scored against these, not against the lanes the map found.
 fn true_lanes(w: &World, map_from_world: &Isometry2<f64>) -> Vec<Lane> {
-    let all: Vec<&orchard_world::world::Landmark> =
-        w.landmarks.iter().chain(&w.missing_landmarks).collect();
     let end = |row: usize, e: RowEnd| {
-        all.iter()
-            .find(
-                |l| matches!(l.kind, LandmarkKind::RowEnd { row: r, end } if r == row && end == e),
-            )
-            .map(|l| (map_from_world * Point2::from(Vector2::from(l.world))).coords)
+        w.row_end_post(row, e)
+            .map(|p| (map_from_world * Point2::from(p)).coords)
     };
     let ends: Vec<(Vector2<f64>, Vector2<f64>)> = (0..w.config.block.rows)
         .map_while(|row| end(row, RowEnd::Start).zip(end(row, RowEnd::End)))

@@ -43,6 +43,16 @@ pub struct PoseReport {
     pub covariance: [[f64; 3]; 3],
 }
 
+impl PoseReport {
+    /// The covariance as nine numbers, row by row.
+    pub fn covariance_row_major(&self) -> [f64; 9] {
+        let c = &self.covariance;
+        [
+            c[0][0], c[0][1], c[0][2], c[1][0], c[1][1], c[1][2], c[2][0], c[2][1], c[2][2],
+        ]
+    }
+}
+
 /// Something that happened on the way.
 #[derive(Debug, Clone, PartialEq)]
 pub enum PilotEvent {
