@@ -29,9 +29,11 @@
 //! an 8° cross slope with k = 0.2 it is 2.8 m. [`with_side_slip`] adds it to the odometry for
 //! a given gain k, which the graph method estimates per drive from the trunks.
 //!
-//! **Grade slip.** Driving up or down a grade the tyres slip more (drawbar pull on soft
-//! ground: Wong, "Theory of Ground Vehicles", §2.1), so the ground covered is
-//! 1 − g·|tan(pitch)| of what the encoder counts; and since the heading changes by
+//! **Grade slip.** A drive wheel's slip follows its traction force (drawbar pull on soft
+//! ground: Wong, "Theory of Ground Vehicles", §2.1): climbing, the wheels spin and the ground
+//! covered is less than the encoder counts; going down, they hold the vehicle back and skid,
+//! so it is more. With γ = −tan(pitch) the grade climbed (pitch is positive nose down), the
+//! ground covered is 1 − g·γ of what the encoder counts; and since the heading changes by
 //! steer·ds/L over the ground actually covered, the encoder over-counts the turns too — on the
 //! humped headlands of `steep` its 90° corners come out 3-9 % too large.
 //! [`with_grade_slip`] scales each step's length and heading change by that factor; the graph
@@ -176,13 +178,14 @@ pub fn with_side_slip(poses: &[PlanarPose], tilt: &AttitudeTrack, k: f64) -> Vec
 }
 
 /// The odometry with the wheel slip on grades taken out: the ground moves under the wheels by
-/// 1 − g·|tan(pitch)| of what the encoder counts, and since the heading changes by
+/// 1 − g·γ of what the encoder counts, γ = −tan(pitch) the grade climbed (less uphill, more
+/// downhill), and since the heading changes by
 /// steer·ds/L over the ground actually covered, each step's length *and* heading change are
 /// scaled by that factor (tilt at the step's midpoint). `g` is the grade-slip gain
 /// ([`crate::graph_method`] estimates it); the distance driven (the wheels') is unchanged.
 pub fn with_grade_slip(poses: &[PlanarPose], tilt: &AttitudeTrack, g: f64) -> Vec<PlanarPose> {
     rescale_steps(poses, |t| {
-        let f = (1.0 - g * tilt.at(t).1.tan().abs()).max(0.0);
+        let f = (1.0 + g * tilt.at(t).1.tan()).max(0.0);
         (f, f)
     })
 }
@@ -450,7 +453,7 @@ mod tests {
     }
 
     #[test]
-    fn grade_slip_shortens_steps_and_turns_on_grades_only() {
+    fn grade_slip_shortens_steps_and_turns_uphill_and_lengthens_them_downhill() {
         // A quarter circle of radius 5 m driven in 100 steps.
         let n = 100;
         let poses: Vec<PlanarPose> = (0..=n)
@@ -502,6 +505,18 @@ mod tests {
             "{end:?}"
         );
         assert_eq!(end.distance, poses[n as usize].distance);
+        // Down the same grade the wheels skid: the turn is 5.3 % longer than the encoder says.
+        let downhill = with_grade_slip(
+            &poses,
+            &AttitudeTrack::new([Tilt {
+                stamp: Stamp(0),
+                roll: 0.0,
+                pitch: 10f64.to_radians(),
+            }]),
+            0.3,
+        );
+        let g = 1.0 + 0.3 * 10f64.to_radians().tan();
+        assert!((downhill[n as usize].theta - g * std::f64::consts::FRAC_PI_2).abs() < 1e-9);
     }
 
     #[test]

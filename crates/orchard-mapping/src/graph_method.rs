@@ -41,11 +41,14 @@
 //!    too.
 //!
 //! Glimpses (a post the scan plane crossed in one scan line only, [`Detections::glimpses`])
-//! are placed with the last estimate and join the landmark within [`PASS_GATE_M`]; they found
-//! none, and confirm none within [`SUSPECT_RADIUS_M`] of a bright object rejected by shape (on
-//! `flat` seed 19 a sign passed the shape check on one lap and was glimpsed on the other). On
+//! are placed with the last estimate and join the landmark within [`PASS_GATE_M`]; they
+//! confirm none within [`SUSPECT_RADIUS_M`] of a bright object rejected by shape (on `flat`
+//! seed 19 a sign passed the shape check on one lap and was glimpsed on the other). On
 //! `narrow` a few end-side posts are crossed so on one lap; without the glimpse they were seen
-//! on one lap only and dropped by the consistency rule (seeds 9 and 10).
+//! on one lap only and dropped by the consistency rule (seeds 9 and 10). One glimpse founds no
+//! landmark, but glimpses of two laps that agree within the gate, clear of every landmark and
+//! of every rejected bright object, do ([`found_on_glimpses`]): on `steep` seed 7 row 6's end
+//! post, beside the end headland's hump, is crossed by one scan line on each lap.
 //!
 //! The back end's own nearest-neighbour Mahalanobis gating was tried first and is not used: its
 //! drift bound for a revisit after a whole lap is at its 3 m cap, so its gate (~9 m) spans
@@ -210,6 +213,9 @@ pub const DUPLICATE_RADIUS_M: f64 = 1.0;
 /// Glimpses do not confirm a landmark within this distance of a bright object rejected by
 /// shape (m): well under the 2.5-5 m post spacing, above the drift left after association.
 pub const SUSPECT_RADIUS_M: f64 = 1.5;
+/// Glimpses found a landmark only this far from every landmark (m): beyond the drift left
+/// after association, under half the 2.5-5 m post spacing.
+pub const GLIMPSE_FOUNDING_CLEARANCE_M: f64 = 1.2;
 /// Largest distance (m) of a trunk landmark from the line between a row's end posts for it to
 /// be held on that row's line: a tenth of the 5 m row spacing of the built-in blocks, well
 /// above the trees' planting scatter (5 cm) and the shear it corrects (a few centimetres
@@ -1028,34 +1034,97 @@ fn associate(
             done.push(i);
         }
     }
-    // Glimpses, placed with the last estimate, confirm the landmark within the gate; they found
-    // none (a single scan line is no evidence of a post on its own), and confirm nothing where a
-    // bright object was rejected by shape (a sign's edge can pass for tape on one line).
-    let all: Vec<usize> = (0..cands.len()).collect();
+    // Glimpses, placed with the last estimate, confirm the landmark within the gate, and
+    // confirm nothing where a bright object was rejected by shape (a sign's edge can pass for
+    // tape on one line).
     let suspects: Vec<Vec2> = det
         .rejected_passes
         .iter()
         .map(|r| predicted_mean(r, estimate.as_ref()))
         .collect();
-    let glimpse_labels = det
+    let clear_of_suspects = |p: Vec2| suspects.iter().all(|q| (q - p).norm() > SUSPECT_RADIUS_M);
+    let glimpsed: Vec<Vec2> = det
         .glimpses
         .iter()
-        .map(|g| {
-            nearest_within(&cands, &all, predicted_mean(g, estimate.as_ref()))
-                .filter(|&j| {
-                    suspects
-                        .iter()
-                        .all(|q| (q - cands[j].position).norm() > SUSPECT_RADIUS_M)
-                })
+        .map(|g| predicted_mean(g, estimate.as_ref()))
+        .collect();
+    let all: Vec<usize> = (0..cands.len()).collect();
+    let mut glimpse_labels: Vec<Option<u64>> = glimpsed
+        .iter()
+        .map(|&q| {
+            nearest_within(&cands, &all, q)
+                .filter(|&j| clear_of_suspects(cands[j].position))
                 .map(|j| j as u64)
         })
         .collect();
+    found_on_glimpses(
+        det,
+        &glimpsed,
+        &mut glimpse_labels,
+        &mut cands,
+        clear_of_suspects,
+    );
     (
         labels,
         glimpse_labels,
         registered_visits,
         unregistered_visits,
     )
+}
+
+/// Founds a landmark where glimpses of two laps agree (module documentation): one scan line
+/// is no evidence of a post, but the same place crossed so on laps [`REVISIT_DISTANCE_M`]
+/// apart is. The glimpses must agree within [`PASS_GATE_M`], stand clear of every landmark by
+/// [`GLIMPSE_FOUNDING_CLEARANCE_M`] (a glimpse placed outside the gate of its post's landmark
+/// founds no twin) and of every bright object rejected by shape. Founded landmarks are
+/// appended to `cands` and label their glimpses in `labels`.
+fn found_on_glimpses(
+    det: &Detections,
+    glimpsed: &[Vec2],
+    labels: &mut [Option<u64>],
+    cands: &mut Vec<Candidate>,
+    clear_of_suspects: impl Fn(Vec2) -> bool,
+) {
+    let free: Vec<usize> = (0..glimpsed.len())
+        .filter(|&i| {
+            labels[i].is_none()
+                && clear_of_suspects(glimpsed[i])
+                && cands
+                    .iter()
+                    .all(|c| (c.position - glimpsed[i]).norm() > GLIMPSE_FOUNDING_CLEARANCE_M)
+        })
+        .collect();
+    for (k, &a) in free.iter().enumerate() {
+        if labels[a].is_some() {
+            continue;
+        }
+        let da = pass_distance(&det.glimpses[a]);
+        let others: Vec<usize> = free[k + 1..]
+            .iter()
+            .copied()
+            .filter(|&b| {
+                labels[b].is_none()
+                    && (pass_distance(&det.glimpses[b]) - da).abs() > REVISIT_DISTANCE_M
+                    && (glimpsed[b] - glimpsed[a]).norm() <= PASS_GATE_M
+            })
+            .collect();
+        if others.is_empty() {
+            continue;
+        }
+        let members: Vec<usize> = std::iter::once(a).chain(others).collect();
+        let position = members.iter().map(|&i| glimpsed[i]).sum::<Vec2>() / members.len() as f64;
+        let label = cands.len() as u64;
+        cands.push(Candidate {
+            position,
+            last_distance: members
+                .iter()
+                .map(|&i| pass_distance(&det.glimpses[i]))
+                .fold(f64::NEG_INFINITY, f64::max),
+        });
+        for i in members {
+            labels[i] = Some(label);
+        }
+    }
 }
 
 fn to_merged(out: &SlamOutput, passes: &[Pass], labels: &[u64]) -> Vec<Merged> {
@@ -1233,5 +1302,69 @@ mod tests {
             .all(|l| l.sigma_m == HEADLAND_LINE_SIGMA_M));
         // No two sides, no structure: no lines.
         assert!(structure_lines(&output(&posts[..1], &trunks), false).is_empty());
+    }
+
+    /// A glimpse of the post at `p`: one sighting 3 m to the vehicle's left, `s` metres into
+    /// the drive.
+    fn glimpse(p: Vec2, s: f64) -> Pass {
+        let stamp = orchard_core::Stamp((s * 1e9) as u64);
+        Pass {
+            sightings: vec![Sighting {
+                stamp,
+                pose: PlanarPose {
+                    stamp,
+                    x: p.x,
+                    y: p.y - 3.0,
+                    theta: 0.0,
+                    distance: s,
+                },
+                range: 3.0,
+                bearing: std::f64::consts::FRAC_PI_2,
+            }],
+            lap: 0,
+        }
+    }
+
+    #[test]
+    fn glimpses_of_two_laps_at_one_place_found_a_landmark() {
+        let post = Vec2::new(5.0, -4.0);
+        let det = Detections {
+            glimpses: vec![
+                glimpse(post, 10.0),
+                glimpse(Vec2::new(20.0, -4.0), 12.0),
+                glimpse(post + Vec2::new(0.2, 0.1), 250.0),
+                // Beside a landmark already found: its post glimpsed outside the gate.
+                glimpse(Vec2::new(40.8, -4.0), 30.0),
+                glimpse(Vec2::new(40.9, -4.0), 270.0),
+                // Where a sign was rejected by shape.
+                glimpse(Vec2::new(60.0, -4.0), 40.0),
+                glimpse(Vec2::new(60.1, -4.0), 280.0),
+                // Twice on one lap.
+                glimpse(Vec2::new(80.0, -4.0), 50.0),
+                glimpse(Vec2::new(80.0, -4.0), 52.0),
+            ],
+            ..Detections::default()
+        };
+        let glimpsed: Vec<Vec2> = det
+            .glimpses
+            .iter()
+            .map(|g| predicted_mean(g, None))
+            .collect();
+        let mut cands = vec![Candidate {
+            position: Vec2::new(40.0, -4.0),
+            last_distance: 260.0,
+        }];
+        let mut labels = vec![None; glimpsed.len()];
+        let sign = Vec2::new(60.5, -4.0);
+        found_on_glimpses(&det, &glimpsed, &mut labels, &mut cands, |p| {
+            (p - sign).norm() > SUSPECT_RADIUS_M
+        });
+        assert_eq!(cands.len(), 2, "one landmark founded");
+        assert!((cands[1].position - Vec2::new(5.1, -3.95)).norm() < 1e-9);
+        assert_eq!(cands[1].last_distance, 250.0);
+        assert_eq!(
+            labels,
+            [Some(1), None, Some(1), None, None, None, None, None, None]
+        );
     }
 }

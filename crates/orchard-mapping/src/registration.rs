@@ -91,9 +91,10 @@ pub struct Detections {
     pub rejected_passes: Vec<Pass>,
     /// Tracks rejected as too short.
     pub rejected_short: usize,
-    /// Tracks of a single tape-like blob (a post the scan plane crossed once): too little to
-    /// found a landmark, enough to confirm one found from other passes (the graph method uses
-    /// them so; the paper method does not).
+    /// Tracks of a single tape-like blob (a post the scan plane crossed once): alone too little
+    /// to found a landmark, enough to confirm one found from other passes; the graph method
+    /// uses them so, and founds a landmark where two laps' glimpses agree (the paper method
+    /// does not use them).
     pub glimpses: Vec<Pass>,
     /// Bright returns projected.
     pub bright_points: usize,

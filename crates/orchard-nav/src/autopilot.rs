@@ -5,7 +5,8 @@
 //!
 //! Pipeline, per input:
 //! 1. `/vehicle/joint_states` (drive-wheel angle, steering angle): Δs = Δφ·r and the mean α of
-//!    the period; on a grade scaled by 1 − g·|tan(pitch)| (grade slip), then, with a map
+//!    the period; on a grade scaled by 1 + g·tan(pitch) (grade slip: less ground than the
+//!    wheel turned uphill, more downhill, pitch positive nose down), then, with a map
 //!    without trunks, corrected by the trunk odometry (`trunk_odometry`: the encoder scale and
 //!    along error estimated from the trunks beside the lane) →
 //!    [`EkfLocalizer::predict_with_side_slip`] with the along-track noise of that estimate
@@ -370,11 +371,11 @@ impl Autopilot {
             self.odom.undo_last();
             return self.bad(why);
         }
-        // Grade slip: on a grade the wheel turns more than the ground passes,
-        // ds = ds_enc·(1 − g·|tan pitch|), with the pitch the trunks show (module docs).
+        // Grade slip: uphill the wheel turns more than the ground passes, downhill less,
+        // ds = ds_enc·(1 + g·tan pitch), with the pitch the trunks show (module docs).
         let tilt = self.tilt.tilt();
         let grade = tilt.map_or(1.0, |(_, pitch)| {
-            (1.0 - self.slip.grade * pitch.tan().abs()).max(MIN_GRADE_SCALE)
+            (1.0 + self.slip.grade * pitch.tan()).max(MIN_GRADE_SCALE)
         });
         let inc = inputs::Increment {
             distance_m: inc.distance_m * grade,

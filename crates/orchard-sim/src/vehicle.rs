@@ -2,19 +2,16 @@
 //! PI speed and steering loops, actuator limits, terrain attitude and wheel slip.
 //!
 //! Slip makes the ground move differently from what the encoders see:
-//! - longitudinal: v_ground = v_wheel·(1 − s), s = s₀ + k_g·|tan pitch| + n(t), with n an
-//!   Ornstein–Uhlenbeck process;
+//! - longitudinal: v_ground = v_wheel·(1 − s), s = s₀ + k_g·γ + n(t), with γ = −tan(pitch)
+//!   the grade climbed (positive uphill) and n an Ornstein–Uhlenbeck process. The slip
+//!   follows the drive wheels' traction force: they spin uphill (s > 0, the encoder
+//!   over-counts) and, holding the vehicle back downhill, skid (s < 0, it under-counts);
 //! - side slip downhill: v_lat = k_c·v·tan(roll);
 //! - understeer: θ̇ = (α·v_ground/L)·(1 − k_y·|a_lat|), a_lat = v²·α/L;
 //! - on a slope the horizontal speed is v·cos(pitch), which flat-ground odometry ignores.
 //!
 //! Together these make encoder odometry drift more on steep, slippery ground than on flat
 //! ground, as in the paper's Figure 4.
-//!
-//! Known limit: the grade slip grows with |tan pitch| downhill as uphill. A drive wheel
-//! holding the vehicle back downhill skids instead, so its encoder under-counts there;
-//! docs/BENCHMARKS.md ("A grade-slip model that follows the traction force") measures what
-//! that signed model changes.
 
 use orchard_core::{Vec2, Vec3};
 use orchard_world::{config::VehicleConfig, terrain::Terrain, NoiseParams};
@@ -211,8 +208,9 @@ impl Vehicle {
         let a = (-dt / SLIP_TAU_S).exp();
         let z: f64 = rng.sample(StandardNormal);
         self.slip_random = a * self.slip_random + (1.0 - a * a).sqrt() * n.slip_noise * z;
-        let grade_along = self.state.pitch.tan().abs();
-        let slip = (n.slip_long_base + n.slip_long_per_grade * grade_along + self.slip_random)
+        // Pitch is positive nose down, so the grade climbed is −tan(pitch).
+        let grade_climbed = -self.state.pitch.tan();
+        let slip = (n.slip_long_base + n.slip_long_per_grade * grade_climbed + self.slip_random)
             .clamp(-0.3, 0.45);
         let ground_speed = wheel_speed * (1.0 - slip);
         let lateral_speed = -n.slip_lat_per_grade * ground_speed * self.state.roll.tan();
@@ -366,6 +364,50 @@ mod tests {
             "ground/wheel = {}",
             s.odometer / wheel_distance
         );
+    }
+
+    #[test]
+    fn grade_slip_makes_the_wheels_spin_uphill_and_skid_downhill() {
+        let mut noise = NoiseParams::none();
+        noise.slip_long_per_grade = 0.3;
+        let c = TerrainConfig {
+            roughness_m: 0.0,
+            slope_along_deg: 5.0,
+            ..Default::default()
+        };
+        let t = Terrain::new(
+            &c,
+            Vec2::zeros(),
+            0.0,
+            (Vec2::new(-60.0, -60.0), Vec2::new(60.0, 60.0)),
+            &mut Pcg64Mcg::seed_from_u64(1),
+        );
+        let expected = 1.0 - 0.3 * 5f64.to_radians().tan();
+        for yaw in [0.0, std::f64::consts::PI] {
+            let p = VehicleParams::new(&VehicleConfig::default(), &noise);
+            let mut v = Vehicle::new(p, noise.clone(), 0.0, 0.0, yaw, &t);
+            let mut rng = Pcg64Mcg::seed_from_u64(5);
+            let start = t.height(Vec2::new(v.state.x, v.state.y));
+            for _ in 0..10_000 {
+                v.step(1e-3, 1.0, 0.0, &t, &mut rng);
+            }
+            let s = v.state;
+            let climbed = t.height(Vec2::new(s.x, s.y)) - start;
+            let ratio = s.odometer / (s.wheel_angle * v.params.wheel_radius_true);
+            // Uphill the ground passes by 1 − 0.3·tan 5° of what the wheel turns; downhill
+            // the wheel skids and the ground passes by 1 + 0.3·tan 5° (the odometer is
+            // horizontal: × cos 5°).
+            let slip = if climbed > 0.0 {
+                expected
+            } else {
+                2.0 - expected
+            };
+            let want = slip * 5f64.to_radians().cos();
+            assert!(
+                climbed.abs() > 0.3 && (ratio - want).abs() < 2e-3,
+                "climbed {climbed:.2} m, ground/wheel {ratio:.4}, expected {want:.4}"
+            );
+        }
     }
 
     #[test]

@@ -26,7 +26,8 @@ pub struct NoiseParams {
     pub steer_noise_deg: f64,
     /// Longitudinal slip on level ground (fraction of wheel speed).
     pub slip_long_base: f64,
-    /// Extra longitudinal slip per unit grade along the heading (fraction per tan(pitch)).
+    /// Extra longitudinal slip per unit grade climbed along the heading (fraction per tan of
+    /// the grade): the wheels spin more uphill and skid downhill, where the slip goes negative.
     pub slip_long_per_grade: f64,
     /// Downhill side-slip speed per unit cross grade (fraction of speed per tan(roll)).
     pub slip_lat_per_grade: f64,
