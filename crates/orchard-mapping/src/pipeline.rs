@@ -284,18 +284,7 @@ pub fn map_reader(bag: &BagReader, opts: &MapOptions) -> Result<MapOutput, MapEr
     let laps = ((turned.abs() / std::f64::consts::TAU).round() as usize).max(1);
     let (mut merged, loop_gap_m, calibration, trunks) =
         map_detections(&det, &odometry, &tilt, opts, laps, &mut warnings);
-    if laps >= 2 {
-        let before = merged.len();
-        let min_gap =
-            VISIT_GAP_FRACTION * odometry.last().map_or(0.0, |p| p.distance) / laps as f64;
-        merged.retain(|m| m.visits(min_gap) >= 2);
-        if merged.len() < before {
-            warnings.push(format!(
-                "{} landmarks seen in only one visit were dropped as inconsistent",
-                before - merged.len()
-            ));
-        }
-    }
+    drop_single_visits(&mut merged, &odometry, laps, &mut warnings);
     if merged.is_empty() {
         warnings.push("no landmarks: the map is empty".into());
     }
@@ -389,6 +378,9 @@ pub fn map_detections(
                 }
                 let mut m = merge(&passes, |s| lc.corrected(s));
                 if opts.corner_landmarks {
+                    // A bright object seen on one visit is no corner landmark: drop such
+                    // before the corners are taken (at the side's ends, it would be taken).
+                    drop_single_visits(&mut m, odometry, laps, warnings);
                     apply_corner_constraints(&mut m, warnings);
                 }
                 (
@@ -432,6 +424,28 @@ pub fn map_detections(
                 }
             }
         },
+    }
+}
+
+/// The consistency rule across laps: on a drive of two laps or more, a landmark seen in only
+/// one visit (visits [`VISIT_GAP_FRACTION`] of a lap apart) is dropped, with a warning.
+fn drop_single_visits(
+    merged: &mut Vec<Merged>,
+    odometry: &[PlanarPose],
+    laps: usize,
+    warnings: &mut Vec<String>,
+) {
+    if laps < 2 {
+        return;
+    }
+    let before = merged.len();
+    let min_gap = VISIT_GAP_FRACTION * odometry.last().map_or(0.0, |p| p.distance) / laps as f64;
+    merged.retain(|m| m.visits(min_gap) >= 2);
+    if merged.len() < before {
+        warnings.push(format!(
+            "{} landmarks seen in only one visit were dropped as inconsistent",
+            before - merged.len()
+        ));
     }
 }
 
@@ -669,6 +683,66 @@ fn row_of_trunk(map: &BlockMap, p: Vec2) -> Option<usize> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use orchard_io::map::LandmarkRole;
+
+    /// A landmark at `p` seen on the visits at the distances `seen` (m).
+    fn landmark(p: Vec2, seen: &[f64]) -> Merged {
+        Merged {
+            position: p,
+            covariance: [0.01, 0.0, 0.01],
+            sightings: 4 * seen.len(),
+            pass_distances: seen.to_vec(),
+            passes: seen.len(),
+            role: LandmarkRole::Unknown,
+            side: None,
+            row: None,
+        }
+    }
+
+    #[test]
+    fn a_bright_object_seen_on_one_lap_is_not_taken_for_a_corner() {
+        // Four 100 m rows 5 m apart, the extra corner landmarks 4.5 m beyond the outer rows;
+        // the start side bent by heading drift (x = 0.002·y²), both sides seen on both laps
+        // of an 800 m drive, and a reflector 4.5 m beyond the start side's far corner seen on
+        // the first lap only.
+        let ys = [-4.5, 0.0, 5.0, 10.0, 15.0, 19.5];
+        let mut m: Vec<Merged> = ys
+            .iter()
+            .map(|&y| landmark(Vec2::new(0.002 * y * y, y), &[20.0, 420.0]))
+            .chain(
+                ys.iter()
+                    .map(|&y| landmark(Vec2::new(100.0, y), &[150.0, 550.0])),
+            )
+            .collect();
+        let reflector = landmark(Vec2::new(0.002 * 24.0 * 24.0, 24.0), &[25.0]);
+        let odometry = [PlanarPose {
+            stamp: orchard_core::Stamp(0),
+            x: 0.0,
+            y: 0.0,
+            theta: 0.0,
+            distance: 800.0,
+        }];
+        let parallel = |m: &[Merged]| {
+            let (first, last) = (m[1].position - m[0].position, m[5].position - m[4].position);
+            (first.perp(&last) / (first.norm() * last.norm())).abs() < 1e-9
+        };
+        // Taken with the reflector, the side is straightened to the wrong corner.
+        let mut with_reflector = m.clone();
+        with_reflector.push(reflector.clone());
+        apply_corner_constraints(&mut with_reflector, &mut Vec::new());
+        assert!(!parallel(&with_reflector));
+        // The paper branch drops it first: the side's corner segments come out parallel.
+        m.push(reflector);
+        let mut warnings = Vec::new();
+        drop_single_visits(&mut m, &odometry, 2, &mut warnings);
+        apply_corner_constraints(&mut m, &mut warnings);
+        assert_eq!(m.len(), 12, "{warnings:?}");
+        assert!(parallel(&m), "{warnings:?}");
+        assert_eq!(
+            warnings,
+            ["1 landmarks seen in only one visit were dropped as inconsistent"]
+        );
+    }
 
     #[test]
     fn a_tree_mapped_twice_is_one_trunk_and_its_neighbours_stay_apart() {
