@@ -34,8 +34,9 @@
 //! covered is less than the encoder counts; going down, they hold the vehicle back and skid,
 //! so it is more. With γ = −tan(pitch) the grade climbed (pitch is positive nose down), the
 //! ground covered is 1 − g·γ of what the encoder counts; and since the heading changes by
-//! steer·ds/L over the ground actually covered, the encoder over-counts the turns too — on the
-//! humped headlands of `steep` its 90° corners come out 3-9 % too large.
+//! steer·ds/L over the ground actually covered, the encoder miscounts the turns alike: a
+//! corner taken climbing one of `steep`'s headland humps comes out too large, one taken coming
+//! down too small.
 //! [`with_grade_slip`] scales each step's length and heading change by that factor; the graph
 //! method estimates g per drive.
 //!

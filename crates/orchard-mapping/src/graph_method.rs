@@ -60,13 +60,14 @@
 //! **Side slip.** With a tilt estimate, the odometry is given the slide down the cross slope
 //! of [`crate::attitude::with_side_slip`] with the gain k of maximum likelihood: the χ² of the
 //! lidar-aided graph (no association needed) at the gains of [`SIDE_SLIP_PROBES`], the vertex
-//! of the parabola through them. On `steep` it finds 0.195-0.207 (the simulator's is 0.2).
+//! of the parabola through them. On `steep` it finds 0.206-0.219 (the simulator's is 0.2).
 //!
 //! **Grade slip.** Likewise the gain g of the slip on grades ([`crate::attitude::with_grade_slip`]),
-//! which shortens both the steps and the turns on the humps and slopes: the χ² of the
-//! lidar-aided graph at [`GRADE_SLIP_PROBES`], the vertex of the parabola, on drives steeper
-//! than [`MIN_GRADE_FOR_SLIP`] only. On `steep` it finds 0.26-0.40 (the simulator's is 0.3)
-//! and lowers the mean landmark error over ten seeds from 0.156 to 0.139 m.
+//! which scales both the steps and the turns on the humps and slopes (shorter uphill, longer
+//! downhill): the χ² of the lidar-aided graph at [`GRADE_SLIP_PROBES`], the vertex of the
+//! parabola, on drives steeper than [`MIN_GRADE_FOR_SLIP`] only. On `steep` it finds
+//! 0.30-0.35 (the simulator's is 0.3) and lowers the mean landmark error over ten seeds from
+//! 0.114 to 0.075 m.
 //!
 //! **Distance scale.** A wrong encoder distance scale (wheel radius, mean slip) closes every
 //! loop perfectly and stretches the rows, so loop closures cannot see it; the lidar can, since
@@ -213,6 +214,12 @@ pub const DUPLICATE_RADIUS_M: f64 = 1.0;
 /// Glimpses do not confirm a landmark within this distance of a bright object rejected by
 /// shape (m): well under the 2.5-5 m post spacing, above the drift left after association.
 pub const SUSPECT_RADIUS_M: f64 = 1.5;
+/// The lidar-aided graph (every pass and trunk track a landmark of its own, ~800 on `flat`)
+/// and its slip-gain probes stop when an iteration lowers the cost by less than this fraction.
+/// At the optimiser's default 10⁻⁵ they crawl on in steps of 10⁻⁵ of the cost for 20-25
+/// iterations on some drives (`flat` seed 1: 2547.4 after 23, 2548.5 after 10); the final
+/// graph keeps the default.
+pub const LOCAL_GRAPH_RELATIVE_TOLERANCE: f64 = 1e-4;
 /// Glimpses found a landmark only this far from every landmark (m): beyond the drift left
 /// after association, under half the 2.5-5 m post spacing.
 pub const GLIMPSE_FOUNDING_CLEARANCE_M: f64 = 1.2;
@@ -592,6 +599,7 @@ fn ml_gain(
     let sightings = local_sightings(det);
     let probe = SlamConfig {
         marginal_labels: Some(0..0),
+        relative_tolerance: LOCAL_GRAPH_RELATIVE_TOLERANCE,
         ..cfg.clone()
     };
     let pts: Vec<(f64, f64)> = probes
@@ -673,6 +681,7 @@ pub fn lidar_aided_odometry(
 ) -> Option<Vec<PlanarPose>> {
     let local = SlamConfig {
         marginal_labels: Some(0..0),
+        relative_tolerance: LOCAL_GRAPH_RELATIVE_TOLERANCE,
         ..cfg.clone()
     };
     graph_slam::run(odometry, &local_sightings(det), &local)

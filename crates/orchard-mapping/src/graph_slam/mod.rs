@@ -105,6 +105,9 @@ pub struct SlamConfig {
     /// Groups of labelled landmarks known to stand on one straight line each (a planted row),
     /// added to the final graph ([`build::add_line`]); empty for none.
     pub line_priors: Vec<LinePrior>,
+    /// The optimiser stops when an iteration lowers the cost by less than this fraction
+    /// ([`orchard_graph::Params::relative_tol`]; default GTSAM's 10⁻⁵).
+    pub relative_tolerance: f64,
 }
 
 /// A prior that some labelled landmarks stand on one straight line: the trunks and end posts
@@ -135,6 +138,7 @@ impl Default for SlamConfig {
             kernel: Some(RobustKernel::Cauchy(ROBUST_KERNEL_WIDTH)),
             marginal_labels: None,
             line_priors: Vec::new(),
+            relative_tolerance: orchard_graph::Params::default().relative_tol,
         }
     }
 }

@@ -167,7 +167,10 @@ pub fn run(
             .collect();
         build::add_line(&mut graph, i, &members, line.sigma_m, config.kernel)?;
     }
-    let r = optimize(&mut graph, &params(FINAL_MAX_ITERATIONS))?;
+    let r = optimize(
+        &mut graph,
+        &params(FINAL_MAX_ITERATIONS, config.relative_tolerance),
+    )?;
     report.optimizations += 1;
     report.iterations += r.iterations;
     report.final_chi2 = r.final_chi2;
@@ -250,6 +253,9 @@ fn check_config(c: &SlamConfig) -> Result<(), SlamError> {
     if c.reoptimize_every == 0 {
         return bad("reoptimize_every must be at least 1");
     }
+    if !(c.relative_tolerance.is_finite() && c.relative_tolerance >= 0.0) {
+        return bad("relative_tolerance must be finite and non-negative");
+    }
     if c.line_priors
         .iter()
         .any(|l| !(l.sigma_m.is_finite() && l.sigma_m > 0.0))
@@ -259,9 +265,10 @@ fn check_config(c: &SlamConfig) -> Result<(), SlamError> {
     Ok(())
 }
 
-fn params(max_iterations: usize) -> Params {
+fn params(max_iterations: usize, relative_tol: f64) -> Params {
     Params {
         max_iterations,
+        relative_tol,
         ..Params::default()
     }
 }
@@ -402,7 +409,10 @@ impl<'a> Incremental<'a> {
         max_iterations: usize,
         report: &mut SlamReport,
     ) -> Result<(), SlamError> {
-        let r = optimize(&mut self.graph, &params(max_iterations))?;
+        let r = optimize(
+            &mut self.graph,
+            &params(max_iterations, self.config.relative_tolerance),
+        )?;
         report.optimizations += 1;
         report.iterations += r.iterations;
         for (k, p) in self.poses.iter_mut().enumerate() {

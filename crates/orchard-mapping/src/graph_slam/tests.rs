@@ -270,6 +270,16 @@ fn bad_inputs_are_counted_or_typed_errors() {
         run(&w.odometry, &w.sightings, &bad),
         Err(SlamError::BadConfig(_))
     ));
+    for relative_tolerance in [f64::NAN, -1e-5] {
+        let bad = SlamConfig {
+            relative_tolerance,
+            ..SlamConfig::default()
+        };
+        assert!(matches!(
+            run(&w.odometry, &w.sightings, &bad),
+            Err(SlamError::BadConfig(m)) if m.contains("relative_tolerance")
+        ));
+    }
 }
 
 /// RMS distance (m) of the mapped landmarks labelled `labels` from their own best-fit line.
