@@ -60,7 +60,7 @@
 //! **Side slip.** With a tilt estimate, the odometry is given the slide down the cross slope
 //! of [`crate::attitude::with_side_slip`] with the gain k of maximum likelihood: the χ² of the
 //! lidar-aided graph (no association needed) at the gains of [`SIDE_SLIP_PROBES`], the vertex
-//! of the parabola through them. On `steep` it finds 0.206-0.219 (the simulator's is 0.2).
+//! of the parabola through them. On `steep` it finds 0.205-0.221 (the simulator's is 0.2).
 //!
 //! **Grade slip.** Likewise the gain g of the slip on grades ([`crate::attitude::with_grade_slip`]),
 //! which scales both the steps and the turns on the humps and slopes (shorter uphill, longer
