@@ -82,6 +82,11 @@ pub const LOOP_SEARCH_FRACTION: f64 = 0.25;
 /// Share of one lap's distance, from the anchor's sightings, within which passes belong to the
 /// constellation that fixes the rotation gap: the start headland, driven in ~12 % of a lap.
 pub const CONSTELLATION_FRACTION: f64 = 0.15;
+/// A pass closes a loop only if the vehicle's odometry heading there is within this of its
+/// heading at the anchor's first sighting, whole turns aside (rad, 60°): one lap's heading
+/// drift is a few degrees on `flat` and up to ~17° on `steep`, while a pass driven the other
+/// way round the corner is 180° off.
+pub const MAX_LOOP_HEADING_GAP_RAD: f64 = std::f64::consts::FRAC_PI_3;
 
 /// Why the paper's correction could not be applied.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -280,6 +285,7 @@ pub fn close_loops(
     );
     let mut closures = Vec::new();
     let mut poses = odometry.to_vec();
+    let heading_at = |s: &Sighting| pose_at(odometry, s.stamp).map_or(s.pose.theta, |p| p.theta);
     let (mut prev_end, mut rate) = (s_start, 0.0);
     for k in 1..=laps.max(1) {
         // Provisional path: the previous loop's heading-correction rate carried on.
@@ -291,9 +297,14 @@ pub fn close_loops(
         let means: Vec<Vec2> = passes.iter().map(|p| pass_mean(&trial, p)).collect();
         let expected = s_start + k as f64 * lap_len;
         let window = CONSTELLATION_FRACTION * lap_len;
+        // The loop ends where the drive comes back the way it started: a pass driven the other
+        // way (the corner's turn-round) gives no heading gap to close.
         let candidates: Vec<usize> = (1..passes.len())
             .filter(|&i| {
-                (sbar[i] - expected).abs() <= LOOP_SEARCH_FRACTION * lap_len && sbar[i] > prev_end
+                (sbar[i] - expected).abs() <= LOOP_SEARCH_FRACTION * lap_len
+                    && sbar[i] > prev_end
+                    && wrap_angle(heading_at(passes[i].last()) - heading_at(first.first())).abs()
+                        <= MAX_LOOP_HEADING_GAP_RAD
             })
             .collect();
         let Some((j, gap_m)) = find_anchor(
@@ -340,8 +351,7 @@ pub fn close_loops(
         let gamma_theta = if pairs > 0 {
             rate * loop_len + num.atan2(den)
         } else {
-            let th = |s: &Sighting| pose_at(odometry, s.stamp).map_or(s.pose.theta, |p| p.theta);
-            let raw = th(first.first()) - th(passes[j].last());
+            let raw = heading_at(first.first()) - heading_at(passes[j].last());
             let turns = (raw / std::f64::consts::TAU).round();
             raw - turns * std::f64::consts::TAU - (heading.last())
         };
