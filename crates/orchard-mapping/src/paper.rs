@@ -82,11 +82,13 @@ pub const LOOP_SEARCH_FRACTION: f64 = 0.25;
 /// Share of one lap's distance, from the anchor's sightings, within which passes belong to the
 /// constellation that fixes the rotation gap: the start headland, driven in ~12 % of a lap.
 pub const CONSTELLATION_FRACTION: f64 = 0.15;
-/// A pass closes a loop only if the vehicle's odometry heading there is within this of its
-/// heading at the anchor's first sighting, whole turns aside (rad, 60°): one lap's heading
-/// drift is a few degrees on `flat` and up to ~17° on `steep`, while a pass driven the other
-/// way round the corner is 180° off.
-pub const MAX_LOOP_HEADING_GAP_RAD: f64 = std::f64::consts::FRAC_PI_3;
+/// Without landmark pairs to measure it, the heading gap of a loop is the odometry heading's
+/// difference between the anchor's two sightings only when the vehicle passed it the same way
+/// both times: within this (rad, 45°; one lap's drift is a few degrees on `flat`, up to ~17°
+/// on `steep`). A pass driven another way (down the outer lane, square to the start headland,
+/// on the 3-row block of `tests/paper_mapping.rs`) measures the route's turn, not the drift,
+/// and the previous loop's rate is carried on instead.
+pub const MAX_LOOP_HEADING_GAP_RAD: f64 = std::f64::consts::FRAC_PI_4;
 
 /// Why the paper's correction could not be applied.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -297,14 +299,9 @@ pub fn close_loops(
         let means: Vec<Vec2> = passes.iter().map(|p| pass_mean(&trial, p)).collect();
         let expected = s_start + k as f64 * lap_len;
         let window = CONSTELLATION_FRACTION * lap_len;
-        // The loop ends where the drive comes back the way it started: a pass driven the other
-        // way (the corner's turn-round) gives no heading gap to close.
         let candidates: Vec<usize> = (1..passes.len())
             .filter(|&i| {
-                (sbar[i] - expected).abs() <= LOOP_SEARCH_FRACTION * lap_len
-                    && sbar[i] > prev_end
-                    && wrap_angle(heading_at(passes[i].last()) - heading_at(first.first())).abs()
-                        <= MAX_LOOP_HEADING_GAP_RAD
+                (sbar[i] - expected).abs() <= LOOP_SEARCH_FRACTION * lap_len && sbar[i] > prev_end
             })
             .collect();
         let Some((j, gap_m)) = find_anchor(
@@ -351,9 +348,12 @@ pub fn close_loops(
         let gamma_theta = if pairs > 0 {
             rate * loop_len + num.atan2(den)
         } else {
-            let raw = heading_at(first.first()) - heading_at(passes[j].last());
-            let turns = (raw / std::f64::consts::TAU).round();
-            raw - turns * std::f64::consts::TAU - (heading.last())
+            let raw = wrap_angle(heading_at(first.first()) - heading_at(passes[j].last()));
+            if raw.abs() <= MAX_LOOP_HEADING_GAP_RAD {
+                raw - heading.last()
+            } else {
+                rate * loop_len
+            }
         };
         heading = heading.with(s_end, heading.last() + gamma_theta);
         poses = corrected_path(odometry, &heading, &sx, &sy);
