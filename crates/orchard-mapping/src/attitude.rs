@@ -186,9 +186,16 @@ pub fn with_side_slip(poses: &[PlanarPose], tilt: &AttitudeTrack, k: f64) -> Vec
 /// ([`crate::graph_method`] estimates it); the distance driven (the wheels') is unchanged.
 pub fn with_grade_slip(poses: &[PlanarPose], tilt: &AttitudeTrack, g: f64) -> Vec<PlanarPose> {
     rescale_steps(poses, |t| {
-        let f = (1.0 + g * tilt.at(t).1.tan()).max(0.0);
+        let f = grade_slip_factor(g, tilt.at(t).1).max(0.0);
         (f, f)
     })
+}
+
+/// The grade-slip model's factor: the ground covered is 1 − g·γ = 1 + g·tan(pitch) of what the
+/// encoder counts (γ = −tan(pitch) the grade climbed, pitch positive nose down). Unclamped;
+/// callers bound it where the model stops being the ground.
+pub fn grade_slip_factor(g: f64, pitch: f64) -> f64 {
+    1.0 + g * pitch.tan()
 }
 
 /// The odometry re-integrated with every step's length and heading change scaled by the

@@ -375,7 +375,8 @@ impl Autopilot {
         // ds = ds_enc·(1 + g·tan pitch), with the pitch the trunks show (module docs).
         let tilt = self.tilt.tilt();
         let grade = tilt.map_or(1.0, |(_, pitch)| {
-            (1.0 + self.slip.grade * pitch.tan()).max(MIN_GRADE_SCALE)
+            orchard_mapping::attitude::grade_slip_factor(self.slip.grade, pitch)
+                .max(MIN_GRADE_SCALE)
         });
         let inc = inputs::Increment {
             distance_m: inc.distance_m * grade,
