@@ -181,6 +181,9 @@ pub fn map_bag(path: &Path, opts: &MapOptions) -> Result<MapOutput, MapError> {
 pub fn map_reader(bag: &BagReader, opts: &MapOptions) -> Result<MapOutput, MapError> {
     let label_path = bag.path().display().to_string();
     let t = &opts.topics;
+    // One pass over the bag for the three streams read below.
+    bag.preload(&[&t.joints, &t.motor, &t.scan])
+        .map_err(StreamError::from)?;
     let samples = encoder_samples(bag, &t.joints, &t.wheel_joint, &t.steer_joint)?;
     if samples.len() < 2 {
         return Err(MapError::Insufficient {
