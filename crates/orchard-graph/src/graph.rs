@@ -157,6 +157,25 @@ impl FactorKind {
         }
     }
 
+    /// The same factor on other variables: each index `i` becomes `map(i)`.
+    fn remapped(&self, map: impl Fn(usize) -> usize) -> Self {
+        let mut f = self.clone();
+        match &mut f {
+            Self::BetweenSe2 { from, to, .. } | Self::BetweenSe3 { from, to, .. } => {
+                *from = map(*from);
+                *to = map(*to);
+            }
+            Self::PriorSe2 { var, .. } | Self::PriorSe3 { var, .. } => *var = map(*var),
+            Self::PointSe2 { pose, point, .. }
+            | Self::RangeBearing2 { pose, point, .. }
+            | Self::PointSe3 { pose, point, .. } => {
+                *pose = map(*pose);
+                *point = map(*point);
+            }
+        }
+        f
+    }
+
     /// Whether the information matrix is symmetric positive definite and everything is finite.
     fn check(&self) -> std::result::Result<(), &'static str> {
         fn spd<const D: usize>(m: &nalgebra::SMatrix<f64, D, D>) -> bool {
@@ -326,6 +345,72 @@ impl Graph {
             msg: "cannot fix an unknown vertex".into(),
         })?;
         self.fixed[i] = true;
+        Ok(())
+    }
+
+    /// The part of the graph that moves when only the variables marked in `free` (by internal
+    /// index; fixed ones stay fixed) may: those variables, every factor on at least one of
+    /// them, and the factors' other variables, held fixed. Optimising it costs what the moving
+    /// part costs, however large the rest of the graph (a sliding window over a long drive).
+    /// Returns the subgraph and, for each of its variables, the internal index in `self`; see
+    /// [`Graph::update_from`].
+    pub fn subgraph(&self, free: &[bool]) -> Result<(Graph, Vec<usize>)> {
+        if free.len() != self.values.len() {
+            return Err(GraphError::BadVariable {
+                context: "subgraph".into(),
+                msg: format!(
+                    "{} free flags for {} variables",
+                    free.len(),
+                    self.values.len()
+                ),
+            });
+        }
+        let moves = |i: usize| free[i] && !self.fixed[i];
+        let mut sub = Graph::new();
+        let mut to_sub: HashMap<usize, usize> = HashMap::new();
+        let mut parent: Vec<usize> = Vec::new();
+        for f in &self.factors {
+            let (a, b) = f.kind.vars();
+            if !(moves(a) || b.is_some_and(moves)) {
+                continue;
+            }
+            for v in std::iter::once(a).chain(b) {
+                if let std::collections::hash_map::Entry::Vacant(e) = to_sub.entry(v) {
+                    let i = sub.add_variable(self.ids[v], self.values[v].clone())?;
+                    sub.fixed[i] = !moves(v);
+                    e.insert(i);
+                    parent.push(v);
+                }
+            }
+            sub.factors.push(Factor {
+                kind: f.kind.remapped(|v| to_sub[&v]),
+                kernel: f.kernel,
+            });
+        }
+        Ok((sub, parent))
+    }
+
+    /// Takes the estimate of the free variables of `sub`, a [`Graph::subgraph`] of this graph
+    /// whose variables are at `parent` here.
+    pub fn update_from(&mut self, sub: &Graph, parent: &[usize]) -> Result<()> {
+        if parent.len() != sub.values.len() || parent.iter().any(|&p| p >= self.values.len()) {
+            return Err(GraphError::BadVariable {
+                context: "subgraph".into(),
+                msg: "does not match this graph".into(),
+            });
+        }
+        for (i, &p) in parent.iter().enumerate() {
+            if !sub.fixed[i] {
+                if std::mem::discriminant(&sub.values[i]) != std::mem::discriminant(&self.values[p])
+                {
+                    return Err(GraphError::BadVariable {
+                        context: format!("vertex {}", self.ids[p]),
+                        msg: "variable type differs from the subgraph's".into(),
+                    });
+                }
+                self.values[p] = sub.values[i].clone();
+            }
+        }
         Ok(())
     }
 

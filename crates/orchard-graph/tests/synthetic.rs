@@ -281,3 +281,54 @@ fn chordal_initialisation_recovers_noisy_loops() {
     orchard_graph::chordal_initialise(&mut g).unwrap();
     assert!(max_err_se2(&g, &truth) < 0.5);
 }
+
+#[test]
+fn a_subgraph_solves_the_same_window_as_the_whole_graph_with_the_rest_fixed() {
+    let (g, _) = noisy_loop_se2(120, 0.02, 0.002, 5);
+    let window = 40..80;
+    let free: Vec<bool> = (0..g.len()).map(|i| window.contains(&i)).collect();
+
+    // The whole graph with everything outside the window fixed.
+    let mut whole = g.clone();
+    for i in (0..g.len()).filter(|i| !window.contains(i)) {
+        whole.fix(g.id(i)).unwrap();
+    }
+    // Both to convergence: the whole graph's cost includes the factors among fixed variables,
+    // so a relative stopping rule would stop the two at different points.
+    let tight = Params {
+        relative_tol: 1e-14,
+        absolute_tol: 1e-14,
+        ..Params::default()
+    };
+    optimize(&mut whole, &tight).unwrap();
+
+    let (mut sub, parent) = g.subgraph(&free).unwrap();
+    assert!(
+        sub.factors().len() < g.factors().len() / 2,
+        "{}",
+        sub.factors().len()
+    );
+    // The window, free, and the poses its factors reach, fixed.
+    assert!(sub.len() < g.len() / 2, "{}", sub.len());
+    for (i, &p) in parent.iter().enumerate() {
+        assert_eq!(sub.fixed()[i], !window.contains(&p), "variable {p}");
+    }
+    optimize(&mut sub, &tight).unwrap();
+    let mut windowed = g.clone();
+    windowed.update_from(&sub, &parent).unwrap();
+
+    for i in 0..g.len() {
+        let (Variable::Pose2(a), Variable::Pose2(b), Variable::Pose2(before)) =
+            (&whole.values()[i], &windowed.values()[i], &g.values()[i])
+        else {
+            panic!("poses expected");
+        };
+        let d = se2::log(&a.inv_mul(b)).norm();
+        assert!(d < 1e-9, "variable {i}: {d}");
+        if !window.contains(&i) {
+            assert_eq!(b, before, "variable {i} outside the window moved");
+        }
+    }
+    // A mask of the wrong length is an error, not a panic.
+    assert!(g.subgraph(&free[1..]).is_err());
+}

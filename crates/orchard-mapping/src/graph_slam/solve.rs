@@ -1,6 +1,8 @@
 //! The back end's driver: sighting validation, keyframes, incremental association with periodic
-//! re-optimisation, final optimisation, re-association with duplicate merging, pruning, final
-//! optimisation and landmark marginals (see the module documentation of [`super`]).
+//! re-optimisation (or, when every sighting is labelled, optimisation in sliding windows that
+//! start the final solve near its optimum, [`CHAIN_WINDOW_M`]), final optimisation,
+//! re-association with duplicate merging, pruning, final optimisation and landmark marginals
+//! (see the module documentation of [`super`]).
 
 use super::association::{
     nearest, Decision, DriftModel, LandmarkState, WorldSighting, CANDIDATE_RADIUS_M, REVISIT_GAP_M,
@@ -23,6 +25,18 @@ use std::time::Instant;
 pub const PERIODIC_MAX_ITERATIONS: usize = 10;
 /// Iteration cap of the final optimisations.
 pub const FINAL_MAX_ITERATIONS: usize = 100;
+/// With every sighting labelled (no association to serve), the drive is optimised in windows
+/// while keyframes are added: every this far driven (m), the keyframes of the last two windows
+/// and the landmarks they see are optimised as a subgraph with everything older held fixed,
+/// and later keyframes start from the result. A single solve from dead reckoning has to turn
+/// the whole drive's heading drift at once: on two laps of a block a tenth of a radian swings
+/// poses 100 m on by metres, far outside the linearisation's reach, and Levenberg-Marquardt
+/// crawls there in damped steps (`flat` seed 1: 12 iterations and 26 factorisations, still
+/// 2 units of χ² short of the optimum). Started from the windowed estimate the final solve
+/// only evens out the joins between windows: 2 iterations there.
+pub const CHAIN_WINDOW_M: f64 = 40.0;
+/// The window solves stop at this relative cost decrease: they only start the final solve.
+pub const WINDOW_RELATIVE_TOLERANCE: f64 = 1e-3;
 
 /// Runs graph SLAM on a dense odometry track and landmark sightings.
 ///
@@ -90,8 +104,10 @@ pub fn run(
     prepared.sort_by_key(|p| p.keyframe);
 
     let mut state = Incremental::new(&kfs, config);
-    // Periodic re-optimisation only serves the association of unlabelled sightings.
+    // Periodic re-optimisation only serves the association of unlabelled sightings; with every
+    // sighting labelled the drive is optimised in windows instead.
     state.periodic = prepared.iter().any(|p| p.label.is_none());
+    state.windowed = !state.periodic;
     for k in 0..kfs.len() {
         state.step(k, &prepared, &mut report)?;
     }
@@ -285,6 +301,10 @@ struct Incremental<'a> {
     drift: DriftModel,
     cursor: usize,
     periodic: bool,
+    /// Optimise in windows of [`CHAIN_WINDOW_M`] (see there).
+    windowed: bool,
+    /// Distance driven at the last window optimisation.
+    last_window_m: f64,
 }
 
 impl<'a> Incremental<'a> {
@@ -300,6 +320,8 @@ impl<'a> Incremental<'a> {
             drift: DriftModel::default(),
             cursor: 0,
             periodic: true,
+            windowed: false,
+            last_window_m: 0.0,
         }
     }
 
@@ -399,6 +421,51 @@ impl<'a> Incremental<'a> {
         }
         if self.periodic && (k + 1).is_multiple_of(self.config.reoptimize_every) {
             self.optimize(PERIODIC_MAX_ITERATIONS, report)?;
+        }
+        if self.windowed && kf.distance - self.last_window_m >= CHAIN_WINDOW_M {
+            self.last_window_m = kf.distance;
+            self.optimize_window(k, report)?;
+        }
+        Ok(())
+    }
+
+    /// Optimises the keyframes driven within two windows of keyframe `k` and the landmarks
+    /// they see, as a subgraph with everything it touches outside held fixed.
+    fn optimize_window(&mut self, k: usize, report: &mut SlamReport) -> Result<(), SlamError> {
+        let from_m = self.kfs[k].distance - 2.0 * CHAIN_WINDOW_M;
+        let from = self.kfs[..=k].partition_point(|kf| kf.distance < from_m);
+        let mut free = vec![false; self.graph.len()];
+        for kk in from..=k {
+            if let Some(i) = self.graph.index_of(build::keyframe_id(kk)) {
+                free[i] = true;
+            }
+        }
+        for (j, l) in self.landmarks.iter().enumerate() {
+            if l.last_keyframe >= from {
+                if let Some(i) = self.graph.index_of(landmark_id(j)) {
+                    free[i] = true;
+                }
+            }
+        }
+        let (mut window, parent) = self.graph.subgraph(&free)?;
+        let r = optimize(
+            &mut window,
+            &params(PERIODIC_MAX_ITERATIONS, WINDOW_RELATIVE_TOLERANCE),
+        )?;
+        report.optimizations += 1;
+        report.iterations += r.iterations;
+        self.graph.update_from(&window, &parent)?;
+        for (kk, p) in self.poses.iter_mut().enumerate().skip(from) {
+            if let Some(e) = build::pose_of(&self.graph, kk) {
+                *p = e;
+            }
+        }
+        for (j, l) in self.landmarks.iter_mut().enumerate() {
+            if l.last_keyframe >= from {
+                if let Some(e) = build::point_of(&self.graph, j) {
+                    l.position = e;
+                }
+            }
         }
         Ok(())
     }
