@@ -108,6 +108,10 @@ pub struct SlamConfig {
     /// The optimiser stops when an iteration lowers the cost by less than this fraction
     /// ([`orchard_graph::Params::relative_tol`]; default GTSAM's 10⁻⁵).
     pub relative_tolerance: f64,
+    /// With every sighting labelled, optimise the drive in sliding windows this long (m) while
+    /// keyframes are added, so that the final solve starts near its optimum
+    /// ([`solve::CHAIN_WINDOW_M`], the default); `None` solves once from dead reckoning.
+    pub window_m: Option<f64>,
 }
 
 /// A prior that some labelled landmarks stand on one straight line: the trunks and end posts
@@ -138,6 +142,7 @@ impl Default for SlamConfig {
             kernel: Some(RobustKernel::Cauchy(ROBUST_KERNEL_WIDTH)),
             marginal_labels: None,
             line_priors: Vec::new(),
+            window_m: Some(solve::CHAIN_WINDOW_M),
             relative_tolerance: orchard_graph::Params::default().relative_tol,
         }
     }

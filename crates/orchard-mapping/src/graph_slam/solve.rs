@@ -26,8 +26,9 @@ pub const PERIODIC_MAX_ITERATIONS: usize = 10;
 /// Iteration cap of the final optimisations.
 pub const FINAL_MAX_ITERATIONS: usize = 100;
 /// With every sighting labelled (no association to serve), the drive is optimised in windows
-/// while keyframes are added: every this far driven (m), the keyframes of the last two windows
-/// and the landmarks they see are optimised as a subgraph with everything older held fixed,
+/// while keyframes are added: every this far driven (m), the keyframes of the last window and
+/// [`WINDOW_OVERLAP_M`] before it, and the landmarks they see, are optimised as a subgraph with
+/// everything older held fixed,
 /// and later keyframes start from the result. A single solve from dead reckoning has to turn
 /// the whole drive's heading drift at once: on two laps of a block a tenth of a radian swings
 /// poses 100 m on by metres, far outside the linearisation's reach, and Levenberg-Marquardt
@@ -35,8 +36,14 @@ pub const FINAL_MAX_ITERATIONS: usize = 100;
 /// 2 units of χ² short of the optimum). Started from the windowed estimate the final solve
 /// only evens out the joins between windows: 2 iterations there.
 pub const CHAIN_WINDOW_M: f64 = 40.0;
-/// The window solves stop at this relative cost decrease: they only start the final solve.
+/// Driving (m) before each window that its solve moves too, so that a window's first keyframes
+/// are not held by the fixed past alone.
+pub const WINDOW_OVERLAP_M: f64 = 20.0;
+/// The window solves stop at this relative cost decrease or after [`WINDOW_MAX_ITERATIONS`]:
+/// they only start the final solve (on `flat` seed 1 a cap of 3 and 10 give the same map).
 pub const WINDOW_RELATIVE_TOLERANCE: f64 = 1e-3;
+/// Iteration cap of a window solve.
+pub const WINDOW_MAX_ITERATIONS: usize = 3;
 
 /// Runs graph SLAM on a dense odometry track and landmark sightings.
 ///
@@ -107,7 +114,7 @@ pub fn run(
     // Periodic re-optimisation only serves the association of unlabelled sightings; with every
     // sighting labelled the drive is optimised in windows instead.
     state.periodic = prepared.iter().any(|p| p.label.is_none());
-    state.windowed = !state.periodic;
+    state.windowed = !state.periodic && config.window_m.is_some();
     for k in 0..kfs.len() {
         state.step(k, &prepared, &mut report)?;
     }
@@ -272,6 +279,9 @@ fn check_config(c: &SlamConfig) -> Result<(), SlamError> {
     if !(c.relative_tolerance.is_finite() && c.relative_tolerance >= 0.0) {
         return bad("relative_tolerance must be finite and non-negative");
     }
+    if c.window_m.is_some_and(|w| !(w.is_finite() && w > 0.0)) {
+        return bad("window_m must be finite and positive");
+    }
     if c.line_priors
         .iter()
         .any(|l| !(l.sigma_m.is_finite() && l.sigma_m > 0.0))
@@ -301,7 +311,7 @@ struct Incremental<'a> {
     drift: DriftModel,
     cursor: usize,
     periodic: bool,
-    /// Optimise in windows of [`CHAIN_WINDOW_M`] (see there).
+    /// Optimise in windows of [`SlamConfig::window_m`] (see [`CHAIN_WINDOW_M`]).
     windowed: bool,
     /// Distance driven at the last window optimisation.
     last_window_m: f64,
@@ -422,17 +432,24 @@ impl<'a> Incremental<'a> {
         if self.periodic && (k + 1).is_multiple_of(self.config.reoptimize_every) {
             self.optimize(PERIODIC_MAX_ITERATIONS, report)?;
         }
-        if self.windowed && kf.distance - self.last_window_m >= CHAIN_WINDOW_M {
-            self.last_window_m = kf.distance;
-            self.optimize_window(k, report)?;
+        if let Some(window_m) = self.config.window_m.filter(|_| self.windowed) {
+            if kf.distance - self.last_window_m >= window_m {
+                self.last_window_m = kf.distance;
+                self.optimize_window(k, window_m, report)?;
+            }
         }
         Ok(())
     }
 
-    /// Optimises the keyframes driven within two windows of keyframe `k` and the landmarks
-    /// they see, as a subgraph with everything it touches outside held fixed.
-    fn optimize_window(&mut self, k: usize, report: &mut SlamReport) -> Result<(), SlamError> {
-        let from_m = self.kfs[k].distance - 2.0 * CHAIN_WINDOW_M;
+    /// Optimises the keyframes driven within `window_m` + [`WINDOW_OVERLAP_M`] of keyframe `k`
+    /// and the landmarks they see, as a subgraph with everything it touches outside held fixed.
+    fn optimize_window(
+        &mut self,
+        k: usize,
+        window_m: f64,
+        report: &mut SlamReport,
+    ) -> Result<(), SlamError> {
+        let from_m = self.kfs[k].distance - window_m - WINDOW_OVERLAP_M;
         let from = self.kfs[..=k].partition_point(|kf| kf.distance < from_m);
         let mut free = vec![false; self.graph.len()];
         for kk in from..=k {
@@ -450,7 +467,7 @@ impl<'a> Incremental<'a> {
         let (mut window, parent) = self.graph.subgraph(&free)?;
         let r = optimize(
             &mut window,
-            &params(PERIODIC_MAX_ITERATIONS, WINDOW_RELATIVE_TOLERANCE),
+            &params(WINDOW_MAX_ITERATIONS, WINDOW_RELATIVE_TOLERANCE),
         )?;
         report.optimizations += 1;
         report.iterations += r.iterations;

@@ -372,3 +372,46 @@ fn failure_large_drift_breaks_nearest_neighbour_association() {
     );
     assert!(out.landmarks.len() != w.landmarks.len() || slam > 3.0 * RANGE_SIGMA);
 }
+
+#[test]
+fn windowed_start_reaches_the_optimum_of_a_fully_converged_single_solve() {
+    // Eight laps with a heading bias: dead reckoning swings the far end of the drive by
+    // metres, and every sighting is labelled (its true landmark), so the drive is solved in
+    // windows before the final solve.
+    let mut w = simulate(5, 8, 0.003);
+    for (s, &t) in w.sightings.iter_mut().zip(&w.truth_ids) {
+        s.landmark = Some(t as u64);
+    }
+    let windowed = run(&w.odometry, &w.sightings, &SlamConfig::default()).expect("windowed");
+    let reference = run(
+        &w.odometry,
+        &w.sightings,
+        &SlamConfig {
+            window_m: None,
+            relative_tolerance: 1e-12,
+            ..SlamConfig::default()
+        },
+    )
+    .expect("single solve");
+    assert!(windowed.report.optimizations > 5, "{:?}", windowed.report);
+    assert_eq!(reference.report.optimizations, 1);
+    let (a, b) = (windowed.report.final_chi2, reference.report.final_chi2);
+    assert!((a - b).abs() <= 1e-4 * b, "windowed χ² {a}, converged {b}");
+    let worst = windowed
+        .landmarks
+        .iter()
+        .zip(&reference.landmarks)
+        .map(|(p, q)| (p.position - q.position).norm())
+        .fold(0.0, f64::max);
+    assert!(worst < 0.005, "landmarks differ by up to {worst} m");
+    assert!(slam_rmse(&w, &windowed) < 3.0 * RANGE_SIGMA);
+    // A window length that is not positive is a configuration error.
+    let bad = SlamConfig {
+        window_m: Some(0.0),
+        ..SlamConfig::default()
+    };
+    assert!(matches!(
+        run(&w.odometry, &w.sightings, &bad),
+        Err(SlamError::BadConfig(_))
+    ));
+}
