@@ -60,7 +60,8 @@
 //! **Side slip.** With a tilt estimate, the odometry is given the slide down the cross slope
 //! of [`crate::attitude::with_side_slip`] with the gain k of maximum likelihood: the χ² of the
 //! lidar-aided graph (no association needed) at the gains of [`SIDE_SLIP_PROBES`], the vertex
-//! of the parabola through them. On `steep` it finds 0.205-0.221 (the simulator's is 0.2).
+//! of the parabola through them, on drives whose cross slope reaches
+//! [`MIN_CROSS_SLOPE_FOR_SLIP`] only. On `steep` it finds 0.205-0.221 (the simulator's is 0.2).
 //!
 //! **Grade slip.** Likewise the gain g of the slip on grades ([`crate::attitude::with_grade_slip`]),
 //! which scales both the steps and the turns on the humps and slopes (shorter uphill, longer
@@ -197,6 +198,16 @@ pub const MIN_GRADE_FOR_SLIP: f64 = 0.03;
 fn mean_grade(tilt: &AttitudeTrack) -> f64 {
     let s = tilt.samples();
     s.iter().map(|t| t.pitch.tan().abs()).sum::<f64>() / s.len().max(1) as f64
+}
+/// The side slip is estimated only on drives whose mean |tan(roll)| reaches this (≈1.7°), as
+/// the grade slip: on `flat` (0.3° across) a slippery gain of 0.2 would slide the vehicle
+/// 1 cm along a 100 m lane, the probes cannot resolve it (they found 0.018 where the
+/// simulator's nominal gain is 0.05), and their three solves were a sixth of the mapping time.
+pub const MIN_CROSS_SLOPE_FOR_SLIP: f64 = 0.03;
+/// Mean |tan(roll)| over the tilt samples (0 without samples).
+fn mean_cross_slope(tilt: &AttitudeTrack) -> f64 {
+    let s = tilt.samples();
+    s.iter().map(|t| t.roll.tan().abs()).sum::<f64>() / s.len().max(1) as f64
 }
 /// Grade-slip gains at which the lidar-aided graph's χ² is evaluated to estimate the gain: no
 /// extra slip on grades, and the range of wet grass (terramechanics puts slip at a few tenths
@@ -735,7 +746,7 @@ pub fn map_graph(
     straight_rows: bool,
 ) -> Result<GraphMap, SlamError> {
     let cfg = config();
-    let side_slip_gain = if tilt.is_empty() {
+    let side_slip_gain = if tilt.is_empty() || mean_cross_slope(tilt) < MIN_CROSS_SLOPE_FOR_SLIP {
         0.0
     } else {
         side_slip_gain(det, odometry, tilt, &cfg)
