@@ -122,6 +122,7 @@
 
 use nalgebra::Vector2;
 use orchard_core::Vec2;
+use orchard_graph::RobustKernel;
 use orchard_io::map::LandmarkRole;
 
 use crate::attitude::{with_side_slip, AttitudeTrack};
@@ -275,6 +276,14 @@ pub struct GraphMap {
     pub report: graph_slam::SlamReport,
 }
 
+/// The robust kernel on post sightings is this many times wider than on trunk sightings (a
+/// post sighting at 9σ keeps half its weight). Post passes are associated as whole passes,
+/// checked across visits; a pass that sits far off the others is mostly the drift of the
+/// lane it was seen from, the one measurement that can pull that lane over: on `steep` seed
+/// 11 a pass of row 1's start post seen from the outer lane, 0.42 m off, was taken for an
+/// outlier and the outer lane stayed 0.4 m out (map 0.411 m; 0.315 m with this).
+pub const POST_KERNEL_SCALE: f64 = 3.0;
+
 /// The back-end configuration used by the graph method.
 pub fn config() -> SlamConfig {
     SlamConfig {
@@ -284,6 +293,12 @@ pub fn config() -> SlamConfig {
             bearing_sigma: SIGHTING_BEARING_SIGMA_RAD,
         },
         marginal_labels: Some(0..TRUNK_LABEL_BASE),
+        labelled_kernel: Some((
+            0..TRUNK_LABEL_BASE,
+            Some(RobustKernel::Cauchy(
+                POST_KERNEL_SCALE * graph_slam::ROBUST_KERNEL_WIDTH,
+            )),
+        )),
         ..SlamConfig::default()
     }
 }

@@ -169,7 +169,7 @@ pub fn build_full(
     positions: &[Option<Vector2<f64>>],
     assoc: &[(Prepared, usize)],
     noise: &OdometryNoise,
-    kernel: Option<RobustKernel>,
+    kernel_for: impl Fn(Option<u64>) -> Option<RobustKernel>,
 ) -> Result<Graph, GraphError> {
     let mut g = Graph::new();
     for (k, p) in poses.iter().enumerate() {
@@ -181,7 +181,7 @@ pub fn build_full(
         }
     }
     for (s, j) in assoc {
-        add_sighting(&mut g, s, *j, kernel)?;
+        add_sighting(&mut g, s, *j, kernel_for(s.label))?;
     }
     Ok(g)
 }

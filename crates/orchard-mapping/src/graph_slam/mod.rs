@@ -99,6 +99,9 @@ pub struct SlamConfig {
     pub min_sightings: usize,
     /// Kernel on the range-bearing factors.
     pub kernel: Option<RobustKernel>,
+    /// Sightings whose label is in this range take this kernel instead of [`Self::kernel`]
+    /// (`None`: every sighting takes [`Self::kernel`]).
+    pub labelled_kernel: Option<(std::ops::Range<u64>, Option<RobustKernel>)>,
     /// Labels of the landmarks that get a marginal covariance (`None`: every landmark); the
     /// others get a zero matrix. Marginals cost two sparse solves per landmark.
     pub marginal_labels: Option<std::ops::Range<u64>>,
@@ -128,6 +131,16 @@ pub struct LinePrior {
     pub sigma_m: f64,
 }
 
+impl SlamConfig {
+    /// The kernel of a sighting with `label` ([`Self::labelled_kernel`], else [`Self::kernel`]).
+    pub fn kernel_for(&self, label: Option<u64>) -> Option<RobustKernel> {
+        match (&self.labelled_kernel, label) {
+            (Some((range, kernel)), Some(l)) if range.contains(&l) => *kernel,
+            _ => self.kernel,
+        }
+    }
+}
+
 impl Default for SlamConfig {
     fn default() -> Self {
         Self {
@@ -143,6 +156,7 @@ impl Default for SlamConfig {
             marginal_labels: None,
             line_priors: Vec::new(),
             window_m: Some(solve::CHAIN_WINDOW_M),
+            labelled_kernel: None,
             relative_tolerance: orchard_graph::Params::default().relative_tol,
         }
     }

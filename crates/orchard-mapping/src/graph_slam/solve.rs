@@ -174,7 +174,7 @@ pub fn run(
         &positions,
         &assoc,
         &config.odometry_noise,
-        config.kernel,
+        |label| config.kernel_for(label),
     )?;
     // Line priors on the labelled landmarks that were kept.
     let by_label: HashMap<u64, usize> = kept
@@ -427,7 +427,7 @@ impl<'a> Incremental<'a> {
                 v.push(k);
             }
             used.push(j);
-            build::add_sighting(&mut self.graph, s, j, self.config.kernel)?;
+            build::add_sighting(&mut self.graph, s, j, self.config.kernel_for(s.label))?;
         }
         if self.periodic && (k + 1).is_multiple_of(self.config.reoptimize_every) {
             self.optimize(PERIODIC_MAX_ITERATIONS, report)?;

@@ -415,3 +415,17 @@ fn windowed_start_reaches_the_optimum_of_a_fully_converged_single_solve() {
         Err(SlamError::BadConfig(_))
     ));
 }
+
+#[test]
+fn labelled_kernel_applies_to_its_labels_only() {
+    use orchard_graph::RobustKernel;
+    let wide = Some(RobustKernel::Cauchy(9.0));
+    let config = SlamConfig {
+        labelled_kernel: Some((0..10, wide)),
+        ..SlamConfig::default()
+    };
+    assert_eq!(config.kernel_for(Some(3)), wide);
+    assert_eq!(config.kernel_for(Some(10)), config.kernel);
+    assert_eq!(config.kernel_for(None), config.kernel);
+    assert_eq!(SlamConfig::default().kernel_for(Some(3)), SlamConfig::default().kernel);
+}
