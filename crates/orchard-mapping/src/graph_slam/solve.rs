@@ -28,10 +28,10 @@ pub const FINAL_MAX_ITERATIONS: usize = 100;
 /// With every sighting labelled (no association to serve), the drive is optimised in windows
 /// while keyframes are added: every this far driven (m), the keyframes of the last window and
 /// [`WINDOW_OVERLAP_M`] before it, and the landmarks they see, are optimised as a subgraph with
-/// everything older held fixed,
-/// and later keyframes start from the result. A single solve from dead reckoning has to turn
-/// the whole drive's heading drift at once: on two laps of a block a tenth of a radian swings
-/// poses 100 m on by metres, far outside the linearisation's reach, and Levenberg-Marquardt
+/// everything older held fixed, and later keyframes start from the result. A single solve
+/// from dead reckoning has to turn the whole drive's heading drift at once: on two laps of a
+/// block a tenth of a radian swings poses 100 m on by metres, far outside the
+/// linearisation's reach, and Levenberg-Marquardt
 /// crawls there in damped steps (`flat` seed 1: 12 iterations and 26 factorisations, still
 /// 2 units of χ² short of the optimum). Started from the windowed estimate the final solve
 /// only evens out the joins between windows: 2 iterations there.
@@ -114,7 +114,7 @@ pub fn run(
     // Periodic re-optimisation only serves the association of unlabelled sightings; with every
     // sighting labelled the drive is optimised in windows instead.
     state.periodic = prepared.iter().any(|p| p.label.is_none());
-    state.windowed = !state.periodic && config.window_m.is_some();
+    state.window_m = config.window_m.filter(|_| !state.periodic);
     for k in 0..kfs.len() {
         state.step(k, &prepared, &mut report)?;
     }
@@ -311,8 +311,9 @@ struct Incremental<'a> {
     drift: DriftModel,
     cursor: usize,
     periodic: bool,
-    /// Optimise in windows of [`SlamConfig::window_m`] (see [`CHAIN_WINDOW_M`]).
-    windowed: bool,
+    /// Window length when the drive is optimised in windows ([`SlamConfig::window_m`], only
+    /// with every sighting labelled; see [`CHAIN_WINDOW_M`]).
+    window_m: Option<f64>,
     /// Distance driven at the last window optimisation.
     last_window_m: f64,
 }
@@ -330,7 +331,7 @@ impl<'a> Incremental<'a> {
             drift: DriftModel::default(),
             cursor: 0,
             periodic: true,
-            windowed: false,
+            window_m: None,
             last_window_m: 0.0,
         }
     }
@@ -432,11 +433,12 @@ impl<'a> Incremental<'a> {
         if self.periodic && (k + 1).is_multiple_of(self.config.reoptimize_every) {
             self.optimize(PERIODIC_MAX_ITERATIONS, report)?;
         }
-        if let Some(window_m) = self.config.window_m.filter(|_| self.windowed) {
-            if kf.distance - self.last_window_m >= window_m {
+        match self.window_m {
+            Some(window_m) if kf.distance - self.last_window_m >= window_m => {
                 self.last_window_m = kf.distance;
                 self.optimize_window(k, window_m, report)?;
             }
+            _ => {}
         }
         Ok(())
     }

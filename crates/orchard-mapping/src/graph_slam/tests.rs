@@ -427,5 +427,8 @@ fn labelled_kernel_applies_to_its_labels_only() {
     assert_eq!(config.kernel_for(Some(3)), wide);
     assert_eq!(config.kernel_for(Some(10)), config.kernel);
     assert_eq!(config.kernel_for(None), config.kernel);
-    assert_eq!(SlamConfig::default().kernel_for(Some(3)), SlamConfig::default().kernel);
+    assert_eq!(
+        SlamConfig::default().kernel_for(Some(3)),
+        SlamConfig::default().kernel
+    );
 }
