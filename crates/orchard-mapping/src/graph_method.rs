@@ -30,8 +30,9 @@
 //!    hypothesis with the highest score wins: the distinct landmarks matched within
 //!    [`PASS_GATE_M`] after a least-squares refit on them, each counted as
 //!    exp(−d²/2σ²) ([`REGISTRATION_SIGMA_M`]) so a match 0.3 m off counts little, less
-//!    the visit points it puts where the earlier laps looked and saw no post (negative
-//!    evidence, [`CONTRADICTION_RADIUS_M`]); scores within [`SCORE_TIE_TOLERANCE`] of the best
+//!    the visit points it puts where the earlier laps looked and saw no post and the earlier
+//!    landmarks it puts where this visit looked and saw none (negative evidence,
+//!    [`CONTRADICTION_RADIUS_M`]); scores within [`SCORE_TIE_TOLERANCE`] of the best
 //!    are tied and the smallest displacement among them wins;
 //! 3. the passes the registration brings within [`PASS_GATE_M`] of a revisited landmark join
 //!    it, and the graph built so far is optimised (the first re-observed posts pull the
@@ -96,7 +97,11 @@
 //! there, though: a shifted registration puts those end posts where the earlier lap's vehicle
 //! had them in view ([`VIEW_RANGE_M`], [`VIEW_HALF_ANGLE_RAD`]) and found nothing. Each such
 //! point counts against the hypothesis. On `steep` (a lap's drift 10-17 m) the displacement
-//! tie-break alone took a two-spacing shift on the first loop closure.
+//! tie-break alone took a two-spacing shift on the first loop closure. The same holds the
+//! other way round: a shifted registration puts an earlier landmark in front of this visit's
+//! own vehicle poses, where this visit saw nothing, and that counts against it too. On
+//! `steep` without the corner landmarks, seed 1, the drive's last visit (the start side's
+//! first five posts, 4-5 m of drift) matched them one post over and lost the corner post.
 //!
 //! Known failure cases: on a headland of evenly spaced posts, drift of about half the spacing
 //! with an end post seen on one lap only, and no view of the place it would be shifted to,
@@ -435,11 +440,19 @@ fn refine(points: &[Vec2], targets: &[Vec2], pairs: &[(usize, usize)]) -> Option
     })
 }
 
-/// A vehicle pose of an earlier visit, as the place it had in view.
+/// A vehicle pose from which posts were sighted, as the place it had in view.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Viewpoint {
     at: Vec2,
     heading: f64,
+}
+
+/// The places in view during a registration: the earlier visits' (in the targets' frame) and
+/// the registered visit's own (in its points' frame).
+#[derive(Debug, Clone, Default, PartialEq)]
+struct Views {
+    earlier: Vec<Viewpoint>,
+    own: Vec<Viewpoint>,
 }
 
 impl Viewpoint {
@@ -450,19 +463,40 @@ impl Viewpoint {
     }
 }
 
-/// Visit points that `h` puts in a place an earlier visit had in view (`views`) but farther than
-/// [`CONTRADICTION_RADIUS_M`] from every target: posts the earlier visit would have seen.
-fn contradictions(h: &Similarity, points: &[Vec2], targets: &[Vec2], views: &[Viewpoint]) -> usize {
-    points
+/// The two kinds of negative evidence against `h`: visit points that `h` puts in a place an
+/// earlier visit had in view (`views.earlier`) but farther than [`CONTRADICTION_RADIUS_M`] from
+/// every target (posts the earlier visit would have seen), plus targets that `h` puts in view of
+/// this visit's own vehicle poses (`views.own`, moved by `h`) but farther than
+/// [`CONTRADICTION_RADIUS_M`] from every visit point (posts this visit would have seen).
+fn contradictions(h: &Similarity, points: &[Vec2], targets: &[Vec2], views: &Views) -> usize {
+    let placed: Vec<Vec2> = points.iter().map(|p| h.apply(*p)).collect();
+    let unseen_by_earlier = placed
         .iter()
-        .map(|p| h.apply(*p))
         .filter(|q| {
             targets
                 .iter()
-                .all(|t| (t - q).norm() > CONTRADICTION_RADIUS_M)
-                && views.iter().any(|v| v.sees(*q))
+                .all(|t| (t - *q).norm() > CONTRADICTION_RADIUS_M)
+                && views.earlier.iter().any(|v| v.sees(**q))
         })
-        .count()
+        .count();
+    let own: Vec<Viewpoint> = views
+        .own
+        .iter()
+        .map(|v| Viewpoint {
+            at: h.apply(v.at),
+            heading: v.heading + h.theta,
+        })
+        .collect();
+    let unseen_by_this = targets
+        .iter()
+        .filter(|t| {
+            placed
+                .iter()
+                .all(|q| (*t - q).norm() > CONTRADICTION_RADIUS_M)
+                && own.iter().any(|v| v.sees(**t))
+        })
+        .count();
+    unseen_by_earlier + unseen_by_this
 }
 
 /// Mean displacement of the visit points under `h` (m).
@@ -477,7 +511,7 @@ fn displacement(h: &Similarity, points: &[Vec2]) -> f64 {
 /// `views` — wins, ties (within [`SCORE_TIE_TOLERANCE`]) to the smallest displacement (drift grows with distance, so the smaller correction is the likelier
 /// one on a row of evenly spaced posts). Accepted only with at least
 /// [`MIN_REGISTRATION_INLIERS`] targets matched.
-fn register(points: &[Vec2], targets: &[Vec2], views: &[Viewpoint]) -> Option<Similarity> {
+fn register(points: &[Vec2], targets: &[Vec2], views: &Views) -> Option<Similarity> {
     // (score, displacement, hypothesis)
     let mut hypotheses: Vec<(f64, f64, Similarity)> = Vec::new();
     for (i, a) in points.iter().enumerate() {
@@ -660,19 +694,15 @@ fn grade_slip_gain(
 /// Spacing of the viewpoints kept from earlier visits (m driven).
 const VIEWPOINT_SPACING_M: f64 = 1.0;
 
-/// The vehicle poses (placed with the latest estimate) of the sightings of the associated
-/// passes `done` whose landmark is among `old`, about one per [`VIEWPOINT_SPACING_M`] driven.
+/// The vehicle poses (placed with the latest estimate) of the sightings of the passes
+/// `passes`, about one per [`VIEWPOINT_SPACING_M`] driven.
 fn viewpoints(
     det: &Detections,
-    done: &[usize],
-    labels: &[u64],
-    old: &[usize],
+    passes: impl Iterator<Item = usize>,
     estimate: Option<&SlamOutput>,
 ) -> Vec<Viewpoint> {
-    let mut poses: Vec<PlanarPose> = done
-        .iter()
-        .filter(|&&i| old.contains(&(labels[i] as usize)))
-        .flat_map(|&i| det.passes[i].sightings.iter().map(|s| s.pose))
+    let mut poses: Vec<PlanarPose> = passes
+        .flat_map(|i| det.passes[i].sightings.iter().map(|s| s.pose))
         .collect();
     poses.sort_by(|a, b| a.distance.total_cmp(&b.distance));
     poses.dedup_by(|b, a| (b.distance - a.distance).abs() < VIEWPOINT_SPACING_M);
@@ -994,7 +1024,14 @@ fn associate(
         let h = if targets.len() >= MIN_REGISTRATION_INLIERS
             && points.len() >= MIN_REGISTRATION_INLIERS
         {
-            let views = viewpoints(det, &done, &labels, &old, estimate.as_ref());
+            let earlier = done
+                .iter()
+                .copied()
+                .filter(|&i| old.contains(&(labels[i] as usize)));
+            let views = Views {
+                earlier: viewpoints(det, earlier, estimate.as_ref()),
+                own: viewpoints(det, visit.iter().copied(), estimate.as_ref()),
+            };
             register(&points, &targets, &views)
         } else {
             None
@@ -1212,7 +1249,7 @@ mod tests {
         let truth_second = side(8, -2.0);
         let drift = Similarity::rigid(0.044, Vec2::new(-1.5, -0.6));
         let seen = moved(&truth_second, &drift);
-        let h = register(&seen, &first, &[]).expect("registered");
+        let h = register(&seen, &first, &Views::default()).expect("registered");
         for (p, t) in seen.iter().zip(&truth_second).skip(1) {
             assert!(
                 (h.apply(*p) - t).norm() < 0.05,
@@ -1232,7 +1269,7 @@ mod tests {
         let truth_second = side(8, -2.0);
         let drift = Similarity::rigid(0.0, Vec2::new(2.7, 0.0));
         let seen = moved(&truth_second, &drift);
-        let h = register(&seen, &first, &[]).expect("registered");
+        let h = register(&seen, &first, &Views::default()).expect("registered");
         let shift = h.apply(seen[1]) - seen[1];
         assert!((shift.x - (5.0 - 2.7)).abs() < 0.05, "{shift:?}");
     }
@@ -1252,11 +1289,56 @@ mod tests {
                 heading: 0.0,
             })
             .collect();
-        let blind = register(&seen, &first, &[]).expect("registered");
+        let blind = register(&seen, &first, &Views::default()).expect("registered");
         assert!(
             (blind.apply(seen[0]) - seen[0] - Vec2::new(-2.0, 0.0)).norm() < 0.05,
             "without views the smaller shift wins"
         );
+        let h = register(
+            &seen,
+            &first,
+            &Views {
+                earlier: views,
+                own: Vec::new(),
+            },
+        )
+        .expect("registered");
+        for (p, t) in seen.iter().zip(&truth_second) {
+            assert!(
+                (h.apply(*p) - t).norm() < 0.05,
+                "{:?} vs {t:?}",
+                h.apply(*p)
+            );
+        }
+    }
+
+    #[test]
+    fn an_earlier_post_this_visit_should_have_seen_breaks_the_tie() {
+        // The earlier lap mapped 8 posts (x = -2 to 33). This visit, the drive's last, sees the
+        // first 5 of them (to x = 18) from the poses x = -12 to 3 and stops, 5.3 m of drift
+        // ahead of the truth. Shifting back 5.3 m (right) or 0.3 m (wrong, one post over) both
+        // match 5 posts. The wrong shift puts the earlier lap's first post at x = -2 in front
+        // of this visit's first poses, which saw nothing there; the right one leaves the posts
+        // the visit did not see beyond the 15 m view of its last pose.
+        let first = side(8, -2.0);
+        let truth_second = side(5, -2.0);
+        let drift = Similarity::rigid(0.0, Vec2::new(5.3, 0.0));
+        let seen = moved(&truth_second, &drift);
+        let own: Vec<Viewpoint> = (-12..=3)
+            .map(|x| Viewpoint {
+                at: drift.apply(Vec2::new(x as f64, -8.0)),
+                heading: 0.0,
+            })
+            .collect();
+        let blind = register(&seen, &first, &Views::default()).expect("registered");
+        assert!(
+            (blind.apply(seen[0]) - seen[0] - Vec2::new(-0.3, 0.0)).norm() < 0.05,
+            "without its own views the smaller shift wins"
+        );
+        let views = Views {
+            earlier: Vec::new(),
+            own,
+        };
         let h = register(&seen, &first, &views).expect("registered");
         for (p, t) in seen.iter().zip(&truth_second) {
             assert!(
@@ -1270,9 +1352,9 @@ mod tests {
     #[test]
     fn too_few_common_posts_are_not_registered() {
         let first = side(2, 3.0);
-        assert!(register(&side(2, 3.3), &first, &[]).is_none());
+        assert!(register(&side(2, 3.3), &first, &Views::default()).is_none());
         assert!(
-            register(&side(5, 60.0), &side(5, 3.0), &[]).is_none(),
+            register(&side(5, 60.0), &side(5, 3.0), &Views::default()).is_none(),
             "beyond the largest shift"
         );
     }
