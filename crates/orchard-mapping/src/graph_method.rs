@@ -85,7 +85,10 @@
 //! ([`structure_lines`], [`graph_slam::LinePrior`]): each row's end posts and the trunk
 //! landmarks along it on one straight line ([`ROW_LINE_SIGMA_M`]), each side's row-end posts on
 //! another ([`HEADLAND_LINE_SIGMA_M`]). A line is a variable of its own, so only straightness
-//! is imposed, not a direction, a spacing or right angles. The row lines tie the heading of a
+//! is imposed, not a direction, a spacing or right angles. The one right angle that is known
+//! is the paper's own: with corner landmarks, each corner post's segment to its row's end post
+//! was set out square to the row, and is held so ([`CORNER_RIGHT_ANGLE_SIGMA_RAD`],
+//! [`graph_slam::RightAnglePrior`]). The row lines tie the heading of a
 //! headland to the 100 m rows through the first trees of each row seen from it; they cannot
 //! see a headland that is straight but not square to parallel rows (a row end slid along its
 //! row), which is most of what is left on `steep`. Blocks with curved rows or ragged row ends
@@ -253,6 +256,10 @@ pub const ROW_LINE_SIGMA_M: f64 = 0.06;
 /// Standard deviation (m) of a row-end post's distance from the straight line through its
 /// side's row ends: end posts set out to a string line, within about 5 cm.
 pub const HEADLAND_LINE_SIGMA_M: f64 = 0.05;
+/// σ of the right angle between a corner landmark's segment to its row's end post and that row
+/// (rad): 0.5°, about 4 cm over the 4.5 m of the segment, as a post set out square with a tape
+/// (a 3-4-5 triangle) stands.
+pub const CORNER_RIGHT_ANGLE_SIGMA_RAD: f64 = 0.0087;
 /// Smallest number of sightings for a landmark to be kept by the back end: a pass is at least a
 /// few scan lines, so this only removes fragments.
 pub const MIN_SIGHTINGS: usize = 2;
@@ -848,10 +855,11 @@ pub fn map_graph(
         out = graph_slam::run(&odometry, &all_sightings(&labels), &cfg)?;
     }
     if straight_rows {
-        let lines = structure_lines(&out, corners);
+        let (lines, right_angles) = structure_lines(&out, corners);
         if !lines.is_empty() {
             let lined = SlamConfig {
                 line_priors: lines,
+                right_angle_priors: right_angles,
                 ..cfg.clone()
             };
             out = graph_slam::run(&odometry, &all_sightings(&labels), &lined)?;
@@ -880,8 +888,13 @@ pub fn map_graph(
 /// row's line holds its two end posts and every trunk landmark within [`ROW_LINE_GATE_M`] of
 /// the segment between them (extended by [`ROW_LINE_END_MARGIN_M`]) with
 /// [`ROW_LINE_SIGMA_M`], and each side's row-end posts (not the corner posts) lie on one line
-/// with [`HEADLAND_LINE_SIGMA_M`] when there are at least three of them.
-fn structure_lines(out: &SlamOutput, corners: bool) -> Vec<graph_slam::LinePrior> {
+/// with [`HEADLAND_LINE_SIGMA_M`] when there are at least three of them. With `corners`, each
+/// corner landmark's segment to the nearest row-end post stands square to that post's row
+/// ([`CORNER_RIGHT_ANGLE_SIGMA_RAD`]), as the paper sets them out.
+fn structure_lines(
+    out: &SlamOutput,
+    corners: bool,
+) -> (Vec<graph_slam::LinePrior>, Vec<graph_slam::RightAnglePrior>) {
     let posts: Vec<&graph_slam::Landmark> = out
         .landmarks
         .iter()
@@ -892,7 +905,7 @@ fn structure_lines(out: &SlamOutput, corners: bool) -> Vec<graph_slam::LinePrior
         .map(|l| Vec2::new(l.position.x, l.position.y))
         .collect();
     let Some(st) = crate::landmark_map::structure(&points, Vec2::zeros(), corners) else {
-        return Vec::new();
+        return (Vec::new(), Vec::new());
     };
     let trunks: Vec<(u64, Vec2)> = out
         .landmarks
@@ -903,30 +916,39 @@ fn structure_lines(out: &SlamOutput, corners: bool) -> Vec<graph_slam::LinePrior
                 .map(|lab| (lab, Vec2::new(l.position.x, l.position.y)))
         })
         .collect();
-    let mut lines: Vec<graph_slam::LinePrior> = st
+    // Each row's line (rows with a zero length or an unlabelled end post have none), and the
+    // index it gets among the priors.
+    let row_prior = |&(a, b): &(usize, usize)| -> Option<graph_slam::LinePrior> {
+        let (pa, pb) = (points[a], points[b]);
+        let len = (pb - pa).norm();
+        if len < 1e-6 {
+            return None;
+        }
+        let u = (pb - pa) / len;
+        let mut labels = vec![posts[a].label?, posts[b].label?];
+        for (lab, p) in &trunks {
+            let d = p - pa;
+            let s = u.dot(&d);
+            if (u.x * d.y - u.y * d.x).abs() <= ROW_LINE_GATE_M
+                && s >= -ROW_LINE_END_MARGIN_M
+                && s <= len + ROW_LINE_END_MARGIN_M
+            {
+                labels.push(*lab);
+            }
+        }
+        Some(graph_slam::LinePrior {
+            labels,
+            sigma_m: ROW_LINE_SIGMA_M,
+        })
+    };
+    let mut lines: Vec<graph_slam::LinePrior> = Vec::new();
+    let row_line: Vec<Option<usize>> = st
         .rows
         .iter()
-        .filter_map(|&(a, b)| {
-            let (pa, pb) = (points[a], points[b]);
-            let len = (pb - pa).norm();
-            if len < 1e-6 {
-                return None;
-            }
-            let u = (pb - pa) / len;
-            let mut labels = vec![posts[a].label?, posts[b].label?];
-            for (lab, p) in &trunks {
-                let d = p - pa;
-                let s = u.dot(&d);
-                if (u.x * d.y - u.y * d.x).abs() <= ROW_LINE_GATE_M
-                    && s >= -ROW_LINE_END_MARGIN_M
-                    && s <= len + ROW_LINE_END_MARGIN_M
-                {
-                    labels.push(*lab);
-                }
-            }
-            Some(graph_slam::LinePrior {
-                labels,
-                sigma_m: ROW_LINE_SIGMA_M,
+        .map(|r| {
+            row_prior(r).map(|l| {
+                lines.push(l);
+                lines.len() - 1
             })
         })
         .collect();
@@ -943,7 +965,29 @@ fn structure_lines(out: &SlamOutput, corners: bool) -> Vec<graph_slam::LinePrior
             });
         }
     }
-    lines
+    let right_angles = st
+        .corners
+        .iter()
+        .filter_map(|&c| {
+            let (row, end) = st
+                .rows
+                .iter()
+                .enumerate()
+                .flat_map(|(r, &(a, b))| [(r, a), (r, b)])
+                .min_by(|x, y| {
+                    (points[x.1] - points[c])
+                        .norm()
+                        .total_cmp(&(points[y.1] - points[c]).norm())
+                })?;
+            Some(graph_slam::RightAnglePrior {
+                line: row_line[row]?,
+                from: posts[end].label?,
+                to: posts[c].label?,
+                sigma_rad: CORNER_RIGHT_ANGLE_SIGMA_RAD,
+            })
+        })
+        .collect();
+    (lines, right_angles)
 }
 
 /// Relabels the passes of post landmarks that the optimised graph `out` puts within
@@ -1395,7 +1439,11 @@ mod tests {
             .collect();
         trunks.push(Vec2::new(20.0, 6.0));
         trunks.push(Vec2::new(54.0, 10.0));
-        let lines = structure_lines(&output(&posts, &trunks), false);
+        let (lines, right_angles) = structure_lines(&output(&posts, &trunks), false);
+        assert!(
+            right_angles.is_empty(),
+            "no corner landmarks, no right angles"
+        );
         assert_eq!(lines.len(), 4 + 2, "a line per row and per side");
         for (r, line) in lines[..4].iter().enumerate() {
             assert_eq!(line.sigma_m, ROW_LINE_SIGMA_M);
@@ -1418,7 +1466,9 @@ mod tests {
             .iter()
             .all(|l| l.sigma_m == HEADLAND_LINE_SIGMA_M));
         // No two sides, no structure: no lines.
-        assert!(structure_lines(&output(&posts[..1], &trunks), false).is_empty());
+        assert!(structure_lines(&output(&posts[..1], &trunks), false)
+            .0
+            .is_empty());
     }
 
     /// A glimpse of the post at `p`: one sighting 3 m to the vehicle's left, `s` metres into

@@ -1,6 +1,7 @@
 //! Factor-graph construction on `orchard_graph`: keyframe poses with SE(2) between-factors from
 //! the odometry track ([`super::noise::OdometryNoise`] covariance), a weak prior on the first
-//! keyframe, 2D landmark points and robust range-bearing factors from the body origin
+//! keyframe, 2D landmark points and robust range-bearing factors from the body origin, and the
+//! block-structure priors (landmarks on a line, a segment square to a line)
 //! (Grisetti et al. 2010, §III; GTSAM's `BearingRangeFactor2D` residual).
 
 use super::keyframes::TrackSample;
@@ -19,6 +20,13 @@ pub const LINE_ID_BASE: u64 = 1 << 41;
 /// when the line was added: only there to fix the line's free slide along itself, far weaker
 /// than any sighting.
 pub const LINE_ALONG_SIGMA_M: f64 = 10.0;
+
+/// Variable ids of the segments of right-angle priors start here.
+pub const RIGHT_ANGLE_ID_BASE: u64 = (1 << 41) + (1 << 32);
+/// Standard deviation (m) of a right-angle segment's two landmarks across the segment: stiff,
+/// since two points define it (over a 4.5 m segment it adds 0.3 mrad to the angle's σ), so
+/// the angle prior turns the points, not the segment alone.
+pub const SEGMENT_ACROSS_SIGMA_M: f64 = 1e-3;
 
 /// Variable id of keyframe `k`.
 pub fn keyframe_id(k: usize) -> u64 {
@@ -244,3 +252,78 @@ pub fn add_line(
     }
     Ok(())
 }
+
+/// Adds right-angle prior `k`: a segment variable (an SE(2) pose at `from`, x axis towards
+/// `to`) holding both landmarks across it with [`SEGMENT_ACROSS_SIGMA_M`] (along it only its
+/// slide, [`LINE_ALONG_SIGMA_M`]), and an SE(2) between-factor from line variable `line` (a
+/// graph index) to the segment whose rotation is the ±90° nearer the current angle, with
+/// `sigma_rad` on the angle and no weight on the relative position. Nothing is added for two
+/// coincident landmarks or a non-positive `sigma_rad`.
+pub fn add_right_angle(
+    graph: &mut Graph,
+    k: usize,
+    line: usize,
+    from: (usize, Vector2<f64>),
+    to: (usize, Vector2<f64>),
+    sigma_rad: f64,
+) -> Result<(), GraphError> {
+    let d = to.1 - from.1;
+    if d.norm() < 1e-6 || !(sigma_rad.is_finite() && sigma_rad > 0.0) {
+        return Ok(());
+    }
+    let Some(Variable::Pose2(line_pose)) = graph.values().get(line).cloned() else {
+        return Err(GraphError::BadVariable {
+            context: format!("right-angle prior {k}"),
+            msg: "its line is not an SE(2) variable".into(),
+        });
+    };
+    let pose = Iso2::new(from.1, d.y.atan2(d.x));
+    let segment = graph.add_variable(RIGHT_ANGLE_ID_BASE + k as u64, Variable::Pose2(pose))?;
+    let info = nalgebra::Matrix2::new(
+        1.0 / (LINE_ALONG_SIGMA_M * LINE_ALONG_SIGMA_M),
+        0.0,
+        0.0,
+        1.0 / (SEGMENT_ACROSS_SIGMA_M * SEGMENT_ACROSS_SIGMA_M),
+    );
+    for (j, z) in [
+        (from.0, Vector2::zeros()),
+        (to.0, Vector2::new(d.norm(), 0.0)),
+    ] {
+        let point = graph
+            .index_of(landmark_id(j))
+            .ok_or_else(|| GraphError::BadVariable {
+                context: format!("landmark {j}"),
+                msg: "missing".into(),
+            })?;
+        graph.add_factor(Factor {
+            kind: FactorKind::PointSe2 {
+                pose: segment,
+                point,
+                z,
+                info,
+            },
+            kernel: None,
+        })?;
+    }
+    let relative = line_pose.inverse() * pose;
+    let quarter = std::f64::consts::FRAC_PI_2.copysign(relative.rotation.angle());
+    let z = Iso2::new(relative.translation.vector, quarter);
+    graph.add_factor(Factor {
+        kind: FactorKind::BetweenSe2 {
+            from: line,
+            to: segment,
+            z,
+            info: Matrix3::from_diagonal(&Vector3::new(
+                RELATIVE_POSITION_INFO,
+                RELATIVE_POSITION_INFO,
+                1.0 / (sigma_rad * sigma_rad),
+            )),
+        },
+        kernel: None,
+    })?;
+    Ok(())
+}
+
+/// Information on the relative position of a right-angle prior's segment to its line (1/m²):
+/// next to nothing, since only the angle is known; positive so the information matrix is.
+const RELATIVE_POSITION_INFO: f64 = 1e-9;

@@ -108,6 +108,10 @@ pub struct SlamConfig {
     /// Groups of labelled landmarks known to stand on one straight line each (a planted row),
     /// added to the final graph ([`build::add_line`]); empty for none.
     pub line_priors: Vec<LinePrior>,
+    /// Pairs of labelled landmarks whose segment is known to stand at a right angle to one of
+    /// the [`Self::line_priors`] (a corner landmark set out square to its row), added to the
+    /// final graph with the lines ([`build::add_right_angle`]); empty for none.
+    pub right_angle_priors: Vec<RightAnglePrior>,
     /// The optimiser stops when an iteration lowers the cost by less than this fraction
     /// ([`orchard_graph::Params::relative_tol`]; default GTSAM's 10⁻⁵).
     pub relative_tolerance: f64,
@@ -129,6 +133,23 @@ pub struct LinePrior {
     pub labels: Vec<u64>,
     /// Standard deviation of each landmark's distance from the line (m).
     pub sigma_m: f64,
+}
+
+/// A prior that the segment between two labelled landmarks is perpendicular to a line prior:
+/// the first paper's extra corner landmark, set out square to the tree rows from the row's end
+/// post. The segment is a line variable of its own through both landmarks, and its direction
+/// less the line's is a measurement of ±90° with `sigma_rad` ([`build::add_right_angle`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct RightAnglePrior {
+    /// Index of the line in [`SlamConfig::line_priors`] (a line that was not added, or an index
+    /// out of range, skips the prior).
+    pub line: usize,
+    /// Label of the segment's first landmark (the row's end post).
+    pub from: u64,
+    /// Label of its second landmark (the corner landmark).
+    pub to: u64,
+    /// Standard deviation of the angle between the segment and the line's normal (rad).
+    pub sigma_rad: f64,
 }
 
 impl SlamConfig {
@@ -155,6 +176,7 @@ impl Default for SlamConfig {
             kernel: Some(RobustKernel::Cauchy(ROBUST_KERNEL_WIDTH)),
             marginal_labels: None,
             line_priors: Vec::new(),
+            right_angle_priors: Vec::new(),
             window_m: Some(solve::CHAIN_WINDOW_M),
             labelled_kernel: None,
             relative_tolerance: orchard_graph::Params::default().relative_tol,

@@ -190,6 +190,13 @@ pub fn run(
             .collect();
         build::add_line(&mut graph, i, &members, line.sigma_m, config.kernel)?;
     }
+    for (k, prior) in config.right_angle_priors.iter().enumerate() {
+        let line = graph.index_of(build::LINE_ID_BASE + prior.line as u64);
+        let end = |l: &u64| by_label.get(l).map(|&n| (n, landmarks[kept[n]].position));
+        if let (Some(line), Some(from), Some(to)) = (line, end(&prior.from), end(&prior.to)) {
+            build::add_right_angle(&mut graph, k, line, from, to, prior.sigma_rad)?;
+        }
+    }
     let r = optimize(
         &mut graph,
         &params(FINAL_MAX_ITERATIONS, config.relative_tolerance),
@@ -287,6 +294,12 @@ fn check_config(c: &SlamConfig) -> Result<(), SlamError> {
         .any(|l| !(l.sigma_m.is_finite() && l.sigma_m > 0.0))
     {
         return bad("line prior σ must be finite and positive");
+    }
+    if c.right_angle_priors
+        .iter()
+        .any(|r| !(r.sigma_rad.is_finite() && r.sigma_rad > 0.0))
+    {
+        return bad("right-angle prior σ must be finite and positive");
     }
     Ok(())
 }

@@ -357,6 +357,80 @@ fn line_priors_pull_landmarks_onto_their_lines() {
     ));
 }
 
+#[test]
+fn a_right_angle_prior_squares_a_segment_to_its_line() {
+    // Row 0's posts on a line, and the segment from its first post to row 1's first post held
+    // square to it: with a tight σ the mapped angle is 90° to within a few hundredths of a
+    // degree, which the plain map (the posts are scattered 0.3 m along the rows) is not.
+    let mut w = simulate_rows(5, 1, 0.004, 0.0);
+    for (s, t) in w.sightings.iter_mut().zip(&w.truth_ids) {
+        s.landmark = Some(*t as u64);
+    }
+    let row: Vec<u64> = (0..7).collect();
+    let angle_off_square = |out: &SlamOutput| {
+        let at = |lab: u64| {
+            out.landmarks
+                .iter()
+                .find(|l| l.label == Some(lab))
+                .expect("landmark")
+                .position
+        };
+        let u = at(6) - at(0);
+        let v = at(7) - at(0);
+        (u.dot(&v) / (u.norm() * v.norm()))
+            .asin()
+            .abs()
+            .to_degrees()
+    };
+    let config = |priors: Vec<RightAnglePrior>| SlamConfig {
+        line_priors: vec![LinePrior {
+            labels: row.clone(),
+            sigma_m: 0.001,
+        }],
+        right_angle_priors: priors,
+        ..SlamConfig::default()
+    };
+    let square = RightAnglePrior {
+        line: 0,
+        from: 0,
+        to: 7,
+        sigma_rad: 1e-4,
+    };
+    let plain = run(&w.odometry, &w.sightings, &config(Vec::new())).expect("plain");
+    let squared = run(&w.odometry, &w.sightings, &config(vec![square.clone()])).expect("squared");
+    eprintln!(
+        "off square: plain {:.3}°, squared {:.4}°",
+        angle_off_square(&plain),
+        angle_off_square(&squared)
+    );
+    assert!(angle_off_square(&plain) > 0.5);
+    assert!(angle_off_square(&squared) < 0.05);
+    assert_eq!(squared.landmarks.len(), plain.landmarks.len());
+    // A prior on a line that was not added, or on unknown labels, is skipped; a non-positive
+    // σ is a configuration error.
+    for skipped in [
+        RightAnglePrior {
+            line: 5,
+            ..square.clone()
+        },
+        RightAnglePrior {
+            to: 1000,
+            ..square.clone()
+        },
+    ] {
+        let out = run(&w.odometry, &w.sightings, &config(vec![skipped])).expect("skipped");
+        assert!((angle_off_square(&out) - angle_off_square(&plain)).abs() < 1e-6);
+    }
+    let bad = config(vec![RightAnglePrior {
+        sigma_rad: 0.0,
+        ..square
+    }]);
+    assert!(matches!(
+        run(&w.odometry, &w.sightings, &bad),
+        Err(SlamError::BadConfig(_))
+    ));
+}
+
 /// Known failure: with a strong steering bias the drift when a landmark is revisited exceeds
 /// the landmark spacing and the capped drift bound, and nearest-neighbour association
 /// duplicates or confuses landmarks.
