@@ -6,9 +6,10 @@
 //! Pipeline, per input:
 //! 1. `/vehicle/joint_states` (drive-wheel angle, steering angle): Δs = Δφ·r and the mean α of
 //!    the period; on a grade scaled by 1 + g·tan(pitch) (grade slip: less ground than the
-//!    wheel turned uphill, more downhill, pitch positive nose down), then, with a map
-//!    without trunks, corrected by the trunk odometry (`trunk_odometry`: the encoder scale and
-//!    along error estimated from the trunks beside the lane) →
+//!    wheel turned uphill, more downhill, pitch positive nose down), then, on the row legs
+//!    where no trunk fix of the map's (or of those learned on the drive) came within the last
+//!    [`TRUNK_FIX_GAP_M`] driven, corrected by the trunk odometry (`trunk_odometry`: the encoder scale
+//!    and along error estimated from the trunks beside the lane) →
 //!    [`EkfLocalizer::predict_with_side_slip`] with the along-track noise of that estimate
 //!    and the side slip −k·Δs·tan(roll) towards the low side of a cross slope (`inputs`).
 //!    The gains g and k are the ones the graph method estimated when it mapped the block (the
@@ -67,7 +68,7 @@ use orchard_io::ros::{JointState, LaserScan, TFMessage};
 pub use config::{AutopilotConfig, EncoderConfig, PerceptionConfig, SafetyConfig};
 pub use plan::{Leg, LegKind};
 pub use report::{CycleTiming, PilotCommand, PilotEvent, PoseReport, RouteProgress, StageTiming};
-pub use trunk_odometry::{ScaleEstimate, TrunkOdometryConfig};
+pub use trunk_odometry::{ScaleEstimate, TrunkOdometryConfig, TRUNK_FIX_GAP_M};
 
 use crate::coverage::{lanes_from_map, CoverageRoute, Lane};
 use crate::localization::{chi2_99, EkfLocalizer, Health, PoseEstimate, Sighting};
@@ -154,6 +155,8 @@ pub struct Autopilot {
     motor: MotorTrack,
     lines: LineProcessor,
     trunks: TrunkOdometry,
+    /// Distance driven since the last trunk update that corrected the pose (m).
+    since_trunk_fix_m: f64,
     tilt: OnlineTilt,
     slip: SlipGains,
     window: RowWindow,
@@ -183,16 +186,6 @@ impl Autopilot {
         start: PoseEstimate,
     ) -> Result<Self, AutopilotError> {
         config.validate().map_err(AutopilotError::Config)?;
-        let mut config = config;
-        // With the map's trunks in use the trunk odometry only adds its per-burst errors
-        // (`TrunkOdometryConfig::with_map_trunks`).
-        if config.use_map
-            && config.localization.use_trunks
-            && !map.trunks.is_empty()
-            && !config.trunk_odometry.with_map_trunks
-        {
-            config.trunk_odometry.enabled = false;
-        }
         let lanes = lanes_from_map(map).map_err(|e| AutopilotError::Map(e.to_string()))?;
         let loc = EkfLocalizer::new(map, config.localization.clone(), start)
             .map_err(|e| AutopilotError::Map(e.to_string()))?;
@@ -206,6 +199,7 @@ impl Autopilot {
             motor: MotorTrack::default(),
             lines: LineProcessor::default(),
             trunks: TrunkOdometry::new(),
+            since_trunk_fix_m: f64::INFINITY,
             tilt: OnlineTilt::default(),
             slip: SlipGains {
                 side: slip_gain(config.side_slip_gain, map, "side_slip_gain"),
@@ -387,12 +381,21 @@ impl Autopilot {
         // and the trunks there are the rows' first trees, seen across the rows from humped
         // ground (on `steep` seed 7 they moved the estimate 0.27 m along the headland).
         let c = if self.on_row_leg() {
+            // Where the map's trunks fix the pose along the lane, the trunk chain's per-burst
+            // steps only add their errors (`TrunkOdometryConfig::with_map_trunks`); between
+            // inner rows not yet learned there are none, and the chain is all that measures
+            // the slip.
+            let odo = &self.cfg.trunk_odometry;
+            let cfg = TrunkOdometryConfig {
+                enabled: odo.corrects(self.since_trunk_fix_m),
+                ..odo.clone()
+            };
             self.trunks.drive(
                 inc.distance_m,
                 heading,
                 inc.steer_rad * inc.distance_m / l,
                 inc.steer_rad,
-                &self.cfg.trunk_odometry,
+                &cfg,
                 self.cfg.localization.distance_var_per_m,
             )
         } else {
@@ -403,6 +406,7 @@ impl Autopilot {
             )
         };
         let ds = c.distance_m;
+        self.since_trunk_fix_m += ds.abs();
         // Side slip towards the low side of a cross slope: −k·ds·tan(roll) (module docs).
         let lateral = tilt.map_or(0.0, |(roll, _)| -self.slip.side * ds.abs() * roll.tan());
         if let Err(err) =
@@ -608,8 +612,10 @@ impl Autopilot {
             .push_line(screened.iter().copied(), est.heading_sigma_rad());
         if self.cfg.use_map && !screened.is_empty() {
             let axes: Vec<Vec2> = screened.iter().map(|(a, _)| *a).collect();
-            if let Err(e) = self.loc.update_trunks(&axes) {
-                self.bad(format!("trunks at {} ns: {e}", stamp.0));
+            match self.loc.update_trunks(&axes) {
+                Ok(u) if u.applied => self.since_trunk_fix_m = 0.0,
+                Ok(_) => {}
+                Err(e) => self.bad(format!("trunks at {} ns: {e}", stamp.0)),
             }
         }
         if self.cfg.use_map {

@@ -429,7 +429,10 @@ fn config_and_start_errors_name_the_field() {
 }
 
 #[test]
-fn the_trunk_odometry_runs_only_without_map_trunks_unless_asked() {
+fn the_trunk_odometry_is_kept_for_maps_with_trunks() {
+    // Whether it corrects is decided per increment, from the distance since the last trunk
+    // fix (`TrunkOdometryConfig::corrects`): a map with trunks has lanes without them (between
+    // inner rows not yet learned), so the configuration keeps it on for every map.
     let start = PoseEstimate::new(-6.0, (first_lane() as f64 + 0.5) * W, 0.0, 0.05, 0.01);
     let enabled = |m: &BlockMap, cfg: AutopilotConfig| {
         Autopilot::new(m, cfg, start)
@@ -438,18 +441,14 @@ fn the_trunk_odometry_runs_only_without_map_trunks_unless_asked() {
             .trunk_odometry
             .enabled
     };
-    let bare = map();
-    assert!(enabled(&bare, config()), "a map without trunks");
+    assert!(enabled(&map(), config()), "a map without trunks");
     let mut with_trunks = map();
     with_trunks.trunks.push(orchard_io::map::MapTrunk {
         position_m: [0.0, 0.0],
         row: Some(0),
     });
-    assert!(!enabled(&with_trunks, config()), "the map's trunks in use");
-    let mut cfg = config();
-    cfg.trunk_odometry.with_map_trunks = true;
-    assert!(enabled(&with_trunks, cfg), "asked for");
-    let mut cfg = config();
-    cfg.localization.use_trunks = false;
-    assert!(enabled(&with_trunks, cfg), "the map's trunks not used");
+    assert!(enabled(&with_trunks, config()), "a map with trunks");
+    let mut off = config();
+    off.trunk_odometry.enabled = false;
+    assert!(!enabled(&with_trunks, off), "turned off");
 }

@@ -76,8 +76,9 @@ pub struct Args {
     #[arg(long)]
     pub no_learned_trunks: bool,
     /// Correct the predict with the trunk odometry even where the map's trunks (and those
-    /// learned on the drive) are in use (the variant before; by default it runs only without
-    /// map trunks).
+    /// learned on the drive) fix the pose (by default it corrects only where no trunk fix
+    /// came for a few metres: over a map without trunks, and between inner rows not yet
+    /// learned).
     #[arg(long)]
     pub trunk_odometry: bool,
     /// Side-slip gain of the predict; default: the one the map was made with (its

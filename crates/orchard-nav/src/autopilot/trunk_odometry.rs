@@ -132,7 +132,8 @@ pub struct TrunkOdometryConfig {
     /// at every burst of trunk cuts, and the trunk chain's own per-burst steps (a few per cent
     /// of slip rate, up to 0.2 m of along error between bursts on `steep`) then only add their
     /// errors (docs/BENCHMARKS.md, "Learned trunks, row-line screen, trunk odometry only
-    /// without map trunks"). The autopilot turns `enabled` off for such a map.
+    /// without map trunks"). The autopilot then corrects with it only where no trunk fix came
+    /// for [`TRUNK_FIX_GAP_M`] ([`Self::corrects`]).
     pub with_map_trunks: bool,
     /// Random walk of the slip rate b (1/m): its variance grows by this per metre. Default
     /// 10⁻⁵ (b may move by 1 % over 10 m, as it does in the first metres after a turn on wet
@@ -166,7 +167,20 @@ impl Default for TrunkOdometryConfig {
     }
 }
 
+/// Distance driven without a trunk fix (map or learned trunks) after which the trunk odometry
+/// corrects the predict again (m): the localizer tries a trunk update once per metre
+/// (`LocalizerConfig::trunk_every_m`), so three metres without one mean no trunks of the map
+/// are beside the lane there (between two inner rows not yet learned).
+pub const TRUNK_FIX_GAP_M: f64 = 3.0;
+
 impl TrunkOdometryConfig {
+    /// Whether the trunk odometry corrects the predict `since_trunk_fix_m` after the
+    /// localizer's last trunk fix: when it is enabled, and either allowed beside the map's
+    /// trunks ([`Self::with_map_trunks`]) or without a fix for more than [`TRUNK_FIX_GAP_M`].
+    pub fn corrects(&self, since_trunk_fix_m: f64) -> bool {
+        self.enabled && (self.with_map_trunks || since_trunk_fix_m > TRUNK_FIX_GAP_M)
+    }
+
     /// Checks the fields; the error names the first bad one.
     pub fn validate(&self) -> Result<(), String> {
         for (key, v) in [("max_sigma", self.max_sigma), ("gap_m", self.gap_m)] {

@@ -491,3 +491,24 @@ fn the_localizer_is_told_how_well_the_slip_rate_is_known() {
         assert!(sb > 1e-3 && sb < 0.01, "σ(b) after {m} m: {sb}");
     }
 }
+
+#[test]
+fn it_corrects_only_where_no_trunk_fix_came_for_a_few_metres() {
+    let cfg = TrunkOdometryConfig::default();
+    assert!(!cfg.with_map_trunks);
+    assert!(!cfg.corrects(0.0), "just after a trunk fix");
+    assert!(!cfg.corrects(TRUNK_FIX_GAP_M));
+    assert!(cfg.corrects(TRUNK_FIX_GAP_M + 0.1));
+    assert!(cfg.corrects(f64::INFINITY), "a map without trunks");
+    let beside_map_trunks = TrunkOdometryConfig {
+        with_map_trunks: true,
+        ..cfg.clone()
+    };
+    assert!(beside_map_trunks.corrects(0.0));
+    let off = TrunkOdometryConfig {
+        enabled: false,
+        with_map_trunks: true,
+        ..cfg
+    };
+    assert!(!off.corrects(f64::INFINITY));
+}
