@@ -1285,6 +1285,17 @@ mod tests {
         pts.iter().map(|p| h.apply(*p)).collect()
     }
 
+    /// Every seen point is brought within 5 cm of its true position by `h`.
+    fn assert_registered_onto(h: &Similarity, seen: &[Vec2], truth: &[Vec2]) {
+        for (p, t) in seen.iter().zip(truth) {
+            assert!(
+                (h.apply(*p) - t).norm() < 0.05,
+                "{:?} vs {t:?}",
+                h.apply(*p)
+            );
+        }
+    }
+
     #[test]
     fn a_drifted_headland_is_registered_to_its_first_visit() {
         // Second visit: the same posts plus the end post the first visit missed, seen with
@@ -1294,13 +1305,7 @@ mod tests {
         let drift = Similarity::rigid(0.044, Vec2::new(-1.5, -0.6));
         let seen = moved(&truth_second, &drift);
         let h = register(&seen, &first, &Views::default()).expect("registered");
-        for (p, t) in seen.iter().zip(&truth_second).skip(1) {
-            assert!(
-                (h.apply(*p) - t).norm() < 0.05,
-                "{:?} vs {t:?}",
-                h.apply(*p)
-            );
-        }
+        assert_registered_onto(&h, &seen[1..], &truth_second[1..]);
     }
 
     #[test]
@@ -1347,13 +1352,7 @@ mod tests {
             },
         )
         .expect("registered");
-        for (p, t) in seen.iter().zip(&truth_second) {
-            assert!(
-                (h.apply(*p) - t).norm() < 0.05,
-                "{:?} vs {t:?}",
-                h.apply(*p)
-            );
-        }
+        assert_registered_onto(&h, &seen, &truth_second);
     }
 
     #[test]
@@ -1384,13 +1383,7 @@ mod tests {
             own,
         };
         let h = register(&seen, &first, &views).expect("registered");
-        for (p, t) in seen.iter().zip(&truth_second) {
-            assert!(
-                (h.apply(*p) - t).norm() < 0.05,
-                "{:?} vs {t:?}",
-                h.apply(*p)
-            );
-        }
+        assert_registered_onto(&h, &seen, &truth_second);
     }
 
     #[test]

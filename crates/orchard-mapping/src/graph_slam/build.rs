@@ -28,6 +28,28 @@ pub const RIGHT_ANGLE_ID_BASE: u64 = (1 << 41) + (1 << 32);
 /// the angle prior turns the points, not the segment alone.
 pub const SEGMENT_ACROSS_SIGMA_M: f64 = 1e-3;
 
+/// Graph index of landmark `j`'s variable; an error naming it when it was not added.
+fn landmark_index(graph: &Graph, j: usize) -> Result<usize, GraphError> {
+    graph
+        .index_of(landmark_id(j))
+        .ok_or_else(|| GraphError::BadVariable {
+            context: format!("landmark {j}"),
+            msg: "missing".into(),
+        })
+}
+
+/// Information of a point factor in a line variable's frame: the point's distance from the
+/// line has standard deviation `across_sigma`; along it only the line's slide is held
+/// ([`LINE_ALONG_SIGMA_M`]).
+fn on_line_info(across_sigma: f64) -> nalgebra::Matrix2<f64> {
+    nalgebra::Matrix2::new(
+        1.0 / (LINE_ALONG_SIGMA_M * LINE_ALONG_SIGMA_M),
+        0.0,
+        0.0,
+        1.0 / (across_sigma * across_sigma),
+    )
+}
+
 /// Variable id of keyframe `k`.
 pub fn keyframe_id(k: usize) -> u64 {
     k as u64
@@ -130,9 +152,7 @@ pub fn add_sighting(
     let pose = graph
         .index_of(keyframe_id(s.keyframe))
         .ok_or_else(|| missing(format!("keyframe {}", s.keyframe)))?;
-    let point = graph
-        .index_of(landmark_id(j))
-        .ok_or_else(|| missing(format!("landmark {j}")))?;
+    let point = landmark_index(graph, j)?;
     let kind = FactorKind::RangeBearing2 {
         pose,
         point,
@@ -226,19 +246,9 @@ pub fn add_line(
     let u: Vector2<f64> = eig.eigenvectors.column(k).into();
     let pose = Iso2::new(c, u.y.atan2(u.x));
     let line = graph.add_variable(LINE_ID_BASE + i as u64, Variable::Pose2(pose))?;
-    let info = nalgebra::Matrix2::new(
-        1.0 / (LINE_ALONG_SIGMA_M * LINE_ALONG_SIGMA_M),
-        0.0,
-        0.0,
-        1.0 / (sigma * sigma),
-    );
+    let info = on_line_info(sigma);
     for (j, p) in members {
-        let point = graph
-            .index_of(landmark_id(*j))
-            .ok_or_else(|| GraphError::BadVariable {
-                context: format!("landmark {j}"),
-                msg: "missing".into(),
-            })?;
+        let point = landmark_index(graph, *j)?;
         let z = Vector2::new(u.dot(&(p - c)), 0.0);
         graph.add_factor(Factor {
             kind: FactorKind::PointSe2 {
@@ -279,22 +289,12 @@ pub fn add_right_angle(
     };
     let pose = Iso2::new(from.1, d.y.atan2(d.x));
     let segment = graph.add_variable(RIGHT_ANGLE_ID_BASE + k as u64, Variable::Pose2(pose))?;
-    let info = nalgebra::Matrix2::new(
-        1.0 / (LINE_ALONG_SIGMA_M * LINE_ALONG_SIGMA_M),
-        0.0,
-        0.0,
-        1.0 / (SEGMENT_ACROSS_SIGMA_M * SEGMENT_ACROSS_SIGMA_M),
-    );
+    let info = on_line_info(SEGMENT_ACROSS_SIGMA_M);
     for (j, z) in [
         (from.0, Vector2::zeros()),
         (to.0, Vector2::new(d.norm(), 0.0)),
     ] {
-        let point = graph
-            .index_of(landmark_id(j))
-            .ok_or_else(|| GraphError::BadVariable {
-                context: format!("landmark {j}"),
-                msg: "missing".into(),
-            })?;
+        let point = landmark_index(graph, j)?;
         graph.add_factor(Factor {
             kind: FactorKind::PointSe2 {
                 pose: segment,
