@@ -5,8 +5,9 @@
 //!
 //! Pipeline, per input:
 //! 1. `/vehicle/joint_states` (drive-wheel angle, steering angle): Δs = Δφ·r and the mean α of
-//!    the period; on a grade scaled by 1 + g·tan(pitch) (grade slip: less ground than the
-//!    wheel turned uphill, more downhill, pitch positive nose down), then, on the row legs
+//!    the period; on a grade scaled by cos(pitch)·(1 + g·tan(pitch)) (levelled onto the
+//!    map's horizontal as the mapping levels its odometry, and grade slip: less ground than
+//!    the wheel turned uphill, more downhill, pitch positive nose down), then, on the row legs
 //!    where no trunk fix of the map's (or of those learned on the drive) came within the last
 //!    [`TRUNK_FIX_GAP_M`] driven, corrected by the trunk odometry (`trunk_odometry`: the encoder scale
 //!    and along error estimated from the trunks beside the lane) →
@@ -93,6 +94,13 @@ const ROW_END_GATE_M: [f64; 2] = [2.0, 0.7];
 /// Smallest factor the grade slip model scales an encoder increment by (a grade of 1.5 at the
 /// largest gain the config accepts): beyond it the model is not the ground.
 const MIN_GRADE_SCALE: f64 = 0.5;
+
+/// The horizontal distance the map sees per metre the drive wheel counts at `pitch` (rad,
+/// positive nose down) with the grade-slip gain `g`: cos(pitch)·(1 + g·tan pitch), the slip
+/// factor kept at [`MIN_GRADE_SCALE`] or more.
+fn map_distance_scale(g: f64, pitch: f64) -> f64 {
+    pitch.cos() * orchard_mapping::attitude::grade_slip_factor(g, pitch).max(MIN_GRADE_SCALE)
+}
 
 /// The slip gains the predict uses (`orchard_mapping::attitude`, "Side slip" and "Grade slip").
 #[derive(Debug, Clone, Copy)]
@@ -365,15 +373,14 @@ impl Autopilot {
             self.odom.undo_last();
             return self.bad(why);
         }
-        // Grade slip: uphill the wheel turns more than the ground passes, downhill less,
-        // ds = ds_enc·(1 + g·tan pitch), with the pitch the trunks show (module docs).
+        // Grade slip and levelling: uphill the wheel turns more than the ground passes,
+        // downhill less, and the wheel counts along the ground where the map is horizontal:
+        // ds = ds_enc·cos(pitch)·(1 + g·tan pitch), with the pitch the trunks show (module
+        // docs). The mapping levels its odometry the same way before it estimates g.
         let tilt = self.tilt.tilt();
-        let grade = tilt.map_or(1.0, |(_, pitch)| {
-            orchard_mapping::attitude::grade_slip_factor(self.slip.grade, pitch)
-                .max(MIN_GRADE_SCALE)
-        });
+        let scale = tilt.map_or(1.0, |(_, pitch)| map_distance_scale(self.slip.grade, pitch));
         let inc = inputs::Increment {
-            distance_m: inc.distance_m * grade,
+            distance_m: inc.distance_m * scale,
             ..inc
         };
         let heading = self.loc.estimate().theta + 0.5 * inc.steer_rad * inc.distance_m / l;
@@ -734,5 +741,33 @@ impl Autopilot {
             });
             return;
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::map_distance_scale;
+
+    #[test]
+    fn the_wheel_distance_is_levelled_and_corrected_for_the_grade_slip() {
+        let p = 10f64.to_radians();
+        // Level ground: the wheel's count is the map's distance.
+        assert_eq!(map_distance_scale(0.3, 0.0), 1.0);
+        // Without slip only the levelling: 1.5 % shorter on a 10° grade either way.
+        assert!((map_distance_scale(0.0, p) - p.cos()).abs() < 1e-12);
+        assert!((map_distance_scale(0.0, -p) - p.cos()).abs() < 1e-12);
+        // Downhill (nose down) the ground runs ahead of the wheel, uphill behind it.
+        let down = map_distance_scale(0.3, p);
+        let up = map_distance_scale(0.3, -p);
+        assert!(
+            (down - p.cos() * (1.0 + 0.3 * p.tan())).abs() < 1e-12,
+            "{down}"
+        );
+        assert!((up - p.cos() * (1.0 - 0.3 * p.tan())).abs() < 1e-12, "{up}");
+        // A grade beyond the model is held at its smallest factor.
+        let steep: f64 = 1.2;
+        assert!(
+            (map_distance_scale(1.0, -steep) - steep.cos() * super::MIN_GRADE_SCALE).abs() < 1e-12
+        );
     }
 }
