@@ -18,20 +18,41 @@
 //!
 //! The trees repeat every spacing along a row, and a pose off by about a spacing fits the next
 //! tree as well as its own, consistently for every trunk of the line (the NIS cannot tell). So
-//! trunk updates are only tried while 3σ of the position (its major semi-axis) stays within
-//! half the tree spacing, the median nearest-neighbour distance of the mapped trunks; a pose
-//! less certain than that waits for the posts.
+//! nearest-tree association is only used while 3σ of the position (its major semi-axis) stays
+//! within half the tree spacing, the median nearest-neighbour distance of the mapped trunks.
+//!
+//! Less certain than that, inside a lane, the line's trunks are matched as a whole
+//! ([`EkfLocalizer::unaliased_shift`]): the pose is slid along the lane by τ, and
+//! cost(τ) = Σᵢ min(d²ᵢ(τ), gate) + τ²/σ²_along is the line's −2 log-likelihood, dᵢ each
+//! sighting's distance to its nearest trunk with the pose certain along the lane, σ_along the
+//! pose's along-lane σ. Rows are not perfectly periodic: trees stand a few centimetres off
+//! their sites and some are missing, so the aliases a spacing apart fit less well, and the
+//! prior weighs how far each one is. The best τ is used when every τ at least half a spacing
+//! from it costs [`ALIAS_MARGIN`] more (odds of 100 to 1); the sightings are then associated
+//! with the pose slid by τ and fused as above, against the unslid pose with its full
+//! covariance (so the NIS still checks the jump). A pose with σ_along beyond
+//! [`MAX_ALONG_SIGMA_SPACINGS`] spacings, or outside the lanes, waits for the posts.
 //!
 //! Trunks the map does not hold (the inner rows, which the mapping drive round the block does
 //! not see) find no trunk in the gate and are simply not used; they neither count as rejected
 //! updates nor move the health.
 
-use nalgebra::{DMatrix, DVector, Matrix2, Matrix2x3, Vector2, Vector3};
+use nalgebra::{DMatrix, DVector, Matrix2, Matrix2x3, Matrix3, Vector2, Vector3};
 use orchard_core::Vec2;
 use orchard_io::map::BlockMap;
 
 use super::cell_grid::CellGrid;
 use super::{chi2_99, finite, trunk_learning, EkfLocalizer, LocalizationError};
+
+/// How much more (in −2 log-likelihood) every alias of the best along-lane shift must cost
+/// for the shift to be used: 2·ln 100, odds of 100 to 1 (module docs).
+pub const ALIAS_MARGIN: f64 = 9.21;
+/// Largest along-lane σ, in tree spacings, for which the line's trunks are matched as a whole
+/// (module docs): the search spans ±3σ, and the trunks near a sighting are those within one
+/// grid cell (2 m).
+pub const MAX_ALONG_SIGMA_SPACINGS: f64 = 0.5;
+/// Step of the along-lane search (m).
+const SHIFT_STEP_M: f64 = 0.01;
 
 /// The mapped trunks, indexed by grid cell for nearest-neighbour queries.
 #[derive(Debug, Clone, Default)]
@@ -93,6 +114,9 @@ pub struct TrunkUpdate {
     /// Whether the sightings were associated with trunks learned on the drive (module
     /// `trunk_learning`) rather than the map's.
     pub learned: bool,
+    /// The along-lane shift (m) the line's trunks chose as a whole, when the pose was too
+    /// uncertain for nearest-tree association (module docs).
+    pub shift_m: Option<f64>,
 }
 
 impl EkfLocalizer {
@@ -113,17 +137,28 @@ impl EkfLocalizer {
         if !self.cfg.use_trunks || self.trunks.len() == 0 || axes.is_empty() {
             return Ok(out);
         }
-        // The trees repeat every spacing along a row, and a pose off by most of a spacing fits
-        // the next tree as well as its own: the update (and the learning) is only tried while
-        // three σ of the position stay within half a spacing.
-        if 6.0 * self.estimate().position_sigma_m() > self.trunks.spacing_m {
-            return Ok(out);
-        }
         let (c, s) = (self.x[2].cos(), self.x[2].sin());
         let p = Vector2::new(self.x[0], self.x[1]);
         let r = Matrix2::identity() * self.cfg.trunk_sigma_m.powi(2);
         let lane = self.lane_index_at(p);
-        if self.cfg.learn_trunks {
+        // The trees repeat every spacing along a row, and a pose off by most of a spacing fits
+        // the next tree as well as its own: nearest-tree association (and the learning) only
+        // while three σ of the position stay within half a spacing; beyond, inside a lane,
+        // the line's trunks are matched as a whole (module docs).
+        let unique = 6.0 * self.estimate().position_sigma_m() <= self.trunks.spacing_m;
+        let along = match (unique, lane) {
+            (true, _) => None,
+            (false, Some(k)) => {
+                let u = self.lanes[k].lane.direction();
+                let sigma = u.dot(&(self.p.fixed_view::<2, 2>(0, 0) * u)).sqrt();
+                if sigma > MAX_ALONG_SIGMA_SPACINGS * self.trunks.spacing_m {
+                    return Ok(out);
+                }
+                Some((u, sigma))
+            }
+            (false, None) => return Ok(out),
+        };
+        if unique && self.cfg.learn_trunks {
             if let Some(lane) = lane {
                 self.learn(axes, lane);
             }
@@ -131,17 +166,37 @@ impl EkfLocalizer {
         if self.since_trunks_m < self.cfg.trunk_every_m {
             return Ok(out);
         }
+        // Nearest-tree association with the pose as it is, or with the pose slid along the
+        // lane to where the line's trunks fit as a whole and certain along it.
+        let associate = |near: &NearTrunks, shift: &mut Option<f64>| -> Vec<Kept> {
+            match along {
+                None => self.associate(axes, Vector2::zeros(), &self.p, near),
+                Some((u, sigma)) => {
+                    let across = along_removed(&self.p, u);
+                    *shift = self.unaliased_shift(axes, &across, near, u, sigma);
+                    match *shift {
+                        Some(tau) => self.associate(axes, u * tau, &across, near),
+                        None => Vec::new(),
+                    }
+                }
+            }
+        };
         let rm = Matrix2::identity() * self.cfg.trunk_map_sigma_m.powi(2);
-        let mapped = self.associate(axes, |q| {
+        let map_near = |q: &Vector2<f64>| -> Vec<(Vector2<f64>, Matrix2<f64>)> {
             self.trunks
                 .near(q)
                 .map(|k| (self.trunks.points[k], rm))
                 .collect()
-        });
+        };
+        let mut shift = None;
+        let mapped = associate(&map_near, &mut shift);
         let (kept, common) = if mapped.len() >= self.cfg.min_trunks || !self.cfg.learn_trunks {
             (mapped, rm)
         } else {
-            let learned = self.associate(axes, |q| self.learned.candidates(q, lane, r).collect());
+            let learned_near = |q: &Vector2<f64>| -> Vec<(Vector2<f64>, Matrix2<f64>)> {
+                self.learned.candidates(q, lane, r).collect()
+            };
+            let learned = associate(&learned_near, &mut shift);
             // The learned trunks of one line share their lanes' pose errors: their mean
             // covariance, turned into the vehicle frame, is common to all of them.
             let rot = Matrix2::new(c, s, -s, c);
@@ -155,6 +210,7 @@ impl EkfLocalizer {
             out.learned = false;
             return Ok(out);
         }
+        out.shift_m = shift;
         let n = kept.len();
         let mut h = DMatrix::zeros(2 * n, 3);
         let mut nu = DVector::zeros(2 * n);
@@ -219,21 +275,28 @@ impl EkfLocalizer {
     }
 
     /// The sightings of one line associated with the trunks `near` returns for a point (each
-    /// with its position's covariance, map frame): the nearest in d² = νᵀS⁻¹ν, S = H·P·Hᵀ +
-    /// σ_s²·I + C, kept when within the gate, the next nearest at least `ambiguity_ratio`
-    /// times farther, and no other sighting of the line on the same trunk. Per kept sighting:
-    /// (innovation, H, C).
-    fn associate<F>(&self, axes: &[Vec2], near: F) -> Vec<Kept>
-    where
-        F: Fn(&Vector2<f64>) -> Vec<(Vector2<f64>, Matrix2<f64>)>,
-    {
+    /// with its position's covariance, map frame), for the pose moved by `shift` (map frame)
+    /// with covariance `pose_cov`: the nearest in d² = ν'ᵀS⁻¹ν', S = H·P·Hᵀ + σ_s²·I + C, ν'
+    /// the innovation at the moved pose, kept when within the gate, the next nearest at least
+    /// `ambiguity_ratio` times farther, and no other sighting of the line on the same trunk.
+    /// Per kept sighting: (innovation and H at the pose as it is, C).
+    fn associate(
+        &self,
+        axes: &[Vec2],
+        shift: Vector2<f64>,
+        pose_cov: &Matrix3<f64>,
+        near: &NearTrunks,
+    ) -> Vec<Kept> {
         let (c, s) = (self.x[2].cos(), self.x[2].sin());
         let p = Vector2::new(self.x[0], self.x[1]);
         let r = Matrix2::identity() * self.cfg.trunk_sigma_m.powi(2);
+        let rot = Matrix2::new(c, s, -s, c);
+        // The innovation at the moved pose is ν + R(θ)ᵀ·shift.
+        let moved = rot * shift;
         // Per kept sighting: (trunk position, innovation, H, C).
         let mut kept: Vec<(Vector2<f64>, Kept)> = Vec::new();
         for l in axes {
-            let q = p + Vector2::new(c * l.x - s * l.y, s * l.x + c * l.y);
+            let q = p + shift + Vector2::new(c * l.x - s * l.y, s * l.x + c * l.y);
             // h = R(θ)ᵀ·(m − p); ∂h/∂p = −R(θ)ᵀ, ∂h/∂θ = ∂R(θ)ᵀ/∂θ·(m − p).
             let none = (
                 Vector2::zeros(),
@@ -248,13 +311,13 @@ impl EkfLocalizer {
                 let h = Vector2::new(c * d.x + s * d.y, -s * d.x + c * d.y);
                 let hx = Matrix2x3::new(-c, -s, -s * d.x + c * d.y, s, -c, -c * d.x - s * d.y);
                 let nu = Vector2::new(l.x, l.y) - h;
-                let rot = Matrix2::new(c, s, -s, c);
                 let Some(sinv) =
-                    (hx * self.p * hx.transpose() + r + rot * cm * rot.transpose()).try_inverse()
+                    (hx * pose_cov * hx.transpose() + r + rot * cm * rot.transpose()).try_inverse()
                 else {
                     continue;
                 };
-                let d2 = nu.dot(&(sinv * nu));
+                let at_moved = nu + moved;
+                let d2 = at_moved.dot(&(sinv * at_moved));
                 if d2 < best[0].1 {
                     best[1] = best[0];
                     best[0] = (m, d2, nu, hx, cm);
@@ -272,6 +335,92 @@ impl EkfLocalizer {
             .filter(|e| claims(&e.0) == 1)
             .map(|e| e.1)
             .collect()
+    }
+
+    /// The along-lane shift τ (m) of the pose under which one line's sightings fit the trunks
+    /// `near` returns best as a whole (module docs): the pose's covariance with its along-lane
+    /// part removed is `across`, its σ along the lane direction `u` is `sigma`. `None` when
+    /// fewer than `min_trunks` sightings fit at the best τ, or when a τ at least half a
+    /// spacing from it costs less than [`ALIAS_MARGIN`] more.
+    fn unaliased_shift(
+        &self,
+        axes: &[Vec2],
+        across: &Matrix3<f64>,
+        near: &NearTrunks,
+        u: Vector2<f64>,
+        sigma: f64,
+    ) -> Option<f64> {
+        let (c, s) = (self.x[2].cos(), self.x[2].sin());
+        let p = Vector2::new(self.x[0], self.x[1]);
+        let r = Matrix2::identity() * self.cfg.trunk_sigma_m.powi(2);
+        let gate = self.cfg.trunk_gate_chi2;
+        let spacing = self.trunks.spacing_m;
+        // The search spans ±3σ and a spacing beyond, so the aliases of the best τ are in it.
+        let reach = 3.0 * sigma + spacing;
+        // Per sighting, per trunk within reach, d²(τ) = e₀ᵀAe₀ − 2τ·uᵀAe₀ + τ²·uᵀAu: e₀ the
+        // trunk's offset from the sighting placed with τ = 0, A the inverse of their
+        // covariance. The trunks are looked up every 1.5 m along the reach (each lookup
+        // holds every trunk within 2 m).
+        let lookups = (reach / 1.5).ceil() as i64;
+        let quads: Vec<Vec<[f64; 3]>> = axes
+            .iter()
+            .map(|l| {
+                let rl = Vector2::new(c * l.x - s * l.y, s * l.x + c * l.y);
+                let q = p + rl;
+                let j = Matrix2x3::new(1.0, 0.0, -rl.y, 0.0, 1.0, rl.x);
+                let base = j * across * j.transpose() + r;
+                let mut trunks: Vec<(Vector2<f64>, Matrix2<f64>)> = Vec::new();
+                for k in -lookups..=lookups {
+                    for t in near(&(q + u * (1.5 * k as f64))) {
+                        if !trunks.iter().any(|e| e.0 == t.0) {
+                            trunks.push(t);
+                        }
+                    }
+                }
+                trunks
+                    .into_iter()
+                    .filter_map(|(m, cm)| {
+                        let a = (base + cm).try_inverse()?;
+                        let e0 = m - q;
+                        let au = a * u;
+                        Some([u.dot(&au), e0.dot(&au), e0.dot(&(a * e0))])
+                    })
+                    .collect()
+            })
+            .filter(|v: &Vec<[f64; 3]>| !v.is_empty())
+            .collect();
+        if quads.len() < self.cfg.min_trunks {
+            return None;
+        }
+        let fit = |tau: f64| -> Vec<f64> {
+            quads
+                .iter()
+                .map(|qs| {
+                    qs.iter()
+                        .map(|[a, b, c0]| c0 - 2.0 * b * tau + a * tau * tau)
+                        .fold(gate, f64::min)
+                })
+                .collect()
+        };
+        let cost = |tau: f64| fit(tau).iter().sum::<f64>() + (tau / sigma).powi(2);
+        let steps = (reach / SHIFT_STEP_M).ceil() as i64;
+        let grid: Vec<(f64, f64)> = (-steps..=steps)
+            .map(|k| {
+                let tau = k as f64 * SHIFT_STEP_M;
+                (tau, cost(tau))
+            })
+            .collect();
+        let (best, least) = grid.iter().copied().min_by(|a, b| a.1.total_cmp(&b.1))?;
+        let fitting = fit(best).iter().filter(|&&d2| d2 < gate).count();
+        if fitting < self.cfg.min_trunks {
+            return None;
+        }
+        let alias = grid
+            .iter()
+            .filter(|(tau, _)| (tau - best).abs() >= 0.5 * spacing)
+            .map(|e| e.1)
+            .fold(f64::INFINITY, f64::min);
+        (alias - least >= ALIAS_MARGIN).then_some(best)
     }
 
     /// Learns the sightings of one line beside the lane that no mapped trunk explains (module
@@ -302,8 +451,20 @@ impl EkfLocalizer {
     }
 }
 
+/// The trunks near a point (map frame), each with its position's covariance.
+type NearTrunks<'a> = dyn Fn(&Vector2<f64>) -> Vec<(Vector2<f64>, Matrix2<f64>)> + 'a;
+
 /// One kept sighting: (innovation, H, covariance of the trunk's position in the map frame).
 type Kept = (Vector2<f64>, Matrix2x3<f64>, Matrix2<f64>);
+
+/// The pose covariance `p` with its position's component along the unit vector `u` taken out:
+/// Q·P·Qᵀ, Q = diag(I₂ − u·uᵀ, 1).
+fn along_removed(p: &Matrix3<f64>, u: Vector2<f64>) -> Matrix3<f64> {
+    let mut q = Matrix3::identity();
+    q.fixed_view_mut::<2, 2>(0, 0)
+        .copy_from(&(Matrix2::identity() - u * u.transpose()));
+    q * p * q.transpose()
+}
 
 #[cfg(test)]
 mod tests {
@@ -522,11 +683,55 @@ mod tests {
         );
     }
 
+    /// Two tree rows at y = ±2.5 m as in [`map`], but as trees stand: each a few centimetres
+    /// off its site along the row, and one site in thirteen empty.
+    fn irregular_map() -> (BlockMap, Vec<Vec2>) {
+        let mut m = BlockMap::straight_rows(&[-2.5, 2.5], -1.0, 60.0, 0.01);
+        let mut truth = Vec::new();
+        for y in [-2.5f64, 2.5] {
+            for k in (0..50).filter(|k| k % 13 != 5) {
+                let p = Vec2::new(k as f64 * SPACING_M + 0.05 * (1.7 * k as f64 + y).sin(), y);
+                truth.push(p);
+                m.trunks.push(MapTrunk {
+                    position_m: [p.x, p.y],
+                    row: None,
+                });
+            }
+        }
+        (m, truth)
+    }
+
+    #[test]
+    fn the_line_of_trunks_as_a_whole_fixes_a_pose_too_uncertain_for_the_nearest_tree() {
+        let (m, truth) = irregular_map();
+        // 0.4 m ahead with σ 0.3 m: three σ exceed half the spacing, so no single trunk can be
+        // told from its neighbour, but the line's pattern of trunks can.
+        let mut loc = localizer(&m, 20.4, 0.3);
+        let mut shifts = Vec::new();
+        for k in 1..=80 {
+            loc.predict(0.125, 0.0).unwrap();
+            let u = loc
+                .update_trunks(&seen(&truth, [20.0 + 0.125 * k as f64, 0.0, 0.0]))
+                .unwrap();
+            if let Some(t) = u.shift_m.filter(|_| u.applied) {
+                shifts.push(t);
+            }
+        }
+        let err = loc.estimate().x - 30.0;
+        assert!(err.abs() < 0.03, "along error {err}");
+        // The first fix came from the line as a whole and slid the pose back about 0.4 m.
+        assert!(
+            shifts.first().is_some_and(|t| (t + 0.4).abs() < 0.1),
+            "{shifts:?}"
+        );
+    }
+
     #[test]
     fn half_a_tree_spacing_off_is_not_pulled_onto_the_neighbouring_tree() {
         let (m, truth) = map();
         // 0.6 m ahead, half the spacing: every sighting is as near the next tree as its own.
-        // With σ 0.5 m the position is too uncertain to tell the trees apart: no update.
+        // With σ 0.5 m the position is too uncertain to tell the trees apart, and these rows
+        // are perfectly periodic, so neither can the line as a whole: no update.
         let mut loc = localizer(&m, 20.6, 0.5);
         let mut applied = 0;
         for k in 1..=50 {
@@ -537,10 +742,7 @@ mod tests {
                     .applied,
             );
         }
-        assert_eq!(
-            applied, 0,
-            "updates while 3 sigma exceeded half the spacing"
-        );
+        assert_eq!(applied, 0, "updates between two equally likely trees");
         let err = loc.estimate().x - 25.0;
         assert!(
             err.abs() < 0.7,
