@@ -61,7 +61,10 @@
 //! odometry) the motion, and the trunks where along the row the vehicle is. The inner rows,
 //! which the mapping drive round the block sees only near the headlands, are learned on the
 //! drive: their trunks placed from one lane's sightings with that lane's pose covariance, and
-//! used from the other lanes (module `trunk_learning`).
+//! used from the other lanes (module `trunk_learning`). The trees repeat every spacing, so a
+//! sighting is matched to its nearest trunk only while the pose is certain to within half a
+//! spacing; less certain than that, the line's trunks are matched as a whole along the lane
+//! (their irregular spacing tells the aliases apart; [`EkfLocalizer::update_trunks`]).
 //!
 //! Why an EKF and not a particle filter: the vehicle starts at a known corner, so the posterior
 //! is unimodal from the first step and stays so while the gates hold; the EKF costs a few
