@@ -48,8 +48,7 @@ use super::{chi2_99, finite, trunk_learning, EkfLocalizer, LocalizationError};
 /// for the shift to be used: 2·ln 100, odds of 100 to 1 (module docs).
 pub const ALIAS_MARGIN: f64 = 9.21;
 /// Largest along-lane σ, in tree spacings, for which the line's trunks are matched as a whole
-/// (module docs): the search spans ±3σ, and the trunks near a sighting are those within one
-/// grid cell (2 m).
+/// (module docs); beyond it the ±3σ search would span several trees either way.
 pub const MAX_ALONG_SIGMA_SPACINGS: f64 = 0.5;
 /// Step of the along-lane search (m).
 const SHIFT_STEP_M: f64 = 0.01;
@@ -151,7 +150,7 @@ impl EkfLocalizer {
             (false, Some(k)) => {
                 let u = self.lanes[k].lane.direction();
                 let sigma = u.dot(&(self.p.fixed_view::<2, 2>(0, 0) * u)).sqrt();
-                if sigma > MAX_ALONG_SIGMA_SPACINGS * self.trunks.spacing_m {
+                if sigma.is_nan() || sigma > MAX_ALONG_SIGMA_SPACINGS * self.trunks.spacing_m {
                     return Ok(out);
                 }
                 Some((u, sigma))
@@ -392,17 +391,14 @@ impl EkfLocalizer {
         if quads.len() < self.cfg.min_trunks {
             return None;
         }
-        let fit = |tau: f64| -> Vec<f64> {
-            quads
-                .iter()
-                .map(|qs| {
-                    qs.iter()
-                        .map(|[a, b, c0]| c0 - 2.0 * b * tau + a * tau * tau)
-                        .fold(gate, f64::min)
-                })
-                .collect()
+        // One sighting's d² to its nearest trunk at τ, at most the gate.
+        let d2 = |qs: &[[f64; 3]], tau: f64| {
+            qs.iter()
+                .map(|[a, b, c0]| c0 - 2.0 * b * tau + a * tau * tau)
+                .fold(gate, f64::min)
         };
-        let cost = |tau: f64| fit(tau).iter().sum::<f64>() + (tau / sigma).powi(2);
+        let cost =
+            |tau: f64| quads.iter().map(|qs| d2(qs, tau)).sum::<f64>() + (tau / sigma).powi(2);
         let steps = (reach / SHIFT_STEP_M).ceil() as i64;
         let grid: Vec<(f64, f64)> = (-steps..=steps)
             .map(|k| {
@@ -411,7 +407,7 @@ impl EkfLocalizer {
             })
             .collect();
         let (best, least) = grid.iter().copied().min_by(|a, b| a.1.total_cmp(&b.1))?;
-        let fitting = fit(best).iter().filter(|&&d2| d2 < gate).count();
+        let fitting = quads.iter().filter(|qs| d2(qs, best) < gate).count();
         if fitting < self.cfg.min_trunks {
             return None;
         }
