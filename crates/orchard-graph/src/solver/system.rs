@@ -224,10 +224,20 @@ impl System {
 /// Approximate-minimum-degree order of the `nb` blocks connected by `pairs`; returns the rank
 /// (elimination position) of each block.
 fn block_amd(nb: usize, pairs: &[(usize, usize)]) -> Result<Vec<usize>> {
-    use faer::dyn_stack::{MemBuffer, MemStack};
-    use faer::sparse::linalg::amd;
-    use faer::sparse::SymbolicSparseColMat;
-    // Upper-triangular block pattern (with diagonal), sorted and deduplicated per column.
+    let (pattern, nnz) = upper_block_pattern(nb, pairs);
+    let mut mem = faer::dyn_stack::MemBuffer::try_new(faer::sparse::linalg::amd::order_scratch::<
+        usize,
+    >(nb, nnz))
+    .map_err(|_| GraphError::Linear("out of memory for the ordering".into()))?;
+    block_amd_in(&pattern, &mut mem)
+}
+
+/// The upper-triangular block pattern (with the diagonal) of `nb` blocks connected by
+/// `pairs`, each column sorted and deduplicated, and its number of entries.
+fn upper_block_pattern(
+    nb: usize,
+    pairs: &[(usize, usize)],
+) -> (faer::sparse::SymbolicSparseColMat<usize>, usize) {
     let mut cols: Vec<Vec<usize>> = vec![Vec::new(); nb];
     for &(a, b) in pairs {
         let (lo, hi) = if a < b { (a, b) } else { (b, a) };
@@ -244,29 +254,41 @@ fn block_amd(nb: usize, pairs: &[(usize, usize)]) -> Result<Vec<usize>> {
         col_ptr.push(row_idx.len());
     }
     let nnz = row_idx.len();
-    let pattern = SymbolicSparseColMat::new_checked(nb, nb, col_ptr, None, row_idx);
+    (
+        faer::sparse::SymbolicSparseColMat::new_checked(nb, nb, col_ptr, None, row_idx),
+        nnz,
+    )
+}
+
+/// [`block_amd`] with its scratch memory given. faer before 0.24 read this memory before
+/// writing it and, on some landmark-graph patterns, panicked on what it found there; the
+/// ranks returned are checked to be a permutation all the same, and the natural order is
+/// used if they are not (any order gives the same solution, only the fill differs).
+fn block_amd_in(
+    pattern: &faer::sparse::SymbolicSparseColMat<usize>,
+    mem: &mut faer::dyn_stack::MemBuffer,
+) -> Result<Vec<usize>> {
+    use faer::sparse::linalg::amd;
+    let nb = pattern.ncols();
     let mut fwd = vec![0usize; nb];
     let mut inv = vec![0usize; nb];
-    let mut mem = MemBuffer::try_new(amd::order_scratch::<usize>(nb, nnz))
-        .map_err(|_| GraphError::Linear("out of memory for the ordering".into()))?;
-    // faer 0.22.6's AMD can panic (index out of bounds in its supervariable detection) on some
-    // landmark-graph patterns; fall back to the natural order rather than abort.
-    let ordered = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-        amd::order(
-            &mut fwd,
-            &mut inv,
-            pattern.as_ref(),
-            amd::Control::default(),
-            MemStack::new(&mut mem),
-        )
-    }));
-    match ordered {
-        Ok(r) => {
-            r.map_err(|e| GraphError::Linear(format!("ordering failed: {e:?}")))?;
-            Ok(inv)
-        }
-        Err(_) => Ok((0..nb).collect()),
-    }
+    amd::order(
+        &mut fwd,
+        &mut inv,
+        pattern.as_ref(),
+        amd::Control::default(),
+        faer::dyn_stack::MemStack::new(mem),
+    )
+    .map_err(|e| GraphError::Linear(format!("ordering failed: {e:?}")))?;
+    let mut seen = vec![false; nb];
+    let is_permutation = inv
+        .iter()
+        .all(|&r| r < nb && !std::mem::replace(&mut seen[r], true));
+    Ok(if is_permutation {
+        inv
+    } else {
+        (0..nb).collect()
+    })
 }
 
 /// Nonlinear cost `½·Σ ρ(eᵀΩe)` (GTSAM's `graph.error`) of the graph at its current estimate.
@@ -383,5 +405,48 @@ impl Sink for Assembler<'_> {
                 }
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The block pattern of a landmark graph (307 blocks) on which faer 0.22's AMD panicked
+    /// when its scratch memory held leftovers, as it does after earlier allocations.
+    fn landmark_graph_pattern() -> (usize, Vec<(usize, usize)>) {
+        let text = include_str!("../../tests/data/amd_pattern_307.txt");
+        let mut lines = text.lines();
+        let nb = lines.next().unwrap().parse().unwrap();
+        let pairs = lines
+            .map(|l| {
+                let mut it = l.split(' ').map(|v| v.parse::<usize>().unwrap());
+                (it.next().unwrap(), it.next().unwrap())
+            })
+            .collect();
+        (nb, pairs)
+    }
+
+    #[test]
+    fn the_ordering_is_a_permutation_whatever_its_scratch_memory_held() {
+        let (nb, pairs) = landmark_graph_pattern();
+        let (pattern, nnz) = upper_block_pattern(nb, &pairs);
+        let mut orders = Vec::new();
+        for leftover in [0u8, 0xCD, 0xFF] {
+            let mut mem = faer::dyn_stack::MemBuffer::new(
+                faer::sparse::linalg::amd::order_scratch::<usize>(nb, nnz),
+            );
+            for b in mem.iter_mut() {
+                *b = std::mem::MaybeUninit::new(leftover);
+            }
+            let rank = block_amd_in(&pattern, &mut mem).unwrap();
+            let mut sorted = rank.clone();
+            sorted.sort_unstable();
+            assert_eq!(sorted, (0..nb).collect::<Vec<_>>(), "leftover {leftover:#x}");
+            orders.push(rank);
+        }
+        // The memory's contents do not change the order, and it is not the natural one.
+        assert!(orders.windows(2).all(|w| w[0] == w[1]));
+        assert_ne!(orders[0], (0..nb).collect::<Vec<_>>());
     }
 }
