@@ -442,7 +442,11 @@ mod tests {
             let rank = block_amd_in(&pattern, &mut mem).unwrap();
             let mut sorted = rank.clone();
             sorted.sort_unstable();
-            assert_eq!(sorted, (0..nb).collect::<Vec<_>>(), "leftover {leftover:#x}");
+            assert_eq!(
+                sorted,
+                (0..nb).collect::<Vec<_>>(),
+                "leftover {leftover:#x}"
+            );
             orders.push(rank);
         }
         // The memory's contents do not change the order, and it is not the natural one.
