@@ -36,6 +36,13 @@
 //! Trunks the map does not hold (the inner rows, which the mapping drive round the block does
 //! not see) find no trunk in the gate and are simply not used; they neither count as rejected
 //! updates nor move the health.
+//!
+//! When the map assigns its trunks to rows, the trunks it assigns to none (more than half a
+//! metre off every row's line, `orchard_mapping`'s `ROW_LINE_GATE_M`) are not used: in a block
+//! of straight rows they are not trees but clusters the mapping's trunk band found in the
+//! ground or the canopy. On `steep` seed 1 two such, 0.7 m off row 2's line at its far end, were
+//! the only mapped trunks there: the real trunks of the row were associated with them, and the
+//! fix turned the vehicle 3° entering lane 2, which stopped it at the row.
 
 use nalgebra::{DMatrix, DVector, Matrix2, Matrix2x3, Matrix3, Vector2, Vector3};
 use orchard_core::Vec2;
@@ -63,15 +70,20 @@ pub(super) struct TrunkIndex {
 }
 
 impl TrunkIndex {
-    /// The trunks of `map`; a non-finite position is an error naming it.
+    /// The trunks of `map` (only those assigned to a row, when any is: module docs); a
+    /// non-finite position is an error naming it.
     pub(super) fn from_map(map: &BlockMap) -> Result<Self, LocalizationError> {
         let mut idx = TrunkIndex::default();
+        let rows_known = map.trunks.iter().any(|t| t.row.is_some());
         for (i, t) in map.trunks.iter().enumerate() {
             if !t.position_m.iter().all(|v| v.is_finite()) {
                 return Err(LocalizationError::Map(format!(
                     "trunks[{i}]: position not finite ({:?})",
                     t.position_m
                 )));
+            }
+            if rows_known && t.row.is_none() {
+                continue;
             }
             let p = Vector2::new(t.position_m[0], t.position_m[1]);
             idx.cells.insert(&p, idx.points.len());
@@ -495,6 +507,25 @@ mod tests {
             }
         }
         (m, truth)
+    }
+
+    #[test]
+    fn trunks_the_map_assigns_to_no_row_are_not_used_when_it_assigns_any() {
+        let (mut m, _) = map();
+        let n = m.trunks.len();
+        // Unassigned throughout: all are used.
+        assert_eq!(localizer(&m, 10.0, 0.05).mapped_trunks(), n);
+        // Assigned to their rows, with two clusters 0.7 m off a row that the map left out.
+        for t in m.trunks.iter_mut() {
+            t.row = Some(usize::from(t.position_m[1] > 0.0));
+        }
+        for x in [20.0, 30.0] {
+            m.trunks.push(MapTrunk {
+                position_m: [x, 3.2],
+                row: None,
+            });
+        }
+        assert_eq!(localizer(&m, 10.0, 0.05).mapped_trunks(), n);
     }
 
     /// The trunks within 8 m of the true pose (x, y, θ), in its vehicle frame.
