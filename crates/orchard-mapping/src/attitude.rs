@@ -185,7 +185,8 @@ pub fn with_side_slip(poses: &[PlanarPose], tilt: &AttitudeTrack, k: f64) -> Vec
 /// scaled by that factor (tilt at the step's midpoint). `g` is the grade-slip gain
 /// ([`crate::graph_method`] estimates it); the distance driven (the wheels') is unchanged.
 pub fn with_grade_slip(poses: &[PlanarPose], tilt: &AttitudeTrack, g: f64) -> Vec<PlanarPose> {
-    rescale_steps(poses, |t| {
+    crate::odometry::rescale_steps(poses, |a, b| {
+        let t = Stamp(a.stamp.0 + (b.stamp.0 - a.stamp.0) / 2);
         let f = grade_slip_factor(g, tilt.at(t).1).max(0.0);
         (f, f)
     })
@@ -196,34 +197,6 @@ pub fn with_grade_slip(poses: &[PlanarPose], tilt: &AttitudeTrack, g: f64) -> Ve
 /// callers bound it where the model stops being the ground.
 pub fn grade_slip_factor(g: f64, pitch: f64) -> f64 {
     1.0 + g * pitch.tan()
-}
-
-/// The odometry re-integrated with every step's length and heading change scaled by the
-/// factors `factors(t)` gives at the step's midpoint time `t`: the step is taken in the frame
-/// of its first pose and laid out again from the new pose. The distance driven is unchanged.
-fn rescale_steps(poses: &[PlanarPose], factors: impl Fn(Stamp) -> (f64, f64)) -> Vec<PlanarPose> {
-    let Some(first) = poses.first() else {
-        return Vec::new();
-    };
-    let mut out = Vec::with_capacity(poses.len());
-    out.push(*first);
-    let (mut x, mut y, mut theta) = (first.x, first.y, first.theta);
-    for w in poses.windows(2) {
-        let (a, b) = (w[0], w[1]);
-        let (fl, ft) = factors(Stamp(a.stamp.0 + (b.stamp.0 - a.stamp.0) / 2));
-        // The step's chord leaves at half its turn from the first heading; with the turn
-        // scaled, so is that half.
-        let dth = b.theta - a.theta;
-        let (s, c) = a.theta.sin_cos();
-        let (dx, dy) = (b.x - a.x, b.y - a.y);
-        let (fwd, left) = (c * dx + s * dy, -s * dx + c * dy);
-        let (s2, c2) = (theta + 0.5 * (ft - 1.0) * dth).sin_cos();
-        x += fl * (c2 * fwd - s2 * left);
-        y += fl * (s2 * fwd + c2 * left);
-        theta += ft * dth;
-        out.push(PlanarPose { x, y, theta, ..b });
-    }
-    out
 }
 
 /// Odometry poses as a 3D pose track with the tilt: rotation R_z(θ)·R_y(pitch)·R_x(roll),

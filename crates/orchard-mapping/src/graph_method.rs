@@ -71,6 +71,18 @@
 //! 0.30-0.35 (the simulator's is 0.3) and lowers the mean landmark error over ten seeds from
 //! 0.114 to 0.075 m.
 //!
+//! **Understeer.** The tyres' slip angles make every corner turn less than the steering
+//! encoder says, the more so the faster it is taken ([`crate::odometry::with_understeer`]).
+//! The graph corrects the headings from the lidar, but the front end (the tilt from the ground
+//! under the wheels, which places returns seen seconds before with the odometry's heading through
+//! the turn) has run on the encoder's. So the gain c is estimated from the optimised graph
+//! ([`understeer_from_headings`]): the heading the graph takes away from the odometry, regressed
+//! on Σ v²·Δθ (what understeer takes away) and on the distance driven (what a steering-encoder
+//! offset adds), by least squares. The pipeline then runs the front end and the graph once more
+//! on the odometry with that understeer (`crate::pipeline`), on blocks whose tilt the ground
+//! refines. On `steep` it finds 0.007-0.010 s²/m² (the simulator's understeer is about 0.006
+//! in its corners) and a steering-offset drift of 0.27 mrad/m (0.03° over 1.9 m: 0.28).
+//!
 //! **Distance scale.** A wrong encoder distance scale (wheel radius, mean slip) closes every
 //! loop perfectly and stretches the rows, so loop closures cannot see it; the lidar can, since
 //! the ranges to a post seen from along a headland measure the distance driven past it. The
@@ -222,6 +234,9 @@ fn mean_cross_slope(tilt: &AttitudeTrack) -> f64 {
 /// extra slip on grades, and the range of wet grass (terramechanics puts slip at a few tenths
 /// of the grade for tyres on soft ground).
 pub const GRADE_SLIP_PROBES: [f64; 3] = [0.0, 0.15, 0.3];
+/// Largest understeer gain c = K/L accepted (s²/m²): K of about 10°/g on a 1.9 m wheelbase, a
+/// vehicle sliding off its line in every turn.
+pub const MAX_UNDERSTEER_GAIN: f64 = 0.1;
 /// Largest grade-slip gain accepted.
 pub const MAX_GRADE_SLIP_GAIN: f64 = 0.6;
 /// Largest side-slip gain accepted.
@@ -284,6 +299,9 @@ pub struct GraphMap {
     /// Grade-slip gain estimated from the trunks (0 without a tilt estimate or on a level
     /// drive).
     pub grade_slip_gain: f64,
+    /// Understeer gain c = K/L (s²/m²) the optimised headings show is left in the odometry
+    /// the graph was given ([`understeer_from_headings`]; 0 when they show none).
+    pub understeer_gain: f64,
     /// Back-end report of the final optimisation.
     pub report: graph_slam::SlamReport,
 }
@@ -698,6 +716,39 @@ fn grade_slip_gain(
     )
 }
 
+/// Every how many odometry poses [`understeer_from_headings`] takes a heading.
+const UNDERSTEER_POSE_STRIDE: usize = 10;
+
+/// The understeer gain c and the steering-offset drift b (rad/m) that explain the heading the
+/// optimised track `corrected` takes away from `odometry` (pose for pose): least squares of
+/// θ_corrected − θ_odometry = a + b·s − c·Σ v²·Δθ over the drive, s the distance driven and the
+/// sum over the odometry's steps so far (see the module docs). `None` when the drive does not
+/// tell them apart (no turns, or too few poses).
+pub fn understeer_from_headings(
+    odometry: &[PlanarPose],
+    corrected: &[PlanarPose],
+) -> Option<(f64, f64)> {
+    if odometry.len() != corrected.len() {
+        return None;
+    }
+    let mut lost = 0.0;
+    let mut m = nalgebra::Matrix3::<f64>::zeros();
+    let mut r = nalgebra::Vector3::<f64>::zeros();
+    for i in 1..odometry.len() {
+        let (a, b) = (&odometry[i - 1], &odometry[i]);
+        let v = crate::odometry::step_speed(a, b);
+        lost += v * v * (b.theta - a.theta);
+        if i % UNDERSTEER_POSE_STRIDE == 0 {
+            let x = nalgebra::Vector3::new(1.0, b.distance, lost);
+            m += x * x.transpose();
+            r += x * (corrected[i].theta - b.theta);
+        }
+    }
+    // A drive without turns leaves the last column (nearly) empty: no estimate.
+    let k = m.try_inverse().map(|mi| mi * r)?;
+    (k.iter().all(|v| v.is_finite()) && m[(2, 2)] > 1e-6).then_some((-k[2], k[1]))
+}
+
 /// Spacing of the viewpoints kept from earlier visits (m driven).
 const VIEWPOINT_SPACING_M: f64 = 1.0;
 
@@ -871,6 +922,8 @@ pub fn map_graph(
         .filter(|l| l.label.is_some_and(|lab| lab >= TRUNK_LABEL_BASE))
         .map(|l| Vec2::new(l.position.x, l.position.y))
         .collect();
+    let understeer_gain = understeer_from_headings(&odometry, &out.corrected_track(&odometry))
+        .map_or(0.0, |(c, _)| c.clamp(0.0, MAX_UNDERSTEER_GAIN));
     Ok(GraphMap {
         landmarks: to_merged(&out, &passes, &labels),
         trunks,
@@ -879,6 +932,7 @@ pub fn map_graph(
         distance_scale: scale,
         side_slip_gain,
         grade_slip_gain,
+        understeer_gain,
         report: out.report,
     })
 }
@@ -1273,6 +1327,70 @@ fn to_merged(out: &SlamOutput, passes: &[Pass], labels: &[u64]) -> Vec<Merged> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Odometry of two laps around a 40 m × 20 m loop with corners of radius 4 m, at 1.5 m/s
+    /// on the straights and 1 m/s in the corners, one pose every 20 ms.
+    fn rounded_loop() -> Vec<PlanarPose> {
+        let (mut x, mut y, mut th, mut s, mut t) = (0.0f64, 0.0f64, 0.0f64, 0.0f64, 0u64);
+        let mut out = vec![PlanarPose {
+            stamp: orchard_core::Stamp(0),
+            x,
+            y,
+            theta: th,
+            distance: 0.0,
+        }];
+        let mut drive = |len: f64, radius: Option<f64>, v: f64, out: &mut Vec<PlanarPose>| {
+            let ds = v * 0.02;
+            for _ in 0..(len / ds).round() as usize {
+                let dth = radius.map_or(0.0, |r| -ds / r);
+                x += ds * (th + 0.5 * dth).cos();
+                y += ds * (th + 0.5 * dth).sin();
+                th += dth;
+                s += ds;
+                t += 20_000_000;
+                out.push(PlanarPose {
+                    stamp: orchard_core::Stamp(t),
+                    x,
+                    y,
+                    theta: th,
+                    distance: s,
+                });
+            }
+        };
+        for _ in 0..2 {
+            for len in [40.0, 20.0, 40.0, 20.0] {
+                drive(len, None, 1.5, &mut out);
+                drive(0.5 * std::f64::consts::PI * 4.0, Some(4.0), 1.0, &mut out);
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn understeer_and_steering_offset_are_told_apart_from_the_headings() {
+        let odometry = rounded_loop();
+        // The true track turns less in the corners (c = 0.008) and drifts 0.3 mrad/m.
+        let (c, b) = (0.008, 3e-4);
+        let corrected: Vec<PlanarPose> = crate::odometry::with_understeer(&odometry, c)
+            .into_iter()
+            .map(|p| PlanarPose {
+                theta: p.theta + b * p.distance,
+                ..p
+            })
+            .collect();
+        let (c_est, b_est) = understeer_from_headings(&odometry, &corrected).unwrap();
+        assert!((c_est - c).abs() < 0.05 * c, "c {c_est} (true {c})");
+        assert!((b_est - b).abs() < 0.05 * b, "b {b_est} (true {b})");
+        // The odometry itself shows neither.
+        let (c0, b0) = understeer_from_headings(&odometry, &odometry).unwrap();
+        assert!(c0.abs() < 1e-9 && b0.abs() < 1e-12);
+        // A straight drive cannot tell understeer apart: no estimate.
+        let straight: Vec<PlanarPose> = odometry
+            .iter()
+            .map(|p| PlanarPose { theta: 0.0, ..*p })
+            .collect();
+        assert!(understeer_from_headings(&straight, &straight).is_none());
+    }
 
     /// A headland: posts every 5 m along x.
     fn side(n: usize, x0: f64) -> Vec<Vec2> {

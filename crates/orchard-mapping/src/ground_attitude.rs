@@ -79,8 +79,13 @@ pub const GROUND_RESIDUAL_GATE_M: f64 = 0.06;
 /// Roll and pitch change by at most about this much per metre driven (rad/m): the ground's
 /// roughness rocks the vehicle by ~2° over a metre or two.
 pub const TILT_WALK_PER_M: f64 = 0.15;
-/// Weak prior of each sample's tilt towards the trunk lean (rad).
-pub const TILT_PRIOR_RAD: f64 = 0.1;
+/// Weak prior of each sample's tilt towards the trunk lean (rad), for samples nothing else
+/// holds. The trunks' cut pairs are in the solve as measurements already, so this only decides
+/// where there are none: a bare headland, where the trunk lean is an interpolation between the
+/// lanes. At 0.1 rad, over the 75 samples of 15 s in `steep`'s start headland, it added up to
+/// 0.012 rad and held the headland's roll 3-7° off at the interpolation
+/// (docs/BENCHMARKS.md, "The worst `steep` seeds"); at 1 rad the ground carries it.
+pub const TILT_PRIOR_RAD: f64 = 1.0;
 /// Weak prior of each sample's twist (the four contacts off one plane) towards none (m).
 pub const TWIST_PRIOR_M: f64 = 0.05;
 /// Smallest mean tilt (tangent) of the trunk lean for which the ground refines it: 2°.

@@ -5,6 +5,14 @@
 //! with v from the drive-wheel encoder (Δφ·r over each sample period), α the steering-encoder
 //! angle and L the wheelbase; integrated with the midpoint heading over each period. It measures
 //! motion on the ground plane only: slopes and wheel slip make it drift (the paper's Figure 4).
+//!
+//! **Understeer** ([`with_understeer`], graph method only). The equation above is the
+//! kinematic yaw rate, that of tyres without slip. Tyres corner at slip angles that grow with
+//! the side force, so a vehicle turns less than its steering says, and the more the faster it
+//! goes: in steady cornering δ = L/R + K·a_y, K the understeer gradient (Gillespie,
+//! "Fundamentals of Vehicle Dynamics", 1992, ch. 6), so the yaw rate is v·δ/(L + K·v²). The
+//! graph method estimates the gain c = K/L of each drive from what its lidar-corrected headings
+//! lost in the turns ([`crate::graph_method`]).
 
 use orchard_core::Stamp;
 
@@ -145,4 +153,102 @@ pub fn encoder_odometry(
         });
     }
     Ok(out)
+}
+
+/// The odometry re-integrated with every step's length and heading change scaled by the
+/// factors `factors(a, b)` gives for the step from pose `a` to pose `b`: the step is taken in
+/// the frame of its first pose and laid out again from the new pose. The distance driven is
+/// unchanged.
+pub fn rescale_steps(
+    poses: &[PlanarPose],
+    factors: impl Fn(&PlanarPose, &PlanarPose) -> (f64, f64),
+) -> Vec<PlanarPose> {
+    let Some(first) = poses.first() else {
+        return Vec::new();
+    };
+    let mut out = Vec::with_capacity(poses.len());
+    out.push(*first);
+    let (mut x, mut y, mut theta) = (first.x, first.y, first.theta);
+    for w in poses.windows(2) {
+        let (a, b) = (w[0], w[1]);
+        let (fl, ft) = factors(&a, &b);
+        // The step's chord leaves at half its turn from the first heading; with the turn
+        // scaled, so is that half.
+        let dth = b.theta - a.theta;
+        let (s, c) = a.theta.sin_cos();
+        let (dx, dy) = (b.x - a.x, b.y - a.y);
+        let (fwd, left) = (c * dx + s * dy, -s * dx + c * dy);
+        let (s2, c2) = (theta + 0.5 * (ft - 1.0) * dth).sin_cos();
+        x += fl * (c2 * fwd - s2 * left);
+        y += fl * (s2 * fwd + c2 * left);
+        theta += ft * dth;
+        out.push(PlanarPose { x, y, theta, ..b });
+    }
+    out
+}
+
+/// The speed of the step from `a` to `b` (m/s; 0 over no time).
+pub fn step_speed(a: &PlanarPose, b: &PlanarPose) -> f64 {
+    let dt = b.stamp.0.saturating_sub(a.stamp.0) as f64 * 1e-9;
+    if dt > 0.0 {
+        (b.distance - a.distance).abs() / dt
+    } else {
+        0.0
+    }
+}
+
+/// The odometry with the understeer of the module docs taken in: every step's heading change
+/// scaled by 1/(1 + c·v²), v the step's speed and c = K/L (s²/m²) the understeer gradient over
+/// the wheelbase. Straight steps and the distance driven are unchanged.
+pub fn with_understeer(poses: &[PlanarPose], c: f64) -> Vec<PlanarPose> {
+    rescale_steps(poses, |a, b| {
+        let v = step_speed(a, b);
+        (1.0, 1.0 / (1.0 + c * v * v).max(f64::MIN_POSITIVE))
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A circle of radius `r` driven at `v` m/s as odometry, one pose every 10 ms.
+    pub(crate) fn circle(r: f64, v: f64, seconds: f64) -> Vec<PlanarPose> {
+        let n = (seconds / 0.01).round() as usize;
+        (0..=n)
+            .map(|i| {
+                let t = i as f64 * 0.01;
+                let th = v * t / r;
+                PlanarPose {
+                    stamp: Stamp((t * 1e9).round() as u64),
+                    x: r * th.sin(),
+                    y: r * (1.0 - th.cos()),
+                    theta: th,
+                    distance: v * t,
+                }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn understeer_turns_a_fast_corner_less_than_a_slow_one() {
+        let c = 0.01;
+        for v in [1.0, 3.0] {
+            // A quarter turn of radius 5 m.
+            let odo = circle(5.0, v, 0.5 * std::f64::consts::PI * 5.0 / v);
+            let us = with_understeer(&odo, c);
+            let turned = us.last().unwrap().theta - us[0].theta;
+            let expected = odo.last().unwrap().theta / (1.0 + c * v * v);
+            assert!(
+                (turned - expected).abs() < 1e-9,
+                "v {v}: {turned} vs {expected}"
+            );
+            assert_eq!(us.last().unwrap().distance, odo.last().unwrap().distance);
+        }
+        // No gain, the same track (re-integrated, so to rounding).
+        let odo = circle(5.0, 2.0, 3.0);
+        for (a, b) in with_understeer(&odo, 0.0).iter().zip(&odo) {
+            assert!((a.x - b.x).abs() < 1e-9 && (a.y - b.y).abs() < 1e-9);
+            assert!((a.theta - b.theta).abs() < 1e-12);
+        }
+    }
 }

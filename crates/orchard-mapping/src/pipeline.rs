@@ -144,20 +144,20 @@ pub struct MapOutput {
 
 /// The vehicle's tilt along the drive: the trunk lean ([`crate::attitude`]), refined with
 /// the ground under the wheels ([`crate::ground_attitude`]) when the wheel geometry is known
-/// and the block is not level.
+/// and the block is not level; and whether it was so refined.
 fn vehicle_tilt(
     lines: &[ScanLineRef<'_>],
     mount: &Isometry3<f64>,
     motor: &AngleTrack,
     odometry: &[PlanarPose],
     wheels: Option<WheelGeometry>,
-) -> crate::attitude::AttitudeTrack {
+) -> (crate::attitude::AttitudeTrack, bool) {
     let pairs = crate::attitude::cut_pairs(lines.iter().copied(), mount, motor, odometry);
     let trunk = crate::attitude::tilt_from_pairs(&pairs);
     match wheels {
         Some(w) if crate::ground_attitude::worth_refining(&trunk) => {
             let levelled = crate::attitude::level_odometry(odometry, &trunk);
-            crate::ground_attitude::refine(
+            let refined = crate::ground_attitude::refine(
                 lines.iter().copied(),
                 mount,
                 motor,
@@ -165,11 +165,16 @@ fn vehicle_tilt(
                 &pairs,
                 &trunk,
                 w,
-            )
+            );
+            (refined, true)
         }
-        _ => trunk,
+        _ => (trunk, false),
     }
 }
+
+/// Understeer gains (s²/m²) below this are not worth a second pass of the front end: 0.1 % of a
+/// turn at 1 m/s.
+pub const MIN_UNDERSTEER_FOR_SECOND_PASS: f64 = 0.001;
 
 /// Maps the bag at `path`.
 pub fn map_bag(path: &Path, opts: &MapOptions) -> Result<MapOutput, MapError> {
@@ -240,25 +245,31 @@ pub fn map_reader(bag: &BagReader, opts: &MapOptions) -> Result<MapOutput, MapEr
     } else {
         None
     };
-    let tilt = if graph {
-        vehicle_tilt(&lines, &mount, &motor, &odometry, wheels)
-    } else {
-        crate::attitude::AttitudeTrack::default()
+    // The front end on encoder odometry `encoder`: the tilt, the levelled odometry and the
+    // detections. Trunks feed the graph method only.
+    let front_end = |encoder: &[PlanarPose]| {
+        let (tilt, refined) = if graph {
+            vehicle_tilt(&lines, &mount, &motor, encoder, wheels)
+        } else {
+            (crate::attitude::AttitudeTrack::default(), false)
+        };
+        let odometry = if tilt.is_empty() {
+            encoder.to_vec()
+        } else {
+            crate::attitude::level_odometry(encoder, &tilt)
+        };
+        let det = detect(
+            lines.iter().copied(),
+            &mount,
+            &motor,
+            &odometry,
+            &tilt,
+            graph,
+        );
+        (tilt, refined, odometry, det)
     };
-    let odometry = if tilt.is_empty() {
-        odometry
-    } else {
-        crate::attitude::level_odometry(&odometry, &tilt)
-    };
-    // Trunks feed the graph method only.
-    let det = detect(
-        lines.iter().copied(),
-        &mount,
-        &motor,
-        &odometry,
-        &tilt,
-        graph,
-    );
+    let encoder = odometry;
+    let (mut tilt, refined, mut odometry, mut det) = front_end(&encoder);
     if backwards > 0 {
         warnings.push(format!(
             "{backwards} scan lines on {} went back in time and were skipped",
@@ -275,7 +286,31 @@ pub fn map_reader(bag: &BagReader, opts: &MapOptions) -> Result<MapOutput, MapEr
             a.saturating_sub(t0) as f64 * 1e-9
         ));
     }
-
+    let turned = odometry.last().map_or(0.0, |p| p.theta) - odometry[0].theta;
+    let laps = ((turned.abs() / std::f64::consts::TAU).round() as usize).max(1);
+    let mut method_warnings = Vec::new();
+    let (mut merged, mut loop_gap_m, mut calibration, mut trunks) =
+        map_detections(&det, &odometry, &tilt, opts, laps, &mut method_warnings);
+    // Where the ground refines the tilt, the front end placed its returns with the encoder's
+    // headings through the turns: with the understeer the graph found, run it and the graph
+    // once more (crate::graph_method, "Understeer").
+    let understeer = calibration
+        .iter()
+        .find(|(k, _)| *k == "understeer_gain")
+        .map_or(0.0, |&(_, c)| c);
+    let mut applied = 0.0;
+    if refined && understeer >= MIN_UNDERSTEER_FOR_SECOND_PASS {
+        applied = understeer;
+        (tilt, _, odometry, det) = front_end(&crate::odometry::with_understeer(&encoder, applied));
+        method_warnings.clear();
+        (merged, loop_gap_m, calibration, trunks) =
+            map_detections(&det, &odometry, &tilt, opts, laps, &mut method_warnings);
+    }
+    for (k, c) in calibration.iter_mut() {
+        if *k == "understeer_gain" {
+            *c = applied;
+        }
+    }
     if !det.rejected_shape.is_empty() {
         warnings.push(format!(
             "{} bright objects rejected by shape (not a taped post): at {}",
@@ -283,10 +318,7 @@ pub fn map_reader(bag: &BagReader, opts: &MapOptions) -> Result<MapOutput, MapEr
             fmt_points(&det.rejected_shape)
         ));
     }
-    let turned = odometry.last().map_or(0.0, |p| p.theta) - odometry[0].theta;
-    let laps = ((turned.abs() / std::f64::consts::TAU).round() as usize).max(1);
-    let (mut merged, loop_gap_m, calibration, trunks) =
-        map_detections(&det, &odometry, &tilt, opts, laps, &mut warnings);
+    warnings.append(&mut method_warnings);
     drop_single_visits(&mut merged, &odometry, laps, &mut warnings);
     if merged.is_empty() {
         warnings.push("no landmarks: the map is empty".into());
@@ -358,6 +390,7 @@ pub fn map_detections(
                     ("distance_scale", g.distance_scale),
                     ("side_slip_gain", g.side_slip_gain),
                     ("grade_slip_gain", g.grade_slip_gain),
+                    ("understeer_gain", g.understeer_gain),
                 ];
                 (g.landmarks, None, calibration, g.trunks)
             }
