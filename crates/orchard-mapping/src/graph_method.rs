@@ -80,7 +80,7 @@
 //! on Σ v²·Δθ (what understeer takes away) and on the distance driven (what a steering-encoder
 //! offset adds), by least squares. The pipeline then runs the front end and the graph once more
 //! on the odometry with that understeer (`crate::pipeline`), on blocks whose tilt the ground
-//! refines. On `steep` it finds 0.007-0.010 s²/m² (the simulator's understeer is about 0.006
+//! refines. On `steep` it finds 0.005-0.009 s²/m² (the simulator's understeer is about 0.006
 //! in its corners) and a steering-offset drift of 0.27 mrad/m (0.03° over 1.9 m: 0.28).
 //!
 //! **Distance scale.** A wrong encoder distance scale (wheel radius, mean slip) closes every
