@@ -224,11 +224,11 @@ impl System {
 /// Approximate-minimum-degree order of the `nb` blocks connected by `pairs`; returns the rank
 /// (elimination position) of each block.
 fn block_amd(nb: usize, pairs: &[(usize, usize)]) -> Result<Vec<usize>> {
+    use faer::dyn_stack::MemBuffer;
+    use faer::sparse::linalg::amd;
     let (pattern, nnz) = upper_block_pattern(nb, pairs);
-    let mut mem = faer::dyn_stack::MemBuffer::try_new(faer::sparse::linalg::amd::order_scratch::<
-        usize,
-    >(nb, nnz))
-    .map_err(|_| GraphError::Linear("out of memory for the ordering".into()))?;
+    let mut mem = MemBuffer::try_new(amd::order_scratch::<usize>(nb, nnz))
+        .map_err(|_| GraphError::Linear("out of memory for the ordering".into()))?;
     block_amd_in(&pattern, &mut mem)
 }
 
