@@ -3,13 +3,17 @@
 //! trajectory rigidly aligned to GPS (least squares, Umeyama 1991 without scale) and scored by
 //! position error at the GPS fixes kept by `victoria_park::plausible_gps`.
 //!
-//! Usage: `victoria_park DATA_DIR [--json]`. All parameters are the named consts below and in
-//! `orchard_mapping::victoria_park`; nothing is tuned per run.
+//! Usage: `victoria_park DATA_DIR [--json] [--tum OUT_DIR]`. All parameters are the named consts
+//! below and in `orchard_mapping::victoria_park`; nothing is tuned per run. `--tum` also writes
+//! `dead_reckoning.tum`, `graph_slam.tum` (the rear-axle centre, heading as a yaw quaternion) and
+//! `gps.tum` (the kept fixes, identity orientation) for `evo_ape tum gps.tum graph_slam.tum
+//! --align`.
 
 use orchard_mapping::graph_slam::{self, OdometryNoise, SightingNoise, SlamConfig};
 use orchard_mapping::odometry::PlanarPose;
+use orchard_io::tum::{write_tum, TumPose};
 use orchard_mapping::victoria_park::{self as vp, Gps};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 /// Along-track variance rate (m²/m): 0.05 m per metre, 1σ (speed encoder on a car on grass).
@@ -108,16 +112,31 @@ fn config() -> SlamConfig {
 
 fn main() -> std::process::ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    let json = args.iter().any(|a| a == "--json");
-    let Some(dir) = args
-        .iter()
-        .find(|a| !a.starts_with("--"))
-        .map(PathBuf::from)
-    else {
-        eprintln!("usage: victoria_park DATA_DIR [--json]");
+    let usage = "usage: victoria_park DATA_DIR [--json] [--tum OUT_DIR]";
+    let (mut dir, mut json, mut tum) = (None, false, None);
+    let mut it = args.iter();
+    while let Some(a) = it.next() {
+        match a.as_str() {
+            "--json" => json = true,
+            "--tum" => match it.next() {
+                Some(d) => tum = Some(PathBuf::from(d)),
+                None => {
+                    eprintln!("victoria_park: --tum needs an output folder\n{usage}");
+                    return std::process::ExitCode::from(2);
+                }
+            },
+            _ if a.starts_with("--") || dir.is_some() => {
+                eprintln!("victoria_park: unexpected argument `{a}`\n{usage}");
+                return std::process::ExitCode::from(2);
+            }
+            _ => dir = Some(PathBuf::from(a)),
+        }
+    }
+    let Some(dir) = dir else {
+        eprintln!("{usage}");
         return std::process::ExitCode::from(2);
     };
-    match run(&dir, json) {
+    match run(&dir, json, tum.as_deref()) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("victoria_park: {e}");
@@ -126,7 +145,44 @@ fn main() -> std::process::ExitCode {
     }
 }
 
-fn run(dir: &std::path::Path, json: bool) -> Result<(), Box<dyn std::error::Error>> {
+/// A planar track as TUM rows (z = 0, the heading as a rotation about z).
+fn tum_rows(track: &[PlanarPose]) -> Vec<TumPose> {
+    track
+        .iter()
+        .map(|p| {
+            let (s, c) = (0.5 * p.theta).sin_cos();
+            TumPose {
+                t: p.stamp.secs(),
+                xyz: [p.x, p.y, 0.0],
+                q: [0.0, 0.0, s, c],
+            }
+        })
+        .collect()
+}
+
+/// Writes the three trajectories into `out` (created if missing).
+fn write_trajectories(
+    out: &Path,
+    dead_reckoning: &[PlanarPose],
+    slam: &[PlanarPose],
+    gps: &[Gps],
+) -> Result<(), Box<dyn std::error::Error>> {
+    std::fs::create_dir_all(out).map_err(|e| format!("creating {}: {e}", out.display()))?;
+    write_tum(&out.join("dead_reckoning.tum"), &tum_rows(dead_reckoning))?;
+    write_tum(&out.join("graph_slam.tum"), &tum_rows(slam))?;
+    let fixes: Vec<TumPose> = gps
+        .iter()
+        .map(|g| TumPose {
+            t: g.time,
+            xyz: [g.x, g.y, 0.0],
+            q: [0.0, 0.0, 0.0, 1.0],
+        })
+        .collect();
+    write_tum(&out.join("gps.tum"), &fixes)?;
+    Ok(())
+}
+
+fn run(dir: &Path, json: bool, tum: Option<&Path>) -> Result<(), Box<dyn std::error::Error>> {
     let t0 = Instant::now();
     let rec = vp::read_recording(dir)?;
     let (odometry, skipped) = vp::dead_reckoning(&rec.encoders);
@@ -139,6 +195,9 @@ fn run(dir: &std::path::Path, json: bool) -> Result<(), Box<dyn std::error::Erro
         align_and_score(&odometry, &gps).ok_or("too few GPS fixes inside the odometry span")?;
     let slam =
         align_and_score(&slam_track, &gps).ok_or("too few GPS fixes inside the odometry span")?;
+    if let Some(folder) = tum {
+        write_trajectories(folder, &odometry, &slam_track, &gps)?;
+    }
     let r = &out.report;
     if json {
         let e = |x: &Errors| serde_json::json!({"rmse_m": x.rmse, "mean_m": x.mean, "max_m": x.max, "gps_fixes": x.n});
