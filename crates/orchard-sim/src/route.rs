@@ -168,8 +168,8 @@ pub fn mapping_route(world: &World, laps: u32) -> Result<Route, RouteError> {
     let b = &world.config.block;
     let v = &world.config.vehicle;
     let width = (b.rows as f64 - 1.0) * b.row_spacing_m;
-    let x_s = -b.post_offset_m - 0.5 * b.headland_m;
-    let x_e = b.row_length_m + b.post_offset_m + 0.5 * b.headland_m;
+    let x_s = b.outer_start_post_x() - 0.5 * b.headland_m;
+    let x_e = b.outer_end_post_x() + 0.5 * b.headland_m;
     let y_0 = -0.5 * b.row_spacing_m;
     let y_1 = width + 0.5 * b.row_spacing_m;
     let r_min = world.min_turning_radius();
@@ -280,10 +280,7 @@ pub fn check_drivable(world: &World, route: &Route, name: &str) -> Result<(), Ro
     let b = &world.config.block;
     let v = &world.config.vehicle;
     let width = (b.rows as f64 - 1.0) * b.row_spacing_m;
-    let (x_lo, x_hi) = (
-        -b.post_offset_m - b.headland_m,
-        b.row_length_m + b.post_offset_m + b.headland_m,
-    );
+    let (x_lo, x_hi) = b.x_extent();
     let (y_lo, y_hi) = (-b.side_margin_m, width + b.side_margin_m);
     let rear = v.length_m - v.front_overhang_m;
     let mut obstacles: Vec<(Vec2, f64, String)> = Vec::new();

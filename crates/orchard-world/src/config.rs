@@ -53,6 +53,68 @@ pub struct BlockConfig {
     pub heading_deg: f64,
     /// Block-frame origin in the world (ENU) frame (m).
     pub origin_m: [f64; 2],
+    /// Ragged start ends: how much further out (m, towards −x; negative: shorter) each row's
+    /// first tree and start post stand than x = 0. Empty, or one value per row.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub row_start_offsets_m: Vec<f64>,
+    /// Ragged far ends: how much further out (m, towards +x) each row's last tree and end post
+    /// stand than x = `row_length_m`. Empty, or one value per row.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub row_end_offsets_m: Vec<f64>,
+}
+
+impl BlockConfig {
+    /// How far row `row`'s start end stands out beyond x = 0 (m).
+    pub fn row_start_offset(&self, row: usize) -> f64 {
+        self.row_start_offsets_m.get(row).copied().unwrap_or(0.0)
+    }
+
+    /// How far row `row`'s far end stands out beyond x = `row_length_m` (m).
+    pub fn row_end_offset(&self, row: usize) -> f64 {
+        self.row_end_offsets_m.get(row).copied().unwrap_or(0.0)
+    }
+
+    /// Block-frame x of row `row`'s first tree (m).
+    pub fn first_tree_x(&self, row: usize) -> f64 {
+        -self.row_start_offset(row)
+    }
+
+    /// Block-frame x of row `row`'s last tree (m).
+    pub fn last_tree_x(&self, row: usize) -> f64 {
+        self.row_length_m + self.row_end_offset(row)
+    }
+
+    /// Block-frame x of row `row`'s start post (m).
+    pub fn start_post_x(&self, row: usize) -> f64 {
+        self.first_tree_x(row) - self.post_offset_m
+    }
+
+    /// Block-frame x of row `row`'s end post (m).
+    pub fn end_post_x(&self, row: usize) -> f64 {
+        self.last_tree_x(row) + self.post_offset_m
+    }
+
+    /// The outermost start post's x (m): the start headland begins there.
+    pub fn outer_start_post_x(&self) -> f64 {
+        (0..self.rows)
+            .map(|r| self.start_post_x(r))
+            .fold(-self.post_offset_m, f64::min)
+    }
+
+    /// The outermost end post's x (m): the end headland begins there.
+    pub fn outer_end_post_x(&self) -> f64 {
+        (0..self.rows)
+            .map(|r| self.end_post_x(r))
+            .fold(self.row_length_m + self.post_offset_m, f64::max)
+    }
+
+    /// The block's extent along the rows, headlands included: `(x_lo, x_hi)` (m).
+    pub fn x_extent(&self) -> (f64, f64) {
+        (
+            self.outer_start_post_x() - self.headland_m,
+            self.outer_end_post_x() + self.headland_m,
+        )
+    }
 }
 
 /// A Gaussian bump on the terrain.
@@ -343,6 +405,8 @@ impl Default for BlockConfig {
             post_offset_m: 1.0,
             heading_deg: 0.0,
             origin_m: [0.0, 0.0],
+            row_start_offsets_m: Vec::new(),
+            row_end_offsets_m: Vec::new(),
         }
     }
 }

@@ -75,6 +75,34 @@ pub fn validate(c: &WorldConfig) -> Result<(), WorldError> {
     finite("block.heading_deg", b.heading_deg)?;
     finite("block.origin_m[0]", b.origin_m[0])?;
     finite("block.origin_m[1]", b.origin_m[1])?;
+    for (key, offsets) in [
+        ("block.row_start_offsets_m", &b.row_start_offsets_m),
+        ("block.row_end_offsets_m", &b.row_end_offsets_m),
+    ] {
+        if !offsets.is_empty() && offsets.len() != b.rows {
+            return Err(WorldError::invalid(
+                key,
+                format!("no offsets or one per row ({} rows)", b.rows),
+                format!("{} offsets", offsets.len()),
+            ));
+        }
+        for (i, o) in offsets.iter().enumerate() {
+            finite(&format!("{key}[{i}]"), *o)?;
+        }
+    }
+    for row in 0..b.rows {
+        let length = b.last_tree_x(row) - b.first_tree_x(row);
+        if length < 2.0 * b.tree_spacing_m {
+            return Err(WorldError::invalid(
+                format!("block.row_start_offsets_m[{row}]"),
+                format!(
+                    "row {row} at least two tree spacings long ({} m) with its end offsets",
+                    2.0 * b.tree_spacing_m
+                ),
+                format!("{length} m"),
+            ));
+        }
+    }
 
     let t = &c.terrain;
     for (k, v) in [
@@ -189,10 +217,7 @@ pub fn validate(c: &WorldConfig) -> Result<(), WorldError> {
         }
     }
     let width = (b.rows as f64 - 1.0) * b.row_spacing_m;
-    let (x_lo, x_hi) = (
-        -b.post_offset_m - b.headland_m,
-        b.row_length_m + b.post_offset_m + b.headland_m,
-    );
+    let (x_lo, x_hi) = b.x_extent();
     let (y_lo, y_hi) = (-b.side_margin_m, width + b.side_margin_m);
     for (i, o) in c.obstacles.iter().enumerate() {
         let key = |k: &str| format!("obstacles[{i}].{k}");

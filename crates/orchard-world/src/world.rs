@@ -195,8 +195,7 @@ impl World {
         let to_world = |p: Vec2| -> Vec2 { (block_to_world * nalgebra::Point2::from(p)).coords };
 
         let width = (b.rows as f64 - 1.0) * b.row_spacing_m;
-        let x_lo = -b.post_offset_m - b.headland_m;
-        let x_hi = b.row_length_m + b.post_offset_m + b.headland_m;
+        let (x_lo, x_hi) = b.x_extent();
         let y_lo = -b.side_margin_m;
         let y_hi = width + b.side_margin_m;
         let corners = [
@@ -232,8 +231,9 @@ impl World {
                 e.to_string(),
             )
         })?;
-        let sites = (b.row_length_m / b.tree_spacing_m).floor() as usize + 1;
         for row in 0..b.rows {
+            let x0 = b.first_tree_x(row);
+            let sites = ((b.last_tree_x(row) - x0) / b.tree_spacing_m).floor() as usize + 1;
             for s in 0..sites {
                 let missing = rng.random::<f64>() < tc.missing_fraction;
                 let jx = jitter.sample(&mut rng);
@@ -246,7 +246,7 @@ impl World {
                     continue;
                 }
                 let p_block = Vec2::new(
-                    s as f64 * b.tree_spacing_m + jx,
+                    x0 + s as f64 * b.tree_spacing_m + jx,
                     row as f64 * b.row_spacing_m + jy,
                 );
                 let p = to_world(p_block);
@@ -335,8 +335,6 @@ impl World {
             });
             landmarks.push(landmark);
         };
-        let x_start = -b.post_offset_m;
-        let x_end = b.row_length_m + b.post_offset_m;
         for row in 0..b.rows {
             let y = row as f64 * b.row_spacing_m;
             add_post(
@@ -344,7 +342,7 @@ impl World {
                     row,
                     end: RowEnd::Start,
                 },
-                Vec2::new(x_start, y),
+                Vec2::new(b.start_post_x(row), y),
                 &mut objects,
             );
             add_post(
@@ -352,7 +350,7 @@ impl World {
                     row,
                     end: RowEnd::End,
                 },
-                Vec2::new(x_end, y),
+                Vec2::new(b.end_post_x(row), y),
                 &mut objects,
             );
         }
@@ -364,7 +362,7 @@ impl World {
                         row,
                         end: RowEnd::Start,
                     },
-                    Vec2::new(x_start, y),
+                    Vec2::new(b.start_post_x(row), y),
                     &mut objects,
                 );
                 add_post(
@@ -372,7 +370,7 @@ impl World {
                         row,
                         end: RowEnd::End,
                     },
-                    Vec2::new(x_end, y),
+                    Vec2::new(b.end_post_x(row), y),
                     &mut objects,
                 );
             }

@@ -1,7 +1,7 @@
 //! Malformed and contradictory world files are rejected with messages that name the key;
 //! every built-in world builds; the same seed builds the same scene.
 
-use orchard_world::{builtin, load, parse, World, WorldError};
+use orchard_world::{builtin, load, parse, RowEnd, World, WorldError};
 
 fn error_of(text: &str) -> String {
     match parse(text, "test.toml").and_then(World::build) {
@@ -155,4 +155,57 @@ fn resolved_world_round_trips_through_toml() {
     let text = toml::to_string(&w.config).unwrap();
     let back = parse(&text, "round-trip").unwrap();
     assert_eq!(back, w.config);
+}
+
+#[test]
+fn ragged_row_ends_move_each_row_s_trees_and_posts() {
+    let text = "[block]\nrows = 3\nrow_length_m = 20.0\ntree_spacing_m = 2.0\n\
+                row_start_offsets_m = [0.0, 1.5, -0.5]\nrow_end_offsets_m = [0.0, -2.0, 3.0]\n\
+                [trees]\nmissing_fraction = 0.0\nposition_jitter_m = 0.0\n";
+    let w = parse(text, "test.toml").and_then(World::build).unwrap();
+    let post = |row: usize, end: RowEnd| w.to_block(w.row_end_post(row, end).unwrap());
+    let b = &w.config.block;
+    for (row, start, end) in [(0, -1.0, 21.0), (1, -2.5, 19.0), (2, -0.5, 24.0)] {
+        assert!(
+            (post(row, RowEnd::Start).x - start).abs() < 1e-9,
+            "row {row}"
+        );
+        assert!((post(row, RowEnd::End).x - end).abs() < 1e-9, "row {row}");
+        let xs: Vec<f64> = w
+            .trees
+            .iter()
+            .filter(|t| t.row == row)
+            .map(|t| w.to_block(orchard_core::Vec2::from(t.world)).x)
+            .collect();
+        assert!(
+            (xs[0] - (start + b.post_offset_m)).abs() < 1e-9,
+            "row {row}: {xs:?}"
+        );
+        assert!(
+            xs.last().unwrap() <= &(end - b.post_offset_m + 1e-9),
+            "row {row}: {xs:?}"
+        );
+        assert!(
+            xs.last().unwrap() > &(end - b.post_offset_m - b.tree_spacing_m),
+            "row {row}"
+        );
+    }
+    // The headlands begin at the outermost posts.
+    assert_eq!(b.x_extent(), (-2.5 - b.headland_m, 24.0 + b.headland_m));
+}
+
+#[test]
+fn bad_row_end_offsets_are_rejected_with_the_key() {
+    let e = error_of("[block]\nrows = 3\nrow_end_offsets_m = [0.0, 1.0]\n");
+    assert!(
+        e.contains("block.row_end_offsets_m")
+            && e.contains("one per row (3 rows)")
+            && e.contains("2 offsets"),
+        "{e}"
+    );
+    let e = error_of("[block]\nrows = 2\nrow_length_m = 10.0\nrow_start_offsets_m = [0.0, -9.0]\n");
+    assert!(
+        e.contains("block.row_start_offsets_m[1]") && e.contains("row 1"),
+        "{e}"
+    );
 }
