@@ -103,8 +103,11 @@
 //! [`graph_slam::RightAnglePrior`]). The row lines tie the heading of a
 //! headland to the 100 m rows through the first trees of each row seen from it; they cannot
 //! see a headland that is straight but not square to parallel rows (a row end slid along its
-//! row), which is most of what is left on `steep`. Blocks with curved rows or ragged row ends
-//! turn it off (`orchard map --no-straight-rows`).
+//! row), which is most of what is left on `steep`. A ragged row end, one that stands more
+//! than [`HEADLAND_LINE_GATE_M`] off the line through the rest of its side ([`on_one_line`],
+//! judged on the graph solved without the lines), is left off that line and reported, so a row
+//! a metre longer than its neighbours is mapped where it stands. Blocks with curved rows turn
+//! the prior off (`orchard map --no-straight-rows`).
 //!
 //! **Negative evidence.** On a headland of evenly spaced posts a registration shifted by one or
 //! two spacings matches as many posts as the right one: the posts at one end of the visit that
@@ -271,6 +274,11 @@ pub const ROW_LINE_SIGMA_M: f64 = 0.06;
 /// Standard deviation (m) of a row-end post's distance from the straight line through its
 /// side's row ends: end posts set out to a string line, within about 5 cm.
 pub const HEADLAND_LINE_SIGMA_M: f64 = 0.05;
+/// A row-end post further than this (m) from the line through the rest of its side is a
+/// ragged row end, not held to the line: three times [`HEADLAND_LINE_SIGMA_M`]. Without the
+/// line the posts of a side stand within 2.5 cm of one (`flat` and `steep`, 3 and 4 seeds);
+/// a surveyed vineyard's row ends are within 7 cm of theirs (docs/BENCHMARKS.md).
+pub const HEADLAND_LINE_GATE_M: f64 = 0.15;
 /// σ of the right angle between a corner landmark's segment to its row's end post and that row
 /// (rad): 0.5°, about 4 cm over the 4.5 m of the segment, as a post set out square with a tape
 /// (a 3-4-5 triangle) stands.
@@ -302,6 +310,9 @@ pub struct GraphMap {
     /// Understeer gain c = K/L (s²/m²) the optimised headings show is left in the odometry
     /// the graph was given ([`understeer_from_headings`]; 0 when they show none).
     pub understeer_gain: f64,
+    /// Row-end posts left off their side's line as ragged ends ([`HEADLAND_LINE_GATE_M`]),
+    /// each with its distance from the line through the rest (m).
+    pub ragged_row_ends: Vec<f64>,
     /// Back-end report of the final optimisation.
     pub report: graph_slam::SlamReport,
 }
@@ -905,8 +916,10 @@ pub fn map_graph(
     if merge_duplicates(&out, &mut labels) {
         out = graph_slam::run(&odometry, &all_sightings(&labels), &cfg)?;
     }
+    let mut ragged_row_ends = Vec::new();
     if straight_rows {
-        let (lines, right_angles) = structure_lines(&out, corners);
+        let (lines, right_angles, ragged) = structure_lines(&out, corners);
+        ragged_row_ends = ragged;
         if !lines.is_empty() {
             let lined = SlamConfig {
                 line_priors: lines,
@@ -933,6 +946,7 @@ pub fn map_graph(
         side_slip_gain,
         grade_slip_gain,
         understeer_gain,
+        ragged_row_ends,
         report: out.report,
     })
 }
@@ -942,13 +956,19 @@ pub fn map_graph(
 /// row's line holds its two end posts and every trunk landmark within [`ROW_LINE_GATE_M`] of
 /// the segment between them (extended by [`ROW_LINE_END_MARGIN_M`]) with
 /// [`ROW_LINE_SIGMA_M`], and each side's row-end posts (not the corner posts) lie on one line
-/// with [`HEADLAND_LINE_SIGMA_M`] when there are at least three of them. With `corners`, each
+/// with [`HEADLAND_LINE_SIGMA_M`] when there are at least three of them, the ragged ends
+/// ([`on_one_line`]) left out. With `corners`, each
 /// corner landmark's segment to the nearest row-end post stands square to that post's row
-/// ([`CORNER_RIGHT_ANGLE_SIGMA_RAD`]), as the paper sets them out.
+/// ([`CORNER_RIGHT_ANGLE_SIGMA_RAD`]), as the paper sets them out. Also returns the ragged
+/// ends' distances from their side's line.
 fn structure_lines(
     out: &SlamOutput,
     corners: bool,
-) -> (Vec<graph_slam::LinePrior>, Vec<graph_slam::RightAnglePrior>) {
+) -> (
+    Vec<graph_slam::LinePrior>,
+    Vec<graph_slam::RightAnglePrior>,
+    Vec<f64>,
+) {
     let posts: Vec<&graph_slam::Landmark> = out
         .landmarks
         .iter()
@@ -959,7 +979,7 @@ fn structure_lines(
         .map(|l| Vec2::new(l.position.x, l.position.y))
         .collect();
     let Some(st) = crate::landmark_map::structure(&points, Vec2::zeros(), corners) else {
-        return (Vec::new(), Vec::new());
+        return (Vec::new(), Vec::new(), Vec::new());
     };
     let trunks: Vec<(u64, Vec2)> = out
         .landmarks
@@ -1006,12 +1026,18 @@ fn structure_lines(
             })
         })
         .collect();
+    let mut ragged = Vec::new();
     for side in [|r: &(usize, usize)| r.0, |r: &(usize, usize)| r.1] {
-        let labels: Vec<u64> = st
+        let ends: Vec<usize> = st
             .rows
             .iter()
-            .filter_map(|r| posts[side(r)].label)
+            .map(side)
+            .filter(|&i| posts[i].label.is_some())
             .collect();
+        let side_points: Vec<Vec2> = ends.iter().map(|&i| points[i]).collect();
+        let (kept, off) = on_one_line(&side_points, HEADLAND_LINE_GATE_M);
+        ragged.extend(off.iter().map(|&(_, d)| d));
+        let labels: Vec<u64> = kept.iter().filter_map(|&k| posts[ends[k]].label).collect();
         if labels.len() >= 3 {
             lines.push(graph_slam::LinePrior {
                 labels,
@@ -1041,7 +1067,49 @@ fn structure_lines(
             })
         })
         .collect();
-    (lines, right_angles)
+    (lines, right_angles, ragged)
+}
+
+/// Which of `points` lie on one straight line within `gate` (m): the total-least-squares line
+/// is fitted to all of them, the point furthest from it is left out while it is further than
+/// `gate`, and the line refitted, down to two points. Returns the indices kept and, for each
+/// left out, its index and distance from the final line.
+pub fn on_one_line(points: &[Vec2], gate: f64) -> (Vec<usize>, Vec<(usize, f64)>) {
+    let mut kept: Vec<usize> = (0..points.len()).collect();
+    let mut left_out = Vec::new();
+    let line = |kept: &[usize]| {
+        let n = kept.len() as f64;
+        let c = kept.iter().fold(Vec2::zeros(), |a, &i| a + points[i]) / n;
+        let mut m = nalgebra::Matrix2::zeros();
+        for &i in kept {
+            let d = points[i] - c;
+            m += d * d.transpose();
+        }
+        let eig = m.symmetric_eigen();
+        let k = if eig.eigenvalues[0] <= eig.eigenvalues[1] {
+            0
+        } else {
+            1
+        };
+        let normal: Vec2 = eig.eigenvectors.column(k).into();
+        move |p: Vec2| normal.dot(&(p - c)).abs()
+    };
+    while kept.len() > 2 {
+        let dist = line(&kept);
+        let (worst, d) = kept
+            .iter()
+            .enumerate()
+            .map(|(k, &i)| (k, dist(points[i])))
+            .max_by(|a, b| a.1.total_cmp(&b.1))
+            .expect("more than two points kept");
+        if d <= gate {
+            break;
+        }
+        left_out.push(kept.remove(worst));
+    }
+    let dist = line(&kept);
+    let left_out = left_out.into_iter().map(|i| (i, dist(points[i]))).collect();
+    (kept, left_out)
 }
 
 /// Relabels the passes of post landmarks that the optimised graph `out` puts within
@@ -1328,6 +1396,36 @@ fn to_merged(out: &SlamOutput, passes: &[Pass], labels: &[u64]) -> Vec<Merged> {
 mod tests {
     use super::*;
 
+    #[test]
+    fn ragged_row_ends_are_left_off_their_side_s_line() {
+        // Eight row ends 5 m apart on a line turned 3°, within ±2 cm of it, except row 2's,
+        // 0.6 m out, and row 5's, 0.2 m in.
+        let dir = Vec2::new(3f64.to_radians().sin(), 3f64.to_radians().cos());
+        let normal = Vec2::new(dir.y, -dir.x);
+        let scatter = [0.01, -0.02, 0.6, 0.0, 0.02, -0.2, -0.01, 0.015];
+        let side: Vec<Vec2> = scatter
+            .iter()
+            .enumerate()
+            .map(|(r, &e)| Vec2::new(3.0, -1.0) + dir * (5.0 * r as f64) + normal * e)
+            .collect();
+        let (kept, off) = on_one_line(&side, HEADLAND_LINE_GATE_M);
+        assert_eq!(kept, vec![0, 1, 3, 4, 6, 7]);
+        let off_rows: Vec<usize> = off.iter().map(|&(i, _)| i).collect();
+        assert_eq!(off_rows, vec![2, 5]);
+        assert!(
+            (off[0].1 - 0.6).abs() < 0.03 && (off[1].1 - 0.2).abs() < 0.03,
+            "{off:?}"
+        );
+        // A straight side keeps every post; two points are always a line.
+        let straight: Vec<Vec2> = side
+            .iter()
+            .enumerate()
+            .map(|(r, p)| p - normal * scatter[r] * f64::from(u8::from(scatter[r].abs() > 0.1)))
+            .collect();
+        assert_eq!(on_one_line(&straight, HEADLAND_LINE_GATE_M).0.len(), 8);
+        assert_eq!(on_one_line(&side[1..3], HEADLAND_LINE_GATE_M).0, vec![0, 1]);
+    }
+
     /// Odometry of two laps around a 40 m × 20 m loop with corners of radius 4 m, at 1.5 m/s
     /// on the straights and 1 m/s in the corners, one pose every 20 ms.
     fn rounded_loop() -> Vec<PlanarPose> {
@@ -1550,11 +1648,12 @@ mod tests {
             .collect();
         trunks.push(Vec2::new(20.0, 6.0));
         trunks.push(Vec2::new(54.0, 10.0));
-        let (lines, right_angles) = structure_lines(&output(&posts, &trunks), false);
+        let (lines, right_angles, ragged) = structure_lines(&output(&posts, &trunks), false);
         assert!(
             right_angles.is_empty(),
             "no corner landmarks, no right angles"
         );
+        assert!(ragged.is_empty(), "{ragged:?}");
         assert_eq!(lines.len(), 4 + 2, "a line per row and per side");
         for (r, line) in lines[..4].iter().enumerate() {
             assert_eq!(line.sigma_m, ROW_LINE_SIGMA_M);
@@ -1576,6 +1675,18 @@ mod tests {
         assert!(lines[4..]
             .iter()
             .all(|l| l.sigma_m == HEADLAND_LINE_SIGMA_M));
+        // Row 1 ends 2 m further out: its row keeps its line, its end post is off the end
+        // side's.
+        let mut ragged_posts = posts.clone();
+        ragged_posts[5].x += 2.0;
+        let (lines, _, ragged) = structure_lines(&output(&ragged_posts, &trunks), false);
+        assert_eq!(lines.len(), 4 + 2);
+        assert!(lines[1].labels.contains(&5), "{:?}", lines[1].labels);
+        let mut end_side = lines[5].labels.clone();
+        end_side.sort_unstable();
+        assert_eq!(end_side, vec![4, 6, 7]);
+        assert_eq!(ragged.len(), 1);
+        assert!((ragged[0] - 2.0).abs() < 1e-9, "{ragged:?}");
         // No two sides, no structure: no lines.
         assert!(structure_lines(&output(&posts[..1], &trunks), false)
             .0

@@ -271,18 +271,19 @@ pub fn corner_landmarks(points: &[Vec2], a: &[usize], b: &[usize], across: Vec2)
     out
 }
 
-/// Share of the post spacing within which a row's end post must lie from where the row vector
-/// puts it.
+/// Share of the post spacing within which a row's end post must lie from the line the row
+/// direction draws through its start post.
 pub const ROW_PAIR_TOLERANCE: f64 = 0.35;
 
 /// Pairs start-side posts `ra` with end-side posts `rb` into rows. The rows of a block are
-/// parallel, so the true pairs share one row vector (end minus start): every pair's vector is a
-/// candidate, the one that the most start posts agree with (an end post within
-/// [`ROW_PAIR_TOLERANCE`] of the spacing of where it puts them) wins, ties to the smaller sum of
-/// residuals, and each start post takes the end post nearest to where the mean agreeing vector
-/// puts it. Missing posts on either side cost only their own rows: pairing by order, or by the
-/// nearest post across the long axis of the cloud (which tilts when one side misses posts)
-/// shifts every row after the gap.
+/// parallel, so the true pairs share one row direction (end minus start), though not one length:
+/// a real block's row ends are ragged, a row a metre or two longer than its neighbours. Every
+/// pair's direction is a candidate; the one that the most start posts agree with (an end post
+/// within [`ROW_PAIR_TOLERANCE`] of the spacing of the line it draws through them, measured
+/// across the rows) wins, ties to the smaller sum of residuals, and each start post takes the
+/// end post nearest to the line of the mean agreeing direction. Missing posts on either side
+/// cost only their own rows: pairing by order, or by the nearest post across the long axis of
+/// the cloud (which tilts when one side misses posts) shifts every row after the gap.
 ///
 /// With `perpendicular` (the corner-landmark blocks, whose rows the paper takes perpendicular
 /// to the row-end lines) a tie in the count goes to the vector nearer perpendicular to the
@@ -313,12 +314,19 @@ fn pair_rows(
     }
     gaps.sort_by(f64::total_cmp);
     let tol = ROW_PAIR_TOLERANCE * gaps[gaps.len() / 2];
-    // Start posts that the row vector `d` pairs, with the end post and the residual of each.
+    // Start posts that the row direction of `d` pairs, with the end post and the residual of
+    // each: the end post's distance from the line through the start post, ahead of it.
     let agreeing = |d: Vec2| -> Vec<(usize, usize, f64)> {
+        let Some(u) = d.try_normalize(1e-9) else {
+            return Vec::new();
+        };
         ra.iter()
             .filter_map(|&p| {
                 rb.iter()
-                    .map(|&q| (p, q, (points[q] - points[p] - d).norm()))
+                    .filter_map(|&q| {
+                        let e = points[q] - points[p];
+                        (u.dot(&e) > 0.0).then(|| (p, q, (u.x * e.y - u.y * e.x).abs()))
+                    })
                     .filter(|m| m.2 < tol)
                     .min_by(|x, y| x.2.total_cmp(&y.2))
             })
@@ -527,6 +535,31 @@ mod tests {
             .rows
             .iter()
             .all(|&(p, q)| (with_spurious[q].y - with_spurious[p].y).abs() < 1e-9));
+    }
+
+    #[test]
+    fn rows_of_different_lengths_are_paired_by_direction() {
+        // Ragged ends: row 3 is 2.5 m longer at its far end, row 5 starts 1.8 m further out,
+        // row 6 ends 1.9 m short; the rows are still parallel. A row vector shared by every row
+        // (end minus start) leaves those three unpaired.
+        let mut pts = block(8, 110.0, 5.0);
+        pts[7].x += 2.5;
+        pts[10].x -= 1.8;
+        pts[13].x -= 1.9;
+        let s = structure(&pts, Vec2::new(-4.0, 0.5), false).unwrap();
+        assert_eq!(s.rows.len(), 8);
+        for (r, &(p, q)) in s.rows.iter().enumerate() {
+            assert_eq!((p, q), (2 * r, 2 * r + 1), "row {r}");
+        }
+        // Turned 20° and with the outer row's far end short as well: the same rows.
+        pts[1].x -= 1.2;
+        let turn = nalgebra::Rotation2::new(20f64.to_radians());
+        let turned: Vec<Vec2> = pts.iter().map(|p| turn * p).collect();
+        let s = structure(&turned, turn * Vec2::new(-4.0, 0.5), false).unwrap();
+        assert_eq!(s.rows.len(), 8);
+        for (r, &(p, q)) in s.rows.iter().enumerate() {
+            assert_eq!((p, q), (2 * r, 2 * r + 1), "turned, row {r}");
+        }
     }
 
     #[test]

@@ -25,7 +25,7 @@ use orchard_io::ros::LaserScan;
 use orchard_io::BagReader;
 use orchard_perception::{AngleTrack, ScanLineRef};
 
-use crate::graph_method::map_graph;
+use crate::graph_method::{map_graph, HEADLAND_LINE_GATE_M};
 use crate::graph_slam::SlamError;
 use crate::ground_attitude::WheelGeometry;
 use crate::landmark_map::{label, merge, structure, Merged, VISIT_GAP_FRACTION};
@@ -383,6 +383,9 @@ pub fn map_detections(
             opts.straight_rows,
         ) {
             Ok(g) => {
+                if let Some(worst) = g.ragged_row_ends.iter().copied().reduce(f64::max) {
+                    warnings.push(format!("graph: {} row-end posts stand more than {HEADLAND_LINE_GATE_M} m off the line of their side's other row ends (ragged row ends, up to {worst:.2} m) and are not held to it", g.ragged_row_ends.len()));
+                }
                 if g.unregistered_visits > 0 {
                     warnings.push(format!("graph: {} headland visits could not be registered to the landmarks of earlier laps (no loop closure there); their posts may be mapped twice and dropped as seen once", g.unregistered_visits));
                 }
@@ -582,6 +585,7 @@ fn build_map(
                     "headland_line_sigma_m".into(),
                     crate::graph_method::HEADLAND_LINE_SIGMA_M.into(),
                 );
+                parameters.insert("headland_line_gate_m".into(), HEADLAND_LINE_GATE_M.into());
             }
         }
     }

@@ -173,3 +173,51 @@ fn a_glimpse_does_not_confirm_a_sign() {
     let e = errors(&w, &map);
     assert!(e.iter().all(|d| *d < 0.1), "{e:?} (sign at {sign:?})");
 }
+
+/// Ragged row ends: in a real block a row may start or end a metre or two beyond its
+/// neighbours. Four rows of 40 m; row 1 ends 2.5 m further out, row 2 starts 1.5 m further in.
+/// Every row is still paired, by either method (they share a direction, not a length), and
+/// the graph method leaves those two ends off their side's straight line, with a warning,
+/// rather than pulling them onto it.
+#[test]
+fn ragged_row_ends_are_mapped_where_they_stand() {
+    let text = SMALL.replace("rows = 3", "rows = 4")
+        + "row_start_offsets_m = [0.0, 0.0, -1.5, 0.0]\nrow_end_offsets_m = [0.0, 2.5, 0.0, 0.0]\n";
+    let mut c = orchard_world::parse(&text, "ragged").unwrap();
+    c.noise = orchard_world::config::NoiseConfig {
+        profile: "nominal".into(),
+        ..Default::default()
+    };
+    let w = orchard_world::World::build(c).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let bag = common::simulate(&w, dir.path(), "ragged.mcap", 2);
+    let paper = map_bag(&bag, &MapOptions::default()).unwrap().map;
+    assert_eq!(paper.rows.len(), 4, "paper method: {:?}", paper.rows);
+    let graph = MapOptions {
+        method: Method::Graph,
+        ..MapOptions::default()
+    };
+    let map = map_bag(&bag, &graph).unwrap().map;
+    assert_eq!(map.landmarks.len(), 8, "warnings {:?}", map.warnings);
+    assert_eq!(map.rows.len(), 4, "{:?}", map.rows);
+    let lengths: Vec<f64> = map.rows.iter().map(|r| r.length_m).collect();
+    let truth = [42.0, 44.5, 40.5, 42.0];
+    for (r, (l, t)) in lengths.iter().zip(truth).enumerate() {
+        assert!(
+            (l - t).abs() < 0.1,
+            "row {r}: {l:.3} m, truly {t} m ({lengths:?})"
+        );
+    }
+    assert!(
+        map.warnings
+            .iter()
+            .any(|m| m.contains("2 row-end posts") && m.contains("ragged")),
+        "{:?}",
+        map.warnings
+    );
+    let e = errors(&w, &map);
+    assert!(
+        e.iter().all(|&x| x < GRAPH_WORST_M),
+        "errors {e:?} (worst allowed {GRAPH_WORST_M} m)"
+    );
+}
