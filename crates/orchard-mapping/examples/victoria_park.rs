@@ -9,9 +9,9 @@
 //! `gps.tum` (the kept fixes, identity orientation) for `evo_ape tum gps.tum graph_slam.tum
 //! --align`.
 
+use orchard_io::tum::{write_tum, TumPose};
 use orchard_mapping::graph_slam::{self, OdometryNoise, SightingNoise, SlamConfig};
 use orchard_mapping::odometry::PlanarPose;
-use orchard_io::tum::{write_tum, TumPose};
 use orchard_mapping::victoria_park::{self as vp, Gps};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
