@@ -35,7 +35,8 @@ use crate::paper::{
 };
 use crate::registration::{detect, Detections};
 use crate::streams::{
-    encoder_samples, lidar_mount, motor_readings, odometry_params, StreamError, TopicNames,
+    encoder_samples, lidar_mount, motor_frame, motor_readings, odometry_params, StreamError,
+    TopicNames, VehicleConstants,
 };
 
 /// Scan lines further apart than this are a gap in the recording (ns): 0.5 s, twenty lines of
@@ -78,8 +79,10 @@ pub struct MapOptions {
     pub ground_attitude: bool,
     /// The graph method holds each row's end posts and trunks on one straight line, and each
     /// side's row ends on another (the block-structure prior of
-    /// [`crate::graph_method::map_graph`]); off for blocks with curved rows or ragged row ends.
+    /// [`crate::graph_method::map_graph`]); off for blocks with curved rows.
     pub straight_rows: bool,
+    /// Vehicle constants given in place of the bag's `vehicle` metadata.
+    pub vehicle: VehicleConstants,
 }
 
 impl Default for MapOptions {
@@ -90,6 +93,7 @@ impl Default for MapOptions {
             corner_landmarks: false,
             ground_attitude: true,
             straight_rows: true,
+            vehicle: VehicleConstants::default(),
         }
     }
 }
@@ -200,7 +204,7 @@ pub fn map_reader(bag: &BagReader, opts: &MapOptions) -> Result<MapOutput, MapEr
             ),
         });
     }
-    let params = odometry_params(bag)?;
+    let params = odometry_params(bag, &opts.vehicle)?;
     let odometry = encoder_odometry(&samples, params, (0.0, 0.0, 0.0)).map_err(|source| {
         MapError::Odometry {
             path: label_path.clone(),
@@ -208,7 +212,8 @@ pub fn map_reader(bag: &BagReader, opts: &MapOptions) -> Result<MapOutput, MapEr
         }
     })?;
     let motor = AngleTrack::new(motor_readings(bag, &t.motor, &t.motor_joint)?);
-    let mount = lidar_mount(bag, &t.tf_static)?;
+    let mount_frame = motor_frame(bag, &t.motor)?;
+    let mount = lidar_mount(bag, &t.tf_static, &t.base_frame, mount_frame.as_deref())?;
     let scans = bag
         .messages::<LaserScan>(&t.scan)
         .map_err(StreamError::from)?;
@@ -238,7 +243,7 @@ pub fn map_reader(bag: &BagReader, opts: &MapOptions) -> Result<MapOutput, MapEr
     // the paper's method is planar.
     let graph = opts.method == Method::Graph;
     let wheels = if opts.ground_attitude {
-        crate::streams::wheel_track(bag)?.map(|track| WheelGeometry {
+        crate::streams::wheel_track(bag, opts.vehicle.track_m)?.map(|track| WheelGeometry {
             wheelbase: params.wheelbase,
             track,
         })

@@ -1,5 +1,6 @@
 //! Typed input streams for mapping, read from a bag: encoder samples from `JointState`
-//! messages, vehicle constants from the bag's metadata.
+//! messages, the lidar mount from the static transforms, vehicle constants from the bag's
+//! metadata or given by the user (a bag recorded with `ros2 bag record` has no such record).
 
 use std::path::Path;
 
@@ -27,6 +28,30 @@ pub enum StreamError {
         joint: String,
         /// The joints present.
         present: Vec<String>,
+    },
+    /// A vehicle constant is in neither the bag's metadata nor the options.
+    #[error("{path}: no vehicle constant {key:?}: the bag has no `vehicle` metadata record holding it (a bag recorded with `ros2 bag record` has none); give it with {flag}")]
+    MissingVehicle {
+        /// Bag path.
+        path: String,
+        /// Metadata key.
+        key: &'static str,
+        /// The command-line option that gives it.
+        flag: &'static str,
+    },
+    /// No chain of static transforms joins the base frame to the lidar mount.
+    #[error("{path}: {topic}: no chain of transforms from {base:?} to the lidar mount {mount:?} (the motor messages' frame); transforms present: {present}")]
+    NoMountTransform {
+        /// Bag path.
+        path: String,
+        /// Static transform topic.
+        topic: String,
+        /// Base frame.
+        base: String,
+        /// Mount frame.
+        mount: String,
+        /// The parent → child pairs present.
+        present: String,
     },
     /// A metadata key is missing or not what it should be.
     #[error("{path}: metadata {record:?} key {key:?}: expected {expected}, found {found:?}")]
@@ -77,21 +102,61 @@ pub fn encoder_samples(
     Ok(out)
 }
 
-/// Vehicle constants from the bag's `vehicle` metadata record (`wheelbase_m`, `wheel_radius_m`).
-pub fn odometry_params(bag: &BagReader) -> Result<OdometryParams, StreamError> {
-    let required = |key: &'static str| -> Result<f64, StreamError> {
-        vehicle_number(bag, key)?.ok_or_else(|| bad_vehicle_key(bag, key, None))
+/// Vehicle constants given by the user; each, when set, is used in place of the bag's
+/// `vehicle` metadata.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct VehicleConstants {
+    /// Wheelbase L (m).
+    pub wheelbase_m: Option<f64>,
+    /// Drive-wheel radius (m).
+    pub wheel_radius_m: Option<f64>,
+    /// Wheel track, left to right contact (m).
+    pub track_m: Option<f64>,
+}
+
+/// Vehicle constants (`wheelbase_m`, `wheel_radius_m`): those `given`, else the bag's `vehicle`
+/// metadata record's.
+pub fn odometry_params(
+    bag: &BagReader,
+    given: &VehicleConstants,
+) -> Result<OdometryParams, StreamError> {
+    let required = |key: &'static str, flag: &'static str, given: Option<f64>| {
+        given_or_metadata(bag, key, given)?.ok_or_else(|| StreamError::MissingVehicle {
+            path: bag.path().display().to_string(),
+            key,
+            flag,
+        })
     };
     Ok(OdometryParams {
-        wheelbase: required("wheelbase_m")?,
-        wheel_radius: required("wheel_radius_m")?,
+        wheelbase: required("wheelbase_m", "--wheelbase-m", given.wheelbase_m)?,
+        wheel_radius: required("wheel_radius_m", "--wheel-radius-m", given.wheel_radius_m)?,
     })
 }
 
-/// The wheel track (left to right contact, m) from the bag's `vehicle` metadata, `None` when
-/// the record or its `track_m` key is absent; present but not a positive number is an error.
-pub fn wheel_track(bag: &BagReader) -> Result<Option<f64>, StreamError> {
-    vehicle_number(bag, "track_m")
+/// The wheel track (left to right contact, m): `given`, else the bag's `vehicle` metadata;
+/// `None` when neither has it; present but not a positive number is an error.
+pub fn wheel_track(bag: &BagReader, given: Option<f64>) -> Result<Option<f64>, StreamError> {
+    given_or_metadata(bag, "track_m", given)
+}
+
+/// `given` when set (a positive finite number, else an error naming `key`), else the bag's
+/// metadata value of `key`.
+fn given_or_metadata(
+    bag: &BagReader,
+    key: &'static str,
+    given: Option<f64>,
+) -> Result<Option<f64>, StreamError> {
+    match given {
+        Some(v) if v.is_finite() && v > 0.0 => Ok(Some(v)),
+        Some(v) => Err(StreamError::Metadata {
+            path: bag.path().display().to_string(),
+            record: "options".into(),
+            key: key.into(),
+            expected: "a positive number",
+            found: Some(v.to_string()),
+        }),
+        None => vehicle_number(bag, key),
+    }
 }
 
 /// A positive number from the bag's `vehicle` metadata record: `None` when the record or the
@@ -138,8 +203,10 @@ pub struct TopicNames {
     pub wheel_joint: String,
     /// Steering joint name.
     pub steer_joint: String,
-    /// `tf2_msgs/TFMessage` holding base_link → lidar mount.
+    /// `tf2_msgs/TFMessage` holding the base frame → lidar mount chain.
     pub tf_static: String,
+    /// The vehicle's base frame, the frame of the odometry (`base_link`).
+    pub base_frame: String,
 }
 
 impl Default for TopicNames {
@@ -152,6 +219,7 @@ impl Default for TopicNames {
             wheel_joint: "rear_wheel_joint".into(),
             steer_joint: "steering_joint".into(),
             tf_static: "/tf_static".into(),
+            base_frame: "base_link".into(),
         }
     }
 }
@@ -189,28 +257,72 @@ pub fn motor_readings(
     Ok(out)
 }
 
-/// base_link → lidar mount from the first transform on `topic` (`/tf_static`).
-pub fn lidar_mount(bag: &BagReader, topic: &str) -> Result<nalgebra::Isometry3<f64>, StreamError> {
-    let msgs = bag.messages::<orchard_io::ros::TFMessage>(topic)?;
-    let t = msgs
+/// The frame of the lidar motor's messages on `topic` (the first non-empty `header.frame_id`):
+/// the mount that the motor turns the scanner on.
+pub fn motor_frame(bag: &BagReader, topic: &str) -> Result<Option<String>, StreamError> {
+    Ok(bag
+        .messages::<JointState>(topic)?
         .iter()
-        .flat_map(|(_, m)| m.transforms.iter())
-        .next()
-        .ok_or_else(|| StreamError::Metadata {
-            path: bag.path().display().to_string(),
-            record: topic.into(),
-            key: "transforms".into(),
-            expected: "the base_link to lidar mount transform",
-            found: None,
-        })?;
-    let (tr, q) = (t.transform.translation, t.transform.rotation);
-    let rot =
-        nalgebra::UnitQuaternion::try_new(nalgebra::Quaternion::new(q.w, q.x, q.y, q.z), 1e-9)
-            .unwrap_or_else(nalgebra::UnitQuaternion::identity);
-    Ok(nalgebra::Isometry3::from_parts(
-        nalgebra::Translation3::new(tr.x, tr.y, tr.z),
-        rot,
-    ))
+        .map(|(_, m)| m.header.frame_id.clone())
+        .find(|f| !f.is_empty()))
+}
+
+/// `base` → lidar mount from the static transforms on `topic` (`/tf_static`), chained parent to
+/// child as a robot's transform tree holds them (base_link → chassis → mast → mount, say).
+/// `mount` is the frame the motor messages are in ([`motor_frame`]); without one, the single
+/// transform out of `base` is taken if there is only one.
+pub fn lidar_mount(
+    bag: &BagReader,
+    topic: &str,
+    base: &str,
+    mount: Option<&str>,
+) -> Result<nalgebra::Isometry3<f64>, StreamError> {
+    let msgs = bag.messages::<orchard_io::ros::TFMessage>(topic)?;
+    let transforms: Vec<&orchard_io::ros::TransformStamped> =
+        msgs.iter().flat_map(|(_, m)| m.transforms.iter()).collect();
+    let no_chain = |mount: &str| StreamError::NoMountTransform {
+        path: bag.path().display().to_string(),
+        topic: topic.into(),
+        base: base.into(),
+        mount: mount.into(),
+        present: if transforms.is_empty() {
+            "none".into()
+        } else {
+            transforms
+                .iter()
+                .map(|t| format!("{} -> {}", t.header.frame_id, t.child_frame_id))
+                .collect::<Vec<_>>()
+                .join(", ")
+        },
+    };
+    let iso = |t: &orchard_io::ros::TransformStamped| {
+        let (tr, q) = (t.transform.translation, t.transform.rotation);
+        let rot =
+            nalgebra::UnitQuaternion::try_new(nalgebra::Quaternion::new(q.w, q.x, q.y, q.z), 1e-9)
+                .unwrap_or_else(nalgebra::UnitQuaternion::identity);
+        nalgebra::Isometry3::from_parts(nalgebra::Translation3::new(tr.x, tr.y, tr.z), rot)
+    };
+    let Some(mount) = mount else {
+        let mut out_of_base = transforms.iter().filter(|t| t.header.frame_id == base);
+        return match (out_of_base.next(), out_of_base.next()) {
+            (Some(t), None) => Ok(iso(t)),
+            _ => Err(no_chain("(unknown: the motor messages name no frame)")),
+        };
+    };
+    // Walk up from the mount to the base; a tree has one parent per frame.
+    let mut pose = nalgebra::Isometry3::identity();
+    let mut frame = mount;
+    for _ in 0..=transforms.len() {
+        if frame == base {
+            return Ok(pose);
+        }
+        let Some(t) = transforms.iter().find(|t| t.child_frame_id == frame) else {
+            break;
+        };
+        pose = iso(t) * pose;
+        frame = &t.header.frame_id;
+    }
+    Err(no_chain(mount))
 }
 
 /// Borrowed view of one `LaserScan` scan line at `stamp` (the header's, or the log time when
@@ -253,21 +365,162 @@ mod tests {
     fn the_wheel_track_is_optional_but_must_be_a_positive_number() {
         let dir = tempfile::tempdir().unwrap();
         assert_eq!(
-            wheel_track(&bag_with_vehicle(dir.path(), &[("track_m", "1.3")])).unwrap(),
+            wheel_track(&bag_with_vehicle(dir.path(), &[("track_m", "1.3")]), None).unwrap(),
             Some(1.3)
         );
         assert_eq!(
-            wheel_track(&bag_with_vehicle(dir.path(), &[("wheelbase_m", "1.9")])).unwrap(),
+            wheel_track(
+                &bag_with_vehicle(dir.path(), &[("wheelbase_m", "1.9")]),
+                None
+            )
+            .unwrap(),
             None
         );
         for bad in ["wide", "-1", "NaN", "0"] {
-            let err = wheel_track(&bag_with_vehicle(dir.path(), &[("track_m", bad)]))
+            let err = wheel_track(&bag_with_vehicle(dir.path(), &[("track_m", bad)]), None)
                 .unwrap_err()
                 .to_string();
             assert!(
                 err.contains("track_m") && err.contains(bad) && err.contains("meta.mcap"),
                 "{err}"
             );
+        }
+    }
+
+    #[test]
+    fn vehicle_constants_given_stand_in_for_a_bag_without_them() {
+        let dir = tempfile::tempdir().unwrap();
+        // A bag as `ros2 bag record` writes it: no `vehicle` record.
+        let bare = bag_with_vehicle(dir.path(), &[]);
+        let err = odometry_params(&bare, &VehicleConstants::default())
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("wheelbase_m")
+                && err.contains("--wheelbase-m")
+                && err.contains("meta.mcap"),
+            "{err}"
+        );
+        let given = VehicleConstants {
+            wheelbase_m: Some(2.1),
+            wheel_radius_m: Some(0.35),
+            track_m: Some(1.4),
+        };
+        let p = odometry_params(&bare, &given).unwrap();
+        assert_eq!((p.wheelbase, p.wheel_radius), (2.1, 0.35));
+        assert_eq!(wheel_track(&bare, given.track_m).unwrap(), Some(1.4));
+        // Given values win over the bag's; a bad one is refused.
+        let sim = bag_with_vehicle(
+            dir.path(),
+            &[("wheelbase_m", "1.9"), ("wheel_radius_m", "0.3")],
+        );
+        assert_eq!(odometry_params(&sim, &given).unwrap().wheelbase, 2.1);
+        let bad = VehicleConstants {
+            wheel_radius_m: Some(-0.3),
+            ..given
+        };
+        let err = odometry_params(&sim, &bad).unwrap_err().to_string();
+        assert!(
+            err.contains("wheel_radius_m") && err.contains("-0.3"),
+            "{err}"
+        );
+    }
+
+    fn transform(
+        parent: &str,
+        child: &str,
+        xyz: [f64; 3],
+        yaw: f64,
+    ) -> orchard_io::ros::TransformStamped {
+        use orchard_io::ros::{Header, Quaternion, Transform, TransformStamped, Vector3};
+        TransformStamped {
+            header: Header {
+                frame_id: parent.into(),
+                ..Default::default()
+            },
+            child_frame_id: child.into(),
+            transform: Transform {
+                translation: Vector3 {
+                    x: xyz[0],
+                    y: xyz[1],
+                    z: xyz[2],
+                },
+                rotation: Quaternion {
+                    x: 0.0,
+                    y: 0.0,
+                    z: (0.5 * yaw).sin(),
+                    w: (0.5 * yaw).cos(),
+                },
+            },
+        }
+    }
+
+    /// A bag with one `/tf_static` message holding `transforms`.
+    fn bag_with_tf(
+        dir: &std::path::Path,
+        transforms: Vec<orchard_io::ros::TransformStamped>,
+    ) -> BagReader {
+        let path = dir.join("tf.mcap");
+        let mut w = orchard_io::BagWriter::create(&path).unwrap();
+        let topic = w
+            .add_latched_topic::<orchard_io::ros::TFMessage>("/tf_static")
+            .unwrap();
+        w.write(
+            topic,
+            orchard_core::Stamp(1),
+            &orchard_io::ros::TFMessage { transforms },
+        )
+        .unwrap();
+        w.finish().unwrap();
+        BagReader::open(&path).unwrap()
+    }
+
+    #[test]
+    fn the_lidar_mount_is_chained_from_the_base_frame_through_a_robot_s_tree() {
+        let dir = tempfile::tempdir().unwrap();
+        // A robot's static tree: an IMU and a camera first, the lidar on a mast.
+        let bag = bag_with_tf(
+            dir.path(),
+            vec![
+                transform("base_link", "imu_link", [0.1, 0.0, 0.3], 0.0),
+                transform("base_link", "camera_link", [1.2, 0.0, 1.0], 0.0),
+                transform("mast_link", "lidar_mount", [0.0, 0.0, 0.5], 0.0),
+                transform(
+                    "base_link",
+                    "mast_link",
+                    [0.8, 0.1, 0.6],
+                    std::f64::consts::FRAC_PI_2,
+                ),
+            ],
+        );
+        let m = lidar_mount(&bag, "/tf_static", "base_link", Some("lidar_mount")).unwrap();
+        let t = m.translation.vector;
+        assert!(
+            (t - nalgebra::Vector3::new(0.8, 0.1, 1.1)).norm() < 1e-12,
+            "{t}"
+        );
+        assert!((m.rotation.angle() - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
+        // No chain to the mount, or no mount frame and several transforms out of the base:
+        // an error that lists what is there.
+        for mount in [Some("laser_mount"), None] {
+            let err = lidar_mount(&bag, "/tf_static", "base_link", mount)
+                .unwrap_err()
+                .to_string();
+            assert!(
+                err.contains("tf.mcap")
+                    && err.contains("base_link -> imu_link")
+                    && err.contains("mast_link -> lidar_mount"),
+                "{err}"
+            );
+        }
+        // The simulator's bags: one transform, found with or without the mount frame.
+        let sim = bag_with_tf(
+            dir.path(),
+            vec![transform("base_link", "lidar_mount", [1.0, 0.0, 0.9], 0.0)],
+        );
+        for mount in [Some("lidar_mount"), None] {
+            let m = lidar_mount(&sim, "/tf_static", "base_link", mount).unwrap();
+            assert!((m.translation.vector.z - 0.9).abs() < 1e-12);
         }
     }
 }

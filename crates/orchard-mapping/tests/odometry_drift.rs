@@ -39,7 +39,7 @@ fn lap_drift(world: &str, noise_profile: Option<&str>) -> (f64, f64, f64) {
         "steering_joint",
     )
     .unwrap();
-    let params = odometry_params(&bag).unwrap();
+    let params = odometry_params(&bag, &Default::default()).unwrap();
     let first = &truth.first().unwrap().1.pose.pose;
     let q = first.orientation;
     let yaw = (2.0 * (q.w * q.z + q.x * q.y)).atan2(1.0 - 2.0 * (q.y * q.y + q.z * q.z));

@@ -189,7 +189,7 @@ fn run_world(name: &str, a: &Args) -> anyhow::Result<WorldResult> {
         orchard_sim::record::JOINT_REAR_WHEEL,
         orchard_sim::record::JOINT_STEERING,
     )?;
-    let params = odometry_params(&bag)?;
+    let params = odometry_params(&bag, &Default::default())?;
     let first = &truth
         .first()
         .context("bag has no ground truth")?

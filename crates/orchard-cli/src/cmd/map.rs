@@ -37,7 +37,7 @@ pub struct Args {
     #[arg(long)]
     no_ground_attitude: bool,
     /// Do not hold the rows straight and the row ends on two lines (graph method; for blocks
-    /// with curved rows or ragged row ends).
+    /// with curved rows; ragged row ends are found and left off their line without it).
     #[arg(long)]
     no_straight_rows: bool,
     /// Print one JSON object instead of text.
@@ -61,9 +61,23 @@ pub struct Args {
     /// Steering joint name.
     #[arg(long, default_value = "steering_joint")]
     steer_joint: String,
-    /// Static transform topic holding base_link → lidar mount.
+    /// Static transform topic holding the base frame → lidar mount chain.
     #[arg(long, default_value = "/tf_static")]
     tf_static_topic: String,
+    /// The vehicle's base frame (the mount is the motor messages' frame, chained from it).
+    #[arg(long, default_value = "base_link")]
+    base_frame: String,
+    /// Wheelbase L (m), in place of the bag's `vehicle` metadata (which a bag recorded with
+    /// `ros2 bag record` does not have).
+    #[arg(long)]
+    wheelbase_m: Option<f64>,
+    /// Drive-wheel radius (m), in place of the bag's `vehicle` metadata.
+    #[arg(long)]
+    wheel_radius_m: Option<f64>,
+    /// Wheel track, left to right contact (m), in place of the bag's `vehicle` metadata
+    /// (optional: without it the ground under the wheels is not used for the tilt).
+    #[arg(long)]
+    track_m: Option<f64>,
 }
 
 /// Runs `orchard map`.
@@ -76,6 +90,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         wheel_joint: a.wheel_joint,
         steer_joint: a.steer_joint,
         tf_static: a.tf_static_topic,
+        base_frame: a.base_frame,
     };
     let method = match a.method {
         MethodArg::Paper => Method::Paper,
@@ -87,6 +102,11 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         corner_landmarks: a.corner_landmarks,
         ground_attitude: !a.no_ground_attitude,
         straight_rows: !a.no_straight_rows,
+        vehicle: orchard_mapping::streams::VehicleConstants {
+            wheelbase_m: a.wheelbase_m,
+            wheel_radius_m: a.wheel_radius_m,
+            track_m: a.track_m,
+        },
     };
     let t0 = Instant::now();
     let out = map_bag(&a.bag, &opts).with_context(|| format!("mapping {}", a.bag.display()))?;
