@@ -221,3 +221,52 @@ fn ragged_row_ends_are_mapped_where_they_stand() {
         "errors {e:?} (worst allowed {GRAPH_WORST_M} m)"
     );
 }
+
+/// Curved rows on a level block: three rows of 40 m bowing 0.4 m at their middle. Held to a
+/// straight line their trunks would be mapped up to 0.4 m off; the bow is found, the rows are
+/// not held straight, with a warning, and the mapped trunks stand where the trees are.
+#[test]
+fn bowed_rows_on_a_level_block_are_not_held_straight() {
+    let text = SMALL.to_string() + "row_bow_m = 0.4\n";
+    let mut c = orchard_world::parse(&text, "bowed").unwrap();
+    c.noise = orchard_world::config::NoiseConfig {
+        profile: "nominal".into(),
+        ..Default::default()
+    };
+    let w = orchard_world::World::build(c).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let bag = common::simulate(&w, dir.path(), "bowed.mcap", 2);
+    let graph = MapOptions {
+        method: Method::Graph,
+        ..MapOptions::default()
+    };
+    let map = map_bag(&bag, &graph).unwrap().map;
+    assert!(
+        map.warnings.iter().any(|m| m.contains("curved rows")),
+        "{:?}",
+        map.warnings
+    );
+    // The block frame's origin is row 0's start post and its x axis runs along the rows, as
+    // the world's (heading 0): each mapped trunk against the nearest true tree.
+    let origin = w.row_end_post(0, orchard_world::RowEnd::Start).unwrap();
+    let mut off: Vec<f64> = map
+        .trunks
+        .iter()
+        .map(|t| {
+            let p = orchard_core::Vec2::new(t.position_m[0], t.position_m[1]) + origin;
+            w.trees
+                .iter()
+                .map(|tree| (orchard_core::Vec2::from(tree.world) - p).norm())
+                .fold(f64::INFINITY, f64::min)
+        })
+        .collect();
+    off.sort_by(f64::total_cmp);
+    let median = off[off.len() / 2];
+    assert!(
+        off.len() > 40 && median < 0.08,
+        "median {median:.3} m over {} trunks",
+        off.len()
+    );
+    let e = errors(&w, &map);
+    assert!(mean(&e) < 0.05, "posts: {e:?}");
+}

@@ -61,6 +61,14 @@ pub struct BlockConfig {
     /// stand than x = `row_length_m`. Empty, or one value per row.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub row_end_offsets_m: Vec<f64>,
+    /// Curved rows (contour plantings): how far every row bows across, towards +y, at its
+    /// middle (m), on a parabola through its two end posts.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub row_bow_m: f64,
+}
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
 }
 
 impl BlockConfig {
@@ -106,6 +114,17 @@ impl BlockConfig {
         (0..self.rows)
             .map(|r| self.end_post_x(r))
             .fold(self.row_length_m + self.post_offset_m, f64::max)
+    }
+
+    /// How far row `row` stands off its straight line y = row·W at block x `x` (m): the bow's
+    /// parabola, zero at the row's end posts and `row_bow_m` halfway between them.
+    pub fn row_bow_at(&self, row: usize, x: f64) -> f64 {
+        if self.row_bow_m == 0.0 {
+            return 0.0;
+        }
+        let (a, b) = (self.start_post_x(row), self.end_post_x(row));
+        let u = (2.0 * x - a - b) / (b - a);
+        self.row_bow_m * (1.0 - u * u)
     }
 
     /// The block's extent along the rows, headlands included: `(x_lo, x_hi)` (m).
@@ -407,6 +426,7 @@ impl Default for BlockConfig {
             origin_m: [0.0, 0.0],
             row_start_offsets_m: Vec::new(),
             row_end_offsets_m: Vec::new(),
+            row_bow_m: 0.0,
         }
     }
 }

@@ -90,6 +90,16 @@ pub fn validate(c: &WorldConfig) -> Result<(), WorldError> {
             finite(&format!("{key}[{i}]"), *o)?;
         }
     }
+    if !b.row_bow_m.is_finite() || b.row_bow_m.abs() > 0.25 * b.row_spacing_m {
+        return Err(WorldError::invalid(
+            "block.row_bow_m",
+            format!(
+                "a bow within a quarter of the row spacing (±{} m)",
+                0.25 * b.row_spacing_m
+            ),
+            b.row_bow_m.to_string(),
+        ));
+    }
     for row in 0..b.rows {
         let length = b.last_tree_x(row) - b.first_tree_x(row);
         if length < 2.0 * b.tree_spacing_m {

@@ -245,9 +245,10 @@ impl World {
                 if missing {
                     continue;
                 }
+                let x = x0 + s as f64 * b.tree_spacing_m;
                 let p_block = Vec2::new(
-                    x0 + s as f64 * b.tree_spacing_m + jx,
-                    row as f64 * b.row_spacing_m + jy,
+                    x + jx,
+                    row as f64 * b.row_spacing_m + b.row_bow_at(row, x) + jy,
                 );
                 let p = to_world(p_block);
                 let ground = terrain.height(p);

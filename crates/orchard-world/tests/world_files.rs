@@ -209,3 +209,29 @@ fn bad_row_end_offsets_are_rejected_with_the_key() {
         "{e}"
     );
 }
+
+#[test]
+fn bowed_rows_curve_through_their_end_posts() {
+    let text =
+        "[block]\nrows = 2\nrow_length_m = 20.0\ntree_spacing_m = 2.0\npost_offset_m = 1.0\n\
+                row_bow_m = 0.5\n[trees]\nmissing_fraction = 0.0\nposition_jitter_m = 0.0\n";
+    let w = parse(text, "test.toml").and_then(World::build).unwrap();
+    for row in 0..2 {
+        let y0 = row as f64 * w.config.block.row_spacing_m;
+        for end in [RowEnd::Start, RowEnd::End] {
+            let p = w.to_block(w.row_end_post(row, end).unwrap());
+            assert!(
+                (p.y - y0).abs() < 1e-12,
+                "posts stay on the row's line: {p:?}"
+            );
+        }
+        for t in w.trees.iter().filter(|t| t.row == row) {
+            let p = w.to_block(orchard_core::Vec2::from(t.world));
+            // Posts at x = -1 and 21: the parabola peaks at x = 10.
+            let u = (p.x - 10.0) / 11.0;
+            assert!((p.y - y0 - 0.5 * (1.0 - u * u)).abs() < 1e-9, "{p:?}");
+        }
+    }
+    let e = error_of("[block]\nrow_spacing_m = 4.0\nrow_bow_m = 1.5\n");
+    assert!(e.contains("block.row_bow_m") && e.contains("±1 m"), "{e}");
+}
