@@ -106,8 +106,10 @@
 //! row), which is most of what is left on `steep`. A ragged row end, one that stands more
 //! than [`HEADLAND_LINE_GATE_M`] off the line through the rest of its side ([`on_one_line`],
 //! judged on the graph solved without the lines), is left off that line and reported, so a row
-//! a metre longer than its neighbours is mapped where it stands. Blocks with curved rows turn
-//! the prior off (`orchard map --no-straight-rows`).
+//! a metre longer than its neighbours is mapped where it stands. On a level drive a row that
+//! bows ([`row_bow`], [`ROW_BOW_GATE_M`]) is not held straight either; on a slope the slip
+//! bends the rows as much, so blocks with curved rows there turn the prior off (`orchard map
+//! --no-straight-rows`).
 //!
 //! **Negative evidence.** On a headland of evenly spaced posts a registration shifted by one or
 //! two spacings matches as many posts as the right one: the posts at one end of the visit that
@@ -279,6 +281,19 @@ pub const HEADLAND_LINE_SIGMA_M: f64 = 0.05;
 /// line the posts of a side stand within 2.5 cm of one (`flat` and `steep`, 3 and 4 seeds);
 /// a surveyed vineyard's row ends are within 7 cm of theirs (docs/BENCHMARKS.md).
 pub const HEADLAND_LINE_GATE_M: f64 = 0.15;
+/// On a level drive, a row whose members bow more than this (m) at its middle, on a parabola
+/// fitted through them ([`row_bow`]), is curved and not held straight: held to a line, a row
+/// bowed 0.3 m had its mapped trunks 0.14 m across from the truth on average, 0.04 m without
+/// it (docs/BENCHMARKS.md). The straight rows of `flat` and `narrow` (20 drives) are fitted
+/// bows of at most 0.13 m. On a slope the slip bends the rows of the solution without the
+/// lines as much (0.13-0.33 m on `steep`), so a bow cannot be told from it there and is not
+/// judged: curved rows on a slope need `--no-straight-rows`.
+pub const ROW_BOW_GATE_M: f64 = 0.2;
+/// Members a row needs in its middle half for its bow to be judged ([`row_bow`]).
+pub const ROW_BOW_MIN_MIDDLE: usize = 10;
+/// Trunk landmarks within this (m) of a row's chord, and nearer to it than to any other
+/// row's, count for its bow.
+pub const ROW_BOW_MEMBER_GATE_M: f64 = 1.5;
 /// σ of the right angle between a corner landmark's segment to its row's end post and that row
 /// (rad): 0.5°, about 4 cm over the 4.5 m of the segment, as a post set out square with a tape
 /// (a 3-4-5 triangle) stands.
@@ -313,6 +328,8 @@ pub struct GraphMap {
     /// Row-end posts left off their side's line as ragged ends ([`HEADLAND_LINE_GATE_M`]),
     /// each with its distance from the line through the rest (m).
     pub ragged_row_ends: Vec<f64>,
+    /// Rows not held straight because they bow ([`ROW_BOW_GATE_M`]), each with its bow (m).
+    pub curved_rows: Vec<f64>,
     /// Back-end report of the final optimisation.
     pub report: graph_slam::SlamReport,
 }
@@ -916,14 +933,20 @@ pub fn map_graph(
     if merge_duplicates(&out, &mut labels) {
         out = graph_slam::run(&odometry, &all_sightings(&labels), &cfg)?;
     }
-    let mut ragged_row_ends = Vec::new();
+    let (mut ragged_row_ends, mut curved_rows) = (Vec::new(), Vec::new());
     if straight_rows {
-        let (lines, right_angles, ragged) = structure_lines(&out, corners);
-        ragged_row_ends = ragged;
-        if !lines.is_empty() {
+        // On a slope the slip bends the unconstrained rows themselves (outer rows of `steep`
+        // by 0.13-0.33 m), so a bow is judged on level drives only.
+        let level = tilt.is_empty()
+            || (mean_cross_slope(tilt) < MIN_CROSS_SLOPE_FOR_SLIP
+                && mean_grade(tilt) < MIN_GRADE_FOR_SLIP);
+        let found = structure_lines(&out, corners, level);
+        ragged_row_ends = found.ragged_row_ends;
+        curved_rows = found.curved_rows;
+        if !found.lines.is_empty() {
             let lined = SlamConfig {
-                line_priors: lines,
-                right_angle_priors: right_angles,
+                line_priors: found.lines,
+                right_angle_priors: found.right_angles,
                 ..cfg.clone()
             };
             out = graph_slam::run(&odometry, &all_sightings(&labels), &lined)?;
@@ -947,6 +970,7 @@ pub fn map_graph(
         grade_slip_gain,
         understeer_gain,
         ragged_row_ends,
+        curved_rows,
         report: out.report,
     })
 }
@@ -957,18 +981,10 @@ pub fn map_graph(
 /// the segment between them (extended by [`ROW_LINE_END_MARGIN_M`]) with
 /// [`ROW_LINE_SIGMA_M`], and each side's row-end posts (not the corner posts) lie on one line
 /// with [`HEADLAND_LINE_SIGMA_M`] when there are at least three of them, the ragged ends
-/// ([`on_one_line`]) left out. With `corners`, each
-/// corner landmark's segment to the nearest row-end post stands square to that post's row
-/// ([`CORNER_RIGHT_ANGLE_SIGMA_RAD`]), as the paper sets them out. Also returns the ragged
-/// ends' distances from their side's line.
-fn structure_lines(
-    out: &SlamOutput,
-    corners: bool,
-) -> (
-    Vec<graph_slam::LinePrior>,
-    Vec<graph_slam::RightAnglePrior>,
-    Vec<f64>,
-) {
+/// ([`on_one_line`]) left out, and, with `judge_bows`, rows that bow ([`row_bow`]) not held
+/// straight. With `corners`, each corner landmark's segment to the nearest row-end post stands
+/// square to that post's row ([`CORNER_RIGHT_ANGLE_SIGMA_RAD`]), as the paper sets them out.
+fn structure_lines(out: &SlamOutput, corners: bool, judge_bows: bool) -> StructureLines {
     let posts: Vec<&graph_slam::Landmark> = out
         .landmarks
         .iter()
@@ -979,7 +995,7 @@ fn structure_lines(
         .map(|l| Vec2::new(l.position.x, l.position.y))
         .collect();
     let Some(st) = crate::landmark_map::structure(&points, Vec2::zeros(), corners) else {
-        return (Vec::new(), Vec::new(), Vec::new());
+        return StructureLines::default();
     };
     let trunks: Vec<(u64, Vec2)> = out
         .landmarks
@@ -990,12 +1006,45 @@ fn structure_lines(
                 .map(|lab| (lab, Vec2::new(l.position.x, l.position.y)))
         })
         .collect();
-    // Each row's line (rows with a zero length or an unlabelled end post have none), and the
-    // index it gets among the priors.
-    let row_prior = |&(a, b): &(usize, usize)| -> Option<graph_slam::LinePrior> {
+    // Each trunk's row for the bow: the nearest chord within ROW_BOW_MEMBER_GATE_M.
+    let chord_distance = |(a, b): (usize, usize), p: Vec2| -> Option<f64> {
+        let (pa, pb) = (points[a], points[b]);
+        let len = (pb - pa).norm();
+        let u = (pb - pa).try_normalize(1e-9)?;
+        let d = p - pa;
+        let s = u.dot(&d);
+        (s >= -ROW_LINE_END_MARGIN_M && s <= len + ROW_LINE_END_MARGIN_M)
+            .then(|| (u.x * d.y - u.y * d.x).abs())
+    };
+    let mut bow_members: Vec<Vec<Vec2>> = st
+        .rows
+        .iter()
+        .map(|&(a, b)| vec![points[a], points[b]])
+        .collect();
+    for (_, p) in &trunks {
+        let nearest = st
+            .rows
+            .iter()
+            .enumerate()
+            .filter_map(|(r, &row)| chord_distance(row, *p).map(|d| (r, d)))
+            .min_by(|x, y| x.1.total_cmp(&y.1));
+        if let Some((r, _)) = nearest.filter(|&(_, d)| d <= ROW_BOW_MEMBER_GATE_M) {
+            bow_members[r].push(*p);
+        }
+    }
+    let mut curved_rows = Vec::new();
+    // Each row's line (rows with a zero length, an unlabelled end post or a bow have none),
+    // and the index it gets among the priors.
+    let mut row_prior = |r: usize, &(a, b): &(usize, usize)| -> Option<graph_slam::LinePrior> {
         let (pa, pb) = (points[a], points[b]);
         let len = (pb - pa).norm();
         if len < 1e-6 {
+            return None;
+        }
+        if let Some(bow) =
+            row_bow(pa, pb, &bow_members[r]).filter(|b| judge_bows && b.abs() > ROW_BOW_GATE_M)
+        {
+            curved_rows.push(bow);
             return None;
         }
         let u = (pb - pa) / len;
@@ -1019,8 +1068,9 @@ fn structure_lines(
     let row_line: Vec<Option<usize>> = st
         .rows
         .iter()
-        .map(|r| {
-            row_prior(r).map(|l| {
+        .enumerate()
+        .map(|(i, r)| {
+            row_prior(i, r).map(|l| {
                 lines.push(l);
                 lines.len() - 1
             })
@@ -1067,7 +1117,69 @@ fn structure_lines(
             })
         })
         .collect();
-    (lines, right_angles, ragged)
+    StructureLines {
+        lines,
+        right_angles,
+        ragged_row_ends: ragged,
+        curved_rows,
+    }
+}
+
+/// The block-structure priors of [`structure_lines`] and what was left out of them.
+#[derive(Debug, Default)]
+struct StructureLines {
+    lines: Vec<graph_slam::LinePrior>,
+    right_angles: Vec<graph_slam::RightAnglePrior>,
+    /// Distances of the ragged row ends from their side's line (m).
+    ragged_row_ends: Vec<f64>,
+    /// Bows of the rows not held straight (m).
+    curved_rows: Vec<f64>,
+}
+
+/// How far the row from `pa` to `pb` bows across at its middle (m, positive to the left of
+/// `pa` → `pb`), from its `members` (its end posts and trunks): least squares of their
+/// distance from the chord on 1, t and 1 − t² (t from −1 at `pa` to 1 at `pb`), the members
+/// further than three [`ROW_LINE_SIGMA_M`] from the fit left out and the fit made again, twice
+/// (ground clutter taken for a trunk). `None` unless at least [`ROW_BOW_MIN_MIDDLE`] members
+/// are kept in the middle half of the row (|t| ≤ 0.5): a row seen only near its ends, as the
+/// inner rows are from the headlands, does not show its bow.
+pub fn row_bow(pa: Vec2, pb: Vec2, members: &[Vec2]) -> Option<f64> {
+    let len = (pb - pa).norm();
+    let u = (pb - pa).try_normalize(1e-9)?;
+    let samples: Vec<(f64, f64)> = members
+        .iter()
+        .map(|p| {
+            let d = p - pa;
+            (2.0 * u.dot(&d) / len - 1.0, u.x * d.y - u.y * d.x)
+        })
+        .collect();
+    let mut kept: Vec<bool> = vec![true; samples.len()];
+    let mut coef = nalgebra::Vector3::zeros();
+    for _ in 0..3 {
+        let mut ata = nalgebra::Matrix3::zeros();
+        let mut atb = nalgebra::Vector3::zeros();
+        let mut n = 0;
+        for (&(t, y), _) in samples.iter().zip(&kept).filter(|(_, k)| **k) {
+            let a = nalgebra::Vector3::new(1.0, t, 1.0 - t * t);
+            ata += a * a.transpose();
+            atb += a * y;
+            n += 1;
+        }
+        if n < 5 {
+            return None;
+        }
+        coef = ata.try_inverse()? * atb;
+        for (k, &(t, y)) in kept.iter_mut().zip(&samples) {
+            let fit = coef[0] + coef[1] * t + coef[2] * (1.0 - t * t);
+            *k = (y - fit).abs() <= 3.0 * ROW_LINE_SIGMA_M;
+        }
+    }
+    let middle = samples
+        .iter()
+        .zip(&kept)
+        .filter(|(&(t, _), &k)| k && t.abs() <= 0.5)
+        .count();
+    (middle >= ROW_BOW_MIN_MIDDLE).then_some(coef[2])
 }
 
 /// Which of `points` lie on one straight line within `gate` (m): the total-least-squares line
@@ -1397,6 +1509,46 @@ mod tests {
     use super::*;
 
     #[test]
+    fn a_row_s_bow_is_fitted_through_its_members_and_clutter_is_left_out() {
+        // A 100 m row turned 30°, trunks every 1.2 m bowing 0.3 m to the left at the middle,
+        // with ±3 cm of scatter and two clutter clusters 0.8 m off.
+        let u = Vec2::new(30f64.to_radians().cos(), 30f64.to_radians().sin());
+        let left = Vec2::new(-u.y, u.x);
+        let (pa, pb) = (Vec2::new(5.0, 2.0), Vec2::new(5.0, 2.0) + u * 100.0);
+        let row = |bow: f64| -> Vec<Vec2> {
+            let mut m = vec![pa, pb];
+            for k in 1..83 {
+                let s = 1.2 * k as f64;
+                let t = s / 50.0 - 1.0;
+                let scatter = 0.03 * ((k * 7) % 5) as f64 / 2.0 - 0.03;
+                m.push(pa + u * s + left * (bow * (1.0 - t * t) + scatter));
+            }
+            m.push(pa + u * 30.0 + left * 0.8);
+            m.push(pa + u * 70.0 - left * 0.8);
+            m
+        };
+        let bow = row_bow(pa, pb, &row(0.3)).unwrap();
+        assert!((bow - 0.3).abs() < 0.01, "{bow}");
+        let straight = row_bow(pa, pb, &row(0.0)).unwrap();
+        assert!(straight.abs() < 0.01, "{straight}");
+        let right = row_bow(pb, pa, &row(0.3)).unwrap();
+        assert!(
+            (right + 0.3).abs() < 0.01,
+            "seen from the other end it bows right: {right}"
+        );
+        assert_eq!(row_bow(pa, pb, &row(0.3)[..4]), None);
+        // Seen only within 20 m of its ends, as an inner row from the headlands: not judged.
+        let ends_only: Vec<Vec2> = row(0.3)
+            .into_iter()
+            .filter(|p| {
+                let s = u.dot(&(p - pa));
+                !(20.0..=80.0).contains(&s)
+            })
+            .collect();
+        assert_eq!(row_bow(pa, pb, &ends_only), None);
+    }
+
+    #[test]
     fn ragged_row_ends_are_left_off_their_side_s_line() {
         // Eight row ends 5 m apart on a line turned 3°, within ±2 cm of it, except row 2's,
         // 0.6 m out, and row 5's, 0.2 m in.
@@ -1648,12 +1800,13 @@ mod tests {
             .collect();
         trunks.push(Vec2::new(20.0, 6.0));
         trunks.push(Vec2::new(54.0, 10.0));
-        let (lines, right_angles, ragged) = structure_lines(&output(&posts, &trunks), false);
+        let found = structure_lines(&output(&posts, &trunks), false, true);
+        let lines = found.lines;
         assert!(
-            right_angles.is_empty(),
+            found.right_angles.is_empty(),
             "no corner landmarks, no right angles"
         );
-        assert!(ragged.is_empty(), "{ragged:?}");
+        assert!(found.ragged_row_ends.is_empty() && found.curved_rows.is_empty());
         assert_eq!(lines.len(), 4 + 2, "a line per row and per side");
         for (r, line) in lines[..4].iter().enumerate() {
             assert_eq!(line.sigma_m, ROW_LINE_SIGMA_M);
@@ -1679,7 +1832,8 @@ mod tests {
         // side's.
         let mut ragged_posts = posts.clone();
         ragged_posts[5].x += 2.0;
-        let (lines, _, ragged) = structure_lines(&output(&ragged_posts, &trunks), false);
+        let found = structure_lines(&output(&ragged_posts, &trunks), false, true);
+        let (lines, ragged) = (found.lines, found.ragged_row_ends);
         assert_eq!(lines.len(), 4 + 2);
         assert!(lines[1].labels.contains(&5), "{:?}", lines[1].labels);
         let mut end_side = lines[5].labels.clone();
@@ -1687,9 +1841,38 @@ mod tests {
         assert_eq!(end_side, vec![4, 6, 7]);
         assert_eq!(ragged.len(), 1);
         assert!((ragged[0] - 2.0).abs() < 1e-9, "{ragged:?}");
+        // Row 2 bows 0.4 m at its middle (its trunks on a parabola through its posts): it is
+        // not held straight; the others are.
+        let bowed: Vec<Vec2> = trunks
+            .iter()
+            .map(|p| {
+                if (p.y - 10.03).abs() < 1e-9 {
+                    let t = p.x / 25.0 - 1.0;
+                    Vec2::new(p.x, p.y + 0.4 * (1.0 - t * t))
+                } else {
+                    *p
+                }
+            })
+            .collect();
+        let found = structure_lines(&output(&posts, &bowed), false, true);
+        assert_eq!(found.lines.len(), 3 + 2);
+        assert!(
+            found.lines[..3].iter().all(|l| !l.labels.contains(&2)),
+            "row lines"
+        );
+        assert_eq!(found.curved_rows.len(), 1);
+        assert!(
+            (found.curved_rows[0] - 0.4).abs() < 0.02,
+            "{:?}",
+            found.curved_rows
+        );
+        // On a slope the bow is not judged: every row is held straight.
+        let found = structure_lines(&output(&posts, &bowed), false, false);
+        assert_eq!(found.lines.len(), 4 + 2);
+        assert!(found.curved_rows.is_empty());
         // No two sides, no structure: no lines.
-        assert!(structure_lines(&output(&posts[..1], &trunks), false)
-            .0
+        assert!(structure_lines(&output(&posts[..1], &trunks), false, true)
+            .lines
             .is_empty());
     }
 

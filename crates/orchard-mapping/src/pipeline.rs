@@ -25,7 +25,7 @@ use orchard_io::ros::LaserScan;
 use orchard_io::BagReader;
 use orchard_perception::{AngleTrack, ScanLineRef};
 
-use crate::graph_method::{map_graph, HEADLAND_LINE_GATE_M};
+use crate::graph_method::{map_graph, HEADLAND_LINE_GATE_M, ROW_BOW_GATE_M};
 use crate::graph_slam::SlamError;
 use crate::ground_attitude::WheelGeometry;
 use crate::landmark_map::{label, merge, structure, Merged, VISIT_GAP_FRACTION};
@@ -79,7 +79,7 @@ pub struct MapOptions {
     pub ground_attitude: bool,
     /// The graph method holds each row's end posts and trunks on one straight line, and each
     /// side's row ends on another (the block-structure prior of
-    /// [`crate::graph_method::map_graph`]); off for blocks with curved rows.
+    /// [`crate::graph_method::map_graph`]); off for blocks with curved rows on a slope.
     pub straight_rows: bool,
     /// Vehicle constants given in place of the bag's `vehicle` metadata.
     pub vehicle: VehicleConstants,
@@ -391,6 +391,9 @@ pub fn map_detections(
                 if let Some(worst) = g.ragged_row_ends.iter().copied().reduce(f64::max) {
                     warnings.push(format!("graph: {} row-end posts stand more than {HEADLAND_LINE_GATE_M} m off the line of their side's other row ends (ragged row ends, up to {worst:.2} m) and are not held to it", g.ragged_row_ends.len()));
                 }
+                if let Some(worst) = g.curved_rows.iter().copied().map(f64::abs).reduce(f64::max) {
+                    warnings.push(format!("graph: {} rows bow more than {ROW_BOW_GATE_M} m at their middle (curved rows, up to {worst:.2} m) and are not held straight", g.curved_rows.len()));
+                }
                 if g.unregistered_visits > 0 {
                     warnings.push(format!("graph: {} headland visits could not be registered to the landmarks of earlier laps (no loop closure there); their posts may be mapped twice and dropped as seen once", g.unregistered_visits));
                 }
@@ -591,6 +594,7 @@ fn build_map(
                     crate::graph_method::HEADLAND_LINE_SIGMA_M.into(),
                 );
                 parameters.insert("headland_line_gate_m".into(), HEADLAND_LINE_GATE_M.into());
+                parameters.insert("row_bow_gate_m".into(), ROW_BOW_GATE_M.into());
             }
         }
     }

@@ -37,7 +37,8 @@ pub struct Args {
     #[arg(long)]
     no_ground_attitude: bool,
     /// Do not hold the rows straight and the row ends on two lines (graph method; for blocks
-    /// with curved rows; ragged row ends are found and left off their line without it).
+    /// with curved rows on a slope: ragged row ends, and bowed rows on level ground, are found
+    /// and left off their lines without it).
     #[arg(long)]
     no_straight_rows: bool,
     /// Print one JSON object instead of text.
