@@ -174,6 +174,30 @@ fn a_glimpse_does_not_confirm_a_sign() {
     assert!(e.iter().all(|d| *d < 0.1), "{e:?} (sign at {sign:?})");
 }
 
+/// The world of the TOML `text` with `nominal` noise, and the bag of its two-lap mapping drive
+/// (in the returned folder, removed when it is dropped).
+fn nominal_drive(
+    text: &str,
+    name: &str,
+) -> (orchard_world::World, tempfile::TempDir, std::path::PathBuf) {
+    let mut c = orchard_world::parse(text, name).unwrap();
+    c.noise = orchard_world::config::NoiseConfig {
+        profile: "nominal".into(),
+        ..Default::default()
+    };
+    let w = orchard_world::World::build(c).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let bag = common::simulate(&w, dir.path(), &format!("{name}.mcap"), 2);
+    (w, dir, bag)
+}
+
+fn graph_options() -> MapOptions {
+    MapOptions {
+        method: Method::Graph,
+        ..MapOptions::default()
+    }
+}
+
 /// Ragged row ends: in a real block a row may start or end a metre or two beyond its
 /// neighbours. Four rows of 40 m; row 1 ends 2.5 m further out, row 2 starts 1.5 m further in.
 /// Every row is still paired, by either method (they share a direction, not a length), and
@@ -183,21 +207,10 @@ fn a_glimpse_does_not_confirm_a_sign() {
 fn ragged_row_ends_are_mapped_where_they_stand() {
     let text = SMALL.replace("rows = 3", "rows = 4")
         + "row_start_offsets_m = [0.0, 0.0, -1.5, 0.0]\nrow_end_offsets_m = [0.0, 2.5, 0.0, 0.0]\n";
-    let mut c = orchard_world::parse(&text, "ragged").unwrap();
-    c.noise = orchard_world::config::NoiseConfig {
-        profile: "nominal".into(),
-        ..Default::default()
-    };
-    let w = orchard_world::World::build(c).unwrap();
-    let dir = tempfile::tempdir().unwrap();
-    let bag = common::simulate(&w, dir.path(), "ragged.mcap", 2);
+    let (w, _dir, bag) = nominal_drive(&text, "ragged");
     let paper = map_bag(&bag, &MapOptions::default()).unwrap().map;
     assert_eq!(paper.rows.len(), 4, "paper method: {:?}", paper.rows);
-    let graph = MapOptions {
-        method: Method::Graph,
-        ..MapOptions::default()
-    };
-    let map = map_bag(&bag, &graph).unwrap().map;
+    let map = map_bag(&bag, &graph_options()).unwrap().map;
     assert_eq!(map.landmarks.len(), 8, "warnings {:?}", map.warnings);
     assert_eq!(map.rows.len(), 4, "{:?}", map.rows);
     let lengths: Vec<f64> = map.rows.iter().map(|r| r.length_m).collect();
@@ -228,19 +241,8 @@ fn ragged_row_ends_are_mapped_where_they_stand() {
 #[test]
 fn bowed_rows_on_a_level_block_are_not_held_straight() {
     let text = SMALL.to_string() + "row_bow_m = 0.4\n";
-    let mut c = orchard_world::parse(&text, "bowed").unwrap();
-    c.noise = orchard_world::config::NoiseConfig {
-        profile: "nominal".into(),
-        ..Default::default()
-    };
-    let w = orchard_world::World::build(c).unwrap();
-    let dir = tempfile::tempdir().unwrap();
-    let bag = common::simulate(&w, dir.path(), "bowed.mcap", 2);
-    let graph = MapOptions {
-        method: Method::Graph,
-        ..MapOptions::default()
-    };
-    let map = map_bag(&bag, &graph).unwrap().map;
+    let (w, _dir, bag) = nominal_drive(&text, "bowed");
+    let map = map_bag(&bag, &graph_options()).unwrap().map;
     assert!(
         map.warnings.iter().any(|m| m.contains("curved rows")),
         "{:?}",
