@@ -35,8 +35,8 @@ use crate::paper::{
 };
 use crate::registration::{detect, Detections};
 use crate::streams::{
-    encoder_samples, lidar_mount, motor_frame, motor_readings, odometry_params, StreamError,
-    TopicNames, VehicleConstants,
+    encoder_samples, lidar_mount, motor_stream, odometry_params, StreamError, TopicNames,
+    VehicleConstants,
 };
 
 /// Scan lines further apart than this are a gap in the recording (ns): 0.5 s, twenty lines of
@@ -211,8 +211,8 @@ pub fn map_reader(bag: &BagReader, opts: &MapOptions) -> Result<MapOutput, MapEr
             source,
         }
     })?;
-    let motor = AngleTrack::new(motor_readings(bag, &t.motor, &t.motor_joint)?);
-    let mount_frame = motor_frame(bag, &t.motor)?;
+    let (readings, mount_frame) = motor_stream(bag, &t.motor, &t.motor_joint)?;
+    let motor = AngleTrack::new(readings);
     let mount = lidar_mount(bag, &t.tf_static, &t.base_frame, mount_frame.as_deref())?;
     let scans = bag
         .messages::<LaserScan>(&t.scan)

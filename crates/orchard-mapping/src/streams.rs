@@ -231,7 +231,18 @@ pub fn motor_readings(
     topic: &str,
     joint: &str,
 ) -> Result<Vec<(orchard_core::Stamp, f64)>, StreamError> {
+    Ok(motor_stream(bag, topic, joint)?.0)
+}
+
+/// [`motor_readings`], and the frame the messages are in (the first non-empty
+/// `header.frame_id`): the mount that the motor turns the scanner on.
+pub fn motor_stream(bag: &BagReader, topic: &str, joint: &str) -> Result<MotorStream, StreamError> {
     let msgs = bag.messages::<JointState>(topic)?;
+    let frame = msgs
+        .iter()
+        .map(|(_, m)| &m.header.frame_id)
+        .find(|f| !f.is_empty())
+        .cloned();
     let mut out = Vec::with_capacity(msgs.len());
     for (index, (log_time, m)) in msgs.iter().enumerate() {
         let k = m.name.iter().position(|n| n == joint).or(
@@ -254,22 +265,15 @@ pub fn motor_readings(
             out.push((m.header.stamp.to_stamp().unwrap_or(*log_time), a));
         }
     }
-    Ok(out)
+    Ok((out, frame))
 }
 
-/// The frame of the lidar motor's messages on `topic` (the first non-empty `header.frame_id`):
-/// the mount that the motor turns the scanner on.
-pub fn motor_frame(bag: &BagReader, topic: &str) -> Result<Option<String>, StreamError> {
-    Ok(bag
-        .messages::<JointState>(topic)?
-        .iter()
-        .map(|(_, m)| m.header.frame_id.clone())
-        .find(|f| !f.is_empty()))
-}
+/// Motor readings `(stamp, cumulative angle)` and the frame of their messages.
+pub type MotorStream = (Vec<(orchard_core::Stamp, f64)>, Option<String>);
 
 /// `base` → lidar mount from the static transforms on `topic` (`/tf_static`), chained parent to
 /// child as a robot's transform tree holds them (base_link → chassis → mast → mount, say).
-/// `mount` is the frame the motor messages are in ([`motor_frame`]); without one, the single
+/// `mount` is the frame the motor messages are in ([`motor_stream`]); without one, the single
 /// transform out of `base` is taken if there is only one.
 pub fn lidar_mount(
     bag: &BagReader,
