@@ -31,6 +31,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             "row_spacing_m": c.block.row_spacing_m, "headland_m": c.block.headland_m, "turning_radius_m": r,
             "trees": world.trees.len(), "landmarks": world.landmarks.len(), "reflectors": world.reflectors.len(),
             "noise": world.noise,
+            "row_start_offsets_m": c.block.row_start_offsets_m, "row_end_offsets_m": c.block.row_end_offsets_m,
+            "row_bow_m": c.block.row_bow_m,
         });
         println!("{v}");
         return Ok(());
@@ -44,6 +46,9 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         c.block.headland_m,
         c.block.heading_deg
     );
+    if let Some(rows) = row_shape(&c.block) {
+        println!("rows       {rows}");
+    }
     println!(
         "vehicle    L = {:.2} m, α_max = {:.1}°, R = {:.2} m",
         c.vehicle.wheelbase_m, c.vehicle.max_steer_deg, r
@@ -58,6 +63,48 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The rows' shape when they are not straight rows of one length: ragged ends, bow.
+fn row_shape(b: &orchard_world::config::BlockConfig) -> Option<String> {
+    let range = |v: &[f64]| {
+        if v.is_empty() {
+            return None;
+        }
+        let lo = v.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        (lo != 0.0 || hi != 0.0).then(|| format!("{lo:+.2} to {hi:+.2} m"))
+    };
+    let mut parts = Vec::new();
+    if let Some(r) = range(&b.row_start_offsets_m) {
+        parts.push(format!("start ends out by {r}"));
+    }
+    if let Some(r) = range(&b.row_end_offsets_m) {
+        parts.push(format!("far ends out by {r}"));
+    }
+    if b.row_bow_m != 0.0 {
+        parts.push(format!("bowing {:+.2} m at the middle", b.row_bow_m));
+    }
+    (!parts.is_empty()).then(|| parts.join(", "))
+}
+
 fn toml_text(world: &orchard_world::World) -> anyhow::Result<String> {
     toml::to_string(&world.config).context("serialising the world")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_summary_names_ragged_ends_and_bows_and_nothing_for_straight_rows() {
+        let mut b = orchard_world::config::BlockConfig::default();
+        assert_eq!(row_shape(&b), None);
+        b.row_end_offsets_m = vec![0.0; b.rows];
+        assert_eq!(row_shape(&b), None, "all-zero offsets are straight ends");
+        b.row_start_offsets_m = vec![0.0, -0.8, 1.2, 0.0, 0.0, 0.0, 0.0, 0.0];
+        b.row_bow_m = 0.3;
+        assert_eq!(
+            row_shape(&b).as_deref(),
+            Some("start ends out by -0.80 to +1.20 m, bowing +0.30 m at the middle")
+        );
+    }
 }
