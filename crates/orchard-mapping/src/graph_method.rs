@@ -1006,32 +1006,11 @@ fn structure_lines(out: &SlamOutput, corners: bool, judge_bows: bool) -> Structu
                 .map(|lab| (lab, Vec2::new(l.position.x, l.position.y)))
         })
         .collect();
-    // Each trunk's row for the bow: the nearest chord within ROW_BOW_MEMBER_GATE_M.
-    let chord_distance = |(a, b): (usize, usize), p: Vec2| -> Option<f64> {
-        let (pa, pb) = (points[a], points[b]);
-        let len = (pb - pa).norm();
-        let u = (pb - pa).try_normalize(1e-9)?;
-        let d = p - pa;
-        let s = u.dot(&d);
-        (s >= -ROW_LINE_END_MARGIN_M && s <= len + ROW_LINE_END_MARGIN_M)
-            .then(|| (u.x * d.y - u.y * d.x).abs())
+    let bow_members = if judge_bows {
+        members_by_row(&points, &st.rows, &trunks)
+    } else {
+        Vec::new()
     };
-    let mut bow_members: Vec<Vec<Vec2>> = st
-        .rows
-        .iter()
-        .map(|&(a, b)| vec![points[a], points[b]])
-        .collect();
-    for (_, p) in &trunks {
-        let nearest = st
-            .rows
-            .iter()
-            .enumerate()
-            .filter_map(|(r, &row)| chord_distance(row, *p).map(|d| (r, d)))
-            .min_by(|x, y| x.1.total_cmp(&y.1));
-        if let Some((r, _)) = nearest.filter(|&(_, d)| d <= ROW_BOW_MEMBER_GATE_M) {
-            bow_members[r].push(*p);
-        }
-    }
     let mut curved_rows = Vec::new();
     // Each row's line (rows with a zero length, an unlabelled end post or a bow have none),
     // and the index it gets among the priors.
@@ -1041,8 +1020,10 @@ fn structure_lines(out: &SlamOutput, corners: bool, judge_bows: bool) -> Structu
         if len < 1e-6 {
             return None;
         }
-        if let Some(bow) =
-            row_bow(pa, pb, &bow_members[r]).filter(|b| judge_bows && b.abs() > ROW_BOW_GATE_M)
+        if let Some(bow) = bow_members
+            .get(r)
+            .and_then(|m| row_bow(pa, pb, m))
+            .filter(|b| b.abs() > ROW_BOW_GATE_M)
         {
             curved_rows.push(bow);
             return None;
@@ -1123,6 +1104,40 @@ fn structure_lines(out: &SlamOutput, corners: bool, judge_bows: bool) -> Structu
         ragged_row_ends: ragged,
         curved_rows,
     }
+}
+
+/// Each row's end posts and the trunks nearest its chord (within [`ROW_BOW_MEMBER_GATE_M`],
+/// and no further than [`ROW_LINE_END_MARGIN_M`] beyond its ends), for [`row_bow`]; `rows` as
+/// pairs of indices into `points`.
+fn members_by_row(
+    points: &[Vec2],
+    rows: &[(usize, usize)],
+    trunks: &[(u64, Vec2)],
+) -> Vec<Vec<Vec2>> {
+    let chord_distance = |(a, b): (usize, usize), p: Vec2| -> Option<f64> {
+        let (pa, pb) = (points[a], points[b]);
+        let len = (pb - pa).norm();
+        let u = (pb - pa).try_normalize(1e-9)?;
+        let d = p - pa;
+        let s = u.dot(&d);
+        (s >= -ROW_LINE_END_MARGIN_M && s <= len + ROW_LINE_END_MARGIN_M)
+            .then(|| (u.x * d.y - u.y * d.x).abs())
+    };
+    let mut members: Vec<Vec<Vec2>> = rows
+        .iter()
+        .map(|&(a, b)| vec![points[a], points[b]])
+        .collect();
+    for (_, p) in trunks {
+        let nearest = rows
+            .iter()
+            .enumerate()
+            .filter_map(|(r, &row)| chord_distance(row, *p).map(|d| (r, d)))
+            .min_by(|x, y| x.1.total_cmp(&y.1));
+        if let Some((r, _)) = nearest.filter(|&(_, d)| d <= ROW_BOW_MEMBER_GATE_M) {
+            members[r].push(*p);
+        }
+    }
+    members
 }
 
 /// The block-structure priors of [`structure_lines`] and what was left out of them.
