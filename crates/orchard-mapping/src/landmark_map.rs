@@ -17,7 +17,8 @@
 //!   largest gap along it; the start side is the one with the landmark nearest the start pose;
 //!   the start corner is the outermost regular post of that side nearer the start pose (a drive
 //!   that starts beside the second row still numbers the rows from the block's edge); rows pair
-//!   the posts of the two sides by the row vector most of them share ([`ROW_PAIR_TOLERANCE`]).
+//!   the posts of the two sides by the row direction most of them share, whatever their
+//!   lengths ([`ROW_PAIR_TOLERANCE`]: ragged row ends).
 //!   With corner landmarks, the corners are told from the row ends by that pairing too, one
 //!   end of the block at a time ([`corner_landmarks`]): a corner post seen on one lap only and
 //!   dropped leaves its side's last row end a row end, where taking the outermost landmark of

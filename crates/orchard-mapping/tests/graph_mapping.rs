@@ -131,7 +131,7 @@ fn graph_map_of_builtin(
 
 /// `narrow` seed 10 (nominal noise, ten rows 3 m apart): on each lap one end-side post is
 /// crossed by the scan plane only once (a glimpse), so each is found by one lap only. The
-/// glimpses confirm them, and the rows are paired by their shared row vector, not by the
+/// glimpses confirm them, and the rows are paired by their shared direction, not by the
 /// cloud's long axis, which those two missing posts tilted by 1.6° (all rows but the first
 /// were paired with the wrong end post, 0.42 m mean error).
 #[test]
