@@ -1007,7 +1007,8 @@ fn structure_lines(out: &SlamOutput, corners: bool, judge_bows: bool) -> Structu
         })
         .collect();
     let bow_members = if judge_bows {
-        members_by_row(&points, &st.rows, &trunks)
+        let positions: Vec<Vec2> = trunks.iter().map(|t| t.1).collect();
+        members_by_row(&points, &st.rows, &positions)
     } else {
         Vec::new()
     };
@@ -1109,10 +1110,10 @@ fn structure_lines(out: &SlamOutput, corners: bool, judge_bows: bool) -> Structu
 /// Each row's end posts and the trunks nearest its chord (within [`ROW_BOW_MEMBER_GATE_M`],
 /// and no further than [`ROW_LINE_END_MARGIN_M`] beyond its ends), for [`row_bow`]; `rows` as
 /// pairs of indices into `points`.
-fn members_by_row(
+pub(crate) fn members_by_row(
     points: &[Vec2],
     rows: &[(usize, usize)],
-    trunks: &[(u64, Vec2)],
+    trunks: &[Vec2],
 ) -> Vec<Vec<Vec2>> {
     let chord_distance = |(a, b): (usize, usize), p: Vec2| -> Option<f64> {
         let (pa, pb) = (points[a], points[b]);
@@ -1127,7 +1128,7 @@ fn members_by_row(
         .iter()
         .map(|&(a, b)| vec![points[a], points[b]])
         .collect();
-    for (_, p) in trunks {
+    for p in trunks {
         let nearest = rows
             .iter()
             .enumerate()

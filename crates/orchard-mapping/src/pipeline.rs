@@ -648,11 +648,15 @@ fn build_map(
             });
         }
     }
-    for t in trunks_off_posts(merge_trunks(trunks), &pts) {
-        let p = to_block * nalgebra::Point2::from(t);
+    let in_block: Vec<Vec2> = trunks_off_posts(merge_trunks(trunks), &pts)
+        .into_iter()
+        .map(|t| (to_block * nalgebra::Point2::from(t)).coords)
+        .collect();
+    let rows = row_curves(&map, &in_block);
+    for p in in_block {
         map.trunks.push(MapTrunk {
             position_m: [p.x, p.y],
-            row: row_of_trunk(&map, Vec2::new(p.x, p.y)),
+            row: row_of_trunk(&rows, p),
         });
     }
     map.warnings = std::mem::take(warnings);
@@ -702,23 +706,63 @@ fn trunks_off_posts(trunks: Vec<Vec2>, posts: &[Vec2]) -> Vec<Vec2> {
         .collect()
 }
 
-/// The row a trunk at `p` (block frame) stands in: the row whose segment between its end posts
-/// (extended by [`crate::graph_method::ROW_LINE_END_MARGIN_M`]) passes within
-/// [`crate::graph_method::ROW_LINE_GATE_M`] of it, the nearest if several do.
-fn row_of_trunk(map: &BlockMap, p: Vec2) -> Option<usize> {
-    map.rows
+/// A row of the map as the trunks are given rows by: its index, its end posts and its bow.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct RowCurve {
+    index: usize,
+    start: Vec2,
+    end: Vec2,
+    /// How far it bows at its middle (m, to the left of start → end), on the parabola of
+    /// [`crate::graph_method::row_bow`].
+    bow: f64,
+}
+
+/// The rows of `map` (those with both end posts), each with its bow as the `trunks` show it:
+/// what the graph method left curved ([`crate::graph_method::ROW_BOW_GATE_M`]). Rows held
+/// straight, or not seen in their middle, get 0.
+fn row_curves(map: &BlockMap, trunks: &[Vec2]) -> Vec<RowCurve> {
+    let mut rows: Vec<RowCurve> = map
+        .rows
         .iter()
         .filter_map(|r| {
             let a = map.landmark(r.start_landmark)?.position_m;
             let b = map.landmark(r.end_landmark)?.position_m;
-            let (a, b) = (Vec2::new(a[0], a[1]), Vec2::new(b[0], b[1]));
-            let len = (b - a).norm();
+            Some(RowCurve {
+                index: r.index,
+                start: Vec2::new(a[0], a[1]),
+                end: Vec2::new(b[0], b[1]),
+                bow: 0.0,
+            })
+        })
+        .collect();
+    let points: Vec<Vec2> = rows.iter().flat_map(|r| [r.start, r.end]).collect();
+    let pairs: Vec<(usize, usize)> = (0..rows.len()).map(|i| (2 * i, 2 * i + 1)).collect();
+    let members = crate::graph_method::members_by_row(&points, &pairs, trunks);
+    for (r, m) in rows.iter_mut().zip(&members) {
+        if let Some(bow) = crate::graph_method::row_bow(r.start, r.end, m)
+            .filter(|b| b.abs() > crate::graph_method::ROW_BOW_GATE_M)
+        {
+            r.bow = bow;
+        }
+    }
+    rows
+}
+
+/// The row a trunk at `p` (block frame) stands in: the row whose line between its end posts
+/// (extended by [`crate::graph_method::ROW_LINE_END_MARGIN_M`]), bowed by its bow, passes
+/// within [`crate::graph_method::ROW_LINE_GATE_M`] of it, the nearest if several do.
+fn row_of_trunk(rows: &[RowCurve], p: Vec2) -> Option<usize> {
+    rows.iter()
+        .filter_map(|r| {
+            let len = (r.end - r.start).norm();
             if len < 1e-9 {
                 return None;
             }
-            let u = (b - a) / len;
-            let d = p - a;
-            let (along, across) = (u.dot(&d), (u.x * d.y - u.y * d.x).abs());
+            let u = (r.end - r.start) / len;
+            let d = p - r.start;
+            let along = u.dot(&d);
+            let t = 2.0 * along / len - 1.0;
+            let across = (u.x * d.y - u.y * d.x - r.bow * (1.0 - t * t)).abs();
             let margin = crate::graph_method::ROW_LINE_END_MARGIN_M;
             (across <= crate::graph_method::ROW_LINE_GATE_M
                 && along >= -margin
@@ -832,17 +876,48 @@ mod tests {
     #[test]
     fn a_trunk_is_given_the_row_whose_line_it_stands_on() {
         let map = BlockMap::straight_rows(&[0.0, 5.0], 0.0, 100.0, 0.0);
-        assert_eq!(row_of_trunk(&map, Vec2::new(50.0, 0.3)), Some(0));
-        assert_eq!(row_of_trunk(&map, Vec2::new(1.0, 4.8)), Some(1));
+        let rows = row_curves(&map, &[]);
+        assert!(rows.iter().all(|r| r.bow == 0.0));
+        assert_eq!(row_of_trunk(&rows, Vec2::new(50.0, 0.3)), Some(0));
+        assert_eq!(row_of_trunk(&rows, Vec2::new(1.0, 4.8)), Some(1));
         assert_eq!(
-            row_of_trunk(&map, Vec2::new(50.0, 2.5)),
+            row_of_trunk(&rows, Vec2::new(50.0, 2.5)),
             None,
             "between the rows"
         );
         assert_eq!(
-            row_of_trunk(&map, Vec2::new(-5.0, 0.0)),
+            row_of_trunk(&rows, Vec2::new(-5.0, 0.0)),
             None,
             "beyond the row end"
+        );
+    }
+
+    #[test]
+    fn the_trunks_of_a_curved_row_are_given_its_row() {
+        // Row 0 bows 0.8 m towards row 1 at its middle; its trunks are found where they stand.
+        let map = BlockMap::straight_rows(&[0.0, 5.0], 0.0, 100.0, 0.0);
+        let bowed = |x: f64| {
+            let t = 2.0 * x / 100.0 - 1.0;
+            Vec2::new(x, 0.8 * (1.0 - t * t))
+        };
+        let mut trunks: Vec<Vec2> = (1..83).map(|k| bowed(1.2 * k as f64)).collect();
+        trunks.extend((1..83).map(|k| Vec2::new(1.2 * k as f64, 5.0)));
+        let rows = row_curves(&map, &trunks);
+        assert!(
+            (rows[0].bow - 0.8).abs() < 1e-6 && rows[1].bow == 0.0,
+            "{rows:?}"
+        );
+        assert_eq!(row_of_trunk(&rows, bowed(50.0)), Some(0));
+        assert_eq!(
+            row_of_trunk(&rows, Vec2::new(50.0, 0.0)),
+            None,
+            "on the chord"
+        );
+        let straight = row_curves(&map, &[]);
+        assert_eq!(
+            row_of_trunk(&straight, bowed(50.0)),
+            None,
+            "0.8 m off the chord"
         );
     }
 }
