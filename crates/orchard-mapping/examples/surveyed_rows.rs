@@ -86,7 +86,13 @@ fn line_residuals(points: &[Vec2]) -> Vec<f64> {
 
 /// Prints the figures of one block, given each row's two end points (in order across the
 /// block) and the points surveyed along each row between them.
-fn report(name: &str, ends: &[(Vec2, Vec2)], inner: &[Vec<Vec2>]) {
+fn report(name: &str, ends: &[(Vec2, Vec2)], inner: &[Vec<Vec2>]) -> Result<(), String> {
+    if ends.len() < 3 {
+        return Err(format!(
+            "{name}: {} rows, at least 3 are needed",
+            ends.len()
+        ));
+    }
     // Orient every row like the first.
     let ends: Vec<(Vec2, Vec2)> = ends
         .iter()
@@ -181,6 +187,7 @@ fn report(name: &str, ends: &[(Vec2, Vec2)], inner: &[Vec<Vec2>]) {
         }
         println!();
     }
+    Ok(())
 }
 
 fn riseholme(dir: &Path) -> Result<(), String> {
@@ -207,8 +214,16 @@ fn riseholme(dir: &Path) -> Result<(), String> {
             .and_then(|s| s.parse().ok())
             .ok_or_else(|| format!("riseholme: `{name}`: expected ROWnn… names"))?;
         if let Some(k) = name.strip_prefix(&format!("ROW{row:02}AHCPOST0")) {
-            let k: usize = k.parse().map_err(|_| format!("riseholme: `{name}`"))?;
-            ends.entry(row).or_default()[k - 1] = Some(*p);
+            let k = match k {
+                "1" => 0,
+                "2" => 1,
+                _ => {
+                    return Err(format!(
+                        "riseholme: `{name}`: expected anchor post 01 or 02"
+                    ))
+                }
+            };
+            ends.entry(row).or_default()[k] = Some(*p);
         } else {
             inner.entry(row).or_default().push(*p);
         }
@@ -229,8 +244,7 @@ fn riseholme(dir: &Path) -> Result<(), String> {
         "Riseholme (anchor posts; poles and vines along the rows)",
         &pairs,
         &inner,
-    );
-    Ok(())
+    )
 }
 
 fn jojo(dir: &Path) -> Result<(), String> {
@@ -275,8 +289,7 @@ fn jojo(dir: &Path) -> Result<(), String> {
         "JoJo (the two end poles of each row)",
         &pairs,
         &vec![Vec::new(); pairs.len()],
-    );
-    Ok(())
+    )
 }
 
 fn main() -> std::process::ExitCode {
@@ -285,11 +298,11 @@ fn main() -> std::process::ExitCode {
         return std::process::ExitCode::from(2);
     };
     let dir = Path::new(&dir);
-    for r in [riseholme(dir), jojo(dir)] {
-        if let Err(e) = r {
+    match riseholme(dir).and_then(|()| jojo(dir)) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
             eprintln!("surveyed_rows: {e}");
-            return std::process::ExitCode::FAILURE;
+            std::process::ExitCode::FAILURE
         }
     }
-    std::process::ExitCode::SUCCESS
 }
