@@ -286,7 +286,7 @@ pub const HEADLAND_LINE_GATE_M: f64 = 0.15;
 /// bowed 0.3 m had its mapped trunks 0.14 m across from the truth on average, 0.04 m without
 /// it (docs/BENCHMARKS.md). The straight rows of `flat` and `narrow` (20 drives) are fitted
 /// bows of at most 0.13 m. On a slope the slip bends the rows of the solution without the
-/// lines as much (0.13-0.33 m on `steep`), so a bow cannot be told from it there and is not
+/// lines as much (up to 0.33 m on `steep`), so a bow cannot be told from it there and is not
 /// judged: curved rows on a slope need `--no-straight-rows`.
 pub const ROW_BOW_GATE_M: f64 = 0.2;
 /// Members a row needs in its middle half for its bow to be judged ([`row_bow`]).
@@ -935,8 +935,8 @@ pub fn map_graph(
     }
     let (mut ragged_row_ends, mut curved_rows) = (Vec::new(), Vec::new());
     if straight_rows {
-        // On a slope the slip bends the unconstrained rows themselves (outer rows of `steep`
-        // by 0.13-0.33 m), so a bow is judged on level drives only.
+        // On a slope the slip bends the unconstrained rows themselves (`steep`'s by up to
+        // 0.33 m), so a bow is judged on level drives only.
         let level = tilt.is_empty()
             || (mean_cross_slope(tilt) < MIN_CROSS_SLOPE_FOR_SLIP
                 && mean_grade(tilt) < MIN_GRADE_FOR_SLIP);
