@@ -10,7 +10,7 @@
 //! equatorial radius; under a millimetre of error over a few hundred metres).
 
 use nalgebra::Vector2;
-use orchard_mapping::graph_method::{on_one_line, HEADLAND_LINE_GATE_M};
+use orchard_mapping::graph_method::{fit_line, on_one_line, HEADLAND_LINE_GATE_M};
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -72,15 +72,7 @@ fn stats(v: &[f64]) -> Stats {
 
 /// Total-least-squares residuals of `points` from one straight line.
 fn line_residuals(points: &[Vec2]) -> Vec<f64> {
-    let n = points.len() as f64;
-    let c = points.iter().fold(Vec2::zeros(), |a, p| a + p) / n;
-    let mut m = nalgebra::Matrix2::zeros();
-    for p in points {
-        m += (p - c) * (p - c).transpose();
-    }
-    let eig = m.symmetric_eigen();
-    let k = usize::from(eig.eigenvalues[1] < eig.eigenvalues[0]);
-    let normal: Vec2 = eig.eigenvectors.column(k).into();
+    let (c, normal) = fit_line(points.iter().copied());
     points.iter().map(|p| normal.dot(&(p - c))).collect()
 }
 

@@ -1206,20 +1206,7 @@ pub fn on_one_line(points: &[Vec2], gate: f64) -> (Vec<usize>, Vec<(usize, f64)>
     let mut kept: Vec<usize> = (0..points.len()).collect();
     let mut left_out = Vec::new();
     let line = |kept: &[usize]| {
-        let n = kept.len() as f64;
-        let c = kept.iter().fold(Vec2::zeros(), |a, &i| a + points[i]) / n;
-        let mut m = nalgebra::Matrix2::zeros();
-        for &i in kept {
-            let d = points[i] - c;
-            m += d * d.transpose();
-        }
-        let eig = m.symmetric_eigen();
-        let k = if eig.eigenvalues[0] <= eig.eigenvalues[1] {
-            0
-        } else {
-            1
-        };
-        let normal: Vec2 = eig.eigenvectors.column(k).into();
+        let (c, normal) = fit_line(kept.iter().map(|&i| points[i]));
         move |p: Vec2| normal.dot(&(p - c)).abs()
     };
     while kept.len() > 2 {
@@ -1238,6 +1225,22 @@ pub fn on_one_line(points: &[Vec2], gate: f64) -> (Vec<usize>, Vec<(usize, f64)>
     let dist = line(&kept);
     let left_out = left_out.into_iter().map(|i| (i, dist(points[i]))).collect();
     (kept, left_out)
+}
+
+/// The total-least-squares line through `points`: a point on it (their mean) and its unit
+/// normal (NaN for no points).
+pub fn fit_line(points: impl Iterator<Item = Vec2> + Clone) -> (Vec2, Vec2) {
+    let (sum, n) = points
+        .clone()
+        .fold((Vec2::zeros(), 0usize), |(s, n), p| (s + p, n + 1));
+    let c = sum / n as f64;
+    let mut m = nalgebra::Matrix2::zeros();
+    for p in points {
+        m += (p - c) * (p - c).transpose();
+    }
+    let eig = m.symmetric_eigen();
+    let k = usize::from(eig.eigenvalues[1] < eig.eigenvalues[0]);
+    (c, eig.eigenvectors.column(k).into())
 }
 
 /// Relabels the passes of post landmarks that the optimised graph `out` puts within
