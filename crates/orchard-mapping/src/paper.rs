@@ -18,6 +18,12 @@
 //!   extrapolated (the heading drift is dominated by steady causes: steering-encoder offset,
 //!   understeer), so the anchor is looked for where it is expected; the final correction over
 //!   each loop is still one linear ramp in distance.
+//! - **A later loop may close on another post**: when the anchor is not seen again at the end
+//!   of a later lap (the first landmark was seen some way into the drive, and the drive stops
+//!   at the start corner short of it), that loop is closed on a post seen at the end of the
+//!   previous loop, whose place that loop's closure has already fixed. Without it the second
+//!   lap stays uncorrected, and its posts, no longer meeting the first lap's, are dropped as
+//!   seen once.
 //! - **The anchor is recognised by the posts around it** ([`find_anchor`]): the paper knows
 //!   that its first and last landmark are one post because the drive starts and stops beside
 //!   it. The heading drift of one lap (a 0.03° steering-encoder offset alone turns the
@@ -196,7 +202,11 @@ pub fn corrected_path(
 /// One closed loop: the anchor seen again at the end of a lap.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Closure {
-    /// Index of the pass holding the anchor's later sighting.
+    /// Index of the pass the loop is closed on: the anchor's first sighting, or, when the
+    /// anchor is not seen again at the end of a later lap, a post seen at the end of the
+    /// previous loop ([`close_loops`]).
+    pub reference_pass: usize,
+    /// Index of the pass holding the reference's later sighting.
     pub closing_pass: usize,
     /// Mean distance driven at that pass (m): the loop ends here.
     pub s_end: f64,
@@ -268,8 +278,9 @@ pub fn assign_laps(passes: &mut [Pass], boundaries: &[f64]) {
 /// the anchor is looked for around S = S_anchor + k·lap length, γ_θ is taken from the
 /// constellation of landmarks seen at both ends, the heading is corrected linearly over the
 /// loop and the path re-integrated, then γ_x, γ_y close the anchor's remaining gap linearly.
-/// Loops after the first that cannot be closed are left out (the correction stays constant
-/// after the last loop closed).
+/// A loop after the first whose anchor is not seen again is closed on a post seen at the end of
+/// the previous loop, latest first (module header). Loops after the first that cannot be closed
+/// either way are left out (the correction stays constant after the last loop closed).
 pub fn close_loops(
     passes: &[Pass],
     odometry: &[PlanarPose],
@@ -297,22 +308,31 @@ pub fn close_loops(
         );
         let trial = corrected_path(odometry, &provisional, &sx, &sy);
         let means: Vec<Vec2> = passes.iter().map(|p| pass_mean(&trial, p)).collect();
-        let expected = s_start + k as f64 * lap_len;
         let window = CONSTELLATION_FRACTION * lap_len;
-        let candidates: Vec<usize> = (1..passes.len())
-            .filter(|&i| {
-                (sbar[i] - expected).abs() <= LOOP_SEARCH_FRACTION * lap_len && sbar[i] > prev_end
-            })
+        // The anchor first; after the first loop, the posts seen at the end of the previous
+        // loop (latest first), already placed by its closure.
+        let mut references: Vec<usize> = (1..passes.len())
+            .filter(|&i| k > 1 && sbar[i] <= prev_end && sbar[i] > prev_end - window)
             .collect();
-        let Some((j, gap_m)) = find_anchor(
-            &means,
-            &sbar,
-            &trial,
-            s_start,
-            expected,
-            window,
-            &candidates,
-        ) else {
+        references.sort_by(|&a, &b| sbar[b].total_cmp(&sbar[a]));
+        references.insert(0, 0);
+        let found = references.into_iter().find_map(|a| {
+            let expected = if a == 0 {
+                s_start + k as f64 * lap_len
+            } else {
+                sbar[a] + lap_len
+            };
+            let candidates: Vec<usize> = (1..passes.len())
+                .filter(|&i| {
+                    i != a
+                        && (sbar[i] - expected).abs() <= LOOP_SEARCH_FRACTION * lap_len
+                        && sbar[i] > prev_end
+                })
+                .collect();
+            find_anchor(&means, &sbar, &trial, a, expected, window, &candidates)
+                .map(|(j, gap)| (a, j, gap))
+        });
+        let Some((a, j, gap_m)) = found else {
             if k == 1 {
                 let p0 = first.mean();
                 return Err(PaperError::NoLoop {
@@ -328,8 +348,8 @@ pub fn close_loops(
         // γ_θ: rotation about the anchor taking the constellation seen at the loop's end onto
         // the one seen at the start of the drive.
         let (mut num, mut den, mut pairs) = (0.0, 0.0, 0usize);
-        for i in (1..passes.len()).filter(|&i| sbar[i] < s_start + window) {
-            let v0 = means[i] - means[0];
+        for i in (0..passes.len()).filter(|&i| i != a && (sbar[i] - sbar[a]).abs() < window) {
+            let v0 = means[i] - means[a];
             if v0.norm() < MIN_PAIR_DISTANCE_M {
                 continue;
             }
@@ -348,7 +368,7 @@ pub fn close_loops(
         let gamma_theta = if pairs > 0 {
             rate * loop_len + num.atan2(den)
         } else {
-            let raw = wrap_angle(heading_at(first.first()) - heading_at(passes[j].last()));
+            let raw = wrap_angle(heading_at(passes[a].first()) - heading_at(passes[j].last()));
             if raw.abs() <= MAX_LOOP_HEADING_GAP_RAD {
                 raw - heading.last()
             } else {
@@ -357,11 +377,12 @@ pub fn close_loops(
         };
         heading = heading.with(s_end, heading.last() + gamma_theta);
         poses = corrected_path(odometry, &heading, &sx, &sy);
-        let gap = pass_mean(&poses, &passes[0]) - pass_mean(&poses, &passes[j]);
+        let gap = pass_mean(&poses, &passes[a]) - pass_mean(&poses, &passes[j]);
         sx = sx.with(s_end, sx.last() + gap.x);
         sy = sy.with(s_end, sy.last() + gap.y);
         poses = corrected_path(odometry, &heading, &sx, &sy);
         closures.push(Closure {
+            reference_pass: a,
             closing_pass: j,
             s_end,
             gamma: [gap.x, gap.y, gamma_theta],
@@ -399,25 +420,25 @@ fn find_anchor(
     means: &[Vec2],
     sbar: &[f64],
     path: &[PlanarPose],
-    s_start: f64,
+    anchor: usize,
     expected: f64,
     window: f64,
     candidates: &[usize],
 ) -> Option<(usize, f64)> {
-    let start: Vec<Vec2> = (1..means.len())
-        .filter(|&i| sbar[i] < s_start + window)
-        .map(|i| means[i] - means[0])
+    let start: Vec<Vec2> = (0..means.len())
+        .filter(|&i| i != anchor && (sbar[i] - sbar[anchor]).abs() < window)
+        .map(|i| means[i] - means[anchor])
         .filter(|v| v.norm() >= 1.0)
         .collect();
     let best = if start.is_empty() {
         candidates
             .iter()
-            .map(|&i| (i, (means[i] - means[0]).norm()))
+            .map(|&i| (i, (means[i] - means[anchor]).norm()))
             .filter(|&(_, d)| d <= LOOP_GATE_M)
             .min_by(|a, b| a.1.total_cmp(&b.1))?
             .0
     } else {
-        best_fit(means, sbar, path, s_start, window, candidates, &start)?
+        best_fit(means, sbar, path, anchor, window, candidates, &start)?
     };
     // The post may have been seen in more than one pass of the visit (the scan plane loses
     // its tape in a turn and finds it again): the loop ends at the pass nearest the lap's
@@ -430,7 +451,7 @@ fn find_anchor(
                 .abs()
                 .total_cmp(&(sbar[b] - expected).abs())
         })
-        .map(|&c| (c, (means[c] - means[0]).norm()))
+        .map(|&c| (c, (means[c] - means[anchor]).norm()))
 }
 
 /// The candidate around which the posts fit those seen at the start best ([`find_anchor`]);
@@ -439,7 +460,7 @@ fn best_fit(
     means: &[Vec2],
     sbar: &[f64],
     path: &[PlanarPose],
-    s_start: f64,
+    anchor: usize,
     window: f64,
     candidates: &[usize],
     start: &[Vec2],
@@ -464,7 +485,7 @@ fn best_fit(
             d.norm() <= VIEW_RANGE_M && d.dot(h) > 0.0
         })
     };
-    let start_poses = poses_near(s_start, means[0]);
+    let start_poses = poses_near(sbar[anchor], means[anchor]);
     // The fit's cost and how many posts seen at the start it matches within the gate.
     let score = |j: usize| -> (f64, usize) {
         let around: Vec<Vec2> = (0..means.len())
@@ -503,7 +524,7 @@ fn best_fit(
     let prior = gate2 / (LOOP_SEARCH_RADIUS_M * LOOP_SEARCH_RADIUS_M);
     candidates
         .iter()
-        .map(|&j| (j, (means[j] - means[0]).norm()))
+        .map(|&j| (j, (means[j] - means[anchor]).norm()))
         .filter(|&(_, d)| d <= LOOP_SEARCH_RADIUS_M)
         .filter_map(|(j, d)| {
             let (cost, matched) = score(j);
@@ -764,6 +785,37 @@ mod tests {
     }
 
     #[test]
+    fn a_later_loop_closes_on_a_post_seen_at_the_previous_loops_end_when_the_anchor_is_not_seen_again(
+    ) {
+        // 3° of heading drift per lap. Three more posts stand beside the last leg, seen just
+        // before the anchor at the end of each lap; the anchor's sighting at the end of the
+        // drive is lost (the drive stops short of it, or the tape is missed).
+        let rate = 3f64.to_radians() / 159.0;
+        let (truth, odo) = drive(2, |s| -rate * s);
+        let mut posts = posts();
+        posts.extend([10.0, 18.0, 26.0].map(|x| Vec2::new(x, -7.0)));
+        let ps = passes(&truth, &odo, &posts);
+        let end = odo.last().unwrap().distance;
+        let lost = ps
+            .iter()
+            .rposition(|p| {
+                (p.sightings[0].pose.distance - end).abs() < 30.0 && {
+                    let m = p.sightings[0].position(0.0, 0.0, 0.0);
+                    (m - ps[0].sightings[0].position(0.0, 0.0, 0.0)).norm() < 5.0
+                }
+            })
+            .expect("the anchor's last pass");
+        let mut ps = ps;
+        ps.remove(lost);
+        let lc = close_loops(&ps, &odo, 2).unwrap();
+        assert_eq!(lc.closures.len(), 2, "{:?}", lc.closures);
+        assert_eq!(lc.closures[0].reference_pass, 0);
+        assert_ne!(lc.closures[1].reference_pass, 0);
+        let w = worst(&ps, &posts, |s| lc.corrected(s));
+        assert!(w < 0.3, "worst landmark: {w} m");
+    }
+
+    #[test]
     fn the_anchor_is_found_by_its_neighbours_when_drift_exceeds_half_spacing() {
         // 9° of heading drift per lap: the anchor has moved ~5 m, onto its neighbour's place;
         // the posts around it still tell which one it is.
@@ -802,7 +854,7 @@ mod tests {
             sbar.push(100.0 + x + 20.0);
         }
         let candidates: Vec<usize> = (posts.len() - 1..means.len()).collect();
-        let (j, gap) = find_anchor(&means, &sbar, &path, 0.0, 100.0, 40.0, &candidates).unwrap();
+        let (j, gap) = find_anchor(&means, &sbar, &path, 0, 100.0, 40.0, &candidates).unwrap();
         assert_eq!(means[j], Vec2::new(0.0, -4.0) + drift, "gap {gap}");
         assert!((gap - 2.8).abs() < 1e-9);
     }
@@ -835,7 +887,7 @@ mod tests {
         let means = beside_path(&[0.0, 5.0, -5.0, 5.0]);
         let sbar = vec![0.0, 7.0, 115.0, 125.0];
         assert_eq!(
-            find_anchor(&means, &sbar, &path, 0.0, 120.0, 40.0, &[2, 3]),
+            find_anchor(&means, &sbar, &path, 0, 120.0, 40.0, &[2, 3]),
             None
         );
     }
@@ -848,7 +900,7 @@ mod tests {
         path.extend(straight_path(-20.0, 70.0, 500));
         let means = beside_path(&[0.0, 5.0, 10.0, 0.01, 5.0, 10.0, 0.02]);
         let sbar = vec![0.0, 7.0, 12.0, 72.0, 95.0, 100.0, 88.0];
-        let (j, _) = find_anchor(&means, &sbar, &path, 0.0, 90.0, 20.0, &[3, 4, 5, 6]).unwrap();
+        let (j, _) = find_anchor(&means, &sbar, &path, 0, 90.0, 20.0, &[3, 4, 5, 6]).unwrap();
         assert_eq!(j, 6);
     }
 
