@@ -221,7 +221,8 @@ pub struct Closure {
 /// The paper's loop-closure correction over every lap that could be closed.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LoopCorrection {
-    /// Index of the anchor pass (the first landmark's first sighting).
+    /// Index of the pass the first loop was closed on: 0, the anchor (the first landmark's
+    /// first sighting), unless [`close_loops_consistently`] chose another post.
     pub anchor: usize,
     /// Mean distance driven at the anchor's first pass (m): the correction starts here.
     pub s_start: f64,
@@ -286,6 +287,17 @@ pub fn close_loops(
     odometry: &[PlanarPose],
     laps: usize,
 ) -> Result<LoopCorrection, PaperError> {
+    close_loops_on(passes, odometry, laps, 0)
+}
+
+/// [`close_loops`] with the first loop closed on the post of pass `first_reference` (the
+/// anchor's pass is 0; [`first_loop_references`] lists the others that can serve).
+pub fn close_loops_on(
+    passes: &[Pass],
+    odometry: &[PlanarPose],
+    laps: usize,
+    first_reference: usize,
+) -> Result<LoopCorrection, PaperError> {
     let first = passes.first().ok_or(PaperError::NoLandmarks)?;
     let total = odometry.last().map_or(0.0, |p| p.distance);
     let lap_len = total / laps.max(1) as f64;
@@ -315,7 +327,7 @@ pub fn close_loops(
             .filter(|&i| k > 1 && sbar[i] <= prev_end && sbar[i] > prev_end - window)
             .collect();
         references.sort_by(|&a, &b| sbar[b].total_cmp(&sbar[a]));
-        references.insert(0, 0);
+        references.insert(0, if k == 1 { first_reference } else { 0 });
         let found = references.into_iter().find_map(|a| {
             let expected = if a == 0 {
                 s_start + k as f64 * lap_len
@@ -377,7 +389,10 @@ pub fn close_loops(
         };
         heading = heading.with(s_end, heading.last() + gamma_theta);
         poses = corrected_path(odometry, &heading, &sx, &sy);
-        let gap = pass_mean(&poses, &passes[a]) - pass_mean(&poses, &passes[j]);
+        // The shift ramps in from the loop's start: a reference seen after that start (the
+        // first loop closed on another post than the anchor) gets part of it too.
+        let f = ((sbar[a] - prev_end) / loop_len).clamp(0.0, 0.5);
+        let gap = (pass_mean(&poses, &passes[a]) - pass_mean(&poses, &passes[j])) / (1.0 - f);
         sx = sx.with(s_end, sx.last() + gap.x);
         sy = sy.with(s_end, sy.last() + gap.y);
         poses = corrected_path(odometry, &heading, &sx, &sy);
@@ -393,13 +408,73 @@ pub fn close_loops(
         prev_end = s_end;
     }
     Ok(LoopCorrection {
-        anchor: 0,
+        anchor: closures.first().map_or(0, |c: &Closure| c.reference_pass),
         s_start,
         closures,
         poses,
         heading,
         shift: [sx, sy],
     })
+}
+
+/// Passes other than the anchor's that can close the first loop: the other posts seen at the
+/// start of the drive (within [`CONSTELLATION_FRACTION`] of a lap of the anchor), in the order
+/// driven.
+pub fn first_loop_references(passes: &[Pass], odometry: &[PlanarPose], laps: usize) -> Vec<usize> {
+    let Some(first) = passes.first() else {
+        return Vec::new();
+    };
+    let total = odometry.last().map_or(0.0, |p| p.distance);
+    let window = CONSTELLATION_FRACTION * total / laps.max(1) as f64;
+    let s0 = pass_distance(first);
+    let p0 = pass_mean(odometry, first);
+    let mut out: Vec<usize> = (1..passes.len())
+        .filter(|&i| {
+            pass_distance(&passes[i]) < s0 + window
+                && (pass_mean(odometry, &passes[i]) - p0).norm() > SAME_POST_M
+        })
+        .collect();
+    out.sort_by(|&a, &b| pass_distance(&passes[a]).total_cmp(&pass_distance(&passes[b])));
+    out
+}
+
+/// [`close_loops`], checked by the consistency the paper relies on: each post should come out
+/// at one place on every lap. When some posts of the loop-closed drive are seen in one visit
+/// only (visits `min_visit_gap` metres of driving apart), the first loop is closed again on
+/// each other post seen at the start ([`first_loop_references`]), and the closure leaving the
+/// fewest such posts is kept (the anchor's on a tie). This mends a first loop closed one post
+/// along when the anchor itself was not detected at the lap's end: its neighbour, a post
+/// spacing away, can fit the posts around it as well as the anchor's true place does
+/// (`tests::a_first_loop_closed_one_post_along_is_told_by_the_second_lap`).
+pub fn close_loops_consistently(
+    passes: &[Pass],
+    odometry: &[PlanarPose],
+    laps: usize,
+    min_visit_gap: f64,
+) -> Result<LoopCorrection, PaperError> {
+    let base = close_loops(passes, odometry, laps)?;
+    if laps < 2 {
+        return Ok(base);
+    }
+    let seen_once = |lc: &LoopCorrection| {
+        crate::landmark_map::merge(passes, |s| lc.corrected(s))
+            .iter()
+            .filter(|m| m.visits(min_visit_gap) < 2)
+            .count()
+    };
+    let mut best = (seen_once(&base), base);
+    if best.0 == 0 {
+        return Ok(best.1);
+    }
+    for r in first_loop_references(passes, odometry, laps) {
+        if let Ok(lc) = close_loops_on(passes, odometry, laps, r) {
+            let n = seen_once(&lc);
+            if n < best.0 {
+                best = (n, lc);
+            }
+        }
+    }
+    Ok(best.1)
 }
 
 /// The anchor's later sighting among `candidates` (pass indices near the expected end of a
@@ -811,6 +886,41 @@ mod tests {
         assert_eq!(lc.closures.len(), 2, "{:?}", lc.closures);
         assert_eq!(lc.closures[0].reference_pass, 0);
         assert_ne!(lc.closures[1].reference_pass, 0);
+        let w = worst(&ps, &posts, |s| lc.corrected(s));
+        assert!(w < 0.3, "worst landmark: {w} m");
+    }
+
+    #[test]
+    fn a_first_loop_closed_one_post_along_is_told_by_the_second_lap() {
+        // The anchor is not detected at the end of the first lap. Its neighbour, one post
+        // along, is taken for it: the first lap's correction is then 5 m out, and the posts
+        // seen on that lap no longer meet the second lap's. Closing the first loop on another
+        // post seen at the start puts every post at one place again.
+        let rate = 1f64.to_radians() / 159.0;
+        let (truth, odo) = drive(2, |s| -rate * s);
+        let posts = posts();
+        let mut ps = passes(&truth, &odo, &posts);
+        let lap = odo.last().unwrap().distance / 2.0;
+        let a0 = ps[0].sightings[0].position(0.0, 0.0, 0.0);
+        let lost = ps
+            .iter()
+            .position(|p| {
+                let s = pass_distance(p);
+                s > 0.5 * lap
+                    && s < 1.5 * lap
+                    && (p.sightings[0].position(0.0, 0.0, 0.0) - a0).norm() < 2.5
+            })
+            .expect("the anchor's pass at the end of the first lap");
+        ps.remove(lost);
+        let plain = close_loops(&ps, &odo, 2).unwrap();
+        let w = worst(&ps, &posts, |s| plain.corrected(s));
+        assert!(
+            w > 2.0,
+            "the plain closure should be one post out: worst {w} m"
+        );
+        let gap = 0.5 * lap;
+        let lc = close_loops_consistently(&ps, &odo, 2, gap).unwrap();
+        assert_ne!(lc.anchor, 0);
         let w = worst(&ps, &posts, |s| lc.corrected(s));
         assert!(w < 0.3, "worst landmark: {w} m");
     }

@@ -31,7 +31,7 @@ use crate::ground_attitude::WheelGeometry;
 use crate::landmark_map::{label, merge, structure, Merged, VISIT_GAP_FRACTION};
 use crate::odometry::{encoder_odometry, OdometryError, PlanarPose};
 use crate::paper::{
-    assign_laps, close_loops, pass_distance, place_sides, straighten_side, PaperError,
+    assign_laps, close_loops_consistently, pass_distance, place_sides, straighten_side, PaperError,
 };
 use crate::registration::{detect, Detections};
 use crate::streams::{
@@ -418,7 +418,12 @@ pub fn map_detections(
                 )
             }
         },
-        Method::Paper => match close_loops(&passes, odometry, laps) {
+        Method::Paper => match close_loops_consistently(
+            &passes,
+            odometry,
+            laps,
+            VISIT_GAP_FRACTION * odometry.last().map_or(0.0, |p| p.distance) / laps.max(1) as f64,
+        ) {
             Ok(lc) => {
                 if lc.closures.len() < laps {
                     warnings.push(format!("loop closure: {} of {laps} laps closed on the first landmark; the correction is held constant after the last", lc.closures.len()));
