@@ -24,6 +24,11 @@
 //!   previous loop, whose place that loop's closure has already fixed. Without it the second
 //!   lap stays uncorrected, and its posts, no longer meeting the first lap's, are dropped as
 //!   seen once.
+//! - **The laps judge the first loop** ([`close_loops_consistently`]): the paper's knowledge
+//!   that each landmark appears at one place on every lap is used as a check. When the
+//!   loop-closed drive leaves posts seen in one visit only, the first loop is closed again on
+//!   each other post seen at the start of the drive, and the closure leaving the fewest such
+//!   posts is kept.
 //! - **The anchor is recognised by the posts around it** ([`find_anchor`]): the paper knows
 //!   that its first and last landmark are one post because the drive starts and stops beside
 //!   it. The heading drift of one lap (a 0.03° steering-encoder offset alone turns the

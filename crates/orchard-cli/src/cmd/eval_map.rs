@@ -124,6 +124,8 @@ pub struct Outcome {
     pub figures: Vec<PathBuf>,
     /// True landmark ids, in the order `ev` indexes them.
     pub truth_ids: Vec<usize>,
+    /// True landmark positions in the block frame (m), in the same order.
+    pub truth_positions: Vec<Vector2<f64>>,
     /// The mapped trunks against the true trees, when the map has trunks.
     pub trunks: Option<orchard_eval::trunks::TrunkErrors>,
 }
@@ -236,8 +238,40 @@ pub fn evaluate_against_bag(
         ev,
         figures,
         truth_ids: truth.landmarks.iter().map(|l| l.id).collect(),
+        truth_positions: truth_pts,
         trunks,
     })
+}
+
+/// The matched pairs of the block-frame evaluation, one object each: the map's and the truth's
+/// ids and positions (block frame, m), the error, and its parts along the rows (block x) and
+/// across them (block y), with the map landmark's role, side and row.
+fn per_landmark(
+    map: &BlockMap,
+    ev: &orchard_eval::map::MapEvaluation,
+    truth_ids: &[usize],
+    truth_pts: &[Vector2<f64>],
+) -> serde_json::Value {
+    ev.block
+        .pairs
+        .iter()
+        .map(|&(i, j, d)| {
+            let l = &map.landmarks[i];
+            let t = truth_pts[j];
+            serde_json::json!({
+                "map_id": l.id,
+                "truth_id": truth_ids[j],
+                "error_m": d,
+                "error_along_m": l.position_m[0] - t.x,
+                "error_across_m": l.position_m[1] - t.y,
+                "map_m": l.position_m,
+                "truth_m": [t.x, t.y],
+                "role": l.role,
+                "side": l.side,
+                "row": l.row,
+            })
+        })
+        .collect()
 }
 
 /// Runs `orchard eval map`.
@@ -247,6 +281,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         ev,
         figures,
         truth_ids,
+        truth_positions,
         trunks,
     } = evaluate_against_bag(&map, &a.truth, a.gate, &a.truth_topic, a.plots.as_deref())?;
     if a.json {
@@ -257,7 +292,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         if let Some(t) = &trunks {
             v["trunks"] = serde_json::to_value(t)?;
         }
-        v["per_landmark"] = serde_json::json!(ev.block.pairs.iter().map(|&(i, j, d)| serde_json::json!({"map_id": map.landmarks[i].id, "truth_id": truth_ids[j], "error_m": d})).collect::<Vec<_>>());
+        v["per_landmark"] = per_landmark(&map, &ev, &truth_ids, &truth_positions);
         println!("{v}");
     } else {
         println!(
@@ -286,4 +321,46 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn per_landmark_splits_each_error_along_and_across_the_rows() {
+        let map = BlockMap::straight_rows(&[0.0, 5.0], 0.0, 100.0, 0.05);
+        let map_pts: Vec<Vector2<f64>> = map
+            .landmarks
+            .iter()
+            .map(|l| Vector2::new(l.position_m[0], l.position_m[1]))
+            .collect();
+        // The truth 0.3 m further along the rows and 0.1 m less across, listed in another order.
+        let mut truth: Vec<Vector2<f64>> = map_pts
+            .iter()
+            .map(|p| p + Vector2::new(0.3, -0.1))
+            .collect();
+        truth.reverse();
+        let ids: Vec<usize> = (100..100 + truth.len()).collect();
+        let ev = evaluate(&map_pts, &truth, DEFAULT_GATE_M);
+        let v = per_landmark(&map, &ev, &ids, &truth);
+        let rows = v.as_array().unwrap();
+        assert_eq!(rows.len(), 4);
+        for r in rows {
+            let id = r["map_id"].as_u64().unwrap() as usize;
+            assert_eq!(r["truth_id"].as_u64().unwrap() as usize, 103 - id);
+            assert!(
+                (r["error_along_m"].as_f64().unwrap() + 0.3).abs() < 1e-9,
+                "{r}"
+            );
+            assert!(
+                (r["error_across_m"].as_f64().unwrap() - 0.1).abs() < 1e-9,
+                "{r}"
+            );
+            assert!((r["error_m"].as_f64().unwrap() - 0.1f64.hypot(0.3)).abs() < 1e-9);
+            assert_eq!(r["row"].as_u64().unwrap() as usize, id / 2);
+            assert_eq!(r["role"], "row_end");
+            assert_eq!(r["side"], if id % 2 == 0 { "start" } else { "end" });
+        }
+    }
 }
