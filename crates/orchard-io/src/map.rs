@@ -130,6 +130,16 @@ pub struct MapRow {
     pub direction_rad: f64,
     /// Distance between the two landmarks (m).
     pub length_m: f64,
+    /// How far the row bows at its middle (m, to the left of start → end), on a parabola
+    /// through its two end posts: at a fraction t of the way the row stands
+    /// 4·bow·t·(1 − t) off the straight line between them. 0 for a straight row; written only
+    /// when not 0, so maps of straight rows, and older maps, hold no such key.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub bow_m: f64,
+}
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
 }
 
 /// Where a map came from.
@@ -239,6 +249,7 @@ impl BlockMap {
                 end_landmark: 2 * row + 1,
                 direction_rad: 0.0,
                 length_m: (x_end - x_start).abs(),
+                bow_m: 0.0,
             });
         }
         m
@@ -442,6 +453,7 @@ mod tests {
             end_landmark: 1,
             direction_rad: 0.0,
             length_m: 110.0,
+            bow_m: 0.0,
         });
         m
     }

@@ -650,6 +650,7 @@ fn build_map(
                 end_landmark: q,
                 direction_rad: d.y.atan2(d.x),
                 length_m: d.norm(),
+                bow_m: 0.0,
             });
         }
     }
@@ -658,6 +659,11 @@ fn build_map(
         .map(|t| (to_block * nalgebra::Point2::from(t)).coords)
         .collect();
     let rows = row_curves(&map, &in_block);
+    for r in &rows {
+        if let Some(row) = map.rows.iter_mut().find(|m| m.index == r.index) {
+            row.bow_m = r.bow;
+        }
+    }
     for p in in_block {
         map.trunks.push(MapTrunk {
             position_m: [p.x, p.y],
@@ -724,7 +730,12 @@ struct RowCurve {
 
 /// The rows of `map` (those with both end posts), each with its bow as the `trunks` show it:
 /// what the graph method left curved ([`crate::graph_method::ROW_BOW_GATE_M`]). Rows held
-/// straight, or not seen in their middle, get 0.
+/// straight get 0. A row whose middle the drive did not see (the inner rows of a drive round
+/// the block) takes the bow of the nearest curved rows, interpolated by row index between the
+/// nearest on either side: the rows of a block are planted parallel (the first paper's
+/// assumption too), so a neighbour's bow is the best guess, and 0 would steer the navigation
+/// along a straight line through a curved lane. (A row judged straight is no source: it was
+/// held straight in the solve, which flattens a bow under the gate.)
 fn row_curves(map: &BlockMap, trunks: &[Vec2]) -> Vec<RowCurve> {
     let mut rows: Vec<RowCurve> = map
         .rows
@@ -743,11 +754,37 @@ fn row_curves(map: &BlockMap, trunks: &[Vec2]) -> Vec<RowCurve> {
     let points: Vec<Vec2> = rows.iter().flat_map(|r| [r.start, r.end]).collect();
     let pairs: Vec<(usize, usize)> = (0..rows.len()).map(|i| (2 * i, 2 * i + 1)).collect();
     let members = crate::graph_method::members_by_row(&points, &pairs, trunks);
+    // (index, bow) of the rows judged: seen in their middle.
+    let mut judged: Vec<(usize, f64)> = Vec::new();
     for (r, m) in rows.iter_mut().zip(&members) {
-        if let Some(bow) = crate::graph_method::row_bow(r.start, r.end, m)
-            .filter(|b| b.abs() > crate::graph_method::ROW_BOW_GATE_M)
-        {
-            r.bow = bow;
+        if let Some(bow) = crate::graph_method::row_bow(r.start, r.end, m) {
+            if bow.abs() > crate::graph_method::ROW_BOW_GATE_M {
+                r.bow = bow;
+            }
+            judged.push((r.index, r.bow));
+        }
+    }
+    let curved: Vec<(usize, f64)> = judged.iter().copied().filter(|&(_, b)| b != 0.0).collect();
+    if !curved.is_empty() {
+        for r in rows.iter_mut() {
+            if judged.iter().any(|&(i, _)| i == r.index) {
+                continue;
+            }
+            let below = curved
+                .iter()
+                .filter(|&&(i, _)| i < r.index)
+                .max_by_key(|&&(i, _)| i);
+            let above = curved
+                .iter()
+                .filter(|&&(i, _)| i > r.index)
+                .min_by_key(|&&(i, _)| i);
+            r.bow = match (below, above) {
+                (Some(&(i0, b0)), Some(&(i1, b1))) => {
+                    b0 + (b1 - b0) * (r.index - i0) as f64 / (i1 - i0) as f64
+                }
+                (Some(&(_, b)), None) | (None, Some(&(_, b))) => b,
+                (None, None) => 0.0,
+            };
         }
     }
     rows
@@ -924,5 +961,34 @@ mod tests {
             None,
             "0.8 m off the chord"
         );
+    }
+
+    #[test]
+    fn rows_not_seen_in_their_middle_take_the_bow_of_the_nearest_curved_rows() {
+        // Six rows. Rows 0 and 5 bow 0.8 and 0.6 m and their trunks were seen; rows 1-4, inner
+        // rows the drive round the block did not see, get 0.8 to 0.6 m by row index. With a
+        // row between judged straight, the rows beyond it take the curved row's bow alone.
+        let map = BlockMap::straight_rows(&[0.0, 5.0, 10.0, 15.0, 20.0, 25.0], 0.0, 100.0, 0.0);
+        let bowed = |y0: f64, bow: f64, x: f64| {
+            let t = 2.0 * x / 100.0 - 1.0;
+            Vec2::new(x, y0 + bow * (1.0 - t * t))
+        };
+        let row = |y0: f64, bow: f64| (1..83).map(move |k| bowed(y0, bow, 1.2 * k as f64));
+        let trunks: Vec<Vec2> = row(0.0, 0.8).chain(row(25.0, 0.6)).collect();
+        let bows: Vec<f64> = row_curves(&map, &trunks).iter().map(|r| r.bow).collect();
+        for (i, want) in [0.8, 0.76, 0.72, 0.68, 0.64, 0.6].iter().enumerate() {
+            assert!((bows[i] - want).abs() < 1e-6, "{bows:?}");
+        }
+        let trunks: Vec<Vec2> = row(0.0, 0.8).chain(row(15.0, 0.0)).collect();
+        let bows: Vec<f64> = row_curves(&map, &trunks).iter().map(|r| r.bow).collect();
+        assert!(
+            (bows[1] - 0.8).abs() < 1e-6 && (bows[2] - 0.8).abs() < 1e-6,
+            "{bows:?}"
+        );
+        assert_eq!(bows[3], 0.0, "judged straight");
+        assert!((bows[5] - 0.8).abs() < 1e-6, "{bows:?}");
+        // Without a curved row every row stays straight.
+        let trunks: Vec<Vec2> = row(0.0, 0.1).collect();
+        assert!(row_curves(&map, &trunks).iter().all(|r| r.bow == 0.0));
     }
 }

@@ -46,12 +46,83 @@ pub struct Lane {
     pub width_m: f64,
     /// Unit vector across the lane, toward tree row i + 1.
     pub toward_next_row: Vec2,
+    /// How far the lane's centre line bows at its middle (m, to the left of start → end): the
+    /// mean of its two tree rows' `bow_m`. 0 for a straight lane.
+    pub bow_m: f64,
 }
 
 impl Lane {
     /// Unit direction from start to end.
     pub fn direction(&self) -> Vec2 {
         (self.end - self.start).normalize()
+    }
+    /// Distance from the start line to the end line along the chord (m).
+    pub fn length(&self) -> f64 {
+        (self.end - self.start).norm()
+    }
+    /// Where the centre line stands off the chord, `along` metres from the start (m, to the
+    /// left of start → end): 4·bow·t·(1 − t) at t = along / length, held at 0 beyond the ends.
+    pub fn centre_offset(&self, along: f64) -> f64 {
+        let t = (along / self.length()).clamp(0.0, 1.0);
+        4.0 * self.bow_m * t * (1.0 - t)
+    }
+    /// Slope of the centre line against the chord, `along` metres from the start: d(offset) /
+    /// d(along), 0 beyond the ends.
+    pub fn centre_slope(&self, along: f64) -> f64 {
+        let len = self.length();
+        let t = along / len;
+        if (0.0..=1.0).contains(&t) {
+            4.0 * self.bow_m * (1.0 - 2.0 * t) / len
+        } else {
+            0.0
+        }
+    }
+    /// The path along the lane's driving line `offset` metres toward row i + 1, forward (start
+    /// to end) or back: a straight piece, or for a bowed lane the circular arc through both
+    /// ends with the bow at its middle.
+    pub fn driving_path(&self, offset: f64, forward: bool) -> Path {
+        let (s, e) = driving_line(self, offset);
+        let (from, to) = if forward { (s, e) } else { (e, s) };
+        let d = to - from;
+        let chord = d.norm();
+        match self.arc(offset, forward) {
+            None => {
+                let mut path = Path::new(from, d.y.atan2(d.x));
+                path.push(Piece::straight(chord));
+                path
+            }
+            Some((half, r)) => {
+                let mut path = Path::new(from, d.y.atan2(d.x) + half);
+                path.push(Piece::arc(2.0 * r * half.abs(), -half.signum() / r));
+                path
+            }
+        }
+    }
+    /// For a bowed lane, the arc of [`Lane::driving_path`]: how far its heading leaves the
+    /// chord's at its start (rad, signed; it comes back by as much at its end) and its radius
+    /// (m), from the chord and the bow (the sagitta). `None` for a straight lane.
+    fn arc(&self, offset: f64, forward: bool) -> Option<(f64, f64)> {
+        let (s, e) = driving_line(self, offset);
+        let chord = (e - s).norm();
+        // The bow to the left of the driving direction.
+        let h = if forward { self.bow_m } else { -self.bow_m };
+        if h.abs() < 1e-6 || chord < 1e-6 {
+            return None;
+        }
+        let r = (0.25 * chord * chord + h * h) / (2.0 * h.abs());
+        let half = (0.5 * chord / r).clamp(-1.0, 1.0).asin();
+        Some((h.signum() * half, r))
+    }
+    /// The heading the lane's driving path leaves with (`at_end` false) or arrives with: the
+    /// lane direction (turned by π when driven back), on a bowed lane turned by the arc's
+    /// half angle.
+    fn path_heading(&self, offset: f64, forward: bool, at_end: bool) -> f64 {
+        let u = self.direction();
+        let base = u.y.atan2(u.x) + if forward { 0.0 } else { std::f64::consts::PI };
+        match self.arc(offset, forward) {
+            None => base,
+            Some((half, _)) => base + if at_end { -half } else { half },
+        }
     }
 }
 
@@ -239,6 +310,7 @@ pub fn lanes_from_map(map: &BlockMap) -> Result<Vec<Lane>, CoverageError> {
             end,
             width_m: width.abs(),
             toward_next_row,
+            bow_m: 0.5 * (rows[i].bow_m + rows[i + 1].bow_m),
         });
     }
     Ok(lanes)
@@ -263,27 +335,33 @@ fn turn_request(
 ) -> TurnRequest {
     let (la, lb) = (&lanes[a], &lanes[b]);
     let ((sa, ea), (sb, eb)) = (driving_line(la, offsets[a]), driving_line(lb, offsets[b]));
-    let heading = |d: Vec2| d.y.atan2(d.x);
-    let (da, db) = (heading(la.direction()), heading(lb.direction()));
-    let pi = std::f64::consts::PI;
+    // The headings the lanes' driving paths leave and enter with (the lane direction, or on a
+    // bowed lane the arc's ends).
     let (exit, entry, s) = match side {
         HeadlandSide::End => (
-            Iso2::new(ea, da),
-            Iso2::new(eb, db + pi),
+            Iso2::new(ea, la.path_heading(offsets[a], true, true)),
+            Iso2::new(eb, lb.path_heading(offsets[b], false, false)),
             cfg.headland_end_m,
         ),
         HeadlandSide::Start => (
-            Iso2::new(sa, da + pi),
-            Iso2::new(sb, db),
+            Iso2::new(sa, la.path_heading(offsets[a], false, true)),
+            Iso2::new(sb, lb.path_heading(offsets[b], true, false)),
             cfg.headland_start_m,
         ),
     };
     let w = 0.5 * (la.width_m + lb.width_m);
     let mut req = TurnRequest::at_row_ends(exit, entry, w, s);
     // Corridors are the lanes themselves, whatever the driving offset.
+    // The lane between its two row-end lines, along its chord: on a bowed lane the path
+    // meets the row ends turned by the arc's half angle, but the lane's rows still run along
+    // the chord there.
     let corridor = |l: &Lane, pose: &Iso2| Corridor {
         point: l.start,
-        direction: pose.rotation * Vec2::x(),
+        direction: if l.bow_m == 0.0 {
+            pose.rotation * Vec2::x()
+        } else {
+            l.direction()
+        },
         half_width_m: 0.5 * l.width_m,
     };
     req.corridors = [corridor(la, &exit), corridor(lb, &entry)];
@@ -423,11 +501,7 @@ pub fn plan_coverage(
     let mut segments = Vec::new();
     for (p, &lane) in order.iter().enumerate() {
         let forward = p % 2 == 0;
-        let (s, e) = driving_line(&lanes[lane], offsets[lane]);
-        let (from, to) = if forward { (s, e) } else { (e, s) };
-        let d = to - from;
-        let mut path = Path::new(from, d.y.atan2(d.x));
-        path.push(Piece::straight(d.norm()));
+        let path = lanes[lane].driving_path(offsets[lane], forward);
         segments.push(RouteSegment::Row {
             lane,
             forward,

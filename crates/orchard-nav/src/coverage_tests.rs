@@ -255,3 +255,38 @@ fn bad_maps_are_refused() {
         .to_string()
         .contains("at least 2 tree rows"));
 }
+
+#[test]
+fn a_bowed_lane_is_driven_along_its_arc_and_its_turns_fit() {
+    let v = VehicleParams::orchard_default(SteeringModel::Paper);
+    let mut map = block_map(8, 5.0, 100.0, 0.0);
+    for r in &mut map.rows {
+        r.bow_m = 0.8;
+    }
+    let lanes = lanes_from_map(&map).unwrap();
+    assert!(lanes.iter().all(|l| (l.bow_m - 0.8).abs() < 1e-12));
+    let l = lanes[3];
+    let (len, n) = (l.length(), Vec2::new(-l.direction().y, l.direction().x));
+    for forward in [true, false] {
+        let path = l.driving_path(0.0, forward);
+        let pts = path.sample(0.05);
+        let (first, last) = (pts.first().unwrap(), pts.last().unwrap());
+        let (a, b) = if forward {
+            (l.start, l.end)
+        } else {
+            (l.end, l.start)
+        };
+        assert!((first.position - a).norm() < 1e-9 && (last.position - b).norm() < 1e-6);
+        // Every point of the arc on the lane's bowed centre line (the arc and the parabola
+        // differ by well under a centimetre at this bow).
+        for p in &pts {
+            let d = p.position - l.start;
+            let along = d.dot(&l.direction());
+            assert!((d.dot(&n) - l.centre_offset(along)).abs() < 0.01, "{p:?}");
+        }
+        assert!((l.centre_offset(0.5 * len) - 0.8).abs() < 1e-12);
+    }
+    let cfg = CoverageConfig::new(9.0);
+    let route = plan_coverage(&lanes, &v, &cfg).unwrap_or_else(|e| panic!("{e}"));
+    assert_route(&route, &lanes, &v, &cfg);
+}

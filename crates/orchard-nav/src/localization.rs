@@ -1447,8 +1447,18 @@ impl EkfLocalizer {
         let d = u * sign;
         let nd = nu_ * sign;
         let q = Vec2::new(self.x[0], self.x[1]) - lane.start;
-        let h = Vector2::new(nd.dot(&q), wrap_angle(self.x[2] - d.y.atan2(d.x)));
-        let hx = Matrix2x3::new(nd.x, nd.y, 0.0, 0.0, 0.0, 1.0);
+        // A bowed lane's centre line stands c(s) off the chord at s = u·q along it, and turns
+        // by atan c'(s) against it: h = (n_d·q − sign·c(s), θ − ∠d − atan c'(s)), and the
+        // lateral row of H gains −sign·c'(s)·u (the heading's dependence on s, through c'',
+        // is below 1e-3 rad/m for any bow the lane width allows and is left out).
+        let along_q = u.dot(&q);
+        let (c_off, c_slope) = (lane.centre_offset(along_q), lane.centre_slope(along_q));
+        let h = Vector2::new(
+            nd.dot(&q) - sign * c_off,
+            wrap_angle(self.x[2] - d.y.atan2(d.x) - c_slope.atan()),
+        );
+        let gx = nd - u * (sign * c_slope);
+        let hx = Matrix2x3::new(gx.x, gx.y, 0.0, 0.0, 0.0, 1.0);
         // Lane uncertainty: normal displacements δ_s, δ_e of its end midpoints move the centre
         // line at fraction t by (1 − t)·δ_s + t·δ_e and turn it by (δ_e − δ_s)/len.
         let t = (u.dot(&q) / len).clamp(0.0, 1.0);
@@ -2382,6 +2392,62 @@ mod tests {
             z.range_m > RANGE_LIMIT_M,
             "the posts are out of reach mid-row"
         );
+    }
+
+    #[test]
+    fn rows_are_measured_from_a_bowed_lanes_curved_centre_line() {
+        // Every row bows 0.8 m to the left of start → end. A vehicle on lane 1's curved centre
+        // line, heading along it, sees the rows at 0 m and 0 rad: the update keeps it there,
+        // where the straight chord's centre line would pull it 0.6-0.8 m across.
+        let (_, mut map) = block(9);
+        for r in &mut map.rows {
+            r.bow_m = 0.8;
+        }
+        let init = |map: &BlockMap, x: f64, y: f64, th: f64| {
+            EkfLocalizer::new(map, config(), PoseEstimate::new(x, y, th, 0.3, 0.05)).unwrap()
+        };
+        let lane = *init(&map, 50.0, 7.5, 0.0).lanes().nth(1).unwrap();
+        let (u, len) = (lane.direction(), lane.length());
+        let n = Vec2::new(-u.y, u.x);
+        for (t, forward) in [(0.5, true), (0.25, true), (0.7, false)] {
+            let along = t * len;
+            let p = lane.start + u * along + n * lane.centre_offset(along);
+            let tangent = u + n * lane.centre_slope(along);
+            let th = tangent.y.atan2(tangent.x) + if forward { 0.0 } else { PI };
+            let mut loc = init(&map, p.x, p.y, th);
+            let upd = loc
+                .update_row(&RowObservation {
+                    lateral_offset_m: 0.0,
+                    heading_error_rad: 0.0,
+                    confidence: 0.9,
+                    row_width_m: None,
+                })
+                .unwrap();
+            assert!(upd.applied() && upd.lane == Some(1), "{upd:?}");
+            let e = loc.estimate();
+            assert!(
+                (e.position() - p).norm() < 1e-6,
+                "t = {t}: {e:?} against {p:?}"
+            );
+            assert!(
+                wrap_angle(e.theta - th).abs() < 1e-6,
+                "t = {t}: heading {}",
+                e.theta
+            );
+        }
+        // The same detection on the straight map moves the estimate toward the chord.
+        for r in &mut map.rows {
+            r.bow_m = 0.0;
+        }
+        let mut loc = init(&map, lane.start.x + 0.5 * len * u.x, 8.3, 0.0);
+        loc.update_row(&RowObservation {
+            lateral_offset_m: 0.0,
+            heading_error_rad: 0.0,
+            confidence: 0.9,
+            row_width_m: None,
+        })
+        .unwrap();
+        assert!(loc.estimate().y < 8.0, "{:?}", loc.estimate());
     }
 
     #[test]

@@ -91,6 +91,7 @@ fn truth_map(w: &World) -> BlockMap {
             end_landmark: e,
             direction_rad: heading,
             length_m,
+            bow_m: 0.0,
         });
     }
     m

@@ -426,6 +426,8 @@ fn true_lanes(w: &World, map_from_world: &Isometry2<f64>) -> Vec<Lane> {
                 end,
                 width_m: across.dot(&toward_next_row).abs(),
                 toward_next_row,
+                // Lane membership and the along / across split of the errors only.
+                bow_m: 0.0,
             })
         })
         .collect()

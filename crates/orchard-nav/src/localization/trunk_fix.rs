@@ -269,7 +269,9 @@ impl EkfLocalizer {
                     band.contains(&l.y.abs()).then(|| {
                         let rl = Vector2::new(c * l.x - s * l.y, s * l.x + c * l.y);
                         let d = p + rl - lane.start;
-                        let off = ((u.x * d.y - u.y * d.x).abs() - 0.5 * lane.width_m).abs();
+                        // Across from the lane's centre line (bowed or straight).
+                        let across = u.x * d.y - u.y * d.x - lane.centre_offset(u.dot(&d));
+                        let off = (across.abs() - 0.5 * lane.width_m).abs();
                         // across = n·(p + R(θ)·l), n = (−u.y, u.x): J = [nᵀ | n·(−rl.y, rl.x)].
                         let j = Vector3::new(-u.y, u.x, u.y * rl.y + u.x * rl.x);
                         (off - 3.0 * j.dot(&(self.p * j)).max(0.0).sqrt()).max(0.0)
