@@ -9,7 +9,10 @@
 //! rows i and i + 1, its centre line running from the midpoint of their start posts to the
 //! midpoint of their end posts, so both ends lie on the row-end lines where the headlands begin
 //! (a block of n rows has n − 1 lanes; the outer alleys beyond rows 0 and n − 1 are not lanes).
-//! A lane's lateral offset is positive toward tree row i + 1.
+//! A lane's lateral offset is positive toward tree row i + 1. On a map of curved rows (rows
+//! with a `bow_m`) the centre line bows by the mean of its two rows' bows, and the lane is
+//! driven along the circular arc through its ends with that bow at its middle
+//! ([`Lane::driving_path`]); the turns leave and enter with the arc's headings.
 //!
 //! Order. Lanes are driven in alternating directions (lane 1 of the order from the start
 //! headland to the end headland, the next back), so turns alternate between the two headlands.

@@ -34,7 +34,9 @@
 //! Row update, from a tree-row detection (`orchard_perception::rows`): the lateral offset from
 //! the centre line of the current lane and the heading error relative to the rows, where lane i
 //! lies between tree rows i and i + 1 ([`lanes_from_map`]). With d = ±u the lane direction
-//! nearer the heading and n_d its left normal, h = (n_d·(p − a), θ − ∠d); the measurement
+//! nearer the heading and n_d its left normal, h = (n_d·(p − a), θ − ∠d); on a bowed lane the
+//! centre line stands c(s) off the chord s metres along it and turns by atan c'(s), which h
+//! takes off both (sign·c(s) and atan c'(s), [`Lane::centre_offset`]); the measurement
 //! covariance is diag(σ_l², σ_ψ²)/confidence plus the lane's own uncertainty from its four end
 //! posts. A detection outside the χ²₂(0.99) gate of the predicted pose (the wrong lane, a
 //! detection locked onto other rows) is rejected. A detection whose two rows are not the lane's
