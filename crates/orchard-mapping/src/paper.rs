@@ -864,6 +864,18 @@ mod tests {
         assert_eq!(ps.iter().map(|p| p.lap).max(), Some(2));
     }
 
+    /// The pass of the anchor's post (within 2.5 m of its first sighting, on the raw odometry)
+    /// whose mean distance driven lies between `lo` and `hi` (m).
+    fn anchor_pass_between(ps: &[Pass], lo: f64, hi: f64) -> usize {
+        let a0 = ps[0].sightings[0].position(0.0, 0.0, 0.0);
+        (1..ps.len())
+            .find(|&k| {
+                let s = pass_distance(&ps[k]);
+                s > lo && s < hi && (ps[k].sightings[0].position(0.0, 0.0, 0.0) - a0).norm() < 2.5
+            })
+            .expect("a pass of the anchor's post there")
+    }
+
     #[test]
     fn a_later_loop_closes_on_a_post_seen_at_the_previous_loops_end_when_the_anchor_is_not_seen_again(
     ) {
@@ -874,19 +886,9 @@ mod tests {
         let (truth, odo) = drive(2, |s| -rate * s);
         let mut posts = posts();
         posts.extend([10.0, 18.0, 26.0].map(|x| Vec2::new(x, -7.0)));
-        let ps = passes(&truth, &odo, &posts);
+        let mut ps = passes(&truth, &odo, &posts);
         let end = odo.last().unwrap().distance;
-        let lost = ps
-            .iter()
-            .rposition(|p| {
-                (p.sightings[0].pose.distance - end).abs() < 30.0 && {
-                    let m = p.sightings[0].position(0.0, 0.0, 0.0);
-                    (m - ps[0].sightings[0].position(0.0, 0.0, 0.0)).norm() < 5.0
-                }
-            })
-            .expect("the anchor's last pass");
-        let mut ps = ps;
-        ps.remove(lost);
+        ps.remove(anchor_pass_between(&ps, end - 30.0, end));
         let lc = close_loops(&ps, &odo, 2).unwrap();
         assert_eq!(lc.closures.len(), 2, "{:?}", lc.closures);
         assert_eq!(lc.closures[0].reference_pass, 0);
@@ -906,17 +908,7 @@ mod tests {
         let posts = posts();
         let mut ps = passes(&truth, &odo, &posts);
         let lap = odo.last().unwrap().distance / 2.0;
-        let a0 = ps[0].sightings[0].position(0.0, 0.0, 0.0);
-        let lost = ps
-            .iter()
-            .position(|p| {
-                let s = pass_distance(p);
-                s > 0.5 * lap
-                    && s < 1.5 * lap
-                    && (p.sightings[0].position(0.0, 0.0, 0.0) - a0).norm() < 2.5
-            })
-            .expect("the anchor's pass at the end of the first lap");
-        ps.remove(lost);
+        ps.remove(anchor_pass_between(&ps, 0.5 * lap, 1.5 * lap));
         let plain = close_loops(&ps, &odo, 2).unwrap();
         let w = worst(&ps, &posts, |s| plain.corrected(s));
         assert!(

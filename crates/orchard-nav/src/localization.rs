@@ -1599,6 +1599,16 @@ mod tests {
         (truth, m)
     }
 
+    /// A row detection that puts the vehicle on its lane's centre line, heading along it.
+    fn centred_rows() -> RowObservation {
+        RowObservation {
+            lateral_offset_m: 0.0,
+            heading_error_rad: 0.0,
+            confidence: 0.9,
+            row_width_m: None,
+        }
+    }
+
     fn config() -> LocalizerConfig {
         LocalizerConfig {
             wheelbase_m: L,
@@ -2209,14 +2219,7 @@ mod tests {
         // Truth in lane 2's centre, the estimate 1 m off lane 1's centre toward row 2: the
         // detection (0 m offset in its lane) is inconsistent with lane 1.
         let (_, mut loc) = at(50.0, 8.5, 0.0, 0.1);
-        let u = loc
-            .update_row(&RowObservation {
-                lateral_offset_m: 0.0,
-                heading_error_rad: 0.0,
-                confidence: 0.9,
-                row_width_m: None,
-            })
-            .unwrap();
+        let u = loc.update_row(&centred_rows()).unwrap();
         assert!(
             matches!(u.rejection, Some(Rejection::RowGate { lane: 1, .. })),
             "{u:?}"
@@ -2375,14 +2378,7 @@ mod tests {
         // Truth at lane 2's centre, the estimate at lane 1's: the detection (0 m offset) agrees
         // with the wrong lane and is accepted. Only the posts reveal the error.
         let (posts, mut loc) = at(60.0, 7.5, 0.0, 0.1);
-        let u = loc
-            .update_row(&RowObservation {
-                lateral_offset_m: 0.0,
-                heading_error_rad: 0.0,
-                confidence: 0.9,
-                row_width_m: None,
-            })
-            .unwrap();
+        let u = loc.update_row(&centred_rows()).unwrap();
         assert!(u.applied() && u.lane == Some(1));
         assert!(
             (loc.estimate().y - 7.5).abs() < 0.05,
@@ -2417,14 +2413,7 @@ mod tests {
             let tangent = u + n * lane.centre_slope(along);
             let th = tangent.y.atan2(tangent.x) + if forward { 0.0 } else { PI };
             let mut loc = init(&map, p.x, p.y, th);
-            let upd = loc
-                .update_row(&RowObservation {
-                    lateral_offset_m: 0.0,
-                    heading_error_rad: 0.0,
-                    confidence: 0.9,
-                    row_width_m: None,
-                })
-                .unwrap();
+            let upd = loc.update_row(&centred_rows()).unwrap();
             assert!(upd.applied() && upd.lane == Some(1), "{upd:?}");
             let e = loc.estimate();
             assert!(
@@ -2442,13 +2431,7 @@ mod tests {
             r.bow_m = 0.0;
         }
         let mut loc = init(&map, lane.start.x + 0.5 * len * u.x, 8.3, 0.0);
-        loc.update_row(&RowObservation {
-            lateral_offset_m: 0.0,
-            heading_error_rad: 0.0,
-            confidence: 0.9,
-            row_width_m: None,
-        })
-        .unwrap();
+        loc.update_row(&centred_rows()).unwrap();
         assert!(loc.estimate().y < 8.0, "{:?}", loc.estimate());
     }
 
