@@ -65,6 +65,10 @@ impl GeodeticOrigin {
     }
 }
 
+/// Pieces of the line of a curved row (one with a `bow_m`): a 0.8 m bow over 100 m leaves the
+/// chords within 3 mm of the parabola.
+pub const CURVED_ROW_SEGMENTS: usize = 16;
+
 /// The map as a GeoJSON FeatureCollection.
 pub fn to_geojson(map: &BlockMap, origin: &GeodeticOrigin) -> Result<Value, GeoJsonError> {
     let ok = origin.lat_deg.is_finite()
@@ -96,12 +100,37 @@ pub fn to_geojson(map: &BlockMap, origin: &GeodeticOrigin) -> Result<Value, GeoJ
         else {
             continue;
         };
-        let (la, pa) = origin.to_lon_lat(a.position_m);
-        let (lb, pb) = origin.to_lon_lat(b.position_m);
+        // A straight row is its two posts; a curved one (`bow_m`) its parabola, in
+        // `CURVED_ROW_SEGMENTS` pieces.
+        let (pa, pb) = (a.position_m, b.position_m);
+        let n = if r.bow_m == 0.0 {
+            1
+        } else {
+            CURVED_ROW_SEGMENTS
+        };
+        let (dx, dy) = (pb[0] - pa[0], pb[1] - pa[1]);
+        let len = dx.hypot(dy).max(1e-12);
+        let coordinates: Vec<[f64; 2]> = (0..=n)
+            .map(|k| {
+                let t = k as f64 / n as f64;
+                let off = 4.0 * r.bow_m * t * (1.0 - t) / len;
+                let p = match k {
+                    0 => pa,
+                    k if k == n => pb,
+                    _ => [pa[0] + t * dx - off * dy, pa[1] + t * dy + off * dx],
+                };
+                let (lon, lat) = origin.to_lon_lat(p);
+                [lon, lat]
+            })
+            .collect();
+        let mut properties = json!({ "kind": "row", "index": r.index, "length_m": r.length_m });
+        if r.bow_m != 0.0 {
+            properties["bow_m"] = json!(r.bow_m);
+        }
         features.push(json!({
             "type": "Feature",
-            "geometry": { "type": "LineString", "coordinates": [[la, pa], [lb, pb]] },
-            "properties": { "kind": "row", "index": r.index, "length_m": r.length_m },
+            "geometry": { "type": "LineString", "coordinates": coordinates },
+            "properties": properties,
         }));
     }
     Ok(
@@ -124,6 +153,35 @@ mod tests {
         // At 60° a degree of longitude is about 55.8 km.
         assert!((lon - 1000.0 / 55_800.0).abs() < 2e-4, "{lon}");
         assert!((lat - 60.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_curved_row_is_drawn_along_its_bow() {
+        let mut map = BlockMap::straight_rows(&[0.0, 5.0], 0.0, 100.0, 0.05);
+        map.rows[1].bow_m = 0.8;
+        let o = GeodeticOrigin {
+            lat_deg: 0.0,
+            lon_deg: 0.0,
+            heading_deg: 0.0,
+        };
+        let g = to_geojson(&map, &o).unwrap();
+        let rows: Vec<&Value> = g["features"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|f| f["properties"]["kind"] == "row")
+            .collect();
+        let coords = |f: &Value| f["geometry"]["coordinates"].as_array().unwrap().len();
+        assert_eq!(coords(rows[0]), 2, "a straight row is its two posts");
+        assert!(rows[0]["properties"].get("bow_m").is_none());
+        assert_eq!(coords(rows[1]), CURVED_ROW_SEGMENTS + 1);
+        assert_eq!(rows[1]["properties"]["bow_m"], 0.8);
+        // The middle point stands the bow to the left of the chord (north, at heading 0).
+        let mid = &rows[1]["geometry"]["coordinates"][CURVED_ROW_SEGMENTS / 2];
+        let (_, lat5) = o.to_lon_lat([50.0, 5.0]);
+        let (_, lat58) = o.to_lon_lat([50.0, 5.8]);
+        let lat = mid[1].as_f64().unwrap();
+        assert!((lat - lat58).abs() < 1e-3 * (lat58 - lat5), "{mid}");
     }
 
     #[test]
