@@ -360,7 +360,10 @@ mod tests {
             assert!((r["error_m"].as_f64().unwrap() - 0.1f64.hypot(0.3)).abs() < 1e-9);
             assert_eq!(r["row"].as_u64().unwrap() as usize, id / 2);
             assert_eq!(r["role"], "row_end");
-            assert_eq!(r["side"], if id % 2 == 0 { "start" } else { "end" });
+            assert_eq!(
+                r["side"],
+                if id.is_multiple_of(2) { "start" } else { "end" }
+            );
         }
     }
 }
