@@ -418,65 +418,69 @@ pub fn map_detections(
                 )
             }
         },
-        Method::Paper => match close_loops_consistently(
-            &passes,
-            odometry,
-            laps,
-            VISIT_GAP_FRACTION * odometry.last().map_or(0.0, |p| p.distance) / laps.max(1) as f64,
-        ) {
-            Ok(lc) => {
-                if lc.closures.len() < laps {
-                    warnings.push(format!("loop closure: {} of {laps} laps closed on the first landmark; the correction is held constant after the last", lc.closures.len()));
-                }
-                let mut m = merge(&passes, |s| lc.corrected(s));
-                if opts.corner_landmarks {
-                    // A bright object seen on one visit is no corner landmark: drop such
-                    // before the corners are taken (at the side's ends, it would be taken).
-                    drop_single_visits(&mut m, odometry, laps, warnings);
-                    apply_corner_constraints(&mut m, warnings);
-                }
-                (
-                    m,
-                    lc.closures.first().map(|c| c.gap_m),
-                    Vec::new(),
-                    Vec::new(),
-                )
-            }
-            Err(e) => {
-                // No loop: laps counted in distance from the first landmark.
-                let lap_len = odometry.last().map_or(0.0, |p| p.distance) / laps.max(1) as f64;
-                let s0 = passes.first().map_or(0.0, pass_distance);
-                let bounds: Vec<f64> = (1..laps).map(|k| s0 + k as f64 * lap_len).collect();
-                assign_laps(&mut passes, &bounds);
-                if opts.corner_landmarks && e != PaperError::NoLandmarks {
-                    // Loop closure alone cannot bridge the drift (the paper's steep block): map
-                    // from the first lap's odometry only, one side at a time between the corner
-                    // landmarks.
-                    warnings.push(format!(
-                        "{e}; corner-landmark constraints applied to the first lap's odometry"
-                    ));
-                    let first_lap: Vec<_> = passes.iter().filter(|p| p.lap == 0).cloned().collect();
-                    let mut m = merge(&first_lap, |s| s.position(0.0, 0.0, 0.0));
-                    apply_corner_constraints(&mut m, warnings);
-                    // Only one lap was used: consistency across laps cannot be checked.
-                    for l in &mut m {
-                        l.pass_distances = (0..laps).map(|k| k as f64 * lap_len).collect();
+        Method::Paper => {
+            match close_loops_consistently(&passes, odometry, laps, visit_gap_m(odometry, laps)) {
+                Ok(lc) => {
+                    if lc.closures.len() < laps {
+                        warnings.push(format!("loop closure: {} of {laps} laps closed on the first landmark; the correction is held constant after the last", lc.closures.len()));
                     }
-                    (m, None, Vec::new(), Vec::new())
-                } else {
-                    if e != PaperError::NoLandmarks {
-                        warnings.push(format!("{e}; map built from uncorrected odometry"));
+                    let mut m = merge(&passes, |s| lc.corrected(s));
+                    if opts.corner_landmarks {
+                        // A bright object seen on one visit is no corner landmark: drop such
+                        // before the corners are taken (at the side's ends, it would be taken).
+                        drop_single_visits(&mut m, odometry, laps, warnings);
+                        apply_corner_constraints(&mut m, warnings);
                     }
                     (
-                        merge(&passes, |s| s.position(0.0, 0.0, 0.0)),
-                        None,
+                        m,
+                        lc.closures.first().map(|c| c.gap_m),
                         Vec::new(),
                         Vec::new(),
                     )
                 }
+                Err(e) => {
+                    // No loop: laps counted in distance from the first landmark.
+                    let lap_len = odometry.last().map_or(0.0, |p| p.distance) / laps.max(1) as f64;
+                    let s0 = passes.first().map_or(0.0, pass_distance);
+                    let bounds: Vec<f64> = (1..laps).map(|k| s0 + k as f64 * lap_len).collect();
+                    assign_laps(&mut passes, &bounds);
+                    if opts.corner_landmarks && e != PaperError::NoLandmarks {
+                        // Loop closure alone cannot bridge the drift (the paper's steep block): map
+                        // from the first lap's odometry only, one side at a time between the corner
+                        // landmarks.
+                        warnings.push(format!(
+                            "{e}; corner-landmark constraints applied to the first lap's odometry"
+                        ));
+                        let first_lap: Vec<_> =
+                            passes.iter().filter(|p| p.lap == 0).cloned().collect();
+                        let mut m = merge(&first_lap, |s| s.position(0.0, 0.0, 0.0));
+                        apply_corner_constraints(&mut m, warnings);
+                        // Only one lap was used: consistency across laps cannot be checked.
+                        for l in &mut m {
+                            l.pass_distances = (0..laps).map(|k| k as f64 * lap_len).collect();
+                        }
+                        (m, None, Vec::new(), Vec::new())
+                    } else {
+                        if e != PaperError::NoLandmarks {
+                            warnings.push(format!("{e}; map built from uncorrected odometry"));
+                        }
+                        (
+                            merge(&passes, |s| s.position(0.0, 0.0, 0.0)),
+                            None,
+                            Vec::new(),
+                            Vec::new(),
+                        )
+                    }
+                }
             }
-        },
+        }
     }
+}
+
+/// Driving between two sightings of a post beyond which they are separate visits (m):
+/// [`VISIT_GAP_FRACTION`] of one lap's distance.
+fn visit_gap_m(odometry: &[PlanarPose], laps: usize) -> f64 {
+    VISIT_GAP_FRACTION * odometry.last().map_or(0.0, |p| p.distance) / laps.max(1) as f64
 }
 
 /// The consistency rule across laps: on a drive of two laps or more, a landmark seen in only
@@ -491,7 +495,7 @@ fn drop_single_visits(
         return;
     }
     let before = merged.len();
-    let min_gap = VISIT_GAP_FRACTION * odometry.last().map_or(0.0, |p| p.distance) / laps as f64;
+    let min_gap = visit_gap_m(odometry, laps);
     merged.retain(|m| m.visits(min_gap) >= 2);
     if merged.len() < before {
         warnings.push(format!(
