@@ -355,19 +355,14 @@ fn turn_request(
     let w = 0.5 * (la.width_m + lb.width_m);
     let mut req = TurnRequest::at_row_ends(exit, entry, w, s);
     // Corridors are the lanes themselves, whatever the driving offset.
-    // The lane between its two row-end lines, along its chord: on a bowed lane the path
-    // meets the row ends turned by the arc's half angle, but the lane's rows still run along
-    // the chord there.
-    let corridor = |l: &Lane, pose: &Iso2| Corridor {
+    // The lane between its two row-end lines, along its chord (on a bowed lane the path meets
+    // the row ends turned by the arc's half angle, but the rows there run along the chord).
+    let corridor = |l: &Lane| Corridor {
         point: l.start,
-        direction: if l.bow_m == 0.0 {
-            pose.rotation * Vec2::x()
-        } else {
-            l.direction()
-        },
+        direction: l.direction(),
         half_width_m: 0.5 * l.width_m,
     };
-    req.corridors = [corridor(la, &exit), corridor(lb, &entry)];
+    req.corridors = [corridor(la), corridor(lb)];
     req
 }
 
