@@ -138,6 +138,10 @@ pub struct MapRow {
     pub bow_m: f64,
 }
 
+/// Largest bow a map may give a row, as a fraction of its length: at a quarter the row leaves
+/// its end posts at 45° to the line between them, far past any planted row.
+pub const MAX_BOW_PER_LENGTH: f64 = 0.25;
+
 fn is_zero(v: &f64) -> bool {
     *v == 0.0
 }
@@ -392,6 +396,31 @@ impl BlockMap {
                     ));
                 }
             }
+            if !(r.direction_rad.is_finite()) {
+                return Err(key(
+                    &format!("rows[{i}].direction_rad"),
+                    "not finite".into(),
+                ));
+            }
+            if !(r.length_m.is_finite() && r.length_m > 0.0) {
+                return Err(key(
+                    &format!("rows[{i}].length_m"),
+                    format!("expected a positive length, found {}", r.length_m),
+                ));
+            }
+            // A bow of a quarter of the length already leaves the row at 45° to its chord.
+            if !(r.bow_m.is_finite() && r.bow_m.abs() <= MAX_BOW_PER_LENGTH * r.length_m) {
+                return Err(key(
+                    &format!("rows[{i}].bow_m"),
+                    format!(
+                        "expected at most {MAX_BOW_PER_LENGTH} of the row's {:.1} m length \
+                         ({:.2} m) either way, found {}",
+                        r.length_m,
+                        MAX_BOW_PER_LENGTH * r.length_m,
+                        r.bow_m
+                    ),
+                ));
+            }
         }
         Ok(map)
     }
@@ -516,6 +545,29 @@ mod tests {
             .unwrap_err()
             .to_string()
             .contains("not valid JSON"));
+    }
+
+    #[test]
+    fn a_row_bowing_more_than_a_quarter_of_its_length_is_refused_by_key() {
+        let p = Path::new("bow.map.json");
+        let mut v = serde_json::to_value(sample()).unwrap();
+        v["rows"][0]["bow_m"] = serde_json::json!(0.8);
+        let m = BlockMap::from_json(&v.to_string(), p).unwrap();
+        assert_eq!(m.rows[0].bow_m, 0.8);
+        v["rows"][0]["bow_m"] = serde_json::json!(-50.0);
+        let e = BlockMap::from_json(&v.to_string(), p)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("bow.map.json") && e.contains("rows[0].bow_m") && e.contains("-50"),
+            "{e}"
+        );
+        v["rows"][0]["bow_m"] = serde_json::json!(0.0);
+        v["rows"][0]["length_m"] = serde_json::json!(0.0);
+        let e = BlockMap::from_json(&v.to_string(), p)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("rows[0].length_m"), "{e}");
     }
 
     #[test]
