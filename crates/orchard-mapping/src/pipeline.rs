@@ -294,12 +294,12 @@ pub fn map_reader(bag: &BagReader, opts: &MapOptions) -> Result<MapOutput, MapEr
     let turned = odometry.last().map_or(0.0, |p| p.theta) - odometry[0].theta;
     let laps = ((turned.abs() / std::f64::consts::TAU).round() as usize).max(1);
     let mut method_warnings = Vec::new();
-    let (mut merged, mut loop_gap_m, mut calibration, mut trunks) =
-        map_detections(&det, &odometry, &tilt, opts, laps, &mut method_warnings);
+    let mut result = map_detections(&det, &odometry, &tilt, opts, laps, &mut method_warnings);
     // Where the ground refines the tilt, the front end placed its returns with the encoder's
     // headings through the turns: with the understeer the graph found, run it and the graph
     // once more (crate::graph_method, "Understeer").
-    let understeer = calibration
+    let understeer = result
+        .calibration
         .iter()
         .find(|(k, _)| *k == "understeer_gain")
         .map_or(0.0, |&(_, c)| c);
@@ -308,9 +308,14 @@ pub fn map_reader(bag: &BagReader, opts: &MapOptions) -> Result<MapOutput, MapEr
         applied = understeer;
         (tilt, _, odometry, det) = front_end(&crate::odometry::with_understeer(&encoder, applied));
         method_warnings.clear();
-        (merged, loop_gap_m, calibration, trunks) =
-            map_detections(&det, &odometry, &tilt, opts, laps, &mut method_warnings);
+        result = map_detections(&det, &odometry, &tilt, opts, laps, &mut method_warnings);
     }
+    let MethodResult {
+        landmarks: mut merged,
+        loop_gap_m,
+        mut calibration,
+        trunks,
+    } = result;
     for (k, c) in calibration.iter_mut() {
         if *k == "understeer_gain" {
             *c = applied;
@@ -360,10 +365,31 @@ fn fmt_points(p: &[Vec2]) -> String {
         .join(", ")
 }
 
-/// Applies the method's correction to the detections; returns landmarks (odometry frame), the
-/// first loop's gap when a loop was closed, the calibration the method estimated (the graph
-/// method's distance scale and slip gains, for the map's provenance) and the trunk landmarks
-/// (odometry frame; the graph method only).
+/// What a mapping method makes of the detections.
+#[derive(Debug, Clone, Default)]
+pub struct MethodResult {
+    /// Landmarks, odometry frame.
+    pub landmarks: Vec<Merged>,
+    /// The first loop's gap when a loop was closed (m; the paper method only).
+    pub loop_gap_m: Option<f64>,
+    /// The calibration the method estimated, for the map's provenance (the graph method's
+    /// distance scale, slip gains and understeer).
+    pub calibration: Vec<(&'static str, f64)>,
+    /// Trunk landmarks, odometry frame (the graph method only).
+    pub trunks: Vec<Vec2>,
+}
+
+impl MethodResult {
+    /// Landmarks with nothing else.
+    fn landmarks(landmarks: Vec<Merged>) -> Self {
+        Self {
+            landmarks,
+            ..Self::default()
+        }
+    }
+}
+
+/// Applies the method's correction to the detections.
 /// `tilt` is the vehicle's estimated tilt (empty for the planar paper method).
 pub fn map_detections(
     det: &Detections,
@@ -372,12 +398,7 @@ pub fn map_detections(
     opts: &MapOptions,
     laps: usize,
     warnings: &mut Vec<String>,
-) -> (
-    Vec<Merged>,
-    Option<f64>,
-    Vec<(&'static str, f64)>,
-    Vec<Vec2>,
-) {
+) -> MethodResult {
     let mut passes = det.passes.clone();
     match opts.method {
         Method::Graph => match map_graph(
@@ -403,19 +424,19 @@ pub fn map_detections(
                     ("grade_slip_gain", g.grade_slip_gain),
                     ("understeer_gain", g.understeer_gain),
                 ];
-                (g.landmarks, None, calibration, g.trunks)
+                MethodResult {
+                    landmarks: g.landmarks,
+                    loop_gap_m: None,
+                    calibration,
+                    trunks: g.trunks,
+                }
             }
-            Err(SlamError::NoLandmarks { .. }) => (Vec::new(), None, Vec::new(), Vec::new()),
+            Err(SlamError::NoLandmarks { .. }) => MethodResult::default(),
             Err(e) => {
                 warnings.push(format!(
                     "graph SLAM failed ({e}); map built from uncorrected odometry"
                 ));
-                (
-                    merge(&passes, |s| s.position(0.0, 0.0, 0.0)),
-                    None,
-                    Vec::new(),
-                    Vec::new(),
-                )
+                MethodResult::landmarks(merge(&passes, |s| s.position(0.0, 0.0, 0.0)))
             }
         },
         Method::Paper => {
@@ -431,12 +452,10 @@ pub fn map_detections(
                         drop_single_visits(&mut m, odometry, laps, warnings);
                         apply_corner_constraints(&mut m, warnings);
                     }
-                    (
-                        m,
-                        lc.closures.first().map(|c| c.gap_m),
-                        Vec::new(),
-                        Vec::new(),
-                    )
+                    MethodResult {
+                        loop_gap_m: lc.closures.first().map(|c| c.gap_m),
+                        ..MethodResult::landmarks(m)
+                    }
                 }
                 Err(e) => {
                     // No loop: laps counted in distance from the first landmark.
@@ -459,17 +478,12 @@ pub fn map_detections(
                         for l in &mut m {
                             l.pass_distances = (0..laps).map(|k| k as f64 * lap_len).collect();
                         }
-                        (m, None, Vec::new(), Vec::new())
+                        MethodResult::landmarks(m)
                     } else {
                         if e != PaperError::NoLandmarks {
                             warnings.push(format!("{e}; map built from uncorrected odometry"));
                         }
-                        (
-                            merge(&passes, |s| s.position(0.0, 0.0, 0.0)),
-                            None,
-                            Vec::new(),
-                            Vec::new(),
-                        )
+                        MethodResult::landmarks(merge(&passes, |s| s.position(0.0, 0.0, 0.0)))
                     }
                 }
             }

@@ -368,7 +368,7 @@ impl LocalizerConfig {
                 ),
             );
         }
-        if !(self.ambiguity_ratio >= 1.0) {
+        if self.ambiguity_ratio.is_nan() || self.ambiguity_ratio < 1.0 {
             return bad(
                 "ambiguity_ratio",
                 format!(

@@ -162,7 +162,8 @@ pub fn to_body(
     let (s, c) = bearing.sin_cos();
     let q = offset + Vector2::new(range * c, range * s);
     let r = q.norm();
-    if !(r >= min_body_range) {
+    // NaN ranges fail this test too.
+    if r.is_nan() || r < min_body_range {
         return None;
     }
     // ∂q/∂(b, r) and ∂(b', r')/∂q.

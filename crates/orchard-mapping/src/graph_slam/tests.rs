@@ -101,7 +101,7 @@ fn simulate_rows(seed: u64, laps: usize, heading_bias_per_m: f64, across_sd: f64
                     theta: oth,
                     distance: od,
                 });
-                if step % SCAN_EVERY_STEPS != 0 {
+                if !step.is_multiple_of(SCAN_EVERY_STEPS) {
                     continue;
                 }
                 let sensor = Vector2::new(x + SENSOR_X * th.cos(), y + SENSOR_X * th.sin());

@@ -428,7 +428,7 @@ impl TrunkOdometry {
             ph.axpy(v, &self.p.column(k), 1.0);
         }
         let s = h.iter().map(|&(k, v)| v * ph[k]).sum::<f64>() + r;
-        if !(s > 0.0) || nu * nu / s > SIGHTING_GATE_CHI2 {
+        if s.is_nan() || s <= 0.0 || nu * nu / s > SIGHTING_GATE_CHI2 {
             return None;
         }
         let k = ph / s;

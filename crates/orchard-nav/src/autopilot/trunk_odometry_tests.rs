@@ -107,7 +107,11 @@ impl Drive {
             if k % per_slice != 0 {
                 continue;
             }
-            let side = if (k / per_slice) % 2 == 0 { 1.0 } else { -1.0 };
+            let side = if (k / per_slice).is_multiple_of(2) {
+                1.0
+            } else {
+                -1.0
+            };
             let p = u * out.true_m;
             let hits: Vec<(Vec2, Vec2)> = trunks
                 .iter()
