@@ -83,6 +83,7 @@ pub struct Args {
 
 /// Runs `orchard map`.
 pub fn run(a: Args) -> anyhow::Result<()> {
+    super::check_output_folder(&a.out, "--out")?;
     let topics = TopicNames {
         scan: a.scan_topic,
         motor: a.motor_topic,

@@ -12,3 +12,41 @@ pub mod plan;
 pub mod run;
 pub mod sim;
 pub mod world;
+
+/// Fails before any work when the folder that `out` is to be written into does not exist, so a
+/// long simulation or mapping run does not end in an error it could have given at the start.
+pub fn check_output_folder(out: &std::path::Path, flag: &str) -> anyhow::Result<()> {
+    let folder = match out.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => return Ok(()),
+    };
+    if !folder.is_dir() {
+        anyhow::bail!(
+            "{flag} {}: the folder {} does not exist",
+            out.display(),
+            folder.display()
+        );
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::check_output_folder;
+    use std::path::Path;
+
+    #[test]
+    fn an_output_in_a_missing_folder_is_refused_before_any_work() {
+        let dir = tempfile::tempdir().unwrap();
+        assert!(check_output_folder(&dir.path().join("run.mcap"), "--out").is_ok());
+        assert!(check_output_folder(Path::new("run.mcap"), "--out").is_ok());
+        let missing = dir.path().join("no-such-folder").join("run.mcap");
+        let e = check_output_folder(&missing, "--out")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("--out") && e.contains("no-such-folder") && e.contains("does not exist"),
+            "{e}"
+        );
+    }
+}

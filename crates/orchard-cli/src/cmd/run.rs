@@ -312,6 +312,9 @@ fn lane_at(lanes: &[Lane], p: Vector2<f64>) -> Option<(usize, f64, f64)> {
 
 /// Runs the command.
 pub fn run(a: Args) -> anyhow::Result<()> {
+    if let Some(out) = &a.out {
+        super::check_output_folder(out, "--out")?;
+    }
     let w = orchard_world::load(&a.world, a.seed)
         .with_context(|| format!("loading world {:?}", a.world))?;
     let map = BlockMap::read(&a.map)?;

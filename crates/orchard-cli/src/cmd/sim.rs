@@ -34,6 +34,7 @@ pub struct Args {
 
 /// Runs `orchard sim`.
 pub fn run(a: Args) -> anyhow::Result<()> {
+    super::check_output_folder(&a.out, "--out")?;
     if !(a.speed.is_finite() && a.speed > 0.0) {
         anyhow::bail!("--speed expects a positive number of m/s, got {}", a.speed);
     }
