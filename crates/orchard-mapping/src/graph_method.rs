@@ -106,8 +106,11 @@
 //! row), which is most of what is left on `steep`. A ragged row end, one that stands more
 //! than [`HEADLAND_LINE_GATE_M`] off the line through the rest of its side ([`on_one_line`],
 //! judged on the graph solved without the lines), is left off that line and reported, so a row
-//! a metre longer than its neighbours is mapped where it stands. On a level drive a row that
-//! bows ([`row_bow`], [`ROW_BOW_GATE_M`]) is not held straight either; on a slope the slip
+//! a metre longer than its neighbours is mapped where it stands. On a level drive a block
+//! where one row bows ([`row_bow`], [`ROW_BOW_GATE_M`]) has no row held straight: planted rows
+//! bow alike, and a lane's heading drift adds to the bow of the rows seen from it on one side
+//! and takes it from those on the other (0.3 m rows measured 0.12-0.41 m), so a gate per row
+//! held some curved rows straight, and with them bent their neighbours; on a slope the slip
 //! bends the rows as much, so blocks with curved rows there turn the prior off (`orchard map
 //! --no-straight-rows`).
 //!
@@ -293,7 +296,8 @@ pub const HEADLAND_LINE_SIGMA_M: f64 = 0.05;
 /// a surveyed vineyard's row ends are within 7 cm of theirs (docs/BENCHMARKS.md).
 pub const HEADLAND_LINE_GATE_M: f64 = 0.15;
 /// On a level drive, a row whose members bow more than this (m) at its middle, on a parabola
-/// fitted through them ([`row_bow`]), is curved and not held straight: held to a line, a row
+/// fitted through them ([`row_bow`]), makes the block curved, and no row is held straight
+/// (module docs, "Block structure prior"): held to a line, a row
 /// bowed 0.3 m had its mapped trunks 0.14 m across from the truth on average, 0.04 m without
 /// it (docs/BENCHMARKS.md). The straight rows of `flat` and `narrow` (20 drives) are fitted
 /// bows of at most 0.13 m. On a slope the slip bends the rows of the solution without the
@@ -339,7 +343,8 @@ pub struct GraphMap {
     /// Row-end posts left off their side's line as ragged ends ([`HEADLAND_LINE_GATE_M`]),
     /// each with its distance from the line through the rest (m).
     pub ragged_row_ends: Vec<f64>,
-    /// Rows not held straight because they bow ([`ROW_BOW_GATE_M`]), each with its bow (m).
+    /// The bows of the rows seen in their middle when one bows past [`ROW_BOW_GATE_M`] and no
+    /// row is held straight (m); empty for a block of straight rows.
     pub curved_rows: Vec<f64>,
     /// Back-end report of the final optimisation.
     pub report: graph_slam::SlamReport,
@@ -916,8 +921,8 @@ mod tests {
         assert_eq!(end_side, vec![4, 6, 7]);
         assert_eq!(ragged.len(), 1);
         assert!((ragged[0] - 2.0).abs() < 1e-9, "{ragged:?}");
-        // Row 2 bows 0.4 m at its middle (its trunks on a parabola through its posts): it is
-        // not held straight; the others are.
+        // Row 2 bows 0.4 m at its middle (its trunks on a parabola through its posts): the
+        // block is curved, and no row is held straight, the straight ones neither.
         let bowed: Vec<Vec2> = trunks
             .iter()
             .map(|p| {
@@ -930,17 +935,12 @@ mod tests {
             })
             .collect();
         let found = structure_lines(&output(&posts, &bowed), false, true);
-        assert_eq!(found.lines.len(), 3 + 2);
-        assert!(
-            found.lines[..3].iter().all(|l| !l.labels.contains(&2)),
-            "row lines"
-        );
-        assert_eq!(found.curved_rows.len(), 1);
-        assert!(
-            (found.curved_rows[0] - 0.4).abs() < 0.02,
-            "{:?}",
-            found.curved_rows
-        );
+        assert_eq!(found.lines.len(), 2, "the two sides' lines only");
+        assert!(found.lines.iter().all(|l| l.sigma_m == HEADLAND_LINE_SIGMA_M));
+        let bows = &found.curved_rows;
+        assert_eq!(bows.len(), 4, "{bows:?}");
+        assert!((bows[2] - 0.4).abs() < 0.02, "{bows:?}");
+        assert!([0, 1, 3].iter().all(|&r| bows[r].abs() < 0.02), "{bows:?}");
         // On a slope the bow is not judged: every row is held straight.
         let found = structure_lines(&output(&posts, &bowed), false, false);
         assert_eq!(found.lines.len(), 4 + 2);

@@ -413,7 +413,7 @@ pub fn map_detections(
                     warnings.push(format!("graph: {} row-end posts stand more than {HEADLAND_LINE_GATE_M} m off the line of their side's other row ends (ragged row ends, up to {worst:.2} m) and are not held to it", g.ragged_row_ends.len()));
                 }
                 if let Some(worst) = g.curved_rows.iter().copied().map(f64::abs).reduce(f64::max) {
-                    warnings.push(format!("graph: {} rows bow more than {ROW_BOW_GATE_M} m at their middle (curved rows, up to {worst:.2} m) and are not held straight", g.curved_rows.len()));
+                    warnings.push(format!("graph: curved rows: of the {} rows seen in their middle, one or more bow more than {ROW_BOW_GATE_M} m (up to {worst:.2} m), so no row is held straight", g.curved_rows.len()));
                 }
                 if g.unregistered_visits > 0 {
                     warnings.push(format!("graph: {} headland visits could not be registered to the landmarks of earlier laps (no loop closure there); their posts may be mapped twice and dropped as seen once", g.unregistered_visits));
@@ -746,14 +746,14 @@ struct RowCurve {
     bow: f64,
 }
 
-/// The rows of `map` (those with both end posts), each with its bow as the `trunks` show it:
-/// what the graph method left curved ([`crate::graph_method::ROW_BOW_GATE_M`]). Rows held
-/// straight get 0. A row whose middle the drive did not see (the inner rows of a drive round
-/// the block) takes the bow of the nearest curved rows, interpolated by row index between the
-/// nearest on either side: the rows of a block are planted parallel (the first paper's
-/// assumption too), so a neighbour's bow is the best guess, and 0 would steer the navigation
-/// along a straight line through a curved lane. (A row judged straight is no source: it was
-/// held straight in the solve, which flattens a bow under the gate.)
+/// The rows of `map` (those with both end posts), each with its bow as the `trunks` show it.
+/// As in the graph method's solve ([`crate::graph_method::ROW_BOW_GATE_M`]), a block is curved
+/// once one row seen in its middle bows past the gate; then every row seen there keeps the
+/// bow it shows, and the others are 0. A row whose middle the drive did not see (the inner
+/// rows of a drive round the block) takes the bow of the nearest rows seen, interpolated by
+/// row index between the nearest on either side: the rows of a block are planted parallel
+/// (the first paper's assumption too), so a neighbour's bow is the best guess, and 0 would
+/// steer the navigation along a straight line through a curved lane.
 fn row_curves(map: &BlockMap, trunks: &[Vec2]) -> Vec<RowCurve> {
     let mut rows: Vec<RowCurve> = map
         .rows
@@ -776,14 +776,23 @@ fn row_curves(map: &BlockMap, trunks: &[Vec2]) -> Vec<RowCurve> {
     let mut judged: Vec<(usize, f64)> = Vec::new();
     for (r, m) in rows.iter_mut().zip(&members) {
         if let Some(bow) = crate::graph_method::row_bow(r.start, r.end, m) {
-            if bow.abs() > crate::graph_method::ROW_BOW_GATE_M {
-                r.bow = bow;
-            }
-            judged.push((r.index, r.bow));
+            judged.push((r.index, bow));
         }
     }
-    let curved: Vec<(usize, f64)> = judged.iter().copied().filter(|&(_, b)| b != 0.0).collect();
-    if !curved.is_empty() {
+    // As in the solve: once one row bows past the gate, every row keeps the bow it shows.
+    let curved_block = judged
+        .iter()
+        .any(|&(_, b)| b.abs() > crate::graph_method::ROW_BOW_GATE_M);
+    for (i, b) in judged.iter_mut() {
+        if !curved_block {
+            *b = 0.0;
+        }
+        if let Some(r) = rows.iter_mut().find(|r| r.index == *i) {
+            r.bow = *b;
+        }
+    }
+    if curved_block {
+        let curved = &judged;
         for r in rows.iter_mut() {
             if judged.iter().any(|&(i, _)| i == r.index) {
                 continue;
@@ -984,8 +993,8 @@ mod tests {
     #[test]
     fn rows_not_seen_in_their_middle_take_the_bow_of_the_nearest_curved_rows() {
         // Six rows. Rows 0 and 5 bow 0.8 and 0.6 m and their trunks were seen; rows 1-4, inner
-        // rows the drive round the block did not see, get 0.8 to 0.6 m by row index. With a
-        // row between judged straight, the rows beyond it take the curved row's bow alone.
+        // rows the drive round the block did not see, get 0.8 to 0.6 m by row index. A row
+        // seen bowing under the gate in a curved block keeps its bow and is a source too.
         let map = BlockMap::straight_rows(&[0.0, 5.0, 10.0, 15.0, 20.0, 25.0], 0.0, 100.0, 0.0);
         let bowed = |y0: f64, bow: f64, x: f64| {
             let t = 2.0 * x / 100.0 - 1.0;
@@ -997,14 +1006,14 @@ mod tests {
         for (i, want) in [0.8, 0.76, 0.72, 0.68, 0.64, 0.6].iter().enumerate() {
             assert!((bows[i] - want).abs() < 1e-6, "{bows:?}");
         }
-        let trunks: Vec<Vec2> = row(0.0, 0.8).chain(row(15.0, 0.0)).collect();
+        let trunks: Vec<Vec2> = row(0.0, 0.8).chain(row(15.0, 0.1)).collect();
         let bows: Vec<f64> = row_curves(&map, &trunks).iter().map(|r| r.bow).collect();
-        assert!(
-            (bows[1] - 0.8).abs() < 1e-6 && (bows[2] - 0.8).abs() < 1e-6,
-            "{bows:?}"
-        );
-        assert_eq!(bows[3], 0.0, "judged straight");
-        assert!((bows[5] - 0.8).abs() < 1e-6, "{bows:?}");
+        for (i, want) in [0.8, 0.8 - 0.7 / 3.0, 0.8 - 1.4 / 3.0, 0.1, 0.1, 0.1]
+            .iter()
+            .enumerate()
+        {
+            assert!((bows[i] - want).abs() < 1e-6, "{i}: {bows:?}");
+        }
         // Without a curved row every row stays straight.
         let trunks: Vec<Vec2> = row(0.0, 0.1).collect();
         assert!(row_curves(&map, &trunks).iter().all(|r| r.bow == 0.0));

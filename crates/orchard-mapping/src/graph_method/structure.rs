@@ -42,6 +42,21 @@ pub(super) fn structure_lines(out: &SlamOutput, corners: bool, judge_bows: bool)
     } else {
         Vec::new()
     };
+    // The bow of every row seen in its middle; `None` for the others (and on sloped drives).
+    let bows: Vec<Option<f64>> = st
+        .rows
+        .iter()
+        .enumerate()
+        .map(|(r, &(a, b))| {
+            bow_members
+                .get(r)
+                .and_then(|m| row_bow(points[a], points[b], m))
+        })
+        .collect();
+    // Planted rows bow alike: once one row bows past the gate, the rows not seen in their
+    // middle are not held straight either, nor is a seen row whose bow the drift along its
+    // lane has shrunk under the gate (crate::graph_method, "Block structure prior").
+    let curved_block = bows.iter().flatten().any(|b| b.abs() > ROW_BOW_GATE_M);
     let mut curved_rows = Vec::new();
     // Each row's line (rows with a zero length, an unlabelled end post or a bow have none),
     // and the index it gets among the priors.
@@ -51,12 +66,10 @@ pub(super) fn structure_lines(out: &SlamOutput, corners: bool, judge_bows: bool)
         if len < 1e-6 {
             return None;
         }
-        if let Some(bow) = bow_members
-            .get(r)
-            .and_then(|m| row_bow(pa, pb, m))
-            .filter(|b| b.abs() > ROW_BOW_GATE_M)
-        {
-            curved_rows.push(bow);
+        if curved_block {
+            if let Some(bow) = bows[r] {
+                curved_rows.push(bow);
+            }
             return None;
         }
         let u = (pb - pa) / len;
@@ -178,7 +191,7 @@ pub(super) struct StructureLines {
     pub(super) right_angles: Vec<graph_slam::RightAnglePrior>,
     /// Distances of the ragged row ends from their side's line (m).
     pub(super) ragged_row_ends: Vec<f64>,
-    /// Bows of the rows not held straight (m).
+    /// Bows of the rows seen in their middle when the block is curved (m); empty otherwise.
     pub(super) curved_rows: Vec<f64>,
 }
 
