@@ -936,7 +936,10 @@ mod tests {
             .collect();
         let found = structure_lines(&output(&posts, &bowed), false, true);
         assert_eq!(found.lines.len(), 2, "the two sides' lines only");
-        assert!(found.lines.iter().all(|l| l.sigma_m == HEADLAND_LINE_SIGMA_M));
+        assert!(found
+            .lines
+            .iter()
+            .all(|l| l.sigma_m == HEADLAND_LINE_SIGMA_M));
         let bows = &found.curved_rows;
         assert_eq!(bows.len(), 4, "{bows:?}");
         assert!((bows[2] - 0.4).abs() < 0.02, "{bows:?}");
