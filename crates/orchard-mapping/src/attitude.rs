@@ -42,7 +42,8 @@
 //!
 //! Known limits: leaning trees bias the estimate by their mean lean (a planted block's trunks
 //! are staked upright); where no trunk is in view (a bare headland) the tilt is interpolated
-//! between the nearest estimates, so a hump crossed there is not seen.
+//! between the nearest estimates, in the ground's frame so that the lanes' pitch becomes the
+//! headland's roll ([`AttitudeTrack::with_headings`]), and a hump crossed there is not seen.
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 use orchard_core::{Stamp, Vec2};
@@ -84,9 +85,20 @@ pub struct Tilt {
 }
 
 /// Tilt samples in time order, linearly interpolated and held at the ends.
+///
+/// With the drive's headings attached ([`AttitudeTrack::with_headings`]) the interpolation is
+/// made in the ground's frame, not the vehicle's: each sample's lean u = (−tan p, tan φ) is
+/// turned by its heading into the direction gravity leans the trunks over the ground, that is
+/// interpolated, and turned back by the heading at the time asked. Across a bare headland the
+/// vehicle turns a right angle into it and another out of it: the slope it climbed along the
+/// lane is now across its path, so its pitch there becomes roll. Interpolated in the vehicle's
+/// frame between the lane before (heading +x) and the lane after (heading −x), roll and pitch
+/// both pass through 0 in the middle of the headland, however steep it is.
 #[derive(Debug, Clone, Default)]
 pub struct AttitudeTrack {
     samples: Vec<Tilt>,
+    /// (time, heading) of the drive, in time order; empty for the vehicle-frame interpolation.
+    headings: Vec<(Stamp, f64)>,
 }
 
 impl AttitudeTrack {
@@ -98,7 +110,53 @@ impl AttitudeTrack {
             .collect();
         s.sort_by_key(|t| t.stamp);
         s.dedup_by_key(|t| t.stamp);
-        Self { samples: s }
+        Self {
+            samples: s,
+            headings: Vec::new(),
+        }
+    }
+
+    /// The track interpolated in the ground's frame, with the headings of `odometry` (see the
+    /// type's documentation).
+    pub fn with_headings(mut self, odometry: &[PlanarPose]) -> Self {
+        self.headings = odometry.iter().map(|p| (p.stamp, p.theta)).collect();
+        self
+    }
+
+    /// The heading at `t`, interpolated; `None` without headings.
+    fn heading_at(&self, t: Stamp) -> Option<f64> {
+        let h = &self.headings;
+        let k = h.partition_point(|x| x.0 <= t);
+        match (k.checked_sub(1).map(|i| h[i]), h.get(k)) {
+            (None, None) => None,
+            (Some(a), None) => Some(a.1),
+            (None, Some(b)) => Some(b.1),
+            (Some(a), Some(b)) => {
+                let span = (b.0 .0 - a.0 .0) as f64;
+                let u = if span > 0.0 {
+                    (t.0 - a.0 .0) as f64 / span
+                } else {
+                    0.0
+                };
+                Some(a.1 + (b.1 - a.1) * u)
+            }
+        }
+    }
+
+    /// The lean of sample `x` turned into the ground's frame by its heading.
+    fn ground_lean(&self, x: &Tilt) -> Option<Vec2> {
+        let h = self.heading_at(x.stamp)?;
+        let (s, c) = h.sin_cos();
+        let (ux, uy) = (-x.pitch.tan(), x.roll.tan());
+        Some(Vec2::new(c * ux - s * uy, s * ux + c * uy))
+    }
+
+    /// (roll, pitch) of the ground-frame lean `u` for the heading at `t`.
+    fn tilt_of_lean(&self, u: Vec2, t: Stamp) -> Option<(f64, f64)> {
+        let h = self.heading_at(t)?;
+        let (s, c) = h.sin_cos();
+        let (bx, by) = (c * u.x + s * u.y, -s * u.x + c * u.y);
+        Some((by.atan(), (-bx).atan()))
     }
 
     /// The samples.
@@ -116,6 +174,27 @@ impl AttitudeTrack {
     pub fn at(&self, t: Stamp) -> (f64, f64) {
         let s = &self.samples;
         let k = s.partition_point(|x| x.stamp <= t);
+        if !self.headings.is_empty() {
+            let lean = match (k.checked_sub(1).map(|i| &s[i]), s.get(k)) {
+                (None, None) => None,
+                (Some(a), None) => self.ground_lean(a),
+                (None, Some(b)) => self.ground_lean(b),
+                (Some(a), Some(b)) => {
+                    let span = (b.stamp.0 - a.stamp.0) as f64;
+                    let u = if span > 0.0 {
+                        (t.0 - a.stamp.0) as f64 / span
+                    } else {
+                        0.0
+                    };
+                    self.ground_lean(a)
+                        .zip(self.ground_lean(b))
+                        .map(|(la, lb)| la + (lb - la) * u)
+                }
+            };
+            if let Some(tilt) = lean.and_then(|u| self.tilt_of_lean(u, t)) {
+                return tilt;
+            }
+        }
         match (k.checked_sub(1).map(|i| s[i]), s.get(k)) {
             (None, None) => (0.0, 0.0),
             (Some(a), None) => (a.roll, a.pitch),
@@ -383,6 +462,53 @@ mod tests {
         assert_eq!(a.at(Stamp(0)), (0.1, 0.0));
         assert_eq!(a.at(Stamp(99)), (0.3, -0.2));
         assert_eq!(AttitudeTrack::default().at(Stamp(5)), (0.0, 0.0));
+    }
+
+    #[test]
+    fn across_a_bare_headland_the_lanes_pitch_becomes_roll() {
+        // A 6° slope rising along +x. Lane before: heading +x, climbing (pitch −6°, nose up);
+        // lane after: heading −x, going down (+6°). Between them the vehicle drives the
+        // headland along +y, across the slope, with the high side (+x) on its right: rolled
+        // −6°.
+        let g = 6f64.to_radians();
+        let track = AttitudeTrack::new([
+            Tilt {
+                stamp: Stamp(0),
+                roll: 0.0,
+                pitch: -g,
+            },
+            Tilt {
+                stamp: Stamp(100),
+                roll: 0.0,
+                pitch: g,
+            },
+        ]);
+        let pose = |t: u64, theta: f64| PlanarPose {
+            stamp: Stamp(t),
+            x: 0.0,
+            y: 0.0,
+            theta,
+            distance: 0.0,
+        };
+        let half_pi = std::f64::consts::FRAC_PI_2;
+        let odometry = [
+            pose(0, 0.0),
+            pose(25, half_pi),
+            pose(75, half_pi),
+            pose(100, 2.0 * half_pi),
+        ];
+        // In the vehicle's frame the middle of the headland comes out level.
+        let (r, p) = track.at(Stamp(50));
+        assert!(r.abs() < 1e-12 && p.abs() < 1e-12, "{r} {p}");
+        // In the ground's frame it keeps the slope, now across the path.
+        let track = track.with_headings(&odometry);
+        let (r, p) = track.at(Stamp(50));
+        assert!((r + g).abs() < 1e-9 && p.abs() < 1e-9, "{r} {p}");
+        // At the samples themselves nothing changes.
+        let (r, p) = track.at(Stamp(0));
+        assert!(r.abs() < 1e-12 && (p + g).abs() < 1e-12, "{r} {p}");
+        let (r, p) = track.at(Stamp(100));
+        assert!(r.abs() < 1e-9 && (p - g).abs() < 1e-9, "{r} {p}");
     }
 
     #[test]

@@ -157,7 +157,7 @@ fn vehicle_tilt(
     wheels: Option<WheelGeometry>,
 ) -> (crate::attitude::AttitudeTrack, bool) {
     let pairs = crate::attitude::cut_pairs(lines.iter().copied(), mount, motor, odometry);
-    let trunk = crate::attitude::tilt_from_pairs(&pairs);
+    let trunk = crate::attitude::tilt_from_pairs(&pairs).with_headings(odometry);
     match wheels {
         Some(w) if crate::ground_attitude::worth_refining(&trunk) => {
             let levelled = crate::attitude::level_odometry(odometry, &trunk);
