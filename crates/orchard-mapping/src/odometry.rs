@@ -187,32 +187,6 @@ pub fn rescale_steps(
     out
 }
 
-/// The odometry re-integrated with `drift` (rad/m) added to every step's heading change per
-/// metre driven: what a steering-encoder offset takes away, θ̇ = (tan α/L)·v off by a constant
-/// per metre. The step is taken in the frame of its first pose and laid out again from the new
-/// pose, leaving at half its new turn. The distance driven is unchanged.
-pub fn with_heading_drift(poses: &[PlanarPose], drift: f64) -> Vec<PlanarPose> {
-    let Some(first) = poses.first() else {
-        return Vec::new();
-    };
-    let mut out = Vec::with_capacity(poses.len());
-    out.push(*first);
-    let (mut x, mut y, mut theta) = (first.x, first.y, first.theta);
-    for w in poses.windows(2) {
-        let (a, b) = (w[0], w[1]);
-        let extra = drift * (b.distance - a.distance).abs();
-        let (s, c) = a.theta.sin_cos();
-        let (dx, dy) = (b.x - a.x, b.y - a.y);
-        let (fwd, left) = (c * dx + s * dy, -s * dx + c * dy);
-        let (s2, c2) = (theta + 0.5 * extra).sin_cos();
-        x += c2 * fwd - s2 * left;
-        y += s2 * fwd + c2 * left;
-        theta += (b.theta - a.theta) + extra;
-        out.push(PlanarPose { x, y, theta, ..b });
-    }
-    out
-}
-
 /// The speed of the step from `a` to `b` (m/s; 0 over no time).
 pub fn step_speed(a: &PlanarPose, b: &PlanarPose) -> f64 {
     let dt = b.stamp.0.saturating_sub(a.stamp.0) as f64 * 1e-9;
