@@ -125,21 +125,10 @@ impl AttitudeTrack {
 
     /// The heading at `t`, interpolated; `None` without headings.
     fn heading_at(&self, t: Stamp) -> Option<f64> {
-        let h = &self.headings;
-        let k = h.partition_point(|x| x.0 <= t);
-        match (k.checked_sub(1).map(|i| h[i]), h.get(k)) {
-            (None, None) => None,
-            (Some(a), None) => Some(a.1),
-            (None, Some(b)) => Some(b.1),
-            (Some(a), Some(b)) => {
-                let span = (b.0 .0 - a.0 .0) as f64;
-                let u = if span > 0.0 {
-                    (t.0 - a.0 .0) as f64 / span
-                } else {
-                    0.0
-                };
-                Some(a.1 + (b.1 - a.1) * u)
-            }
+        match bracket(&self.headings, |h| h.0, t) {
+            Bracket::Empty => None,
+            Bracket::One(h) => Some(h.1),
+            Bracket::Two(a, b, u) => Some(a.1 + (b.1 - a.1) * u),
         }
     }
 
@@ -172,45 +161,56 @@ impl AttitudeTrack {
     /// (roll, pitch) at `t`: interpolated between samples, the nearest end sample outside them,
     /// level when there are none.
     pub fn at(&self, t: Stamp) -> (f64, f64) {
-        let s = &self.samples;
-        let k = s.partition_point(|x| x.stamp <= t);
+        let near = bracket(&self.samples, |x| x.stamp, t);
         if !self.headings.is_empty() {
-            let lean = match (k.checked_sub(1).map(|i| &s[i]), s.get(k)) {
-                (None, None) => None,
-                (Some(a), None) => self.ground_lean(a),
-                (None, Some(b)) => self.ground_lean(b),
-                (Some(a), Some(b)) => {
-                    let span = (b.stamp.0 - a.stamp.0) as f64;
-                    let u = if span > 0.0 {
-                        (t.0 - a.stamp.0) as f64 / span
-                    } else {
-                        0.0
-                    };
-                    self.ground_lean(a)
-                        .zip(self.ground_lean(b))
-                        .map(|(la, lb)| la + (lb - la) * u)
-                }
+            let lean = match near {
+                Bracket::Empty => None,
+                Bracket::One(a) => self.ground_lean(a),
+                Bracket::Two(a, b, u) => self
+                    .ground_lean(a)
+                    .zip(self.ground_lean(b))
+                    .map(|(la, lb)| la + (lb - la) * u),
             };
             if let Some(tilt) = lean.and_then(|u| self.tilt_of_lean(u, t)) {
                 return tilt;
             }
         }
-        match (k.checked_sub(1).map(|i| s[i]), s.get(k)) {
-            (None, None) => (0.0, 0.0),
-            (Some(a), None) => (a.roll, a.pitch),
-            (None, Some(b)) => (b.roll, b.pitch),
-            (Some(a), Some(b)) => {
-                let span = (b.stamp.0 - a.stamp.0) as f64;
-                let u = if span > 0.0 {
-                    (t.0 - a.stamp.0) as f64 / span
-                } else {
-                    0.0
-                };
-                (
-                    a.roll + (b.roll - a.roll) * u,
-                    a.pitch + (b.pitch - a.pitch) * u,
-                )
-            }
+        match near {
+            Bracket::Empty => (0.0, 0.0),
+            Bracket::One(a) => (a.roll, a.pitch),
+            Bracket::Two(a, b, u) => (
+                a.roll + (b.roll - a.roll) * u,
+                a.pitch + (b.pitch - a.pitch) * u,
+            ),
+        }
+    }
+}
+
+/// Where a time falls among items in time order.
+enum Bracket<'a, T> {
+    /// No items.
+    Empty,
+    /// Before the first or after the last: that one, held.
+    One(&'a T),
+    /// Between two, at the fraction `u` of the way from the first.
+    Two(&'a T, &'a T, f64),
+}
+
+/// The items of `items` (in time order, `stamp` their time) either side of `t`.
+fn bracket<T>(items: &[T], stamp: impl Fn(&T) -> Stamp, t: Stamp) -> Bracket<'_, T> {
+    let k = items.partition_point(|x| stamp(x) <= t);
+    match (k.checked_sub(1).map(|i| &items[i]), items.get(k)) {
+        (None, None) => Bracket::Empty,
+        (Some(a), None) => Bracket::One(a),
+        (None, Some(b)) => Bracket::One(b),
+        (Some(a), Some(b)) => {
+            let (ta, tb) = (stamp(a).0, stamp(b).0);
+            let u = if tb > ta {
+                (t.0 - ta) as f64 / (tb - ta) as f64
+            } else {
+                0.0
+            };
+            Bracket::Two(a, b, u)
         }
     }
 }
