@@ -168,7 +168,7 @@ pub use slip::understeer_from_headings;
 use slip::*;
 pub(crate) use structure::members_by_row;
 use structure::*;
-pub use structure::{fit_line, on_one_line, row_bow};
+pub use structure::{fit_line, is_curved_block, on_one_line, row_bow};
 use visits::*;
 
 /// Largest distance (m) between a pass's predicted mean and a landmark for the pass to join

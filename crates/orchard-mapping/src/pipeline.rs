@@ -780,9 +780,7 @@ fn row_curves(map: &BlockMap, trunks: &[Vec2]) -> Vec<RowCurve> {
         }
     }
     // As in the solve: once one row bows past the gate, every row keeps the bow it shows.
-    let curved_block = judged
-        .iter()
-        .any(|&(_, b)| b.abs() > crate::graph_method::ROW_BOW_GATE_M);
+    let curved_block = crate::graph_method::is_curved_block(judged.iter().map(|&(_, b)| b));
     for (i, b) in judged.iter_mut() {
         if !curved_block {
             *b = 0.0;

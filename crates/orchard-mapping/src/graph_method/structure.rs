@@ -56,7 +56,7 @@ pub(super) fn structure_lines(out: &SlamOutput, corners: bool, judge_bows: bool)
     // Planted rows bow alike: once one row bows past the gate, the rows not seen in their
     // middle are not held straight either, nor is a seen row whose bow the drift along its
     // lane has shrunk under the gate (crate::graph_method, "Block structure prior").
-    let curved_block = bows.iter().flatten().any(|b| b.abs() > ROW_BOW_GATE_M);
+    let curved_block = is_curved_block(bows.iter().flatten().copied());
     let mut curved_rows = Vec::new();
     // Each row's line (rows with a zero length, an unlabelled end post or a bow have none),
     // and the index it gets among the priors.
@@ -193,6 +193,12 @@ pub(super) struct StructureLines {
     pub(super) ragged_row_ends: Vec<f64>,
     /// Bows of the rows seen in their middle when the block is curved (m); empty otherwise.
     pub(super) curved_rows: Vec<f64>,
+}
+
+/// Whether a block whose rows seen in their middle bow by `bows` (m) is curved: one of them
+/// past [`ROW_BOW_GATE_M`] either way. Then no row is held straight, and each keeps its bow.
+pub fn is_curved_block(bows: impl IntoIterator<Item = f64>) -> bool {
+    bows.into_iter().any(|b| b.abs() > ROW_BOW_GATE_M)
 }
 
 /// How far the row from `pa` to `pb` bows across at its middle (m, positive to the left of
