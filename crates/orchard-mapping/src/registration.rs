@@ -17,7 +17,7 @@
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 use orchard_core::{Stamp, Vec2, Vec3};
 use orchard_perception::landmarks::{
-    bright_runs, judge_track, sub_line, Blob, Rejection, Tracker, POST_RADIUS_M,
+    bright_runs, judge_track, sub_line, Blob, Rejection, TapeVerdict, Tracker, POST_RADIUS_M,
     RETRO_INTENSITY_MIN,
 };
 use orchard_perception::projection::{project_line, LidarPoint};
@@ -197,15 +197,20 @@ pub fn detect<'a>(
             det.bright_points += pts.len();
             if let Some(blob) = Blob::from_points(&pts, POST_RADIUS_M) {
                 // The planar frame has the ground under the vehicle at z = 0.
-                let ok = if levelled.is_some() {
+                let verdict = if levelled.is_some() {
                     body_pts.clear();
                     project_line(&run, mount, motor, &planar, &mut body_pts);
-                    Blob::from_points(&body_pts, POST_RADIUS_M)
-                        .is_some_and(|b| b.looks_like_tape(0.0))
+                    Blob::from_points(&body_pts, POST_RADIUS_M).map(|b| b.verdict(0.0))
                 } else {
-                    blob.looks_like_tape(0.0)
+                    Some(blob.verdict(0.0))
                 };
-                tracker.push(blob, ok);
+                tracker.push(
+                    blob,
+                    verdict.unwrap_or(TapeVerdict {
+                        post_shaped: false,
+                        at_tape_height: false,
+                    }),
+                );
             }
         }
     }
@@ -225,7 +230,7 @@ pub fn detect<'a>(
         match judge_track(&t) {
             Err(Rejection::TooShort) => {
                 det.rejected_short += 1;
-                if t.tape_like.iter().all(|ok| *ok) {
+                if t.verdicts.iter().all(TapeVerdict::ok) {
                     det.glimpses.extend(as_pass(&t));
                 }
             }

@@ -11,6 +11,9 @@
 //! - a **track**: blobs of consecutive scan lines on the same object during one pass
 //!   ([`Tracker`]), judged as a whole by [`judge_track`]: a taped post is narrow (its diameter,
 //!   ~10 cm) and its tape band short (~30 cm); a sign or a vest is wider and its band taller.
+//!   The band's height is judged where the post was seen nearest: the ground under the vehicle
+//!   is the reference, and a farther post may stand on ground that rises or falls from it (a
+//!   hump in the headland) by more than any tilt allowance.
 //!
 //! Known failure cases:
 //! - a reflector as narrow as a post and with a band no taller than the tape is accepted here;
@@ -162,16 +165,42 @@ impl Blob {
         })
     }
 
-    /// Whether the blob alone has the shape of taped post: narrow, short band, at tape height
-    /// relative to `ground_z` (the ground under the vehicle, fixed frame) within the tolerance
-    /// of an unmodelled tilt of up to [`MAX_UNMODELLED_TILT_DEG`] at the blob's range.
-    pub fn looks_like_tape(&self, ground_z: f64) -> bool {
-        let range = (self.centroid.xy() - self.sensor.xy()).norm();
+    /// Horizontal distance from the sensor to the blob (m).
+    pub fn range(&self) -> f64 {
+        (self.centroid.xy() - self.sensor.xy()).norm()
+    }
+
+    /// The blob's verdict: post-shaped (narrow, short band) and at tape height relative to
+    /// `ground_z` (the ground under the vehicle, fixed frame) within the tolerance of an
+    /// unmodelled tilt of up to [`MAX_UNMODELLED_TILT_DEG`] at the blob's range.
+    pub fn verdict(&self, ground_z: f64) -> TapeVerdict {
         let tolerance =
-            TAPE_HEIGHT_TOLERANCE_M + range * MAX_UNMODELLED_TILT_DEG.to_radians().tan();
-        self.width_m <= MAX_POST_WIDTH_M
-            && self.z_span_m <= MAX_TAPE_SPAN_M
-            && (self.centroid.z - ground_z - TAPE_HEIGHT_M).abs() <= tolerance
+            TAPE_HEIGHT_TOLERANCE_M + self.range() * MAX_UNMODELLED_TILT_DEG.to_radians().tan();
+        TapeVerdict {
+            post_shaped: self.width_m <= MAX_POST_WIDTH_M && self.z_span_m <= MAX_TAPE_SPAN_M,
+            at_tape_height: (self.centroid.z - ground_z - TAPE_HEIGHT_M).abs() <= tolerance,
+        }
+    }
+
+    /// Whether the blob alone has the shape of taped post: [`Blob::verdict`], both parts.
+    pub fn looks_like_tape(&self, ground_z: f64) -> bool {
+        self.verdict(ground_z).ok()
+    }
+}
+
+/// One blob's shape check, its two parts kept apart for [`judge_track`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TapeVerdict {
+    /// As narrow as a post, with a band no taller than tape.
+    pub post_shaped: bool,
+    /// At tape height above the ground under the vehicle, within the tilt allowance.
+    pub at_tape_height: bool,
+}
+
+impl TapeVerdict {
+    /// Both parts hold.
+    pub fn ok(&self) -> bool {
+        self.post_shaped && self.at_tape_height
     }
 }
 
@@ -180,8 +209,8 @@ impl Blob {
 pub struct Track {
     /// The blobs, in time order.
     pub blobs: Vec<Blob>,
-    /// Whether each blob passed [`Blob::looks_like_tape`].
-    pub tape_like: Vec<bool>,
+    /// Each blob's [`Blob::verdict`].
+    pub verdicts: Vec<TapeVerdict>,
 }
 
 impl Track {
@@ -208,12 +237,25 @@ pub enum Rejection {
     Shape,
 }
 
-/// Judges a whole track: long enough, and nearly all its blobs post-shaped.
+/// Judges a whole track: long enough, and nearly all its blobs post-shaped. A blob off tape
+/// height counts against the track only when the blob seen nearest is off it too: the height
+/// is measured from the ground under the vehicle, which on a humped headland may lie a metre
+/// or more above or below the ground of a post 10 m away, and least so at the nearest sighting.
 pub fn judge_track(track: &Track) -> Result<(), Rejection> {
     if track.blobs.len() < MIN_TRACK_BLOBS {
         return Err(Rejection::TooShort);
     }
-    let bad = track.tape_like.iter().filter(|ok| !**ok).count();
+    let nearest_at_height = track
+        .blobs
+        .iter()
+        .zip(&track.verdicts)
+        .min_by(|a, b| a.0.range().total_cmp(&b.0.range()))
+        .is_some_and(|(_, v)| v.at_tape_height);
+    let bad = track
+        .verdicts
+        .iter()
+        .filter(|v| !v.post_shaped || !(v.at_tape_height || nearest_at_height))
+        .count();
     if bad as f64 > MAX_BAD_BLOB_FRACTION * track.blobs.len() as f64 {
         return Err(Rejection::Shape);
     }
@@ -233,8 +275,8 @@ impl Tracker {
         Self::default()
     }
 
-    /// Adds one blob; `tape_like` is its own shape verdict.
-    pub fn push(&mut self, blob: Blob, tape_like: bool) {
+    /// Adds one blob with its own shape verdict.
+    pub fn push(&mut self, blob: Blob, verdict: TapeVerdict) {
         let now = blob.stamp.0;
         let gap_ns = (TRACK_MAX_GAP_S * 1e9) as u64;
         let mut k = 0;
@@ -256,11 +298,11 @@ impl Tracker {
         match best {
             Some((i, _)) => {
                 self.open[i].blobs.push(blob);
-                self.open[i].tape_like.push(tape_like);
+                self.open[i].verdicts.push(verdict);
             }
             None => self.open.push(Track {
                 blobs: vec![blob],
-                tape_like: vec![tape_like],
+                verdicts: vec![verdict],
             }),
         }
     }
@@ -276,6 +318,11 @@ impl Tracker {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    const OK: TapeVerdict = TapeVerdict {
+        post_shaped: true,
+        at_tape_height: true,
+    };
 
     fn blob(t: u64, x: f64, width: f64, span: f64, z: f64) -> Blob {
         Blob {
@@ -339,11 +386,11 @@ mod tests {
     fn tracker_separates_objects_and_passes() {
         let mut tr = Tracker::new();
         for k in 0..5 {
-            tr.push(blob(k * 25_000_000, 5.0, 0.08, 0.05, 0.5), true);
-            tr.push(blob(k * 25_000_000 + 1, 10.0, 0.08, 0.05, 0.5), true);
+            tr.push(blob(k * 25_000_000, 5.0, 0.08, 0.05, 0.5), OK);
+            tr.push(blob(k * 25_000_000 + 1, 10.0, 0.08, 0.05, 0.5), OK);
         }
         // Same place, 100 s later: another pass.
-        tr.push(blob(100_000_000_000, 5.0, 0.08, 0.05, 0.5), true);
+        tr.push(blob(100_000_000_000, 5.0, 0.08, 0.05, 0.5), OK);
         let tracks = tr.finish();
         assert_eq!(tracks.len(), 3);
         assert_eq!(tracks[0].blobs.len(), 5);
@@ -354,7 +401,7 @@ mod tests {
     fn single_blob_tracks_are_rejected() {
         let t = Track {
             blobs: vec![blob(0, 5.0, 0.08, 0.05, 0.5)],
-            tape_like: vec![true],
+            verdicts: vec![OK],
         };
         assert_eq!(judge_track(&t), Err(Rejection::TooShort));
     }
@@ -364,7 +411,7 @@ mod tests {
         // A reflective strip on a thin pole at tape height is indistinguishable by shape.
         let t = Track {
             blobs: vec![blob(0, 5.0, 0.06, 0.1, 0.6), blob(1, 5.0, 0.06, 0.1, 0.6)],
-            tape_like: vec![true, true],
+            verdicts: vec![OK, OK],
         };
         assert!(judge_track(&t).is_ok());
     }
@@ -374,10 +421,43 @@ mod tests {
         let blobs: Vec<Blob> = (0..4)
             .map(|k| blob(k, 5.0, if k == 0 { 0.1 } else { 0.5 }, 0.1, 0.9))
             .collect();
-        let tape_like = blobs.iter().map(|b| b.looks_like_tape(0.0)).collect();
+        let verdicts = blobs.iter().map(|b| b.verdict(0.0)).collect();
         assert_eq!(
-            judge_track(&Track { blobs, tape_like }),
+            judge_track(&Track { blobs, verdicts }),
             Err(Rejection::Shape)
         );
+    }
+
+    /// A post seen at 4.5-9.4 m while the vehicle climbs a hump, as on `steep` seed 30: at
+    /// 9.4 m the ground under the vehicle is 2.5 m off the ground at the post, beyond the tilt
+    /// allowance; at the nearest sighting it is at tape height.
+    fn across_a_hump(near_z: f64) -> Track {
+        let b = |t: u64, range: f64, z: f64| {
+            let mut b = blob(t, 0.0, 0.08, 0.03, z);
+            b.sensor = Vec3::new(-range, 0.0, 0.5);
+            b
+        };
+        let blobs = vec![b(0, 9.4, -2.6), b(1, 7.0, 1.9), b(2, 4.5, near_z)];
+        let verdicts = blobs.iter().map(|b| b.verdict(0.0)).collect();
+        Track { blobs, verdicts }
+    }
+
+    #[test]
+    fn tape_height_is_judged_where_the_post_is_seen_nearest() {
+        let t = across_a_hump(0.4);
+        assert!(!t.verdicts[0].at_tape_height, "the far blob is off tape height");
+        assert!(judge_track(&t).is_ok());
+        let off = across_a_hump(2.6);
+        assert!(!off.verdicts[2].at_tape_height);
+        assert_eq!(
+            judge_track(&off),
+            Err(Rejection::Shape),
+            "off tape height where seen nearest"
+        );
+        // The allowance for the height does not extend to the width.
+        let mut wide = across_a_hump(0.4);
+        wide.blobs[0].width_m = 0.5;
+        wide.verdicts[0] = wide.blobs[0].verdict(0.0);
+        assert_eq!(judge_track(&wide), Err(Rejection::Shape));
     }
 }
