@@ -196,21 +196,17 @@ pub fn detect<'a>(
             project_line(&run, mount, motor, track, &mut pts);
             det.bright_points += pts.len();
             if let Some(blob) = Blob::from_points(&pts, POST_RADIUS_M) {
-                // The planar frame has the ground under the vehicle at z = 0.
-                let verdict = if levelled.is_some() {
+                // The planar frame has the ground under the vehicle at z = 0; the same run
+                // projected there has as many points, so its blob exists too.
+                let body = if levelled.is_some() {
                     body_pts.clear();
                     project_line(&run, mount, motor, &planar, &mut body_pts);
-                    Blob::from_points(&body_pts, POST_RADIUS_M).map(|b| b.verdict(0.0))
+                    Blob::from_points(&body_pts, POST_RADIUS_M)
                 } else {
-                    Some(blob.verdict(0.0))
+                    None
                 };
-                tracker.push(
-                    blob,
-                    verdict.unwrap_or(TapeVerdict {
-                        post_shaped: false,
-                        at_tape_height: false,
-                    }),
-                );
+                let verdict = body.as_ref().unwrap_or(&blob).verdict(0.0);
+                tracker.push(blob, verdict);
             }
         }
     }
