@@ -445,7 +445,10 @@ mod tests {
     #[test]
     fn tape_height_is_judged_where_the_post_is_seen_nearest() {
         let t = across_a_hump(0.4);
-        assert!(!t.verdicts[0].at_tape_height, "the far blob is off tape height");
+        assert!(
+            !t.verdicts[0].at_tape_height,
+            "the far blob is off tape height"
+        );
         assert!(judge_track(&t).is_ok());
         let off = across_a_hump(2.6);
         assert!(!off.verdicts[2].at_tape_height);
