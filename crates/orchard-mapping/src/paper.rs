@@ -47,9 +47,13 @@
 //! ends, on the line of the row ends (perpendicular to the rows). One side at a time, the
 //! heading drift along the side is removed by forcing the segment from the first extra
 //! landmark to its row end to be parallel to the segment from the last row end to the other
-//! extra landmark: the rotation needed is spread linearly over the segments in between, and the
-//! other landmarks are re-chained from odometry ([`straighten_side`]). The two sides are then
-//! placed on the map parallel to each other ([`place_sides`]).
+//! extra landmark: both are turned to their mean direction, the rotation is spread linearly
+//! over the segments in between, and the other landmarks are re-chained from odometry
+//! ([`straighten_side`]). The two sides are then placed on the map parallel to each other
+//! ([`place_sides`]), and, the rows being parallel, with the same span between the outer rows
+//! ([`equalise_spans`]): the paper places "the landmarks on both sides of the block" without
+//! saying how, and the grade slip makes a side driven uphill come out long and one driven
+//! downhill short, which the loop's gap hardly shows.
 //!
 //! Known failure cases, as in the paper:
 //! - without posts seen around the anchor at the start, its later sighting is found by
@@ -625,8 +629,12 @@ fn nearest_to(points: &[Vec2], v: &Vec2) -> Option<(Vec2, f64)> {
 }
 
 /// Straightens one side's landmarks (ordered along the side, extra landmarks first and last):
-/// rotates the chain of segments so the last segment becomes parallel to the first, spreading
-/// the rotation linearly over the segments; the first landmark stays put.
+/// turns the chain of segments so that its first and last segments become parallel, both
+/// turned to their mean direction, spreading the rotation linearly over the segments in
+/// between; the first landmark stays put. Neither end is taken as the reference: both corner
+/// segments are short (4.5 m on `steep`) and each is sighted in a turn, so each is a few degrees
+/// off (docs/BENCHMARKS.md, "Paper method: both corner segments turned, and the sides' spans
+/// made equal").
 pub fn straighten_side(points: &[Vec2]) -> Vec<Vec2> {
     let m = points.len();
     if m < 4 {
@@ -640,11 +648,43 @@ pub fn straighten_side(points: &[Vec2]) -> Vec<Vec2> {
     let mut p = points[0];
     out.push(p);
     for (k, s) in seg.iter().enumerate() {
-        let r = nalgebra::Rotation2::new(-delta * k as f64 / (n - 1) as f64);
+        let r = nalgebra::Rotation2::new(delta * (0.5 - k as f64 / (n - 1) as f64));
         p += r * s;
         out.push(p);
     }
     out
+}
+
+/// Makes the two sides span the same width between their outermost row ends, the mean of the
+/// two spans: the rows are parallel (the paper's method is for such blocks), so the row ends
+/// of the two outer rows are as far apart on one side as on the other. Each side is stretched
+/// along `direction` about its `first` row end; `first` and `last` index each side's outermost
+/// row ends. Returns the sides unchanged if a span is degenerate.
+pub fn equalise_spans(
+    start: &[Vec2],
+    end: &[Vec2],
+    direction: Vec2,
+    (start_first, start_last): (usize, usize),
+    (end_first, end_last): (usize, usize),
+) -> (Vec<Vec2>, Vec<Vec2>) {
+    let d = direction.normalize();
+    let span_s = (start[start_last] - start[start_first]).dot(&d).abs();
+    let span_e = (end[end_last] - end[end_first]).dot(&d).abs();
+    if !(span_s > 1e-6 && span_e > 1e-6) {
+        return (start.to_vec(), end.to_vec());
+    }
+    let width = 0.5 * (span_s + span_e);
+    let stretch = |side: &[Vec2], first: usize, span: f64| -> Vec<Vec2> {
+        let p0 = side[first];
+        let k = width / span - 1.0;
+        side.iter()
+            .map(|p| p + d * ((p - p0).dot(&d) * k))
+            .collect()
+    };
+    (
+        stretch(start, start_first, span_s),
+        stretch(end, end_first, span_e),
+    )
 }
 
 /// Direction of a straightened side: its first segment.
@@ -1079,10 +1119,17 @@ mod tests {
         let d0 = s[1] - s[0];
         let d1 = s[9] - s[8];
         assert!((d0.y.atan2(d0.x) - d1.y.atan2(d1.x)).abs() < 1e-9);
-        assert!(
-            (s[9].x).abs() < 1e-6,
-            "a steady drift is removed entirely: the side is straight"
-        );
+        // Both end segments are turned to their mean direction, 4° off the first one.
+        let mean = std::f64::consts::FRAC_PI_2 + 4f64.to_radians();
+        assert!((d0.y.atan2(d0.x) - mean).abs() < 1e-9);
+        assert_eq!(s[0], pts[0], "the first landmark stays put");
+        let across = Vec2::new(-mean.sin(), mean.cos());
+        for p in &s {
+            assert!(
+                (p - s[0]).dot(&across).abs() < 1e-6,
+                "a steady drift is removed entirely: the side is straight"
+            );
+        }
         let other: Vec<Vec2> = s
             .iter()
             .map(|p| nalgebra::Rotation2::new(0.1) * p + Vec2::new(100.0, 0.0))
@@ -1090,5 +1137,34 @@ mod tests {
         let placed = place_sides(&s, &other);
         let d = side_direction(&placed).unwrap();
         assert!((d - side_direction(&s).unwrap()).norm() < 1e-9);
+    }
+
+    #[test]
+    fn equal_spans_share_the_two_sides_length_error() {
+        // The start side came out 4 % long (driven up the grade), the end side 2 % short.
+        let side = |scale: f64, x: f64| -> Vec<Vec2> {
+            (0..8)
+                .map(|k| Vec2::new(x, 5.0 * k as f64 * scale))
+                .collect()
+        };
+        let start = side(1.04, 0.0);
+        let end = side(0.98, 100.0);
+        let (s, e) = equalise_spans(&start, &end, Vec2::new(0.0, 1.0), (0, 7), (0, 7));
+        assert_eq!(s[0], start[0], "each side keeps its first row end");
+        assert_eq!(e[0], end[0]);
+        let span = |v: &[Vec2]| v[7].y - v[0].y;
+        assert!((span(&s) - span(&e)).abs() < 1e-9);
+        assert!(
+            (span(&s) - 35.0 * 1.01).abs() < 1e-9,
+            "the mean of the two spans"
+        );
+        assert!(
+            s.iter().chain(&e).all(|p| p.x == 0.0 || p.x == 100.0),
+            "nothing moves across the direction of the sides"
+        );
+        // A degenerate side leaves both as they were.
+        let flat = vec![Vec2::new(0.0, 1.0); 8];
+        let (s, _) = equalise_spans(&flat, &end, Vec2::new(0.0, 1.0), (0, 7), (0, 7));
+        assert_eq!(s, flat);
     }
 }

@@ -31,7 +31,8 @@ use crate::ground_attitude::WheelGeometry;
 use crate::landmark_map::{label, merge, structure, Merged, VISIT_GAP_FRACTION};
 use crate::odometry::{encoder_odometry, OdometryError, PlanarPose};
 use crate::paper::{
-    assign_laps, close_loops_consistently, pass_distance, place_sides, straighten_side, PaperError,
+    assign_laps, close_loops_consistently, equalise_spans, pass_distance, place_sides,
+    straighten_side, PaperError,
 };
 use crate::registration::{detect, Detections};
 use crate::streams::{
@@ -520,7 +521,8 @@ fn drop_single_visits(
 }
 
 /// The paper's four-corner method on loop-closed landmarks: each side straightened between its
-/// extra landmarks, then the end side placed parallel to the start side.
+/// extra landmarks, then the end side placed parallel to the start side, and both given the
+/// same span between the outer rows.
 fn apply_corner_constraints(m: &mut [Merged], warnings: &mut Vec<String>) {
     let pts: Vec<Vec2> = m.iter().map(|l| l.position).collect();
     let Some(s) = structure(&pts, Vec2::zeros(), true) else {
@@ -551,11 +553,33 @@ fn apply_corner_constraints(m: &mut [Merged], warnings: &mut Vec<String>) {
     let start = side(&s.start, "start", warnings);
     let end = side(&s.end, "end", warnings);
     let end = place_sides(&start, &end);
+    let (start, end) = match outer_row_ends(&s) {
+        Some((a, b)) if a.0 != a.1 => {
+            let direction = start[a.1] - start[a.0];
+            equalise_spans(&start, &end, direction, a, b)
+        }
+        _ => {
+            warnings.push("corner landmarks: the outer rows are not both paired; the sides' spans are not made equal".into());
+            (start, end)
+        }
+    };
     for (ids, new) in [(&s.start, start), (&s.end, end)] {
         for (&i, p) in ids.iter().zip(new) {
             m[i].position = p;
         }
     }
+}
+
+/// Positions, within each side's list, of the row ends of the first and last mapped rows:
+/// `((start side's first, its last), (end side's first, its last))`.
+fn outer_row_ends(s: &crate::landmark_map::Structure) -> Option<((usize, usize), (usize, usize))> {
+    let at = |side: &[usize], i: usize| side.iter().position(|&j| j == i);
+    let &(first_s, first_e) = s.rows.first()?;
+    let &(last_s, last_e) = s.rows.last()?;
+    Some((
+        (at(&s.start, first_s)?, at(&s.start, last_s)?),
+        (at(&s.end, first_e)?, at(&s.end, last_e)?),
+    ))
 }
 
 /// Builds the map file content: structure, block frame, rows, landmarks and trunks in the block
