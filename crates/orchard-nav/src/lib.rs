@@ -3,13 +3,18 @@
 //! described in the first paper's "Autonomous Navigation" and "Path Generation and Turning"
 //! sections (Figure 3, Table 1).
 //!
+//! The second paper's global planning: an inflated costmap over a height-filtered occupancy
+//! grid ([`costmap`]) and A* on it ([`astar`]).
+//!
 //! Paths are chains of straight, arc and clothoid pieces ([`path`]); every planned turn is
 //! checked for the curvature and sharpness limits of the vehicle and for footprint containment
 //! in the headland ([`check`]).
 #![warn(missing_docs)]
 
+pub mod astar;
 pub mod autopilot;
 pub mod check;
+pub mod costmap;
 pub mod coverage;
 pub mod localization;
 pub mod path;
