@@ -34,6 +34,9 @@ enum Command {
     Run(cmd::run::Args),
     /// Plan a coverage route over a block map: lane order and headland turns.
     Plan(cmd::plan::Args),
+    /// Height-filtered occupancy grids and A* paths (the second paper's navigation maps).
+    #[command(subcommand)]
+    Grid(cmd::grid::Command),
     /// Export data from bags.
     #[command(subcommand)]
     Export(cmd::export::Command),
@@ -47,6 +50,7 @@ fn main() {
         Command::Info(a) => cmd::info::run(a),
         Command::World(a) => cmd::world::run(a),
         Command::Graph(c) => cmd::graph::run(c),
+        Command::Grid(c) => cmd::grid::run(c),
         Command::Eval(c) => cmd::eval::run(c),
         Command::Export(c) => cmd::export::run(c),
         Command::Map(a) => cmd::map::run(a),

@@ -15,6 +15,7 @@ pub mod cdr;
 mod error;
 pub mod geojson;
 pub mod map;
+pub mod map_server;
 pub mod ros;
 pub mod tum;
 

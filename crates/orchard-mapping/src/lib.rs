@@ -10,6 +10,7 @@
 //! - [`trunks`]: tree trunks as extra point landmarks for the graph method.
 //! - [`landmark_map`]: merging sightings, consistency across laps, block structure and frame.
 //! - [`graph_method`]: the graph-optimised method (landmark graph SLAM over the detections).
+//! - [`occupancy`]: bag and trajectory → the second paper's height-filtered occupancy grid.
 //! - [`pipeline`]: bag → map, with the method chosen by [`pipeline::Method`].
 #![warn(missing_docs)]
 
@@ -18,6 +19,7 @@ pub mod graph_method;
 pub mod graph_slam;
 pub mod ground_attitude;
 pub mod landmark_map;
+pub mod occupancy;
 pub mod odometry;
 pub mod paper;
 pub mod pipeline;

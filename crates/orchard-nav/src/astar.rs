@@ -5,7 +5,8 @@
 //! The search is 8-connected over the costmap's cells. A step of length ℓ (one cell or √2
 //! cells) into a cell of cost c costs ℓ·(1 + w·c/252), the `costmap_2d` cost read as a
 //! per-metre penalty with weight w ([`PlannerParams::cost_weight`]); cells at or above
-//! [`INSCRIBED`] cannot be entered, nor can unknown ones unless allowed. As every step costs at
+//! [`INSCRIBED`] cannot be entered, nor can unknown ones unless allowed (the start cell excepted:
+//! the vehicle stands there, where a lidar mounted ahead of it may never have looked). As every step costs at
 //! least its length, the Euclidean h never overestimates and the path found is the cheapest.
 //! A diagonal step may not cut the corner of a blocked cell.
 
@@ -130,7 +131,9 @@ pub fn plan(
             y: p.y,
         })?;
         let cost = map.cost(c.0, c.1);
-        if !passable(cost, params) {
+        // The vehicle stands on its start: unknown there only means the sensor never saw it.
+        let standing = which == "start" && cost == NO_INFORMATION;
+        if !standing && !passable(cost, params) {
             return Err(PlanError::Blocked {
                 which,
                 x: p.x,

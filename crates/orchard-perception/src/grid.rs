@@ -11,13 +11,22 @@
 //!
 //! The paper's setting is [`HeightBands::paper`] (0.2 m, 0.6 m, no ceiling): what lies between
 //! 0.2 m and 0.6 m, weeds and low-hanging twigs, counts as ground. A cell is occupied once
-//! [`GridParams::min_obstacle_hits`] obstacle returns fell in it; otherwise it is free if any
-//! ground return fell in it, unknown if none did. Cell values are those of
+//! [`GridParams::min_obstacle_hits`] obstacle returns fell in it, making at least
+//! [`GridParams::min_hit_fraction`] of them and the beams that crossed it; otherwise it is free if any
+//! ground return fell in it or a beam to a ground or obstacle return within
+//! [`GridParams::raytrace_range_m`] crossed it (`costmap_2d`'s ray tracing, in the plane), unknown
+//! if neither. Cell values are those of
 //! `nav_msgs/OccupancyGrid`: 100 occupied, 0 free, −1 unknown.
 //!
-//! Known failure cases: heights are measured from the vehicle's own plane, so ground that rises
-//! ahead of the vehicle (a hump, a change of grade) more than `max_ground_m` above that plane
-//! is taken for an obstacle, as in RTAB-Map's local grids (`grid::tests::a_rise_ahead_is_an_obstacle`).
+//! Heights are measured from the vehicle's own plane, which a clod under one wheel or a turn
+//! tilts by a degree or two against the ground around it: at 6.5 m that lifts flat ground
+//! 0.17 m, into the obstacle band. The ground band's top is therefore raised by the return's
+//! horizontal distance times tan [`GridParams::tilt_allowance_rad`] (2° by default; 0 is
+//! RTAB-Map's fixed band).
+//!
+//! Known failure cases: ground that rises ahead of the vehicle (a hump, a change of grade)
+//! more than that above the vehicle's plane is taken for an obstacle, as in RTAB-Map's local
+//! grids (`grid::tests::a_rise_ahead_is_an_obstacle`).
 
 use nalgebra::Isometry3;
 use orchard_core::{Vec2, Vec3};
@@ -128,8 +137,20 @@ pub struct GridParams {
     pub resolution_m: f64,
     /// Obstacle returns that make a cell occupied.
     pub min_obstacle_hits: u32,
+    /// And the least share of obstacle returns among the cell's obstacle returns and the beams
+    /// that crossed it: a stray return (a spurious short range, a bird) in a cell that beams
+    /// keep crossing is outvoted.
+    pub min_hit_fraction: f64,
+    /// Tilt of the vehicle's plane against the ground around it that is allowed for (rad):
+    /// a return's height is lowered by its horizontal distance from the sensor times tan of
+    /// this before it is judged. 0 judges every return by its height alone, as RTAB-Map does.
+    pub tilt_allowance_rad: f64,
     /// Returns farther than this from the sensor are not used (m).
     pub max_range_m: f64,
+    /// The cells a beam crossed on its way to a ground or obstacle return this near the sensor
+    /// are seen free (m); the second paper's `raytrace_range` is 3 m (Table A3). 0: no ray
+    /// tracing.
+    pub raytrace_range_m: f64,
 }
 
 impl Default for GridParams {
@@ -137,7 +158,10 @@ impl Default for GridParams {
         GridParams {
             resolution_m: 0.05,
             min_obstacle_hits: 2,
+            min_hit_fraction: 0.1,
+            tilt_allowance_rad: 2f64.to_radians(),
             max_range_m: 15.0,
+            raytrace_range_m: 3.0,
         }
     }
 }
@@ -193,6 +217,8 @@ pub struct GridBuilder {
     height: usize,
     ground: Vec<u32>,
     obstacle: Vec<u32>,
+    passed: Vec<u32>,
+    tilt_slope: f64,
 }
 
 impl GridBuilder {
@@ -208,6 +234,24 @@ impl GridBuilder {
             return Err(format!(
                 "resolution must be a positive number of metres, got {}",
                 params.resolution_m
+            ));
+        }
+        if !(0.0..=1.0).contains(&params.min_hit_fraction) {
+            return Err(format!(
+                "min hit fraction must be within 0-1, got {}",
+                params.min_hit_fraction
+            ));
+        }
+        if !(0.0..0.5).contains(&params.tilt_allowance_rad) {
+            return Err(format!(
+                "tilt allowance must be within 0-0.5 rad, got {}",
+                params.tilt_allowance_rad
+            ));
+        }
+        if !(params.max_range_m > 0.0) || !(params.raytrace_range_m >= 0.0) {
+            return Err(format!(
+                "ranges must be positive metres, got max range {} and ray-tracing range {}",
+                params.max_range_m, params.raytrace_range_m
             ));
         }
         let size = max - min;
@@ -233,6 +277,8 @@ impl GridBuilder {
             height,
             ground: vec![0; width * height],
             obstacle: vec![0; width * height],
+            passed: vec![0; width * height],
+            tilt_slope: params.tilt_allowance_rad.tan(),
         })
     }
 
@@ -246,11 +292,15 @@ impl GridBuilder {
     /// Adds one return at world point `p`, seen from `sensor`, with the vehicle's base pose
     /// `base` (world ← base_link) at the beam's instant. Returns the band it fell in.
     pub fn add(&mut self, p: Vec3, sensor: Vec3, base: &Isometry3<f64>) -> Band {
-        if (p - sensor).norm() > self.params.max_range_m {
+        let range = (p - sensor).norm();
+        if range > self.params.max_range_m {
             return Band::Dropped;
         }
         let h = (base.inverse() * nalgebra::Point3::from(p)).z;
-        let band = self.bands.classify(h);
+        // Ground seen far off lies above the vehicle's plane by the plane's own small tilt
+        // against it (a wheel on a clod, a turn): the ground band's top rises with distance.
+        let reach = (p.xy() - sensor.xy()).norm();
+        let band = self.bands.classify(h - reach * self.tilt_slope);
         if let Some(i) = self.index(p.xy()) {
             match band {
                 Band::Ground => self.ground[i] += 1,
@@ -258,7 +308,49 @@ impl GridBuilder {
                 Band::Dropped | Band::Overhead => {}
             }
         }
+        if matches!(band, Band::Ground | Band::Obstacle) && range <= self.params.raytrace_range_m {
+            self.trace(sensor.xy(), p.xy());
+        }
         band
+    }
+
+    /// Counts a pass in every cell the segment `a` → `b` crosses before `b`'s own cell
+    /// (Amanatides & Woo's grid traversal).
+    fn trace(&mut self, a: Vec2, b: Vec2) {
+        let r = self.params.resolution_m;
+        let to_cell = |p: Vec2| ((p - self.origin) / r).map(|v| v.floor() as i64);
+        let (start, end) = (to_cell(a), to_cell(b));
+        let d = b - a;
+        let step = d.map(|v| if v > 0.0 { 1i64 } else { -1 });
+        let mut cell = start;
+        // Distance along the segment (as a fraction) to the next x and y cell boundary.
+        let next = |axis: usize, c: i64| {
+            let edge = self.origin[axis] + (c + (step[axis] > 0) as i64) as f64 * r;
+            if d[axis] == 0.0 {
+                f64::INFINITY
+            } else {
+                (edge - a[axis]) / d[axis]
+            }
+        };
+        let mut t_max = Vec2::new(next(0, cell.x), next(1, cell.y));
+        let t_delta = d.map(|v| if v == 0.0 { f64::INFINITY } else { r / v.abs() });
+        let steps = (end - start).map(|v| v.unsigned_abs()).sum();
+        for _ in 0..steps {
+            if cell.x >= 0
+                && cell.y >= 0
+                && (cell.x as usize) < self.width
+                && (cell.y as usize) < self.height
+            {
+                self.passed[cell.y as usize * self.width + cell.x as usize] += 1;
+            }
+            if t_max.x < t_max.y {
+                cell.x += step.x;
+                t_max.x += t_delta.x;
+            } else {
+                cell.y += step.y;
+                t_max.y += t_delta.y;
+            }
+        }
     }
 
     /// The grid: occupied where enough obstacle returns fell, free where ground was seen.
@@ -267,10 +359,13 @@ impl GridBuilder {
             .ground
             .iter()
             .zip(&self.obstacle)
-            .map(|(&g, &o)| {
-                if o >= self.params.min_obstacle_hits {
+            .zip(&self.passed)
+            .map(|((&g, &o), &p)| {
+                if o >= self.params.min_obstacle_hits
+                    && o as f64 >= self.params.min_hit_fraction * (o + p) as f64
+                {
                     OCCUPIED
-                } else if g > 0 || o > 0 {
+                } else if g > 0 || o > 0 || p > 0 {
                     FREE
                 } else {
                     UNKNOWN
@@ -339,7 +434,10 @@ mod tests {
         let params = GridParams {
             resolution_m: 0.5,
             min_obstacle_hits: 2,
+            min_hit_fraction: 0.1,
+            tilt_allowance_rad: 0.0,
             max_range_m: 10.0,
+            raytrace_range_m: 0.0,
         };
         let mut g = GridBuilder::new(
             HeightBands::for_vehicle(0.15, 1.5, 0.1),
@@ -396,7 +494,8 @@ mod tests {
 
     #[test]
     fn a_rise_ahead_is_an_obstacle() {
-        // Level vehicle; the ground 4 m ahead rises 0.3 m (a hump): above a 0.15 m clearance.
+        // Level vehicle; the ground 4 m ahead rises 0.4 m (a hump): above a 0.15 m clearance
+        // plus the 2° tilt allowance (0.14 m at 4 m).
         let mut g = GridBuilder::new(
             HeightBands::for_vehicle(0.15, 1.5, 0.1),
             GridParams::default(),
@@ -405,8 +504,97 @@ mod tests {
         )
         .unwrap();
         assert_eq!(
-            g.add(Vec3::new(4.0, 0.0, 0.3), Vec3::new(0.0, 0.0, 1.0), &level()),
+            g.add(Vec3::new(4.0, 0.0, 0.4), Vec3::new(0.0, 0.0, 1.0), &level()),
             Band::Obstacle
         );
+    }
+
+    #[test]
+    fn a_beam_clears_the_cells_it_crossed_but_not_its_own() {
+        let params = GridParams {
+            resolution_m: 1.0,
+            min_obstacle_hits: 1,
+            min_hit_fraction: 0.1,
+            tilt_allowance_rad: 0.0,
+            max_range_m: 10.0,
+            raytrace_range_m: 5.0,
+        };
+        let mut g = GridBuilder::new(
+            HeightBands::for_vehicle(0.15, 1.5, 0.1),
+            params,
+            Vec2::zeros(),
+            Vec2::new(6.0, 4.0),
+        )
+        .unwrap();
+        // From (0.5, 0.5) to an obstacle at (3.5, 2.5): the crossed cells are free.
+        g.add(Vec3::new(3.5, 2.5, 0.5), Vec3::new(0.5, 0.5, 1.0), &level());
+        // A beam beyond the ray-tracing range clears nothing.
+        g.add(Vec3::new(5.5, 3.5, 0.0), Vec3::new(0.5, 3.5, 1.0), &level());
+        let grid = g.finish();
+        assert_eq!(grid.get(3, 2), OCCUPIED);
+        let free: Vec<(usize, usize)> = (0..4)
+            .flat_map(|y| (0..6).map(move |x| (x, y)))
+            .filter(|&(x, y)| grid.get(x, y) == FREE)
+            .collect();
+        // The segment crosses (0,0) (1,0) (1,1) (2,1) (2,2) before (3,2); (5,3) is the far
+        // beam's ground return.
+        assert_eq!(free, vec![(0, 0), (1, 0), (1, 1), (2, 1), (2, 2), (5, 3)]);
+    }
+
+    #[test]
+    fn a_stray_return_in_a_cell_beams_keep_crossing_is_outvoted() {
+        let params = GridParams {
+            resolution_m: 1.0,
+            min_obstacle_hits: 2,
+            min_hit_fraction: 0.1,
+            tilt_allowance_rad: 0.0,
+            max_range_m: 10.0,
+            raytrace_range_m: 5.0,
+        };
+        let bands = HeightBands::for_vehicle(0.15, 1.5, 0.1);
+        let mut g = GridBuilder::new(bands, params, Vec2::zeros(), Vec2::new(6.0, 1.0)).unwrap();
+        let s = Vec3::new(0.5, 0.5, 1.0);
+        // Two stray returns in cell 2, and 30 beams across it to a post in cell 4.
+        for _ in 0..2 {
+            g.add(Vec3::new(2.5, 0.5, 0.8), s, &level());
+        }
+        for _ in 0..30 {
+            g.add(Vec3::new(4.5, 0.5, 0.8), s, &level());
+        }
+        let grid = g.finish();
+        assert_eq!(grid.get(2, 0), FREE, "2 hits against 30 passes");
+        assert_eq!(grid.get(4, 0), OCCUPIED);
+    }
+
+    #[test]
+    fn far_ground_lifted_by_the_vehicle_s_tilt_stays_ground() {
+        // Flat ground 6.5 m off, 0.17 m above a plane tilted 1.5° (measured on `flat`).
+        let far = Vec3::new(6.5, 0.0, 0.17);
+        let sensor = Vec3::new(0.0, 0.0, 0.5);
+        let bands = HeightBands::unfiltered(0.15);
+        let mut with = GridBuilder::new(
+            bands,
+            GridParams::default(),
+            Vec2::new(-1.0, -1.0),
+            Vec2::new(8.0, 1.0),
+        )
+        .unwrap();
+        assert_eq!(with.add(far, sensor, &level()), Band::Ground);
+        // A trunk's return 0.5 m up at the same distance is still an obstacle.
+        assert_eq!(
+            with.add(Vec3::new(6.5, 0.0, 0.5), sensor, &level()),
+            Band::Obstacle
+        );
+        let mut without = GridBuilder::new(
+            bands,
+            GridParams {
+                tilt_allowance_rad: 0.0,
+                ..GridParams::default()
+            },
+            Vec2::new(-1.0, -1.0),
+            Vec2::new(8.0, 1.0),
+        )
+        .unwrap();
+        assert_eq!(without.add(far, sensor, &level()), Band::Obstacle);
     }
 }

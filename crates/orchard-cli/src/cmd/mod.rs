@@ -5,6 +5,7 @@ pub mod eval;
 pub mod eval_map;
 pub mod export;
 pub mod graph;
+pub mod grid;
 pub mod info;
 pub mod map;
 pub mod map_plots;
