@@ -46,8 +46,10 @@ pub struct BuildArgs {
     /// Output YAML (`map_server` format); the PGM image is written beside it.
     #[arg(long)]
     out: PathBuf,
-    /// Height filter.
-    #[arg(long, value_enum, default_value_t = Filter::Paper)]
+    /// Height filter. The default, `vehicle`, sees the real ground; the paper's band drops
+    /// everything below 0.2 m, so on a lidar the ground is free only where beams crossed it
+    /// (docs/BENCHMARKS.md, "Occupancy grid and A*").
+    #[arg(long, value_enum, default_value_t = Filter::Vehicle)]
     filter: Filter,
     /// Override: returns below this height (m) are dropped.
     #[arg(long, allow_negative_numbers = true)]
