@@ -263,7 +263,8 @@ impl GridBuilder {
         }
         let width = (size.x / params.resolution_m).ceil() as usize;
         let height = (size.y / params.resolution_m).ceil() as usize;
-        const MAX_CELLS: usize = 400_000_000;
+        // 12 bytes of counts per cell: 100 M cells is 1.2 GB.
+        const MAX_CELLS: usize = 100_000_000;
         if width.saturating_mul(height) > MAX_CELLS {
             return Err(format!(
                 "{width} × {height} cells is more than {MAX_CELLS}: use a coarser resolution"

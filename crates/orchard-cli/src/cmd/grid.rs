@@ -88,6 +88,21 @@ pub struct BuildArgs {
     /// Print one JSON object.
     #[arg(long)]
     json: bool,
+    /// Scan topic (sensor_msgs/LaserScan).
+    #[arg(long, default_value = "/lidar/scan")]
+    scan_topic: String,
+    /// Lidar motor topic (sensor_msgs/JointState).
+    #[arg(long, default_value = "/lidar/motor")]
+    motor_topic: String,
+    /// Lidar motor joint name.
+    #[arg(long, default_value = "lidar_motor_joint")]
+    motor_joint: String,
+    /// Static transform topic holding the base frame → lidar mount chain.
+    #[arg(long, default_value = "/tf_static")]
+    tf_static_topic: String,
+    /// The vehicle's base frame, the frame the trajectory's poses are of.
+    #[arg(long, default_value = "base_link")]
+    base_frame: String,
 }
 
 /// Arguments of `orchard grid plan`.
@@ -194,9 +209,17 @@ fn build(a: BuildArgs) -> anyhow::Result<()> {
         max_range_m: a.max_range,
         raytrace_range_m: a.raytrace_range,
     };
+    let topics = TopicNames {
+        scan: a.scan_topic.clone(),
+        motor: a.motor_topic.clone(),
+        motor_joint: a.motor_joint.clone(),
+        tf_static: a.tf_static_topic.clone(),
+        base_frame: a.base_frame.clone(),
+        ..TopicNames::default()
+    };
     let (grid, counts) = grid_from_bag(
         &a.bag,
-        &TopicNames::default(),
+        &topics,
         &poses,
         &a.poses.display().to_string(),
         bands,
