@@ -40,11 +40,14 @@ def test_readme_tour_runs(orchard_bin, tmp_path):
         args = ["small.toml" if a in ("steep", "flat") and i > 0 else a for i, a in enumerate(args)]
         if args[0] == "sim":
             args[args.index("--laps") + 1] = "1"
-        args = [str(tmp_path / a) if re.fullmatch(r"[\w.]+\.(mcap|tum|toml)", a) else a for a in args]
+        args = [str(tmp_path / a) if re.fullmatch(r"[\w.]+\.(mcap|tum|toml|yaml)", a) else a for a in args]
         out = run_orchard(orchard_bin, *args)
         if args[0] == "eval":
             stats = json.loads(out.stdout)
             assert stats["pairs"] > 100 and stats["rmse"] >= 0
+        if args[:2] == ["grid", "plan"]:
+            path = json.loads(out.stdout)
+            assert path["length_m"] >= 3.0 and path["min_clearance_m"] > 0.6, path
 
 
 def test_demo_reports_both_worlds_by_default_names(orchard_bin):
