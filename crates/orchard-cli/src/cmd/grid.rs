@@ -8,7 +8,6 @@ use nalgebra::{Isometry3, Rotation3, Translation3, UnitQuaternion};
 use orchard_core::{Stamp, Vec2};
 use orchard_io::map_server::{read_map_server, write_map_server, GridFile};
 use orchard_mapping::occupancy::grid_from_bag;
-use orchard_mapping::streams::TopicNames;
 use orchard_nav::astar::{plan, PlannerParams};
 use orchard_nav::costmap::{Costmap, InflationParams};
 use orchard_perception::grid::{GridParams, HeightBands, OccupancyGrid, FREE, OCCUPIED, UNKNOWN};
@@ -88,21 +87,8 @@ pub struct BuildArgs {
     /// Print one JSON object.
     #[arg(long)]
     json: bool,
-    /// Scan topic (sensor_msgs/LaserScan).
-    #[arg(long, default_value = "/lidar/scan")]
-    scan_topic: String,
-    /// Lidar motor topic (sensor_msgs/JointState).
-    #[arg(long, default_value = "/lidar/motor")]
-    motor_topic: String,
-    /// Lidar motor joint name.
-    #[arg(long, default_value = "lidar_motor_joint")]
-    motor_joint: String,
-    /// Static transform topic holding the base frame → lidar mount chain.
-    #[arg(long, default_value = "/tf_static")]
-    tf_static_topic: String,
-    /// The vehicle's base frame, the frame the trajectory's poses are of.
-    #[arg(long, default_value = "base_link")]
-    base_frame: String,
+    #[command(flatten)]
+    lidar: super::LidarTopicArgs,
 }
 
 /// Arguments of `orchard grid plan`.
@@ -209,14 +195,7 @@ fn build(a: BuildArgs) -> anyhow::Result<()> {
         max_range_m: a.max_range,
         raytrace_range_m: a.raytrace_range,
     };
-    let topics = TopicNames {
-        scan: a.scan_topic.clone(),
-        motor: a.motor_topic.clone(),
-        motor_joint: a.motor_joint.clone(),
-        tf_static: a.tf_static_topic.clone(),
-        base_frame: a.base_frame.clone(),
-        ..TopicNames::default()
-    };
+    let topics = a.lidar.topics();
     let (grid, counts) = grid_from_bag(
         &a.bag,
         &topics,

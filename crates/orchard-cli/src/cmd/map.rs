@@ -44,15 +44,8 @@ pub struct Args {
     /// Print one JSON object instead of text.
     #[arg(long)]
     json: bool,
-    /// Scan topic (sensor_msgs/LaserScan).
-    #[arg(long, default_value = "/lidar/scan")]
-    scan_topic: String,
-    /// Lidar motor topic (sensor_msgs/JointState).
-    #[arg(long, default_value = "/lidar/motor")]
-    motor_topic: String,
-    /// Lidar motor joint name.
-    #[arg(long, default_value = "lidar_motor_joint")]
-    motor_joint: String,
+    #[command(flatten)]
+    lidar: super::LidarTopicArgs,
     /// Vehicle encoder topic (sensor_msgs/JointState).
     #[arg(long, default_value = "/vehicle/joint_states")]
     joints_topic: String,
@@ -62,12 +55,6 @@ pub struct Args {
     /// Steering joint name.
     #[arg(long, default_value = "steering_joint")]
     steer_joint: String,
-    /// Static transform topic holding the base frame → lidar mount chain.
-    #[arg(long, default_value = "/tf_static")]
-    tf_static_topic: String,
-    /// The vehicle's base frame (the mount is the motor messages' frame, chained from it).
-    #[arg(long, default_value = "base_link")]
-    base_frame: String,
     /// Wheelbase L (m), in place of the bag's `vehicle` metadata (which a bag recorded with
     /// `ros2 bag record` does not have).
     #[arg(long)]
@@ -85,14 +72,10 @@ pub struct Args {
 pub fn run(a: Args) -> anyhow::Result<()> {
     super::check_output_folder(&a.out, "--out")?;
     let topics = TopicNames {
-        scan: a.scan_topic,
-        motor: a.motor_topic,
-        motor_joint: a.motor_joint,
         joints: a.joints_topic,
         wheel_joint: a.wheel_joint,
         steer_joint: a.steer_joint,
-        tf_static: a.tf_static_topic,
-        base_frame: a.base_frame,
+        ..a.lidar.topics()
     };
     let method = match a.method {
         MethodArg::Paper => Method::Paper,

@@ -14,6 +14,40 @@ pub mod run;
 pub mod sim;
 pub mod world;
 
+/// The lidar's topic and frame names in a bag, as flags shared by the commands that read it.
+#[derive(clap::Args)]
+pub struct LidarTopicArgs {
+    /// Scan topic (sensor_msgs/LaserScan).
+    #[arg(long, default_value = "/lidar/scan")]
+    pub scan_topic: String,
+    /// Lidar motor topic (sensor_msgs/JointState).
+    #[arg(long, default_value = "/lidar/motor")]
+    pub motor_topic: String,
+    /// Lidar motor joint name.
+    #[arg(long, default_value = "lidar_motor_joint")]
+    pub motor_joint: String,
+    /// Static transform topic holding the base frame → lidar mount chain.
+    #[arg(long, default_value = "/tf_static")]
+    pub tf_static_topic: String,
+    /// The vehicle's base frame (the mount is the motor messages' frame, chained from it).
+    #[arg(long, default_value = "base_link")]
+    pub base_frame: String,
+}
+
+impl LidarTopicArgs {
+    /// The mapper's topic names with these lidar names; the encoder names keep their defaults.
+    pub fn topics(&self) -> orchard_mapping::streams::TopicNames {
+        orchard_mapping::streams::TopicNames {
+            scan: self.scan_topic.clone(),
+            motor: self.motor_topic.clone(),
+            motor_joint: self.motor_joint.clone(),
+            tf_static: self.tf_static_topic.clone(),
+            base_frame: self.base_frame.clone(),
+            ..Default::default()
+        }
+    }
+}
+
 /// Fails before any work when the folder that `out` is to be written into does not exist, so a
 /// long simulation or mapping run does not end in an error it could have given at the start.
 pub fn check_output_folder(out: &std::path::Path, flag: &str) -> anyhow::Result<()> {
