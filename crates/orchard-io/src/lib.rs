@@ -10,6 +10,7 @@
 //! - [`bag`]: [`BagWriter`], [`BagReader`] and their [`BagSummary`].
 #![warn(missing_docs)]
 
+pub mod atomic;
 pub mod bag;
 pub mod cdr;
 mod error;

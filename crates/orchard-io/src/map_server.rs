@@ -21,6 +21,7 @@
 
 use std::path::{Path, PathBuf};
 
+use crate::atomic::write_atomic;
 use crate::IoError;
 
 /// A grid as `nav_msgs/OccupancyGrid` holds it: row-major, row 0 at the lowest y, cells 100
@@ -44,27 +45,6 @@ fn invalid(path: &Path, what: String) -> IoError {
         path: path.to_path_buf(),
         what,
     }
-}
-
-fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), IoError> {
-    use std::io::Write as _;
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "map".into());
-    let tmp = path.with_file_name(format!(".{name}.partial"));
-    let io = |op: &'static str| {
-        move |source: std::io::Error| IoError::Io {
-            path: path.to_path_buf(),
-            op,
-            source,
-        }
-    };
-    let mut f = std::fs::File::create(&tmp).map_err(io("create"))?;
-    f.write_all(bytes).map_err(io("write"))?;
-    f.sync_all().map_err(io("sync"))?;
-    std::fs::rename(&tmp, path).map_err(io("rename"))?;
-    Ok(())
 }
 
 /// Writes `grid` as `yaml_path` and the PGM image beside it (same stem, `.pgm`). Returns the

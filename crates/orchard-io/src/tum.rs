@@ -1,7 +1,6 @@
 //! TUM RGB-D trajectory files: one pose per line, `timestamp tx ty tz qx qy qz qw`, single
 //! spaces, seconds and metres (the format `evo` reads with `evo_ape tum`).
 
-use std::io::Write;
 use std::path::Path;
 
 use crate::IoError;
@@ -28,23 +27,7 @@ pub fn write_tum(path: &Path, poses: &[TumPose]) -> Result<(), IoError> {
             p.t, p.xyz[0], p.xyz[1], p.xyz[2], p.q[0], p.q[1], p.q[2], p.q[3]
         );
     }
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "trajectory".into());
-    let tmp = path.with_file_name(format!(".{name}.partial"));
-    let io = |op: &'static str| {
-        move |source: std::io::Error| IoError::Io {
-            path: path.to_path_buf(),
-            op,
-            source,
-        }
-    };
-    let mut f = std::fs::File::create(&tmp).map_err(io("create"))?;
-    f.write_all(text.as_bytes()).map_err(io("write"))?;
-    f.sync_all().map_err(io("sync"))?;
-    std::fs::rename(&tmp, path).map_err(io("rename"))?;
-    Ok(())
+    crate::atomic::write_atomic(path, text.as_bytes())
 }
 
 #[cfg(test)]

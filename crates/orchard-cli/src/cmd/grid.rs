@@ -306,9 +306,7 @@ fn plan_cmd(a: PlanArgs) -> anyhow::Result<()> {
         for p in &path.points {
             text.push_str(&format!("{:.3},{:.3}\n", p.x, p.y));
         }
-        let tmp = out.with_extension("csv.partial");
-        std::fs::write(&tmp, text).with_context(|| format!("writing {}", tmp.display()))?;
-        std::fs::rename(&tmp, out).with_context(|| format!("renaming into {}", out.display()))?;
+        orchard_io::atomic::write_atomic(out, text.as_bytes())?;
     }
     if a.json {
         println!(
