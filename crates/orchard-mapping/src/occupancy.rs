@@ -90,10 +90,10 @@ pub fn grid_from_bag(
             what: format!("time goes backwards at pose {}", w + 2),
         });
     }
-    if let Some(i) = poses
-        .iter()
-        .position(|(_, p)| !p.translation.vector.iter().all(|v| v.is_finite()))
-    {
+    if let Some(i) = poses.iter().position(|(_, p)| {
+        !p.translation.vector.iter().all(|v| v.is_finite())
+            || !p.rotation.coords.iter().all(|v| v.is_finite())
+    }) {
         return Err(GridError::Trajectory {
             path: label.into(),
             what: format!("pose {} is not finite", i + 1),
@@ -128,10 +128,16 @@ pub fn grid_from_bag(
         counts.lines += 1;
         points.clear();
         project_line(&scan_line(s, stamp), &mount, &motor, &track, &mut points);
+        // Each return is placed with the pose at its own beam's instant (`project_line`); its
+        // height is measured from the base plane at the middle of its line. A line lasts 25 ms,
+        // in which the plane moves a few centimetres: under 5 mm of height on an 8° slope.
+        let (Some(first), Some(last)) = (points.first(), points.last()) else {
+            continue;
+        };
+        let Some(base) = track.at(Stamp(first.stamp.0 + (last.stamp.0 - first.stamp.0) / 2)) else {
+            continue;
+        };
         for q in &points {
-            let Some(base) = track.at(q.stamp) else {
-                continue;
-            };
             counts.returns += 1;
             match builder.add(q.p, q.origin, &base) {
                 Band::Ground => counts.ground += 1,

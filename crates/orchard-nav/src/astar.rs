@@ -125,7 +125,7 @@ pub fn plan(
     params: &PlannerParams,
 ) -> Result<GridPath, PlanError> {
     let locate = |which: &'static str, p: Vec2| -> Result<(usize, usize), PlanError> {
-        let c = map.cell_of(p).ok_or(PlanError::Outside {
+        let c = map.geometry.cell_of(p).ok_or(PlanError::Outside {
             which,
             x: p.x,
             y: p.y,
@@ -145,9 +145,10 @@ pub fn plan(
     };
     let s = locate("start", start)?;
     let t = locate("goal", goal)?;
-    let (w, h) = (map.width, map.height);
-    let idx = |x: usize, y: usize| y * w + x;
-    let r = map.resolution_m;
+    let geo = map.geometry;
+    let (w, h) = (geo.width, geo.height);
+    let idx = |x: usize, y: usize| geo.index(x, y);
+    let r = geo.resolution_m;
     let heuristic = |x: usize, y: usize| {
         let (dx, dy) = (x as f64 - t.0 as f64, y as f64 - t.1 as f64);
         (dx * dx + dy * dy).sqrt() * r
@@ -234,7 +235,7 @@ pub fn plan(
         cells.push(p);
     }
     cells.reverse();
-    let points: Vec<Vec2> = cells.iter().map(|&c| map.center(c % w, c / w)).collect();
+    let points: Vec<Vec2> = cells.iter().map(|&c| geo.center(c % w, c / w)).collect();
     let length_m = points.windows(2).map(|p| (p[1] - p[0]).norm()).sum();
     let min_clearance_m = cells
         .iter()
@@ -253,7 +254,7 @@ pub fn plan(
 mod tests {
     use super::*;
     use crate::costmap::InflationParams;
-    use orchard_perception::grid::{OccupancyGrid, FREE, OCCUPIED, UNKNOWN};
+    use orchard_perception::grid::{GridGeometry, OccupancyGrid, FREE, OCCUPIED, UNKNOWN};
 
     fn grid(w: usize, h: usize, occupied: impl Fn(usize, usize) -> bool) -> OccupancyGrid {
         let mut cells = vec![FREE; w * h];
@@ -265,10 +266,12 @@ mod tests {
             }
         }
         OccupancyGrid {
-            resolution_m: 0.1,
-            origin: Vec2::zeros(),
-            width: w,
-            height: h,
+            geometry: GridGeometry {
+                resolution_m: 0.1,
+                origin: Vec2::zeros(),
+                width: w,
+                height: h,
+            },
             cells,
         }
     }
@@ -402,9 +405,9 @@ mod tests {
     }
 
     fn dijkstra(c: &Costmap, a: Vec2, b: Vec2, params: &PlannerParams) -> Option<f64> {
-        let (w, h) = (c.width, c.height);
-        let s = c.cell_of(a)?;
-        let t = c.cell_of(b)?;
+        let (w, h) = (c.geometry.width, c.geometry.height);
+        let s = c.geometry.cell_of(a)?;
+        let t = c.geometry.cell_of(b)?;
         let mut dist = vec![f64::INFINITY; w * h];
         let mut done = vec![false; w * h];
         dist[s.1 * w + s.0] = 0.0;
@@ -438,7 +441,7 @@ mod tests {
                             continue;
                         }
                     }
-                    let len = ((dx * dx + dy * dy) as f64).sqrt() * c.resolution_m;
+                    let len = ((dx * dx + dy * dy) as f64).sqrt() * c.geometry.resolution_m;
                     let nd = du + len * (1.0 + params.cost_weight * c.costs[n] as f64 / 252.0);
                     if nd < dist[n] {
                         dist[n] = nd;

@@ -12,7 +12,7 @@
 //! Distances are the exact Euclidean distance to the nearest occupied cell centre (a
 //! two-pass distance transform, Felzenszwalb & Huttenlocher 2012), not a chamfer estimate.
 
-use orchard_perception::grid::{OccupancyGrid, OCCUPIED, UNKNOWN};
+use orchard_perception::grid::{GridGeometry, OccupancyGrid, OCCUPIED, UNKNOWN};
 
 /// Cost of an obstacle cell.
 pub const LETHAL: u8 = 254;
@@ -70,14 +70,8 @@ impl InflationParams {
 /// Costs over a grid, row-major as the grid.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Costmap {
-    /// Cell size (m).
-    pub resolution_m: f64,
-    /// World position of the lower-left corner of cell (0, 0) (m).
-    pub origin: orchard_core::Vec2,
-    /// Cells along x.
-    pub width: usize,
-    /// Cells along y.
-    pub height: usize,
+    /// Where the cells are (the grid's).
+    pub geometry: GridGeometry,
     /// Cell costs.
     pub costs: Vec<u8>,
     /// Distance of each cell's centre to the nearest occupied one (m; infinite without any).
@@ -88,14 +82,15 @@ impl Costmap {
     /// Inflates `grid`'s occupied cells.
     pub fn inflate(grid: &OccupancyGrid, p: &InflationParams) -> Result<Self, String> {
         p.validate()?;
-        let (w, h) = (grid.width, grid.height);
+        let g = grid.geometry;
+        let (w, h) = (g.width, g.height);
         let mut d2 = grid
             .cells
             .iter()
             .map(|&c| if c == OCCUPIED { 0.0 } else { f64::INFINITY })
             .collect::<Vec<f64>>();
         distance_transform_2d(&mut d2, w, h);
-        let r = grid.resolution_m;
+        let r = g.resolution_m;
         let distance_m: Vec<f64> = d2.iter().map(|v| v.sqrt() * r).collect();
         let costs = grid
             .cells
@@ -117,10 +112,7 @@ impl Costmap {
             })
             .collect();
         Ok(Costmap {
-            resolution_m: r,
-            origin: grid.origin,
-            width: w,
-            height: h,
+            geometry: g,
             costs,
             distance_m,
         })
@@ -128,20 +120,7 @@ impl Costmap {
 
     /// Cost of cell (cx, cy).
     pub fn cost(&self, cx: usize, cy: usize) -> u8 {
-        self.costs[cy * self.width + cx]
-    }
-
-    /// The cell holding world point `p`, if inside.
-    pub fn cell_of(&self, p: orchard_core::Vec2) -> Option<(usize, usize)> {
-        let cx = ((p.x - self.origin.x) / self.resolution_m).floor();
-        let cy = ((p.y - self.origin.y) / self.resolution_m).floor();
-        (cx >= 0.0 && cy >= 0.0 && (cx as usize) < self.width && (cy as usize) < self.height)
-            .then(|| (cx as usize, cy as usize))
-    }
-
-    /// World position of the centre of cell (cx, cy).
-    pub fn center(&self, cx: usize, cy: usize) -> orchard_core::Vec2 {
-        self.origin + orchard_core::Vec2::new(cx as f64 + 0.5, cy as f64 + 0.5) * self.resolution_m
+        self.costs[self.geometry.index(cx, cy)]
     }
 }
 
@@ -221,10 +200,12 @@ mod tests {
             cells[y * w + x] = OCCUPIED;
         }
         OccupancyGrid {
-            resolution_m: 0.05,
-            origin: Vec2::zeros(),
-            width: w,
-            height: h,
+            geometry: GridGeometry {
+                resolution_m: 0.05,
+                origin: Vec2::zeros(),
+                width: w,
+                height: h,
+            },
             cells,
         }
     }

@@ -62,17 +62,18 @@ fn truth_poses(bag: &std::path::Path) -> Vec<(Stamp, Isometry3<f64>)> {
 /// Fraction of the cells whose centres lie between `r0` and `r1` of `p` that are occupied.
 fn occupied_between(g: &OccupancyGrid, p: Vec2, r0: f64, r1: f64) -> f64 {
     let (mut n, mut occ) = (0usize, 0usize);
-    let k = (r1 / g.resolution_m).ceil() as i64;
-    let Some((cx, cy)) = g.cell_of(p) else {
+    let geo = &g.geometry;
+    let k = (r1 / geo.resolution_m).ceil() as i64;
+    let Some((cx, cy)) = geo.cell_of(p) else {
         return 0.0;
     };
     for dy in -k..=k {
         for dx in -k..=k {
             let (x, y) = (cx as i64 + dx, cy as i64 + dy);
-            if x < 0 || y < 0 || x >= g.width as i64 || y >= g.height as i64 {
+            if x < 0 || y < 0 || x >= geo.width as i64 || y >= geo.height as i64 {
                 continue;
             }
-            let d = (g.center(x as usize, y as usize) - p).norm();
+            let d = (geo.center(x as usize, y as usize) - p).norm();
             if d < r0 || d > r1 {
                 continue;
             }
@@ -192,6 +193,21 @@ fn a_trajectory_outside_the_bag_s_time_and_a_short_one_are_clear_errors() {
     .unwrap_err();
     assert!(
         e.to_string().contains("one.tum") && e.to_string().contains("at least 2"),
+        "{e}"
+    );
+    let mut spun = truth_poses(&bag);
+    spun[7].1.rotation = UnitQuaternion::new_unchecked(Quaternion::new(f64::NAN, 0.0, 0.0, 0.0));
+    let e = grid_from_bag(
+        &bag,
+        &topics,
+        &spun,
+        "spun.tum",
+        HeightBands::paper(),
+        GridParams::default(),
+    )
+    .unwrap_err();
+    assert!(
+        e.to_string().contains("spun.tum: pose 8 is not finite"),
         "{e}"
     );
     let mut back = later.clone();

@@ -166,10 +166,9 @@ impl Default for GridParams {
     }
 }
 
-/// A finished occupancy grid: row-major cells, row 0 at the lowest y, as
-/// `nav_msgs/OccupancyGrid`.
-#[derive(Debug, Clone, PartialEq)]
-pub struct OccupancyGrid {
+/// Where a grid's cells are: row-major, row 0 at the lowest y, as `nav_msgs/OccupancyGrid`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GridGeometry {
     /// Cell size (m).
     pub resolution_m: f64,
     /// World position of the lower-left corner of cell (0, 0) (m).
@@ -178,11 +177,9 @@ pub struct OccupancyGrid {
     pub width: usize,
     /// Cells along y.
     pub height: usize,
-    /// Cell values: [`OCCUPIED`], [`FREE`] or [`UNKNOWN`].
-    pub cells: Vec<i8>,
 }
 
-impl OccupancyGrid {
+impl GridGeometry {
     /// The cell holding world point `p`, if inside.
     pub fn cell_of(&self, p: Vec2) -> Option<(usize, usize)> {
         let cx = ((p.x - self.origin.x) / self.resolution_m).floor();
@@ -196,9 +193,35 @@ impl OccupancyGrid {
         self.origin + Vec2::new(cx as f64 + 0.5, cy as f64 + 0.5) * self.resolution_m
     }
 
+    /// Index of cell (cx, cy) in the row-major cell list.
+    pub fn index(&self, cx: usize, cy: usize) -> usize {
+        cy * self.width + cx
+    }
+
+    /// Number of cells.
+    pub fn len(&self) -> usize {
+        self.width * self.height
+    }
+
+    /// Whether the grid has no cell.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+/// A finished occupancy grid.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OccupancyGrid {
+    /// Where the cells are.
+    pub geometry: GridGeometry,
+    /// Cell values, row-major: [`OCCUPIED`], [`FREE`] or [`UNKNOWN`].
+    pub cells: Vec<i8>,
+}
+
+impl OccupancyGrid {
     /// Value of cell (cx, cy).
     pub fn get(&self, cx: usize, cy: usize) -> i8 {
-        self.cells[cy * self.width + cx]
+        self.cells[self.geometry.index(cx, cy)]
     }
 
     /// Number of cells with value `v`.
@@ -212,9 +235,7 @@ impl OccupancyGrid {
 pub struct GridBuilder {
     bands: HeightBands,
     params: GridParams,
-    origin: Vec2,
-    width: usize,
-    height: usize,
+    geometry: GridGeometry,
     ground: Vec<u32>,
     obstacle: Vec<u32>,
     passed: Vec<u32>,
@@ -273,21 +294,17 @@ impl GridBuilder {
         Ok(GridBuilder {
             bands,
             params,
-            origin: min,
-            width,
-            height,
+            geometry: GridGeometry {
+                resolution_m: params.resolution_m,
+                origin: min,
+                width,
+                height,
+            },
             ground: vec![0; width * height],
             obstacle: vec![0; width * height],
             passed: vec![0; width * height],
             tilt_slope: params.tilt_allowance_rad.tan(),
         })
-    }
-
-    fn index(&self, p: Vec2) -> Option<usize> {
-        let cx = ((p.x - self.origin.x) / self.params.resolution_m).floor();
-        let cy = ((p.y - self.origin.y) / self.params.resolution_m).floor();
-        (cx >= 0.0 && cy >= 0.0 && (cx as usize) < self.width && (cy as usize) < self.height)
-            .then(|| cy as usize * self.width + cx as usize)
     }
 
     /// Adds one return at world point `p`, seen from `sensor`, with the vehicle's base pose
@@ -297,12 +314,15 @@ impl GridBuilder {
         if range > self.params.max_range_m {
             return Band::Dropped;
         }
-        let h = (base.inverse() * nalgebra::Point3::from(p)).z;
+        // Height above the base plane: the offset from the base along its up axis.
+        let up = base.rotation * Vec3::z();
+        let h = up.dot(&(p - base.translation.vector));
         // Ground seen far off lies above the vehicle's plane by the plane's own small tilt
         // against it (a wheel on a clod, a turn): the ground band's top rises with distance.
         let reach = (p.xy() - sensor.xy()).norm();
         let band = self.bands.classify(h - reach * self.tilt_slope);
-        if let Some(i) = self.index(p.xy()) {
+        if let Some((cx, cy)) = self.geometry.cell_of(p.xy()) {
+            let i = self.geometry.index(cx, cy);
             match band {
                 Band::Ground => self.ground[i] += 1,
                 Band::Obstacle => self.obstacle[i] += 1,
@@ -318,15 +338,15 @@ impl GridBuilder {
     /// Counts a pass in every cell the segment `a` → `b` crosses before `b`'s own cell
     /// (Amanatides & Woo's grid traversal).
     fn trace(&mut self, a: Vec2, b: Vec2) {
-        let r = self.params.resolution_m;
-        let to_cell = |p: Vec2| ((p - self.origin) / r).map(|v| v.floor() as i64);
+        let r = self.geometry.resolution_m;
+        let to_cell = |p: Vec2| ((p - self.geometry.origin) / r).map(|v| v.floor() as i64);
         let (start, end) = (to_cell(a), to_cell(b));
         let d = b - a;
         let step = d.map(|v| if v > 0.0 { 1i64 } else { -1 });
         let mut cell = start;
         // Distance along the segment (as a fraction) to the next x and y cell boundary.
         let next = |axis: usize, c: i64| {
-            let edge = self.origin[axis] + (c + (step[axis] > 0) as i64) as f64 * r;
+            let edge = self.geometry.origin[axis] + (c + (step[axis] > 0) as i64) as f64 * r;
             if d[axis] == 0.0 {
                 f64::INFINITY
             } else {
@@ -337,12 +357,13 @@ impl GridBuilder {
         let t_delta = d.map(|v| if v == 0.0 { f64::INFINITY } else { r / v.abs() });
         let steps = (end - start).map(|v| v.unsigned_abs()).sum();
         for _ in 0..steps {
+            let g = &self.geometry;
             if cell.x >= 0
                 && cell.y >= 0
-                && (cell.x as usize) < self.width
-                && (cell.y as usize) < self.height
+                && (cell.x as usize) < g.width
+                && (cell.y as usize) < g.height
             {
-                self.passed[cell.y as usize * self.width + cell.x as usize] += 1;
+                self.passed[g.index(cell.x as usize, cell.y as usize)] += 1;
             }
             if t_max.x < t_max.y {
                 cell.x += step.x;
@@ -374,10 +395,7 @@ impl GridBuilder {
             })
             .collect();
         OccupancyGrid {
-            resolution_m: self.params.resolution_m,
-            origin: self.origin,
-            width: self.width,
-            height: self.height,
+            geometry: self.geometry,
             cells,
         }
     }
@@ -458,15 +476,15 @@ mod tests {
         assert_eq!(g.add(Vec3::new(1.2, 1.7, 2.5), s, &level()), Band::Overhead);
         assert_eq!(g.add(Vec3::new(30.0, 0.0, 0.5), s, &level()), Band::Dropped);
         let grid = g.finish();
-        assert_eq!((grid.width, grid.height), (4, 4));
+        assert_eq!((grid.geometry.width, grid.geometry.height), (4, 4));
         assert_eq!(grid.get(1, 1), OCCUPIED);
         assert_eq!(grid.get(0, 0), FREE);
         assert_eq!(grid.get(3, 0), FREE, "one obstacle return is not enough");
         assert_eq!(grid.get(2, 3), UNKNOWN);
         assert_eq!(grid.count(UNKNOWN), 13);
-        assert_eq!(grid.cell_of(Vec2::new(0.7, 0.7)), Some((1, 1)));
-        assert_eq!(grid.cell_of(Vec2::new(-0.1, 0.7)), None);
-        assert!((grid.center(1, 1) - Vec2::new(0.75, 0.75)).norm() < 1e-12);
+        assert_eq!(grid.geometry.cell_of(Vec2::new(0.7, 0.7)), Some((1, 1)));
+        assert_eq!(grid.geometry.cell_of(Vec2::new(-0.1, 0.7)), None);
+        assert!((grid.geometry.center(1, 1) - Vec2::new(0.75, 0.75)).norm() < 1e-12);
     }
 
     #[test]

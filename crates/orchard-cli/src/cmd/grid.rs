@@ -10,7 +10,9 @@ use orchard_io::map_server::{read_map_server, write_map_server, GridFile};
 use orchard_mapping::occupancy::grid_from_bag;
 use orchard_nav::astar::{plan, PlannerParams};
 use orchard_nav::costmap::{Costmap, InflationParams};
-use orchard_perception::grid::{GridParams, HeightBands, OccupancyGrid, FREE, OCCUPIED, UNKNOWN};
+use orchard_perception::grid::{
+    GridGeometry, GridParams, HeightBands, OccupancyGrid, FREE, OCCUPIED, UNKNOWN,
+};
 
 /// `orchard grid` subcommands.
 #[derive(clap::Subcommand)]
@@ -207,20 +209,20 @@ fn build(a: BuildArgs) -> anyhow::Result<()> {
     let image = write_map_server(
         &a.out,
         &GridFile {
-            resolution_m: grid.resolution_m,
-            origin: [grid.origin.x, grid.origin.y],
-            width: grid.width,
-            height: grid.height,
+            resolution_m: grid.geometry.resolution_m,
+            origin: [grid.geometry.origin.x, grid.geometry.origin.y],
+            width: grid.geometry.width,
+            height: grid.geometry.height,
             cells: grid.cells.clone(),
         },
     )?;
     let summary = serde_json::json!({
         "map": a.out.display().to_string(),
         "image": image.display().to_string(),
-        "width": grid.width,
-        "height": grid.height,
-        "resolution_m": grid.resolution_m,
-        "origin_m": [grid.origin.x, grid.origin.y],
+        "width": grid.geometry.width,
+        "height": grid.geometry.height,
+        "resolution_m": grid.geometry.resolution_m,
+        "origin_m": [grid.geometry.origin.x, grid.geometry.origin.y],
         "bands": {
             "min_ground_m": finite_or_null(bands.min_ground_m),
             "max_ground_m": bands.max_ground_m,
@@ -245,9 +247,9 @@ fn build(a: BuildArgs) -> anyhow::Result<()> {
     } else {
         println!(
             "grid {} × {} at {} m: {} occupied, {} free, {} unknown cells; {} returns ({} ground, {} obstacle, {} overhead, {} dropped)",
-            grid.width,
-            grid.height,
-            grid.resolution_m,
+            grid.geometry.width,
+            grid.geometry.height,
+            grid.geometry.resolution_m,
             grid.count(OCCUPIED),
             grid.count(FREE),
             grid.count(UNKNOWN),
@@ -276,10 +278,12 @@ fn plan_cmd(a: PlanArgs) -> anyhow::Result<()> {
     }
     let f = read_map_server(&a.map)?;
     let grid = OccupancyGrid {
-        resolution_m: f.resolution_m,
-        origin: Vec2::new(f.origin[0], f.origin[1]),
-        width: f.width,
-        height: f.height,
+        geometry: GridGeometry {
+            resolution_m: f.resolution_m,
+            origin: Vec2::new(f.origin[0], f.origin[1]),
+            width: f.width,
+            height: f.height,
+        },
         cells: f.cells,
     };
     let costmap = Costmap::inflate(
