@@ -8,12 +8,12 @@
 //! [`INSCRIBED`] cannot be entered, nor can unknown ones unless allowed (the start cell excepted:
 //! the vehicle stands there, where a lidar mounted ahead of it may never have looked). As every step costs at
 //! least its length, the Euclidean h never overestimates and the path found is the cheapest.
-//! A diagonal step may not cut the corner of a blocked cell.
-
-use std::cmp::Ordering;
-use std::collections::BinaryHeap;
+//! A diagonal step may not cut the corner of a blocked cell. The search itself is the
+//! `pathfinding` crate's A*.
 
 use orchard_core::Vec2;
+use ordered_float::OrderedFloat;
+use pathfinding::prelude::astar;
 
 use crate::costmap::{Costmap, INSCRIBED, NO_INFORMATION};
 
@@ -83,31 +83,17 @@ pub struct GridPath {
     pub min_clearance_m: f64,
 }
 
-#[derive(Clone, Copy, PartialEq)]
-struct Open {
-    f: f64,
-    g: f64,
-    cell: usize,
-}
-
-impl Eq for Open {}
-
-impl Ord for Open {
-    fn cmp(&self, other: &Self) -> Ordering {
-        // Smallest f first; ties to the larger g (deeper), then the cell index for determinism.
-        other
-            .f
-            .total_cmp(&self.f)
-            .then(self.g.total_cmp(&other.g))
-            .then(other.cell.cmp(&self.cell))
-    }
-}
-
-impl PartialOrd for Open {
-    fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
-        Some(self.cmp(other))
-    }
-}
+/// The eight neighbours of a cell.
+const STEPS: [(i64, i64); 8] = [
+    (1, 0),
+    (-1, 0),
+    (0, 1),
+    (0, -1),
+    (1, 1),
+    (1, -1),
+    (-1, 1),
+    (-1, -1),
+];
 
 fn passable(cost: u8, p: &PlannerParams) -> bool {
     if cost == NO_INFORMATION {
@@ -157,38 +143,12 @@ pub fn plan(
         let c = if cost == NO_INFORMATION { 0 } else { cost };
         1.0 + params.cost_weight * c as f64 / 252.0
     };
-    let mut g = vec![f64::INFINITY; w * h];
-    let mut parent = vec![usize::MAX; w * h];
-    let mut closed = vec![false; w * h];
-    let mut open = BinaryHeap::new();
-    g[idx(s.0, s.1)] = 0.0;
-    open.push(Open {
-        f: heuristic(s.0, s.1),
-        g: 0.0,
-        cell: idx(s.0, s.1),
-    });
     let goal_cell = idx(t.0, t.1);
-    let mut expanded = 0usize;
-    const STEPS: [(i64, i64); 8] = [
-        (1, 0),
-        (-1, 0),
-        (0, 1),
-        (0, -1),
-        (1, 1),
-        (1, -1),
-        (-1, 1),
-        (-1, -1),
-    ];
-    while let Some(Open { g: gc, cell, .. }) = open.pop() {
-        if closed[cell] {
-            continue;
-        }
-        closed[cell] = true;
-        expanded += 1;
-        if cell == goal_cell {
-            break;
-        }
+    let expanded = std::cell::Cell::new(0usize);
+    let successors = |&cell: &usize| {
+        expanded.set(expanded.get() + 1);
         let (cx, cy) = ((cell % w) as i64, (cell / w) as i64);
+        let mut out = Vec::with_capacity(8);
         for (dx, dy) in STEPS {
             let (nx, ny) = (cx + dx, cy + dy);
             if nx < 0 || ny < 0 || nx >= w as i64 || ny >= h as i64 {
@@ -196,45 +156,35 @@ pub fn plan(
             }
             let (nx, ny) = (nx as usize, ny as usize);
             let n = idx(nx, ny);
-            if closed[n] || !passable(map.costs[n], params) {
+            if !passable(map.costs[n], params) {
                 continue;
             }
-            if dx != 0 && dy != 0 {
-                let side_a = map.costs[idx(nx, cy as usize)];
-                let side_b = map.costs[idx(cx as usize, ny)];
-                if !passable(side_a, params) || !passable(side_b, params) {
-                    continue;
-                }
+            let diagonal = dx != 0 && dy != 0;
+            if diagonal
+                && (!passable(map.costs[idx(nx, cy as usize)], params)
+                    || !passable(map.costs[idx(cx as usize, ny)], params))
+            {
+                continue;
             }
-            let len = if dx != 0 && dy != 0 {
+            let len = if diagonal {
                 std::f64::consts::SQRT_2 * r
             } else {
                 r
             };
-            let ng = gc + len * step_cost(map.costs[n]);
-            if ng < g[n] {
-                g[n] = ng;
-                parent[n] = cell;
-                open.push(Open {
-                    f: ng + heuristic(nx, ny),
-                    g: ng,
-                    cell: n,
-                });
-            }
+            out.push((n, OrderedFloat(len * step_cost(map.costs[n]))));
         }
-    }
-    if !closed[goal_cell] {
+        out
+    };
+    let found = astar(
+        &idx(s.0, s.1),
+        successors,
+        |&c| OrderedFloat(heuristic(c % w, c / w)),
+        |&c| c == goal_cell,
+    );
+    let expanded = expanded.get();
+    let Some((cells, OrderedFloat(cost))) = found else {
         return Err(PlanError::NoPath { expanded });
-    }
-    let mut cells = vec![goal_cell];
-    while let Some(&c) = cells.last() {
-        let p = parent[c];
-        if p == usize::MAX {
-            break;
-        }
-        cells.push(p);
-    }
-    cells.reverse();
+    };
     let points: Vec<Vec2> = cells.iter().map(|&c| geo.center(c % w, c / w)).collect();
     let length_m = points.windows(2).map(|p| (p[1] - p[0]).norm()).sum();
     let min_clearance_m = cells
@@ -244,7 +194,7 @@ pub fn plan(
     Ok(GridPath {
         points,
         length_m,
-        cost: g[goal_cell],
+        cost,
         expanded,
         min_clearance_m,
     })
