@@ -4,7 +4,8 @@
 //! sections (Figure 3, Table 1).
 //!
 //! The second paper's global planning: an inflated costmap over a height-filtered occupancy
-//! grid ([`costmap`]) and A* on it ([`astar`]).
+//! grid ([`costmap`]), A* on it ([`astar`]) and the Timed Elastic Band local planner for an
+//! Ackermann vehicle ([`teb`]).
 //!
 //! Paths are chains of straight, arc and clothoid pieces ([`path`]); every planned turn is
 //! checked for the curvature and sharpness limits of the vehicle and for footprint containment
@@ -19,6 +20,7 @@ pub mod coverage;
 pub mod localization;
 pub mod path;
 pub mod pure_pursuit;
+pub mod teb;
 pub mod turns;
 pub mod vehicle;
 
