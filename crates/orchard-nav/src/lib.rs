@@ -5,7 +5,7 @@
 //!
 //! The second paper's global planning: an inflated costmap over a height-filtered occupancy
 //! grid ([`costmap`]), A* on it ([`astar`]) and the Timed Elastic Band local planner for an
-//! Ackermann vehicle ([`teb`]).
+//! Ackermann vehicle ([`teb`]), driven together from a start to a goal ([`drive`]).
 //!
 //! Paths are chains of straight, arc and clothoid pieces ([`path`]); every planned turn is
 //! checked for the curvature and sharpness limits of the vehicle and for footprint containment
@@ -17,6 +17,7 @@ pub mod autopilot;
 pub mod check;
 pub mod costmap;
 pub mod coverage;
+pub mod drive;
 pub mod localization;
 pub mod path;
 pub mod pure_pursuit;

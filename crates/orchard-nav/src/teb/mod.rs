@@ -77,7 +77,7 @@ impl Default for TebWeights {
             obstacle: 10000.0,
             costmap: 1.0,
             smoothness: 1.0,
-            global_path: 0.5,
+            global_path: 0.0,
         }
     }
 }
@@ -117,6 +117,11 @@ pub struct TebParams {
     pub outer_iterations: usize,
     /// Reinitialise the band when the goal moves farther than this (m).
     pub reinit_goal_dist_m: f64,
+    /// Arc length of the band's start the steering command is averaged over (m).
+    pub command_lookahead_m: f64,
+    /// Every this many cycles fresh bands are optimised beside the warm-started one and the
+    /// cheapest kept, so the band can leave a poor local minimum.
+    pub fresh_candidates_every: usize,
     /// Weights of the terms.
     pub weights: TebWeights,
 }
@@ -146,6 +151,8 @@ impl TebParams {
             inner_iterations: 5,
             outer_iterations: 4,
             reinit_goal_dist_m: 1.0,
+            fresh_candidates_every: 10,
+            command_lookahead_m: 0.6,
             weights: TebWeights::default(),
         }
     }
@@ -444,6 +451,7 @@ pub struct TebPlanner {
     params: TebParams,
     footprint: Footprint,
     band: Option<Band>,
+    cycle: usize,
 }
 
 /// Poses whose footprint is checked for collision before a band is driven (TEB's
@@ -461,6 +469,7 @@ impl TebPlanner {
             params,
             footprint,
             band: None,
+            cycle: 0,
         })
     }
 
@@ -484,14 +493,19 @@ impl TebPlanner {
         self.band = None;
     }
 
-    /// One cycle: the vehicle is at `start` moving at `start_speed`; the band is warm-started
+    /// One cycle: the vehicle is at `start` moving at `start_speed` on a curvature of
+    /// `start_curvature` (its steering angle's); the band is warm-started
     /// (or built along `reference`, a polyline of the global path between them), ends at
-    /// `goal`, and is optimised. `stop_at_goal` asks the band to come to rest there.
+    /// `goal`, and is optimised. `stop_at_goal` asks the band to come to rest there, in the
+    /// goal's heading; otherwise the goal is a point on the way, its heading only the first
+    /// guess, left to the optimiser (the global path's direction there may be one the vehicle
+    /// cannot turn to in time).
     pub fn plan(
         &mut self,
         field: &DistanceField,
         start: Vector3<f64>,
         start_speed: f64,
+        start_curvature: f64,
         reference: &[Vec2],
         goal: Vector3<f64>,
         stop_at_goal: bool,
@@ -505,7 +519,9 @@ impl TebPlanner {
             field,
             reference,
             start_speed,
+            start_curvature,
             goal_speed: if stop_at_goal { Some(0.0) } else { None },
+            free_goal_heading: !stop_at_goal,
         };
         let optimise = |band: &mut Band| {
             let mut cost = f64::NAN;
@@ -515,20 +531,32 @@ impl TebPlanner {
             }
             cost
         };
-        let (band, cost) = match self.band.take() {
+        self.cycle += 1;
+        let warm = match self.band.take() {
             Some(mut b)
                 if (b.poses[b.len() - 1].xy() - goal.xy()).norm() <= p.reinit_goal_dist_m =>
             {
                 prune(&mut b, &start, &p);
                 let last = b.len() - 1;
-                b.poses[last] = goal;
+                // An intermediate goal keeps the heading the band found for it.
+                let heading = if stop_at_goal {
+                    goal.z
+                } else {
+                    b.poses[last].z
+                };
+                b.poses[last] = Vector3::new(goal.x, goal.y, heading);
                 let cost = optimise(&mut b);
-                (b, cost)
+                Some((b, cost))
             }
-            _ => {
-                // A fresh band: along the global path, and the Dubins path to the goal; the
-                // cheaper once optimised is kept (two homotopy candidates, as TEB's planner
-                // keeps several).
+            _ => None,
+        };
+        let fresh = warm.is_none() || self.cycle % p.fresh_candidates_every.max(1) == 0;
+        let (band, cost) = match warm {
+            Some(w) if !fresh => w,
+            warm => {
+                // Fresh bands: along the global path, and the Dubins path to the goal; the
+                // cheapest once optimised is kept, the warm-started band included (homotopy
+                // candidates, as TEB's planner keeps several).
                 let mut candidates = vec![Band::along(
                     start,
                     goal,
@@ -550,19 +578,39 @@ impl TebPlanner {
                         let c = optimise(&mut b);
                         (b, c)
                     })
+                    .chain(warm)
                     .min_by(|a, b| a.1.total_cmp(&b.1))
                     .expect("at least the band along the path")
             }
         };
         let first = band.segment(0);
+        // Curvature over the band's first stretch (TEB's `control_look_ahead_poses`): one
+        // segment of a few centimetres is too short to steer by.
+        let (mut turn, mut arc) = (0.0, 0.0);
+        for i in 0..band.dts.len() {
+            let s = band.segment(i);
+            turn += s.yaw_rate * band.dts[i];
+            arc += s.arc_m;
+            if arc.abs() >= p.command_lookahead_m {
+                break;
+            }
+        }
+        let curvature = if arc.abs() > 1e-6 {
+            turn / arc
+        } else {
+            first.curvature
+        };
         let feasible = band
             .poses
             .iter()
             .take(FEASIBILITY_POSES)
             .all(|pose| self.footprint.clearance(field, pose) > 0.0);
+        // TEB's `saturateVelocity`: the command within the limits the soft penalties allow
+        // the band to overstep a little.
+        let kappa_max = 1.0 / p.min_turning_radius_m;
         let cmd = TebCommand {
-            speed: first.speed,
-            curvature: first.curvature,
+            speed: first.speed.clamp(-p.max_vel_x_backwards, p.max_vel_x),
+            curvature: curvature.clamp(-kappa_max, kappa_max),
             yaw_rate: first.yaw_rate,
             feasible,
             cost,

@@ -7,7 +7,7 @@
 use orchard_core::wrap_angle;
 use orchard_graph::solver::linear::SparseCholesky;
 
-use super::terms::{variable_count, Problem, Term, Var};
+use super::terms::{Layout, Problem, Term, Var};
 use super::Band;
 
 /// Shortest time interval the solver leaves (s).
@@ -84,7 +84,8 @@ impl Normal {
 /// JᵀJ and Jᵀr of `band`.
 fn normal_equations(problem: &Problem, band: &mut Band, terms: &[Term]) -> Normal {
     let n = band.len();
-    let nv = variable_count(n);
+    let layout = problem.layout(n);
+    let nv = layout.count();
     let mut out = Normal {
         n: nv,
         band: vec![0.0; nv * (BANDWIDTH + 1)],
@@ -98,7 +99,7 @@ fn normal_equations(problem: &Problem, band: &mut Band, terms: &[Term]) -> Norma
         problem.residuals(t, &band.poses, &band.dts, &mut r0);
         cols.clear();
         for &v in &vars {
-            let Some(idx) = v.index(n) else { continue };
+            let Some(idx) = layout.index(v) else { continue };
             let x = get(band, v);
             set(band, v, x + STEP);
             r1.clear();
@@ -124,18 +125,19 @@ fn normal_equations(problem: &Problem, band: &mut Band, terms: &[Term]) -> Norma
     out
 }
 
-fn apply(band: &Band, delta: &[f64]) -> Band {
+fn apply(band: &Band, layout: &Layout, delta: &[f64]) -> Band {
     let mut out = band.clone();
     let n = band.len();
-    for j in 1..n - 1 {
+    for j in 1..n {
         for c in 0..3 {
-            let idx = Var::Pose(j, c).index(n).expect("free pose");
-            out.poses[j][c] += delta[idx];
+            if let Some(idx) = layout.index(Var::Pose(j, c)) {
+                out.poses[j][c] += delta[idx];
+            }
         }
         out.poses[j].z = wrap_angle(out.poses[j].z);
     }
     for i in 0..n - 1 {
-        let idx = Var::Dt(i).index(n).expect("every interval is free");
+        let idx = layout.index(Var::Dt(i)).expect("every interval is free");
         out.dts[i] = (out.dts[i] + delta[idx]).max(MIN_DT_S);
     }
     out
@@ -145,7 +147,8 @@ fn apply(band: &Band, delta: &[f64]) -> Band {
 pub fn optimise(problem: &Problem, band: &mut Band, iterations: usize) -> f64 {
     let terms = problem.terms(band);
     let mut current = cost(problem, band, &terms);
-    let nv = variable_count(band.len());
+    let layout = problem.layout(band.len());
+    let nv = layout.count();
     let (col_ptr, rows) = Normal::pattern(nv);
     let Ok(mut chol) = SparseCholesky::new(nv, col_ptr, rows, false) else {
         return current;
@@ -165,7 +168,7 @@ pub fn optimise(problem: &Problem, band: &mut Band, iterations: usize) -> f64 {
             if chol.solve_in_place(&mut delta).is_err() {
                 break;
             }
-            let trial = apply(band, &delta);
+            let trial = apply(band, &layout, &delta);
             let c = cost(problem, &trial, &terms);
             if c.is_finite() && c < current {
                 *band = trial;

@@ -93,7 +93,7 @@ pub enum Term {
     Acceleration(usize),
     /// Segment i: common arc, turning radius, forward drive.
     Kinematics(usize),
-    /// Change of curvature from segment i − 1 to i.
+    /// Change of curvature from segment i − 1 to i (for i = 0, from the vehicle's steering).
     CurvatureRate(usize),
     /// Pose j: obstacle distance and costmap cost of each footprint circle.
     Obstacle(usize),
@@ -112,21 +112,33 @@ pub enum Var {
     Dt(usize),
 }
 
-impl Var {
-    /// Index in the solver's vector, `None` for the fixed first and last poses. The layout
-    /// interleaves ΔT₀, (pose 1, ΔT₁), (pose 2, ΔT₂), … so the normal equations are banded.
-    pub fn index(self, poses: usize) -> Option<usize> {
-        match self {
-            Var::Pose(j, c) if j > 0 && j + 1 < poses => Some(4 * j - 3 + c),
+/// Where the band's free variables sit in the solver's vector. The layout interleaves ΔT₀,
+/// (pose 1, ΔT₁), (pose 2, ΔT₂), … so the normal equations are banded; the first pose is
+/// fixed, the last fixed too, or free in heading only (then its θ comes last).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Layout {
+    /// Poses in the band.
+    pub poses: usize,
+    /// Whether the last pose's heading is free.
+    pub free_goal_heading: bool,
+}
+
+impl Layout {
+    /// Index of `v`, `None` for a fixed one.
+    pub fn index(&self, v: Var) -> Option<usize> {
+        let n = self.poses;
+        match v {
+            Var::Pose(j, c) if j > 0 && j + 1 < n => Some(4 * j - 3 + c),
+            Var::Pose(j, 2) if j + 1 == n && j > 0 && self.free_goal_heading => Some(4 * n - 7),
             Var::Pose(..) => None,
             Var::Dt(i) => Some(4 * i),
         }
     }
-}
 
-/// Number of free variables of a band of `poses` poses.
-pub fn variable_count(poses: usize) -> usize {
-    4 * (poses - 1) - 3
+    /// Number of free variables.
+    pub fn count(&self) -> usize {
+        4 * self.poses - 7 + usize::from(self.free_goal_heading)
+    }
 }
 
 /// Everything a term needs besides the band.
@@ -141,11 +153,23 @@ pub struct Problem<'a> {
     pub reference: &'a [Vec2],
     /// Speed at the first pose (m/s).
     pub start_speed: f64,
+    /// Curvature the vehicle is steering at the first pose (1/m).
+    pub start_curvature: f64,
     /// Speed the band must reach at the goal, if it must.
     pub goal_speed: Option<f64>,
+    /// The goal's heading is left to the optimiser (an intermediate goal on the global path).
+    pub free_goal_heading: bool,
 }
 
 impl Problem<'_> {
+    /// The variable layout of a band of `poses` poses.
+    pub fn layout(&self, poses: usize) -> Layout {
+        Layout {
+            poses,
+            free_goal_heading: self.free_goal_heading,
+        }
+    }
+
     /// Every term of `band`.
     pub fn terms(&self, band: &Band) -> Vec<Term> {
         let poses = band.len();
@@ -157,7 +181,7 @@ impl Problem<'_> {
             t.push(Term::Velocity(i));
             t.push(Term::Acceleration(i));
             t.push(Term::Kinematics(i));
-            if i > 0 && w.curvature_rate > 0.0 {
+            if w.curvature_rate > 0.0 {
                 t.push(Term::CurvatureRate(i));
             }
             if w.smoothness > 0.0 {
@@ -254,9 +278,13 @@ impl Problem<'_> {
                 out.push(w.forward_drive.sqrt() * above(s.forward, 0.0, 0.0));
             }
             Term::CurvatureRate(i) => {
-                let k0 = segment(&poses[i - 1], &poses[i]).curvature();
                 let k1 = segment(&poses[i], &poses[i + 1]).curvature();
-                let rate = 2.0 * (k1 - k0) / (dts[i - 1] + dts[i]);
+                let rate = if i == 0 {
+                    (k1 - self.start_curvature) / dts[0]
+                } else {
+                    let k0 = segment(&poses[i - 1], &poses[i]).curvature();
+                    2.0 * (k1 - k0) / (dts[i - 1] + dts[i])
+                };
                 let lim = p.max_curvature_rate;
                 out.push(w.curvature_rate.sqrt() * below(rate.abs(), lim, eps * lim));
             }
@@ -348,14 +376,24 @@ mod tests {
 
     #[test]
     fn variables_interleave_and_skip_the_fixed_ends() {
-        let n = 5;
-        assert_eq!(Var::Dt(0).index(n), Some(0));
-        assert_eq!(Var::Pose(1, 0).index(n), Some(1));
-        assert_eq!(Var::Dt(1).index(n), Some(4));
-        assert_eq!(Var::Pose(3, 2).index(n), Some(11));
-        assert_eq!(Var::Dt(3).index(n), Some(12));
-        assert_eq!(Var::Pose(0, 1).index(n), None);
-        assert_eq!(Var::Pose(4, 0).index(n), None);
-        assert_eq!(variable_count(n), 13);
+        let l = Layout {
+            poses: 5,
+            free_goal_heading: false,
+        };
+        assert_eq!(l.index(Var::Dt(0)), Some(0));
+        assert_eq!(l.index(Var::Pose(1, 0)), Some(1));
+        assert_eq!(l.index(Var::Dt(1)), Some(4));
+        assert_eq!(l.index(Var::Pose(3, 2)), Some(11));
+        assert_eq!(l.index(Var::Dt(3)), Some(12));
+        assert_eq!(l.index(Var::Pose(0, 1)), None);
+        assert_eq!(l.index(Var::Pose(4, 2)), None);
+        assert_eq!(l.count(), 13);
+        let free = Layout {
+            free_goal_heading: true,
+            ..l
+        };
+        assert_eq!(free.index(Var::Pose(4, 2)), Some(13));
+        assert_eq!(free.index(Var::Pose(4, 0)), None);
+        assert_eq!(free.count(), 14);
     }
 }
