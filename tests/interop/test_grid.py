@@ -86,3 +86,55 @@ def test_bad_input_is_refused_naming_what_is_wrong(orchard_bin, tmp_path):
     r = run_orchard(orchard_bin, "grid", "build", tmp_path / "missing.mcap", "--poses", bad, "--out", tmp_path / "g.yaml", check=False)
     assert r.returncode != 0 and "bad.tum:1" in r.stderr and "8 fields" in r.stderr, r.stderr
     assert not (tmp_path / "g.yaml").exists() and not (tmp_path / "g.pgm").exists()
+
+
+def footprint_distance(centres, x, y, heading, rear=-0.5, front=2.5, half_width=0.75):
+    """Distance from each point to the vehicle's footprint rectangle at (x, y, heading), in
+    the vehicle's frame (0 inside)."""
+    c, s = math.cos(heading), math.sin(heading)
+    d = centres - (x, y)
+    u, v = d[:, 0] * c + d[:, 1] * s, -d[:, 0] * s + d[:, 1] * c
+    du = np.maximum(np.maximum(rear - u, u - front), 0)
+    dv = np.maximum(np.abs(v) - half_width, 0)
+    return np.hypot(du, dv)
+
+
+def test_a_drive_along_the_headland_keeps_the_footprint_off_every_occupied_cell(orchard_bin, tmp_path):
+    out, _ = built(orchard_bin, tmp_path)
+    trace = tmp_path / "drive.csv"
+    # The default vehicle along the start headland, from the row-0 end to past the row-2 end.
+    j = json.loads(run_orchard(orchard_bin, "grid", "drive", out, "--from=-4,1,90", "--to=-4,9,90",
+                               "--out", trace, "--json").stdout)
+    assert j["reached"] and j["outcome"] == "reached" and j["goal_error_m"] <= 0.2
+    with open(trace) as f:
+        rows = [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
+    assert rows[0]["x"] == -4 and rows[0]["y"] == 1 and abs(rows[0]["heading"] - math.pi / 2) < 1e-3
+    assert abs(sum(math.dist((a["x"], a["y"]), (b["x"], b["y"])) for a, b in zip(rows, rows[1:])) - j["length_m"]) < 0.02
+    assert abs(rows[-1]["t"] - j["time_s"]) < 0.01 and 8 / 0.5 < j["time_s"] < 60
+    # The limits the second paper sets (0.5 m/s, 0.2 m/s²) and the vehicle's steering (30°).
+    assert max(r["speed"] for r in rows) <= 0.5 + 1e-3
+    accel = max(abs(b["speed"] - a["speed"]) / (b["t"] - a["t"]) for a, b in zip(rows, rows[1:]))
+    assert accel <= 0.2 + 0.005, accel
+    assert max(abs(r["steer"]) for r in rows) <= math.radians(30) + 1e-3
+    # Clearance checked here by brute force over every occupied cell centre of the PGM.
+    meta = yaml.safe_load(out.read_text())
+    img = np.array(Image.open(tmp_path / meta["image"]))
+    res, (ox, oy) = meta["resolution"], meta["origin"][:2]
+    occ = np.argwhere(img == 0)
+    centres = np.column_stack([ox + (occ[:, 1] + 0.5) * res, oy + (img.shape[0] - 1 - occ[:, 0] + 0.5) * res])
+    nearest = min(footprint_distance(centres, r["x"], r["y"], r["heading"]).min() for r in rows)
+    assert nearest > 0.1, nearest
+    # The command's figure is sampled on a 2.5 cm lattice over the rectangle and bilinear
+    # between cell centres: within a few centimetres of the exact one, never above it by more.
+    assert abs(nearest - j["min_clearance_m"]) < 0.05, (nearest, j["min_clearance_m"])
+
+
+def test_a_drive_that_cannot_start_says_why(orchard_bin, tmp_path):
+    out, _ = built(orchard_bin, tmp_path)
+    r = run_orchard(orchard_bin, "grid", "drive", out, "--from=-4,1,90,3", "--to=-4,9", check=False)
+    assert r.returncode != 0 and "expected `x,y` or `x,y,heading_deg`" in r.stderr, r.stderr
+    # A goal on a trunk: no global path, and nothing written.
+    trace = tmp_path / "never.csv"
+    r = run_orchard(orchard_bin, "grid", "drive", out, "--from=-4,1", "--to=0,0", "--out", trace, check=False)
+    assert r.returncode != 0 and "blocked cell" in r.stderr, r.stderr
+    assert not trace.exists()

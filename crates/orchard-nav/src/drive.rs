@@ -14,14 +14,26 @@
 use nalgebra::Vector3;
 use orchard_core::{wrap_angle, Vec2};
 
-use crate::astar::{plan, GridPath, PlanError, PlannerParams};
+use crate::astar::{plan, PlanError, PlannerParams};
 use crate::costmap::Costmap;
+use crate::hybrid_astar::{plan_hybrid, HybridParams};
 use crate::teb::{DistanceField, Footprint, TebParams, TebPlanner};
 use crate::vehicle::VehicleParams;
+
+/// Which global planner a drive follows.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum GlobalPlanner {
+    /// The second paper's 8-connected grid A*.
+    Grid,
+    /// Hybrid A* over poses, within the turning radius ([`crate::hybrid_astar`]).
+    Hybrid(HybridParams),
+}
 
 /// Settings of a drive.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DriveParams {
+    /// The global planner.
+    pub global: GlobalPlanner,
     /// Control period (s); TEB's `controller_frequency` is its inverse.
     pub control_period_s: f64,
     /// Distance along the global path to the local goal (m; TEB's
@@ -37,6 +49,17 @@ pub struct DriveParams {
     pub max_time_s: Option<f64>,
     /// Give up when the vehicle gets no closer along the path for this long (s).
     pub stall_time_s: f64,
+    /// Back up when the vehicle gets no closer for this long (s), a recovery behaviour as
+    /// ROS navigation's: the local planner's band is a local optimum and can trap a vehicle
+    /// that cannot turn on the spot.
+    pub recovery_after_s: f64,
+    /// How far a recovery backs up (m), at full lock away from the side the goal is on;
+    /// 0 disables recoveries.
+    pub backup_m: f64,
+    /// Reverse speed of a recovery (m/s).
+    pub backup_speed_mps: f64,
+    /// Most recoveries in one drive.
+    pub max_recoveries: usize,
     /// Give up after this many global replans.
     pub max_replans: usize,
     /// Circles the local planner covers the footprint with.
@@ -46,6 +69,7 @@ pub struct DriveParams {
 impl Default for DriveParams {
     fn default() -> Self {
         DriveParams {
+            global: GlobalPlanner::Hybrid(HybridParams::default()),
             control_period_s: 0.1,
             lookahead_m: 10.0,
             goal_tolerance_m: 0.2,
@@ -53,6 +77,10 @@ impl Default for DriveParams {
             chassis_accel_mps2: 0.5,
             max_time_s: None,
             stall_time_s: 20.0,
+            recovery_after_s: 5.0,
+            backup_m: 1.5,
+            backup_speed_mps: 0.2,
+            max_recoveries: 5,
             max_replans: 10,
             footprint_circles: 5,
         }
@@ -94,12 +122,14 @@ pub struct DriveSample {
 pub struct DriveReport {
     /// How it ended.
     pub outcome: DriveOutcome,
-    /// The first global path.
-    pub global_path: GridPath,
+    /// Length of the first global path (m).
+    pub global_path_m: f64,
     /// One sample per control cycle.
     pub samples: Vec<DriveSample>,
     /// Global replans.
     pub replans: usize,
+    /// Recoveries (backing up).
+    pub recoveries: usize,
 }
 
 impl DriveReport {
@@ -194,11 +224,22 @@ pub fn footprint_clearance(map: &Costmap, vehicle: &VehicleParams, pose: &Vector
     best.max(0.0)
 }
 
-/// The global path's direction at point `k`, over a metre either side.
+/// The global path's direction at point `k`, over about a metre either side.
 fn direction_at(path: &[Vec2], k: usize) -> f64 {
-    let span = 20; // 1 m of 5 cm cells
-    let a = path[k.saturating_sub(span)];
-    let b = path[(k + span).min(path.len() - 1)];
+    let reach = |step: isize| {
+        let mut j = k as isize;
+        let mut run = 0.0;
+        while run < 1.0 {
+            let n = j + step;
+            if n < 0 || n as usize >= path.len() {
+                break;
+            }
+            run += (path[n as usize] - path[j as usize]).norm();
+            j = n;
+        }
+        path[j as usize]
+    };
+    let (a, b) = (reach(-1), reach(1));
     (b.y - a.y).atan2(b.x - a.x)
 }
 
@@ -223,14 +264,31 @@ pub fn drive(
     goal: Vector3<f64>,
     params: &DriveParams,
 ) -> Result<DriveReport, DriveError> {
-    let global = plan(map, start.xy(), goal.xy(), planner)?;
-    let mut path = global.points.clone();
+    let global = |from: Vector3<f64>| -> Result<(Vec<Vec2>, f64), PlanError> {
+        match params.global {
+            GlobalPlanner::Grid => {
+                let p = plan(map, from.xy(), goal.xy(), planner)?;
+                Ok((p.points, p.length_m))
+            }
+            GlobalPlanner::Hybrid(h) => {
+                let h = HybridParams {
+                    cost_weight: planner.cost_weight,
+                    allow_unknown: planner.allow_unknown,
+                    clearance_m: h.clearance_m.min(teb.min_obstacle_dist_m),
+                    ..h
+                };
+                let p = plan_hybrid(map, vehicle, from, goal, &h)?;
+                Ok((p.points(), p.length_m))
+            }
+        }
+    };
+    let (mut path, global_path_m) = global(start)?;
     let field = DistanceField::new(map);
     let footprint = Footprint::covering(vehicle, params.footprint_circles);
     let mut local = TebPlanner::new(*teb, footprint).map_err(DriveError::Settings)?;
     let max_time = params
         .max_time_s
-        .unwrap_or(3.0 * global.length_m / teb.max_vel_x + 60.0);
+        .unwrap_or(3.0 * global_path_m / teb.max_vel_x + 60.0);
     let mut car = Chassis {
         pose: start,
         speed: 0.0,
@@ -247,6 +305,10 @@ pub fn drive(
     let (mut t, mut replans, mut near) = (0.0, 0usize, 0usize);
     let mut best_remaining = f64::INFINITY;
     let mut last_progress_t = 0.0;
+    let mut recoveries = 0usize;
+    // A recovery under way: where it started, the curvature it backs up on, and whether it
+    // is braking to its end.
+    let mut backing: Option<(Vec2, f64, bool)> = None;
     let outcome = loop {
         let err = (car.pose.xy() - goal.xy()).norm();
         if err <= params.goal_tolerance_m
@@ -289,6 +351,56 @@ pub fn drive(
             last_progress_t = t;
         } else if t - last_progress_t > params.stall_time_s {
             break DriveOutcome::Stalled;
+        } else if backing.is_none()
+            && params.backup_m > 0.0
+            && recoveries < params.max_recoveries
+            && t - last_progress_t > params.recovery_after_s
+        {
+            // Back up at full lock away from the goal's side, so the nose swings towards it.
+            let d = local_goal.xy() - car.pose.xy();
+            let lateral = -car.pose.z.sin() * d.x + car.pose.z.cos() * d.y;
+            let side = if lateral >= 0.0 { 1.0 } else { -1.0 };
+            backing = Some((car.pose.xy(), -side * vehicle.max_curvature(), false));
+            recoveries += 1;
+            last_progress_t = t;
+        }
+        if let Some((from, kappa, stopping)) = backing {
+            // Back up until far enough, or until the rear would come too close; then brake
+            // to a stop and hand back to the local planner with a fresh band.
+            let target = if stopping {
+                0.0
+            } else {
+                -params.backup_speed_mps
+            };
+            let mut next = car;
+            next.step(
+                vehicle,
+                target,
+                kappa,
+                params.chassis_accel_mps2,
+                params.control_period_s,
+            );
+            let far = (next.pose.xy() - from).norm() >= params.backup_m;
+            let clear = footprint_clearance(map, vehicle, &next.pose) > teb.min_obstacle_dist_m;
+            if stopping && car.speed.abs() < 1e-9 {
+                backing = None;
+                local.reset();
+            } else if !stopping && (far || !clear) {
+                backing = Some((from, kappa, true));
+                continue;
+            } else {
+                car = next;
+                t += params.control_period_s;
+                samples.push(DriveSample {
+                    t_s: t,
+                    pose: car.pose,
+                    speed: car.speed,
+                    steer_rad: car.steer,
+                    clearance_m: footprint_clearance(map, vehicle, &car.pose),
+                    plan_cpu_s: 0.0,
+                });
+                continue;
+            }
         }
         let clock = cpu_time::ThreadTime::try_now().ok();
         let cmd = local.plan(
@@ -302,16 +414,22 @@ pub fn drive(
         );
         let plan_cpu_s = clock.map_or(0.0, |c| c.elapsed().as_secs_f64());
         let (speed, curvature) = if cmd.feasible {
-            (cmd.speed, cmd.curvature)
+            // The band's first segment holds its mean speed; within one control period the
+            // vehicle can only get acc_lim·T closer to it.
+            let step = teb.acc_lim_x * params.control_period_s;
+            (
+                cmd.speed.clamp(car.speed - step, car.speed + step),
+                cmd.curvature,
+            )
         } else {
             // The band collides: brake, replan the global path from here, start a new band.
             replans += 1;
             if replans > params.max_replans {
                 break DriveOutcome::Blocked(format!("{} replans", replans - 1));
             }
-            match plan(map, car.pose.xy(), goal.xy(), planner) {
-                Ok(p) => {
-                    path = p.points;
+            match global(car.pose) {
+                Ok((p, _)) => {
+                    path = p;
                     near = 0;
                     best_remaining = f64::INFINITY;
                 }
@@ -339,8 +457,9 @@ pub fn drive(
     };
     Ok(DriveReport {
         outcome,
-        global_path: global,
+        global_path_m,
         samples,
         replans,
+        recoveries,
     })
 }

@@ -18,6 +18,7 @@ pub mod check;
 pub mod costmap;
 pub mod coverage;
 pub mod drive;
+pub mod hybrid_astar;
 pub mod localization;
 pub mod path;
 pub mod pure_pursuit;

@@ -113,6 +113,12 @@ fn check_drive(r: &DriveReport, what: &str) {
     );
     let vmax = r.samples.iter().map(|s| s.speed.abs()).fold(0.0, f64::max);
     assert!(vmax <= 0.5 * 1.02, "{what}: drove at {vmax:.3} m/s");
+    // The paper's 0.2 m/s² (acc_lim_x), cycle to cycle.
+    assert!(
+        r.max_accel_mps2() <= 0.2 * 1.01,
+        "{what}: accelerated at {:.3} m/s²",
+        r.max_accel_mps2()
+    );
 }
 
 #[test]

@@ -1,5 +1,6 @@
 //! `orchard grid`: the second paper's height-filtered occupancy grid from a bag and a
-//! trajectory, saved in the `map_server` format, and A* global paths over its inflated costmap.
+//! trajectory, saved in the `map_server` format, A* global paths over its inflated costmap, and
+//! drives from a start to a goal with A* and the TEB local planner.
 
 use std::path::PathBuf;
 
@@ -21,6 +22,9 @@ pub enum Command {
     Build(BuildArgs),
     /// Plan an A* path over a grid's inflated costmap.
     Plan(PlanArgs),
+    /// Drive a vehicle (by default the project's 1.5 m × 3 m one) from a start to a goal: A*
+    /// global path, TEB local planner.
+    Drive(DriveArgs),
 }
 
 /// Height filter presets.
@@ -127,6 +131,117 @@ pub struct PlanArgs {
     json: bool,
 }
 
+/// Arguments of `orchard grid drive`.
+#[derive(clap::Args)]
+pub struct DriveArgs {
+    /// Grid YAML written by `orchard grid build` (or any `map_server` map).
+    map: PathBuf,
+    /// Start `x,y` or `x,y,heading_deg` (m, map frame); without a heading, the global path's.
+    #[arg(long, value_parser = parse_pose, allow_hyphen_values = true)]
+    from: PoseArg,
+    /// Goal `x,y` or `x,y,heading_deg`; without a heading, the global path's at its end.
+    #[arg(long, value_parser = parse_pose, allow_hyphen_values = true)]
+    to: PoseArg,
+    /// Inscribed radius for the global planner (m); default half the vehicle's width.
+    #[arg(long)]
+    inscribed_radius: Option<f64>,
+    /// Inflation radius (m).
+    #[arg(long, default_value_t = 1.5)]
+    inflation_radius: f64,
+    /// Cost decay rate beyond the inscribed radius (1/m).
+    #[arg(long, default_value_t = 10.0)]
+    cost_scaling_factor: f64,
+    /// Weight of a cell's cost against distance in A*.
+    #[arg(long, default_value_t = 3.0)]
+    cost_weight: f64,
+    /// Unknown cells may be crossed by the global path.
+    #[arg(long)]
+    allow_unknown: bool,
+    /// Top speed (m/s); the second paper's `max_vel_x` 0.5.
+    #[arg(long, default_value_t = 0.5)]
+    max_speed: f64,
+    /// Reverse speed allowed (m/s); 0 drives forwards only.
+    #[arg(long, default_value_t = 0.0)]
+    reverse_speed: f64,
+    /// Acceleration limit (m/s²); the paper's `acc_lim_x` 0.2.
+    #[arg(long, default_value_t = 0.2)]
+    acc_lim: f64,
+    /// Least distance between the footprint and an obstacle (m); the paper's 0.25.
+    #[arg(long, default_value_t = 0.25)]
+    min_obstacle_dist: f64,
+    /// Distance along the global path to the local goal (m).
+    #[arg(long, default_value_t = 10.0)]
+    lookahead: f64,
+    /// Global planner: `hybrid` (Hybrid A* over poses within the turning radius) or `grid`
+    /// (the second paper's 8-connected A*).
+    #[arg(long, value_enum, default_value_t = GlobalArg::Hybrid)]
+    global_planner: GlobalArg,
+    /// Vehicle width (m); the default vehicle's 1.5.
+    #[arg(long, default_value_t = 1.5)]
+    vehicle_width: f64,
+    /// Vehicle length (m).
+    #[arg(long, default_value_t = 3.0)]
+    vehicle_length: f64,
+    /// Rear axle to the front of the vehicle (m).
+    #[arg(long, default_value_t = 2.5)]
+    front_overhang: f64,
+    /// Wheelbase (m).
+    #[arg(long, default_value_t = 1.9)]
+    wheelbase: f64,
+    /// Largest steering angle (degrees); with the wheelbase it sets the turning radius
+    /// (θ̇ = α·v/L, the first paper's model).
+    #[arg(long, default_value_t = 30.0)]
+    max_steer_deg: f64,
+    /// Give up after this long (s); default 3 × the path at top speed + 60 s.
+    #[arg(long)]
+    max_time: Option<f64>,
+    /// Write the drive as CSV (`t,x,y,heading,speed,steer,clearance,plan_cpu_ms`).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Print one JSON object.
+    #[arg(long)]
+    json: bool,
+}
+
+/// `--global-planner` values.
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum GlobalArg {
+    /// Hybrid A* (Dolgov et al.), drivable by the vehicle.
+    Hybrid,
+    /// The paper's grid A*.
+    Grid,
+}
+
+/// A start or goal: position, and the heading if given.
+#[derive(Debug, Clone, Copy)]
+pub struct PoseArg {
+    xy: Vec2,
+    heading_rad: Option<f64>,
+}
+
+fn parse_pose(s: &str) -> Result<PoseArg, String> {
+    let bad = || format!("expected `x,y` or `x,y,heading_deg` in metres and degrees, got {s:?}");
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|t| t.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| bad())?;
+    if v.iter().any(|x| !x.is_finite()) {
+        return Err(bad());
+    }
+    match v.as_slice() {
+        [x, y] => Ok(PoseArg {
+            xy: Vec2::new(*x, *y),
+            heading_rad: None,
+        }),
+        [x, y, h] => Ok(PoseArg {
+            xy: Vec2::new(*x, *y),
+            heading_rad: Some(h.to_radians()),
+        }),
+        _ => Err(bad()),
+    }
+}
+
 fn parse_point(s: &str) -> Result<Vec2, String> {
     let v: Vec<f64> = s
         .split(',')
@@ -144,6 +259,7 @@ pub fn run(c: Command) -> anyhow::Result<()> {
     match c {
         Command::Build(a) => build(a),
         Command::Plan(a) => plan_cmd(a),
+        Command::Drive(a) => drive_cmd(a),
     }
 }
 
@@ -272,12 +388,9 @@ fn finite_or_null(v: f64) -> serde_json::Value {
     }
 }
 
-fn plan_cmd(a: PlanArgs) -> anyhow::Result<()> {
-    if let Some(out) = &a.out {
-        super::check_output_folder(out, "--out")?;
-    }
-    let f = read_map_server(&a.map)?;
-    let grid = OccupancyGrid {
+fn read_grid(path: &std::path::Path) -> anyhow::Result<OccupancyGrid> {
+    let f = read_map_server(path)?;
+    Ok(OccupancyGrid {
         geometry: GridGeometry {
             resolution_m: f.resolution_m,
             origin: Vec2::new(f.origin[0], f.origin[1]),
@@ -285,7 +398,14 @@ fn plan_cmd(a: PlanArgs) -> anyhow::Result<()> {
             height: f.height,
         },
         cells: f.cells,
-    };
+    })
+}
+
+fn plan_cmd(a: PlanArgs) -> anyhow::Result<()> {
+    if let Some(out) = &a.out {
+        super::check_output_folder(out, "--out")?;
+    }
+    let grid = read_grid(&a.map)?;
     let costmap = Costmap::inflate(
         &grid,
         &InflationParams {
@@ -331,6 +451,161 @@ fn plan_cmd(a: PlanArgs) -> anyhow::Result<()> {
             path.cost,
             path.expanded,
             path.min_clearance_m
+        );
+    }
+    Ok(())
+}
+
+fn drive_cmd(a: DriveArgs) -> anyhow::Result<()> {
+    use orchard_nav::drive::{drive, DriveOutcome, DriveParams, GlobalPlanner};
+    use orchard_nav::hybrid_astar::HybridParams;
+    use orchard_nav::teb::TebParams;
+    use orchard_nav::{SteeringModel, VehicleParams};
+
+    if let Some(out) = &a.out {
+        super::check_output_folder(out, "--out")?;
+    }
+    let vehicle = VehicleParams {
+        wheelbase_m: a.wheelbase,
+        max_steer_rad: a.max_steer_deg.to_radians(),
+        width_m: a.vehicle_width,
+        length_m: a.vehicle_length,
+        front_overhang_m: a.front_overhang,
+        ..VehicleParams::orchard_default(SteeringModel::Paper)
+    };
+    vehicle.validate().map_err(|e| anyhow::anyhow!("{e}"))?;
+    let grid = read_grid(&a.map)?;
+    let inscribed = a.inscribed_radius.unwrap_or(0.5 * vehicle.width_m);
+    let costmap = Costmap::inflate(
+        &grid,
+        &InflationParams {
+            inscribed_radius_m: inscribed,
+            inflation_radius_m: a.inflation_radius,
+            cost_scaling_factor: a.cost_scaling_factor,
+        },
+    )
+    .map_err(|e| anyhow::anyhow!("costmap: {e}"))?;
+    let planner = PlannerParams {
+        cost_weight: a.cost_weight,
+        allow_unknown: a.allow_unknown,
+    };
+    // Headings not given are the global path's at either end.
+    let path = plan(&costmap, a.from.xy, a.to.xy, &planner)
+        .with_context(|| format!("planning on {}", a.map.display()))?;
+    let direction = |from: usize, to: usize| {
+        let (p, q) = (path.points[from], path.points[to]);
+        (q.y - p.y).atan2(q.x - p.x)
+    };
+    let span = 20.min(path.points.len() - 1);
+    let last = path.points.len() - 1;
+    let start_heading = a.from.heading_rad.unwrap_or_else(|| direction(0, span));
+    let goal_heading =
+        a.to.heading_rad
+            .unwrap_or_else(|| direction(last - span, last));
+    let mut teb = TebParams::paper(&vehicle);
+    teb.max_vel_x = a.max_speed;
+    teb.max_vel_x_backwards = a.reverse_speed;
+    teb.acc_lim_x = a.acc_lim;
+    teb.min_obstacle_dist_m = a.min_obstacle_dist;
+    teb.max_vel_theta = a.max_speed * vehicle.max_curvature();
+    teb.validate().map_err(|e| anyhow::anyhow!("{e}"))?;
+    if !(a.lookahead.is_finite() && a.lookahead > 0.0) {
+        anyhow::bail!(
+            "--lookahead must be a positive distance, got {}",
+            a.lookahead
+        );
+    }
+    let global = match a.global_planner {
+        GlobalArg::Grid => GlobalPlanner::Grid,
+        GlobalArg::Hybrid => GlobalPlanner::Hybrid(HybridParams {
+            reverse_factor: if a.reverse_speed > 0.0 { 2.0 } else { 0.0 },
+            ..Default::default()
+        }),
+    };
+    let params = DriveParams {
+        global,
+        lookahead_m: a.lookahead,
+        max_time_s: a.max_time,
+        ..Default::default()
+    };
+    let start = nalgebra::Vector3::new(a.from.xy.x, a.from.xy.y, start_heading);
+    let goal = nalgebra::Vector3::new(a.to.xy.x, a.to.xy.y, goal_heading);
+    let r = drive(&costmap, &vehicle, &teb, &planner, start, goal, &params)
+        .with_context(|| format!("driving on {}", a.map.display()))?;
+    if let Some(out) = &a.out {
+        let mut text = String::from("t,x,y,heading,speed,steer,clearance,plan_cpu_ms\n");
+        for s in &r.samples {
+            text.push_str(&format!(
+                "{:.2},{:.3},{:.3},{:.4},{:.3},{:.4},{:.3},{:.3}\n",
+                s.t_s,
+                s.pose.x,
+                s.pose.y,
+                s.pose.z,
+                s.speed,
+                s.steer_rad,
+                s.clearance_m,
+                1e3 * s.plan_cpu_s
+            ));
+        }
+        orchard_io::atomic::write_atomic(out, text.as_bytes())?;
+    }
+    let cpu = r.plan_cpu_sorted();
+    let quantile = |q: f64| cpu[((cpu.len() - 1) as f64 * q).round() as usize];
+    let mean_cpu = cpu.iter().sum::<f64>() / cpu.len() as f64;
+    let end = r.samples.last().expect("a drive has its start sample");
+    let outcome = match &r.outcome {
+        DriveOutcome::Reached => "reached".to_string(),
+        DriveOutcome::Stalled => "stalled".to_string(),
+        DriveOutcome::TimedOut => "timed out".to_string(),
+        DriveOutcome::Blocked(why) => format!("blocked: {why}"),
+    };
+    if a.json {
+        println!(
+            "{}",
+            serde_json::json!({
+                "outcome": outcome,
+                "reached": r.outcome == DriveOutcome::Reached,
+                "time_s": r.time_s(),
+                "length_m": r.length_m(),
+                "global_path_m": r.global_path_m,
+                "replans": r.replans,
+                "recoveries": r.recoveries,
+                "min_clearance_m": finite_or_null(r.min_clearance_m()),
+                "max_speed_mps": r.samples.iter().map(|s| s.speed.abs()).fold(0.0, f64::max),
+                "max_accel_mps2": r.max_accel_mps2(),
+                "goal_error_m": (end.pose.xy() - goal.xy()).norm(),
+                "plan_cpu_ms": {
+                    "mean": 1e3 * mean_cpu,
+                    "median": 1e3 * quantile(0.5),
+                    "p99": 1e3 * quantile(0.99),
+                    "max": 1e3 * quantile(1.0),
+                },
+            })
+        );
+    } else {
+        println!(
+            "{outcome} in {:.1} s over {:.2} m (global path {:.2} m), {} replans, {} recoveries, footprint {:.2} m from the nearest obstacle at closest",
+            r.time_s(),
+            r.length_m(),
+            r.global_path_m,
+            r.replans,
+            r.recoveries,
+            r.min_clearance_m()
+        );
+        println!(
+            "local planner CPU per cycle: mean {:.1} ms, median {:.1}, 99th percentile {:.1}, max {:.1}",
+            1e3 * mean_cpu,
+            1e3 * quantile(0.5),
+            1e3 * quantile(0.99),
+            1e3 * quantile(1.0)
+        );
+    }
+    if r.outcome != DriveOutcome::Reached {
+        anyhow::bail!(
+            "the drive did not reach the goal ({outcome}); it ended at ({:.2}, {:.2}), {:.2} m from it",
+            end.pose.x,
+            end.pose.y,
+            (end.pose.xy() - goal.xy()).norm()
         );
     }
     Ok(())

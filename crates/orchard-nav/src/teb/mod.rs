@@ -72,7 +72,7 @@ impl Default for TebWeights {
             acc_lim_x: 1000.0,
             kinematics_nh: 10000.0,
             turning_radius: 100000.0,
-            forward_drive: 1.0,
+            forward_drive: 1000.0,
             curvature_rate: 1.0,
             obstacle: 10000.0,
             costmap: 1.0,
