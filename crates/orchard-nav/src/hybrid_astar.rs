@@ -11,7 +11,8 @@
 //! the obstacles along it. A step costs its length, weighted by the costmap's cost as the grid
 //! A*'s, plus penalties for curvature and for changing curvature. The heuristic is the larger
 //! of the Euclidean distance and the obstacle-aware distance to the goal from a Dijkstra search
-//! on a coarse grid; every few expansions a Dubins path to the goal (forwards) is tried and, if
+//! on a coarse grid (0.25 m cells, one passable where any of its cells lets the vehicle's centre
+//! through, which is also what a pose needs of the ground under it); every few expansions a Dubins path to the goal (forwards) is tried and, if
 //! clear, ends the search (the "analytic expansion").
 
 use std::cmp::Reverse;
@@ -128,17 +129,17 @@ struct Search<'a> {
     field: DistanceField<'a>,
     footprint: Footprint,
     params: HybridParams,
+    heuristic: Heuristic,
+    /// Where the vehicle stands, and how far around it unseen ground is taken as ground: a
+    /// lidar ahead of the vehicle never saw what the vehicle stood on when it started.
+    start: Vec2,
+    standing_m: f64,
 }
 
 impl Search<'_> {
     fn pose_clear(&self, p: &Vector3<f64>) -> bool {
-        let Some((cx, cy)) = self.map.geometry.cell_of(p.xy()) else {
-            return false;
-        };
-        if !self.params.allow_unknown && self.map.cost(cx, cy) == NO_INFORMATION {
-            return false;
-        }
-        self.footprint.clearance(&self.field, p) >= self.params.clearance_m
+        (self.heuristic.passable(p.xy()) || (p.xy() - self.start).norm() <= self.standing_m)
+            && self.footprint.clearance(&self.field, p) >= self.params.clearance_m
     }
 
     /// Mean costmap cost (0-1) at the pose's reference point.
@@ -173,6 +174,7 @@ struct Heuristic {
     width: usize,
     height: usize,
     dist: Vec<f64>,
+    passable: Vec<bool>,
 }
 
 impl Heuristic {
@@ -243,17 +245,30 @@ impl Heuristic {
             width,
             height,
             dist,
+            passable,
         }
     }
 
-    fn at(&self, p: Vec2) -> f64 {
+    fn cell(&self, p: Vec2) -> Option<usize> {
         let x = ((p.x - self.origin.x) / HEURISTIC_CELL_M).floor();
         let y = ((p.y - self.origin.y) / HEURISTIC_CELL_M).floor();
         if x < 0.0 || y < 0.0 || x as usize >= self.width || y as usize >= self.height {
-            return f64::INFINITY;
+            return None;
         }
+        Some(y as usize * self.width + x as usize)
+    }
+
+    fn at(&self, p: Vec2) -> f64 {
         // One coarse cell's diagonal of slack keeps it from overestimating much.
-        (self.dist[y as usize * self.width + x as usize] - 2.0 * HEURISTIC_CELL_M).max(0.0)
+        self.cell(p).map_or(f64::INFINITY, |i| {
+            (self.dist[i] - 2.0 * HEURISTIC_CELL_M).max(0.0)
+        })
+    }
+
+    /// Whether the coarse cell of `p` holds a fine cell the vehicle's centre may enter: a
+    /// few unknown cells the sensor missed inside seen ground do not block a pose.
+    fn passable(&self, p: Vec2) -> bool {
+        self.cell(p).is_some_and(|i| self.passable[i])
     }
 }
 
@@ -270,6 +285,9 @@ pub fn plan_hybrid(
         field: DistanceField::new(map),
         footprint: Footprint::covering(vehicle, 5),
         params: *params,
+        heuristic: Heuristic::new(map, goal.xy(), params.allow_unknown),
+        start: start.xy(),
+        standing_m: vehicle.length_m,
     };
     for (which, p) in [("start", start), ("goal", goal)] {
         if map.geometry.cell_of(p.xy()).is_none() {
@@ -291,8 +309,18 @@ pub fn plan_hybrid(
             });
         }
     }
-    let heuristic = Heuristic::new(map, goal.xy(), params.allow_unknown);
-    let h = |p: &Vector3<f64>| heuristic.at(p.xy()).max((p.xy() - goal.xy()).norm());
+    let h = |p: &Vector3<f64>| {
+        let euclid = (p.xy() - goal.xy()).norm();
+        let grid = search.heuristic.at(p.xy());
+        if grid.is_finite() {
+            grid.max(euclid)
+        } else if (p.xy() - search.start).norm() <= search.standing_m {
+            // Unseen ground the vehicle stands on: the Dijkstra did not reach it.
+            euclid
+        } else {
+            f64::INFINITY
+        }
+    };
     if !h(&start).is_finite() {
         return Err(PlanError::NoPath { expanded: 0 });
     }
@@ -376,6 +404,10 @@ pub fn plan_hybrid(
                 if closed.get(&k).is_some_and(|&gc| gc <= g) {
                     continue;
                 }
+                let f = g + h(&p);
+                if !f.is_finite() {
+                    continue;
+                }
                 nodes.push(Node {
                     pose: p,
                     g,
@@ -383,7 +415,7 @@ pub fn plan_hybrid(
                     reverse,
                     parent: Some(i),
                 });
-                open.push(Reverse((OrderedFloat(g + h(&p)), nodes.len() - 1)));
+                open.push(Reverse((OrderedFloat(f), nodes.len() - 1)));
             }
         }
     }
