@@ -383,8 +383,16 @@ pub fn drive(
             let far = (next.pose.xy() - from).norm() >= params.backup_m;
             let clear = footprint_clearance(map, vehicle, &next.pose) > teb.min_obstacle_dist_m;
             if stopping && car.speed.abs() < 1e-9 {
+                // Replan from where the recovery left the vehicle: a Hybrid A* path starts in
+                // its heading.
                 backing = None;
                 local.reset();
+                if let Ok((p, _)) = global(car.pose) {
+                    path = p;
+                    near = 0;
+                    best_remaining = f64::INFINITY;
+                    continue;
+                }
             } else if !stopping && (far || !clear) {
                 backing = Some((from, kappa, true));
                 continue;
