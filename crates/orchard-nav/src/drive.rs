@@ -17,7 +17,7 @@ use orchard_core::{wrap_angle, Vec2};
 use crate::astar::{plan, PlanError, PlannerParams};
 use crate::costmap::Costmap;
 use crate::hybrid_astar::{plan_hybrid, HybridParams};
-use crate::teb::{DistanceField, Footprint, TebParams, TebPlanner};
+use crate::teb::{DistanceField, Footprint, TebParams, TebPlanner, VehicleState};
 use crate::vehicle::VehicleParams;
 
 /// Which global planner a drive follows.
@@ -413,9 +413,11 @@ pub fn drive(
         let clock = cpu_time::ThreadTime::try_now().ok();
         let cmd = local.plan(
             &field,
-            car.pose,
-            car.speed,
-            vehicle.curvature_of_steer(car.steer),
+            &VehicleState {
+                pose: car.pose,
+                speed: car.speed,
+                curvature: vehicle.curvature_of_steer(car.steer),
+            },
             &path[near..=end],
             local_goal,
             final_stretch,

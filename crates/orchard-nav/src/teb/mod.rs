@@ -16,7 +16,17 @@
 //! - it is solved by Levenberg–Marquardt ([`solve`]), a few inner iterations inside outer ones
 //!   between which the band is resized so every ΔTᵢ stays near `dt_ref` (TEB's `autoResize`);
 //! - each control cycle warm-starts from the last band: the poses the vehicle has passed are
-//!   pruned and the first pose moved to the vehicle.
+//!   pruned and the first pose moved to the vehicle; the first segment's curvature is tied to
+//!   the vehicle's steering by the curvature-rate limit, as its speed is by the acceleration;
+//! - a fresh band starts kinematically feasible: a pure-pursuit rollout along the global path
+//!   within the turning radius, and the Dubins path to the goal; both are optimised and the
+//!   cheaper kept, and every few cycles they are tried again beside the warm band (TEB's
+//!   homotopy planner keeps several candidates in the same way);
+//! - a goal on the way (not the final one) fixes the band's last position but leaves its
+//!   heading to the optimiser: the global path's direction there may be one the vehicle cannot
+//!   turn to in time;
+//! - the command is the band's first stretch, saturated to the limits (TEB's
+//!   `saturateVelocity`), the steering averaged over its first `command_lookahead_m`.
 //!
 //! The obstacle distance is read from the costmap's distance transform ([`field`]) rather than
 //! from obstacle points, which is equivalent for point obstacles and needs no clustering.
@@ -428,6 +438,17 @@ impl Band {
     }
 }
 
+/// The vehicle at the start of a cycle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VehicleState {
+    /// Rear-axle pose (x, y, θ).
+    pub pose: Vector3<f64>,
+    /// Speed (m/s).
+    pub speed: f64,
+    /// Curvature its steering angle gives (1/m).
+    pub curvature: f64,
+}
+
 /// What one planning cycle gives the controller.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TebCommand {
@@ -493,8 +514,7 @@ impl TebPlanner {
         self.band = None;
     }
 
-    /// One cycle: the vehicle is at `start` moving at `start_speed` on a curvature of
-    /// `start_curvature` (its steering angle's); the band is warm-started
+    /// One cycle: the vehicle is as `vehicle` says; the band is warm-started
     /// (or built along `reference`, a polyline of the global path between them), ends at
     /// `goal`, and is optimised. `stop_at_goal` asks the band to come to rest there, in the
     /// goal's heading; otherwise the goal is a point on the way, its heading only the first
@@ -503,14 +523,17 @@ impl TebPlanner {
     pub fn plan(
         &mut self,
         field: &DistanceField,
-        start: Vector3<f64>,
-        start_speed: f64,
-        start_curvature: f64,
+        vehicle: &VehicleState,
         reference: &[Vec2],
         goal: Vector3<f64>,
         stop_at_goal: bool,
     ) -> TebCommand {
         let p = self.params;
+        let VehicleState {
+            pose: start,
+            speed: start_speed,
+            curvature: start_curvature,
+        } = *vehicle;
         let spacing = p.max_vel_x * p.dt_ref_s;
         let reference = &thin(reference, REFERENCE_SPACING_M);
         let problem = terms::Problem {
@@ -550,7 +573,7 @@ impl TebPlanner {
             }
             _ => None,
         };
-        let fresh = warm.is_none() || self.cycle % p.fresh_candidates_every.max(1) == 0;
+        let fresh = warm.is_none() || self.cycle.is_multiple_of(p.fresh_candidates_every.max(1));
         let (band, cost) = match warm {
             Some(w) if !fresh => w,
             warm => {

@@ -58,7 +58,17 @@ fn converge(map: &Costmap, start: Vector3<f64>, goal: Vector3<f64>, cycles: usiz
         .expect("a global path")
         .points;
     for _ in 0..cycles {
-        t.plan(&field, start, 0.0, 0.0, &reference, goal, true);
+        t.plan(
+            &field,
+            &VehicleState {
+                pose: start,
+                speed: 0.0,
+                curvature: 0.0,
+            },
+            &reference,
+            goal,
+            true,
+        );
     }
     t.band().unwrap().clone()
 }
