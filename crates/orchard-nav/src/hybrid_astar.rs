@@ -24,7 +24,7 @@ use ordered_float::OrderedFloat;
 
 use crate::astar::PlanError;
 use crate::costmap::{Costmap, INSCRIBED, NO_INFORMATION};
-use crate::teb::{DistanceField, Footprint};
+use crate::teb::{arc_step as arc, DistanceField, Footprint};
 use crate::vehicle::VehicleParams;
 
 /// Search settings.
@@ -106,22 +106,6 @@ struct Node {
     kappa: f64,
     reverse: bool,
     parent: Option<usize>,
-}
-
-/// The pose `ds` (signed) along an arc of curvature `kappa` from `p`.
-fn arc(p: &Vector3<f64>, kappa: f64, ds: f64) -> Vector3<f64> {
-    let dth = kappa * ds;
-    let (dx, dy) = if dth.abs() < 1e-9 {
-        (ds, 0.0)
-    } else {
-        (dth.sin() / kappa, (1.0 - dth.cos()) / kappa)
-    };
-    let (c, s) = (p.z.cos(), p.z.sin());
-    Vector3::new(
-        p.x + c * dx - s * dy,
-        p.y + s * dx + c * dy,
-        wrap_angle(p.z + dth),
-    )
 }
 
 struct Search<'a> {

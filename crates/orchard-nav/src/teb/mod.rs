@@ -660,8 +660,8 @@ fn thin(path: &[Vec2], spacing: f64) -> Vec<Vec2> {
     out
 }
 
-/// The pose `ds` along an arc of curvature `kappa` from `p`.
-fn arc_step(p: &Vector3<f64>, kappa: f64, ds: f64) -> Vector3<f64> {
+/// The pose `ds` (signed: negative backwards) along an arc of curvature `kappa` from `p`.
+pub(crate) fn arc_step(p: &Vector3<f64>, kappa: f64, ds: f64) -> Vector3<f64> {
     let dth = kappa * ds;
     let (dx, dy) = if dth.abs() < 1e-9 {
         (ds, 0.0)
