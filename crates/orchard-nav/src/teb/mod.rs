@@ -379,6 +379,38 @@ impl Band {
         })
     }
 
+    /// Times the band as the fastest drive along it within `v_max` and `acc`: from
+    /// `start_speed`, and down to rest at the end when `stop`, so a fresh band starts within
+    /// the acceleration limit rather than at full speed from standstill.
+    pub fn retime(&mut self, start_speed: f64, v_max: f64, acc: f64, stop: bool) {
+        let n = self.poses.len();
+        let ds: Vec<f64> = self
+            .poses
+            .windows(2)
+            .map(|w| terms::segment(&w[0], &w[1]).arc.abs())
+            .collect();
+        let mut v = vec![v_max; n];
+        v[0] = start_speed.clamp(0.0, v_max);
+        for i in 1..n {
+            v[i] = v[i].min((v[i - 1].powi(2) + 2.0 * acc * ds[i - 1]).sqrt());
+        }
+        if stop {
+            v[n - 1] = 0.0;
+            for i in (0..n - 1).rev() {
+                v[i] = v[i].min((v[i + 1].powi(2) + 2.0 * acc * ds[i]).sqrt());
+            }
+        }
+        for i in 0..n - 1 {
+            let mean = 0.5 * (v[i] + v[i + 1]);
+            self.dts[i] = if mean > 1e-6 {
+                ds[i] / mean
+            } else {
+                (2.0 * ds[i] / acc).sqrt()
+            }
+            .max(0.05);
+        }
+    }
+
     /// Number of poses.
     pub fn len(&self) -> usize {
         self.poses.len()
@@ -595,6 +627,9 @@ impl TebPlanner {
                     p.max_vel_x,
                     p.min_turning_radius_m,
                 ));
+                for b in &mut candidates {
+                    b.retime(start_speed, p.max_vel_x, p.acc_lim_x, stop_at_goal);
+                }
                 candidates
                     .into_iter()
                     .map(|mut b| {

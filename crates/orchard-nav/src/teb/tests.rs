@@ -49,14 +49,15 @@ fn planner() -> TebPlanner {
     TebPlanner::new(TebParams::paper(&v), Footprint::covering(&v, 5)).unwrap()
 }
 
-/// Plans from `start` at rest to `goal` (stopping there) along the A* path, `cycles` times
-/// without moving, so the band converges.
+/// Plans from `start` at rest to `goal` (stopping there) along the Hybrid A* path, `cycles`
+/// times without moving, so the band converges.
 fn converge(map: &Costmap, start: Vector3<f64>, goal: Vector3<f64>, cycles: usize) -> Band {
     let field = DistanceField::new(map);
     let mut t = planner();
-    let reference = crate::astar::plan(map, start.xy(), goal.xy(), &Default::default())
-        .expect("a global path")
-        .points;
+    let reference =
+        crate::hybrid_astar::plan_hybrid(map, &vehicle(), start, goal, &Default::default())
+            .expect("a global path")
+            .points();
     for _ in 0..cycles {
         t.plan(
             &field,
@@ -118,7 +119,6 @@ fn a_free_straight_band_accelerates_cruises_and_stops_in_the_least_time() {
         .fold(0.0f64, |m, a| m.max(a.abs()));
     assert!(amax <= 0.2 * 1.15, "largest acceleration {amax:.3}");
     let lateral = band.poses.iter().map(|p| p.y.abs()).fold(0.0, f64::max);
-    // The A* path runs along cell centres, half a 5 cm cell off the line.
     assert!(lateral < 0.03, "strayed {lateral:.3} m off the line");
     // The intervals were resized towards dt_ref.
     let mean_dt = t / band.dts.len() as f64;
