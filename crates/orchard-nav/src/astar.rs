@@ -84,7 +84,7 @@ pub struct GridPath {
 }
 
 /// The eight neighbours of a cell.
-const STEPS: [(i64, i64); 8] = [
+pub(crate) const STEPS: [(i64, i64); 8] = [
     (1, 0),
     (-1, 0),
     (0, 1),

@@ -294,14 +294,15 @@ pub fn drive(
         speed: 0.0,
         steer: 0.0,
     };
-    let mut samples = vec![DriveSample {
-        t_s: 0.0,
-        pose: start,
-        speed: 0.0,
-        steer_rad: 0.0,
-        clearance_m: footprint_clearance(map, vehicle, &start),
-        plan_cpu_s: 0.0,
-    }];
+    let sample = |t_s: f64, car: &Chassis, plan_cpu_s: f64| DriveSample {
+        t_s,
+        pose: car.pose,
+        speed: car.speed,
+        steer_rad: car.steer,
+        clearance_m: footprint_clearance(map, vehicle, &car.pose),
+        plan_cpu_s,
+    };
+    let mut samples = vec![sample(0.0, &car, 0.0)];
     let (mut t, mut replans, mut near) = (0.0, 0usize, 0usize);
     let mut best_remaining = f64::INFINITY;
     let mut last_progress_t = 0.0;
@@ -399,14 +400,7 @@ pub fn drive(
             } else {
                 car = next;
                 t += params.control_period_s;
-                samples.push(DriveSample {
-                    t_s: t,
-                    pose: car.pose,
-                    speed: car.speed,
-                    steer_rad: car.steer,
-                    clearance_m: footprint_clearance(map, vehicle, &car.pose),
-                    plan_cpu_s: 0.0,
-                });
+                samples.push(sample(t, &car, 0.0));
                 continue;
             }
         }
@@ -456,14 +450,7 @@ pub fn drive(
             params.control_period_s,
         );
         t += params.control_period_s;
-        samples.push(DriveSample {
-            t_s: t,
-            pose: car.pose,
-            speed: car.speed,
-            steer_rad: car.steer,
-            clearance_m: footprint_clearance(map, vehicle, &car.pose),
-            plan_cpu_s,
-        });
+        samples.push(sample(t, &car, plan_cpu_s));
     };
     Ok(DriveReport {
         outcome,

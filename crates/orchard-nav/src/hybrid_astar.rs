@@ -22,7 +22,7 @@ use nalgebra::Vector3;
 use orchard_core::{wrap_angle, Vec2};
 use ordered_float::OrderedFloat;
 
-use crate::astar::PlanError;
+use crate::astar::{PlanError, STEPS};
 use crate::costmap::{Costmap, INSCRIBED, NO_INFORMATION};
 use crate::teb::{arc_step as arc, DistanceField, Footprint};
 use crate::vehicle::VehicleParams;
@@ -195,16 +195,7 @@ impl Heuristic {
                 continue;
             }
             let (x, y) = ((i % width) as i64, (i / width) as i64);
-            for (dx, dy) in [
-                (1, 0),
-                (-1, 0),
-                (0, 1),
-                (0, -1),
-                (1, 1),
-                (1, -1),
-                (-1, 1),
-                (-1, -1),
-            ] {
+            for (dx, dy) in STEPS {
                 let (nx, ny) = (x + dx, y + dy);
                 if nx < 0 || ny < 0 || nx >= width as i64 || ny >= height as i64 {
                     continue;

@@ -243,13 +243,11 @@ fn parse_pose(s: &str) -> Result<PoseArg, String> {
 }
 
 fn parse_point(s: &str) -> Result<Vec2, String> {
-    let v: Vec<f64> = s
-        .split(',')
-        .map(|t| t.trim().parse::<f64>())
-        .collect::<Result<_, _>>()
-        .map_err(|_| format!("expected `x,y` in metres, got {s:?}"))?;
-    match v.as_slice() {
-        [x, y] if x.is_finite() && y.is_finite() => Ok(Vec2::new(*x, *y)),
+    match parse_pose(s) {
+        Ok(PoseArg {
+            xy,
+            heading_rad: None,
+        }) => Ok(xy),
         _ => Err(format!("expected `x,y` in metres, got {s:?}")),
     }
 }
@@ -489,19 +487,24 @@ fn drive_cmd(a: DriveArgs) -> anyhow::Result<()> {
         cost_weight: a.cost_weight,
         allow_unknown: a.allow_unknown,
     };
-    // Headings not given are the global path's at either end.
-    let path = plan(&costmap, a.from.xy, a.to.xy, &planner)
-        .with_context(|| format!("planning on {}", a.map.display()))?;
-    let direction = |from: usize, to: usize| {
-        let (p, q) = (path.points[from], path.points[to]);
-        (q.y - p.y).atan2(q.x - p.x)
+    // Headings not given are the grid A* path's at either end (planned only then).
+    let (start_heading, goal_heading) = match (a.from.heading_rad, a.to.heading_rad) {
+        (Some(s), Some(g)) => (s, g),
+        (from, to) => {
+            let path = plan(&costmap, a.from.xy, a.to.xy, &planner)
+                .with_context(|| format!("planning on {}", a.map.display()))?;
+            let direction = |i: usize, j: usize| {
+                let (p, q) = (path.points[i], path.points[j]);
+                (q.y - p.y).atan2(q.x - p.x)
+            };
+            let last = path.points.len() - 1;
+            let span = 20.min(last);
+            (
+                from.unwrap_or_else(|| direction(0, span)),
+                to.unwrap_or_else(|| direction(last - span, last)),
+            )
+        }
     };
-    let span = 20.min(path.points.len() - 1);
-    let last = path.points.len() - 1;
-    let start_heading = a.from.heading_rad.unwrap_or_else(|| direction(0, span));
-    let goal_heading =
-        a.to.heading_rad
-            .unwrap_or_else(|| direction(last - span, last));
     let mut teb = TebParams::paper(&vehicle);
     teb.max_vel_x = a.max_speed;
     teb.max_vel_x_backwards = a.reverse_speed;

@@ -74,6 +74,20 @@ fn converge(map: &Costmap, start: Vector3<f64>, goal: Vector3<f64>, cycles: usiz
     t.band().unwrap().clone()
 }
 
+/// Every segment drives forwards within 5 % of the turning radius's curvature.
+fn assert_forward_within_turning_radius(band: &Band) {
+    let kappa_max = 1.0 / vehicle().min_turning_radius();
+    for i in 0..band.dts.len() {
+        let s = band.segment(i);
+        assert!(
+            s.curvature.abs() <= kappa_max * 1.05,
+            "segment {i} curvature {:.3} > {kappa_max:.3}",
+            s.curvature
+        );
+        assert!(s.speed > -1e-3, "segment {i} reverses");
+    }
+}
+
 fn accelerations(band: &Band) -> Vec<f64> {
     let v: Vec<f64> = (0..band.dts.len()).map(|i| band.segment(i).speed).collect();
     let mut a = vec![v[0] / band.dts[0]];
@@ -142,16 +156,7 @@ fn the_band_bends_round_a_post_and_keeps_its_distance() {
         .map(|p| fp.clearance(&field, p))
         .fold(f64::INFINITY, f64::min);
     assert!(clearance > 0.25 - 0.05, "closest {clearance:.3} m");
-    let kappa_max = 1.0 / vehicle().min_turning_radius();
-    for i in 0..band.dts.len() {
-        let s = band.segment(i);
-        assert!(
-            s.curvature.abs() <= kappa_max * 1.05,
-            "segment {i} curvature {:.3} > {kappa_max:.3}",
-            s.curvature
-        );
-        assert!(s.speed > -1e-3, "segment {i} reverses");
-    }
+    assert_forward_within_turning_radius(&band);
 }
 
 #[test]
@@ -163,16 +168,7 @@ fn a_sideways_goal_is_reached_within_the_turning_radius() {
         Vector3::new(10.0, 2.5, 0.0),
         25,
     );
-    let kappa_max = 1.0 / vehicle().min_turning_radius();
-    for i in 0..band.dts.len() {
-        let s = band.segment(i);
-        assert!(
-            s.curvature.abs() <= kappa_max * 1.05,
-            "segment {i} curvature {:.3} > {kappa_max:.3}",
-            s.curvature
-        );
-        assert!(s.speed > -1e-3, "segment {i} reverses");
-    }
+    assert_forward_within_turning_radius(&band);
     // Consecutive poses lie on common arcs: heading matches the chord's direction.
     for w in band.poses.windows(2) {
         let d = w[1].xy() - w[0].xy();
