@@ -133,6 +133,8 @@ def test_a_drive_that_cannot_start_says_why(orchard_bin, tmp_path):
     out, _ = built(orchard_bin, tmp_path)
     r = run_orchard(orchard_bin, "grid", "drive", out, "--from=-4,1,90,3", "--to=-4,9", check=False)
     assert r.returncode != 0 and "expected `x,y` or `x,y,heading_deg`" in r.stderr, r.stderr
+    r = run_orchard(orchard_bin, "grid", "drive", out, "--from=-4,1,90", "--to=-4,9,90", "--max-time=nan", check=False)
+    assert r.returncode != 0 and "--max-time must be a positive number of seconds" in r.stderr, r.stderr
     # A goal on a trunk: no global path, and nothing written.
     trace = tmp_path / "never.csv"
     r = run_orchard(orchard_bin, "grid", "drive", out, "--from=-4,1", "--to=0,0", "--out", trace, check=False)

@@ -512,6 +512,11 @@ fn drive_cmd(a: DriveArgs) -> anyhow::Result<()> {
     teb.min_obstacle_dist_m = a.min_obstacle_dist;
     teb.max_vel_theta = a.max_speed * vehicle.max_curvature();
     teb.validate().map_err(|e| anyhow::anyhow!("{e}"))?;
+    if let Some(t) = a.max_time {
+        if !(t.is_finite() && t > 0.0) {
+            anyhow::bail!("--max-time must be a positive number of seconds, got {t}");
+        }
+    }
     if !(a.lookahead.is_finite() && a.lookahead > 0.0) {
         anyhow::bail!(
             "--lookahead must be a positive distance, got {}",
