@@ -10,5 +10,7 @@ pub const BASE_LINK: &str = "base_link";
 pub const LIDAR_MOUNT: &str = "lidar_mount";
 /// The 2D laser scanner's own frame (rotates with the motor).
 pub const LASER: &str = "laser";
-/// RGB-D camera optical frame.
+/// RGB-D camera body frame (REP-103 axes: x forward, z up), fixed to the vehicle.
 pub const CAMERA: &str = "camera_link";
+/// RGB-D camera optical frame (x right, y down, z forward) of its images.
+pub const CAMERA_OPTICAL: &str = "camera_color_optical_frame";

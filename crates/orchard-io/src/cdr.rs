@@ -126,6 +126,26 @@ pub mod ros_string_seq {
     }
 }
 
+/// Serde helpers for `uint8[]` fields such as image data (`#[serde(with = "byte_seq")]`).
+///
+/// Serializing writes the bytes in one piece (the same wire format as a sequence of octets:
+/// a `u32` count and the bytes). Deserializing reads them as a sequence, so a corrupt count
+/// fails at the end of the input instead of allocating up to 4 GiB first.
+pub mod byte_seq {
+    use serde::de::{Deserialize, Deserializer};
+    use serde::ser::Serializer;
+
+    /// Serializes a CDR octet sequence.
+    pub fn serialize<S: Serializer>(v: &[u8], s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_bytes(v)
+    }
+
+    /// Deserializes a CDR octet sequence.
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<u8>, D::Error> {
+        Vec::<u8>::deserialize(d)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

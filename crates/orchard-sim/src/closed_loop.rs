@@ -372,6 +372,8 @@ pub fn run_closed_loop(
                         r.bag.write(r.topics.joints, t, &msg)?;
                     }
                 }
+                // The closed loop runs no camera (`core.camera` stays `None`).
+                Sensed::Frame(..) => {}
                 Sensed::SyncPulse { sync, reading } => {
                     let msg = record::motor_msg(sync, reading, MOTOR_RATE);
                     pilot_wall += timed(|| pilot.on_motor(&msg));

@@ -8,6 +8,7 @@
 //! would live in, so algorithms see the same bags a tractor would record.
 #![warn(missing_docs)]
 
+pub mod camera;
 pub mod closed_loop;
 pub mod driver;
 pub mod encoders;

@@ -4,11 +4,12 @@
 use nalgebra::{Isometry3, UnitQuaternion};
 use orchard_core::{frames, Stamp};
 use orchard_io::ros::{
-    Header, JointState, LaserScan, Odometry, Point, Pose, PoseWithCovariance, Quaternion,
+    CameraInfo, Header, Image, JointState, LaserScan, Odometry, Point, Pose, PoseWithCovariance, Quaternion,
     TFMessage, Transform, TransformStamped, Twist, TwistWithCovariance, Vector3,
 };
 use orchard_io::{BagWriter, IoError, TopicId};
 
+use crate::camera::{Intrinsics, RgbdCamera, RgbdFrame};
 use crate::encoders::EncoderReading;
 use crate::lidar::{ScanLine, ANGLE_STEP, BEAMS, BEAM_DT, FOV, RANGE_MAX, RANGE_MIN, SCAN_RATE_HZ};
 use crate::vehicle::{body_pose, VehicleState};
@@ -29,6 +30,12 @@ pub const TOPIC_SCAN: &str = "/lidar/scan";
 pub const TOPIC_ESTIMATE_POSE: &str = "/estimate/pose";
 /// The autopilot's drive command (closed loop only), 50 Hz.
 pub const TOPIC_CMD_DRIVE: &str = "/cmd/drive";
+/// Grey image of the RGB-D camera (`sensor_msgs/Image`, `mono8`).
+pub const TOPIC_CAMERA_IMAGE: &str = "/camera/color/image_raw";
+/// Depth aligned to the grey image (`sensor_msgs/Image`, `16UC1`, mm; 0 = no depth).
+pub const TOPIC_CAMERA_DEPTH: &str = "/camera/aligned_depth_to_color/image_raw";
+/// Calibration of the grey image (`sensor_msgs/CameraInfo`).
+pub const TOPIC_CAMERA_INFO: &str = "/camera/color/camera_info";
 /// Joint name of the commanded speed on [`TOPIC_CMD_DRIVE`] (position, m/s).
 pub const JOINT_CMD_SPEED: &str = "cmd_speed";
 /// Joint name of the commanded steering angle on [`TOPIC_CMD_DRIVE`] (position, rad).
@@ -86,6 +93,105 @@ pub fn static_tf_msg(t: Stamp, lidar_mount: &Isometry3<f64>) -> TFMessage {
             child_frame_id: frames::LIDAR_MOUNT.into(),
             transform: transform(lidar_mount),
         }],
+    }
+}
+
+/// `/tf_static` of the camera: base_link → camera_link → camera_color_optical_frame.
+pub fn camera_tf_msg(t: Stamp, camera: &RgbdCamera) -> TFMessage {
+    let optical = camera.body_mount.inverse() * camera.mount;
+    TFMessage {
+        transforms: vec![
+            TransformStamped {
+                header: Header::new(t, frames::BASE_LINK),
+                child_frame_id: frames::CAMERA.into(),
+                transform: transform(&camera.body_mount),
+            },
+            TransformStamped {
+                header: Header::new(t, frames::CAMERA),
+                child_frame_id: frames::CAMERA_OPTICAL.into(),
+                transform: transform(&optical),
+            },
+        ],
+    }
+}
+
+/// [`TOPIC_CAMERA_INFO`]: the camera's calibration (no distortion: the simulated lens is an
+/// ideal pinhole).
+pub fn camera_info_msg(t: Stamp, intr: &Intrinsics) -> CameraInfo {
+    let (fx, fy, cx, cy) = (intr.fx, intr.fy, intr.cx, intr.cy);
+    CameraInfo {
+        header: Header::new(t, frames::CAMERA_OPTICAL),
+        height: intr.height,
+        width: intr.width,
+        distortion_model: "plumb_bob".into(),
+        d: vec![0.0; 5],
+        k: [fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0],
+        r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+        p: [fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+        binning_x: 0,
+        binning_y: 0,
+        roi: Default::default(),
+    }
+}
+
+/// [`TOPIC_CAMERA_IMAGE`] (`mono8`) and [`TOPIC_CAMERA_DEPTH`] (`16UC1`, millimetres) of one
+/// frame.
+pub fn camera_image_msgs(t: Stamp, intr: &Intrinsics, frame: &RgbdFrame) -> (Image, Image) {
+    let header = Header::new(t, frames::CAMERA_OPTICAL);
+    let gray = Image {
+        header: header.clone(),
+        height: intr.height,
+        width: intr.width,
+        encoding: "mono8".into(),
+        is_bigendian: 0,
+        step: intr.width,
+        data: frame.gray.clone(),
+    };
+    let depth = Image {
+        header,
+        height: intr.height,
+        width: intr.width,
+        encoding: "16UC1".into(),
+        is_bigendian: 0,
+        step: intr.width * 2,
+        data: frame.depth_mm.iter().flat_map(|d| d.to_le_bytes()).collect(),
+    };
+    (gray, depth)
+}
+
+/// Topic handles of the camera streams.
+#[derive(Debug, Clone, Copy)]
+pub struct CameraTopics {
+    /// [`TOPIC_CAMERA_IMAGE`].
+    pub image: TopicId,
+    /// [`TOPIC_CAMERA_DEPTH`].
+    pub depth: TopicId,
+    /// [`TOPIC_CAMERA_INFO`].
+    pub info: TopicId,
+}
+
+impl CameraTopics {
+    /// Registers the camera topics on `bag`.
+    pub fn register(bag: &mut BagWriter) -> Result<Self, IoError> {
+        Ok(CameraTopics {
+            image: bag.add_topic::<Image>(TOPIC_CAMERA_IMAGE)?,
+            depth: bag.add_topic::<Image>(TOPIC_CAMERA_DEPTH)?,
+            info: bag.add_topic::<CameraInfo>(TOPIC_CAMERA_INFO)?,
+        })
+    }
+
+    /// Writes one frame taken at `t` (its info, image and depth) at log time `t`.
+    pub fn write_frame(
+        &self,
+        bag: &mut BagWriter,
+        t: Stamp,
+        intr: &Intrinsics,
+        frame: &RgbdFrame,
+    ) -> Result<(), IoError> {
+        let (gray, depth) = camera_image_msgs(t, intr, frame);
+        bag.write(self.info, t, &camera_info_msg(t, intr))?;
+        bag.write(self.image, t, &gray)?;
+        bag.write(self.depth, t, &depth)
     }
 }
 

@@ -1,6 +1,6 @@
 //! The simulation loop of a scripted drive: the human-like driver on a route at 100 Hz, on the
 //! simulation core shared with [`crate::closed_loop`] (physics at 1 kHz, sensors at their own
-//! rates and instants), everything recorded into a ROS 2 bag with the world and its ground truth.
+//! rates and instants, the RGB-D camera when asked for), everything recorded into a ROS 2 bag with the world and its ground truth.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -11,11 +11,12 @@ use orchard_io::BagWriter;
 use orchard_world::World;
 use serde::Serialize;
 
+use crate::camera::{self, Intrinsics, RgbdCamera};
 use crate::driver::HumanDriver;
 use crate::error::SimError;
-use crate::lidar::{MOTOR_RATE, SCAN_RATE_HZ};
+use crate::lidar::{mount_isometry, MOTOR_RATE, SCAN_RATE_HZ};
 use crate::obstacles::Obstacles;
-use crate::record::Topics;
+use crate::record::{camera_tf_msg, CameraTopics, Topics};
 use crate::route::{mapping_route, Route};
 pub use crate::stepper::START_NS;
 use crate::stepper::{Sensed, SimCore};
@@ -54,6 +55,8 @@ pub struct SimOptions {
     pub laps: u32,
     /// Cruise speed (m/s); the vehicle's limit caps it.
     pub cruise_mps: f64,
+    /// Frame rate of the RGB-D camera (Hz); `None` records no camera.
+    pub camera_rate_hz: Option<f64>,
 }
 
 impl Default for SimOptions {
@@ -62,6 +65,7 @@ impl Default for SimOptions {
             route: RouteKind::Mapping,
             laps: 2,
             cruise_mps: 1.8,
+            camera_rate_hz: None,
         }
     }
 }
@@ -69,6 +73,8 @@ impl Default for SimOptions {
 /// What a simulated drive produced.
 #[derive(Debug, Clone, Serialize)]
 pub struct SimReport {
+    /// Camera frames recorded (0 without a camera).
+    pub camera_frames: u64,
     /// The bag written.
     pub bag: PathBuf,
     /// World name.
@@ -117,6 +123,18 @@ pub fn simulate(
     let seed = world.config.seed;
     let (p0, h0, _) = route.at(0.0);
     let mut core = SimCore::new(world, p0.x, p0.y, h0, seed);
+    if let Some(rate) = opts.camera_rate_hz {
+        if !(rate.is_finite() && rate > 0.0 && rate <= 1000.0) {
+            return Err(SimError::InvalidOption {
+                name: "camera_rate_hz",
+                expected: "a rate in (0, 1000] Hz",
+                got: rate.to_string(),
+            });
+        }
+        let mount = mount_isometry(&world.config.vehicle.camera_mount);
+        let intr = Intrinsics::d455(camera::WIDTH, camera::HEIGHT);
+        core.camera = Some(RgbdCamera::new(mount, intr, rate, seed));
+    }
     let params = core.vehicle.params.clone();
     let cruise = opts.cruise_mps.min(params.max_speed);
     let mut driver = HumanDriver::new(
@@ -130,6 +148,10 @@ pub fn simulate(
 
     let mut bag = BagWriter::create(out)?;
     let topics = Topics::register(&mut bag)?;
+    let camera_topics = match core.camera {
+        Some(_) => Some(CameraTopics::register(&mut bag)?),
+        None => None,
+    };
     write_world_attachments(&mut bag, world)?;
     let mut meta = BTreeMap::new();
     meta.insert("world".to_string(), world.config.name.clone());
@@ -150,6 +172,14 @@ pub fn simulate(
     bag.metadata("orchard", &meta)?;
     write_vehicle_metadata(&mut bag, world)?;
     topics.write_static(&mut bag, Stamp(START_NS), &core.lidar.mount)?;
+    if let Some(cam) = &core.camera {
+        bag.write(
+            topics.tf_static,
+            Stamp(START_NS),
+            &camera_tf_msg(Stamp(START_NS), cam),
+        )?;
+    }
+    let intrinsics = core.camera.as_ref().map(|c| c.intrinsics);
 
     let max_sim_s = STANDSTILL_S * 2.0 + 3.0 * route.length() / cruise.max(0.1) + 120.0;
     let standstill_ns = (STANDSTILL_S * 1e9) as u64;
@@ -166,6 +196,11 @@ pub fn simulate(
             match ev {
                 Sensed::Truth(t, s) => topics.write_truth(&mut bag, t, &s)?,
                 Sensed::Encoders(t, e) => topics.write_encoders(&mut bag, t, &e)?,
+                Sensed::Frame(t, frame) => {
+                    if let (Some(ct), Some(intr)) = (&camera_topics, &intrinsics) {
+                        ct.write_frame(&mut bag, t, intr, &frame)?;
+                    }
+                }
                 Sensed::SyncPulse { .. } => {}
                 Sensed::Scan {
                     log,
@@ -235,6 +270,7 @@ pub fn simulate(
         real_time_factor: sim_seconds / wall_seconds.max(1e-9),
         messages: summary.messages,
         scans: core.scan_index,
+        camera_frames: core.frame_index,
         route_length_m: route.length(),
         distance_m: core.vehicle.state.odometer,
         min_clearance_m: min_clearance,

@@ -1,6 +1,7 @@
 //! The simulation core shared by the scripted drive ([`crate::run`]) and the closed loop
 //! ([`crate::closed_loop`]): vehicle physics at 1 kHz, the encoders at 50 Hz, ground truth at
-//! 100 Hz and the rotating lidar, every beam cast from the pose at its own instant.
+//! 100 Hz, the rotating lidar, every beam cast from the pose at its own instant, and the
+//! optional RGB-D camera.
 //!
 //! Each physics tick is [`SimCore::sense`] (what the sensors produce at this instant, in a
 //! fixed order) followed by [`SimCore::step`] (advance the vehicle by 1 ms under a command).
@@ -15,6 +16,7 @@ use orchard_world::World;
 use rand::SeedableRng;
 use rand_pcg::Pcg64Mcg;
 
+use crate::camera::{RgbdCamera, RgbdFrame};
 use crate::encoders::{EncoderReading, Encoders};
 use crate::error::SimError;
 use crate::lidar::{RotatingLidar, ScanLine, BEAMS, BEAM_DT};
@@ -30,6 +32,8 @@ pub(crate) const ENCODER_PERIOD_NS: u64 = 20_000_000;
 pub(crate) const SCAN_PERIOD_NS: u64 = 25_000_000;
 /// First sync pulse after the start (ns), so sensor instants do not all coincide.
 pub(crate) const SCAN_PHASE_NS: u64 = 500_000;
+/// First camera frame after the start (ns).
+pub(crate) const CAMERA_PHASE_NS: u64 = 3_000_000;
 /// Bag time of the simulation's t = 0 (ns): a fixed epoch keeps bags reproducible.
 pub const START_NS: u64 = 1_700_000_000_000_000_000;
 
@@ -64,6 +68,8 @@ pub(crate) enum Sensed {
     Truth(Stamp, VehicleState),
     /// Drive and steering encoders (50 Hz).
     Encoders(Stamp, EncoderReading),
+    /// An RGB-D frame, exposed at this tick (global shutter).
+    Frame(Stamp, Box<RgbdFrame>),
     /// A lidar sync pulse has passed: the motor encoder read at `sync` (reported at the first
     /// tick at or after the pulse).
     SyncPulse {
@@ -104,6 +110,10 @@ pub(crate) struct SimCore<'w> {
     /// Scan lines cast so far.
     pub scan_index: u64,
     scan_span_ns: u64,
+    /// The RGB-D camera, when the run records one.
+    pub camera: Option<RgbdCamera>,
+    /// Camera frames rendered so far.
+    pub frame_index: u64,
 }
 
 impl<'w> SimCore<'w> {
@@ -131,7 +141,15 @@ impl<'w> SimCore<'w> {
             next_pulse: SCAN_PHASE_NS,
             scan_index: 0,
             scan_span_ns: (BEAMS as f64 * BEAM_DT * 1e9).ceil() as u64,
+            camera: None,
+            frame_index: 0,
         }
+    }
+
+    /// Tick (ns) of camera frame `k`: frame instants at the camera's rate, on the 1 ms tick.
+    fn frame_tick(&self, rate_hz: f64, k: u64) -> u64 {
+        let t = CAMERA_PHASE_NS as f64 + k as f64 * 1e9 / rate_hz;
+        (t / PHYSICS_DT_NS as f64).round() as u64 * PHYSICS_DT_NS
     }
 
     /// Bag stamp of the current tick.
@@ -156,6 +174,14 @@ impl<'w> SimCore<'w> {
                 .encoders
                 .read(t_ns as f64 * 1e-9, s.wheel_angle, s.steer, &mut self.rng);
             sink(Sensed::Encoders(stamp, e))?;
+        }
+        if let Some(cam) = &self.camera {
+            if self.frame_tick(cam.rate_hz, self.frame_index) <= t_ns {
+                let body = body_pose(&self.vehicle.state);
+                let frame = cam.render(self.frame_index, &body, &self.world.scene);
+                sink(Sensed::Frame(stamp, Box::new(frame)))?;
+                self.frame_index += 1;
+            }
         }
         while self.next_pulse <= t_ns {
             let reading = self.lidar.motor.encoder(self.next_pulse as f64 * 1e-9);

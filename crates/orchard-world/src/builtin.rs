@@ -1,10 +1,11 @@
-//! Built-in worlds, selectable by name: `flat`, `steep`, `narrow` (see `worlds/*.toml`).
+//! Built-in worlds, selectable by name: `flat`, `steep`, `narrow`, `plot` (see `worlds/*.toml`).
 
 /// `(name, TOML text)` of every built-in world.
-pub const BUILTINS: [(&str, &str); 3] = [
+pub const BUILTINS: [(&str, &str); 4] = [
     ("flat", include_str!("../worlds/flat.toml")),
     ("steep", include_str!("../worlds/steep.toml")),
     ("narrow", include_str!("../worlds/narrow.toml")),
+    ("plot", include_str!("../worlds/plot.toml")),
 ];
 
 /// TOML text of a built-in world.

@@ -355,6 +355,8 @@ pub struct VehicleConfig {
     pub front_overhang_m: f64,
     /// Lidar motor base mount.
     pub lidar_mount: MountConfig,
+    /// RGB-D camera body frame (`camera_link`, REP-103 axes: x forward).
+    pub camera_mount: MountConfig,
 }
 
 /// `[noise]`: a named profile plus optional per-parameter overrides (each a field of
@@ -495,6 +497,10 @@ impl Default for VehicleConfig {
             lidar_mount: MountConfig {
                 xyz_m: [2.3, 0.0, 0.5],
                 rpy_deg: [0.0, 0.0, 0.0],
+            },
+            camera_mount: MountConfig {
+                xyz_m: [2.4, 0.0, 1.2],
+                rpy_deg: [0.0, 10.0, 0.0],
             },
         }
     }

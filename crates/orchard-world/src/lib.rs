@@ -7,6 +7,7 @@
 //! ```
 #![warn(missing_docs)]
 
+pub mod appearance;
 pub mod builtin;
 pub mod config;
 pub mod error;

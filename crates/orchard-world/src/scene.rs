@@ -256,6 +256,30 @@ impl Scene {
         key: u64,
         scratch: &mut CastScratch,
     ) -> Option<Hit> {
+        self.cast_with(origin, dir, max_range, Foliage::Porous(key), scratch)
+    }
+
+    /// Casts a ray that stops at a canopy's outer surface, as a camera sees a crown: the
+    /// same point of the crown whatever the ray, so a view of it is the same from every
+    /// viewpoint (a laser's porous free path is drawn per ray instead).
+    pub fn cast_opaque(
+        &self,
+        origin: Vec3,
+        dir: Vec3,
+        max_range: f64,
+        scratch: &mut CastScratch,
+    ) -> Option<Hit> {
+        self.cast_with(origin, dir, max_range, Foliage::Opaque, scratch)
+    }
+
+    fn cast_with(
+        &self,
+        origin: Vec3,
+        dir: Vec3,
+        max_range: f64,
+        foliage: Foliage,
+        scratch: &mut CastScratch,
+    ) -> Option<Hit> {
         // Steep rays find the ground quickly: search it first to bound the object search.
         // Shallow rays cross the ground band over a long stretch: find objects first instead.
         let band = self.ground_interval(origin, dir, max_range);
@@ -323,7 +347,9 @@ impl Scene {
                         continue;
                     }
                     scratch.stamp[k] = stamp;
-                    if let Some(h) = intersect(&self.objects[k].shape, origin, dir, limit, key, k) {
+                    if let Some(h) =
+                        intersect(&self.objects[k].shape, origin, dir, limit, foliage, k)
+                    {
                         limit = h.range;
                         best = Some(Hit {
                             object: Some(k),
@@ -511,8 +537,24 @@ impl Scene {
     }
 }
 
+/// How a ray meets a porous canopy.
+#[derive(Debug, Clone, Copy)]
+enum Foliage {
+    /// A laser: free path drawn from the ray's key.
+    Porous(u64),
+    /// A camera: the crown's outer surface.
+    Opaque,
+}
+
 /// Nearest intersection of a ray with one shape closer than `limit`.
-fn intersect(shape: &Shape, o: Vec3, d: Vec3, limit: f64, key: u64, id: usize) -> Option<Hit> {
+fn intersect(
+    shape: &Shape,
+    o: Vec3,
+    d: Vec3,
+    limit: f64,
+    foliage: Foliage,
+    id: usize,
+) -> Option<Hit> {
     match *shape {
         Shape::Cylinder {
             center,
@@ -628,6 +670,21 @@ fn intersect(shape: &Shape, o: Vec3, d: Vec3, limit: f64, key: u64, id: usize) -
             if t_in >= limit || density <= 0.0 {
                 return None;
             }
+            let key = match foliage {
+                Foliage::Porous(key) => key,
+                Foliage::Opaque => {
+                    if t1 <= 0.0 {
+                        return None; // inside the crown: the camera sees past it
+                    }
+                    let n = (q + dd * t1).component_mul(&Vec3::new(1.0, 1.0, k)).normalize();
+                    return Some(Hit {
+                        range: t1,
+                        material: Material::Foliage,
+                        cos_incidence: n.dot(&d).abs(),
+                        object: None,
+                    });
+                }
+            };
             let h = mix64(key ^ mix64(id as u64 + 0x5EED));
             let free_path = -unit_from_hash(h).ln() / density;
             let t = t_in + free_path;

@@ -24,6 +24,12 @@ pub struct Args {
     /// Output bag (.mcap).
     #[arg(long)]
     out: PathBuf,
+    /// Record the RGB-D camera (grey image, aligned depth and calibration; docs/bag-format.md).
+    #[arg(long)]
+    camera: bool,
+    /// Camera frame rate (Hz), with `--camera`.
+    #[arg(long, default_value_t = orchard_sim::camera::DEFAULT_RATE_HZ)]
+    camera_rate: f64,
     /// Seed; overrides the world file's.
     #[arg(long)]
     seed: Option<u64>,
@@ -44,7 +50,14 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         route: a.route,
         laps: a.laps,
         cruise_mps: a.speed,
+        camera_rate_hz: a.camera.then_some(a.camera_rate),
     };
+    if !(a.camera_rate.is_finite() && a.camera_rate > 0.0 && a.camera_rate <= 1000.0) {
+        anyhow::bail!(
+            "--camera-rate expects a rate in (0, 1000] Hz, got {}",
+            a.camera_rate
+        );
+    }
     let bar = if a.json {
         ProgressBar::hidden()
     } else {
@@ -77,6 +90,9 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             "messages      {} ({} scan lines)",
             report.messages, report.scans
         );
+        if report.camera_frames > 0 {
+            println!("camera frames {}", report.camera_frames);
+        }
         println!("min clearance {:.2} m", report.min_clearance_m);
         println!(
             "size          {:.1} MiB",

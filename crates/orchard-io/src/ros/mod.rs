@@ -22,7 +22,7 @@ pub use geometry_msgs::{
     TwistWithCovariance, Vector3,
 };
 pub use nav_msgs::Odometry;
-pub use sensor_msgs::{JointState, LaserScan};
+pub use sensor_msgs::{CameraInfo, Image, JointState, LaserScan, RegionOfInterest};
 pub use std_msgs::{Header, StringMsg};
 pub use tf2_msgs::TFMessage;
 
@@ -111,6 +111,12 @@ mod tests {
         check::<StringMsg>(&[]);
         check::<LaserScan>(&["std_msgs/Header", "builtin_interfaces/Time"]);
         check::<JointState>(&["std_msgs/Header", "builtin_interfaces/Time"]);
+        check::<Image>(&["std_msgs/Header", "builtin_interfaces/Time"]);
+        check::<CameraInfo>(&[
+            "std_msgs/Header",
+            "builtin_interfaces/Time",
+            "sensor_msgs/RegionOfInterest",
+        ]);
         check::<Point>(&[]);
         check::<Quaternion>(&[]);
         check::<Vector3>(&[]);
