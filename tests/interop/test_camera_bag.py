@@ -1,0 +1,165 @@
+"""The RGB-D camera streams of `orchard sim --camera` read with the reference ROS 2 readers,
+and their geometry checked against the bag's own ground truth.
+
+`rosbags` and `mcap_ros2` must decode the images and the calibration; the depth pixels,
+back-projected with the bag's `CameraInfo`, chained through its `/tf_static` and the true
+vehicle pose, must land on the ground under the vehicle and on the trunks of `truth.json`.
+"""
+import json
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+from rosbags.highlevel import AnyReader
+
+from conftest import run_orchard
+
+RATE_HZ = 2.0
+IMAGE = "/camera/color/image_raw"
+DEPTH = "/camera/aligned_depth_to_color/image_raw"
+INFO = "/camera/color/camera_info"
+
+
+@pytest.fixture(scope="module")
+def camera_bag(orchard_bin, tmp_path_factory):
+    bag = tmp_path_factory.mktemp("camera") / "plot.mcap"
+    out = run_orchard(orchard_bin, "sim", "--world", "plot", "--laps", "1", "--speed", "0.5",
+                      "--camera", "--camera-rate", RATE_HZ, "--out", bag, "--json")
+    return bag, json.loads(out.stdout)
+
+
+def stamp_ns(h):
+    return h.stamp.sec * 1_000_000_000 + h.stamp.nanosec
+
+
+def quat_matrix(q):
+    x, y, z, w = q.x, q.y, q.z, q.w
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def iso(rotation, translation):
+    m = np.eye(4)
+    m[:3, :3] = quat_matrix(rotation)
+    m[:3, 3] = [translation.x, translation.y, translation.z]
+    return m
+
+
+def read_all(bag):
+    with AnyReader([bag]) as r:
+        by_topic = {}
+        for con, _, raw in r.messages():
+            by_topic.setdefault(con.topic, []).append(r.deserialize(raw, con.msgtype))
+        attachments = {}
+    with open(bag, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        attachments = {a.name: a.data for a in reader.iter_attachments()}
+    return by_topic, json.loads(attachments["truth.json"])
+
+
+@pytest.fixture(scope="module")
+def camera_data(camera_bag):
+    bag, report = camera_bag
+    topics, truth = read_all(bag)
+    return report, topics, truth
+
+
+def test_both_readers_decode_the_camera_streams(camera_bag, camera_data):
+    bag, report = camera_bag
+    _, topics, _ = camera_data
+    n = report["camera_frames"]
+    assert n >= 0.9 * RATE_HZ * report["sim_seconds"]
+    for topic in (IMAGE, DEPTH, INFO):
+        assert len(topics[topic]) == n, topic
+    counts = {}
+    with open(bag, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for schema, channel, _, decoded in reader.iter_decoded_messages(topics=[IMAGE, DEPTH, INFO]):
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            if channel.topic == DEPTH:
+                assert schema.name == "sensor_msgs/msg/Image"
+                assert decoded.encoding == "16UC1" and decoded.step == 2 * decoded.width
+    assert counts == {IMAGE: n, DEPTH: n, INFO: n}
+    img, dep, info = topics[IMAGE][0], topics[DEPTH][0], topics[INFO][0]
+    assert (img.encoding, img.width, img.height, img.step) == ("mono8", 424, 240, 424)
+    assert len(img.data) == img.step * img.height and len(dep.data) == dep.step * dep.height
+    assert img.header.frame_id == dep.header.frame_id == info.header.frame_id == "camera_color_optical_frame"
+    # Table A4's colour K (1280 x 720) scaled to 424 x 240.
+    k = np.array(info.k).reshape(3, 3)
+    assert k[0, 0] == pytest.approx(588.422 * 424 / 1280, rel=1e-9)
+    assert k[1, 1] == pytest.approx(587.639 * 240 / 720, rel=1e-9)
+    stamps = np.array([stamp_ns(m.header) for m in topics[IMAGE]])
+    assert np.all(stamps == np.array([stamp_ns(m.header) for m in topics[DEPTH]]))
+    period = np.diff(stamps) * 1e-9
+    assert np.all(np.abs(period - 1.0 / RATE_HZ) <= 1e-3)
+
+
+def camera_in_body(topics):
+    frames = {}
+    for msg in topics["/tf_static"]:
+        for t in msg.transforms:
+            frames[(t.header.frame_id, t.child_frame_id)] = iso(t.transform.rotation, t.transform.translation)
+    return frames[("base_link", "camera_link")] @ frames[("camera_link", "camera_color_optical_frame")]
+
+
+def world_points(topics, index, body_in_cam):
+    """World points (N x 3) of frame `index`'s valid depth pixels and the base_link z."""
+    info = topics[INFO][index]
+    dep = topics[DEPTH][index]
+    k = np.array(info.k).reshape(3, 3)
+    depth = np.frombuffer(bytes(dep.data), dtype="<u2").reshape(dep.height, dep.width) * 1e-3
+    v, u = np.nonzero(depth > 0)
+    z = depth[v, u]
+    pts = np.stack([(u - k[0, 2]) / k[0, 0] * z, (v - k[1, 2]) / k[1, 1] * z, z, np.ones_like(z)])
+    t = stamp_ns(dep.header)
+    truth = topics["/ground_truth/odom"]
+    times = np.array([stamp_ns(m.header) for m in truth])
+    j = int(np.clip(np.searchsorted(times, t), 1, len(truth) - 1))
+    a, b = truth[j - 1], truth[j]
+    s = (t - times[j - 1]) / (times[j] - times[j - 1])
+    pa, pb = a.pose.pose.position, b.pose.pose.position
+    body = iso(a.pose.pose.orientation, pa)
+    body[:3, 3] = (1 - s) * np.array([pa.x, pa.y, pa.z]) + s * np.array([pb.x, pb.y, pb.z])
+    world = (body @ body_in_cam @ pts)[:3].T
+    return world, v, body[2, 3]
+
+
+def test_depth_lands_on_the_ground_and_on_the_trunks(camera_data):
+    report, topics, truth = camera_data
+    cam = camera_in_body(topics)
+    trees = np.array([t["world"] for t in truth["trees"]])
+    radii = np.array([t["trunk_radius"] for t in truth["trees"]])
+    n = len(topics[DEPTH])
+    ground_checked = trunk_points = 0
+    for index in range(0, n, max(1, n // 12)):
+        pts, rows, body_z = world_points(topics, index, cam)
+        # The bottom rows look at the ground 1-2 m ahead: it is within a few cm of the
+        # ground under the wheels (0.5° slope, 1 cm roughness, stereo error).
+        bottom = pts[rows >= 230]
+        if len(bottom):
+            assert np.abs(np.median(bottom[:, 2]) - body_z) < 0.05
+            ground_checked += 1
+        # Points below the crowns near a tree axis lie on its bark.
+        d = np.linalg.norm(pts[:, None, :2] - trees[None, :, :], axis=2)
+        nearest = np.argmin(d, axis=1)
+        dist = d[np.arange(len(pts)), nearest]
+        low = (pts[:, 2] - body_z > 0.08) & (pts[:, 2] - body_z < 0.25) & (dist < 0.25)
+        if low.any():
+            gap = dist[low] - radii[nearest[low]]
+            assert np.median(np.abs(gap)) < 0.02, f"frame {index}: trunk gap median {np.median(np.abs(gap))}"
+            trunk_points += int(low.sum())
+    assert ground_checked >= 6
+    assert trunk_points > 100
+
+
+def test_camera_rate_is_validated(orchard_bin, tmp_path):
+    for bad in ("0", "-5", "nan", "5000"):
+        out = run_orchard(orchard_bin, "sim", "--world", "plot", "--laps", "1", "--camera",
+                          f"--camera-rate={bad}", "--out", tmp_path / "x.mcap", check=False)
+        assert out.returncode != 0
+        assert "--camera-rate" in out.stderr, out.stderr
+        assert not (tmp_path / "x.mcap").exists()
