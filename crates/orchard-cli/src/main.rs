@@ -40,6 +40,8 @@ enum Command {
     /// Export data from bags.
     #[command(subcommand)]
     Export(cmd::export::Command),
+    /// RGB-D visual odometry over a bag's camera streams (the second paper's ORB odometry).
+    Vo(cmd::vo::Args),
 }
 
 fn main() {
@@ -54,6 +56,7 @@ fn main() {
         Command::Eval(c) => cmd::eval::run(c),
         Command::Export(c) => cmd::export::run(c),
         Command::Map(a) => cmd::map::run(a),
+        Command::Vo(a) => cmd::vo::run(a),
         Command::Plan(a) => cmd::plan::run(a),
         Command::Run(a) => cmd::run::run(a),
     };

@@ -27,6 +27,7 @@ pub mod registration;
 pub mod streams;
 pub mod trunks;
 pub mod victoria_park;
+pub mod visual_odometry;
 
 pub use odometry::{encoder_odometry, EncoderSample, OdometryParams, PlanarPose};
 pub use pipeline::{map_bag, MapError, MapOptions, MapOutput, Method};

@@ -53,6 +53,20 @@ pub enum StreamError {
         /// The parent → child pairs present.
         present: String,
     },
+    /// No chain of static transforms joins the base frame to a sensor frame.
+    #[error("{path}: {topic}: no chain of transforms from {base:?} to {frame:?}; transforms present: {present}")]
+    NoStaticTransform {
+        /// Bag path.
+        path: String,
+        /// Static transform topic.
+        topic: String,
+        /// Base frame.
+        base: String,
+        /// Sensor frame.
+        frame: String,
+        /// The parent → child pairs present.
+        present: String,
+    },
     /// A metadata key is missing or not what it should be.
     #[error("{path}: metadata {record:?} key {key:?}: expected {expected}, found {found:?}")]
     Metadata {
@@ -299,34 +313,68 @@ pub fn lidar_mount(
                 .join(", ")
         },
     };
-    let iso = |t: &orchard_io::ros::TransformStamped| {
-        let (tr, q) = (t.transform.translation, t.transform.rotation);
-        let rot =
-            nalgebra::UnitQuaternion::try_new(nalgebra::Quaternion::new(q.w, q.x, q.y, q.z), 1e-9)
-                .unwrap_or_else(nalgebra::UnitQuaternion::identity);
-        nalgebra::Isometry3::from_parts(nalgebra::Translation3::new(tr.x, tr.y, tr.z), rot)
-    };
     let Some(mount) = mount else {
         let mut out_of_base = transforms.iter().filter(|t| t.header.frame_id == base);
         return match (out_of_base.next(), out_of_base.next()) {
-            (Some(t), None) => Ok(iso(t)),
+            (Some(t), None) => Ok(transform_iso(t)),
             _ => Err(no_chain("(unknown: the motor messages name no frame)")),
         };
     };
-    // Walk up from the mount to the base; a tree has one parent per frame.
+    chain(&transforms, base, mount).ok_or_else(|| no_chain(mount))
+}
+
+fn transform_iso(t: &orchard_io::ros::TransformStamped) -> nalgebra::Isometry3<f64> {
+    let (tr, q) = (t.transform.translation, t.transform.rotation);
+    let rot = nalgebra::UnitQuaternion::try_new(nalgebra::Quaternion::new(q.w, q.x, q.y, q.z), 1e-9)
+        .unwrap_or_else(nalgebra::UnitQuaternion::identity);
+    nalgebra::Isometry3::from_parts(nalgebra::Translation3::new(tr.x, tr.y, tr.z), rot)
+}
+
+/// `base` → `frame` by walking up from `frame` to `base`; a tree has one parent per frame.
+fn chain(
+    transforms: &[&orchard_io::ros::TransformStamped],
+    base: &str,
+    frame: &str,
+) -> Option<nalgebra::Isometry3<f64>> {
     let mut pose = nalgebra::Isometry3::identity();
-    let mut frame = mount;
+    let mut frame = frame;
     for _ in 0..=transforms.len() {
         if frame == base {
-            return Ok(pose);
+            return Some(pose);
         }
-        let Some(t) = transforms.iter().find(|t| t.child_frame_id == frame) else {
-            break;
-        };
-        pose = iso(t) * pose;
+        let t = transforms.iter().find(|t| t.child_frame_id == frame)?;
+        pose = transform_iso(t) * pose;
         frame = &t.header.frame_id;
     }
-    Err(no_chain(mount))
+    None
+}
+
+/// `base` → `frame` from the static transforms on `topic`, chained parent to child (a
+/// camera's optical frame under `camera_link` under `base_link`, say).
+pub fn static_transform(
+    bag: &BagReader,
+    topic: &str,
+    base: &str,
+    frame: &str,
+) -> Result<nalgebra::Isometry3<f64>, StreamError> {
+    let msgs = bag.messages::<orchard_io::ros::TFMessage>(topic)?;
+    let transforms: Vec<&orchard_io::ros::TransformStamped> =
+        msgs.iter().flat_map(|(_, m)| m.transforms.iter()).collect();
+    chain(&transforms, base, frame).ok_or_else(|| StreamError::NoStaticTransform {
+        path: bag.path().display().to_string(),
+        topic: topic.into(),
+        base: base.into(),
+        frame: frame.into(),
+        present: if transforms.is_empty() {
+            "none".into()
+        } else {
+            transforms
+                .iter()
+                .map(|t| format!("{} -> {}", t.header.frame_id, t.child_frame_id))
+                .collect::<Vec<_>>()
+                .join(", ")
+        },
+    })
 }
 
 /// Borrowed view of one `LaserScan` scan line at `stamp` (the header's, or the log time when

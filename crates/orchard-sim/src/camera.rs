@@ -148,7 +148,9 @@ impl RgbdCamera {
                         let (level, z) = match scene.cast_opaque(origin, dir, max_range, scratch) {
                             Some(hit) => {
                                 let point = origin + dir * hit.range;
-                                let footprint = hit.range / (intr.fx * hit.cos_incidence.max(0.2));
+                                // The pixel's footprint is r/f across and r/(f·cos) along the slant: their
+                                // geometric mean keeps texture on ground seen at a slant.
+                                let footprint = hit.range / (intr.fx * hit.cos_incidence.max(0.05).sqrt());
                                 let s = surface(scene, &hit, point, footprint);
                                 let lit = 0.45 + 0.55 * s.normal.dot(&self.sun).max(0.0);
                                 (s.albedo * lit * 255.0, Some(hit.range / norm))

@@ -6,6 +6,11 @@
 //! tracking that chains them ([`odometry`]).
 #![warn(missing_docs)]
 
+pub mod bundle;
 pub mod camera;
 pub mod image;
+pub mod matching;
+pub mod odometry;
 pub mod orb;
+pub mod pnp;
+pub mod residual;

@@ -28,25 +28,29 @@ struct Texture {
     finest_m: f64,
     /// Amplitude ratio of one octave to the next coarser one.
     persistence: f64,
+    /// Gain of the tanh that turns the noise into patches with edges (leaves against gaps,
+    /// tufts against soil); 0 keeps it smooth.
+    sharpness: f64,
 }
 
 fn texture(material: Material) -> Texture {
-    let t = |mean, contrast, coarsest_m, finest_m, persistence| Texture {
+    let t = |mean, contrast, coarsest_m, finest_m, persistence, sharpness| Texture {
         mean,
         contrast,
         coarsest_m,
         finest_m,
         persistence,
+        sharpness,
     };
     match material {
-        Material::Ground => t(0.38, 0.8, 1.6, 0.03, 0.8),
-        Material::Bark => t(0.28, 0.7, 0.4, 0.01, 0.75),
-        Material::Foliage => t(0.4, 1.0, 0.8, 0.03, 0.85),
-        Material::Post => t(0.55, 0.15, 0.5, 0.02, 0.7),
-        Material::Tape => t(0.95, 0.05, 0.5, 0.05, 0.7),
-        Material::FalseReflector => t(0.85, 0.1, 0.5, 0.05, 0.7),
-        Material::Clothing => t(0.35, 0.4, 0.3, 0.02, 0.7),
-        Material::Plastic => t(0.6, 0.2, 0.5, 0.05, 0.7),
+        Material::Ground => t(0.38, 0.7, 1.6, 0.02, 1.0, 3.0),
+        Material::Bark => t(0.28, 0.7, 0.4, 0.01, 1.0, 3.0),
+        Material::Foliage => t(0.4, 0.9, 0.8, 0.02, 1.1, 4.0),
+        Material::Post => t(0.55, 0.15, 0.5, 0.02, 0.7, 0.0),
+        Material::Tape => t(0.95, 0.05, 0.5, 0.05, 0.7, 0.0),
+        Material::FalseReflector => t(0.85, 0.1, 0.5, 0.05, 0.7, 0.0),
+        Material::Clothing => t(0.35, 0.4, 0.3, 0.02, 0.7, 2.0),
+        Material::Plastic => t(0.6, 0.2, 0.5, 0.05, 0.7, 0.0),
     }
 }
 
@@ -73,28 +77,27 @@ fn value_noise(p: Vec3, seed: u64) -> f64 {
 /// Octave sum of value noise at `p` (metres), from `coarsest_m` down to the finer of
 /// `finest_m` and twice `footprint_m`; in [-0.5, 0.5] about zero mean.
 fn fractal(p: Vec3, seed: u64, tex: &Texture, footprint_m: f64) -> f64 {
-    let finest = tex.finest_m.max(2.0 * footprint_m);
     let mut wavelength = tex.coarsest_m;
     let (mut sum, mut weight, mut amp) = (0.0, 0.0, 1.0);
     let mut octave = 0u64;
-    while wavelength >= finest * 0.999 {
-        sum += amp * (value_noise(p / wavelength, seed ^ mix64(octave)) - 0.5);
+    while wavelength >= tex.finest_m * 0.999 {
+        // An octave fades out as the footprint grows from a quarter to half its wavelength,
+        // so texture does not pop in and out as the camera approaches. Octaves left out
+        // still count in the weight: their mean is zero.
+        let fade = (wavelength / (2.0 * footprint_m.max(1e-9)) - 1.0).clamp(0.0, 1.0);
+        if fade > 0.0 {
+            sum += fade * amp * (value_noise(p / wavelength, seed ^ mix64(octave)) - 0.5);
+        }
         weight += amp;
         amp *= tex.persistence;
         wavelength *= 0.5;
         octave += 1;
     }
-    // Octaves left out by the footprint still count in the weight: their mean is zero.
-    let mut w = wavelength;
-    while w >= tex.finest_m * 0.999 {
-        weight += amp;
-        amp *= tex.persistence;
-        w *= 0.5;
-    }
-    if weight > 0.0 {
-        sum / weight * 2.0
+    let v = if weight > 0.0 { sum / weight * 2.0 } else { 0.0 };
+    if tex.sharpness > 0.0 {
+        (tex.sharpness * v).tanh() / tex.sharpness.tanh()
     } else {
-        0.0
+        v
     }
 }
 

@@ -12,6 +12,7 @@ pub mod map_plots;
 pub mod plan;
 pub mod run;
 pub mod sim;
+pub mod vo;
 pub mod world;
 
 /// The lidar's topic and frame names in a bag, as flags shared by the commands that read it.

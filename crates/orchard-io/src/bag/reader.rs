@@ -467,6 +467,88 @@ impl BagReader {
         Ok(out)
     }
 
+    /// Calls `f(k, log time, message)` for every message on `topics[k]`, decoded as `M`, in
+    /// file order, holding one message at a time (for streams too large to load at once, such
+    /// as images). Errors as [`messages`](Self::messages) does; the first error `f` returns
+    /// stops the pass and is returned.
+    pub fn for_each<M: RosMessage, E: From<IoError>>(
+        &self,
+        topics: &[&str],
+        mut f: impl FnMut(usize, Stamp, M) -> Result<(), E>,
+    ) -> Result<(), E> {
+        let mut ids = Vec::new();
+        for (k, topic) in topics.iter().enumerate() {
+            let found: Vec<u16> = self
+                .channels
+                .iter()
+                .filter(|(_, c)| c.topic == *topic)
+                .map(|(&id, _)| id)
+                .collect();
+            if found.is_empty() {
+                return Err(E::from(IoError::TopicNotFound {
+                    path: self.path.clone(),
+                    topic: topic.to_string(),
+                    available: self
+                        .topics
+                        .iter()
+                        .map(|t| t.topic.as_str())
+                        .collect::<Vec<_>>()
+                        .join(", "),
+                }));
+            }
+            for id in found {
+                let c = &self.channels[&id];
+                if c.type_name != M::TYPE_NAME {
+                    return Err(E::from(IoError::TypeMismatch {
+                        path: self.path.clone(),
+                        topic: topic.to_string(),
+                        expected: M::TYPE_NAME.to_string(),
+                        actual: if c.type_name.is_empty() {
+                            "(no schema)".into()
+                        } else {
+                            c.type_name.clone()
+                        },
+                    }));
+                }
+                if c.encoding != MESSAGE_ENCODING {
+                    return Err(E::from(IoError::Encoding {
+                        path: self.path.clone(),
+                        topic: topic.to_string(),
+                        encoding: c.encoding.clone(),
+                    }));
+                }
+                ids.push((id, k));
+            }
+        }
+        let channel_ids: Vec<u16> = ids.iter().map(|(id, _)| *id).collect();
+        let mut counts = vec![0u64; topics.len()];
+        let mut stopped: Option<E> = None;
+        let pass = self.for_each_message(&channel_ids, |id, log_time, data| {
+            let k = ids.iter().find(|(i, _)| *i == id).map_or(0, |(_, k)| *k);
+            let msg = crate::cdr::decode::<M>(data).map_err(|source| IoError::Decode {
+                path: self.path.clone(),
+                topic: topics[k].to_string(),
+                type_name: M::TYPE_NAME.to_string(),
+                index: counts[k],
+                log_time,
+                source,
+            })?;
+            counts[k] += 1;
+            f(k, Stamp(log_time), msg).map_err(|e| {
+                stopped = Some(e);
+                IoError::Invalid {
+                    path: self.path.clone(),
+                    what: "stopped by the consumer".into(),
+                }
+            })
+        });
+        match (pass, stopped) {
+            (_, Some(e)) => Err(e),
+            (Err(e), None) => Err(e.into()),
+            (Ok(()), None) => Ok(()),
+        }
+    }
+
     /// Reads the payloads of `topics` in one pass over the file and holds them until
     /// [`messages`](Self::messages) asks for each topic (once: the payloads are then dropped).
     /// Reading several topics of a compressed bag this way decompresses every chunk once, not
