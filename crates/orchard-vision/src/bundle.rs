@@ -6,8 +6,6 @@
 //! the points are back-substituted. Fixed keyframes hold the gauge, as ORB-SLAM3 fixes the
 //! oldest keyframes of its local window.
 
-use std::collections::HashMap;
-
 use nalgebra::{DMatrix, DVector, Matrix3, Matrix6, Vector3, Vector6};
 use orchard_core::Iso3;
 
@@ -80,7 +78,9 @@ pub fn adjust(p: &mut Problem, cam: &Pinhole, iterations: usize) -> Report {
         let np = p.points.len();
         let mut hll = vec![Matrix3::<f64>::zeros(); np];
         let mut bl = vec![Vector3::<f64>::zeros(); np];
-        let mut w_blocks: Vec<HashMap<usize, nalgebra::Matrix6x3<f64>>> = vec![HashMap::new(); np];
+        // Per point, its (pose slot, W block) pairs in the order first seen: a fixed order keeps
+        // the sums, and so the result, the same from run to run.
+        let mut w_blocks: Vec<Vec<(usize, nalgebra::Matrix6x3<f64>)>> = vec![Vec::new(); np];
         let mut hpp = DMatrix::<f64>::zeros(6 * n_free, 6 * n_free);
         let mut bp = DVector::<f64>::zeros(6 * n_free);
         for o in &p.observations {
@@ -98,8 +98,12 @@ pub fn adjust(p: &mut Problem, cam: &Pinhole, iterations: usize) -> Report {
                 let g: Vector6<f64> = l.j_pose.transpose() * l.r * w;
                 let mut bv = bp.fixed_rows_mut::<6>(6 * s);
                 bv += g;
-                *w_blocks[o.point].entry(s).or_insert_with(nalgebra::Matrix6x3::zeros) +=
-                    l.j_pose.transpose() * l.j_point * w;
+                let wb = l.j_pose.transpose() * l.j_point * w;
+                let blocks = &mut w_blocks[o.point];
+                match blocks.iter_mut().find(|(slot, _)| *slot == s) {
+                    Some((_, b)) => *b += wb,
+                    None => blocks.push((s, wb)),
+                }
             }
         }
         // Damping, then the Schur complement S = Hpp − W Hll⁻¹ Wᵀ, g = bp − W Hll⁻¹ bl.
@@ -118,12 +122,14 @@ pub fn adjust(p: &mut Problem, cam: &Pinhole, iterations: usize) -> Report {
         let mut g = bp.clone();
         for l in 0..np {
             let inv = &hll_inv[l];
-            for (&a, wa) in &w_blocks[l] {
+            for (a, wa) in &w_blocks[l] {
+                let a = *a;
                 let wa_inv = wa * inv;
                 let ga = wa_inv * bl[l];
                 let mut gv = g.fixed_rows_mut::<6>(6 * a);
                 gv -= ga;
-                for (&b, wb) in &w_blocks[l] {
+                for (b, wb) in &w_blocks[l] {
+                    let b = *b;
                     let block = wa_inv * wb.transpose();
                     let mut sv = s.fixed_view_mut::<6, 6>(6 * a, 6 * b);
                     sv -= block;
@@ -151,7 +157,8 @@ pub fn adjust(p: &mut Problem, cam: &Pinhole, iterations: usize) -> Report {
         }
         for l in 0..np {
             let mut rhs = bl[l];
-            for (&a, wa) in &w_blocks[l] {
+            for (a, wa) in &w_blocks[l] {
+                let a = *a;
                 let d: Vector6<f64> = dp.fixed_rows::<6>(6 * a).into_owned();
                 rhs += wa.transpose() * d;
             }
