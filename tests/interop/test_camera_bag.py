@@ -1,21 +1,31 @@
 """The RGB-D camera streams of `orchard sim --camera` read with the reference ROS 2 readers,
-and their geometry checked against the bag's own ground truth.
+their geometry checked against the bag's own ground truth, and `orchard vo` on them evaluated
+with evo.
 
 `rosbags` and `mcap_ros2` must decode the images and the calibration; the depth pixels,
 back-projected with the bag's `CameraInfo`, chained through its `/tf_static` and the true
 vehicle pose, must land on the ground under the vehicle and on the trunks of `truth.json`.
+The visual odometry's trajectory, read by evo's TUM reader and compared by `evo_ape` / `evo_rpe`
+with the ground truth as rosbags decodes it, must follow the drive and give the APE and RPE
+that `orchard vo` reports.
 """
+import copy
 import json
 
 import numpy as np
 import pytest
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
+from evo.core import metrics, sync
+from evo.core.trajectory import PoseTrajectory3D
+from evo.main_ape import ape as evo_ape
+from evo.main_rpe import rpe as evo_rpe
+from evo.tools import file_interface
 from rosbags.highlevel import AnyReader
 
 from conftest import run_orchard
 
-RATE_HZ = 2.0
+RATE_HZ = 5.0
 IMAGE = "/camera/color/image_raw"
 DEPTH = "/camera/aligned_depth_to_color/image_raw"
 INFO = "/camera/color/camera_info"
@@ -163,3 +173,53 @@ def test_camera_rate_is_validated(orchard_bin, tmp_path):
         assert out.returncode != 0
         assert "--camera-rate" in out.stderr, out.stderr
         assert not (tmp_path / "x.mcap").exists()
+
+
+def truth_trajectory(topics):
+    msgs = topics["/ground_truth/odom"]
+    stamps = np.array([stamp_ns(m.header) * 1e-9 for m in msgs])
+    xyz = np.array([[m.pose.pose.position.x, m.pose.pose.position.y, m.pose.pose.position.z] for m in msgs])
+    wxyz = np.array([[m.pose.pose.orientation.w, m.pose.pose.orientation.x, m.pose.pose.orientation.y,
+                      m.pose.pose.orientation.z] for m in msgs])
+    return PoseTrajectory3D(positions_xyz=xyz, orientations_quat_wxyz=wxyz, timestamps=stamps)
+
+
+@pytest.fixture(scope="module")
+def vo_run(orchard_bin, camera_bag, tmp_path_factory):
+    bag, _ = camera_bag
+    out = tmp_path_factory.mktemp("vo") / "vo.tum"
+    res = run_orchard(orchard_bin, "vo", bag, "--out", out, "--json")
+    return out, json.loads(res.stdout)
+
+
+def test_visual_odometry_follows_the_drive_as_evo_measures_it(camera_data, vo_run):
+    report, topics, _ = camera_data
+    out, vo = vo_run
+    est = file_interface.read_tum_trajectory_file(str(out))
+    assert vo["frames"] == report["camera_frames"] == len(est.timestamps)
+    assert vo["lost"] == 0
+    ref = truth_trajectory(topics)
+    r, e = sync.associate_trajectories(ref, est, max_diff=0.01)
+    # evo's ape aligns the estimate it is given in place: each metric gets its own copy.
+    ape = evo_ape(copy.deepcopy(r), copy.deepcopy(e), metrics.PoseRelation.translation_part,
+                  align=True, correct_scale=True)
+    rpe = evo_rpe(copy.deepcopy(r), copy.deepcopy(e), metrics.PoseRelation.translation_part,
+                  delta=1, delta_unit=metrics.Unit.frames)
+    truth = vo["truth"]
+    assert truth["ape_rmse_m"] == pytest.approx(ape.stats["rmse"], rel=1e-6)
+    assert truth["ape_max_m"] == pytest.approx(ape.stats["max"], rel=1e-6)
+    assert truth["rpe_mean_m"] == pytest.approx(rpe.stats["mean"], rel=1e-6)
+    # A lap of the plot is about 32 m: the odometry stays within 2 % of the distance driven
+    # (about 0.6 % on this bag), with a frame-to-frame error well under the 10 cm a frame moves.
+    assert ape.stats["rmse"] < 0.02 * truth["path_length_m"]
+    assert rpe.stats["mean"] < 0.03
+    assert abs(truth["scale"] - 1.0) < 0.03
+
+
+def test_visual_odometry_refuses_a_bag_without_a_camera(orchard_bin, tmp_path):
+    bag = tmp_path / "nocam.mcap"
+    run_orchard(orchard_bin, "sim", "--world", "plot", "--laps", "1", "--speed", "0.5", "--out", bag)
+    out = run_orchard(orchard_bin, "vo", bag, "--out", tmp_path / "vo.tum", check=False)
+    assert out.returncode != 0
+    assert "/camera/color/camera_info" in out.stderr and "nocam.mcap" in out.stderr, out.stderr
+    assert not (tmp_path / "vo.tum").exists()
