@@ -320,13 +320,6 @@ impl VisualOdometry {
                 self.last_t_cw = Some(kf.t_cw);
             }
         }
-        if std::env::var_os("ORCHARD_VO_DEBUG").is_some() {
-            eprintln!(
-                "features {} matched {} inliers {} ref {} kf {} moved {:.3}",
-                features.keypoints.len(), matched.len(), est.inlier_count, self.reference_tracked,
-                need_keyframe, moved.translation.vector.norm()
-            );
-        }
         let t_wc = self.last_t_cw.unwrap_or(t_cw).inverse();
         TrackResult {
             t_wc,

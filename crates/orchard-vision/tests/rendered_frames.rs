@@ -57,7 +57,6 @@ fn tracking_along_an_alley_follows_the_true_camera() {
             step_err.push((de.translation.vector - dt.translation.vector).norm());
         }
         prev = Some((r.t_wc, truth));
-        eprintln!("state {:?} matches {} inliers {} err {:.4}", r.state, r.matches, r.inliers, (r.t_wc.translation.vector - truth.translation.vector).norm());
     }
     let mean_step = step_err.iter().sum::<f64>() / step_err.len() as f64;
     eprintln!("worst {worst:.4} m, mean step error {mean_step:.4} m");
