@@ -28,6 +28,7 @@ pub mod streams;
 pub mod trunks;
 pub mod victoria_park;
 pub mod visual_odometry;
+pub mod visual_slam;
 
 pub use odometry::{encoder_odometry, EncoderSample, OdometryParams, PlanarPose};
 pub use pipeline::{map_bag, MapError, MapOptions, MapOutput, Method};

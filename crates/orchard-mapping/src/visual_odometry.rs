@@ -105,6 +105,10 @@ pub struct VisualSample {
     pub inliers: usize,
     /// CPU time of the frame (s).
     pub cpu_s: f64,
+    /// The keyframe it was placed from.
+    pub reference: usize,
+    /// Its camera in that keyframe's camera frame.
+    pub t_ref_frame: Isometry3<f64>,
 }
 
 /// What a run produced.
@@ -118,6 +122,10 @@ pub struct VisualRun {
     pub map_points: usize,
     /// Images left without a depth partner.
     pub unpaired_images: usize,
+    /// The tracker after the last frame: its keyframes, for loop closure.
+    pub odometry: VisualOdometry,
+    /// base frame → camera optical frame.
+    pub base_to_camera: Isometry3<f64>,
 }
 
 /// Header stamp in ns (signed: a stamp before 1970 is still ordered).
@@ -274,6 +282,8 @@ pub fn visual_odometry(
             state: r.state,
             inliers: r.inliers,
             cpu_s,
+            reference: r.reference,
+            t_ref_frame: r.t_ref_frame,
         });
         Ok(())
     };
@@ -335,5 +345,7 @@ pub fn visual_odometry(
         keyframes: vo.keyframe_count(),
         map_points: vo.point_count(),
         unpaired_images: unpaired + images.len(),
+        odometry: vo,
+        base_to_camera: base_to_cam,
     })
 }

@@ -6,9 +6,11 @@
 //! tracking that chains them ([`odometry`]).
 #![warn(missing_docs)]
 
+pub mod bow;
 pub mod bundle;
 pub mod camera;
 pub mod image;
+pub mod loop_closure;
 pub mod matching;
 pub mod odometry;
 pub mod orb;

@@ -112,6 +112,10 @@ pub struct TrackResult {
     pub inliers: usize,
     /// Whether the frame became a keyframe.
     pub keyframe: bool,
+    /// The keyframe the frame was placed from (itself when it became one).
+    pub reference: usize,
+    /// The frame's camera in that keyframe's camera frame, as tracked.
+    pub t_ref_frame: Iso3,
 }
 
 #[derive(Debug, Clone)]
@@ -131,6 +135,19 @@ struct MapPoint {
 struct Keyframe {
     t_cw: Iso3,
     points: Vec<usize>,
+    features: Features,
+    depths: Vec<Option<f64>>,
+}
+
+/// What a keyframe saw, for loop closure.
+#[derive(Debug, Clone, Copy)]
+pub struct KeyframeView<'a> {
+    /// Camera → world, as adjusted so far.
+    pub t_wc: Iso3,
+    /// Its ORB features.
+    pub features: &'a Features,
+    /// Each feature's depth (m), if measured.
+    pub depths: &'a [Option<f64>],
 }
 
 /// The tracker's state.
@@ -215,6 +232,20 @@ impl VisualOdometry {
         self.keyframes.len()
     }
 
+    /// Keyframe `k`'s pose and features.
+    pub fn keyframe(&self, k: usize) -> Option<KeyframeView<'_>> {
+        self.keyframes.get(k).map(|kf| KeyframeView {
+            t_wc: kf.t_cw.inverse(),
+            features: &kf.features,
+            depths: &kf.depths,
+        })
+    }
+
+    /// The camera, for geometric checks against keyframes.
+    pub fn camera(&self) -> &Pinhole {
+        &self.cam
+    }
+
     /// Map points so far (culled ones included).
     pub fn point_count(&self) -> usize {
         self.points.len()
@@ -255,6 +286,8 @@ impl VisualOdometry {
                 matches: 0,
                 inliers: 0,
                 keyframe: true,
+                reference: 0,
+                t_ref_frame: Iso3::identity(),
             };
         };
         let predicted = self.velocity * last;
@@ -294,6 +327,8 @@ impl VisualOdometry {
                 matches: matched.len(),
                 inliers: 0,
                 keyframe: true,
+                reference: self.keyframes.len() - 1,
+                t_ref_frame: Iso3::identity(),
             };
         };
         let mut inlier_map = HashMap::new();
@@ -321,6 +356,8 @@ impl VisualOdometry {
             }
         }
         let t_wc = self.last_t_cw.unwrap_or(t_cw).inverse();
+        let reference = self.keyframes.len() - 1;
+        let t_ref_frame = self.keyframes[reference].t_cw * t_wc;
         TrackResult {
             t_wc,
             state: TrackState::Tracked,
@@ -328,6 +365,8 @@ impl VisualOdometry {
             matches: matched.len(),
             inliers: est.inlier_count,
             keyframe: need_keyframe,
+            reference,
+            t_ref_frame,
         }
     }
 
@@ -401,6 +440,8 @@ impl VisualOdometry {
         let mut kf = Keyframe {
             t_cw,
             points: Vec::new(),
+            features: f.clone(),
+            depths: depths.to_vec(),
         };
         for (i, k) in f.keypoints.iter().enumerate() {
             let uv = Vector2::new(k.x, k.y);

@@ -14,6 +14,7 @@ use orchard_io::ros::Odometry;
 use orchard_io::tum::{write_tum, TumPose};
 use orchard_io::BagReader;
 use orchard_mapping::visual_odometry::{visual_odometry, CameraTopics};
+use orchard_mapping::visual_slam::{visual_slam, SlamParams};
 use orchard_vision::odometry::{TrackState, VoParams};
 use serde::Serialize;
 
@@ -49,6 +50,10 @@ pub struct Args {
     /// Local bundle-adjustment window in keyframes (Table A1: 10).
     #[arg(long, default_value_t = 10)]
     ba_window: usize,
+    /// Also run the back end (bag-of-words loop closure, pose-graph optimisation) and write
+    /// its trajectory here (TUM).
+    #[arg(long)]
+    slam_out: Option<PathBuf>,
     /// Print one JSON object instead of text.
     #[arg(long)]
     json: bool,
@@ -82,6 +87,80 @@ struct Report {
     cpu_p99_ms: f64,
     cpu_max_ms: f64,
     truth: Option<Evaluated>,
+    slam: Option<SlamReport>,
+}
+
+#[derive(Serialize)]
+struct SlamReport {
+    out: PathBuf,
+    loops: usize,
+    rejected: usize,
+    vocabulary: usize,
+    cpu_s: f64,
+    truth: Option<Evaluated>,
+}
+
+fn tum_rows(samples: &[orchard_mapping::visual_odometry::VisualSample]) -> Vec<TumPose> {
+    samples
+        .iter()
+        .map(|s| {
+            let t = s.pose.translation.vector;
+            let q = s.pose.rotation;
+            TumPose {
+                t: s.stamp.secs(),
+                xyz: [t.x, t.y, t.z],
+                q: [q.i, q.j, q.k, q.w],
+            }
+        })
+        .collect()
+}
+
+/// APE after a Sim(3) alignment and frame-to-frame RPE of `rows` against `reference`.
+fn evaluate(reference: &Trajectory, rows: &[TumPose]) -> anyhow::Result<Evaluated> {
+    let estimate = Trajectory {
+        stamps: Some(rows.iter().map(|r| r.t).collect()),
+        poses: rows
+            .iter()
+            .map(|r| Pose::from_quat_wxyz(r.xyz, [r.q[3], r.q[0], r.q[1], r.q[2]]))
+            .collect(),
+    };
+    let path_length_m = estimate
+        .accumulated_distances()
+        .last()
+        .copied()
+        .unwrap_or(0.0);
+    let sim3 = CommonOptions {
+        align: AlignOptions {
+            align: true,
+            correct_scale: true,
+            ..AlignOptions::default()
+        },
+        ..CommonOptions::default()
+    };
+    let ape = orchard_eval::pipeline::ape(reference.clone(), estimate.clone(), &sim3)
+        .context("APE against the ground truth")?;
+    let rpe = orchard_eval::pipeline::rpe(
+        reference.clone(),
+        estimate,
+        &CommonOptions::default(),
+        &RpeOptions::default(),
+    )
+    .context("RPE against the ground truth")?;
+    Ok(Evaluated {
+        ape_rmse_m: ape.stats.rmse,
+        ape_mean_m: ape.stats.mean,
+        ape_median_m: ape.stats.median,
+        ape_max_m: ape.stats.max,
+        ape_std_m: ape.stats.std,
+        rpe_mean_m: rpe.stats.mean,
+        rpe_rmse_m: rpe.stats.rmse,
+        rpe_max_m: rpe.stats.max,
+        scale: match ape.applied {
+            orchard_eval::align::Applied::Umeyama(s) => s.c,
+            _ => 1.0,
+        },
+        path_length_m,
+    })
 }
 
 fn percentile(sorted: &[f64], p: f64) -> f64 {
@@ -95,6 +174,9 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
 /// Runs `orchard vo`.
 pub fn run(a: Args) -> anyhow::Result<()> {
     super::check_output_folder(&a.out, "--out")?;
+    if let Some(p) = &a.slam_out {
+        super::check_output_folder(p, "--slam-out")?;
+    }
     if a.features < 50 {
         anyhow::bail!("--features expects at least 50 features, got {}", a.features);
     }
@@ -131,24 +213,11 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     .with_context(|| format!("visual odometry on {}", a.bag.display()))?;
     bar.finish_and_clear();
 
-    let rows: Vec<TumPose> = run
-        .samples
-        .iter()
-        .map(|s| {
-            let t = s.pose.translation.vector;
-            let q = s.pose.rotation;
-            TumPose {
-                t: s.stamp.secs(),
-                xyz: [t.x, t.y, t.z],
-                q: [q.i, q.j, q.k, q.w],
-            }
-        })
-        .collect();
+    let rows = tum_rows(&run.samples);
     write_tum(&a.out, &rows).with_context(|| format!("writing {}", a.out.display()))?;
-
-    let truth = if bag.topics().iter().any(|t| t.topic == a.truth_topic) {
+    let reference = if bag.topics().iter().any(|t| t.topic == a.truth_topic) {
         let msgs = bag.messages::<Odometry>(&a.truth_topic)?;
-        let reference = Trajectory {
+        Some(Trajectory {
             stamps: Some(
                 msgs.iter()
                     .map(|(_, m)| m.header.stamp.to_stamp().map_or(0.0, |s| s.secs()))
@@ -161,53 +230,26 @@ pub fn run(a: Args) -> anyhow::Result<()> {
                     Pose::from_quat_wxyz([p.x, p.y, p.z], [q.w, q.x, q.y, q.z])
                 })
                 .collect(),
-        };
-        let estimate = Trajectory {
-            stamps: Some(rows.iter().map(|r| r.t).collect()),
-            poses: rows
-                .iter()
-                .map(|r| Pose::from_quat_wxyz(r.xyz, [r.q[3], r.q[0], r.q[1], r.q[2]]))
-                .collect(),
-        };
-        let path_length_m = estimate
-            .accumulated_distances()
-            .last()
-            .copied()
-            .unwrap_or(0.0);
-        let sim3 = CommonOptions {
-            align: AlignOptions {
-                align: true,
-                correct_scale: true,
-                ..AlignOptions::default()
-            },
-            ..CommonOptions::default()
-        };
-        let ape = orchard_eval::pipeline::ape(reference.clone(), estimate.clone(), &sim3)
-            .context("APE against the ground truth")?;
-        let rpe = orchard_eval::pipeline::rpe(
-            reference,
-            estimate,
-            &CommonOptions::default(),
-            &RpeOptions::default(),
-        )
-        .context("RPE against the ground truth")?;
-        Some(Evaluated {
-            ape_rmse_m: ape.stats.rmse,
-            ape_mean_m: ape.stats.mean,
-            ape_median_m: ape.stats.median,
-            ape_max_m: ape.stats.max,
-            ape_std_m: ape.stats.std,
-            rpe_mean_m: rpe.stats.mean,
-            rpe_rmse_m: rpe.stats.rmse,
-            rpe_max_m: rpe.stats.max,
-            scale: match ape.applied {
-                orchard_eval::align::Applied::Umeyama(s) => s.c,
-                _ => 1.0,
-            },
-            path_length_m,
         })
     } else {
         None
+    };
+    let truth = reference.as_ref().map(|r| evaluate(r, &rows)).transpose()?;
+    let slam = match &a.slam_out {
+        None => None,
+        Some(path) => {
+            let s = visual_slam(&run, &SlamParams::default()).context("pose-graph back end")?;
+            let slam_rows = tum_rows(&s.samples);
+            write_tum(path, &slam_rows).with_context(|| format!("writing {}", path.display()))?;
+            Some(SlamReport {
+                out: path.clone(),
+                loops: s.loops.len(),
+                rejected: s.rejected,
+                vocabulary: s.vocabulary,
+                cpu_s: s.cpu_s,
+                truth: reference.as_ref().map(|r| evaluate(r, &slam_rows)).transpose()?,
+            })
+        }
     };
 
     let mut cpu: Vec<f64> = run.samples.iter().map(|s| s.cpu_s * 1e3).collect();
@@ -233,6 +275,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         cpu_p99_ms: percentile(&cpu, 0.99),
         cpu_max_ms: cpu.last().copied().unwrap_or(0.0),
         truth,
+        slam,
     };
     if a.json {
         println!("{}", serde_json::to_string(&report)?);
@@ -256,6 +299,22 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             "RPE (frame to frame) mean {:.4} m, rmse {:.4} m",
             t.rpe_mean_m, t.rpe_rmse_m
         );
+    }
+    if let Some(s) = &report.slam {
+        println!(
+            "back end      {} ({} loops, {} rejected, {} words, {:.2} s CPU)",
+            s.out.display(),
+            s.loops,
+            s.rejected,
+            s.vocabulary,
+            s.cpu_s
+        );
+        if let Some(t) = &s.truth {
+            println!(
+                "APE (Sim(3) aligned) rmse {:.3} m, mean {:.3} m, max {:.3} m; RPE mean {:.4} m",
+                t.ape_rmse_m, t.ape_mean_m, t.ape_max_m, t.rpe_mean_m
+            );
+        }
     }
     Ok(())
 }
