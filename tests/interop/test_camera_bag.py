@@ -34,7 +34,8 @@ INFO = "/camera/color/camera_info"
 @pytest.fixture(scope="module")
 def camera_bag(orchard_bin, tmp_path_factory):
     bag = tmp_path_factory.mktemp("camera") / "plot.mcap"
-    out = run_orchard(orchard_bin, "sim", "--world", "plot", "--laps", "1", "--speed", "0.5",
+    # Two laps, so the back end has a place to recognise.
+    out = run_orchard(orchard_bin, "sim", "--world", "plot", "--laps", "2", "--speed", "0.5",
                       "--camera", "--camera-rate", RATE_HZ, "--out", bag, "--json")
     return bag, json.loads(out.stdout)
 
@@ -187,9 +188,9 @@ def truth_trajectory(topics):
 @pytest.fixture(scope="module")
 def vo_run(orchard_bin, camera_bag, tmp_path_factory):
     bag, _ = camera_bag
-    out = tmp_path_factory.mktemp("vo") / "vo.tum"
-    res = run_orchard(orchard_bin, "vo", bag, "--out", out, "--json")
-    return out, json.loads(res.stdout)
+    d = tmp_path_factory.mktemp("vo")
+    res = run_orchard(orchard_bin, "vo", bag, "--out", d / "vo.tum", "--slam-out", d / "slam.tum", "--json")
+    return d / "vo.tum", json.loads(res.stdout)
 
 
 def test_visual_odometry_follows_the_drive_as_evo_measures_it(camera_data, vo_run):
@@ -209,8 +210,8 @@ def test_visual_odometry_follows_the_drive_as_evo_measures_it(camera_data, vo_ru
     assert truth["ape_rmse_m"] == pytest.approx(ape.stats["rmse"], rel=1e-6)
     assert truth["ape_max_m"] == pytest.approx(ape.stats["max"], rel=1e-6)
     assert truth["rpe_mean_m"] == pytest.approx(rpe.stats["mean"], rel=1e-6)
-    # A lap of the plot is about 32 m: the odometry stays within 2 % of the distance driven
-    # (about 0.6 % on this bag), with a frame-to-frame error well under the 10 cm a frame moves.
+    # Two laps of the plot are about 64 m: the odometry stays within 2 % of the distance driven
+    # (about 0.5 % on this bag), with a frame-to-frame error well under the 10 cm a frame moves.
     assert ape.stats["rmse"] < 0.02 * truth["path_length_m"]
     assert rpe.stats["mean"] < 0.03
     assert abs(truth["scale"] - 1.0) < 0.03
@@ -223,3 +224,17 @@ def test_visual_odometry_refuses_a_bag_without_a_camera(orchard_bin, tmp_path):
     assert out.returncode != 0
     assert "/camera/color/camera_info" in out.stderr and "nocam.mcap" in out.stderr, out.stderr
     assert not (tmp_path / "vo.tum").exists()
+
+
+def test_loop_closure_pulls_the_second_lap_onto_the_first(camera_data, vo_run):
+    _, topics, _ = camera_data
+    out, vo = vo_run
+    slam = vo["slam"]
+    assert slam["loops"] >= 5
+    est = file_interface.read_tum_trajectory_file(slam["out"])
+    r, e = sync.associate_trajectories(truth_trajectory(topics), est, max_diff=0.01)
+    ape = evo_ape(r, e, metrics.PoseRelation.translation_part, align=True, correct_scale=True)
+    assert slam["truth"]["ape_rmse_m"] == pytest.approx(ape.stats["rmse"], rel=1e-6)
+    # The back end must beat the odometry it starts from, by a margin (0.30 m to 0.05 m here).
+    assert ape.stats["rmse"] < 0.5 * vo["truth"]["ape_rmse_m"]
+    assert ape.stats["rmse"] < 0.1

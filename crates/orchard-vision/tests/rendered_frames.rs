@@ -63,3 +63,42 @@ fn tracking_along_an_alley_follows_the_true_camera() {
     assert!(mean_step < 0.01, "mean frame-to-frame error {mean_step} m");
     assert!(worst < 0.1, "worst position error {worst} m over 4.7 m");
 }
+
+fn keyframe_of(frame: &RgbdImage) -> (orchard_vision::orb::Features, Vec<Option<f64>>) {
+    let f = orchard_vision::orb::extract(&frame.gray, &orchard_vision::orb::OrbParams::default());
+    let depths = f
+        .keypoints
+        .iter()
+        .map(|k| {
+            let z = frame.depth_m[k.y.round() as usize * frame.gray.width + k.x.round() as usize] as f64;
+            (0.4..8.0).contains(&z).then_some(z)
+        })
+        .collect();
+    (f, depths)
+}
+
+#[test]
+fn loop_check_recovers_the_relative_pose_of_a_revisit_and_refuses_another_place() {
+    use orchard_vision::loop_closure::{verify, VerifyParams};
+    use orchard_vision::odometry::KeyframeView;
+    let world = orchard_world::load("plot", None).unwrap();
+    let lm = &world.landmarks[0];
+    let at = |dx: f64, dy: f64, yaw_deg: f64| {
+        let (x, y) = (lm.world[0] + dx, lm.world[1] + dy);
+        let z = world.scene.terrain().height(orchard_core::Vec2::new(x, y));
+        Isometry3::new(Vector3::new(x, y, z), Vector3::z() * yaw_deg.to_radians())
+    };
+    // The same place seen again 0.25 m to the side and turned 8°, and a place across the plot.
+    let poses = [at(-1.0, 1.5, 0.0), at(-0.9, 1.75, 8.0), at(8.0, -1.5, 180.0)];
+    let (cam, frames) = frames_along(&world, &poses);
+    let intr = cam.intrinsics;
+    let pinhole = Pinhole { fx: intr.fx, fy: intr.fy, cx: intr.cx, cy: intr.cy, width: intr.width as usize, height: intr.height as usize };
+    let kfs: Vec<_> = frames.iter().map(keyframe_of).collect();
+    let view = |k: usize| KeyframeView { t_wc: Isometry3::identity(), features: &kfs[k].0, depths: &kfs[k].1 };
+    let found = verify(&pinhole, &view(0), &view(1), &VerifyParams::default()).expect("revisit verified");
+    let truth = (poses[0] * cam.mount).inverse() * (poses[1] * cam.mount);
+    let err = truth.inverse() * found.t_candidate_current;
+    assert!(err.translation.vector.norm() < 0.03, "{} m", err.translation.vector.norm());
+    assert!(err.rotation.angle().to_degrees() < 0.5, "{}°", err.rotation.angle().to_degrees());
+    assert!(verify(&pinhole, &view(0), &view(2), &VerifyParams::default()).is_none());
+}
