@@ -325,8 +325,9 @@ pub fn lidar_mount(
 
 fn transform_iso(t: &orchard_io::ros::TransformStamped) -> nalgebra::Isometry3<f64> {
     let (tr, q) = (t.transform.translation, t.transform.rotation);
-    let rot = nalgebra::UnitQuaternion::try_new(nalgebra::Quaternion::new(q.w, q.x, q.y, q.z), 1e-9)
-        .unwrap_or_else(nalgebra::UnitQuaternion::identity);
+    let rot =
+        nalgebra::UnitQuaternion::try_new(nalgebra::Quaternion::new(q.w, q.x, q.y, q.z), 1e-9)
+            .unwrap_or_else(nalgebra::UnitQuaternion::identity);
     nalgebra::Isometry3::from_parts(nalgebra::Translation3::new(tr.x, tr.y, tr.z), rot)
 }
 

@@ -142,8 +142,8 @@ pub fn gray_of(img: &Image) -> Result<GrayImage, String> {
         "rgba8" | "bgra8" => 4,
         other => {
             return Err(format!(
-                "image encoding {other:?} is not supported: expected mono8, rgb8, bgr8, rgba8 or bgra8"
-            ))
+            "image encoding {other:?} is not supported: expected mono8, rgb8, bgr8, rgba8 or bgra8"
+        ))
         }
     };
     let step = img.step as usize;
@@ -173,14 +173,24 @@ pub fn gray_of(img: &Image) -> Result<GrayImage, String> {
 /// Depth in metres of a `16UC1` (mm) or `32FC1` (m) image; 0 and NaN mean no depth.
 pub fn depth_of(img: &Image) -> Result<Vec<f32>, String> {
     let (w, h) = (img.width as usize, img.height as usize);
-    let (bytes, to_m): (usize, fn(&[u8], bool) -> f32) = match img.encoding.as_str() {
+    /// Converts one pixel's bytes (big-endian or not) to metres.
+    type ToMetres = fn(&[u8], bool) -> f32;
+    let (bytes, to_m): (usize, ToMetres) = match img.encoding.as_str() {
         "16UC1" | "mono16" => (2, |b, be| {
-            let v = if be { u16::from_be_bytes([b[0], b[1]]) } else { u16::from_le_bytes([b[0], b[1]]) };
+            let v = if be {
+                u16::from_be_bytes([b[0], b[1]])
+            } else {
+                u16::from_le_bytes([b[0], b[1]])
+            };
             v as f32 * 1e-3
         }),
         "32FC1" => (4, |b, be| {
             let a = [b[0], b[1], b[2], b[3]];
-            if be { f32::from_be_bytes(a) } else { f32::from_le_bytes(a) }
+            if be {
+                f32::from_be_bytes(a)
+            } else {
+                f32::from_le_bytes(a)
+            }
         }),
         other => {
             return Err(format!(
@@ -238,7 +248,12 @@ pub fn visual_odometry(
         width: info.width as usize,
         height: info.height as usize,
     };
-    let base_to_cam = static_transform(bag, &topics.tf_static, &topics.base_frame, &info.header.frame_id)?;
+    let base_to_cam = static_transform(
+        bag,
+        &topics.tf_static,
+        &topics.base_frame,
+        &info.header.frame_id,
+    )?;
     let total = bag
         .topics()
         .iter()
@@ -252,7 +267,12 @@ pub fn visual_odometry(
     let mut samples = Vec::new();
     let mut unpaired = 0;
     let slop_ns = (SYNC_SLOP_S * 1e9) as i128;
-    let mut process = |img: Image, img_index: usize, dep: Image, dep_index: usize, samples: &mut Vec<VisualSample>| -> Result<(), VisualError> {
+    let mut process = |img: Image,
+                       img_index: usize,
+                       dep: Image,
+                       dep_index: usize,
+                       samples: &mut Vec<VisualSample>|
+     -> Result<(), VisualError> {
         let err = |topic: &str, index: usize, reason: String| VisualError::Image {
             path: bag.path().display().to_string(),
             topic: topic.into(),
@@ -261,7 +281,8 @@ pub fn visual_odometry(
         };
         let gray = gray_of(&img).map_err(|r| err(&topics.image, img_index, r))?;
         let depth_m = depth_of(&dep).map_err(|r| err(&topics.depth, dep_index, r))?;
-        if (gray.width, gray.height) != (cam.width, cam.height) || depth_m.len() != gray.data.len() {
+        if (gray.width, gray.height) != (cam.width, cam.height) || depth_m.len() != gray.data.len()
+        {
             return Err(err(
                 &topics.image,
                 img_index,
@@ -274,8 +295,17 @@ pub fn visual_odometry(
         let clock = cpu_time::ThreadTime::try_now().ok();
         let r = vo.track(&RgbdImage { gray, depth_m });
         let cpu_s = clock.map_or(0.0, |c| c.elapsed().as_secs_f64());
-        let stamp = Stamp::from_ros(img.header.stamp.sec, img.header.stamp.nanosec)
-            .ok_or_else(|| err(&topics.image, img_index, format!("header stamp {}.{:09} s is before 1970", img.header.stamp.sec, img.header.stamp.nanosec)))?;
+        let stamp =
+            Stamp::from_ros(img.header.stamp.sec, img.header.stamp.nanosec).ok_or_else(|| {
+                err(
+                    &topics.image,
+                    img_index,
+                    format!(
+                        "header stamp {}.{:09} s is before 1970",
+                        img.header.stamp.sec, img.header.stamp.nanosec
+                    ),
+                )
+            })?;
         samples.push(VisualSample {
             stamp,
             pose: r.t_wc * cam_to_base,

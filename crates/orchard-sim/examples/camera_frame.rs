@@ -23,7 +23,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     let world = orchard_world::load(&args[0], None)?;
     let (dx, dy, yaw): (f64, f64, f64) = (args[1].parse()?, args[2].parse()?, args[3].parse()?);
-    let lm = world.landmarks.first().ok_or("the world has no landmarks")?;
+    let lm = world
+        .landmarks
+        .first()
+        .ok_or("the world has no landmarks")?;
     let (x, y) = (lm.world[0] + dx, lm.world[1] + dy);
     let z = world.scene.terrain().height(orchard_core::Vec2::new(x, y));
     let body = Isometry3::new(Vector3::new(x, y, z), Vector3::z() * yaw.to_radians());

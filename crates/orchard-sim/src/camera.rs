@@ -67,9 +67,7 @@ impl Intrinsics {
 
     /// The camera matrix K.
     pub fn k(&self) -> Matrix3<f64> {
-        Matrix3::new(
-            self.fx, 0.0, self.cx, 0.0, self.fy, self.cy, 0.0, 0.0, 1.0,
-        )
+        Matrix3::new(self.fx, 0.0, self.cx, 0.0, self.fy, self.cy, 0.0, 0.0, 1.0)
     }
 }
 
@@ -99,9 +97,7 @@ pub struct RgbdCamera {
 
 /// Rotation from the optical frame (x right, y down, z forward) to a REP-103 body frame.
 pub fn optical_to_body() -> Rotation3<f64> {
-    Rotation3::from_matrix_unchecked(Matrix3::new(
-        0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0,
-    ))
+    Rotation3::from_matrix_unchecked(Matrix3::new(0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0))
 }
 
 impl RgbdCamera {
@@ -150,7 +146,8 @@ impl RgbdCamera {
                                 let point = origin + dir * hit.range;
                                 // The pixel's footprint is r/f across and r/(f·cos) along the slant: their
                                 // geometric mean keeps texture on ground seen at a slant.
-                                let footprint = hit.range / (intr.fx * hit.cos_incidence.max(0.05).sqrt());
+                                let footprint =
+                                    hit.range / (intr.fx * hit.cos_incidence.max(0.05).sqrt());
                                 let s = surface(scene, &hit, point, footprint);
                                 let lit = 0.45 + 0.55 * s.normal.dot(&self.sun).max(0.0);
                                 (s.albedo * lit * 255.0, Some(hit.range / norm))
@@ -164,7 +161,8 @@ impl RgbdCamera {
                         gray.push(level.round().clamp(0.0, 255.0) as u8);
                         let mm = match z {
                             Some(z) if (DEPTH_MIN_M..=DEPTH_MAX_M).contains(&z) => {
-                                let noisy = z + DEPTH_NOISE_PER_M * z * z * gaussian(mix64(key ^ 2));
+                                let noisy =
+                                    z + DEPTH_NOISE_PER_M * z * z * gaussian(mix64(key ^ 2));
                                 (noisy * 1000.0).round().clamp(1.0, u16::MAX as f64) as u16
                             }
                             _ => 0,
@@ -205,7 +203,11 @@ mod tests {
         let s = Intrinsics::d455(WIDTH, HEIGHT);
         // 95° horizontal field of view at 424 × 240.
         let hfov = 2.0 * (WIDTH as f64 / 2.0 / s.fx).atan();
-        assert!((hfov.to_degrees() - 94.8).abs() < 0.5, "{}", hfov.to_degrees());
+        assert!(
+            (hfov.to_degrees() - 94.8).abs() < 0.5,
+            "{}",
+            hfov.to_degrees()
+        );
     }
 
     #[test]
@@ -230,7 +232,11 @@ mod tests {
             if d == 0 {
                 continue;
             }
-            let ray = Vec3::new((u as f64 - intr.cx) / intr.fx, (v as f64 - intr.cy) / intr.fy, 1.0);
+            let ray = Vec3::new(
+                (u as f64 - intr.cx) / intr.fx,
+                (v as f64 - intr.cy) / intr.fy,
+                1.0,
+            );
             let dir = cam_pose.rotation * ray.normalize();
             let hit = world
                 .scene
@@ -238,13 +244,22 @@ mod tests {
                 .unwrap();
             let z = hit.range / ray.norm();
             let err = (d as f64 * 1e-3 - z).abs();
-            assert!(err < 5.0 * DEPTH_NOISE_PER_M * z * z + 1e-3, "({u},{v}): {d} mm vs {z}");
+            assert!(
+                err < 5.0 * DEPTH_NOISE_PER_M * z * z + 1e-3,
+                "({u},{v}): {d} mm vs {z}"
+            );
         }
         // The same frame index renders the same bytes.
         assert_eq!(cam.render(0, &body, &world.scene), f);
         // Texture: the image is not flat.
         let mean = f.gray.iter().map(|&g| g as f64).sum::<f64>() / n as f64;
-        let sd = (f.gray.iter().map(|&g| (g as f64 - mean).powi(2)).sum::<f64>() / n as f64).sqrt();
+        let sd = (f
+            .gray
+            .iter()
+            .map(|&g| (g as f64 - mean).powi(2))
+            .sum::<f64>()
+            / n as f64)
+            .sqrt();
         assert!(sd > 10.0, "grey sd {sd}");
     }
 }

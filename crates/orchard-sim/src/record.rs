@@ -4,8 +4,8 @@
 use nalgebra::{Isometry3, UnitQuaternion};
 use orchard_core::{frames, Stamp};
 use orchard_io::ros::{
-    CameraInfo, Header, Image, JointState, LaserScan, Odometry, Point, Pose, PoseWithCovariance, Quaternion,
-    TFMessage, Transform, TransformStamped, Twist, TwistWithCovariance, Vector3,
+    CameraInfo, Header, Image, JointState, LaserScan, Odometry, Point, Pose, PoseWithCovariance,
+    Quaternion, TFMessage, Transform, TransformStamped, Twist, TwistWithCovariance, Vector3,
 };
 use orchard_io::{BagWriter, IoError, TopicId};
 
@@ -154,7 +154,11 @@ pub fn camera_image_msgs(t: Stamp, intr: &Intrinsics, frame: &RgbdFrame) -> (Ima
         encoding: "16UC1".into(),
         is_bigendian: 0,
         step: intr.width * 2,
-        data: frame.depth_mm.iter().flat_map(|d| d.to_le_bytes()).collect(),
+        data: frame
+            .depth_mm
+            .iter()
+            .flat_map(|d| d.to_le_bytes())
+            .collect(),
     };
     (gray, depth)
 }

@@ -60,20 +60,16 @@ impl WordIndex {
         }
         let mut out: Option<Nearest> = None;
         for (t, table) in self.tables.iter().enumerate() {
-            let Some(ids) = table.get(&chunk(d, t)) else { continue };
+            let Some(ids) = table.get(&chunk(d, t)) else {
+                continue;
+            };
             for &id in ids {
                 let i = id as usize;
                 if self.seen[i] == self.stamp {
                     continue;
                 }
                 self.seen[i] = self.stamp;
-                let h = hamming(d, &words[i]);
-                out = Some(match out {
-                    None => Nearest { index: i, best: h, second: u32::MAX },
-                    Some(n) if h < n.best => Nearest { index: i, best: h, second: n.best },
-                    Some(n) if h < n.second => Nearest { second: h, ..n },
-                    Some(n) => n,
-                });
+                out = Some(Nearest::offer(out, i, hamming(d, &words[i])));
             }
         }
         out
@@ -182,7 +178,11 @@ impl LoopDetector {
             // of its own, so common-looking texture does not make every image alike.
             let word = match nearest {
                 Some(n)
-                    if passes_ratio_test(&n, self.params.word_ratio, self.params.new_word_distance) =>
+                    if passes_ratio_test(
+                        &n,
+                        self.params.word_ratio,
+                        self.params.new_word_distance,
+                    ) =>
                 {
                     n.index
                 }
@@ -223,7 +223,10 @@ impl LoopDetector {
         let mut prior = vec![(1.0 - p.no_loop_stay) * self.no_loop / n; wm];
         let mut prior_no_loop = p.no_loop_stay * self.no_loop;
         let spread: Vec<f64> = (0..=p.neighbourhood)
-            .map(|k| (-(k as f64).powi(2) / (2.0 * (p.neighbourhood as f64 / 2.0).max(0.5).powi(2))).exp())
+            .map(|k| {
+                (-(k as f64).powi(2) / (2.0 * (p.neighbourhood as f64 / 2.0).max(0.5).powi(2)))
+                    .exp()
+            })
             .collect();
         for (j, &b) in self.belief.iter().enumerate() {
             if b <= 0.0 {
@@ -242,7 +245,13 @@ impl LoopDetector {
         let sd = (s.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n).sqrt();
         let likelihood: Vec<f64> = s
             .iter()
-            .map(|&v| if sd > 0.0 && v >= mean + sd { (v - sd) / mean.max(1e-9) } else { 1.0 })
+            .map(|&v| {
+                if sd > 0.0 && v >= mean + sd {
+                    (v - sd) / mean.max(1e-9)
+                } else {
+                    1.0
+                }
+            })
             .collect();
         let like_no_loop = if sd > 0.0 { mean / sd + 1.0 } else { 1.0 };
         let mut post: Vec<f64> = prior.iter().zip(&likelihood).map(|(a, b)| a * b).collect();
@@ -314,13 +323,20 @@ mod tests {
         let mut det = LoopDetector::new(BowParams::default());
         for (k, place) in places.iter().enumerate() {
             let view: Vec<Descriptor> = place.iter().map(|d| noisy(d, 10, &mut rng)).collect();
-            assert!(det.add_keyframe(&view).is_none(), "false loop at new place {k}");
+            assert!(
+                det.add_keyframe(&view).is_none(),
+                "false loop at new place {k}"
+            );
         }
         let mut found = Vec::new();
         for (k, place) in places.iter().enumerate().skip(5).take(10) {
             let view: Vec<Descriptor> = place.iter().map(|d| noisy(d, 12, &mut rng)).collect();
             if let Some(c) = det.add_keyframe(&view) {
-                assert!(c.keyframe.abs_diff(k) <= 1, "loop to {} for place {k}", c.keyframe);
+                assert!(
+                    c.keyframe.abs_diff(k) <= 1,
+                    "loop to {} for place {k}",
+                    c.keyframe
+                );
                 found.push(k);
             }
         }

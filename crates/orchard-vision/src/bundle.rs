@@ -50,10 +50,12 @@ pub struct Report {
 fn cost(p: &Problem, cam: &Pinhole) -> f64 {
     p.observations
         .iter()
-        .map(|o| match residual(cam, &p.poses[o.pose], &p.points[o.point], &o.m) {
-            Some(r) => huber(r.norm_squared(), o.m.chi2_threshold()).0,
-            None => o.m.chi2_threshold() * 4.0,
-        })
+        .map(
+            |o| match residual(cam, &p.poses[o.pose], &p.points[o.point], &o.m) {
+                Some(r) => huber(r.norm_squared(), o.m.chi2_threshold()).0,
+                None => o.m.chi2_threshold() * 4.0,
+            },
+        )
         .sum()
 }
 
@@ -201,22 +203,26 @@ mod tests {
 
     #[test]
     fn adjustment_pulls_perturbed_poses_and_points_back_to_the_truth() {
-        let cam = Pinhole {
-            fx: 195.0,
-            fy: 196.0,
-            cx: 205.0,
-            cy: 128.0,
-            width: 424,
-            height: 240,
-        };
+        let cam = crate::camera::test_camera();
         let mut rng = Pcg64Mcg::seed_from_u64(7);
         // Five keyframes moving sideways and forward (forward motion alone leaves the points
         // near the focus of expansion without parallax), looking at 300 points.
         let truth_poses: Vec<Iso3> = (0..5)
-            .map(|k| Iso3::new(Vector3::new(-0.3 * k as f64, 0.0, -0.1 * k as f64), Vector3::new(0.0, 0.01 * k as f64, 0.0)))
+            .map(|k| {
+                Iso3::new(
+                    Vector3::new(-0.3 * k as f64, 0.0, -0.1 * k as f64),
+                    Vector3::new(0.0, 0.01 * k as f64, 0.0),
+                )
+            })
             .collect();
         let truth_points: Vec<Vector3<f64>> = (0..300)
-            .map(|_| Vector3::new(rng.random_range(-3.0..3.0), rng.random_range(-1.0..1.0), rng.random_range(3.0..9.0)))
+            .map(|_| {
+                Vector3::new(
+                    rng.random_range(-3.0..3.0),
+                    rng.random_range(-1.0..1.0),
+                    rng.random_range(3.0..9.0),
+                )
+            })
             .collect();
         let mut p = Problem {
             poses: truth_poses.clone(),
@@ -228,9 +234,18 @@ mod tests {
             for (i, x) in truth_points.iter().enumerate() {
                 let pc = (pose * Point3::from(*x)).coords;
                 if let Some(uv) = cam.project(&pc).filter(|uv| cam.contains(uv)) {
-                    let noise = Vector2::new(rng.random_range(-0.5..0.5), rng.random_range(-0.5..0.5));
-                    let m = Measurement { pixel: uv + noise, info: 1.0, depth: None };
-                    p.observations.push(Observation { pose: j, point: i, m });
+                    let noise =
+                        Vector2::new(rng.random_range(-0.5..0.5), rng.random_range(-0.5..0.5));
+                    let m = Measurement {
+                        pixel: uv + noise,
+                        info: 1.0,
+                        depth: None,
+                    };
+                    p.observations.push(Observation {
+                        pose: j,
+                        point: i,
+                        m,
+                    });
                 }
             }
         }
@@ -238,10 +253,17 @@ mod tests {
         let mut from_truth = p.clone();
         adjust(&mut from_truth, &cam, 30);
         for pose in p.poses.iter_mut().skip(2) {
-            *pose = Iso3::new(Vector3::new(0.05, -0.04, 0.06), Vector3::new(0.01, -0.02, 0.01)) * *pose;
+            *pose = Iso3::new(
+                Vector3::new(0.05, -0.04, 0.06),
+                Vector3::new(0.01, -0.02, 0.01),
+            ) * *pose;
         }
         for x in p.points.iter_mut() {
-            *x += Vector3::new(rng.random_range(-0.1..0.1), rng.random_range(-0.1..0.1), rng.random_range(-0.1..0.1));
+            *x += Vector3::new(
+                rng.random_range(-0.1..0.1),
+                rng.random_range(-0.1..0.1),
+                rng.random_range(-0.1..0.1),
+            );
         }
         let report = adjust(&mut p, &cam, 30);
         assert!(report.final_cost < report.initial_cost * 0.01, "{report:?}");
@@ -257,7 +279,11 @@ mod tests {
         }
         for (est, truth) in p.poses.iter().zip(&truth_poses) {
             let e = truth.inverse() * est;
-            assert!(e.translation.vector.norm() < 0.05, "{}", e.translation.vector.norm());
+            assert!(
+                e.translation.vector.norm() < 0.05,
+                "{}",
+                e.translation.vector.norm()
+            );
         }
     }
 }

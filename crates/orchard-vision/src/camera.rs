@@ -24,7 +24,8 @@ pub struct Pinhole {
 impl Pinhole {
     /// π(p): pixel of a point in front of the camera (`None` behind it).
     pub fn project(&self, p: &Vector3<f64>) -> Option<Vector2<f64>> {
-        (p.z > 1e-6).then(|| Vector2::new(self.fx * p.x / p.z + self.cx, self.fy * p.y / p.z + self.cy))
+        (p.z > 1e-6)
+            .then(|| Vector2::new(self.fx * p.x / p.z + self.cx, self.fy * p.y / p.z + self.cy))
     }
 
     /// Jacobian ∂π/∂p at `p` (p.z > 0).
@@ -48,7 +49,23 @@ impl Pinhole {
 
     /// Whether pixel (u, v) is inside the image.
     pub fn contains(&self, uv: &Vector2<f64>) -> bool {
-        uv.x >= 0.0 && uv.y >= 0.0 && uv.x <= (self.width - 1) as f64 && uv.y <= (self.height - 1) as f64
+        uv.x >= 0.0
+            && uv.y >= 0.0
+            && uv.x <= (self.width - 1) as f64
+            && uv.y <= (self.height - 1) as f64
+    }
+}
+
+/// A 424 × 240 camera with a D455-like focal length, for the tests of this crate.
+#[cfg(test)]
+pub(crate) fn test_camera() -> Pinhole {
+    Pinhole {
+        fx: 195.0,
+        fy: 196.0,
+        cx: 205.0,
+        cy: 128.0,
+        width: 424,
+        height: 240,
     }
 }
 
@@ -58,7 +75,7 @@ mod tests {
 
     #[test]
     fn backprojection_inverts_projection_and_the_jacobian_is_the_derivative() {
-        let cam = Pinhole { fx: 195.0, fy: 196.0, cx: 205.0, cy: 128.0, width: 424, height: 240 };
+        let cam = test_camera();
         let p = Vector3::new(0.4, -0.3, 2.5);
         let uv = cam.project(&p).unwrap();
         assert!((cam.backproject(uv.x, uv.y, p.z) - p).norm() < 1e-12);

@@ -94,7 +94,9 @@ pub fn verify(
             continue;
         }
         taken[n.index] = true;
-        let Some(world) = lifted_at[n.index] else { continue };
+        let Some(world) = lifted_at[n.index] else {
+            continue;
+        };
         let sigma = p.level_scale.powi(k.level as i32);
         corr.push(Correspondence {
             world,

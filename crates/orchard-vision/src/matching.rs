@@ -22,23 +22,32 @@ pub fn nearest_two<'a>(
 ) -> Option<Nearest> {
     let mut out: Option<Nearest> = None;
     for (i, d) in candidates {
-        let h = hamming(query, d);
-        out = Some(match out {
-            None => Nearest {
-                index: i,
-                best: h,
-                second: u32::MAX,
-            },
-            Some(n) if h < n.best => Nearest {
-                index: i,
-                best: h,
-                second: n.best,
-            },
-            Some(n) if h < n.second => Nearest { second: h, ..n },
-            Some(n) => n,
-        });
+        out = Some(Nearest::offer(out, i, hamming(query, d)));
     }
     out
+}
+
+impl Nearest {
+    /// `so_far` updated with candidate `index` at Hamming distance `distance`.
+    pub fn offer(so_far: Option<Nearest>, index: usize, distance: u32) -> Nearest {
+        match so_far {
+            None => Nearest {
+                index,
+                best: distance,
+                second: u32::MAX,
+            },
+            Some(n) if distance < n.best => Nearest {
+                index,
+                best: distance,
+                second: n.best,
+            },
+            Some(n) if distance < n.second => Nearest {
+                second: distance,
+                ..n
+            },
+            Some(n) => n,
+        }
+    }
 }
 
 /// Equation (1): d₁ < τ·d₂, and d₁ ≤ `max_distance`.

@@ -312,7 +312,10 @@ impl VisualOdometry {
             .collect();
         let mut estimate = ransac(&self.cam, &corr, &self.params.ransac, &mut self.rng)
             .map(|e| refine(&self.cam, &e.t_cw, &corr));
-        if estimate.as_ref().is_some_and(|e| e.inlier_count < self.params.min_inliers) {
+        if estimate
+            .as_ref()
+            .is_some_and(|e| e.inlier_count < self.params.min_inliers)
+        {
             estimate = None;
         }
         let Some(est) = estimate else {
@@ -446,7 +449,9 @@ impl VisualOdometry {
         for (i, k) in f.keypoints.iter().enumerate() {
             let uv = Vector2::new(k.x, k.y);
             if let Some(&pi) = inliers.get(&i) {
-                self.points[pi].observations.push((kf_index, uv, k.level, depths[i]));
+                self.points[pi]
+                    .observations
+                    .push((kf_index, uv, k.level, depths[i]));
                 kf.points.push(pi);
             } else if let Some(z) = depths[i] {
                 let pc = self.cam.backproject(k.x, k.y, z);

@@ -173,10 +173,7 @@ fn fast_score(img: &GrayImage, x: usize, y: usize, t: i32) -> Option<f32> {
             }
         }
         if found {
-            let score: i32 = ring
-                .iter()
-                .map(|&v| (sign * (v - p) - t).max(0))
-                .sum();
+            let score: i32 = ring.iter().map(|&v| (sign * (v - p) - t).max(0)).sum();
             best = Some(best.map_or(score as f32, |b: f32| b.max(score as f32)));
         }
     }
@@ -274,7 +271,10 @@ fn detect_level(img: &GrayImage, p: &OrbParams, quota: usize) -> Vec<(usize, usi
         .collect();
     let mut out = Vec::with_capacity(quota);
     for round in 0.. {
-        let mut this: Vec<_> = per_cell.iter().filter_map(|c| c.get(round).copied()).collect();
+        let mut this: Vec<_> = per_cell
+            .iter()
+            .filter_map(|c| c.get(round).copied())
+            .collect();
         if this.is_empty() {
             break;
         }
@@ -331,7 +331,9 @@ mod tests {
     /// A textured test image: smooth noise blobs plus a few bright squares.
     fn texture(w: usize, h: usize, seed: u64) -> GrayImage {
         let mut rng = Pcg64Mcg::seed_from_u64(seed);
-        let coarse: Vec<u8> = (0..(w / 8 + 2) * (h / 8 + 2)).map(|_| rng.random()).collect();
+        let coarse: Vec<u8> = (0..(w / 8 + 2) * (h / 8 + 2))
+            .map(|_| rng.random())
+            .collect();
         let small = GrayImage::new(w / 8 + 2, h / 8 + 2, coarse).unwrap();
         small.resize(w, h)
     }
@@ -370,12 +372,16 @@ mod tests {
         }
         for (cx, cy) in [(20, 20), (39, 20), (20, 39), (39, 39)] {
             assert!(
-                corners.iter().any(|&(x, y)| x.abs_diff(cx) <= 1 && y.abs_diff(cy) <= 1),
+                corners
+                    .iter()
+                    .any(|&(x, y)| x.abs_diff(cx) <= 1 && y.abs_diff(cy) <= 1),
                 "corner ({cx}, {cy}) missing from {corners:?}"
             );
         }
         // Nothing along the middle of the edges or inside.
-        assert!(!corners.iter().any(|&(x, y)| (25..35).contains(&x) && (25..35).contains(&y)));
+        assert!(!corners
+            .iter()
+            .any(|&(x, y)| (25..35).contains(&x) && (25..35).contains(&y)));
         assert!(!corners.contains(&(30, 20)));
     }
 
@@ -384,8 +390,13 @@ mod tests {
         let img = texture(424, 240, 3);
         let f = extract(&img, &OrbParams::default());
         assert_eq!(f.keypoints.len(), f.descriptors.len());
-        assert!(f.keypoints.len() > 600 && f.keypoints.len() <= 1000, "{}", f.keypoints.len());
-        let levels: std::collections::BTreeSet<usize> = f.keypoints.iter().map(|k| k.level).collect();
+        assert!(
+            f.keypoints.len() > 600 && f.keypoints.len() <= 1000,
+            "{}",
+            f.keypoints.len()
+        );
+        let levels: std::collections::BTreeSet<usize> =
+            f.keypoints.iter().map(|k| k.level).collect();
         assert!(levels.len() >= 6, "levels {levels:?}");
         // Every quarter of the image has features.
         for (qx, qy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
@@ -437,6 +448,9 @@ mod tests {
             }
         }
         assert!(total > 40, "only {total} repeated keypoints");
-        assert!(good * 10 >= total * 6, "{good} of {total} matched by descriptor");
+        assert!(
+            good * 10 >= total * 6,
+            "{good} of {total} matched by descriptor"
+        );
     }
 }

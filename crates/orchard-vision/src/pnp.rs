@@ -118,7 +118,9 @@ pub fn ransac(
     params: &RansacParams,
     rng: &mut impl Rng,
 ) -> Option<PoseEstimate> {
-    let with_depth: Vec<usize> = (0..corr.len()).filter(|&i| corr[i].measured.is_some()).collect();
+    let with_depth: Vec<usize> = (0..corr.len())
+        .filter(|&i| corr[i].measured.is_some())
+        .collect();
     if with_depth.len() < 3 || corr.len() < params.min_inliers {
         return None;
     }
@@ -167,7 +169,9 @@ pub fn refine(cam: &Pinhole, t_cw: &Iso3, corr: &[Correspondence]) -> PoseEstima
     let decide = |t: &Iso3| -> Vec<bool> {
         corr.iter()
             .zip(&meas)
-            .map(|(c, m)| residual(cam, t, &c.world, m).is_some_and(|r| r.norm_squared() < m.chi2_threshold()))
+            .map(|(c, m)| {
+                residual(cam, t, &c.world, m).is_some_and(|r| r.norm_squared() < m.chi2_threshold())
+            })
             .collect()
     };
     let cost = |t: &Iso3, inliers: &[bool]| -> f64 {
@@ -189,7 +193,9 @@ pub fn refine(cam: &Pinhole, t_cw: &Iso3, corr: &[Correspondence]) -> PoseEstima
             let mut h = Matrix6::zeros();
             let mut g = Vector6::zeros();
             for ((c, m), _) in corr.iter().zip(&meas).zip(&inliers).filter(|(_, &f)| f) {
-                let Some(l) = linearise(cam, &t, &c.world, m) else { continue };
+                let Some(l) = linearise(cam, &t, &c.world, m) else {
+                    continue;
+                };
                 let (_, w) = huber(l.r.norm_squared(), m.chi2_threshold());
                 h += l.j_pose.transpose() * l.j_pose * w;
                 g += l.j_pose.transpose() * l.r * w;
@@ -199,7 +205,9 @@ pub fn refine(cam: &Pinhole, t_cw: &Iso3, corr: &[Correspondence]) -> PoseEstima
             for d in 0..6 {
                 damped[(d, d)] += lambda * h[(d, d)].max(1e-9);
             }
-            let Some(step) = damped.cholesky().map(|c| c.solve(&(-g))) else { break };
+            let Some(step) = damped.cholesky().map(|c| c.solve(&(-g))) else {
+                break;
+            };
             let candidate = orchard_core::se3::exp(&step) * t;
             if cost(&candidate, &inliers) < before {
                 t = candidate;
@@ -228,21 +236,18 @@ mod tests {
     use rand_pcg::Pcg64Mcg;
 
     fn cam() -> Pinhole {
-        Pinhole {
-            fx: 195.0,
-            fy: 196.0,
-            cx: 205.0,
-            cy: 128.0,
-            width: 424,
-            height: 240,
-        }
+        crate::camera::test_camera()
     }
 
     fn scene(truth: &Iso3, outliers: usize, rng: &mut Pcg64Mcg) -> Vec<Correspondence> {
         let c = cam();
         let mut out = Vec::new();
         while out.len() < 200 {
-            let pc = Vector3::new(rng.random_range(-3.0..3.0), rng.random_range(-1.5..1.5), rng.random_range(1.0..8.0));
+            let pc = Vector3::new(
+                rng.random_range(-3.0..3.0),
+                rng.random_range(-1.5..1.5),
+                rng.random_range(1.0..8.0),
+            );
             let Some(uv) = c.project(&pc) else { continue };
             if !c.contains(&uv) {
                 continue;
@@ -259,7 +264,11 @@ mod tests {
         }
         for c in out.iter_mut().take(outliers) {
             c.pixel = Vector2::new(rng.random_range(0.0..424.0), rng.random_range(0.0..240.0));
-            c.measured = Some(Vector3::new(rng.random_range(-3.0..3.0), 0.0, rng.random_range(1.0..8.0)));
+            c.measured = Some(Vector3::new(
+                rng.random_range(-3.0..3.0),
+                0.0,
+                rng.random_range(1.0..8.0),
+            ));
         }
         out
     }
@@ -272,7 +281,11 @@ mod tests {
         let est = ransac(&cam(), &corr, &RansacParams::default(), &mut rng).unwrap();
         let refined = refine(&cam(), &est.t_cw, &corr);
         let err = truth.inverse() * refined.t_cw;
-        assert!(err.translation.vector.norm() < 0.01, "{}", err.translation.vector.norm());
+        assert!(
+            err.translation.vector.norm() < 0.01,
+            "{}",
+            err.translation.vector.norm()
+        );
         assert!(err.rotation.angle() < 0.002);
         // The outliers are told apart.
         assert!(refined.inliers[..80].iter().filter(|&&f| f).count() <= 2);
@@ -282,8 +295,16 @@ mod tests {
     #[test]
     fn kabsch_recovers_a_rigid_motion() {
         let t = Iso3::new(Vector3::new(1.0, 2.0, 3.0), Vector3::new(0.3, 0.2, -0.4));
-        let a = [Vector3::new(0.0, 0.0, 1.0), Vector3::new(1.0, 0.0, 2.0), Vector3::new(0.0, 1.0, 3.0), Vector3::new(1.0, 1.0, 0.0)];
-        let b: Vec<_> = a.iter().map(|p| (t * nalgebra::Point3::from(*p)).coords).collect();
+        let a = [
+            Vector3::new(0.0, 0.0, 1.0),
+            Vector3::new(1.0, 0.0, 2.0),
+            Vector3::new(0.0, 1.0, 3.0),
+            Vector3::new(1.0, 1.0, 0.0),
+        ];
+        let b: Vec<_> = a
+            .iter()
+            .map(|p| (t * nalgebra::Point3::from(*p)).coords)
+            .collect();
         let k = kabsch(&a, &b).unwrap();
         assert!((k.to_homogeneous() - t.to_homogeneous()).norm() < 1e-9);
     }

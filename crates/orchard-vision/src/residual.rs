@@ -50,34 +50,60 @@ pub struct Linearised {
 }
 
 /// Whitened residual of `m` for point `x` seen from `t_cw`; `None` behind the camera.
-pub fn residual(cam: &Pinhole, t_cw: &Iso3, x: &Vector3<f64>, m: &Measurement) -> Option<Vector3<f64>> {
+pub fn residual(
+    cam: &Pinhole,
+    t_cw: &Iso3,
+    x: &Vector3<f64>,
+    m: &Measurement,
+) -> Option<Vector3<f64>> {
     let p = (t_cw * Point3::from(*x)).coords;
     let uv = cam.project(&p)?;
     let s = m.info.sqrt();
     let dz = m.depth.map_or(0.0, |(z, info)| (p.z - z) * info.sqrt());
-    Some(Vector3::new((uv.x - m.pixel.x) * s, (uv.y - m.pixel.y) * s, dz))
+    Some(Vector3::new(
+        (uv.x - m.pixel.x) * s,
+        (uv.y - m.pixel.y) * s,
+        dz,
+    ))
 }
 
 /// [`residual`] with its Jacobians.
-pub fn linearise(cam: &Pinhole, t_cw: &Iso3, x: &Vector3<f64>, m: &Measurement) -> Option<Linearised> {
+pub fn linearise(
+    cam: &Pinhole,
+    t_cw: &Iso3,
+    x: &Vector3<f64>,
+    m: &Measurement,
+) -> Option<Linearised> {
     let p = (t_cw * Point3::from(*x)).coords;
     let uv = cam.project(&p)?;
     let s = m.info.sqrt();
     let jp = cam.jacobian(&p);
     let mut dp_dpose = Matrix3x6::zeros();
-    dp_dpose.fixed_view_mut::<3, 3>(0, 0).copy_from(&(-orchard_core::se3::hat(&p)));
-    dp_dpose.fixed_view_mut::<3, 3>(0, 3).copy_from(&Matrix3::identity());
+    dp_dpose
+        .fixed_view_mut::<3, 3>(0, 0)
+        .copy_from(&(-orchard_core::se3::hat(&p)));
+    dp_dpose
+        .fixed_view_mut::<3, 3>(0, 3)
+        .copy_from(&Matrix3::identity());
     let rot = *t_cw.rotation.to_rotation_matrix().matrix();
     let mut j_pose = Matrix3x6::zeros();
     let mut j_point = Matrix3::zeros();
-    j_pose.fixed_view_mut::<2, 6>(0, 0).copy_from(&(jp * dp_dpose * s));
-    j_point.fixed_view_mut::<2, 3>(0, 0).copy_from(&(jp * rot * s));
+    j_pose
+        .fixed_view_mut::<2, 6>(0, 0)
+        .copy_from(&(jp * dp_dpose * s));
+    j_point
+        .fixed_view_mut::<2, 3>(0, 0)
+        .copy_from(&(jp * rot * s));
     let mut r = Vector3::new((uv.x - m.pixel.x) * s, (uv.y - m.pixel.y) * s, 0.0);
     if let Some((z, info)) = m.depth {
         let sz = info.sqrt();
         r.z = (p.z - z) * sz;
-        j_pose.fixed_view_mut::<1, 6>(2, 0).copy_from(&(dp_dpose.row(2) * sz));
-        j_point.fixed_view_mut::<1, 3>(2, 0).copy_from(&(rot.row(2) * sz));
+        j_pose
+            .fixed_view_mut::<1, 6>(2, 0)
+            .copy_from(&(dp_dpose.row(2) * sz));
+        j_point
+            .fixed_view_mut::<1, 3>(2, 0)
+            .copy_from(&(rot.row(2) * sz));
     }
     Some(Linearised { r, j_pose, j_point })
 }
@@ -100,10 +126,14 @@ mod tests {
 
     #[test]
     fn jacobians_match_finite_differences() {
-        let cam = Pinhole { fx: 195.0, fy: 196.0, cx: 205.0, cy: 128.0, width: 424, height: 240 };
+        let cam = crate::camera::test_camera();
         let t = Iso3::new(Vector3::new(0.1, -0.2, 0.3), Vector3::new(0.05, 0.1, -0.02));
         let x = Vector3::new(0.5, 0.2, 4.0);
-        let m = Measurement { pixel: Vector2::new(200.0, 130.0), info: 0.7, depth: Some((4.1, 25.0)) };
+        let m = Measurement {
+            pixel: Vector2::new(200.0, 130.0),
+            info: 0.7,
+            depth: Some((4.1, 25.0)),
+        };
         let l = linearise(&cam, &t, &x, &m).unwrap();
         let r0 = residual(&cam, &t, &x, &m).unwrap();
         assert!((l.r - r0).norm() < 1e-12);
@@ -111,13 +141,19 @@ mod tests {
             let mut d = Vector6::zeros();
             d[k] = 1e-6;
             let r = residual(&cam, &(orchard_core::se3::exp(&d) * t), &x, &m).unwrap();
-            assert!(((r - r0) / 1e-6 - l.j_pose.column(k)).norm() < 1e-3, "pose column {k}");
+            assert!(
+                ((r - r0) / 1e-6 - l.j_pose.column(k)).norm() < 1e-3,
+                "pose column {k}"
+            );
         }
         for k in 0..3 {
             let mut y = x;
             y[k] += 1e-6;
             let r = residual(&cam, &t, &y, &m).unwrap();
-            assert!(((r - r0) / 1e-6 - l.j_point.column(k)).norm() < 1e-3, "point column {k}");
+            assert!(
+                ((r - r0) / 1e-6 - l.j_point.column(k)).norm() < 1e-3,
+                "point column {k}"
+            );
         }
     }
 }

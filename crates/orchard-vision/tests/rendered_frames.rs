@@ -8,7 +8,10 @@ use orchard_vision::camera::Pinhole;
 use orchard_vision::image::GrayImage;
 use orchard_vision::odometry::{RgbdImage, TrackState, VisualOdometry, VoParams};
 
-fn frames_along(world: &orchard_world::World, poses: &[Isometry3<f64>]) -> (RgbdCamera, Vec<RgbdImage>) {
+fn frames_along(
+    world: &orchard_world::World,
+    poses: &[Isometry3<f64>],
+) -> (RgbdCamera, Vec<RgbdImage>) {
     let mount = mount_isometry(&world.config.vehicle.camera_mount);
     let cam = RgbdCamera::new(mount, Intrinsics::d455(WIDTH, HEIGHT), 15.0, 3);
     let frames = poses
@@ -25,6 +28,18 @@ fn frames_along(world: &orchard_world::World, poses: &[Isometry3<f64>]) -> (Rgbd
     (cam, frames)
 }
 
+fn pinhole_of(cam: &RgbdCamera) -> Pinhole {
+    let i = cam.intrinsics;
+    Pinhole {
+        fx: i.fx,
+        fy: i.fy,
+        cx: i.cx,
+        cy: i.cy,
+        width: i.width as usize,
+        height: i.height as usize,
+    }
+}
+
 #[test]
 fn tracking_along_an_alley_follows_the_true_camera() {
     let world = orchard_world::load("plot", None).unwrap();
@@ -39,8 +54,7 @@ fn tracking_along_an_alley_follows_the_true_camera() {
         })
         .collect();
     let (cam, frames) = frames_along(&world, &poses);
-    let intr = cam.intrinsics;
-    let pinhole = Pinhole { fx: intr.fx, fy: intr.fy, cx: intr.cx, cy: intr.cy, width: intr.width as usize, height: intr.height as usize };
+    let pinhole = pinhole_of(&cam);
     let start = poses[0] * cam.mount;
     let mut vo = VisualOdometry::new(pinhole, VoParams::default(), start);
     let mut worst: f64 = 0.0;
@@ -70,7 +84,8 @@ fn keyframe_of(frame: &RgbdImage) -> (orchard_vision::orb::Features, Vec<Option<
         .keypoints
         .iter()
         .map(|k| {
-            let z = frame.depth_m[k.y.round() as usize * frame.gray.width + k.x.round() as usize] as f64;
+            let z = frame.depth_m[k.y.round() as usize * frame.gray.width + k.x.round() as usize]
+                as f64;
             (0.4..8.0).contains(&z).then_some(z)
         })
         .collect();
@@ -89,16 +104,32 @@ fn loop_check_recovers_the_relative_pose_of_a_revisit_and_refuses_another_place(
         Isometry3::new(Vector3::new(x, y, z), Vector3::z() * yaw_deg.to_radians())
     };
     // The same place seen again 0.25 m to the side and turned 8°, and a place across the plot.
-    let poses = [at(-1.0, 1.5, 0.0), at(-0.9, 1.75, 8.0), at(8.0, -1.5, 180.0)];
+    let poses = [
+        at(-1.0, 1.5, 0.0),
+        at(-0.9, 1.75, 8.0),
+        at(8.0, -1.5, 180.0),
+    ];
     let (cam, frames) = frames_along(&world, &poses);
-    let intr = cam.intrinsics;
-    let pinhole = Pinhole { fx: intr.fx, fy: intr.fy, cx: intr.cx, cy: intr.cy, width: intr.width as usize, height: intr.height as usize };
+    let pinhole = pinhole_of(&cam);
     let kfs: Vec<_> = frames.iter().map(keyframe_of).collect();
-    let view = |k: usize| KeyframeView { t_wc: Isometry3::identity(), features: &kfs[k].0, depths: &kfs[k].1 };
-    let found = verify(&pinhole, &view(0), &view(1), &VerifyParams::default()).expect("revisit verified");
+    let view = |k: usize| KeyframeView {
+        t_wc: Isometry3::identity(),
+        features: &kfs[k].0,
+        depths: &kfs[k].1,
+    };
+    let found =
+        verify(&pinhole, &view(0), &view(1), &VerifyParams::default()).expect("revisit verified");
     let truth = (poses[0] * cam.mount).inverse() * (poses[1] * cam.mount);
     let err = truth.inverse() * found.t_candidate_current;
-    assert!(err.translation.vector.norm() < 0.03, "{} m", err.translation.vector.norm());
-    assert!(err.rotation.angle().to_degrees() < 0.5, "{}°", err.rotation.angle().to_degrees());
+    assert!(
+        err.translation.vector.norm() < 0.03,
+        "{} m",
+        err.translation.vector.norm()
+    );
+    assert!(
+        err.rotation.angle().to_degrees() < 0.5,
+        "{}°",
+        err.rotation.angle().to_degrees()
+    );
     assert!(verify(&pinhole, &view(0), &view(2), &VerifyParams::default()).is_none());
 }

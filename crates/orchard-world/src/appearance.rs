@@ -93,7 +93,11 @@ fn fractal(p: Vec3, seed: u64, tex: &Texture, footprint_m: f64) -> f64 {
         wavelength *= 0.5;
         octave += 1;
     }
-    let v = if weight > 0.0 { sum / weight * 2.0 } else { 0.0 };
+    let v = if weight > 0.0 {
+        sum / weight * 2.0
+    } else {
+        0.0
+    };
     if tex.sharpness > 0.0 {
         (tex.sharpness * v).tanh() / tex.sharpness.tanh()
     } else {
@@ -118,7 +122,12 @@ pub fn surface(scene: &Scene, hit: &Hit, point: Vec3, footprint_m: f64) -> Surfa
             // Bark runs in vertical furrows: stretched along the trunk.
             (Vec3::new(arc, point.z * 0.3, 0.0), n, k as u64)
         }
-        Some((k, Shape::Box { center, heading, .. })) => {
+        Some((
+            k,
+            Shape::Box {
+                center, heading, ..
+            },
+        )) => {
             let (sn, cs) = heading.sin_cos();
             let r = point.xy() - center;
             let local = Vec2::new(cs * r.x + sn * r.y, -sn * r.x + cs * r.y);

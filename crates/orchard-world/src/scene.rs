@@ -676,7 +676,9 @@ fn intersect(
                     if t1 <= 0.0 {
                         return None; // inside the crown: the camera sees past it
                     }
-                    let n = (q + dd * t1).component_mul(&Vec3::new(1.0, 1.0, k)).normalize();
+                    let n = (q + dd * t1)
+                        .component_mul(&Vec3::new(1.0, 1.0, k))
+                        .normalize();
                     return Some(Hit {
                         range: t1,
                         material: Material::Foliage,

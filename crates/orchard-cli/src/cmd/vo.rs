@@ -178,13 +178,19 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         super::check_output_folder(p, "--slam-out")?;
     }
     if a.features < 50 {
-        anyhow::bail!("--features expects at least 50 features, got {}", a.features);
+        anyhow::bail!(
+            "--features expects at least 50 features, got {}",
+            a.features
+        );
     }
     if !(a.ratio > 0.0 && a.ratio <= 1.0) {
         anyhow::bail!("--ratio expects a ratio in (0, 1], got {}", a.ratio);
     }
     if a.ba_window < 2 {
-        anyhow::bail!("--ba-window expects at least 2 keyframes, got {}", a.ba_window);
+        anyhow::bail!(
+            "--ba-window expects at least 2 keyframes, got {}",
+            a.ba_window
+        );
     }
     let bag = BagReader::open(&a.bag).with_context(|| format!("opening {}", a.bag.display()))?;
     let topics = CameraTopics {
@@ -247,7 +253,10 @@ pub fn run(a: Args) -> anyhow::Result<()> {
                 rejected: s.rejected,
                 vocabulary: s.vocabulary,
                 cpu_s: s.cpu_s,
-                truth: reference.as_ref().map(|r| evaluate(r, &slam_rows)).transpose()?,
+                truth: reference
+                    .as_ref()
+                    .map(|r| evaluate(r, &slam_rows))
+                    .transpose()?,
             })
         }
     };
