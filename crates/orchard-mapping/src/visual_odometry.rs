@@ -182,7 +182,7 @@ pub fn depth_of(img: &Image) -> Result<Vec<f32>, String> {
             } else {
                 u16::from_le_bytes([b[0], b[1]])
             };
-            v as f32 * 1e-3
+            v as f32 / 1000.0
         }),
         "32FC1" => (4, |b, be| {
             let a = [b[0], b[1], b[2], b[3]];
@@ -378,4 +378,63 @@ pub fn visual_odometry(
         odometry: vo,
         base_to_camera: base_to_cam,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use orchard_io::ros::Header;
+
+    fn image(encoding: &str, width: u32, height: u32, step: u32, data: Vec<u8>) -> Image {
+        Image {
+            header: Header::default(),
+            height,
+            width,
+            encoding: encoding.into(),
+            is_bigendian: 0,
+            step,
+            data,
+        }
+    }
+
+    #[test]
+    fn colour_images_become_grey_with_the_luma_weights() {
+        let rgb = image("rgb8", 2, 1, 6, vec![255, 0, 0, 0, 0, 255]);
+        let g = gray_of(&rgb).unwrap();
+        assert_eq!(g.data, vec![76, 29]);
+        let bgr = image("bgr8", 2, 1, 6, vec![255, 0, 0, 0, 0, 255]);
+        assert_eq!(gray_of(&bgr).unwrap().data, vec![29, 76]);
+        // Row padding (step > width) is skipped.
+        let mono = image("mono8", 2, 2, 4, vec![1, 2, 99, 99, 3, 4, 99, 99]);
+        assert_eq!(gray_of(&mono).unwrap().data, vec![1, 2, 3, 4]);
+    }
+
+    #[test]
+    fn depth_in_millimetres_or_metres_reads_as_metres() {
+        let mm = image(
+            "16UC1",
+            2,
+            1,
+            4,
+            [1500u16, 0].iter().flat_map(|d| d.to_le_bytes()).collect(),
+        );
+        assert_eq!(depth_of(&mm).unwrap(), vec![1.5, 0.0]);
+        let m = image("32FC1", 1, 1, 4, 2.25f32.to_le_bytes().to_vec());
+        assert_eq!(depth_of(&m).unwrap(), vec![2.25]);
+        let mut be = image("16UC1", 1, 1, 2, 1500u16.to_be_bytes().to_vec());
+        be.is_bigendian = 1;
+        assert_eq!(depth_of(&be).unwrap(), vec![1.5]);
+    }
+
+    #[test]
+    fn bad_images_are_refused_with_what_is_wrong() {
+        let e = gray_of(&image("yuv422", 2, 2, 4, vec![0; 8])).unwrap_err();
+        assert!(e.contains("yuv422") && e.contains("mono8"), "{e}");
+        let e = gray_of(&image("mono8", 4, 4, 4, vec![0; 10])).unwrap_err();
+        assert!(e.contains("needs 16 bytes, has 10"), "{e}");
+        let e = depth_of(&image("16UC1", 4, 1, 4, vec![0; 8])).unwrap_err();
+        assert!(e.contains("step 4"), "{e}");
+        let e = depth_of(&image("8UC3", 1, 1, 3, vec![0; 3])).unwrap_err();
+        assert!(e.contains("16UC1"), "{e}");
+    }
 }
