@@ -142,20 +142,20 @@ fn pattern() -> &'static [[(f64, f64); 2]; 256] {
 fn fast_score(img: &GrayImage, x: usize, y: usize, t: i32) -> Option<f32> {
     let w = img.width as i64;
     let base = (y as i64 * w + x as i64) as usize;
-    let p = img.data[base] as i32;
-    let ring: [i32; 16] = std::array::from_fn(|i| {
+    let d = &img.data;
+    let p = d[base] as i32;
+    let at = |i: usize| {
         let (dx, dy) = CIRCLE[i];
-        img.data[(base as i64 + dy * w + dx) as usize] as i32
-    });
+        d[(base as i64 + dy * w + dx) as usize] as i32
+    };
     // Quick rejection on the four compass points: a 9-arc covers at least two of them.
-    let bright = |v: i32| v > p + t;
-    let dark = |v: i32| v < p - t;
-    let compass = [ring[0], ring[4], ring[8], ring[12]];
-    if compass.iter().filter(|&&v| bright(v)).count() < 2
-        && compass.iter().filter(|&&v| dark(v)).count() < 2
-    {
+    let compass = [at(0), at(4), at(8), at(12)];
+    let bright = compass.iter().filter(|&&v| v > p + t).count();
+    let dark = compass.iter().filter(|&&v| v < p - t).count();
+    if bright < 2 && dark < 2 {
         return None;
     }
+    let ring: [i32; 16] = std::array::from_fn(at);
     let mut best: Option<f32> = None;
     for sign in [1i32, -1] {
         let mut run = 0;
