@@ -54,6 +54,10 @@ pub struct Args {
     /// its trajectory here (TUM).
     #[arg(long)]
     slam_out: Option<PathBuf>,
+    /// Also integrate the wheel encoders (the first paper's odometry, from the bag's
+    /// `/vehicle/joint_states` and `vehicle` metadata) and evaluate it the same way, side by side.
+    #[arg(long)]
+    compare_wheel_odometry: bool,
     /// Print one JSON object instead of text.
     #[arg(long)]
     json: bool,
@@ -69,6 +73,8 @@ struct Evaluated {
     rpe_mean_m: f64,
     rpe_rmse_m: f64,
     rpe_max_m: f64,
+    rpe_1m_mean_m: f64,
+    rpe_1m_rmse_m: f64,
     scale: f64,
     path_length_m: f64,
 }
@@ -88,6 +94,7 @@ struct Report {
     cpu_max_ms: f64,
     truth: Option<Evaluated>,
     slam: Option<SlamReport>,
+    wheel_odometry: Option<Evaluated>,
 }
 
 #[derive(Serialize)]
@@ -113,6 +120,27 @@ fn tum_rows(samples: &[orchard_mapping::visual_odometry::VisualSample]) -> Vec<T
             }
         })
         .collect()
+}
+
+/// The wheel encoders integrated with the first paper's equations, as TUM rows (planar, z = 0).
+fn wheel_rows(bag: &BagReader) -> anyhow::Result<Vec<TumPose>> {
+    use orchard_mapping::streams::{encoder_samples, odometry_params};
+    let samples = encoder_samples(
+        bag,
+        orchard_sim::record::TOPIC_JOINT_STATES,
+        orchard_sim::record::JOINT_REAR_WHEEL,
+        orchard_sim::record::JOINT_STEERING,
+    )?;
+    let params = odometry_params(bag, &Default::default())?;
+    let odo = orchard_mapping::encoder_odometry(&samples, params, (0.0, 0.0, 0.0))?;
+    Ok(odo
+        .iter()
+        .map(|p| TumPose {
+            t: p.stamp.secs(),
+            xyz: [p.x, p.y, 0.0],
+            q: [0.0, 0.0, (0.5 * p.theta).sin(), (0.5 * p.theta).cos()],
+        })
+        .collect())
 }
 
 /// APE after a Sim(3) alignment and frame-to-frame RPE of `rows` against `reference`.
@@ -141,11 +169,27 @@ fn evaluate(reference: &Trajectory, rows: &[TumPose]) -> anyhow::Result<Evaluate
         .context("APE against the ground truth")?;
     let rpe = orchard_eval::pipeline::rpe(
         reference.clone(),
-        estimate,
+        estimate.clone(),
         &CommonOptions::default(),
         &RpeOptions::default(),
     )
     .context("RPE against the ground truth")?;
+    // Per metre driven too: comparable between estimates at different rates.
+    let per_metre = RpeOptions {
+        pairing: orchard_eval::pairs::PairOptions {
+            delta: 1.0,
+            unit: orchard_eval::pairs::DeltaUnit::Meters,
+            ..Default::default()
+        },
+        ..RpeOptions::default()
+    };
+    let rpe_1m = orchard_eval::pipeline::rpe(
+        reference.clone(),
+        estimate,
+        &CommonOptions::default(),
+        &per_metre,
+    )
+    .context("RPE per metre against the ground truth")?;
     Ok(Evaluated {
         ape_rmse_m: ape.stats.rmse,
         ape_mean_m: ape.stats.mean,
@@ -155,6 +199,8 @@ fn evaluate(reference: &Trajectory, rows: &[TumPose]) -> anyhow::Result<Evaluate
         rpe_mean_m: rpe.stats.mean,
         rpe_rmse_m: rpe.stats.rmse,
         rpe_max_m: rpe.stats.max,
+        rpe_1m_mean_m: rpe_1m.stats.mean,
+        rpe_1m_rmse_m: rpe_1m.stats.rmse,
         scale: match ape.applied {
             orchard_eval::align::Applied::Umeyama(s) => s.c,
             _ => 1.0,
@@ -261,6 +307,15 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         }
     };
 
+    let wheel_odometry = match (&reference, a.compare_wheel_odometry) {
+        (Some(r), true) => Some(evaluate(r, &wheel_rows(&bag)?)?),
+        (None, true) => anyhow::bail!(
+            "--compare-wheel-odometry needs ground truth on {} in {}",
+            a.truth_topic,
+            a.bag.display()
+        ),
+        _ => None,
+    };
     let mut cpu: Vec<f64> = run.samples.iter().map(|s| s.cpu_s * 1e3).collect();
     cpu.sort_by(f64::total_cmp);
     let report = Report {
@@ -285,6 +340,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         cpu_max_ms: cpu.last().copied().unwrap_or(0.0),
         truth,
         slam,
+        wheel_odometry,
     };
     if a.json {
         println!("{}", serde_json::to_string(&report)?);
@@ -305,8 +361,14 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             t.ape_rmse_m, t.ape_mean_m, t.ape_max_m, t.path_length_m
         );
         println!(
-            "RPE (frame to frame) mean {:.4} m, rmse {:.4} m",
-            t.rpe_mean_m, t.rpe_rmse_m
+            "RPE (frame to frame) mean {:.4} m, rmse {:.4} m; over 1 m mean {:.4} m",
+            t.rpe_mean_m, t.rpe_rmse_m, t.rpe_1m_mean_m
+        );
+    }
+    if let Some(t) = &report.wheel_odometry {
+        println!(
+            "wheel odometry APE rmse {:.3} m, mean {:.3} m, max {:.3} m; RPE over 1 m mean {:.4} m",
+            t.ape_rmse_m, t.ape_mean_m, t.ape_max_m, t.rpe_1m_mean_m
         );
     }
     if let Some(s) = &report.slam {
@@ -320,8 +382,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         );
         if let Some(t) = &s.truth {
             println!(
-                "APE (Sim(3) aligned) rmse {:.3} m, mean {:.3} m, max {:.3} m; RPE mean {:.4} m",
-                t.ape_rmse_m, t.ape_mean_m, t.ape_max_m, t.rpe_mean_m
+                "APE (Sim(3) aligned) rmse {:.3} m, mean {:.3} m, max {:.3} m; RPE mean {:.4} m, over 1 m {:.4} m",
+                t.ape_rmse_m, t.ape_mean_m, t.ape_max_m, t.rpe_mean_m, t.rpe_1m_mean_m
             );
         }
     }
