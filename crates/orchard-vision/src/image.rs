@@ -65,39 +65,58 @@ impl GrayImage {
     }
 
     /// Separable Gaussian blur with a `2·radius + 1` tap kernel of standard deviation `sigma`,
-    /// borders clamped (ORB smooths with 7 × 7, σ = 2 before its binary tests).
+    /// borders clamped (ORB smooths with 7 × 7, σ = 2 before its binary tests). The kernel is
+    /// in 16-bit fixed point; the result is within one grey level of the exact one.
     pub fn gaussian_blur(&self, radius: usize, sigma: f64) -> GrayImage {
+        const ONE: f64 = 65536.0;
         let r = radius as i64;
-        let kernel: Vec<f64> = (-r..=r)
+        let weights: Vec<f64> = (-r..=r)
             .map(|i| (-(i * i) as f64 / (2.0 * sigma * sigma)).exp())
             .collect();
-        let norm: f64 = kernel.iter().sum();
-        let kernel: Vec<f64> = kernel.iter().map(|k| k / norm).collect();
-        let (w, h) = (self.width as i64, self.height as i64);
-        let mut tmp = vec![0.0f64; self.data.len()];
+        let total: f64 = weights.iter().sum();
+        let kernel: Vec<u32> = weights
+            .iter()
+            .map(|k| (k / total * ONE).round() as u32)
+            .collect();
+        let (w, h) = (self.width, self.height);
+        let clamp_x = |x: i64| x.clamp(0, w as i64 - 1) as usize;
+        // Horizontal pass into 16.16 fixed point, vertical pass back to 8 bits.
+        let mut tmp = vec![0u32; w * h];
         for y in 0..h {
-            for x in 0..w {
-                let mut acc = 0.0;
-                for (k, kv) in kernel.iter().enumerate() {
-                    acc += kv * self.at_clamped(x + k as i64 - r, y) as f64;
+            let row = &self.data[y * w..(y + 1) * w];
+            let out = &mut tmp[y * w..(y + 1) * w];
+            for (x, o) in out.iter_mut().enumerate() {
+                let mut acc = 0u32;
+                if x >= radius && x + radius < w {
+                    for (k, kv) in kernel.iter().enumerate() {
+                        acc += kv * row[x + k - radius] as u32;
+                    }
+                } else {
+                    for (k, kv) in kernel.iter().enumerate() {
+                        acc += kv * row[clamp_x(x as i64 + k as i64 - r)] as u32;
+                    }
                 }
-                tmp[(y * w + x) as usize] = acc;
+                *o = acc;
             }
         }
-        let mut data = Vec::with_capacity(self.data.len());
-        for y in 0..h {
-            for x in 0..w {
-                let mut acc = 0.0;
-                for (k, kv) in kernel.iter().enumerate() {
-                    let yy = (y + k as i64 - r).clamp(0, h - 1);
-                    acc += kv * tmp[(yy * w + x) as usize];
+        let mut data = vec![0u8; w * h];
+        let mut acc = vec![0u64; w];
+        for (y, out) in data.chunks_exact_mut(w).enumerate() {
+            acc.iter_mut().for_each(|a| *a = 0);
+            for (k, kv) in kernel.iter().enumerate() {
+                let yy = (y as i64 + k as i64 - r).clamp(0, h as i64 - 1) as usize;
+                let src = &tmp[yy * w..(yy + 1) * w];
+                for (a, &v) in acc.iter_mut().zip(src) {
+                    *a += *kv as u64 * v as u64;
                 }
-                data.push(acc.round().clamp(0.0, 255.0) as u8);
+            }
+            for (o, &a) in out.iter_mut().zip(&acc) {
+                *o = ((a + (1u64 << 31)) >> 32).min(255) as u8;
             }
         }
         GrayImage {
-            width: self.width,
-            height: self.height,
+            width: w,
+            height: h,
             data,
         }
     }

@@ -201,7 +201,8 @@ impl KeypointGrid {
             for c in c0..=c1 {
                 for &i in &self.cells[r * self.cols + c] {
                     let k = &f.keypoints[i];
-                    if (k.x - uv.x).hypot(k.y - uv.y) <= radius {
+                    let (dx, dy) = (k.x - uv.x, k.y - uv.y);
+                    if dx * dx + dy * dy <= radius * radius {
                         out.push(i);
                     }
                 }

@@ -197,18 +197,23 @@ fn orientation(img: &GrayImage, x: usize, y: usize) -> f64 {
 /// Rotated BRIEF descriptor at (x, y) with orientation `angle` on the smoothed level image.
 fn describe(smooth: &GrayImage, x: usize, y: usize, angle: f64) -> Descriptor {
     let (s, c) = angle.sin_cos();
-    let mut d = [0u64; 4];
+    let w = smooth.width as i64;
+    let centre = y as i64 * w + x as i64;
+    // Nearest pixel of a rotated offset; offsets lie within ±19 px, so adding 64 before the
+    // truncation rounds half up without a call to `round`.
+    let offset = |px: f64, py: f64| {
+        let rx = (c * px - s * py + 64.5) as i64 - 64;
+        let ry = (s * px + c * py + 64.5) as i64 - 64;
+        (centre + ry * w + rx) as usize
+    };
+    let d = &smooth.data;
+    let mut out = [0u64; 4];
     for (i, [(x1, y1), (x2, y2)]) in pattern().iter().enumerate() {
-        let sample = |px: f64, py: f64| {
-            let rx = (c * px - s * py).round() as i64;
-            let ry = (s * px + c * py).round() as i64;
-            smooth.at((x as i64 + rx) as usize, (y as i64 + ry) as usize)
-        };
-        if sample(*x1, *y1) < sample(*x2, *y2) {
-            d[i / 64] |= 1 << (i % 64);
+        if d[offset(*x1, *y1)] < d[offset(*x2, *y2)] {
+            out[i / 64] |= 1 << (i % 64);
         }
     }
-    d
+    out
 }
 
 /// Corners of one level: FAST per cell at the initial threshold, again at the minimum one
