@@ -238,3 +238,20 @@ def test_loop_closure_pulls_the_second_lap_onto_the_first(camera_data, vo_run):
     # The back end must beat the odometry it starts from, by a margin (0.30 m to 0.05 m here).
     assert ape.stats["rmse"] < 0.5 * vo["truth"]["ape_rmse_m"]
     assert ape.stats["rmse"] < 0.1
+
+
+def test_every_accepted_loop_joins_two_views_of_the_same_place(camera_data, vo_run):
+    _, topics, _ = camera_data
+    _, vo = vo_run
+    truth = truth_trajectory(topics)
+    stamps, xyz = truth.timestamps, truth.positions_xyz
+    yaw = [np.arctan2(2 * (q[0] * q[3] + q[1] * q[2]), 1 - 2 * (q[2] ** 2 + q[3] ** 2)) for q in truth.orientations_quat_wxyz]
+    loops = vo["slam"]["loop_stamps"]
+    assert loops
+    for t_from, t_to, inliers in loops:
+        i, j = (int(np.argmin(np.abs(stamps - t))) for t in (t_from, t_to))
+        assert t_to - t_from > 20.0, "a loop must join different passes"
+        apart = np.linalg.norm(xyz[i, :2] - xyz[j, :2])
+        turned = abs((yaw[i] - yaw[j] + np.pi) % (2 * np.pi) - np.pi)
+        # The truth puts the two keyframes within a metre and 30° of each other.
+        assert apart < 1.0 and turned < np.radians(30), (t_from, t_to, apart, np.degrees(turned), inliers)

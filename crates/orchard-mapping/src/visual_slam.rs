@@ -49,6 +49,10 @@ pub struct LoopEdge {
     pub from: usize,
     /// Later keyframe.
     pub to: usize,
+    /// Stamp of the earlier keyframe's image.
+    pub from_stamp: orchard_core::Stamp,
+    /// Stamp of the later keyframe's image.
+    pub to_stamp: orchard_core::Stamp,
     /// Inliers of its geometric check.
     pub inliers: usize,
     /// Posterior of its hypothesis.
@@ -85,6 +89,13 @@ pub fn visual_slam(run: &VisualRun, p: &SlamParams) -> Result<SlamRun, orchard_g
     let vo = &run.odometry;
     let n = vo.keyframe_count();
     let views: Vec<_> = (0..n).filter_map(|k| vo.keyframe(k)).collect();
+    // A keyframe's image is the first frame placed from it.
+    let mut keyframe_stamp = vec![orchard_core::Stamp(0); n];
+    for s in run.samples.iter().rev() {
+        if let Some(t) = keyframe_stamp.get_mut(s.reference) {
+            *t = s.stamp;
+        }
+    }
     let mut detector = LoopDetector::new(p.bow.clone());
     let mut loops = Vec::new();
     let mut rejected = 0;
@@ -97,6 +108,8 @@ pub fn visual_slam(run: &VisualRun, p: &SlamParams) -> Result<SlamRun, orchard_g
                 LoopEdge {
                     from: c.keyframe,
                     to: k,
+                    from_stamp: keyframe_stamp[c.keyframe],
+                    to_stamp: keyframe_stamp[k],
                     inliers: v.inliers,
                     probability: c.probability,
                 },

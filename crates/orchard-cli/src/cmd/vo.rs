@@ -101,6 +101,8 @@ struct Report {
 struct SlamReport {
     out: PathBuf,
     loops: usize,
+    /// Each loop's two keyframe image stamps (s) and its inliers.
+    loop_stamps: Vec<(f64, f64, usize)>,
     rejected: usize,
     vocabulary: usize,
     cpu_s: f64,
@@ -296,6 +298,11 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             Some(SlamReport {
                 out: path.clone(),
                 loops: s.loops.len(),
+                loop_stamps: s
+                    .loops
+                    .iter()
+                    .map(|l| (l.from_stamp.secs(), l.to_stamp.secs(), l.inliers))
+                    .collect(),
                 rejected: s.rejected,
                 vocabulary: s.vocabulary,
                 cpu_s: s.cpu_s,
