@@ -295,23 +295,14 @@ pub fn lidar_mount(
     base: &str,
     mount: Option<&str>,
 ) -> Result<nalgebra::Isometry3<f64>, StreamError> {
-    let msgs = bag.messages::<orchard_io::ros::TFMessage>(topic)?;
-    let transforms: Vec<&orchard_io::ros::TransformStamped> =
-        msgs.iter().flat_map(|(_, m)| m.transforms.iter()).collect();
+    let transforms = static_transforms(bag, topic)?;
+    let transforms: Vec<&orchard_io::ros::TransformStamped> = transforms.iter().collect();
     let no_chain = |mount: &str| StreamError::NoMountTransform {
         path: bag.path().display().to_string(),
         topic: topic.into(),
         base: base.into(),
         mount: mount.into(),
-        present: if transforms.is_empty() {
-            "none".into()
-        } else {
-            transforms
-                .iter()
-                .map(|t| format!("{} -> {}", t.header.frame_id, t.child_frame_id))
-                .collect::<Vec<_>>()
-                .join(", ")
-        },
+        present: parent_child_pairs(&transforms),
     };
     let Some(mount) = mount else {
         let mut out_of_base = transforms.iter().filter(|t| t.header.frame_id == base);
@@ -358,24 +349,39 @@ pub fn static_transform(
     base: &str,
     frame: &str,
 ) -> Result<nalgebra::Isometry3<f64>, StreamError> {
-    let msgs = bag.messages::<orchard_io::ros::TFMessage>(topic)?;
-    let transforms: Vec<&orchard_io::ros::TransformStamped> =
-        msgs.iter().flat_map(|(_, m)| m.transforms.iter()).collect();
+    let transforms = static_transforms(bag, topic)?;
+    let transforms: Vec<&orchard_io::ros::TransformStamped> = transforms.iter().collect();
     chain(&transforms, base, frame).ok_or_else(|| StreamError::NoStaticTransform {
         path: bag.path().display().to_string(),
         topic: topic.into(),
         base: base.into(),
         frame: frame.into(),
-        present: if transforms.is_empty() {
-            "none".into()
-        } else {
-            transforms
-                .iter()
-                .map(|t| format!("{} -> {}", t.header.frame_id, t.child_frame_id))
-                .collect::<Vec<_>>()
-                .join(", ")
-        },
+        present: parent_child_pairs(&transforms),
     })
+}
+
+/// Every transform of every message on `topic`.
+fn static_transforms(
+    bag: &BagReader,
+    topic: &str,
+) -> Result<Vec<orchard_io::ros::TransformStamped>, StreamError> {
+    Ok(bag
+        .messages::<orchard_io::ros::TFMessage>(topic)?
+        .into_iter()
+        .flat_map(|(_, m)| m.transforms)
+        .collect())
+}
+
+/// "parent -> child" of each transform, for error messages ("none" when there is none).
+fn parent_child_pairs(transforms: &[&orchard_io::ros::TransformStamped]) -> String {
+    if transforms.is_empty() {
+        return "none".into();
+    }
+    transforms
+        .iter()
+        .map(|t| format!("{} -> {}", t.header.frame_id, t.child_frame_id))
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 /// Borrowed view of one `LaserScan` scan line at `stamp` (the header's, or the log time when

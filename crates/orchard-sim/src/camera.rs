@@ -14,7 +14,9 @@
 use nalgebra::{Isometry3, Matrix3, Rotation3, UnitQuaternion};
 use orchard_core::Vec3;
 use orchard_world::appearance::surface;
-use orchard_world::scene::{mix64, unit_from_hash, Scene};
+use orchard_world::scene::{mix64, Scene};
+
+use crate::lidar::gaussian;
 
 /// Image width of the streamed mode (pixels).
 pub const WIDTH: u32 = 424;
@@ -183,12 +185,6 @@ impl RgbdCamera {
         }
         frame
     }
-}
-
-fn gaussian(h: u64) -> f64 {
-    let u1 = unit_from_hash(h);
-    let u2 = unit_from_hash(mix64(h ^ 0xA5A5));
-    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
 }
 
 #[cfg(test)]

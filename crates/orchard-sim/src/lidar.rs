@@ -96,7 +96,8 @@ pub fn mount_isometry(m: &MountConfig) -> Isometry3<f64> {
     )
 }
 
-fn gaussian(h: u64) -> f64 {
+/// A standard normal draw from a hash (Box–Muller on two uniforms derived from it).
+pub(crate) fn gaussian(h: u64) -> f64 {
     let u1 = unit_from_hash(h);
     let u2 = unit_from_hash(mix64(h ^ 0xA5A5));
     (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()

@@ -274,7 +274,7 @@ fn detect_level(img: &GrayImage, p: &OrbParams, quota: usize) -> Vec<(usize, usi
             kept
         })
         .collect();
-    let mut out = Vec::with_capacity(quota);
+    let mut out = Vec::with_capacity(quota.min(w * h));
     for round in 0.. {
         let mut this: Vec<_> = per_cell
             .iter()

@@ -189,6 +189,7 @@ pub fn refine(cam: &Pinhole, t_cw: &Iso3, corr: &[Correspondence]) -> PoseEstima
     let mut inliers = decide(&t);
     for _round in 0..4 {
         let mut lambda = 1e-3;
+        let mut before = cost(&t, &inliers);
         for _ in 0..10 {
             let mut h = Matrix6::zeros();
             let mut g = Vector6::zeros();
@@ -200,7 +201,6 @@ pub fn refine(cam: &Pinhole, t_cw: &Iso3, corr: &[Correspondence]) -> PoseEstima
                 h += l.j_pose.transpose() * l.j_pose * w;
                 g += l.j_pose.transpose() * l.r * w;
             }
-            let before = cost(&t, &inliers);
             let mut damped = h;
             for d in 0..6 {
                 damped[(d, d)] += lambda * h[(d, d)].max(1e-9);
@@ -209,8 +209,10 @@ pub fn refine(cam: &Pinhole, t_cw: &Iso3, corr: &[Correspondence]) -> PoseEstima
                 break;
             };
             let candidate = orchard_core::se3::exp(&step) * t;
-            if cost(&candidate, &inliers) < before {
+            let after = cost(&candidate, &inliers);
+            if after < before {
                 t = candidate;
+                before = after;
                 lambda = (lambda * 0.3).max(1e-7);
                 if step.norm() < 1e-7 {
                     break;

@@ -381,11 +381,9 @@ impl BagReader {
             .map(|c| c.encoding.as_str())
     }
 
-    /// All messages of `topic` decoded as `M`, sorted by log time (ties keep file order).
-    ///
-    /// Errors if the topic is missing, carries another type or encoding, or a message does not
-    /// decode.
-    pub fn messages<M: RosMessage>(&self, topic: &str) -> Result<Vec<(Stamp, M)>, IoError> {
+    /// The channels of `topic`, checked to carry `M` in CDR: an error names the topic and
+    /// what it carries instead, or the topics there are when it is missing.
+    fn channels_of<M: RosMessage>(&self, topic: &str) -> Result<Vec<u16>, IoError> {
         let ids: Vec<u16> = self
             .channels
             .iter()
@@ -426,7 +424,15 @@ impl BagReader {
                 });
             }
         }
+        Ok(ids)
+    }
 
+    /// All messages of `topic` decoded as `M`, sorted by log time (ties keep file order).
+    ///
+    /// Errors if the topic is missing, carries another type or encoding, or a message does not
+    /// decode.
+    pub fn messages<M: RosMessage>(&self, topic: &str) -> Result<Vec<(Stamp, M)>, IoError> {
+        let ids = self.channels_of::<M>(topic)?;
         let mut out = Vec::new();
         let mut decode = |log_time: u64, data: &[u8]| -> Result<(), IoError> {
             let msg = crate::cdr::decode::<M>(data).map_err(|source| IoError::Decode {
@@ -476,49 +482,10 @@ impl BagReader {
         topics: &[&str],
         mut f: impl FnMut(usize, Stamp, M) -> Result<(), E>,
     ) -> Result<(), E> {
+        // Channel id → index into `topics`.
         let mut ids = Vec::new();
         for (k, topic) in topics.iter().enumerate() {
-            let found: Vec<u16> = self
-                .channels
-                .iter()
-                .filter(|(_, c)| c.topic == *topic)
-                .map(|(&id, _)| id)
-                .collect();
-            if found.is_empty() {
-                return Err(E::from(IoError::TopicNotFound {
-                    path: self.path.clone(),
-                    topic: topic.to_string(),
-                    available: self
-                        .topics
-                        .iter()
-                        .map(|t| t.topic.as_str())
-                        .collect::<Vec<_>>()
-                        .join(", "),
-                }));
-            }
-            for id in found {
-                let c = &self.channels[&id];
-                if c.type_name != M::TYPE_NAME {
-                    return Err(E::from(IoError::TypeMismatch {
-                        path: self.path.clone(),
-                        topic: topic.to_string(),
-                        expected: M::TYPE_NAME.to_string(),
-                        actual: if c.type_name.is_empty() {
-                            "(no schema)".into()
-                        } else {
-                            c.type_name.clone()
-                        },
-                    }));
-                }
-                if c.encoding != MESSAGE_ENCODING {
-                    return Err(E::from(IoError::Encoding {
-                        path: self.path.clone(),
-                        topic: topic.to_string(),
-                        encoding: c.encoding.clone(),
-                    }));
-                }
-                ids.push((id, k));
-            }
+            ids.extend(self.channels_of::<M>(topic)?.into_iter().map(|id| (id, k)));
         }
         let channel_ids: Vec<u16> = ids.iter().map(|(id, _)| *id).collect();
         let mut counts = vec![0u64; topics.len()];
